@@ -1,0 +1,383 @@
+/* Shared FMI 2.0 co-simulation glue: instance life cycle, the state machine,
+ * logging and get/set dispatch.  Written once; a model adds only config.h and
+ * model.c (see model.h).  Every misuse returns fmi2Error and logs through the
+ * importer's logger instead of crashing the host. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "model.h"
+
+#define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
+
+static void vlog(ModelInstance *comp, fmi2Status status, const char *category,
+                 const char *format, va_list args) {
+    if (!comp || !comp->logger) return;
+    char message[1024];
+    vsnprintf(message, sizeof(message), format, args);
+    comp->logger(comp->componentEnvironment, comp->instanceName, status, category,
+                 "%s", message);
+}
+
+void logError(ModelInstance *comp, const char *format, ...) {
+    va_list args;
+    va_start(args, format);
+    vlog(comp, fmi2Error, "logStatusError", format, args);
+    va_end(args);
+}
+
+void logEvent(ModelInstance *comp, const char *format, ...) {
+    if (!comp || !comp->loggingOn) return;
+    va_list args;
+    va_start(args, format);
+    vlog(comp, fmi2OK, "logEvents", format, args);
+    va_end(args);
+}
+
+bool parametersSettable(const ModelInstance *comp) {
+    return (comp->state & (Instantiated | InitializationMode)) != 0;
+}
+
+Status requireFinite(ModelInstance *comp, const char *name, double value) {
+    if (isfinite(value)) return OK;
+    logError(comp, "%s must be finite, got %g.", name, value);
+    return Error;
+}
+
+static bool allowed(ModelInstance *comp, const char *function, int states) {
+    if (!comp) return false;
+    if (comp->state & states) return true;
+    logError(comp, "%s must not be called in the current state (%d).", function,
+             (int)comp->state);
+    return false;
+}
+
+static bool checkArrays(ModelInstance *comp, const char *function, size_t n,
+                        const void *vr, const void *value) {
+    if (n == 0) return true;
+    if (vr && value) return true;
+    logError(comp, "%s: the value reference and value arrays must not be NULL.",
+             function);
+    return false;
+}
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
+                              fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                              const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    (void)fmuResourceLocation;
+    (void)visible;
+    fmi2CallbackLogger logger = functions ? functions->logger : NULL;
+    if (fmuType != fmi2CoSimulation || !fmuGUID ||
+        strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
+        if (logger)
+            logger(functions->componentEnvironment, instanceName, fmi2Error,
+                   "logStatusError",
+                   fmuType != fmi2CoSimulation
+                       ? "This FMU supports co-simulation only."
+                       : "The GUID does not match this FMU's modelDescription.xml.");
+        return NULL;
+    }
+    ModelInstance *comp = calloc(1, sizeof(ModelInstance));
+    if (!comp) return NULL;
+    size_t len = instanceName ? strlen(instanceName) : 0;
+    char *name = malloc(len + 1);
+    if (!name) {
+        free(comp);
+        return NULL;
+    }
+    if (len) memcpy(name, instanceName, len);
+    name[len] = '\0';
+    comp->instanceName = name;
+    comp->componentEnvironment = functions ? functions->componentEnvironment : NULL;
+    comp->logger = logger;
+    comp->loggingOn = loggingOn;
+    comp->state = Instantiated;
+    comp->time = 0.0;
+    setStartValues(comp);
+    return comp;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!comp) return;
+    free((void *)comp->instanceName);
+    free(comp);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn,
+                               size_t nCategories, const fmi2String categories[]) {
+    (void)nCategories;
+    (void)categories;
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2SetDebugLogging", ALL_STATES)) return fmi2Error;
+    comp->loggingOn = loggingOn;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                               fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    (void)toleranceDefined;
+    (void)tolerance;
+    (void)stopTimeDefined;
+    (void)stopTime;
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2SetupExperiment", Instantiated)) return fmi2Error;
+    if (requireFinite(comp, "startTime", startTime) != OK) return fmi2Error;
+    comp->time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2EnterInitializationMode", Instantiated)) return fmi2Error;
+    comp->state = InitializationMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2ExitInitializationMode", InitializationMode))
+        return fmi2Error;
+    if (exitInitialization(comp) != OK) return fmi2Error;
+    comp->state = StepComplete;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2Terminate", StepComplete)) return fmi2Error;
+    comp->state = Terminated;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2Reset", ALL_STATES)) return fmi2Error;
+    comp->state = Instantiated;
+    comp->time = 0.0;
+    setStartValues(comp);
+    return fmi2OK;
+}
+
+#define GETTER(NAME, FMITYPE, CTYPE, MODELFN)                                      \
+    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
+                    FMITYPE value[]) {                                             \
+        ModelInstance *comp = (ModelInstance *)c;                                  \
+        if (!allowed(comp, #NAME, ALL_STATES)) return fmi2Error;                   \
+        if (!checkArrays(comp, #NAME, nvr, vr, value)) return fmi2Error;           \
+        for (size_t i = 0; i < nvr; i++) {                                         \
+            CTYPE v;                                                               \
+            if (MODELFN(comp, vr[i], &v) != OK) return fmi2Error;                  \
+            value[i] = (FMITYPE)v;                                                 \
+        }                                                                          \
+        return fmi2OK;                                                             \
+    }
+
+#define SETTER(NAME, FMITYPE, CTYPE, MODELFN)                                      \
+    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
+                    const FMITYPE value[]) {                                       \
+        ModelInstance *comp = (ModelInstance *)c;                                  \
+        if (!allowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) \
+            return fmi2Error;                                                      \
+        if (!checkArrays(comp, #NAME, nvr, vr, value)) return fmi2Error;           \
+        for (size_t i = 0; i < nvr; i++)                                           \
+            if (MODELFN(comp, vr[i], (CTYPE)value[i]) != OK) return fmi2Error;     \
+        return fmi2OK;                                                             \
+    }
+
+GETTER(fmi2GetReal, fmi2Real, double, getReal)
+GETTER(fmi2GetInteger, fmi2Integer, int, getInteger)
+GETTER(fmi2GetBoolean, fmi2Boolean, bool, getBoolean)
+SETTER(fmi2SetReal, fmi2Real, double, setReal)
+SETTER(fmi2SetInteger, fmi2Integer, int, setInteger)
+SETTER(fmi2SetBoolean, fmi2Boolean, bool, setBoolean)
+
+static fmi2Status unsupported(fmi2Component c, const char *function) {
+    logError((ModelInstance *)c, "%s is not supported by this FMU.", function);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    if (nvr == 0) return fmi2OK;
+    return unsupported(c, "fmi2GetString (the FMU has no String variables)");
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                         const fmi2String value[]) {
+    (void)vr;
+    (void)value;
+    if (nvr == 0) return fmi2OK;
+    return unsupported(c, "fmi2SetString (the FMU has no String variables)");
+}
+
+/* FMU state: a plain copy of the model data, time and state machine. */
+typedef struct {
+    ModelState state;
+    double time;
+    ModelData data;
+} Snapshot;
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2GetFMUstate", ALL_STATES)) return fmi2Error;
+    if (!FMUstate) return unsupported(c, "fmi2GetFMUstate with a NULL pointer");
+    Snapshot *s = *FMUstate ? (Snapshot *)*FMUstate : malloc(sizeof(Snapshot));
+    if (!s) return fmi2Error;
+    s->state = comp->state;
+    s->time = comp->time;
+    s->data = comp->data;
+    *FMUstate = s;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2SetFMUstate", ALL_STATES)) return fmi2Error;
+    if (!FMUstate) return unsupported(c, "fmi2SetFMUstate with a NULL state");
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    comp->state = s->state;
+    comp->time = s->time;
+    comp->data = s->data;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
+    (void)c;
+    if (FMUstate) {
+        free(*FMUstate);
+        *FMUstate = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate,
+                                      size_t *size) {
+    (void)FMUstate;
+    (void)size;
+    return unsupported(c, "fmi2SerializedFMUstateSize");
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
+                                 fmi2Byte serializedState[], size_t size) {
+    (void)FMUstate;
+    (void)serializedState;
+    (void)size;
+    return unsupported(c, "fmi2SerializeFMUstate");
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                   size_t size, fmi2FMUstate *FMUstate) {
+    (void)serializedState;
+    (void)size;
+    (void)FMUstate;
+    return unsupported(c, "fmi2DeSerializeFMUstate");
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c,
+                                        const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[],
+                                        size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    return unsupported(c, "fmi2GetDirectionalDerivative");
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[]) {
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return unsupported(c, "fmi2SetRealInputDerivatives (inputs are held, not "
+                          "interpolated)");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                        size_t nvr, const fmi2Integer order[],
+                                        fmi2Real value[]) {
+    (void)vr;
+    (void)nvr;
+    (void)order;
+    (void)value;
+    return unsupported(c, "fmi2GetRealOutputDerivatives");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!allowed(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
+    if (!isfinite(communicationStepSize) || communicationStepSize <= 0.0) {
+        logError(comp, "fmi2DoStep: communicationStepSize must be finite and > 0, "
+                       "got %g.", communicationStepSize);
+        return fmi2Error;
+    }
+    if (!isfinite(currentCommunicationPoint) ||
+        fabs(currentCommunicationPoint - comp->time) >
+            1e-9 * (1.0 + fabs(comp->time))) {
+        logError(comp, "fmi2DoStep: currentCommunicationPoint %.17g does not match "
+                       "the FMU's time %.17g.", currentCommunicationPoint, comp->time);
+        return fmi2Error;
+    }
+    if (doStepModel(comp, communicationStepSize) != OK) return fmi2Error;
+    comp->time = currentCommunicationPoint + communicationStepSize;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    return unsupported(c, "fmi2CancelStep (doStep is synchronous)");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s;
+    (void)value;
+    return unsupported(c, "fmi2GetStatus");
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (s == fmi2LastSuccessfulTime && comp && value) {
+        *value = comp->time;
+        return fmi2OK;
+    }
+    return unsupported(c, "fmi2GetRealStatus for this status kind");
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s,
+                                fmi2Integer *value) {
+    (void)s;
+    (void)value;
+    return unsupported(c, "fmi2GetIntegerStatus");
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s,
+                                fmi2Boolean *value) {
+    (void)s;
+    (void)value;
+    return unsupported(c, "fmi2GetBooleanStatus");
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s,
+                               fmi2String *value) {
+    (void)s;
+    (void)value;
+    return unsupported(c, "fmi2GetStringStatus");
+}

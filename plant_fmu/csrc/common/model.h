@@ -1,0 +1,55 @@
+/* Interface between the shared FMI 2.0 glue (fmi2.c) and one model (model.c).
+ *
+ * Each model folder provides config.h (MODEL_IDENTIFIER, INSTANTIATION_TOKEN,
+ * the ValueReference enum and the ModelData struct) and model.c (start values,
+ * physics, get/set by value reference).  The glue is written once.
+ */
+#ifndef ONOFF_MODEL_H
+#define ONOFF_MODEL_H
+
+#include <stdbool.h>
+#include "fmi2Functions.h"
+#include "config.h"
+
+typedef enum { OK = 0, Warning = 1, Discard = 2, Error = 3, Fatal = 4 } Status;
+
+/* The FMI 2.0 co-simulation state machine (FMI 2.0.4, section 4.2.4). */
+typedef enum {
+    Instantiated = 1 << 0,
+    InitializationMode = 1 << 1,
+    StepComplete = 1 << 2,
+    Terminated = 1 << 3
+} ModelState;
+
+typedef struct {
+    const char *instanceName;
+    fmi2ComponentEnvironment componentEnvironment;
+    fmi2CallbackLogger logger;
+    bool loggingOn;
+    ModelState state;
+    double time;
+    ModelData data;
+} ModelInstance;
+
+/* Provided by the glue. */
+void logError(ModelInstance *comp, const char *format, ...);
+void logEvent(ModelInstance *comp, const char *format, ...);
+/* Parameters may be set only before initialisation ends (causality parameter,
+ * variability fixed). */
+bool parametersSettable(const ModelInstance *comp);
+/* Rejects NaN and +-Inf with a logged error naming the variable. */
+Status requireFinite(ModelInstance *comp, const char *name, double value);
+
+/* Provided by model.c. */
+void setStartValues(ModelInstance *comp);
+Status exitInitialization(ModelInstance *comp);
+Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value);
+Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value);
+Status getInteger(ModelInstance *comp, fmi2ValueReference vr, int *value);
+Status setInteger(ModelInstance *comp, fmi2ValueReference vr, int value);
+Status getBoolean(ModelInstance *comp, fmi2ValueReference vr, bool *value);
+Status setBoolean(ModelInstance *comp, fmi2ValueReference vr, bool value);
+/* Advance the physics by h > 0 with the inputs held (zero-order hold). */
+Status doStepModel(ModelInstance *comp, double h);
+
+#endif

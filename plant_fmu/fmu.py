@@ -1,0 +1,387 @@
+"""Load, check and step any FMI 2.0 / 3.0 co-simulation FMU through FMPy."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = [
+    "CoSimulationFMU",
+    "FMUError",
+    "FMUInfo",
+    "FMUStepError",
+    "FMUVariable",
+    "VariableRole",
+    "check_variables",
+    "inspect_fmu",
+]
+
+_REAL_TYPES = {"Real", "Float64", "Float32"}
+_INTEGER_TYPES = {"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
+_BOOLEAN_TYPES = {"Boolean"}
+
+
+class FMUError(RuntimeError):
+    """An FMU is missing, corrupt, unsupported, or does not fit its variable map."""
+
+
+class FMUStepError(FMUError):
+    """An FMI call failed during a run; ``step`` and ``time`` say where."""
+
+    def __init__(self, message: str, *, step: int | None = None, time: float | None = None):
+        super().__init__(message)
+        self.step = step
+        self.time = time
+
+
+@dataclass(frozen=True)
+class FMUVariable:
+    """One variable of the model description, as the FMI standard names its fields."""
+
+    name: str
+    value_reference: int
+    type: str
+    causality: str
+    variability: str
+    start: object = None
+    unit: str | None = None
+    description: str | None = None
+
+    @property
+    def kind(self) -> str:
+        """``"real"``, ``"integer"`` or ``"boolean"`` (what set/get function it needs)."""
+        if self.type in _REAL_TYPES:
+            return "real"
+        if self.type in _INTEGER_TYPES:
+            return "integer"
+        if self.type in _BOOLEAN_TYPES:
+            return "boolean"
+        return self.type.lower()
+
+
+@dataclass(frozen=True)
+class FMUInfo:
+    """What the model description of an FMU says, read once."""
+
+    path: Path
+    sha256: str
+    fmi_version: str
+    model_name: str
+    model_identifier: str | None
+    instantiation_token: str
+    co_simulation: bool
+    model_exchange: bool
+    variables: Mapping[str, FMUVariable] = field(repr=False)
+    default_step: float | None = None
+    default_stop: float | None = None
+    _model_description: object = field(default=None, repr=False, compare=False)
+
+    def variable(self, name: str) -> FMUVariable:
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise FMUError(f"{self.path}: the FMU has no variable named {name!r}") from None
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
+    """Read an FMU's model description, with an :class:`FMUError` naming the file on failure."""
+    from fmpy import read_model_description
+
+    path = Path(path)
+    if not path.is_file():
+        raise FMUError(f"{path}: no such FMU file")
+    if not zipfile.is_zipfile(path):
+        raise FMUError(f"{path}: not an FMU (not a ZIP archive)")
+    try:
+        md = read_model_description(str(path), validate=True)
+    except Exception as exc:  # FMPy raises plain Exception for schema problems
+        raise FMUError(f"{path}: cannot read modelDescription.xml: {exc}") from exc
+    variables = {
+        v.name: FMUVariable(
+            name=v.name,
+            value_reference=int(v.valueReference),
+            type=v.type,
+            causality=v.causality,
+            variability=v.variability,
+            start=v.start,
+            unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None),
+            description=v.description,
+        )
+        for v in md.modelVariables
+    }
+    cs = md.coSimulation
+    de = md.defaultExperiment
+    return FMUInfo(
+        path=path.resolve(),
+        sha256=_sha256(path),
+        fmi_version=md.fmiVersion,
+        model_name=md.modelName,
+        model_identifier=cs.modelIdentifier if cs is not None else None,
+        instantiation_token=md.guid if md.guid is not None else md.instantiationToken,
+        co_simulation=cs is not None,
+        model_exchange=md.modelExchange is not None,
+        variables=variables,
+        default_step=float(de.stepSize) if de is not None and de.stepSize is not None else None,
+        default_stop=float(de.stopTime) if de is not None and de.stopTime is not None else None,
+        _model_description=md,
+    )
+
+
+@dataclass(frozen=True)
+class VariableRole:
+    """A variable the caller needs: its role (for messages), name and allowed causalities/kinds."""
+
+    role: str
+    name: str
+    causalities: tuple[str, ...]
+    kinds: tuple[str, ...] = ("real", "integer", "boolean")
+
+
+def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: bool = True) -> list[str]:
+    """List every problem that stops *info* from serving the given roles.
+
+    Checks the FMI version (2.0 or 3.0), co-simulation support, that each named
+    variable exists with an allowed causality and type, and (``validate``)
+    FMPy's ``validate_fmu``. Returns an empty list when the FMU fits.
+    """
+    problems: list[str] = []
+    if not (info.fmi_version.startswith("2.") or info.fmi_version.startswith("3.")):
+        problems.append(f"FMI version {info.fmi_version} is not supported (need 2.0 or 3.0)")
+    if not info.co_simulation:
+        kind = "model exchange only" if info.model_exchange else "no co-simulation interface"
+        problems.append(f"the FMU does not support co-simulation ({kind})")
+    for role in roles:
+        var = info.variables.get(role.name)
+        if var is None:
+            problems.append(f"{role.role}: no variable named {role.name!r}")
+            continue
+        if var.causality not in role.causalities:
+            problems.append(
+                f"{role.role}: {role.name!r} has causality {var.causality!r}, "
+                f"needs {' or '.join(repr(c) for c in role.causalities)}"
+            )
+        if var.kind not in role.kinds:
+            problems.append(f"{role.role}: {role.name!r} has type {var.type}, needs {' or '.join(role.kinds)}")
+    if validate and info.co_simulation:
+        from fmpy.validation import validate_fmu
+
+        try:
+            problems.extend(f"validation: {p}" for p in validate_fmu(str(info.path)))
+        except Exception as exc:
+            problems.append(f"validation failed: {exc}")
+    return problems
+
+
+class CoSimulationFMU:
+    """One co-simulation instance of an FMU, instantiated once and reset between runs.
+
+    The life cycle follows FMPy's ``efficient_loops`` example: the archive is
+    extracted and the library loaded once; :meth:`start` sets parameters and
+    initialises; :meth:`step` advances one communication step with the inputs
+    held (a true step, no interpolation); :meth:`reset` returns the instance to
+    its start values for the next run; :meth:`close` frees it.
+
+    Every failed FMI call raises :class:`FMUStepError` with the FMU's own log
+    messages (collected through the logger callback) in the text.
+    """
+
+    def __init__(self, info: FMUInfo | str | os.PathLike, *, instance_name: str = "plant"):
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        self.info = info if isinstance(info, FMUInfo) else inspect_fmu(info)
+        if not self.info.co_simulation:
+            raise FMUError(f"{self.info.path}: the FMU does not support co-simulation")
+        self.messages: list[str] = []
+        self._unzipdir = tempfile.mkdtemp(prefix="onoff-fmu-")
+        try:
+            with zipfile.ZipFile(self.info.path) as zf:
+                zf.extractall(self._unzipdir)
+            self._fmi3 = self.info.fmi_version.startswith("3.")
+            cls = FMU3Slave if self._fmi3 else FMU2Slave
+            self._fmu = cls(
+                guid=self.info.instantiation_token,
+                unzipDirectory=self._unzipdir,
+                modelIdentifier=self.info.model_identifier,
+                instanceName=instance_name,
+            )
+            self._instantiate()
+        except FMUError:
+            self._cleanup_dir()
+            raise
+        except Exception as exc:
+            self._cleanup_dir()
+            raise FMUError(f"{self.info.path}: cannot load or instantiate the FMU: {exc}{self._log_tail()}") from exc
+        self._setters: dict[str, tuple] = {}
+        self._initialized = False
+
+    # -- life cycle -------------------------------------------------------------
+
+    def _instantiate(self) -> None:
+        if self._fmi3:
+            self._fmu.instantiate(logMessage=self._log_fmi3)
+        else:
+            from ctypes import byref
+
+            from fmpy import fmi2
+            from fmpy.logging import addLoggerProxy
+
+            # FMPy's default callbacks print to stdout; ours collect the messages
+            # so that they end up in error texts and stdout stays for --json.
+            self._callbacks = fmi2.fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2.fmi2CallbackLoggerTYPE(self._log_fmi2)
+            self._callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+            self._callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+            addLoggerProxy(byref(self._callbacks))
+            self._fmu.instantiate(callbacks=self._callbacks)
+
+    def _log_fmi2(self, env, instance_name, status, category, message) -> None:
+        self._record(status, message)
+
+    def _log_fmi3(self, env, status, category, message) -> None:
+        self._record(status, message)
+
+    def _record(self, status: int, message: bytes | None) -> None:
+        label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][status] if 0 <= status < 6 else str(status)
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append(f"[{label}] {text}")
+        del self.messages[:-50]
+
+    def _log_tail(self) -> str:
+        return ("\nFMU log:\n  " + "\n  ".join(self.messages[-5:])) if self.messages else ""
+
+    def _call(self, what: str, fn, *args, step: int | None = None, time: float | None = None):
+        try:
+            return fn(*args)
+        except Exception as exc:
+            where = f" at step {step}" if step is not None else ""
+            where += f" (t = {time:.6g} s)" if time is not None else ""
+            raise FMUStepError(
+                f"{self.info.path.name}: {what} failed{where}: {exc}{self._log_tail()}", step=step, time=time
+            ) from exc
+
+    def start(self, parameters: Mapping[str, float] | None = None, *, start_time: float = 0.0) -> None:
+        """Set *parameters* (e.g. the initial state) and initialise at *start_time*."""
+        if self._initialized:
+            self.reset()
+        fmu = self._fmu
+        if not self._fmi3:
+            self._call("fmi2SetupExperiment", fmu.setupExperiment, None, start_time)
+        for name, value in (parameters or {}).items():
+            self.set(name, value)
+        if self._fmi3:
+            self._call("fmi3EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=start_time))
+        else:
+            self._call("fmi2EnterInitializationMode", fmu.enterInitializationMode)
+        self._call("ExitInitializationMode", fmu.exitInitializationMode)
+        self._initialized = True
+
+    def reset(self) -> None:
+        """Return to the start values (FMI ``Reset``), ready for :meth:`start`."""
+        self._call("Reset", self._fmu.reset)
+        self._initialized = False
+
+    def close(self) -> None:
+        """Terminate and free the instance and remove the extracted files."""
+        fmu = getattr(self, "_fmu", None)
+        if fmu is not None:
+            try:
+                if self._initialized:
+                    fmu.terminate()
+            except Exception:
+                pass
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass
+            self._fmu = None
+        self._cleanup_dir()
+
+    def _cleanup_dir(self) -> None:
+        if getattr(self, "_unzipdir", None):
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            self._unzipdir = None
+
+    def __enter__(self) -> CoSimulationFMU:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- values -----------------------------------------------------------------
+
+    def _setter(self, name: str):
+        cached = self._setters.get(name)
+        if cached is not None:
+            return cached
+        var = self.info.variable(name)
+        fmu = self._fmu
+        if var.kind == "real":
+            fn = fmu.setFloat64 if self._fmi3 else fmu.setReal
+            conv = float
+        elif var.kind == "integer":
+            fn = fmu.setInt32 if self._fmi3 else fmu.setInteger
+            conv = int
+        elif var.kind == "boolean":
+            fn = fmu.setBoolean
+            conv = bool
+        else:
+            raise FMUError(f"{self.info.path}: cannot set {name!r} of type {var.type}")
+        cached = (fn, [var.value_reference], conv)
+        self._setters[name] = cached
+        return cached
+
+    def set(self, name: str, value: float, *, step: int | None = None, time: float | None = None) -> None:
+        """Write one variable by name (type taken from the model description)."""
+        fn, vr, conv = self._setter(name)
+        self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], step=step, time=time)
+
+    def getter(self, names: Sequence[str]):
+        """A fast reader of Real variables *names*: call it to get a list of floats."""
+        vrs = []
+        for name in names:
+            var = self.info.variable(name)
+            if var.kind != "real":
+                raise FMUError(f"{self.info.path}: {name!r} is {var.type}, not a real-valued output")
+            vrs.append(var.value_reference)
+        fn = self._fmu.getFloat64 if self._fmi3 else self._fmu.getReal
+        return lambda: fn(vrs)
+
+    def get(self, name: str) -> float:
+        """Read one variable by name as a float."""
+        var = self.info.variable(name)
+        fmu = self._fmu
+        if var.kind == "real":
+            fn = fmu.getFloat64 if self._fmi3 else fmu.getReal
+        elif var.kind == "integer":
+            fn = fmu.getInt32 if self._fmi3 else fmu.getInteger
+        elif var.kind == "boolean":
+            fn = fmu.getBoolean
+        else:
+            raise FMUError(f"{self.info.path}: cannot read {name!r} of type {var.type}")
+        return float(self._call(f"reading {name}", fn, [var.value_reference])[0])
+
+    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+        """Advance from communication point *t* by *h* (FMI ``DoStep``)."""
+        self._call("DoStep", self._fmu.doStep, t, h, step=step, time=t)
+

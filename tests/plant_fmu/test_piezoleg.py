@@ -1,0 +1,173 @@
+"""The built-in PiezoLeg FMU against the paper's discrete model and the FMI rules."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from plant_fmu import CoSimulationFMU, FMUStepError, inspect_fmu
+from tests.conftest import PAPER_A, PAPER_B, PAPER_TS
+
+
+@pytest.fixture
+def plant(piezoleg_fmu):
+    fmu = CoSimulationFMU(piezoleg_fmu)
+    yield fmu
+    fmu.close()
+
+
+def test_validates_with_fmpy(piezoleg_fmu):
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(piezoleg_fmu)) == []
+
+
+def test_variables_units_and_experiment(piezoleg_fmu):
+    info = inspect_fmu(piezoleg_fmu)
+    assert info.fmi_version == "2.0" and info.co_simulation and not info.model_exchange
+    expect = {
+        "u": ("input", "Boolean", None),
+        "w": ("input", "Real", "V"),
+        "theta": ("output", "Real", "rad"),
+        "omega": ("output", "Real", "rad/s"),
+        "V": ("output", "Real", "V"),
+        "switches": ("output", "Integer", None),
+        "E_act": ("output", "Real", "J"),
+        "V_on": ("parameter", "Real", "V"),
+        "C_act": ("parameter", "Real", "F"),
+        "theta0": ("parameter", "Real", "rad"),
+        "omega0": ("parameter", "Real", "rad/s"),
+    }
+    for name, (causality, type_, unit) in expect.items():
+        var = info.variable(name)
+        assert (var.causality, var.type, var.unit) == (causality, type_, unit), name
+        assert var.description
+    assert info.default_stop == pytest.approx(2.5e-3) and info.default_step == pytest.approx(1e-5)
+
+
+def _sample(plant, x0, u, w, h):
+    """One period Ts of the FMU from x0 with command u and disturbance w, in steps of h."""
+    plant.start({"theta0": x0[0], "omega0": x0[1]})
+    plant.set("u", u)
+    plant.set("w", w)
+    n = round(PAPER_TS / h)
+    for j in range(n):
+        plant.step(j * h, h)
+    return np.array([plant.get("theta"), plant.get("omega")])
+
+
+def test_zero_order_hold_reproduces_paper_A_B(plant):
+    """Sampling at Ts gives the paper's A and B to 1e-6 relative per entry."""
+    A = np.column_stack([_sample(plant, e, 0, 0.0, 1e-5) for e in np.eye(2)])
+    B = _sample(plant, [0.0, 0.0], 0, 1.0, 1e-5)  # one volt of w
+    assert_allclose(A, PAPER_A, rtol=1e-6, atol=0)
+    assert_allclose(B, PAPER_B[:, 0], rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_matches_discrete_model_over_25_periods(plant, seed):
+    rng = np.random.default_rng(seed)
+    u = rng.integers(0, 2, 25)
+    w = rng.normal(0.0, math.sqrt(50.0), 25)
+    x = rng.normal(0.0, [0.01, 10.0])
+    plant.start({"theta0": x[0], "omega0": x[1]})
+    h = 1e-5
+    fmu_traj, model_traj = [], []
+    for k in range(25):
+        plant.set("u", bool(u[k]))
+        plant.set("w", w[k])
+        for j in range(10):
+            plant.step((10 * k + j) * h, h)
+        x = PAPER_A @ x + PAPER_B[:, 0] * (20.0 * u[k] + w[k])
+        fmu_traj.append([plant.get("theta"), plant.get("omega")])
+        model_traj.append(x)
+    fmu_traj, model_traj = np.array(fmu_traj), np.array(model_traj)
+    scale = np.abs(model_traj).max(axis=0)
+    assert np.all(np.abs(fmu_traj - model_traj) <= 1e-6 * scale)
+
+
+@pytest.mark.parametrize("h", [1e-7, 1e-6, 1e-5, 1e-4, 1e-3])
+@pytest.mark.parametrize("k", [2, 7, 10])
+def test_step_splitting_invariance(piezoleg_fmu, h, k):
+    """One step of h and k steps of h/k agree to 1e-12 relative."""
+    results = []
+    for n_steps in (1, k):
+        with CoSimulationFMU(piezoleg_fmu) as plant:
+            plant.start({"theta0": 0.013, "omega0": -7.0})
+            plant.set("u", True)
+            plant.set("w", 1.7)
+            t = 0.0
+            for j in range(n_steps):
+                plant.step(j * (h / n_steps), h / n_steps)
+            results.append(np.array([plant.get("theta"), plant.get("omega")]))
+    assert_allclose(results[1], results[0], rtol=1e-12, atol=1e-12 * np.abs(results[0]).max())
+
+
+def test_switch_and_energy_counters(plant):
+    u = [0, 1, 1, 0, 1, 0, 0, 1, 1, 1, 0, 1]
+    plant.start({"C_act": 2e-9, "V_on": 15.0})
+    for k, uk in enumerate(u):
+        plant.set("u", uk)
+        plant.step(k * 1e-4, 1e-4)
+        assert plant.get("V") == pytest.approx(15.0 * uk)
+    transitions = 4  # OFF-to-ON at indices 1, 4, 7, 11
+    assert plant.get("switches") == transitions
+    assert plant.get("E_act") == pytest.approx(transitions * 0.5 * 2e-9 * 15.0**2, rel=1e-12)
+
+
+def test_reset_returns_to_start_values(plant):
+    plant.start({"theta0": 0.05, "C_act": 5e-9})
+    plant.set("u", True)
+    plant.step(0.0, 1e-4)
+    plant.reset()
+    plant.start()
+    assert plant.get("theta") == 0.0 and plant.get("omega") == 0.0
+    assert plant.get("C_act") == pytest.approx(1e-9)
+    assert plant.get("switches") == 0 and plant.get("E_act") == 0.0
+
+
+def test_two_instances_are_independent(piezoleg_fmu):
+    with CoSimulationFMU(piezoleg_fmu, instance_name="a") as a, CoSimulationFMU(piezoleg_fmu, instance_name="b") as b:
+        a.start({"theta0": 0.02})
+        b.start({"theta0": -0.01})
+        a.set("u", True)
+        for j in range(10):
+            a.step(j * 1e-5, 1e-5)
+        b.step(0.0, 1e-5)
+        assert a.get("switches") == 1 and b.get("switches") == 0
+        assert a.get("theta") != b.get("theta")
+        assert b.get("time") == pytest.approx(1e-5) and a.get("time") == pytest.approx(1e-4)
+
+
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [
+        (lambda p: p.set("w", math.nan), "w must be finite"),
+        (lambda p: p.set("w", math.inf), "w must be finite"),
+        (lambda p: p.step(0.0, -1e-5), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.step(0.0, 0.0), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.step(0.0, math.nan), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.step(0.5, 1e-5), "does not match the FMU's time"),
+        (lambda p: p.set("theta0", 0.1), "parameter theta0 is fixed after initialization"),
+    ],
+)
+def test_bad_calls_return_error_and_log(plant, action, message):
+    plant.start()
+    with pytest.raises(FMUStepError, match=message):
+        action(plant)
+    # The instance is still usable: the host did not crash and state is intact.
+    plant.step(0.0, 1e-5)
+    assert plant.get("time") == pytest.approx(1e-5)
+
+
+def test_non_finite_parameter_is_rejected(plant):
+    with pytest.raises(FMUStepError, match="Ac21 must be finite"):
+        plant.start({"Ac21": math.inf})
+
+
+def test_do_step_before_initialization_is_rejected(plant):
+    with pytest.raises(FMUStepError, match="fmi2DoStep must not be called in the current state"):
+        plant.step(0.0, 1e-5)
