@@ -1,0 +1,326 @@
+"""Exact nearest-subset-sum search for binary tails (the ``method="exact"`` backend).
+
+Problem: given columns g_1..g_n in R^d (already weighted so that the metric is
+Euclidean) and a target r, find b in {0,1}^n minimising ||sum_i b_i g_i - r||^2.
+
+Why the answer is a proven optimum
+----------------------------------
+1. Rotating all columns and the target by the same orthogonal matrix changes no
+   distance. We rotate onto the principal axes of the subset sums, so the first
+   axis carries the most spread.
+2. The sums of the last m <= 20 columns are enumerated completely (2^m of them)
+   and sorted by their first coordinate. For a residual q, every sum s obeys
+   ||s - q||^2 >= (s_0 - q_0)^2, so scanning outwards from q_0's position in the
+   sorted list and stopping in each direction once (s_0 - q_0)^2 >= best skips
+   only sums that cannot beat the best found: the scan is exact.
+3. For n > m the first n - m columns are fixed by a depth-first search. A node
+   whose residual q is farther than the incumbent from the zonotope
+   Z = {sum b_i g_i : b_i in [0, 1]} of the still-free columns is pruned. The
+   distance to Z is bounded below by its distance to any enclosing slab: for a
+   unit direction d, Z lies in [lo_d, hi_d] with lo_d = sum min(0, d.g_i) and
+   hi_d = sum max(0, d.g_i), so dist(q, Z) >= max(0, d.q - hi_d, lo_d - d.q).
+   Every binary completion lies in Z, so pruning never discards the optimum.
+Leaves run the exact scan of 2., so the search as a whole is exact.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["SubsetSumTable", "build_table", "directions", "solve_batch", "solve_one", "zonotope_bounds"]
+
+#: Largest number of columns enumerated into a sorted table.
+M_MAX = 20
+
+
+def directions(d: int, count: int = 24) -> np.ndarray:
+    """Fixed unit directions for the zonotope bound (half circle in 2-D)."""
+    if d == 1:
+        return np.ones((1, 1))
+    if d == 2:
+        ang = np.pi * np.arange(count) / count
+        return np.column_stack([np.cos(ang), np.sin(ang)])
+    rng = np.random.default_rng(12345)
+    extra = rng.normal(size=(count, d))
+    return np.vstack([np.eye(d), extra / np.linalg.norm(extra, axis=1, keepdims=True)])
+
+
+def zonotope_bounds(G: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """lo[l, k], hi[l, k]: support of the zonotope of columns l.. along dirs[k]."""
+    proj = G @ dirs.T  # (n, K)
+    lo = np.zeros((G.shape[0] + 1, dirs.shape[0]))
+    hi = np.zeros_like(lo)
+    for lvl in range(G.shape[0] - 1, -1, -1):
+        lo[lvl] = lo[lvl + 1] + np.minimum(proj[lvl], 0.0)
+        hi[lvl] = hi[lvl + 1] + np.maximum(proj[lvl], 0.0)
+    return lo, hi
+
+
+class SubsetSumTable:
+    """All 2^m sums of m columns, sorted by the first coordinate."""
+
+    __slots__ = ("sums", "codes", "first", "buckets", "grid")
+
+    def __init__(self, sums: np.ndarray, codes: np.ndarray):
+        order = np.argsort(sums[:, 0], kind="stable")
+        self.sums = np.ascontiguousarray(sums[order])
+        self.codes = np.ascontiguousarray(codes[order])
+        self.first = np.ascontiguousarray(self.sums[:, 0])
+        # Bucket index over the first coordinate: the binary search of a leaf then
+        # starts in a range of a few entries instead of the whole table.
+        n_buckets = max(1, len(self.first) // 16)
+        f0, f1 = float(self.first[0]), float(self.first[-1])
+        width = (f1 - f0) / n_buckets if f1 > f0 else 1.0
+        edges = f0 + width * np.arange(n_buckets + 1)
+        self.buckets = np.searchsorted(self.first, edges).astype(np.int64)
+        self.buckets[-1] = len(self.first)
+        self.grid = np.array([f0, 1.0 / width, float(n_buckets)])
+
+
+def build_table(G: np.ndarray) -> SubsetSumTable:
+    """Enumerate the sums of the rows of G (m x d) by doubling; bit p of a code is column p."""
+    m, d = G.shape
+    sums = np.zeros((1, d))
+    codes = np.zeros(1, dtype=np.int64)
+    for p in range(m):
+        sums = np.concatenate([sums, sums + G[p]])
+        codes = np.concatenate([codes, codes | (np.int64(1) << p)])
+    return SubsetSumTable(sums, codes)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _scan(first, sums, codes, buckets, grid, q, best, best_code):
+    """Exact nearest table entry to q, improving on (best, best_code)."""
+    n_entries = first.shape[0]
+    d = sums.shape[1]
+    q0 = q[0]
+    pos = (q0 - grid[0]) * grid[1]
+    if pos < 0.0:
+        lo, hi = 0, 0
+    elif pos >= grid[2]:
+        lo, hi = n_entries, n_entries
+    else:
+        b = int(pos)
+        lo, hi = buckets[b], buckets[b + 1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if first[mid] < q0:
+            lo = mid + 1
+        else:
+            hi = mid
+    # Stop a direction only once the gap has the right sign, so the scan stays
+    # exact even if rounding put the start an entry or two off.
+    j = lo
+    while j < n_entries:
+        gap = first[j] - q0
+        if gap > 0.0 and gap * gap >= best:
+            break
+        dist = 0.0
+        for c in range(d):
+            diff = sums[j, c] - q[c]
+            dist += diff * diff
+        if dist < best:
+            best = dist
+            best_code = codes[j]
+        j += 1
+    j = lo - 1
+    while j >= 0:
+        gap = q0 - first[j]
+        if gap > 0.0 and gap * gap >= best:
+            break
+        dist = 0.0
+        for c in range(d):
+            diff = sums[j, c] - q[c]
+            dist += diff * diff
+        if dist < best:
+            best = dist
+            best_code = codes[j]
+        j -= 1
+    return best, best_code
+
+
+@nb.njit(cache=True, fastmath=False)
+def _lower_bound_sq(q, dirs, lo, hi, level):
+    bound = 0.0
+    for k in range(dirs.shape[0]):
+        proj = 0.0
+        for c in range(q.shape[0]):
+            proj += dirs[k, c] * q[c]
+        gap = proj - hi[level, k]
+        if lo[level, k] - proj > gap:
+            gap = lo[level, k] - proj
+        if gap > bound:
+            bound = gap
+    return bound * bound
+
+
+@nb.njit(cache=True, fastmath=False)
+def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, target):
+    """Exact search: DFS over the head columns, sorted scan at each leaf.
+
+    Returns (best squared distance, head bits as int64 code, table code, nodes).
+    """
+    n_head = head.shape[0]
+    d = target.shape[0]
+    best = np.inf
+    best_table = np.int64(0)
+    best_head = np.int64(0)
+    if n_head == 0:
+        best, best_table = _scan(first, sums, codes, buckets, grid, target, best, best_table)
+        return best, best_head, best_table, 1
+    # Explicit stack: residual per level, next choice to try, choice order.
+    resid = np.empty((n_head + 1, d))
+    resid[0, :] = target
+    state = np.zeros(n_head + 1, dtype=np.int64)  # 0: first child next, 1: second, 2: done
+    order = np.zeros(n_head + 1, dtype=np.int64)  # which bit value is tried first
+    code = np.int64(0)
+    level = 0
+    nodes = 0
+    # decide child order at the root
+    while True:
+        if level == n_head:
+            nodes += 1
+            before = best
+            best, tcode = _scan(first, sums, codes, buckets, grid, resid[level], best, best_table)
+            if best < before:
+                best_table = tcode
+                best_head = code
+            level -= 1
+            continue
+        if state[level] == 0:
+            # prefer the child whose residual is nearer the remaining zonotope's centre
+            s0 = 0.0
+            s1 = 0.0
+            for c in range(d):
+                a = resid[level, c] - centers[level + 1, c]
+                b = a - head[level, c]
+                s0 += a * a
+                s1 += b * b
+            order[level] = 1 if s1 < s0 else 0
+        if state[level] >= 2:
+            state[level] = 0
+            code &= ~(np.int64(1) << level)
+            if level == 0:
+                break
+            level -= 1
+            continue
+        bit = order[level] if state[level] == 0 else 1 - order[level]
+        state[level] += 1
+        for c in range(d):
+            resid[level + 1, c] = resid[level, c] - bit * head[level, c]
+        if _lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1) >= best:
+            continue
+        if bit == 1:
+            code |= np.int64(1) << level
+        else:
+            code &= ~(np.int64(1) << level)
+        level += 1
+    return best, best_head, best_table, nodes
+
+
+@nb.njit(cache=True, fastmath=False)
+def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, n_head, m, x):
+    """Map x to the rotated target (r = Mr x + cr), solve, unpack the bits: one compiled call."""
+    d = cr.shape[0]
+    r = cr.copy()
+    for j in range(d):
+        for i in range(x.shape[0]):
+            r[j] += Mr[j, i] * x[i]
+    cost, hcode, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, r)
+    bits = np.zeros(n_head + m, dtype=np.int8)
+    for p in range(n_head):
+        bits[p] = (hcode >> p) & 1
+    for p in range(m):
+        bits[n_head + p] = (tcode >> p) & 1
+    return bits, cost, nodes
+
+
+@nb.njit(cache=True, parallel=True)
+def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, out_cost, out_head,
+                out_table):
+    for i in nb.prange(targets.shape[0]):
+        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets[i])
+        out_cost[i] = c
+        out_head[i] = h
+        out_table[i] = t
+
+
+class ExactTailKernel:
+    """The tables and bounds for one set of columns (one tail length of one model).
+
+    ``G`` is (n, d): row i is the weighted column of the i-th input of the tail.
+    """
+
+    def __init__(self, G: np.ndarray, *, table: SubsetSumTable | None = None, rotation: np.ndarray | None = None):
+        G = np.asarray(G, dtype=float)
+        self.n, self.d = G.shape
+        self.m = min(self.n, M_MAX)
+        self.n_head = self.n - self.m
+        tail = G[self.n_head:]
+        if rotation is None:
+            _, vecs = np.linalg.eigh(tail.T @ tail + 1e-300 * np.eye(self.d))
+            rotation = vecs[:, ::-1]
+        self.rotation = np.ascontiguousarray(rotation)
+        Gr = G @ self.rotation
+        self.head = np.ascontiguousarray(Gr[: self.n_head])
+        self.table = table if table is not None else build_table(Gr[self.n_head:])
+        self.dirs = np.ascontiguousarray(directions(self.d))
+        lo, hi = zonotope_bounds(Gr, self.dirs)
+        self.lo, self.hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+        half = 0.5 * Gr
+        centers = np.zeros((self.n + 1, self.d))
+        for lvl in range(self.n - 1, -1, -1):
+            centers[lvl] = centers[lvl + 1] + half[lvl]
+        self.centers = np.ascontiguousarray(centers)
+
+    def solve(self, target: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """Bits, squared distance and DFS leaves for one target (unrotated coordinates)."""
+        return self.solve_affine(np.eye(self.d), np.zeros(self.d), target)
+
+    def affine_args(self, M: np.ndarray, c: np.ndarray) -> tuple:
+        """Arguments of the compiled solve for targets ``M @ x + c``; append x and call
+        :func:`solve_prepared`. Prepared once per (kernel, target map)."""
+        t = self.table
+        return (
+            np.ascontiguousarray(self.rotation.T @ M), np.ascontiguousarray(self.rotation.T @ c),
+            self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo, self.hi,
+            self.n_head, self.m,
+        )
+
+    def solve_affine(self, M: np.ndarray, c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """As :meth:`solve` for the target ``M @ x + c``."""
+        return solve_prepared(self.affine_args(M, c), x)
+
+    def solve_many(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bits (S, n) and squared distances (S,) for many targets, in parallel."""
+        r = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, self.d) @ self.rotation)
+        S = r.shape[0]
+        cost = np.empty(S)
+        hcode = np.empty(S, dtype=np.int64)
+        tcode = np.empty(S, dtype=np.int64)
+        t = self.table
+        _solve_many(self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo,
+                    self.hi, r, cost, hcode, tcode)
+        shifts = np.arange(self.n_head, dtype=np.int64)
+        bits = np.zeros((S, self.n), dtype=np.int8)
+        if self.n_head:
+            bits[:, : self.n_head] = (hcode[:, None] >> shifts) & 1
+        bits[:, self.n_head:] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1
+        return bits, cost
+
+
+def solve_prepared(args: tuple, x: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """Bits, squared distance and leaves for prepared arguments and an estimate x."""
+    return _solve_bits(*args, np.ascontiguousarray(x, dtype=np.float64))
+
+
+def solve_one(G: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
+    """Exact nearest subset sum for columns G (n, d) and a target (d,)."""
+    bits, cost, _ = ExactTailKernel(G).solve(target)
+    return bits, cost
+
+
+def solve_batch(G: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact nearest subset sums for columns G (n, d) and targets (S, d)."""
+    return ExactTailKernel(G).solve_many(targets)

@@ -1,0 +1,108 @@
+"""The intermittent Kalman filter: predict every step, correct only at measurement steps (eqs. 3-7, 20-21)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.model import DesignModel
+
+__all__ = ["CovarianceHistory", "IntermittentKalmanFilter", "covariance_history", "gain"]
+
+
+def gain(P: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
+    r"""Kalman gain :math:`K = P C' (C P C' + R)^{-1}` of eq. (4).
+
+    The pseudo-inverse serves the noise-free full-state case (C = I, R = 0,
+    Section V-A), where :math:`C P C' + R` may be singular.
+    """
+    S = C @ P @ C.T + R
+    return P @ C.T @ np.linalg.pinv(S, hermitian=True)
+
+
+@dataclass(frozen=True)
+class CovarianceHistory:
+    """Prior and posterior covariances of the filter over the horizon.
+
+    ``prior[k]`` is :math:`P_k` before a measurement at step k (``prior[0] = P0``,
+    ``prior[N]`` the final covariance), ``posterior[k]`` is :math:`P_{k/k}`
+    (equal to ``prior[k]`` where no measurement is taken).
+    """
+
+    prior: np.ndarray
+    posterior: np.ndarray
+    times: tuple[int, ...]
+
+    @property
+    def final(self) -> np.ndarray:
+        return self.prior[-1]
+
+
+def covariance_history(model: DesignModel, times=()) -> CovarianceHistory:
+    r"""Covariances of the intermittent filter with measurements at ``times``.
+
+    Correction, eq. (20): :math:`P_{k/k} = P_k - P_k C'[C P_k C' + R]^{-1} C P_k`;
+    prediction, eq. (21) one step at a time:
+    :math:`P_{k+1} = A P_{k/k} A' + B_w Q B_w'`.
+    """
+    times = model.check_times(times)
+    measured = set(times)
+    n, N = model.n_states, model.N
+    prior = np.empty((N + 1, n, n))
+    post = np.empty((N, n, n))
+    BQB = model.Bw @ model.Q @ model.Bw.T
+    P = np.array(model.P0)
+    for k in range(N):
+        prior[k] = P
+        if k in measured:
+            K = gain(P, model.C, model.R)
+            P = P - K @ model.C @ P
+            P = 0.5 * (P + P.T)
+        post[k] = P
+        P = model.A @ P @ model.A.T + BQB
+    prior[N] = P
+    return CovarianceHistory(prior=prior, posterior=post, times=times)
+
+
+class IntermittentKalmanFilter:
+    r"""The online filter: estimates for one run or for a batch of runs at once.
+
+    ``x`` has shape (n,) or (S, n) for S runs that share the schedule (the
+    covariance does not depend on the data, so it is one matrix for all).
+
+    * :meth:`correct` applies eq. (4) (and eq. (20) to P) with a measurement y,
+    * :meth:`predict` applies one step of eqs. (3)/(5) and (6)/(21) with the
+      input actually applied.
+    """
+
+    def __init__(self, model: DesignModel, *, batch: int | None = None):
+        self.model = model
+        self.k = 0
+        x0 = np.array(model.x0, dtype=float)
+        self.x = x0 if batch is None else np.tile(x0, (batch, 1))
+        self.P = np.array(model.P0, dtype=float)
+        self._BQB = model.Bw @ model.Q @ model.Bw.T
+
+    def correct(self, y) -> None:
+        """Measurement update at the current step, eq. (4)."""
+        m = self.model
+        K = gain(self.P, m.C, m.R)
+        y = np.asarray(y, dtype=float).reshape(self.x.shape[:-1] + (m.n_outputs,))
+        innovation = y - self.x @ m.C.T
+        self.x = self.x + innovation @ K.T
+        P = self.P - K @ m.C @ self.P
+        self.P = 0.5 * (P + P.T)
+
+    def predict(self, u) -> None:
+        """Time update with the applied input u (volts, scalar or one per run)."""
+        m = self.model
+        u = np.asarray(u, dtype=float)
+        self.x = self.x @ m.A.T + np.multiply.outer(u, m.B[:, 0])
+        self.P = m.A @ self.P @ m.A.T + self._BQB
+        self.k += 1
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviation of each state's estimation error."""
+        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))

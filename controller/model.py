@@ -1,0 +1,251 @@
+"""The discrete design model of Section II, eq. (1), with the task of eq. (2) and its validation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from math import comb
+
+import numpy as np
+
+__all__ = ["DesignModel", "ModelError"]
+
+
+class ModelError(ValueError):
+    """A design model or schedule is inconsistent; the message names the field."""
+
+    def __init__(self, field_name: str, message: str):
+        super().__init__(f"{field_name}: {message}")
+        self.field = field_name
+
+
+def _matrix(name: str, value, *, ndim: int = 2) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ModelError(name, f"must be numeric ({exc})") from None
+    if ndim == 2 and arr.ndim == 1:
+        arr = arr.reshape(-1, 1) if name in {"B", "Bw"} else arr.reshape(1, -1)
+    if ndim == 2 and arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    if arr.ndim != ndim:
+        raise ModelError(name, f"must be a {ndim}-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(name, "must be finite (found NaN or infinity)")
+    return arr
+
+
+def _check_psd(name: str, m: np.ndarray, *, definite: bool = False) -> None:
+    if m.shape[0] != m.shape[1]:
+        raise ModelError(name, f"must be square, got shape {m.shape}")
+    if not np.allclose(m, m.T, rtol=1e-10, atol=1e-14 * max(1.0, np.abs(m).max())):
+        raise ModelError(name, "must be symmetric")
+    eig = np.linalg.eigvalsh(m)
+    tol = 1e-12 * max(1.0, np.abs(eig).max())
+    if definite and eig.min() <= tol:
+        raise ModelError(name, f"must be positive definite (smallest eigenvalue {eig.min():.3g})")
+    if not definite and eig.min() < -tol:
+        raise ModelError(name, f"must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
+
+
+@dataclass(frozen=True, eq=False)
+class DesignModel:
+    r"""Discrete LTI plant, noise and end-point task of the paper, eqs. (1)-(2).
+
+    .. math::
+        x(k+1) = A x(k) + B u(k) + B_w w(k), \quad y(k) = C x(k) + v(k)
+
+    with :math:`w \sim N(0, Q)`, :math:`v \sim N(0, R)`,
+    :math:`x(0) \sim N(x_0, P_0)`, and the binary input
+    :math:`u(k) \in \{u_\mathrm{off}, u_\mathrm{on}\}` (``levels``, in volts). The
+    task is :math:`\min E\|x(N) - x_d\|^2_W`.
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        State (n x n), input (n x 1, per volt) and output (p x n) matrices.
+    Q, R, P0 : array_like
+        Disturbance (scalar or m x m), measurement noise (p x p) and initial-state
+        covariances.
+    N : int
+        Horizon (number of control steps).
+    xd : array_like
+        Target final state.
+    W : array_like
+        Positive definite weight on the final error.
+    levels : (float, float)
+        OFF and ON input values.
+    Bw : array_like, optional
+        Disturbance input matrix; defaults to ``B``.
+    x0 : array_like, optional
+        Mean of the initial state; defaults to zero.
+    Ts : float, optional
+        Sample time in seconds (for reporting and the plant's fine step).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    P0: np.ndarray
+    N: int
+    xd: np.ndarray
+    W: np.ndarray
+    levels: tuple[float, float] = (0.0, 20.0)
+    Bw: np.ndarray | None = None
+    x0: np.ndarray | None = None
+    Ts: float = 1e-4
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        A = _matrix("A", self.A)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ModelError("A", f"must be square, got shape {A.shape}")
+        B = _matrix("B", self.B)
+        if B.shape != (n, 1):
+            raise ModelError("B", f"must have shape ({n}, 1) to match A, got {B.shape}")
+        Bw = B if self.Bw is None else _matrix("Bw", self.Bw)
+        if Bw.shape[0] != n:
+            raise ModelError("Bw", f"must have {n} rows to match A, got shape {Bw.shape}")
+        C = _matrix("C", self.C)
+        if C.shape[1] != n:
+            raise ModelError("C", f"must have {n} columns to match A, got shape {C.shape}")
+        p = C.shape[0]
+        Q = _matrix("Q", self.Q)
+        if Q.shape != (Bw.shape[1], Bw.shape[1]):
+            raise ModelError("Q", f"must be {Bw.shape[1]} x {Bw.shape[1]} to match Bw, got {Q.shape}")
+        _check_psd("Q", Q)
+        R = _matrix("R", self.R)
+        if R.shape != (p, p):
+            raise ModelError("R", f"must be {p} x {p} to match C, got {R.shape}")
+        _check_psd("R", R)
+        P0 = _matrix("P0", self.P0)
+        if P0.shape != (n, n):
+            raise ModelError("P0", f"must be {n} x {n}, got {P0.shape}")
+        _check_psd("P0", P0)
+        W = _matrix("W", self.W)
+        if W.shape != (n, n):
+            raise ModelError("W", f"must be {n} x {n}, got {W.shape}")
+        _check_psd("W", W, definite=True)
+        xd = _matrix("xd", self.xd, ndim=1)
+        if xd.shape != (n,):
+            raise ModelError("xd", f"must have {n} entries, got {xd.shape[0]}")
+        x0 = np.zeros(n) if self.x0 is None else _matrix("x0", self.x0, ndim=1)
+        if x0.shape != (n,):
+            raise ModelError("x0", f"must have {n} entries, got {x0.shape[0]}")
+        if isinstance(self.N, bool) or int(self.N) != self.N or int(self.N) < 1:
+            raise ModelError("N", f"must be an integer >= 1, got {self.N!r}")
+        try:
+            levels = tuple(float(v) for v in self.levels)
+        except (TypeError, ValueError):
+            raise ModelError("levels", f"must be two numbers (OFF, ON), got {self.levels!r}") from None
+        if len(levels) != 2 or not all(np.isfinite(levels)):
+            raise ModelError("levels", f"must be two finite numbers (OFF, ON), got {self.levels!r}")
+        if levels[0] == levels[1]:
+            raise ModelError("levels", f"OFF and ON must differ, both are {levels[0]}")
+        if not (np.isfinite(self.Ts) and self.Ts > 0):
+            raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
+        for name, value in (("A", A), ("B", B), ("Bw", Bw), ("C", C), ("Q", Q), ("R", R), ("P0", P0),
+                            ("W", W), ("xd", xd), ("x0", x0)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "N", int(self.N))
+        object.__setattr__(self, "levels", levels)
+        object.__setattr__(self, "Ts", float(self.Ts))
+
+    # -- derived quantities ---------------------------------------------------------
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[0]
+
+    def with_(self, **changes) -> DesignModel:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, _cache={}, **changes)
+
+    def powers(self) -> np.ndarray:
+        """``A^0 .. A^N`` stacked, shape (N + 1, n, n)."""
+        if "powers" not in self._cache:
+            out = np.empty((self.N + 1, self.n_states, self.n_states))
+            out[0] = np.eye(self.n_states)
+            for k in range(self.N):
+                out[k + 1] = self.A @ out[k]
+            out.setflags(write=False)
+            self._cache["powers"] = out
+        return self._cache["powers"]
+
+    def input_columns(self) -> np.ndarray:
+        r"""Columns :math:`g_i = A^{N-1-i} B (u_\mathrm{on} - u_\mathrm{off})`, shape (N, n).
+
+        With :math:`u(i) = u_\mathrm{off} + b_i (u_\mathrm{on} - u_\mathrm{off})`,
+        the final state of eq. (7) is an offset plus :math:`\sum_i b_i g_i`.
+        """
+        if "columns" not in self._cache:
+            P = self.powers()
+            span = self.levels[1] - self.levels[0]
+            g = np.stack([P[self.N - 1 - i] @ self.B[:, 0] * span for i in range(self.N)])
+            g.setflags(write=False)
+            self._cache["columns"] = g
+        return self._cache["columns"]
+
+    def weight_factor(self) -> np.ndarray:
+        """``L`` with ``L.T @ L = W``, so ``||e||_W = ||L e||``."""
+        if "L" not in self._cache:
+            L = np.linalg.cholesky(self.W).T
+            L.setflags(write=False)
+            self._cache["L"] = L
+        return self._cache["L"]
+
+    def weighted_cost(self, err: np.ndarray) -> np.ndarray:
+        """:math:`e' W e` for one error (n,) or a batch (..., n)."""
+        err = np.asarray(err, dtype=float)
+        return np.einsum("...i,ij,...j->...", err, self.W, err)
+
+    def free_response(self, x: np.ndarray, k: int) -> np.ndarray:
+        r"""Final state from :math:`x(k)` with all remaining inputs OFF:
+        :math:`A^{N-k} x + \sum_{i=k}^{N-1} A^{N-1-i} B u_\mathrm{off}`, for x of shape (n,) or (S, n)."""
+        if "off" not in self._cache:
+            P = self.powers()
+            off = np.zeros((self.N + 1, self.n_states))
+            for i in range(self.N - 1, -1, -1):
+                off[i] = off[i + 1] + P[self.N - 1 - i] @ self.B[:, 0] * self.levels[0]
+            off.setflags(write=False)
+            self._cache["off"] = off
+        return np.asarray(x) @ self.powers()[self.N - k].T + self._cache["off"][k]
+
+    def inputs(self, bits) -> np.ndarray:
+        """Input values in volts for binary ``bits`` (0 = OFF, 1 = ON)."""
+        bits = np.asarray(bits)
+        return np.where(bits.astype(bool), self.levels[1], self.levels[0])
+
+    def check_times(self, times, *, name: str = "measurement times", max_count: int | None = None) -> tuple[int, ...]:
+        """Validate a set of step indices in 0..N-1 (sorted, distinct)."""
+        try:
+            ts = tuple(int(t) for t in times)
+        except (TypeError, ValueError):
+            raise ModelError(name, f"must be integer steps, got {times!r}") from None
+        if any(int(t) != t for t in times):
+            raise ModelError(name, f"must be integer steps, got {list(times)!r}")
+        bad = [t for t in ts if not 0 <= t < self.N]
+        if bad:
+            raise ModelError(name, f"steps {bad} are outside 0..{self.N - 1} (horizon N = {self.N})")
+        if len(set(ts)) != len(ts):
+            raise ModelError(name, f"must be distinct, got {list(ts)}")
+        if max_count is not None and len(ts) > max_count:
+            raise ModelError(name, f"at most {max_count} allowed, got {len(ts)}")
+        return tuple(sorted(ts))
+
+    def check_measurement_count(self, a: int) -> int:
+        if isinstance(a, bool) or int(a) != a or a < 0:
+            raise ModelError("measurements", f"must be an integer >= 0, got {a!r}")
+        if a > self.N:
+            raise ModelError("measurements", f"{a} measurements do not fit in a horizon of N = {self.N} steps")
+        return int(a)
+
+    def n_schedules(self, a: int) -> int:
+        return comb(self.N, a)

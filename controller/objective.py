@@ -1,0 +1,202 @@
+"""The reduced objective (eqs. 14, 16, 18, 22) and the search for the best measurement times."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from controller.kalman import covariance_history, gain
+from controller.model import DesignModel, ModelError
+
+__all__ = [
+    "ScheduleResult",
+    "full_state_objective",
+    "open_loop_covariance",
+    "reduced_objective",
+    "reduced_objective_batch",
+    "schedule_measurements",
+    "shift_earlier",
+]
+
+
+def open_loop_covariance(model: DesignModel) -> np.ndarray:
+    r"""Final covariance with no measurement:
+    :math:`A^N P_0 A'^N + \sum_{i=0}^{N-1} A^{N-1-i} B_w Q B_w' A'^{N-1-i}`."""
+    P = model.powers()
+    BQB = model.Bw @ model.Q @ model.Bw.T
+    out = P[model.N] @ model.P0 @ P[model.N].T
+    for i in range(model.N):
+        out = out + P[model.N - 1 - i] @ BQB @ P[model.N - 1 - i].T
+    return out
+
+
+def reduced_objective(model: DesignModel, times=()) -> float:
+    r"""Reduced objective of eq. (16) (eq. (14) for one time, (15) for two).
+
+    .. math::
+        J(T_{l1}..T_{la}) = \operatorname{tr} W \Big\{ A^N P_0 A'^N
+        + \sum_{i=0}^{N-1} A^{N-1-i} B_w Q B_w' A'^{N-1-i}
+        - \sum_{j=1}^{a} A^{N-T_{lj}} P_{T_{lj}} C' [C P_{T_{lj}} C' + R]^{-1}
+          C P_{T_{lj}} A'^{N-T_{lj}} \Big\}
+
+    with each :math:`P_{T_{lj}}` the filter's prior covariance given the earlier
+    measurements (eq. 21). It is the expected final cost
+    :math:`E\|x(N) - x_d\|^2_W` when the tails can cancel the estimate's
+    projected error, assumption (12). The weight W enters as the paper's costs
+    in Section V do (units (rad/s)^2).
+    """
+    times = model.check_times(times)
+    hist = covariance_history(model, times)
+    P = model.powers()
+    total = open_loop_covariance(model)
+    for t in times:
+        Pt = hist.prior[t]
+        K = gain(Pt, model.C, model.R)
+        total = total - P[model.N - t] @ (K @ model.C @ Pt) @ P[model.N - t].T
+    return float(np.trace(model.W @ total))
+
+
+def full_state_objective(model: DesignModel, t: int) -> float:
+    r"""Eq. (22): the reduced objective with C = I, R = 0 and one measurement at t,
+
+    .. math:: \operatorname{tr} W \sum_{i=t}^{N-1} A^{N-1-i} B_w Q B_w' A'^{N-1-i}.
+    """
+    (t,) = model.check_times([t])
+    P = model.powers()
+    BQB = model.Bw @ model.Q @ model.Bw.T
+    total = sum((P[model.N - 1 - i] @ BQB @ P[model.N - 1 - i].T for i in range(t, model.N)),
+                np.zeros((model.n_states, model.n_states)))
+    return float(np.trace(model.W @ total))
+
+
+def reduced_objective_batch(model: DesignModel, masks: np.ndarray) -> np.ndarray:
+    """trace(W P_N) for many schedules at once; ``masks`` is (M, N) bool, True = measure.
+
+    The same quantity as :func:`reduced_objective` (eq. 16 equals the filter's
+    final covariance), propagated for all schedules together.
+    """
+    masks = np.asarray(masks, dtype=bool)
+    if masks.ndim != 2 or masks.shape[1] != model.N:
+        raise ModelError("masks", f"must have shape (M, {model.N}), got {masks.shape}")
+    A, C, R = model.A, model.C, model.R
+    BQB = model.Bw @ model.Q @ model.Bw.T
+    P = np.broadcast_to(model.P0, (masks.shape[0],) + model.P0.shape).copy()
+    for k in range(model.N):
+        sel = masks[:, k]
+        if sel.any():
+            Pk = P[sel]
+            S = C @ Pk @ C.T + R
+            K = Pk @ C.T @ np.linalg.pinv(S, hermitian=True)
+            Pk = Pk - K @ C @ Pk
+            P[sel] = 0.5 * (Pk + np.swapaxes(Pk, 1, 2))
+        P = A @ P @ A.T + BQB
+    return np.einsum("ij,mji->m", model.W, P)
+
+
+@dataclass(frozen=True)
+class ScheduleResult:
+    """Best measurement times under the reduced objective (Step 2, eq. 18)."""
+
+    times: tuple[int, ...]
+    reduced_cost: float
+    method: str
+    evaluated: int
+    success: bool = True
+    message: str = "optimal over the allowed times"
+
+
+def shift_earlier(times, N: int, *, steps_to_act: int = 2, delay: int = 0) -> tuple[int, ...]:
+    """The paper's rule of Section V-B3: move all measurement times earlier by the
+    fewest steps that leave at least ``steps_to_act`` inputs after the last update
+    (at the last time plus ``delay``). (18, 24) becomes (17, 23) for N = 25."""
+    times = tuple(sorted(int(t) for t in times))
+    if not times:
+        return times
+    shift = max(0, times[-1] + delay + steps_to_act - N)
+    if times[0] - shift < 0:
+        raise ModelError("measurement times", f"{list(times)} cannot be moved earlier by {shift} steps")
+    return tuple(t - shift for t in times)
+
+
+def schedule_measurements(
+    model: DesignModel,
+    a: int,
+    *,
+    method: str = "auto",
+    allowed=None,
+    max_exhaustive: int = 200_000,
+) -> ScheduleResult:
+    """Best ``a`` measurement times minimising the reduced objective, eq. (18).
+
+    Parameters
+    ----------
+    model : DesignModel
+    a : int
+        Number of measurements.
+    method : {"auto", "exhaustive", "branch_and_bound"}
+        ``"exhaustive"`` evaluates all C(N, a) sets (vectorised);
+        ``"branch_and_bound"`` is exact too: it fixes times in increasing order and
+        prunes a partial set with the cost of measuring at *every* later step, a
+        valid lower bound because an extra measurement never increases the
+        covariance (the Riccati map is monotone). ``"auto"`` uses exhaustive up to
+        ``max_exhaustive`` sets.
+    allowed : iterable of int, optional
+        Steps at which the sensor may be used (default all of 0..N-1).
+    """
+    a = model.check_measurement_count(a)
+    steps = tuple(range(model.N)) if allowed is None else model.check_times(allowed, name="allowed steps")
+    if a > len(steps):
+        raise ModelError("measurements", f"{a} measurements but only {len(steps)} allowed steps")
+    if method not in {"auto", "exhaustive", "branch_and_bound"}:
+        raise ModelError("method", f"must be 'auto', 'exhaustive' or 'branch_and_bound', got {method!r}")
+    if a == 0:
+        return ScheduleResult((), reduced_objective(model, ()), "exhaustive", 1)
+    from math import comb
+
+    count = comb(len(steps), a)
+    if method == "exhaustive" or (method == "auto" and count <= max_exhaustive):
+        combos = np.array(list(combinations(steps, a)), dtype=int)
+        masks = np.zeros((len(combos), model.N), dtype=bool)
+        np.put_along_axis(masks, combos, True, axis=1)
+        costs = np.empty(len(combos))
+        for lo in range(0, len(combos), 20_000):
+            costs[lo:lo + 20_000] = reduced_objective_batch(model, masks[lo:lo + 20_000])
+        best = int(np.argmin(costs))
+        times = tuple(int(t) for t in combos[best])
+        return ScheduleResult(times, reduced_objective(model, times), "exhaustive", len(combos))
+    return _branch_and_bound(model, a, steps)
+
+
+def _branch_and_bound(model: DesignModel, a: int, steps: tuple[int, ...]) -> ScheduleResult:
+    best_cost, best_times, evaluated = np.inf, (), 0
+
+    def cost(times) -> float:
+        nonlocal evaluated
+        evaluated += 1
+        mask = np.zeros((1, model.N), dtype=bool)
+        mask[0, list(times)] = True
+        return float(reduced_objective_batch(model, mask)[0])
+
+    def visit(prefix: tuple[int, ...], start: int) -> None:
+        nonlocal best_cost, best_times
+        remaining = a - len(prefix)
+        if remaining == 0:
+            c = cost(prefix)
+            if c < best_cost:
+                best_cost, best_times = c, prefix
+            return
+        for i in range(start, len(steps) - remaining + 1):
+            candidate = prefix + (steps[i],)
+            # Lower bound: measure at every allowed step after the new one.
+            bound = cost(candidate + steps[i + 1:]) if remaining > 1 else cost(candidate)
+            if remaining == 1:
+                if bound < best_cost:
+                    best_cost, best_times = bound, candidate
+                continue
+            if bound < best_cost:
+                visit(candidate, i + 1)
+
+    visit((), 0)
+    return ScheduleResult(tuple(best_times), reduced_objective(model, best_times), "branch_and_bound", evaluated)

@@ -1,0 +1,285 @@
+r"""Binary tails: the ON/OFF inputs u(Tu..N-1) that minimise the predicted final error, eq. (7).
+
+Given the estimate :math:`\hat x(T_u)`, eq. (7) predicts
+
+.. math::
+    \hat x(N) = A^{N-T_u} \hat x(T_u) + \sum_{i=T_u}^{N-1} A^{N-1-i} B u(i),
+
+and the tail minimises :math:`\|\hat x(N) - x_d\|_W^2` over
+:math:`u(i) \in \{u_\mathrm{off}, u_\mathrm{on}\}`. With
+:math:`u(i) = u_\mathrm{off} + b_i (u_\mathrm{on} - u_\mathrm{off})` and
+:math:`W = L'L` this is a nearest-point problem: the weighted target
+:math:`r = L(x_d - \text{free response})` against the :math:`2^n` sums of the
+weighted columns :math:`L g_i`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from time import perf_counter
+
+import numpy as np
+
+from controller import _tail_exact
+from controller.model import DesignModel, ModelError
+
+__all__ = [
+    "METHODS",
+    "TailBatch",
+    "TailResult",
+    "TailSolver",
+    "nearest_subset_sum",
+    "solve_tail",
+    "solve_tails",
+    "tail_solver",
+]
+
+#: Backends of :func:`solve_tail`: a proven optimum ("exact", "mitm"), Bonmin
+#: through CasADi, and CPLEX (optional extra).
+METHODS = ("exact", "bonmin", "cplex", "mitm")
+
+
+@dataclass(frozen=True)
+class TailResult:
+    """One solved tail; returned on failure too (``success`` False, ``bits`` None).
+
+    ``cost`` is the predicted weighted final error :math:`\|\hat x(N) - x_d\|_W^2`
+    of eq. (7) with the tail applied.
+    """
+
+    Tu: int
+    bits: np.ndarray | None
+    levels: tuple[float, float]
+    cost: float
+    method: str
+    success: bool
+    proven_optimal: bool
+    status: str
+    message: str
+    solve_time: float
+    nodes: int | None = None
+
+    @property
+    def inputs(self) -> np.ndarray | None:
+        """The tail's input values (volts)."""
+        if self.bits is None:
+            return None
+        return np.where(self.bits.astype(bool), self.levels[1], self.levels[0])
+
+
+@dataclass(frozen=True)
+class TailBatch:
+    """Many tails of one length solved together (exact)."""
+
+    Tu: int
+    bits: np.ndarray
+    costs: np.ndarray
+    method: str = "exact"
+    proven_optimal: bool = True
+
+
+def _enumerate_sums(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    sums = np.zeros((1, G.shape[1]))
+    codes = np.zeros(1, dtype=np.int64)
+    for p in range(G.shape[0]):
+        sums = np.concatenate([sums, sums + G[p]])
+        codes = np.concatenate([codes, codes | (np.int64(1) << p)])
+    return sums, codes
+
+
+def _bits(code: int, n: int) -> np.ndarray:
+    return ((int(code) >> np.arange(n)) & 1).astype(np.int8)
+
+
+def nearest_subset_sum(G, target, *, method: str = "exact") -> tuple[np.ndarray, float]:
+    """Exact ``argmin_b ||G' b - target||^2`` over b in {0,1}^n for rows G (n, d).
+
+    ``method="exact"``: the compiled hybrid of :mod:`controller._tail_exact`;
+    ``"mitm"``: meet in the middle (both halves' sums, a k-d tree on one);
+    ``"enumerate"``: all 2^n sums (reference for tests, n <= 24).
+    """
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    target = np.asarray(target, dtype=float)
+    n = G.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int8), float(target @ target)
+    if method == "exact":
+        return _tail_exact.solve_one(G, target)
+    if method == "enumerate":
+        if n > 24:
+            raise ModelError("method", "enumeration is limited to n <= 24 columns")
+        sums, codes = _enumerate_sums(G)
+        dist = np.sum((sums - target) ** 2, axis=1)
+        j = int(np.argmin(dist))
+        return _bits(codes[j], n), float(dist[j])
+    if method == "mitm":
+        from scipy.spatial import cKDTree
+
+        n1 = n // 2
+        s1, c1 = _enumerate_sums(G[:n1])
+        s2, c2 = _enumerate_sums(G[n1:])
+        dist, idx = cKDTree(s2).query(target - s1, k=1)
+        j = int(np.argmin(dist))
+        bits = np.concatenate([_bits(c1[j], n1), _bits(c2[idx[j]], n - n1)])
+        return bits, float(np.sum((G.T @ bits - target) ** 2))
+    raise ModelError("method", f"must be 'exact', 'mitm' or 'enumerate', got {method!r}")
+
+
+@dataclass
+class TailSolver:
+    """Binary tails of one model, with kernels and solver instances kept per tail length.
+
+    Parameters
+    ----------
+    model : DesignModel
+    time_limit : float
+        Seconds per solve for the "bonmin" and "cplex" backends.
+    """
+
+    model: DesignModel
+    time_limit: float = 10.0
+    _kernels: dict = field(default_factory=dict, repr=False)
+    _prepared: dict = field(default_factory=dict, repr=False)
+    _bonmin: dict = field(default_factory=dict, repr=False)
+    _cplex: dict = field(default_factory=dict, repr=False)
+
+    def columns(self, Tu: int) -> np.ndarray:
+        """Weighted columns ``L g_i`` of the inputs Tu..N-1, shape (N - Tu, n)."""
+        if "weighted_columns" not in self.model._cache:
+            G = self.model.input_columns() @ self.model.weight_factor().T
+            G.setflags(write=False)
+            self.model._cache["weighted_columns"] = G
+        return self.model._cache["weighted_columns"][Tu:]
+
+    def target_map(self, Tu: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, c)`` with target ``r = M @ xhat + c``: M = -L A^{N-Tu}, c = L (x_d - offset)."""
+        key = ("target_map", Tu)
+        if key not in self.model._cache:
+            L = self.model.weight_factor()
+            M = -L @ self.model.powers()[self.model.N - Tu]
+            c = L @ (self.model.xd - self.model.free_response(np.zeros(self.model.n_states), Tu))
+            self.model._cache[key] = (M, c)
+        return self.model._cache[key]
+
+    def target(self, xhat, Tu: int) -> np.ndarray:
+        """Weighted target ``L (x_d - A^{N-Tu} xhat - offset)`` for one or many estimates."""
+        free = self.model.free_response(np.asarray(xhat, dtype=float), Tu)
+        return (self.model.xd - free) @ self.model.weight_factor().T
+
+    def _check_Tu(self, Tu) -> int:
+        if isinstance(Tu, bool) or int(Tu) != Tu or not 0 <= int(Tu) <= self.model.N:
+            raise ModelError("Tu", f"update time must be an integer step in 0..{self.model.N}, got {Tu!r}")
+        return int(Tu)
+
+    def kernel(self, Tu: int) -> _tail_exact.ExactTailKernel:
+        """The exact kernel for tails starting at Tu (its table is shared by all n >= 20)."""
+        n = self.model.N - Tu
+        if n not in self._kernels:
+            G = self.columns(Tu)
+            if n > _tail_exact.M_MAX:
+                base = self.kernel(self.model.N - _tail_exact.M_MAX)
+                self._kernels[n] = _tail_exact.ExactTailKernel(G, table=base.table, rotation=base.rotation)
+            else:
+                self._kernels[n] = _tail_exact.ExactTailKernel(G)
+        return self._kernels[n]
+
+    def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
+        """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
+        xhat = np.asarray(xhat, dtype=float)
+        if method == "exact":
+            args = self._prepared.get(Tu)
+            if args is not None and xhat.shape == (self.model.n_states,):
+                # the hot path of Monte Carlo and co-simulation: one compiled call
+                t0 = perf_counter()
+                bits, cost, nodes = _tail_exact.solve_prepared(args, xhat)
+                return TailResult(Tu, bits, self.model.levels, cost, method, True, True, "optimal",
+                                  "proven optimal", perf_counter() - t0, nodes)
+        Tu = self._check_Tu(Tu)
+        if method not in METHODS:
+            raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
+        if xhat.shape != (self.model.n_states,):
+            raise ModelError("xhat", f"must have {self.model.n_states} entries, got shape {xhat.shape}")
+        n = self.model.N - Tu
+        if method == "exact" and n > 0:
+            self._prepared[Tu] = self.kernel(Tu).affine_args(*self.target_map(Tu))
+            return self.solve(xhat, Tu)
+        t0 = perf_counter()
+        r = self.target(xhat, Tu)
+        if n == 0:
+            bits, cost, proven, status = np.zeros(0, dtype=np.int8), float(r @ r), True, "empty tail"
+        elif method == "mitm":
+            bits, cost = nearest_subset_sum(self.columns(Tu), r, method="mitm")
+            proven, status = True, "optimal"
+        else:
+            bits, cost, proven, status, _ = self._backend(method, Tu).solve(r)
+        elapsed = perf_counter() - t0
+        if bits is None:
+            return TailResult(Tu, None, self.model.levels, float("inf"), method, False, False, status,
+                              f"{method} found no binary solution within {self.time_limit:g} s ({status})", elapsed)
+        if n:
+            cost = float(np.sum((self.columns(Tu).T @ bits - r) ** 2))
+        if proven:
+            message = "proven optimal"
+        else:
+            message = f"not proven optimal: {method} stopped with status {status} (time limit {self.time_limit:g} s)"
+        return TailResult(Tu, bits, self.model.levels, cost, method, True, proven, status, message, elapsed)
+
+    def _backend(self, method: str, Tu: int):
+        n = self.model.N - Tu
+        store = self._bonmin if method == "bonmin" else self._cplex
+        if n not in store:
+            if method == "bonmin":
+                from controller._tail_bonmin import BonminTail
+
+                store[n] = BonminTail(self.columns(Tu), time_limit=self.time_limit)
+            else:
+                from controller._tail_cplex import CplexTail
+
+                store[n] = CplexTail(self.columns(Tu), time_limit=self.time_limit)
+        return store[n]
+
+    def solve_batch(self, xhats, Tu: int) -> TailBatch:
+        """Exact tails for many estimates (S, n) at one update time, in parallel."""
+        Tu = self._check_Tu(Tu)
+        xhats = np.atleast_2d(np.asarray(xhats, dtype=float))
+        if xhats.shape[1] != self.model.n_states:
+            raise ModelError("xhat", f"must have {self.model.n_states} columns, got shape {xhats.shape}")
+        r = self.target(xhats, Tu)
+        if Tu == self.model.N:
+            return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
+        bits, costs = self.kernel(Tu).solve_many(r)
+        return TailBatch(Tu, bits, costs)
+
+
+def tail_solver(model: DesignModel, *, time_limit: float = 10.0) -> TailSolver:
+    """The model's shared :class:`TailSolver` (kept in the model's cache)."""
+    key = ("tail_solver", float(time_limit))
+    solver = model._cache.get(key)
+    if solver is None:
+        solver = model._cache[key] = TailSolver(model, time_limit=time_limit)
+    return solver
+
+
+def solve_tail(model: DesignModel, xhat, Tu: int, *, method: str = "exact", time_limit: float = 10.0) -> TailResult:
+    """The optimal binary tail u(Tu..N-1) from the estimate xhat(Tu), eq. (7).
+
+    Parameters
+    ----------
+    model : DesignModel
+    xhat : array_like, shape (n,)
+        State estimate at the update time.
+    Tu : int
+        Update time, 0 <= Tu <= N.
+    method : {"exact", "bonmin", "cplex", "mitm"}
+        ``"exact"`` (default) returns a proven optimum in microseconds;
+        ``"bonmin"`` solves the MIQP with Bonmin through CasADi and reports in the
+        result whether it proved optimality; ``"cplex"`` needs the optional extra.
+    time_limit : float
+        Seconds per solve for Bonmin and CPLEX.
+    """
+    return tail_solver(model, time_limit=time_limit).solve(xhat, Tu, method=method)
+
+
+def solve_tails(model: DesignModel, xhats, Tu: int) -> TailBatch:
+    """Exact tails for a batch of estimates at one update time."""
+    return tail_solver(model).solve_batch(xhats, Tu)
