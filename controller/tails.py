@@ -41,7 +41,7 @@ METHODS = ("exact", "bonmin", "cplex", "mitm")
 
 @dataclass(frozen=True)
 class TailResult:
-    """One solved tail; returned on failure too (``success`` False, ``bits`` None).
+    r"""One solved tail; returned on failure too (``success`` False, ``bits`` None).
 
     ``cost`` is the predicted weighted final error :math:`\|\hat x(N) - x_d\|_W^2`
     of eq. (7) with the tail applied.

@@ -30,3 +30,25 @@ def piezoleg_fmu(_fmu_cache):
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+def paper_model(**changes):
+    """The Section V leg joint with the readings of shared/DESIGN.md (case SMSU)."""
+    from controller.model import DesignModel
+
+    base = dict(
+        A=PAPER_A, B=PAPER_B, C=[[1.0, 0.0]], Q=10.0, R=1e-4, P0=np.diag([1e-4, 100.0]),
+        N=25, xd=[0.1, 0.0], W=np.diag([5.3e4, 1.0]), levels=(0.0, 20.0), Ts=PAPER_TS,
+    )
+    base.update(changes)
+    return DesignModel(**base)
+
+
+@pytest.fixture(scope="session")
+def leg():
+    return paper_model()
+
+
+@pytest.fixture(scope="session")
+def leg_high():
+    return paper_model(Q=50.0)

@@ -1,0 +1,144 @@
+"""Steps 1 and 3 against enumeration, analytic identities and the paper's Section V."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.objective import reduced_objective
+from controller.planning import (
+    estimate_distribution,
+    latest_update_time,
+    multiple_updates,
+    open_loop_plan,
+    plan,
+    tail_residual,
+    transitions,
+)
+from controller.simulate import closed_loop, draw_noise
+from tests.conftest import paper_model
+
+
+def _enumerate_open_loop(model, penalty=0.0):
+    """Exhaustive search over all 2^N sequences, in blocks (the reference for Step 1)."""
+    N = model.N
+    G = model.input_columns() @ model.weight_factor().T
+    r = (model.xd - model.free_response(model.x0, 0)) @ model.weight_factor().T
+    lo_n = min(N, 13)
+    hi_n = N - lo_n
+    lo_codes = np.arange(2**lo_n)
+    lo_bits = ((lo_codes[:, None] >> np.arange(lo_n)) & 1).astype(np.int8)  # inputs hi_n..N-1
+    lo_sums = lo_bits @ G[hi_n:]
+    best, best_bits = np.inf, None
+    for code in range(2**hi_n):
+        head = ((code >> np.arange(hi_n)) & 1).astype(np.int8)
+        cost = np.sum((head @ G[:hi_n] + lo_sums - r) ** 2, axis=1)
+        if penalty:
+            full = np.concatenate([np.broadcast_to(head, (len(lo_bits), hi_n)), lo_bits], axis=1)
+            trans = np.sum(np.diff(np.concatenate([np.zeros((len(full), 1), np.int8), full], 1), axis=1) != 0, 1)
+            cost = cost + penalty * trans
+        j = int(np.argmin(cost))
+        if cost[j] < best:
+            best, best_bits = float(cost[j]), np.concatenate([head, lo_bits[j]])
+    return best_bits, best
+
+
+def test_open_loop_is_the_enumerated_optimum(leg):
+    ol = open_loop_plan(leg)
+    _, best = _enumerate_open_loop(leg)
+    assert ol.nominal_cost == pytest.approx(best, rel=1e-9, abs=1e-12)
+    assert ol.nominal_cost < 1e-4  # many sequences reach the target almost exactly
+    assert ol.expected_cost == pytest.approx(694.7, abs=0.05)
+    assert ol.switches == int(np.sum(np.diff(np.r_[0, ol.bits]) == 1))
+
+
+@pytest.mark.parametrize("weight", [2e7, 1e8, 1e9])
+def test_energy_aware_plan_is_the_enumerated_optimum(weight):
+    model = paper_model(N=16)
+    per = 0.5 * 1e-9 * 20.0**2
+    ol = open_loop_plan(model, energy_weight=weight)
+    bits, best = _enumerate_open_loop(model, penalty=weight * per)
+    assert ol.objective == pytest.approx(best, rel=1e-9, abs=1e-12)
+    assert ol.transitions == transitions(ol.bits)
+    assert ol.switching_energy_J == pytest.approx(per * ol.transitions)
+
+
+def test_energy_weight_trades_switches_for_error(leg):
+    plain = open_loop_plan(leg)
+    frugal = open_loop_plan(leg, energy_weight=1e8)
+    assert frugal.transitions < plain.transitions
+    assert frugal.nominal_cost > plain.nominal_cost
+
+
+def test_estimate_distribution_matches_the_filter(leg):
+    """The analytic law of xhat(Tu) (eqs. 19-21) against filter estimates in closed loop."""
+    ol = open_loop_plan(leg)
+    draws = draw_noise(leg, np.random.default_rng(4), 20000)
+    res = closed_loop(leg, ol.bits, (16,), (), draws)
+    mean, cov = estimate_distribution(leg, ol.bits, (16,), 19)
+    est = res.estimates[:, 19]
+    assert np.all(np.abs(est.mean(axis=0) - mean) < 4 * np.sqrt(np.diag(cov) / 20000))
+    np.testing.assert_allclose(np.cov(est.T), cov, rtol=0.05)
+
+
+def test_tail_residual_at_16_is_small(leg):
+    """Paper: 2.35 (its own sample); the independent check gives about 2.1."""
+    ol = open_loop_plan(leg)
+    res = tail_residual(leg, ol.bits, (16,), 16, samples=4000, rng=np.random.default_rng(1))
+    assert 1.5 < res.mean < 3.0
+    assert res.mean < 0.01 * reduced_objective(leg, (16,))
+
+
+def test_latest_update_and_residual_growth(leg):
+    ol = open_loop_plan(leg)
+    latest, res = latest_update_time(leg, ol.bits, (16,), rel_tol=0.05, samples=2000)
+    # Independent check: about 8 at Tu = 17-18, 22 at 19 and 41 at 20 (J = 406, 5 % = 20.3).
+    assert latest == 18
+    assert 5 < res[17].mean < 12 and 5 < res[18].mean < 12 and 16 < res[19].mean < 28
+
+
+def test_closed_loop_mean_is_reduced_objective_plus_residual(leg):
+    """With one update the final error splits into independent parts: E cost = J + E residual."""
+    ol = open_loop_plan(leg)
+    draws = draw_noise(leg, np.random.default_rng(2), 8000)
+    res = closed_loop(leg, ol.bits, (16,), (16,), draws)
+    se = res.cost.std(ddof=1) / np.sqrt(len(res.cost))
+    expect = reduced_objective(leg, (16,)) + res.tail_residual[16].mean()
+    assert abs(res.cost.mean() - expect) < 3.5 * se
+    assert res.ip_solved == 8000
+
+
+def test_multiple_update_algorithm_high_disturbance(leg_high):
+    """TMTU (Section V-B3): a single update at 23 leaves a large residual; the algorithm adds 17."""
+    ol = open_loop_plan(leg_high)
+    upd = multiple_updates(leg_high, ol.bits, (17, 23), samples=1000)
+    assert upd.times == (17, 23)
+    assert not upd.assumption_holds and "fails" in upd.message
+    single_residual = upd.history[0][1]
+    # Paper: 325.8 with the update at 23 only, 138.1 with both (a factor 2.4).
+    assert single_residual > 2 * upd.residual
+
+
+def test_plan_smsu_and_tmsu(leg):
+    p = plan(leg, 1)
+    assert p.measurement_times == (16,) and p.updates.times == (16,) and p.updates.assumption_holds
+    p2 = plan(leg, 2, policy="single")
+    assert p2.measurement_times == (16, 17) and p2.updates.times == (17,)
+
+
+def test_plan_high_disturbance_moves_times_earlier(leg_high):
+    p = plan(leg_high, 2, policy="all")
+    assert p.schedule.times == (18, 24) and p.measurement_times == (17, 23) and p.shifted_by == 1
+    assert p.reduced_cost == pytest.approx(1404.2, abs=0.1)
+
+
+def test_full_state_fig4_with_tail_residual(leg):
+    """Fig. 4: flat about 265-305 over steps 13-21 and a jump above 450 from step 22."""
+    full = leg.with_(C=np.eye(2), R=np.zeros((2, 2)))
+    ol = open_loop_plan(full)
+    total = {}
+    for t in range(13, 25):
+        r = tail_residual(full, ol.bits, (t,), t, samples=2000, rng=np.random.default_rng(0))
+        total[t] = reduced_objective(full, (t,)) + r.mean
+    assert all(255 < total[t] < 320 for t in range(13, 22))
+    assert all(total[t] > 450 for t in range(22, 25))
