@@ -8,6 +8,7 @@ from plant_fmu.build import (
     cache_dir,
     ensure_built,
     is_fmu_source_dir,
+    piezoleg_parameters,
 )
 from plant_fmu.fmu import (
     CoSimulationFMU,
@@ -37,6 +38,7 @@ __all__ = [
     "ensure_built",
     "inspect_fmu",
     "is_fmu_source_dir",
+    "piezoleg_parameters",
 ]
 
 

@@ -18,6 +18,7 @@ __all__ = [
     "cache_dir",
     "ensure_built",
     "is_fmu_source_dir",
+    "piezoleg_parameters",
 ]
 
 _CSRC = Path(__file__).resolve().parent / "csrc"
@@ -175,3 +176,29 @@ def ensure_built(source_dir: str | os.PathLike) -> Path:
     if not target.is_file():
         build_fmu(source_dir, target)
     return target
+
+
+def piezoleg_parameters(A, B, Ts: float) -> dict[str, float]:
+    """PiezoLeg's continuous ``Ac``, ``Bc`` parameters from a discrete (A, B) at Ts.
+
+    The matrix logarithm of the augmented ZOH matrix ``[[A, B], [0, 1]]`` divided by
+    Ts is ``[[Ac, Bc], [0, 0]]``; it exists as a real matrix when A has no
+    eigenvalue on the closed negative real axis.
+    """
+    import numpy as np
+    from scipy.linalg import logm
+
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(-1, 1)
+    if A.shape != (2, 2) or B.shape != (2, 1):
+        raise ValueError("the built-in PiezoLeg has two states: A must be 2 x 2 and B 2 x 1")
+    eig = np.linalg.eigvals(A)
+    if np.any((np.abs(eig.imag) < 1e-12) & (eig.real <= 0)):
+        raise ValueError(f"A has an eigenvalue on the negative real axis ({eig}); no real continuous model exists")
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2:], M[2, 2] = A, B, 1.0
+    L = logm(M) / Ts
+    L = np.real_if_close(L, tol=1e6)
+    if np.iscomplexobj(L):
+        raise ValueError("the matrix logarithm of (A, B) is not real; no continuous model exists")
+    return {"Ac11": L[0, 0], "Ac12": L[0, 1], "Ac21": L[1, 0], "Ac22": L[1, 1], "Bc1": L[0, 2], "Bc2": L[1, 2]}

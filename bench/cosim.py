@@ -1,0 +1,64 @@
+"""Benchmark: one closed-loop FMU run (25 periods) at h = 10 us and 1 us, with and without Rerun logging.
+
+    python bench/cosim.py [--json] [--repeat R]
+
+Target (issue 4): at most 50 ms a run at 10 us without logging; the logging overhead is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from controller.planning import plan
+from orchestrator.cosim import CoSimulation
+from orchestrator.recording import write_recording
+from orchestrator.scenario import load_scenario
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--repeat", type=int, default=20, help="runs per configuration (median reported)")
+    args = parser.parse_args()
+    base = load_scenario("paper-smsu")
+    p = plan(base.model, base.measurements, **base.plan_kwargs())
+    result = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for h in (1e-5, 1e-6):
+            sc = replace(base, plant=replace(base.plant, step=h))
+            with CoSimulation(sc, p) as cosim:
+                cosim.run(0, log=False)
+                bare = [_timed(lambda s=s: cosim.run(s, log=False)) for s in range(args.repeat)]
+                logged = []
+                for s in range(max(3, args.repeat // 4)):
+                    t0 = time.perf_counter()
+                    r = cosim.run(s, log=True)
+                    write_recording(Path(tmp) / f"{s}.rrd", sc, r, fmu_identity=cosim.plant.identity)
+                    logged.append(time.perf_counter() - t0)
+            key = f"h_{h:g}"
+            result[key] = {"run_s": statistics.median(bare), "run_logged_s": statistics.median(logged),
+                           "logging_overhead_s": statistics.median(logged) - statistics.median(bare)}
+    result["target_run_s_at_10us"] = 0.05
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, v in result.items():
+            if isinstance(v, dict):
+                print(f"{key}: run {v['run_s'] * 1e3:.2f} ms, with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
+                      f"(overhead {v['logging_overhead_s'] * 1e3:.1f} ms)")
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    main()

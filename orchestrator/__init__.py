@@ -1,0 +1,1 @@
+"""Everything that runs things: scenarios, the co-simulation master, recordings, studies and the CLI."""

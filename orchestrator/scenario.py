@@ -1,0 +1,390 @@
+"""Scenario files (TOML): the single source of the design model, plant mapping, sensing and noise."""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controller.model import DesignModel, ModelError
+from controller.planning import POLICIES
+
+__all__ = [
+    "BUILTIN_SCENARIOS",
+    "PlantMap",
+    "PlantSpec",
+    "Ripple",
+    "Scenario",
+    "ScenarioError",
+    "builtin_scenario_dir",
+    "load_scenario",
+]
+
+#: The paper's case studies, addressed by name.
+BUILTIN_SCENARIOS = ("paper-full-state", "paper-smsu", "paper-tmsu", "paper-tmsu-high", "paper-tmtu-high")
+
+# Which table and key of the file each DesignModel field comes from (for error messages).
+_MODEL_FIELDS = {
+    "A": ("model", "A"), "B": ("model", "B"), "Bw": ("model", "Bw"), "C": ("model", "C"), "Ts": ("model", "Ts"),
+    "levels": ("input", "levels"), "Q": ("noise", "Q"), "R": ("noise", "R"), "P0": ("noise", "P0"),
+    "x0": ("noise", "x0"), "N": ("task", "N"), "xd": ("task", "xd"), "W": ("task", "W"),
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, unreadable or wrong; the message names file, table and key."""
+
+    def __init__(self, source: str | Path, message: str, *, table: str | None = None, key: str | None = None):
+        where = str(source)
+        if table:
+            where += f": [{table}]"
+            if key:
+                where += f" {key}"
+        super().__init__(f"{where}: {message}")
+        self.source, self.table, self.key = str(source), table, key
+
+
+def builtin_scenario_dir() -> Path:
+    """The folder of the built-in scenario files (``models/scenarios``)."""
+    return Path(str(importlib.resources.files("onoff_cosim_models") / "scenarios"))
+
+
+@dataclass(frozen=True)
+class Ripple:
+    """Supply ripple added to the disturbance voltage at the fine step: a sin(2 pi f t + phase)."""
+
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    phase: float = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        return self.amplitude != 0.0 and self.frequency != 0.0
+
+
+@dataclass(frozen=True)
+class PlantMap:
+    """How the plant FMU's variables serve the controller (``[plant.map]``)."""
+
+    command: str = "u"
+    command_levels: tuple | None = None
+    disturbance: str | None = "w"
+    measured: tuple[str, ...] = ("theta",)
+    state: tuple[str, ...] = ("theta", "omega")
+    initial_state: tuple[str, ...] | None = ("theta0", "omega0")
+    switches: str | None = None
+    energy: str | None = None
+    voltage: str | None = None
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """``[plant]``: which FMU, its fine step, variable map and parameter overrides."""
+
+    fmu: str
+    step: float
+    map: PlantMap
+    parameters: dict = field(default_factory=dict)
+    base_dir: Path = Path(".")
+
+    @property
+    def builtin(self) -> str | None:
+        return self.fmu.split(":", 1)[1] if self.fmu.startswith("builtin:") else None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario: the design model and everything the run and the plan need."""
+
+    name: str
+    source: str
+    description: str
+    model: DesignModel
+    measurements: int
+    measurement_times: tuple[int, ...] | None
+    update_policy: str
+    delay: int
+    sensor_energy_J: float
+    C_act: float
+    energy_weight: float
+    plant: PlantSpec
+    ripple: Ripple
+    samples: int
+    rel_tol: float
+    text: str = field(repr=False, default="")
+
+    def plan_kwargs(self) -> dict:
+        """Keyword arguments of :func:`controller.planning.plan` from this scenario."""
+        return dict(delay=self.delay, policy=self.update_policy, rel_tol=self.rel_tol, samples=self.samples,
+                    energy_weight=self.energy_weight, C_act=self.C_act, measurement_times=self.measurement_times)
+
+
+def _resolve(name_or_path: str | Path) -> tuple[Path, str]:
+    text = str(name_or_path)
+    if text in BUILTIN_SCENARIOS or (not text.endswith(".toml") and "/" not in text and "\\" not in text):
+        path = builtin_scenario_dir() / f"{text}.toml"
+        if not path.is_file():
+            raise ScenarioError(
+                text, f"no built-in scenario of that name (built-in: {', '.join(BUILTIN_SCENARIOS)}); "
+                "give a path to a .toml file for anything else"
+            )
+        return path, text
+    path = Path(text)
+    if not path.is_file():
+        raise ScenarioError(path, "no such scenario file")
+    return path, path.stem
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except OSError as exc:
+        raise ScenarioError(path, f"cannot read the file ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(path, f"not valid TOML: {exc}") from None
+    parent = data.get("scenario", {}).get("extends")
+    if parent is None:
+        return data, text
+    if not isinstance(parent, str):
+        raise ScenarioError(path, "must name a scenario (a built-in name or a path)", table="scenario", key="extends")
+    base_path, _ = _resolve(parent if parent in BUILTIN_SCENARIOS else (path.parent / parent))
+    if base_path.resolve() in seen:
+        raise ScenarioError(path, f"extends {parent!r} in a cycle", table="scenario", key="extends")
+    base, _ = _read(base_path, seen + (path.resolve(),))
+    base.get("scenario", {}).pop("extends", None)
+    base.get("scenario", {}).pop("description", None)
+    return _merge(base, data), text
+
+
+class _Table:
+    """Typed access to one TOML table with errors naming the file, table and key."""
+
+    def __init__(self, source, data: dict, name: str, *, required: bool = True):
+        self.source, self.name = source, name
+        value = data
+        for part in name.split("."):
+            value = value.get(part, None) if isinstance(value, dict) else None
+        if value is None:
+            if required:
+                raise ScenarioError(source, "the table is missing", table=name)
+            value = {}
+        if not isinstance(value, dict):
+            raise ScenarioError(source, "must be a table", table=name)
+        self.data = value
+        self.used: set[str] = set()
+
+    def error(self, key: str, message: str) -> ScenarioError:
+        return ScenarioError(self.source, message, table=self.name, key=key)
+
+    def get(self, key: str, default=..., *, kind=None):
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.error(key, "is required")
+            return default
+        value = self.data[key]
+        if kind is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise self.error(key, f"must be a number, got {value!r}")
+            return float(value)
+        if kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.error(key, f"must be an integer, got {value!r}")
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise self.error(key, f"must be a string, got {value!r}")
+            return value
+        if kind == "names":
+            if isinstance(value, str):
+                return (value,)
+            if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+                raise self.error(key, f"must be a variable name or a list of names, got {value!r}")
+            return tuple(value)
+        return value
+
+    def check_unknown(self, allowed: set[str]) -> None:
+        unknown = sorted(set(self.data) - allowed)
+        if unknown:
+            raise self.error(unknown[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def _matrix_from(table: _Table, key: str, default=...):
+    value = table.get(key, default)
+    if value is None:
+        return None
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise table.error(key, f"must be a number or a (nested) list of numbers, got {value!r}") from None
+    return arr
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a built-in scenario by name or any scenario file by path.
+
+    Every problem raises :class:`ScenarioError` naming the file, table and key.
+    """
+    path, name = _resolve(name_or_path)
+    data, text = _read(path)
+    src = path if str(name_or_path) not in BUILTIN_SCENARIOS else f"{name} ({path})"
+    known = {"scenario", "model", "input", "noise", "task", "sensing", "disturbance", "plant", "planning"}
+    for key in data:
+        if key not in known:
+            raise ScenarioError(src, f"unknown table [{key}] (allowed: {', '.join(sorted(known))})")
+
+    meta = _Table(src, data, "scenario", required=False)
+    description = meta.get("description", "", kind=str)
+    meta.get("extends", None)
+    mdl = _Table(src, data, "model")
+    inp = _Table(src, data, "input", required=False)
+    noise = _Table(src, data, "noise")
+    task = _Table(src, data, "task")
+    fields = dict(
+        A=_matrix_from(mdl, "A"), B=_matrix_from(mdl, "B"), Bw=_matrix_from(mdl, "Bw", None),
+        C=_matrix_from(mdl, "C"), Ts=mdl.get("Ts", kind=float),
+        levels=tuple(inp.get("levels", [0.0, 20.0])),
+        Q=_matrix_from(noise, "Q"), R=_matrix_from(noise, "R"), P0=_matrix_from(noise, "P0"),
+        x0=_matrix_from(noise, "x0", None),
+        N=task.get("N", kind=int), xd=_matrix_from(task, "xd"), W=_matrix_from(task, "W"),
+    )
+    mdl.check_unknown({"A", "B", "Bw", "C", "Ts"})
+    inp.check_unknown({"levels"})
+    noise.check_unknown({"Q", "R", "P0", "x0"})
+    task.check_unknown({"N", "xd", "W"})
+    try:
+        model = DesignModel(**fields)
+    except ModelError as exc:
+        table, key = _MODEL_FIELDS.get(exc.field, ("model", exc.field))
+        message = str(exc).split(": ", 1)[1] if ": " in str(exc) else str(exc)
+        raise ScenarioError(src, message, table=table, key=key) from None
+
+    sensing = _Table(src, data, "sensing", required=False)
+    a = sensing.get("measurements", 1, kind=int)
+    try:
+        model.check_measurement_count(a)
+    except ModelError as exc:
+        raise sensing.error("measurements", str(exc).split(": ", 1)[1]) from None
+    times = sensing.get("times", None)
+    if times is not None:
+        try:
+            times = model.check_times(times)
+        except ModelError as exc:
+            raise sensing.error("times", str(exc).split(": ", 1)[1]) from None
+        if len(times) != a:
+            raise sensing.error("times", f"lists {len(times)} times but measurements = {a}")
+    policy = sensing.get("update_policy", "auto", kind=str)
+    if policy not in POLICIES:
+        raise sensing.error("update_policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
+    delay = sensing.get("delay", 0, kind=int)
+    if delay < 0:
+        raise sensing.error("delay", f"must be >= 0 steps, got {delay}")
+    e_sample = sensing.get("energy_per_sample", 5e-7, kind=float)
+    if e_sample < 0:
+        raise sensing.error("energy_per_sample", f"must be >= 0 J, got {e_sample}")
+    sensing.check_unknown({"measurements", "times", "update_policy", "delay", "energy_per_sample"})
+
+    dist = _Table(src, data, "disturbance", required=False)
+    ripple = Ripple(
+        amplitude=dist.get("ripple_amplitude", 0.0, kind=float),
+        frequency=dist.get("ripple_frequency", 0.0, kind=float),
+        phase=dist.get("ripple_phase", 0.0, kind=float),
+    )
+    if ripple.frequency < 0:
+        raise dist.error("ripple_frequency", f"must be >= 0 Hz, got {ripple.frequency}")
+    dist.check_unknown({"ripple_amplitude", "ripple_frequency", "ripple_phase"})
+
+    planning = _Table(src, data, "planning", required=False)
+    samples = planning.get("samples", 1000, kind=int)
+    if samples < 2:
+        raise planning.error("samples", f"must be >= 2, got {samples}")
+    rel_tol = planning.get("rel_tol", 0.01, kind=float)
+    if not 0 < rel_tol < 1:
+        raise planning.error("rel_tol", f"must be between 0 and 1, got {rel_tol}")
+    energy_weight = planning.get("energy_weight", 0.0, kind=float)
+    C_act = planning.get("C_act", 1e-9, kind=float)
+    if energy_weight < 0:
+        raise planning.error("energy_weight", f"must be >= 0, got {energy_weight}")
+    if C_act < 0:
+        raise planning.error("C_act", f"must be >= 0 F, got {C_act}")
+    planning.check_unknown({"samples", "rel_tol", "energy_weight", "C_act"})
+
+    plant = _plant_spec(src, data, model, path.parent)
+    return Scenario(
+        name=name, source=str(path), description=description, model=model, measurements=a,
+        measurement_times=times, update_policy=policy, delay=delay, sensor_energy_J=e_sample, C_act=C_act,
+        energy_weight=energy_weight, plant=plant, ripple=ripple, samples=samples, rel_tol=rel_tol, text=text,
+    )
+
+
+def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpec:
+    plant = _Table(src, data, "plant", required=False)
+    fmu = plant.get("fmu", "builtin:PiezoLeg", kind=str)
+    step = plant.get("step", model.Ts / 10, kind=float)
+    if not (step > 0 and np.isfinite(step)):
+        raise plant.error("step", f"must be a positive number of seconds, got {step}")
+    ratio = model.Ts / step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        raise plant.error("step", f"{step:g} s must divide the sample time Ts = {model.Ts:g} s")
+    params = plant.get("parameters", {})
+    if not isinstance(params, dict) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in params.values()
+    ):
+        raise plant.error("parameters", "must be a table of numeric parameter values")
+    plant.check_unknown({"fmu", "step", "map", "parameters"})
+    m = _Table(src, data, "plant.map", required=False)
+    defaults = PlantMap()
+    levels = m.get("command_levels", None)
+    if levels is not None:
+        if not (isinstance(levels, list) and len(levels) == 2 and all(isinstance(v, int | float) for v in levels)):
+            raise m.error("command_levels", f"must be two values [OFF, ON], got {levels!r}")
+        if levels[0] == levels[1]:
+            raise m.error("command_levels", "OFF and ON must differ")
+        levels = tuple(levels)
+    state = m.get("state", defaults.state, kind="names")
+    if len(state) != model.n_states:
+        raise m.error("state", f"maps {len(state)} outputs but the design model has {model.n_states} states")
+    measured = m.get("measured", defaults.measured, kind="names")
+    if len(measured) != model.n_outputs:
+        raise m.error("measured", f"maps {len(measured)} outputs but C has {model.n_outputs} rows")
+    builtin = fmu == "builtin:PiezoLeg"
+    # The built-in FMU's own names are the defaults; any other FMU maps its variables explicitly.
+    if "initial_state" in m.data:
+        initial = m.get("initial_state", kind="names")
+        if len(initial) != model.n_states:
+            raise m.error("initial_state", f"maps {len(initial)} parameters but the model has {model.n_states} states")
+    else:
+        initial = defaults.initial_state if builtin else None
+
+    def optional_name(key: str, builtin_default: str) -> str | None:
+        return m.get(key, kind=str) if key in m.data else (builtin_default if builtin else None)
+
+    pmap = PlantMap(
+        command=m.get("command", defaults.command, kind=str),
+        command_levels=levels,
+        disturbance=optional_name("disturbance", "w"),
+        measured=measured,
+        state=state,
+        initial_state=initial,
+        switches=optional_name("switches", "switches"),
+        energy=optional_name("energy", "E_act"),
+        voltage=optional_name("voltage", "V"),
+    )
+    m.check_unknown({"command", "command_levels", "disturbance", "measured", "state", "initial_state",
+                     "switches", "energy", "voltage"})
+    return PlantSpec(fmu=fmu, step=step, map=pmap, parameters=dict(params), base_dir=base_dir)

@@ -1,0 +1,182 @@
+"""The command line: JSON interfaces, recordings read back with Rerun, swap-in plants and bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.recording import entity_row_counts
+from orchestrator.scenario import builtin_scenario_dir
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _json(capsys, *argv):
+    code, out, err = _run(capsys, *argv, "--json")
+    assert code == 0, err
+    lines = out.strip().splitlines()
+    assert len(lines) == 1, out  # exactly one JSON object on stdout
+    return json.loads(lines[0])
+
+
+def test_schedule_json_fields(capsys):
+    out = _json(capsys, "schedule", "paper-smsu")
+    assert set(out) >= {"scenario", "horizon", "open_loop", "measurements", "updates", "tail_residual"}
+    assert set(out["open_loop"]) >= {"sequence", "nominal_cost", "expected_cost", "switches"}
+    assert out["horizon"] == 25 and len(out["open_loop"]["sequence"]) == 25
+    assert out["measurements"]["times"] == [16]
+    assert out["measurements"]["reduced_cost"] == pytest.approx(406.03, abs=0.01)
+    assert out["updates"]["times"] == [16]
+    assert 1.0 < out["tail_residual"] < 4.0
+
+
+def test_schedule_measurement_override_and_table(capsys):
+    out = _json(capsys, "schedule", "paper-smsu", "--measurements", "2")
+    assert out["measurements"]["times"] == [16, 17]
+    code, text, _ = _run(capsys, "schedule", "paper-tmsu-high")
+    assert code == 0 and "(17, 23)" in text and "moved 1 earlier" in text
+
+
+def test_run_json_and_recording(tmp_path, capsys):
+    rrd = tmp_path / "r" / "smsu.rrd"
+    out = _json(capsys, "run", "paper-smsu", "--seed", "4", "--rrd", str(rrd))
+    assert set(out) >= {"scenario", "seed", "plant", "final_state", "cost", "measurement_times", "update_times",
+                        "switches", "energy", "rrd"}
+    assert out["seed"] == 4 and out["plant"] == "fmu" and out["rrd"] == str(rrd)
+    assert set(out["energy"]) == {"sensor_J", "actuator_J"}
+    xN = np.array(out["final_state"])
+    W = np.diag([5.3e4, 1.0])
+    assert out["cost"] == pytest.approx(float((xN - [0.1, 0]) @ W @ (xN - [0.1, 0])), rel=1e-9)
+    rows = entity_row_counts(rrd)
+    assert rows["/plant/state/theta"] == 250 and rows["/plant/state/omega"] == 250
+    assert rows["/input/command"] == 25 and rows["/input/voltage"] == 250 and rows["/disturbance/w"] == 250
+    assert rows["/sensor/theta"] == 1  # rows only at sampling times
+    for s in ("theta", "omega"):
+        assert rows[f"/estimate/{s}/mean"] == rows[f"/estimate/{s}/upper"] == rows[f"/estimate/{s}/lower"] == 25
+        assert rows[f"/nominal/{s}"] == 26 and rows[f"/target/{s}"] == 2
+    assert rows["/solver/tail_solve_time"] == 1 and rows["/events"] == 2
+    assert "/meta/run" in rows and "/meta/scenario" in rows
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(rrd.with_suffix(".parquet"))
+    assert table.num_rows == 25 and "theta_estimate" in table.column_names
+    assert not list(rrd.parent.glob(".*partial"))
+
+
+def test_run_is_deterministic_and_discrete_matches(tmp_path, capsys):
+    a = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "a.rrd"))
+    b = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "b.rrd"))
+    d = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "d.rrd"), "--plant", "discrete")
+    assert a["final_state"] == b["final_state"] and a["cost"] == b["cost"]
+    np.testing.assert_allclose(a["final_state"], d["final_state"], rtol=1e-6)
+
+
+def test_identify_recovers_the_paper_model(capsys):
+    out = _json(capsys, "identify", "paper-smsu")
+    np.testing.assert_allclose(out["A"], [[0.984, 9.795e-5], [-270.343, 0.955]], rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(out["B"]), [1.273e-4, 2.527], rtol=1e-6)
+    assert out["Ts"] == 1e-4 and out["fit_error"] < 1e-9
+
+
+def test_swap_in_plant_end_to_end(tmp_path, capsys):
+    """The second plant: other source, other names, three states, ripple on."""
+    scenario = str(builtin_scenario_dir() / "rc-leg.toml")
+    ident = _json(capsys, "identify", scenario)
+    sc_A = np.array([[0.986363076912456, 9.796368864447795e-05, 1.2017191696822555e-05],
+                     [-270.6647413548365, 0.9550010090595991, 0.12353500921979588],
+                     [0.0, 0.0, 2.061153114851772e-09]])
+    np.testing.assert_allclose(np.array(ident["A"])[:2], sc_A[:2], rtol=1e-6)
+    assert ident["fit_error"] < 1e-9 and ident["state"] == ["angle", "rate", "v_piezo"]
+    out = _json(capsys, "run", scenario, "--rrd", str(tmp_path / "rc.rrd"))
+    assert out["plant_fmu"]["model_name"] == "PiezoLegRC" and out["error"] is None
+    assert out["measurement_times"] == [16] and len(out["final_state"]) == 3
+    rows = entity_row_counts(tmp_path / "rc.rrd")
+    assert rows["/plant/state/angle"] == 500 and rows["/sensor/angle"] == 1  # h = 5 us
+
+
+# -- bad input -------------------------------------------------------------------------------------
+
+
+def _scenario_with(tmp_path, plant_toml: str, name: str = "bad.toml"):
+    path = tmp_path / name
+    path.write_text('[scenario]\nextends = "paper-smsu"\n' + plant_toml)
+    return str(path)
+
+
+def test_missing_fmu(tmp_path, capsys):
+    code, out, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "nowhere.fmu"\n'))
+    assert code == 2 and out == "" and "nowhere.fmu does not exist" in err and "Traceback" not in err
+
+
+def test_corrupt_fmu(tmp_path, capsys):
+    (tmp_path / "junk.fmu").write_bytes(b"not a zip file")
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "junk.fmu"\n'))
+    assert code == 2 and "not an FMU (not a ZIP archive)" in err
+
+
+def test_model_exchange_only_fmu(tmp_path, capsys, piezoleg_fmu):
+    me = tmp_path / "me.fmu"
+    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(me, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                start, end = text.index("<CoSimulation"), text.index("</CoSimulation>") + len("</CoSimulation>")
+                text = text[:start] + '<ModelExchange modelIdentifier="PiezoLeg"/>' + text[end:]
+                data = text.encode()
+            dst.writestr(item, data)
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "me.fmu"\n'))
+    assert code == 2 and "does not support co-simulation (model exchange only)" in err
+
+
+def test_missing_mapped_variables_are_all_listed(tmp_path, capsys):
+    toml = '[plant.map]\nmeasured = "phi"\nstate = ["theta", "speed"]\ninitial_state = ["theta0", "V"]\n'
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, toml))
+    assert code == 2
+    assert "measured: no variable named 'phi'" in err
+    assert "state: no variable named 'speed'" in err
+    assert "initial_state: 'V' has causality 'output', needs 'parameter'" in err
+
+
+def test_fmu_error_mid_run_keeps_the_recording(tmp_path, capsys):
+    scenario = tmp_path / "stop.toml"
+    text = (builtin_scenario_dir() / "rc-leg.toml").read_text()
+    text = text.replace('fmu = "../fmus/PiezoLegRC"', f'fmu = "{builtin_scenario_dir().parent / "fmus" / "PiezoLegRC"}"')
+    text = text.replace("C_piezo = 1e-9", "C_piezo = 1e-9\nangle_stop = 0.05")
+    scenario.write_text(text)
+    rrd = tmp_path / "stop.rrd"
+    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(rrd), "--json")
+    assert code == 3
+    result = json.loads(out)
+    assert "mechanical stop" in result["error"] and result["cost"] is None
+    assert "the plant failed at step" in err
+    rows = entity_row_counts(rrd)  # the recording was closed cleanly and holds what ran
+    assert 0 < rows["/plant/state/angle"] < 500
+    assert rows["/events"] >= 1
+
+
+def test_unwritable_output(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, out, err = _run(capsys, "run", "--rrd", str(blocker / "sub" / "x.rrd"))
+    assert code == 2 and out == "" and "cannot create the output folder" in err
+    code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "x.txt"))
+    assert code == 2 and "must end in .rrd" in err
+
+
+def test_console_script_exit_code_and_no_traceback(tmp_path):
+    exe = shutil.which("onoff-cosim")
+    cmd = [exe] if exe else [sys.executable, "-m", "orchestrator"]
+    proc = subprocess.run(cmd + ["schedule", "paper-none"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "no built-in scenario" in proc.stderr

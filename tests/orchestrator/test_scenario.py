@@ -1,0 +1,90 @@
+"""Scenario files: the built-in cases, inheritance, and errors that name file, table and key."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from orchestrator.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
+
+
+@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+def test_builtin_scenarios_load(name):
+    sc = load_scenario(name)
+    assert sc.name == name and sc.model.N == 25 and sc.plant.fmu == "builtin:PiezoLeg"
+    np.testing.assert_allclose(sc.model.A, [[0.984, 9.795e-5], [-270.343, 0.955]])
+
+
+def test_paper_readings():
+    smsu, high, full = load_scenario("paper-smsu"), load_scenario("paper-tmtu-high"), load_scenario("paper-full-state")
+    assert smsu.model.Q[0, 0] == 10.0 and high.model.Q[0, 0] == 50.0
+    np.testing.assert_allclose(np.diag(smsu.model.P0), [1e-4, 100.0])  # std 0.01 rad, as DESIGN.md reads it
+    assert full.model.C.shape == (2, 2) and not full.model.R.any()
+    assert smsu.plant.step == pytest.approx(1e-5)
+
+
+BASE = """
+[model]
+Ts = 1e-4
+A = [[0.984, 9.795e-5], [-270.343, 0.955]]
+B = [1.273e-4, 2.527]
+C = [[1.0, 0.0]]
+[noise]
+Q = 10.0
+R = 1e-4
+P0 = [[1e-4, 0.0], [0.0, 100.0]]
+[task]
+N = 25
+xd = [0.1, 0.0]
+W = [[5.3e4, 0.0], [0.0, 1.0]]
+"""
+
+
+def _write(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_extends_a_builtin(tmp_path):
+    path = _write(tmp_path, '[scenario]\nextends = "paper-smsu"\n[sensing]\nmeasurements = 3\n')
+    sc = load_scenario(path)
+    assert sc.measurements == 3 and sc.model.Q[0, 0] == 10.0 and sc.name == "s"
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (BASE.replace("[task]\nN = 25", "[task]\nN = 0"), r"\[task\] N: must be an integer >= 1"),
+        (BASE.replace("Q = 10.0", 'Q = "ten"'), r"\[noise\] Q: must be a number"),
+        (BASE.replace("W = [[5.3e4, 0.0], [0.0, 1.0]]", "W = [[1.0, 0.0], [0.0, 0.0]]"),
+         r"\[task\] W: must be positive definite"),
+        (BASE.replace("[noise]", "[noize]"), r"unknown table \[noize\]"),
+        (BASE + "[sensing]\nmeasurements = 2\ntimes = [3]\n", r"\[sensing\] times: lists 1 times"),
+        (BASE + "[sensing]\nupdate_policy = \"often\"\n", r"\[sensing\] update_policy: must be one of"),
+        (BASE + "[sensing]\nmeasurments = 1\n", r"\[sensing\] measurments: unknown key"),
+        (BASE + "[plant]\nstep = 3e-5\n", r"\[plant\] step: 3e-05 s must divide the sample time"),
+        (BASE + "[plant.map]\nstate = [\"theta\"]\n", r"\[plant.map\] state: maps 1 outputs but the design model has 2"),
+        (BASE.replace("[model]\nTs = 1e-4\n", "[model]\n"), r"\[model\] Ts: is required"),
+        ("[model\nA = 1", "not valid TOML"),
+    ],
+)
+def test_errors_name_file_table_key(tmp_path, text, match):
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(path)
+    assert str(path) in str(info.value)
+
+
+def test_missing_and_unknown():
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load_scenario("does/not/exist.toml")
+    with pytest.raises(ScenarioError, match="no built-in scenario of that name"):
+        load_scenario("paper-nope")
+
+
+def test_extends_cycle(tmp_path):
+    _write(tmp_path, '[scenario]\nextends = "b.toml"\n', "a.toml")
+    _write(tmp_path, '[scenario]\nextends = "a.toml"\n', "b.toml")
+    with pytest.raises(ScenarioError, match="in a cycle"):
+        load_scenario(tmp_path / "a.toml")
