@@ -24,6 +24,7 @@ __all__ = [
     "latest_update_time",
     "multiple_updates",
     "nominal_trajectory",
+    "open_loop_from_bits",
     "open_loop_plan",
     "plan",
     "tail_residual",
@@ -167,6 +168,24 @@ def open_loop_plan(model: DesignModel, *, energy_weight: float = 0.0, C_act: flo
         switching_energy_J=per_transition * n_trans,
         energy_weight=float(energy_weight),
         objective=float(nominal + rho * n_trans),
+    )
+
+
+def open_loop_from_bits(model: DesignModel, bits, *, energy_weight: float = 0.0, C_act: float = 1e-9) -> OpenLoopPlan:
+    """An :class:`OpenLoopPlan` for a given sequence (not necessarily the optimum of eq. 17)."""
+    bits = np.asarray(bits, dtype=np.int8)
+    if bits.shape != (model.N,) or not np.isin(bits, (0, 1)).all():
+        raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1")
+    xN = model.free_response(model.x0, 0) + model.input_columns().T @ bits
+    nominal = float(model.weighted_cost(xN - model.xd))
+    per_transition = 0.5 * C_act * model.levels[1] ** 2
+    n_trans = transitions(bits)
+    return OpenLoopPlan(
+        bits=bits, inputs=model.inputs(bits), nominal_cost=nominal,
+        expected_cost=nominal + float(np.trace(model.W @ open_loop_covariance(model))),
+        switches=_switch_ons(bits), transitions=n_trans, switching_energy_J=per_transition * n_trans,
+        energy_weight=float(energy_weight), objective=nominal + energy_weight * per_transition * n_trans,
+        method="given", proven_optimal=False,
     )
 
 

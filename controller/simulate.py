@@ -86,6 +86,15 @@ class OnlineController:
             raise ModelError("method", "batch closed loops use the exact tail solver only")
         self.method = method
         self.batch = batch
+        if lut is not None:
+            if batch is not None:
+                raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
+            if lut.measure_step not in self.times or lut.update_step not in self._update_set:
+                raise ModelError(
+                    "lookup table",
+                    f"stores a measurement at {lut.measure_step} and an update at {lut.update_step}, but the plan "
+                    f"measures at {sorted(self.times)} and updates at {list(self.updates)}",
+                )
         self.lut = lut
         self.solver = tail_solver(model, time_limit=time_limit)
         self.reset()
@@ -98,6 +107,7 @@ class OnlineController:
         self.tail_costs: dict[int, np.ndarray | float] = {}
         self.tail_results: list[TailResult] = []
         self.ip_solved = 0
+        self.last_y = None
 
     def measures(self, k: int) -> bool:
         """Whether the sensor is read at step k."""
@@ -109,6 +119,7 @@ class OnlineController:
             if y is None:
                 raise ModelError("y", f"step {k} is a measurement time but no measurement was given")
             self.filter.correct(y)
+            self.last_y = y
         if k in self._update_set:
             self._update(k)
         return self.bits[..., k]
@@ -116,7 +127,8 @@ class OnlineController:
     def _update(self, k: int) -> None:
         xhat = self.filter.x
         if self.lut is not None:
-            bits, cost = self.lut.lookup(self.model, xhat, k)
+            y = None if self.last_y is None else float(np.ravel(self.last_y)[0])
+            bits, cost = self.lut.lookup(self.model, xhat, k, y=y)
             self.bits[..., k:] = bits
             self.tail_costs[k] = cost
             return

@@ -167,7 +167,7 @@ def cmd_run(args) -> int:
     if rrd.suffix != ".rrd":
         raise UserError(f"--rrd {rrd}: a Rerun recording file must end in .rrd")
     check_writable(rrd)
-    p = _plan_for(scenario, seed=args.seed)
+    p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
     lut = None
     info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
     with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:

@@ -43,7 +43,7 @@ class RunResult:
     """One closed-loop run; ``error`` is set when the plant failed mid-run (the log holds what ran)."""
 
     scenario: str
-    seed: int
+    seed: int | list
     plant: str
     final_state: np.ndarray | None
     cost: float | None
@@ -114,8 +114,9 @@ class CoSimulation:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def run(self, seed: int, *, log: bool = True, fine: bool = True) -> RunResult:
-        """One closed-loop run; ``seed`` fixes every draw (x(0), w, v)."""
+    def run(self, seed, *, log: bool = True, fine: bool = True) -> RunResult:
+        """One closed-loop run; ``seed`` (an int, or a list such as [campaign seed, sample])
+        fixes every draw (x(0), w, v)."""
         model, sc, ctrl, plant = self.model, self.scenario, self.controller, self.plant
         rng = np.random.default_rng(seed)
         draws = draw_noise(model, rng)
@@ -196,7 +197,7 @@ class CoSimulation:
         actuator_J = self._actuator_energy(applied)
         tail_proven = all(r.proven_optimal for r in ctrl.tail_results)
         return RunResult(
-            scenario=sc.name, seed=int(seed), plant=plant.kind, final_state=final, cost=cost,
+            scenario=sc.name, seed=seed, plant=plant.kind, final_state=final, cost=cost,
             measurement_times=tuple(self.plan.measurement_times), update_times=tuple(self.plan.updates.times),
             switches=switches, sensor_J=sensor_J, actuator_J=actuator_J, ip_solved=ctrl.ip_solved,
             tail_proven=tail_proven, log=rec, nominal=self.nominal, error=error, error_step=error_step,

@@ -1,0 +1,256 @@
+"""Monte Carlo campaigns of closed-loop runs: per-sample seeds, chunked saves, resume, workers and Dask."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from controller.planning import Plan, UpdatePlan, plan
+from orchestrator.errors import UserError
+from orchestrator.scenario import Scenario, load_scenario
+
+__all__ = ["Campaign", "open_loop_plan_of", "run_campaign", "run_chunk", "sample_seed"]
+
+CHUNK = 50
+FIELDS = ("index", "cost", "open_loop_cost", "tail_residual", "switches", "sensor_J", "actuator_J", "ip_solved")
+
+
+def sample_seed(seed: int, index: int) -> list[int]:
+    """The seed of sample ``index`` of a campaign: independent of the executor and chunking."""
+    return [int(seed), int(index)]
+
+
+def open_loop_plan_of(p: Plan) -> Plan:
+    """The same nominal sequence with no measurement and no update (the open-loop column)."""
+    return replace(p, measurement_times=(), updates=UpdatePlan((), 0.0, 0.0, 0.0, True))
+
+
+def scenario_plan(scenario: Scenario, measurements: int | None = None) -> Plan:
+    """The offline plan of a scenario (its verification Monte Carlo uses the fixed seed 0)."""
+    a = scenario.measurements if measurements is None else measurements
+    return plan(scenario.model, a, seed=0, **scenario.plan_kwargs())
+
+
+def run_chunk(scenario_ref: str, indices: list[int], seed: int, plant: str, solver: str = "exact",
+              plan_override: dict | None = None) -> dict[str, np.ndarray]:
+    """Run samples ``indices`` (closed loop and open loop on the same draws); a worker's unit of work.
+
+    Everything is rebuilt from the scenario reference, so the function can run in
+    another process or on a Dask worker; the per-sample seeds make the numbers the
+    same whichever executor ran them.
+    """
+    from orchestrator.cosim import CoSimulation
+
+    scenario = load_scenario(scenario_ref)
+    p = scenario_plan(scenario)
+    if plan_override:
+        p = apply_override(p, scenario, plan_override)
+    rows = {f: [] for f in FIELDS}
+    with CoSimulation(scenario, p, plant=plant, solver=solver) as closed, \
+            CoSimulation(scenario, open_loop_plan_of(p), plant=plant) as opened:
+        for i in indices:
+            r = closed.run(sample_seed(seed, i), log=False)
+            o = opened.run(sample_seed(seed, i), log=False)
+            if r.error or o.error:
+                raise UserError(f"sample {i}: {r.error or o.error}")
+            final_update = p.updates.times[-1] if p.updates.times else None
+            residual = closed.controller.tail_costs.get(final_update, np.nan) if final_update is not None else 0.0
+            rows["index"].append(i)
+            rows["cost"].append(r.cost)
+            rows["open_loop_cost"].append(o.cost)
+            rows["tail_residual"].append(float(residual))
+            rows["switches"].append(r.switches)
+            rows["sensor_J"].append(r.sensor_J)
+            rows["actuator_J"].append(r.actuator_J)
+            rows["ip_solved"].append(r.ip_solved)
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
+    """A plan with another nominal sequence and/or update times (the study of nominal choice)."""
+    from controller.planning import open_loop_from_bits
+
+    if "bits" in override:
+        p = replace(p, open_loop=open_loop_from_bits(scenario.model, override["bits"], C_act=scenario.C_act))
+    if "updates" in override:
+        p = replace(p, updates=replace(p.updates, times=tuple(int(t) for t in override["updates"])))
+    return p
+
+
+@dataclass
+class Campaign:
+    """A finished (or resumed) campaign's per-sample results and summary."""
+
+    scenario: str
+    samples: int
+    seed: int
+    plant: str
+    rows: dict
+    reduced_cost: float
+    wall_s: float
+    out_dir: Path
+
+    def summary(self) -> dict:
+        c = self.rows["cost"]
+        o = self.rows["open_loop_cost"]
+        n = len(c)
+        return {
+            "scenario": self.scenario,
+            "samples": n,
+            "seed": self.seed,
+            "plant": self.plant,
+            "mean_cost": float(np.mean(c)),
+            "stderr": float(np.std(c, ddof=1) / np.sqrt(n)) if n > 1 else None,
+            "open_loop_mean_cost": float(np.mean(o)),
+            "open_loop_stderr": float(np.std(o, ddof=1) / np.sqrt(n)) if n > 1 else None,
+            "reduced_cost": self.reduced_cost,
+            "tail_residual_mean": float(np.nanmean(self.rows["tail_residual"])),
+            "ip_solved": int(np.sum(self.rows["ip_solved"])),
+            "mean_switches": float(np.mean(self.rows["switches"])),
+            "mean_actuator_J": float(np.mean(self.rows["actuator_J"])),
+            "mean_sensor_J": float(np.mean(self.rows["sensor_J"])),
+            "wall_s": self.wall_s,
+            "results": str(self.out_dir / "samples.parquet"),
+        }
+
+
+class Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, label: str, *, enabled: bool = True):
+        self.total, self.label, self.done = total, label, 0
+        self.t0 = time.perf_counter()
+        self.enabled = enabled and total > 0
+
+    def advance(self, n: int) -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        frac = self.done / self.total
+        bar = "#" * int(30 * frac)
+        elapsed = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total}  {elapsed:6.1f} s")
+        if self.done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _chunk_path(out_dir: Path, start: int) -> Path:
+    return out_dir / "chunks" / f"samples-{start:07d}.npz"
+
+
+def _save_chunk(out_dir: Path, start: int, rows: dict) -> None:
+    path = _chunk_path(out_dir, start)
+    tmp = path.with_name(path.name + ".partial.npz")
+    np.savez(tmp, **rows)
+    os.replace(tmp, path)
+
+
+def _load_done(out_dir: Path) -> dict[int, dict]:
+    done = {}
+    for path in sorted((out_dir / "chunks").glob("samples-*.npz")):
+        if path.name.endswith(".partial.npz"):
+            continue
+        with np.load(path) as data:
+            done[int(path.stem.split("-")[1])] = {k: data[k] for k in FIELDS}
+    return done
+
+
+def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fmu", workers: int = 1,
+                 dask_address: str | None = None, out_dir: str | Path | None = None, resume: bool = False,
+                 solver: str = "exact", progress: bool = True, plan_override: dict | None = None) -> Campaign:
+    """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
+
+    Samples are processed in chunks of 50, each saved atomically under
+    ``out_dir/chunks`` as it completes; with ``resume`` the completed chunks of an
+    interrupted campaign are kept and only the rest is run. ``workers`` > 1 uses
+    local processes; ``dask_address`` sends the chunks to a dask.distributed
+    scheduler. The per-sample seeds make the results identical either way.
+    """
+    scenario = load_scenario(scenario_ref)
+    if samples < 1:
+        raise UserError(f"--samples must be >= 1, got {samples}")
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
+    meta = {"scenario": scenario_ref, "samples": samples, "seed": seed, "plant": plant, "solver": solver,
+            "plan_override": plan_override}
+    meta_path = out / "campaign.json"
+    if out.exists() and any(out.iterdir()):
+        if not resume:
+            raise UserError(f"{out} already holds a campaign; pass --resume to continue it or choose another --out")
+        if meta_path.is_file():
+            old = json.loads(meta_path.read_text())
+            if {k: old.get(k) for k in meta} != meta:
+                raise UserError(f"{out}: --resume with other settings than the saved campaign ({meta_path})")
+    try:
+        (out / "chunks").mkdir(parents=True, exist_ok=True)
+        meta_path.write_text(json.dumps(meta, indent=2))
+    except OSError as exc:
+        raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    done = _load_done(out) if resume else {}
+    starts = [s for s in range(0, samples, CHUNK) if s not in done]
+    bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
+    bar.advance(sum(len(v["index"]) for v in done.values()))
+    t0 = time.perf_counter()
+    tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in starts]
+    results = dict(done)
+    if dask_address:
+        try:
+            from distributed import Client, as_completed as dask_completed
+        except ImportError:
+            raise UserError("--dask needs dask.distributed: pip install 'onoff-cosim[dask]'") from None
+        try:
+            client = Client(dask_address, timeout="10s")
+        except OSError as exc:
+            raise UserError(f"--dask {dask_address}: cannot reach the scheduler ({exc})") from None
+        with client:
+            futures = {client.submit(run_chunk, scenario_ref, idx, seed, plant, solver, plan_override, pure=False): s
+                       for s, idx in tasks}
+            for fut in dask_completed(futures):
+                s = futures[fut]
+                results[s] = fut.result()
+                _save_chunk(out, s, results[s])
+                bar.advance(len(results[s]["index"]))
+    elif workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_chunk, scenario_ref, idx, seed, plant, solver, plan_override): s
+                       for s, idx in tasks}
+            for fut in as_completed(futures):
+                s = futures[fut]
+                results[s] = fut.result()
+                _save_chunk(out, s, results[s])
+                bar.advance(len(results[s]["index"]))
+    else:
+        for s, idx in tasks:
+            results[s] = run_chunk(scenario_ref, idx, seed, plant, solver, plan_override)
+            _save_chunk(out, s, results[s])
+            bar.advance(len(idx))
+    wall = time.perf_counter() - t0
+    rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
+    p = scenario_plan(scenario)
+    camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out)
+    _write_results(out, camp)
+    return camp
+
+
+def _write_results(out: Path, camp: Campaign) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = out / ".samples.parquet.partial"
+    pq.write_table(pa.table({k: v for k, v in camp.rows.items()}), tmp)
+    os.replace(tmp, out / "samples.parquet")
+    summary = camp.summary()
+    tmp = out / ".summary.json.partial"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, out / "summary.json")

@@ -1,0 +1,175 @@
+"""Section V as commands: brute force (Fig. 6), the energy trade-off, the choice of nominal sequence."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from controller.model import DesignModel
+from controller.objective import reduced_objective
+from controller.planning import estimate_distribution, open_loop_plan, plan
+from controller.simulate import closed_loop, draw_noise
+from controller.tails import tail_solver
+
+__all__ = ["BruteForce", "bruteforce", "choose_nominal", "energy_tradeoff"]
+
+
+@dataclass(frozen=True)
+class BruteForce:
+    """Mean closed-loop cost of every (measurement times, update times) on common draws."""
+
+    grid: dict          # (times, updates) -> (mean, stderr)
+    best: tuple
+    best_mean: float
+    best_stderr: float
+    ip_solved: int
+    samples: int
+    wall_s: float
+
+    def to_json(self) -> dict:
+        return {
+            "best": {"times_measure": list(self.best[0]), "times_update": list(self.best[1]),
+                     "mean_cost": self.best_mean, "stderr": self.best_stderr},
+            "ip_solved": self.ip_solved, "samples": self.samples, "wall_s": self.wall_s,
+            "grid": [{"times_measure": list(t), "times_update": list(u), "mean_cost": m, "stderr": s}
+                     for (t, u), (m, s) in self.grid.items()],
+        }
+
+
+def _update_choices(times: tuple[int, ...], N: int, multiple: bool):
+    """Update times the enumeration covers: one update anywhere from the last measurement
+    to N-1, or (multiple) one update right after each measurement with the last anywhere."""
+    last = times[-1]
+    for Tu in range(last, N):
+        if multiple and len(times) > 1:
+            yield tuple(times[:-1]) + (Tu,)
+        else:
+            yield (Tu,)
+
+
+def bruteforce(model: DesignModel, a: int, *, samples: int = 1000, seed: int = 0, multiple: bool = False,
+               bits=None, progress=None) -> BruteForce:
+    """The complete enumeration the paper compares against (Fig. 6, Table I).
+
+    Every set of ``a`` measurement times and every update time at or after the last
+    measurement (with ``multiple``, also an update after each earlier measurement) is
+    simulated in closed loop on the design model over the same ``samples`` draws, with
+    every tail solved exactly. The integer programs solved are counted (plus one for
+    the open-loop plan).
+    """
+    t0 = time.perf_counter()
+    bits = open_loop_plan(model).bits if bits is None else bits
+    draws = draw_noise(model, np.random.default_rng(seed), samples)
+    grid, ip = {}, 1
+    sets = list(combinations(range(model.N), a))
+    for j, times in enumerate(sets):
+        for ups in _update_choices(times, model.N, multiple):
+            res = closed_loop(model, bits, times, ups, draws)
+            grid[(times, ups)] = (float(res.cost.mean()), float(res.cost.std(ddof=1) / np.sqrt(samples)))
+            ip += res.ip_solved
+        if progress:
+            progress(j + 1, len(sets))
+    key = min(grid, key=lambda k: grid[k][0])
+    return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
+
+
+def energy_tradeoff(model: DesignModel, *, weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9), measurements=range(6),
+                    samples: int = 2000, seed: int = 0, C_act: float = 1e-9, sensor_J: float = 5e-7,
+                    policy: str = "auto") -> dict:
+    """Two studies of energy.
+
+    * The energy-aware open-loop plan (eq. 23) for each ``weight``: the plan's
+      switches and nominal error, and the closed-loop mean cost and OFF-to-ON
+      switches of the single-measurement controller built on it (the paper: about
+      6 switchings down to 2 for about 5 % more error).
+    * Beyond the paper, which left sensor energy out of its objective: for a = 0..5
+      measurements, the expected error against the total energy of a motion
+      (sensor samples plus actuator charging, 1/2 C V^2 per OFF-to-ON switch).
+    Monte Carlo on the design model with common draws.
+    """
+    draws = draw_noise(model, np.random.default_rng(seed), samples)
+    per_switch = 0.5 * C_act * (model.levels[1] - model.levels[0]) ** 2
+    rows = []
+    for lam in weights:
+        ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
+        p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
+        res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
+        ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
+        rows.append({"energy_weight": lam, "open_loop_switches": ol.switches, "open_loop_transitions": ol.transitions,
+                     "nominal_cost": ol.nominal_cost, "mean_cost": float(res.cost.mean()),
+                     "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)), "mean_switches": float(ons.mean()),
+                     "mean_actuator_J": float(ons.mean() * per_switch)})
+    pareto = []
+    base = open_loop_plan(model).bits
+    for a in measurements:
+        p = plan(model, a, policy=policy, samples=min(samples, 1000)) if a else None
+        times = p.measurement_times if p else ()
+        ups = p.updates.times if p else ()
+        res = closed_loop(model, base, times, ups, draws)
+        ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
+        actuator = float(ons.mean() * per_switch)
+        pareto.append({"measurements": a, "times_measure": list(times), "times_update": list(ups),
+                       "reduced_cost": reduced_objective(model, times), "mean_cost": float(res.cost.mean()),
+                       "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
+                       "sensor_J": a * sensor_J, "actuator_J": actuator, "total_J": a * sensor_J + actuator})
+    for row in pareto:
+        row["pareto_optimal"] = not any(o["total_J"] <= row["total_J"] and o["mean_cost"] < row["mean_cost"]
+                                        and o is not row for o in pareto)
+    return {"open_loop_energy": rows, "sensing_energy": pareto, "per_switch_J": per_switch, "samples": samples}
+
+
+def choose_nominal(model: DesignModel, times, Tu: int, *, samples: int = 2000, seed: int = 0, grid: int = 41,
+                   span: float = 3.0) -> dict:
+    r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
+
+    With a single update after the last measurement the final error splits into
+    two independent parts, so :math:`E\|x(N) - x_d\|^2_W = J + E[\rho(\hat x(T_u))]`:
+    the reduced objective J (fixed by the measurement times) plus the expected
+    tail residual :math:`\rho`, whose law depends on the nominal sequence only
+    through the mean :math:`m` of :math:`\hat x(T_u)` (its covariance is fixed,
+    eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]`, estimated with
+    common random numbers and exact tails (no closed-loop simulation), is
+    minimised over a grid of means around the target-reaching one; the prefix
+    u(0..Tu-1) whose nominal state is nearest to the best mean (in the metric that
+    maps it to the final error) is found by the exact subset-sum solver, and the
+    nominal tail after Tu is that mean's optimal tail.
+    """
+    from controller.tails import nearest_subset_sum
+
+    times = model.check_times(times)
+    bits0 = open_loop_plan(model).bits
+    m0, cov = estimate_distribution(model, bits0, times, Tu)
+    vals, vecs = np.linalg.eigh(cov)
+    rng = np.random.default_rng(seed)
+    z = (rng.standard_normal((samples, model.n_states)) * np.sqrt(np.clip(vals, 0, None))) @ vecs.T
+    solver = tail_solver(model)
+
+    def F(m):
+        return float(solver.solve_batch(m + z, Tu).costs.mean())
+
+    # Search the mean along the principal axes of the estimate's spread (coarse grid, then finer).
+    axes = vecs * np.sqrt(np.clip(vals, 1e-300, None))
+    best_m, best_F = m0, F(m0)
+    for scale in (span, span / 4, span / 16):
+        offsets = np.linspace(-scale, scale, grid if model.n_states <= 2 else 9)
+        for a in offsets:
+            for b in (offsets if model.n_states >= 2 else [0.0]):
+                m = best_m + axes[:, -1] * a + (axes[:, -2] * b if model.n_states >= 2 else 0.0)
+                f = F(m)
+                if f < best_F:
+                    best_m, best_F = m, f
+    # The prefix reaching best_m, in the metric of A^{N-Tu} weighted by W.
+    L = model.weight_factor()
+    P = model.powers()
+    Mfin = L @ P[model.N - Tu]
+    cols = np.stack([P[Tu - 1 - i] @ model.B[:, 0] * (model.levels[1] - model.levels[0]) for i in range(Tu)])
+    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ model.B[:, 0] * model.levels[0] for i in range(Tu)], axis=0)
+    prefix, _ = nearest_subset_sum(cols @ Mfin.T, Mfin @ (best_m - free))
+    m_reached = free + cols.T @ prefix
+    tail = solver.solve(m_reached, Tu).bits
+    bits = np.concatenate([prefix, tail]).astype(np.int8)
+    return {"bits": bits, "criterion": F(m_reached), "criterion_default": F(m0), "mean": m_reached,
+            "default_bits": bits0, "reduced_cost": reduced_objective(model, times), "Tu": Tu}
