@@ -309,14 +309,14 @@ def multiple_updates(model: DesignModel, bits, times, *, delay: int = 0, rel_tol
         if mean <= threshold:
             msg = "assumption (12) holds at the final update"
             return UpdatePlan(tuple(sorted(updates)), mean, se, threshold, True, tuple(history), ip, msg)
-        if len(updates) >= len(times):
-            msg = (f"assumption (12) fails: tail residual {mean:.4g} > {threshold:.4g} even with an update after "
+        earliest = min(updates)
+        earlier = [t for t in times if t + delay < earliest]
+        if len(updates) >= len(times) or not earlier:
+            msg = (f"assumption (12) fails: tail residual {mean:.4g} > {threshold:.4g} even with updates using "
                    "every measurement; the separation is not exact here and a combined Monte Carlo optimisation "
                    "of update times would be needed")
             return UpdatePlan(tuple(sorted(updates)), mean, se, threshold, False, tuple(history), ip, msg)
-        earliest = min(updates)
-        earlier = [t for t in times if t + delay < earliest]
-        window = range(earlier[0] + delay, earliest) if earlier else range(0)
+        window = range(earlier[0] + delay, earliest)
         chosen = None
         for Tu in reversed(window):  # latest first
             cand = tuple(sorted([u for u in updates if u < Tu] + [Tu]))

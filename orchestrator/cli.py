@@ -169,6 +169,8 @@ def cmd_run(args) -> int:
     check_writable(rrd)
     p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
     lut = None
+    if args.lut:
+        lut, p = _with_lut(args.lut, scenario, p)
     info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
     with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:
         result = cosim.run(args.seed)
@@ -202,6 +204,158 @@ def cmd_run(args) -> int:
              + (f" (t = {result.error_time:.6g} s)" if result.error_time is not None else "")
              + f": {result.error}\nwhat ran until then is in {rrd}")
         return EXIT_RUN_FAILED
+    return 0
+
+
+def _with_lut(path: str, scenario, p):
+    """Load a lookup table and make the plan's single update the table's."""
+    from dataclasses import replace
+
+    from controller.lut import LookupTable
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UserError(f"--lut {path}: cannot read the file ({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"--lut {path}: not JSON ({exc})") from None
+    try:
+        lut = LookupTable.from_json(data)
+    except ModelError as exc:
+        raise UserError(f"--lut {path}: {exc}") from None
+    if lut.measure_step not in p.measurement_times:
+        raise UserError(f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
+                        f"{scenario.name} measures at {list(p.measurement_times)}")
+    if lut.update_step >= scenario.model.N or lut.update_step < max(p.measurement_times):
+        raise UserError(f"--lut {path}: its update at step {lut.update_step} does not fit the plan")
+    return lut, replace(p, updates=replace(p.updates, times=(lut.update_step,)))
+
+
+# -- studies -----------------------------------------------------------------------------------------
+
+
+def cmd_montecarlo(args) -> int:
+    from orchestrator.montecarlo import run_campaign
+
+    load_scenario(args.scenario)  # validate before starting workers
+    camp = run_campaign(args.scenario, samples=args.samples, seed=args.seed, plant=args.plant, workers=args.workers,
+                        dask_address=args.dask, out_dir=args.out, resume=args.resume, solver=args.solver,
+                        progress=not args.quiet)
+    out = camp.summary()
+    if args.json:
+        emit_json(out)
+    else:
+        print(f"scenario          {out['scenario']} on the {out['plant']} plant, {out['samples']} samples "
+              f"(seed {out['seed']})")
+        print(f"closed loop       {out['mean_cost']:.1f} +- {out['stderr']:.1f}  (mean cost, standard error)")
+        print(f"open loop         {out['open_loop_mean_cost']:.1f} +- {out['open_loop_stderr']:.1f}  (same draws)")
+        print(f"reduced objective {out['reduced_cost']:.1f}")
+        print(f"tail residual     {out['tail_residual_mean']:.2f}  (mean, at the final update)")
+        print(f"integer programs  {out['ip_solved']}")
+        print(f"wall time         {out['wall_s']:.1f} s")
+        print(f"results           {out['results']}")
+    return 0
+
+
+def cmd_bruteforce(args) -> int:
+    from orchestrator.studies import bruteforce
+
+    scenario = load_scenario(args.scenario)
+    a = args.measurements if args.measurements is not None else scenario.measurements
+    if a < 1:
+        raise UserError("bruteforce needs at least one measurement")
+    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed,
+                     multiple=scenario.update_policy != "single" and a > 1)
+    out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
+    if not args.grid:
+        out.pop("grid")
+    if args.json:
+        emit_json(out)
+    else:
+        b = out["best"]
+        print(f"{scenario.name}: {len(res.grid)} (measurement, update) combinations x {args.samples} samples")
+        print(f"best              measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+              f"{b['mean_cost']:.1f} +- {b['stderr']:.1f}")
+        print(f"integer programs  {res.ip_solved}  ({res.wall_s:.1f} s)")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from orchestrator.report import reproduce
+
+    res = reproduce(args.out, samples=args.samples, seed=args.seed, workers=args.workers, plant=args.plant,
+                    fresh_samples=args.fresh_samples, progress=not args.quiet, log=info)
+    out = {"out": str(Path(args.out) / "report.md"), "table1": res["table1"], "beyond": res["beyond"],
+           "wall_s": res["wall_s"]}
+    if args.json:
+        emit_json(out)
+    else:
+        print(f"report            {out['out']}")
+        for row, r in res["table1"].items():
+            print(f"{row:<12} reduced {r['reduced']:8.1f}   Monte Carlo {r['monte_carlo']:8.1f} +- {r['stderr']:.1f}")
+        for row, b in res["beyond"].items():
+            print(f"{row:<12} chosen nominal: {b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']}, "
+                  f"bound {b['bound']:.1f})")
+    return 0
+
+
+def cmd_lut(args) -> int:
+    from controller.lut import build_lookup_table
+
+    scenario = load_scenario(args.scenario)
+    p = _plan_for(scenario)
+    lut = build_lookup_table(scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples,
+                             seed=args.seed)
+    out_json = Path(args.out)
+    check_writable_file(out_json)
+    tmp = out_json.with_name(f".{out_json.name}.partial")
+    tmp.write_text(json.dumps(lut.to_json(), indent=1))
+    tmp.replace(out_json)
+    header = out_json.with_suffix(".h")
+    header.write_text(lut.to_c_header())
+    cov = lut.coverage()
+    out = {"scenario": scenario.name, "measure_step": args.measure, "update_step": args.update,
+           "stored": int(len(lut.sequences)), "possible": int(2 ** lut.n_bits), "intervals": int(len(lut.index)),
+           "coverage": cov.tolist(), "json": str(out_json), "header": str(header)}
+    if args.json:
+        emit_json(out)
+    else:
+        print(f"{out['stored']} of {out['possible']} sequences cover the {args.samples} Monte Carlo measurements "
+              f"({out['intervals']} intervals of the measured value)")
+        for k in (1, 2, 4, 8, 16):
+            if k <= len(cov):
+                print(f"  {k:>2} stored: optimal update available with probability {cov[k - 1]:.3f}")
+        print(f"table             {out_json}  (C header {header})")
+    return 0
+
+
+def check_writable_file(path: Path) -> None:
+    from orchestrator.recording import check_writable
+
+    check_writable(path)
+
+
+def cmd_energy(args) -> int:
+    from orchestrator.studies import energy_tradeoff
+
+    scenario = load_scenario(args.scenario)
+    weights = tuple(float(w) for w in args.weights.split(","))
+    res = energy_tradeoff(scenario.model, weights=weights, measurements=range(args.max_measurements + 1),
+                          samples=args.samples, seed=args.seed, C_act=scenario.C_act,
+                          sensor_J=scenario.sensor_energy_J)
+    if args.json:
+        emit_json({"scenario": scenario.name, **res})
+    else:
+        print("energy-aware open loop (eq. 23), one measurement:")
+        print("  weight    switches  nominal    mean cost        closed-loop switches")
+        for r in res["open_loop_energy"]:
+            print(f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  {r['nominal_cost']:8.3g}  "
+                  f"{r['mean_cost']:8.1f} +- {r['stderr']:5.1f}  {r['mean_switches']:6.2f}")
+        print("energy of a motion against error:")
+        print("  a  total nJ  mean cost")
+        for r in res["sensing_energy"]:
+            mark = "  (Pareto)" if r["pareto_optimal"] else ""
+            print(f"  {r['measurements']}  {r['total_J'] * 1e9:8.0f}  {r['mean_cost']:8.1f} +- {r['stderr']:.1f}{mark}")
     return 0
 
 
@@ -278,8 +432,63 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu",
                    help="the scenario's FMU (default) or the controller's own discrete model")
     p.add_argument("--solver", choices=("exact", "bonmin", "cplex"), default="exact", help="tail solver")
+    p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("montecarlo", help="a Monte Carlo campaign of closed-loop runs")
+    p.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    p.add_argument("--samples", type=int, default=1000, help="number of runs (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed; sample i uses [seed, i] (default 0)")
+    p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant (default fmu)")
+    p.add_argument("--solver", choices=("exact", "bonmin", "cplex"), default="exact", help="tail solver")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--dask", metavar="ADDRESS", help="send the work to a dask.distributed scheduler")
+    p.add_argument("--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_montecarlo)
+
+    p = sub.add_parser("bruteforce", help="complete enumeration of measurement and update times (Fig. 6)")
+    p.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    p.add_argument("--samples", type=int, default=1000, help="common draws (default 1000)")
+    p.add_argument("--measurements", "-a", type=int, help="number of measurements (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_bruteforce)
+
+    p = sub.add_parser("reproduce", help="Table I, Figures 3-11 and the studies beyond the paper")
+    p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
+    p.add_argument("--samples", type=int, default=1000, help="Monte Carlo samples per case (default 1000)")
+    p.add_argument("--fresh-samples", type=int, default=4000,
+                   help="fresh samples validating the chosen nominal sequences (default 4000)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("lut", help="the lookup table of stored update sequences (Section V-B4, Fig. 11)")
+    p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
+    p.add_argument("--measure", type=int, default=16, help="measurement step (default 16)")
+    p.add_argument("--update", type=int, default=19, help="update step (default 19)")
+    p.add_argument("--samples", type=int, default=1000, help="Monte Carlo measurements (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_lut)
+
+    p = sub.add_parser("energy", help="energy-aware planning (eq. 23) and energy against error")
+    p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
+    p.add_argument("--weights", default="0,1e7,3e7,1e8,3e8,1e9", help="energy weights in cost per joule")
+    p.add_argument("--max-measurements", type=int, default=5, help="largest number of measurements (default 5)")
+    p.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_energy)
 
     p = sub.add_parser("identify", help="identify the discrete (A, B) at Ts from an FMU's responses")
     p.add_argument("target", metavar="SCENARIO_OR_FMU", help="a scenario (its [plant]) or a .fmu file")

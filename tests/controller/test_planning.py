@@ -142,3 +142,12 @@ def test_full_state_fig4_with_tail_residual(leg):
         total[t] = reduced_objective(full, (t,)) + r.mean
     assert all(255 < total[t] < 320 for t in range(13, 22))
     assert all(total[t] > 450 for t in range(22, 25))
+
+
+@pytest.mark.parametrize("a", [3, 4, 5])
+def test_multiple_update_algorithm_terminates_with_many_measurements(leg, a):
+    """Every plan ends with updates that use the measurements, never more updates than measurements."""
+    p = plan(leg, a, samples=300)
+    assert 1 <= len(p.updates.times) <= a
+    assert p.updates.times[-1] >= p.measurement_times[-1]
+    assert set(p.updates.times) <= set(range(p.measurement_times[0], leg.N))

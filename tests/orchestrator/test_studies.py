@@ -1,0 +1,210 @@
+"""Section V studies: Monte Carlo campaigns (executors, resume), brute force, lookup table, energy, nominal choice."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
+from controller.objective import reduced_objective
+from controller.planning import open_loop_from_bits, open_loop_plan
+from controller.simulate import closed_loop, draw_noise
+from controller.tails import solve_tails
+from orchestrator.cli import main
+from orchestrator.errors import UserError
+from orchestrator.montecarlo import run_campaign
+from orchestrator.studies import bruteforce, choose_nominal, energy_tradeoff
+
+
+def _same(a, b):
+    for key in a.rows:
+        np.testing.assert_array_equal(a.rows[key], b.rows[key], err_msg=key)
+
+
+def test_campaign_identical_across_executors(tmp_path):
+    serial = run_campaign("paper-smsu", samples=120, seed=3, out_dir=tmp_path / "s", progress=False)
+    procs = run_campaign("paper-smsu", samples=120, seed=3, out_dir=tmp_path / "p", workers=2, progress=False)
+    _same(serial, procs)
+    assert serial.summary()["ip_solved"] == 120 and (tmp_path / "s" / "samples.parquet").is_file()
+
+
+@pytest.mark.dask
+def test_campaign_on_a_local_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    serial = run_campaign("paper-smsu", samples=60, seed=5, plant="discrete", out_dir=tmp_path / "s", progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        remote = run_campaign("paper-smsu", samples=60, seed=5, plant="discrete", out_dir=tmp_path / "d",
+                              dask_address=cl.scheduler_address, progress=False)
+    _same(serial, remote)
+
+
+def test_interrupted_campaign_resumes(tmp_path):
+    full = run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=tmp_path / "a", progress=False)
+    part = tmp_path / "b"
+    run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False)
+    chunks = sorted((part / "chunks").glob("*.npz"))
+    chunks[-1].unlink()  # as if stopped before the last chunk was saved
+    (part / "samples.parquet").unlink()
+    with pytest.raises(UserError, match="pass --resume"):
+        run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False)
+    with pytest.raises(UserError, match="other settings"):
+        run_campaign("paper-smsu", samples=130, seed=9, plant="discrete", out_dir=part, progress=False, resume=True)
+    resumed = run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False,
+                           resume=True)
+    _same(full, resumed)
+
+
+def test_montecarlo_cli_json(tmp_path, capsys):
+    code = main(["montecarlo", "paper-smsu", "--samples", "40", "--seed", "1", "--out", str(tmp_path / "mc"),
+                 "--quiet", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert set(out) >= {"scenario", "samples", "seed", "plant", "mean_cost", "stderr", "open_loop_mean_cost",
+                        "reduced_cost", "tail_residual_mean", "ip_solved", "wall_s"}
+    assert out["samples"] == 40 and out["plant"] == "fmu" and out["ip_solved"] == 40
+    assert (tmp_path / "mc" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize(
+    ("scenario", "times", "updates", "paper"),
+    [("open", (), (), 697.9), ("smsu", (16,), (16,), 404.1), ("tmsu", (16, 17), (17,), 350.3)],
+)
+def test_monte_carlo_within_the_papers_statistical_error(leg, scenario, times, updates, paper):
+    """Table I's Monte Carlo column, on 4000 samples of the design model (3 standard errors)."""
+    bits = open_loop_plan(leg).bits
+    res = closed_loop(leg, bits, times, updates, draw_noise(leg, np.random.default_rng(77), 4000))
+    se = res.cost.std(ddof=1) / np.sqrt(len(res.cost))
+    assert abs(res.cost.mean() - paper) < 3 * se + 0.01 * paper
+
+
+def test_bruteforce_counts_and_consistency(leg):
+    bf = bruteforce(leg, 1, samples=200, seed=2)
+    assert len(bf.grid) == 25 * 26 // 2 and bf.ip_solved == 325 * 200 + 1
+    (t,), (u,) = bf.best
+    # the paper's finding: measuring late leaves too few inputs; the best measurement is mid-horizon
+    assert 12 <= t <= 19 and t <= u <= t + 3
+    again = closed_loop(leg, open_loop_plan(leg).bits, (t,), (u,), draw_noise(leg, np.random.default_rng(2), 200))
+    assert again.cost.mean() == pytest.approx(bf.best_mean, rel=1e-12)
+
+
+def test_bruteforce_cli(capsys):
+    assert main(["bruteforce", "paper-smsu", "--samples", "50", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["ip_solved"] == 325 * 50 + 1 and "grid" not in out
+
+
+@pytest.fixture(scope="module")
+def lut_16_19():
+    from tests.conftest import paper_model
+
+    model = paper_model()
+    bits = open_loop_plan(model).bits
+    return model, bits, build_lookup_table(model, bits, 16, 19, samples=1000, seed=0)
+
+
+def test_lookup_table_selects_the_optimum(lut_16_19):
+    model, bits, lut = lut_16_19
+    assert 5 <= len(lut.sequences) <= 64 and lut.n_bits == 6
+    assert lut.coverage()[-1] == pytest.approx(1.0)
+    assert np.all(np.diff(lut.breakpoints) > 0)
+    # fresh measurements from their law: the stored interval gives the exact optimum almost always
+    from controller.kalman import covariance_history
+    from controller.planning import nominal_trajectory
+
+    mu = nominal_trajectory(model, bits)[16][0]
+    sd = np.sqrt(covariance_history(model).prior[16][0, 0] + model.R[0, 0])
+    ys = np.random.default_rng(1).normal(mu, sd, 5000)
+    exact = solve_tails(model, estimate_from_measurement(model, bits, 16, 19, ys), 19).bits
+    chosen = np.array([lut.select(y) for y in ys])
+    assert np.mean(np.all(exact == chosen, axis=1)) > 0.99
+
+
+def test_lookup_table_json_roundtrip_and_truncation(lut_16_19):
+    model, bits, lut = lut_16_19
+    again = LookupTable.from_json(json.loads(json.dumps(lut.to_json())))
+    assert np.array_equal(again.sequences, lut.sequences) and np.array_equal(again.breakpoints, lut.breakpoints)
+    small = lut.truncated(4)
+    assert len(small.allowed) == 4
+    x = estimate_from_measurement(model, bits, 16, 19, [0.12])[0]
+    b, _ = small.lookup(model, x, 19)
+    assert any(np.array_equal(b, lut.sequences[i]) for i in small.allowed)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+def test_c_header_compiles_and_agrees(lut_16_19, tmp_path):
+    """The microcontroller header, compiled with gcc, selects the same sequences as Python."""
+    _, _, lut = lut_16_19
+    (tmp_path / "onoff_lut.h").write_text(lut.to_c_header())
+    ys = np.linspace(lut.y_range[0] - 0.01, lut.y_range[1] + 0.01, 101)
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include <stdlib.h>\n#include "onoff_lut.h"\n'
+        "int main(int argc, char **argv) {\n"
+        "  for (int a = 1; a < argc; a++) {\n"
+        "    float y = strtof(argv[a], NULL); int j = 0;\n"
+        "    while (j < ONOFF_LUT_INTERVALS - 1 && !(y < onoff_lut_breakpoints[j])) j++;\n"
+        '    printf("%u\\n", (unsigned)onoff_lut_sequences[onoff_lut_interval_sequence[j]]);\n'
+        "  }\n  return 0;\n}\n")
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "lut"), str(tmp_path / "main.c")],
+                   check=True, cwd=tmp_path)
+    out = subprocess.run([str(tmp_path / "lut")] + [f"{y:.9g}" for y in ys], capture_output=True, text=True,
+                         check=True).stdout.split()
+    py = [int(sum(int(b) << i for i, b in enumerate(lut.select(np.float32(y))))) for y in ys]
+    assert [int(v) for v in out] == py
+
+
+def test_run_with_lookup_table(tmp_path, capsys):
+    assert main(["lut", "--out", str(tmp_path / "t.json"), "--samples", "300", "--json"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "t.h").is_file()
+    assert main(["run", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "r.rrd"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["update_times"] == [19] and out["ip_solved"] == 0  # no online integer program
+    assert main(["run", "paper-tmsu-high", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "x.rrd")]) == 2
+    assert "the table is for a measurement at step 16" in capsys.readouterr().err
+
+
+def test_energy_weight_trades_switches_for_error(leg):
+    res = energy_tradeoff(leg, weights=(0.0, 1e8), measurements=range(3), samples=1000)
+    plain, frugal = res["open_loop_energy"]
+    assert frugal["open_loop_switches"] < plain["open_loop_switches"]
+    assert frugal["mean_switches"] < plain["mean_switches"]
+    assert frugal["mean_cost"] > 0.9 * plain["mean_cost"]
+    rows = res["sensing_energy"]
+    assert [r["measurements"] for r in rows] == [0, 1, 2]
+    assert rows[1]["sensor_J"] == pytest.approx(5e-7) and rows[0]["mean_cost"] > rows[1]["mean_cost"]
+
+
+def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
+    """Single update at 23: E cost = J + E residual, and the chosen sequence lowers the residual."""
+    c = choose_nominal(leg_high, (17, 23), 23, samples=2000, seed=0, grid=21)
+    assert c["criterion"] < 0.6 * c["criterion_default"]
+    draws = draw_noise(leg_high, np.random.default_rng(4242), 4000)  # fresh draws
+    new = closed_loop(leg_high, c["bits"], (17, 23), (23,), draws)
+    old = closed_loop(leg_high, c["default_bits"], (17, 23), (23,), draws)
+    se = new.cost.std(ddof=1) / np.sqrt(4000)
+    assert new.cost.mean() < old.cost.mean() - 5 * se
+    J = reduced_objective(leg_high, (17, 23))
+    assert abs(new.cost.mean() - (J + new.tail_residual[23].mean())) < 3.5 * se
+    assert open_loop_from_bits(leg_high, c["bits"]).nominal_cost < 50
+
+
+def test_reproduce_small(tmp_path, capsys):
+    code = main(["reproduce", "--out", str(tmp_path / "rep"), "--samples", "60", "--fresh-samples", "100",
+                 "--plant", "discrete", "--quiet", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    table = json.loads((tmp_path / "rep" / "table1.json").read_text())
+    assert list(table) == ["open-loop", "SMSU", "TMSU", "TMSU-high", "TMTU-high"]
+    for row in table.values():
+        assert set(row) >= {"reduced", "monte_carlo", "stderr", "ip_bruteforce", "ip_reduced", "times_measure",
+                            "times_update"}
+    assert table["SMSU"]["reduced"] == pytest.approx(405.4, rel=0.01)
+    assert table["TMSU-high"]["times_measure"] == [17, 23]
+    for n in range(3, 12):
+        assert (tmp_path / "rep" / f"fig{n}.png").stat().st_size > 1000
+    report = (tmp_path / "rep" / "report.md").read_text()
+    assert "| SMSU | 406.0 | 405.4 |" in report and out["out"].endswith("report.md")
