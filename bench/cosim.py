@@ -15,6 +15,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from _timing import timed
 from controller.planning import plan
 from orchestrator.cosim import CoSimulation
 from orchestrator.recording import write_recording
@@ -34,7 +35,7 @@ def main() -> None:
             sc = replace(base, plant=replace(base.plant, step=h))
             with CoSimulation(sc, p) as cosim:
                 cosim.run(0, log=False)
-                bare = [_timed(lambda s=s: cosim.run(s, log=False)) for s in range(args.repeat)]
+                bare = [timed(lambda s=s: cosim.run(s, log=False)) for s in range(args.repeat)]
                 logged = []
                 for s in range(max(3, args.repeat // 4)):
                     t0 = time.perf_counter()
@@ -52,12 +53,6 @@ def main() -> None:
             if isinstance(v, dict):
                 print(f"{key}: run {v['run_s'] * 1e3:.2f} ms, with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
                       f"(overhead {v['logging_overhead_s'] * 1e3:.1f} ms)")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from _timing import timed
 from controller._tail_cplex import available as cplex_available
 from controller.model import DesignModel
 from controller.planning import estimate_distribution, open_loop_plan
@@ -100,7 +101,7 @@ def main() -> None:
 
     xs = draw_estimates(model, bits, 16, 1000, rng)
     exact.solve_batch(xs, 16)
-    batch = statistics.median([_timed(lambda: exact.solve_batch(xs, 16)) for _ in range(20)])
+    batch = statistics.median([timed(lambda: exact.solve_batch(xs, 16)) for _ in range(20)])
     speedup = {}
     if "bonmin" in medians and 12 in medians["bonmin"]:
         speedup["bonmin_over_exact_n12"] = medians["bonmin"][12] / medians["exact"][12]
@@ -119,12 +120,6 @@ def main() -> None:
         print(f"exact batch of 1000 tails, n = 9: {batch * 1e3:.3f} ms")
         for k, v in speedup.items():
             print(f"{k}: {v:,.0f}x")
-
-
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

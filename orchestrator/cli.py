@@ -462,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="Table I, Figures 3-11 and the studies beyond the paper")
     p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
     p.add_argument("--samples", type=int, default=1000, help="Monte Carlo samples per case (default 1000)")
-    p.add_argument("--fresh-samples", type=int, default=4000,
+    p.add_argument("--fresh-samples", type=int, default=16000,
                    help="fresh samples validating the chosen nominal sequences (default 4000)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")

@@ -39,7 +39,7 @@ def scenario_plan(scenario: Scenario, measurements: int | None = None) -> Plan:
 
 
 def run_chunk(scenario_ref: str, indices: list[int], seed: int, plant: str, solver: str = "exact",
-              plan_override: dict | None = None) -> dict[str, np.ndarray]:
+              plan_override: dict | None = None, open_loop: bool = True) -> dict[str, np.ndarray]:
     """Run samples ``indices`` (closed loop and open loop on the same draws); a worker's unit of work.
 
     Everything is rebuilt from the scenario reference, so the function can run in
@@ -57,14 +57,15 @@ def run_chunk(scenario_ref: str, indices: list[int], seed: int, plant: str, solv
             CoSimulation(scenario, open_loop_plan_of(p), plant=plant) as opened:
         for i in indices:
             r = closed.run(sample_seed(seed, i), log=False)
-            o = opened.run(sample_seed(seed, i), log=False)
-            if r.error or o.error:
-                raise UserError(f"sample {i}: {r.error or o.error}")
+            o = opened.run(sample_seed(seed, i), log=False) if open_loop else None
+            error = r.error or (o.error if o is not None else None)
+            if error:
+                raise UserError(f"sample {i}: {error}")
             final_update = p.updates.times[-1] if p.updates.times else None
             residual = closed.controller.tail_costs.get(final_update, np.nan) if final_update is not None else 0.0
             rows["index"].append(i)
             rows["cost"].append(r.cost)
-            rows["open_loop_cost"].append(o.cost)
+            rows["open_loop_cost"].append(o.cost if o is not None else np.nan)
             rows["tail_residual"].append(float(residual))
             rows["switches"].append(r.switches)
             rows["sensor_J"].append(r.sensor_J)
@@ -108,8 +109,8 @@ class Campaign:
             "plant": self.plant,
             "mean_cost": float(np.mean(c)),
             "stderr": float(np.std(c, ddof=1) / np.sqrt(n)) if n > 1 else None,
-            "open_loop_mean_cost": float(np.mean(o)),
-            "open_loop_stderr": float(np.std(o, ddof=1) / np.sqrt(n)) if n > 1 else None,
+            "open_loop_mean_cost": float(np.mean(o)) if np.isfinite(o).all() else None,
+            "open_loop_stderr": float(np.std(o, ddof=1) / np.sqrt(n)) if n > 1 and np.isfinite(o).all() else None,
             "reduced_cost": self.reduced_cost,
             "tail_residual_mean": float(np.nanmean(self.rows["tail_residual"])),
             "ip_solved": int(np.sum(self.rows["ip_solved"])),
@@ -165,7 +166,8 @@ def _load_done(out_dir: Path) -> dict[int, dict]:
 
 def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fmu", workers: int = 1,
                  dask_address: str | None = None, out_dir: str | Path | None = None, resume: bool = False,
-                 solver: str = "exact", progress: bool = True, plan_override: dict | None = None) -> Campaign:
+                 solver: str = "exact", progress: bool = True, plan_override: dict | None = None,
+                 open_loop: bool = True) -> Campaign:
     """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
 
     Samples are processed in chunks of 50, each saved atomically under
@@ -181,7 +183,7 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     meta = {"scenario": scenario_ref, "samples": samples, "seed": seed, "plant": plant, "solver": solver,
-            "plan_override": plan_override}
+            "plan_override": plan_override, "open_loop": open_loop}
     meta_path = out / "campaign.json"
     if out.exists() and any(out.iterdir()):
         if not resume:
@@ -202,9 +204,18 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
     t0 = time.perf_counter()
     tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in starts]
     results = dict(done)
+    def collect(futures: dict, completed) -> None:
+        for fut in completed(futures):
+            s = futures[fut]
+            results[s] = fut.result()
+            _save_chunk(out, s, results[s])
+            bar.advance(len(results[s]["index"]))
+
+    args = (seed, plant, solver, plan_override, open_loop)
     if dask_address:
         try:
-            from distributed import Client, as_completed as dask_completed
+            from distributed import Client
+            from distributed import as_completed as dask_completed
         except ImportError:
             raise UserError("--dask needs dask.distributed: pip install 'onoff-cosim[dask]'") from None
         try:
@@ -212,27 +223,16 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
         except OSError as exc:
             raise UserError(f"--dask {dask_address}: cannot reach the scheduler ({exc})") from None
         with client:
-            futures = {client.submit(run_chunk, scenario_ref, idx, seed, plant, solver, plan_override, pure=False): s
-                       for s, idx in tasks}
-            for fut in dask_completed(futures):
-                s = futures[fut]
-                results[s] = fut.result()
-                _save_chunk(out, s, results[s])
-                bar.advance(len(results[s]["index"]))
+            collect({client.submit(run_chunk, scenario_ref, idx, *args, pure=False): s for s, idx in tasks},
+                    dask_completed)
     elif workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_chunk, scenario_ref, idx, seed, plant, solver, plan_override): s
-                       for s, idx in tasks}
-            for fut in as_completed(futures):
-                s = futures[fut]
-                results[s] = fut.result()
-                _save_chunk(out, s, results[s])
-                bar.advance(len(results[s]["index"]))
+            collect({pool.submit(run_chunk, scenario_ref, idx, *args): s for s, idx in tasks}, as_completed)
     else:
         for s, idx in tasks:
-            results[s] = run_chunk(scenario_ref, idx, seed, plant, solver, plan_override)
+            results[s] = run_chunk(scenario_ref, idx, *args)
             _save_chunk(out, s, results[s])
             bar.advance(len(idx))
     wall = time.perf_counter() - t0

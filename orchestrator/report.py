@@ -72,7 +72,7 @@ def _heatmap(model, title: str, path: Path, highlight=None) -> str:
 
 
 def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, workers: int = 1, plant: str = "fmu",
-              fresh_samples: int = 4000, progress: bool = True, log=print) -> dict:
+              fresh_samples: int = 16000, progress: bool = True, log=print) -> dict:
     """Reproduce Table I and Figures 3-11, and go past the paper where it stopped."""
     out = Path(out_dir)
     try:
@@ -117,17 +117,19 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     log(f"choosing nominal sequences for the high-disturbance cases; validating on {fresh_samples} fresh samples ...")
     beyond = {}
     chosen = choose_nominal(high, plans["TMSU-high"].measurement_times, plans["TMSU-high"].updates.times[-1],
-                            samples=4000, seed=seed)
+                            seed=seed)
     for row in ("TMSU-high", "TMTU-high"):
         camp = run_campaign(ROWS[row], samples=fresh_samples, seed=seed + 1000, plant=plant, workers=workers,
                             out_dir=mc_dir / f"{row}-chosen-{plant}-{seed + 1000}-{fresh_samples}", resume=True,
-                            progress=progress, plan_override={"bits": [int(b) for b in chosen["bits"]]})
+                            progress=progress, plan_override={"bits": [int(b) for b in chosen["bits"]]},
+                            open_loop=False)
         s = camp.summary()
         beyond[row] = {"ours": s["mean_cost"], "stderr": s["stderr"], "paper": PAPER_TABLE_I[row][1],
                        "bound": plans[row].reduced_cost, "samples": fresh_samples, "seed": seed + 1000,
                        "nominal_sequence": [int(b) for b in chosen["bits"]],
                        "criterion_expected_residual": chosen["criterion"],
                        "default_expected_residual": chosen["criterion_default"],
+                       "predicted_single_update": chosen["expected_cost"] if row == "TMSU-high" else None,
                        "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[row][1])}
 
     # -- figures ---------------------------------------------------------------------------------
@@ -333,6 +335,12 @@ def _write_report(out: Path, res: dict) -> None:
     for row, b in res["beyond"].items():
         lines.append(f"| {row} | {b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | "
                      f"{b['paper']:.1f} | {b['bound']:.1f} | {'yes' if b['beats_paper'] else 'no'} |")
+    tm = res["beyond"].get("TMSU-high")
+    if tm and tm.get("predicted_single_update"):
+        lines += ["", f"For TMSU-high the identity predicts {tm['predicted_single_update']:.1f} "
+                  f"(J = {tm['bound']:.1f} plus the expected residual {tm['criterion_expected_residual']:.1f}, "
+                  f"from 100k independent draws; {tm['default_expected_residual']:.1f} with the exact open-loop "
+                  "optimum as the nominal sequence)."]
     e = res["energy"]
     lines += ["", "## Energy", "", "Energy-aware open-loop plan (eq. 23), closed loop with one measurement:", "",
               "| weight [cost/J] | plan switches | nominal error | mean cost | mean switches |",

@@ -121,8 +121,8 @@ def energy_tradeoff(model: DesignModel, *, weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9
     return {"open_loop_energy": rows, "sensing_energy": pareto, "per_switch_J": per_switch, "samples": samples}
 
 
-def choose_nominal(model: DesignModel, times, Tu: int, *, samples: int = 2000, seed: int = 0, grid: int = 41,
-                   span: float = 3.0) -> dict:
+def choose_nominal(model: DesignModel, times, Tu: int, *, samples: int = 100_000, seed: int = 0, grid: int = 21,
+                   span: float = 3.0, coarse_samples: int = 4000) -> dict:
     r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
 
     With a single update after the last measurement the final error splits into
@@ -130,37 +130,51 @@ def choose_nominal(model: DesignModel, times, Tu: int, *, samples: int = 2000, s
     the reduced objective J (fixed by the measurement times) plus the expected
     tail residual :math:`\rho`, whose law depends on the nominal sequence only
     through the mean :math:`m` of :math:`\hat x(T_u)` (its covariance is fixed,
-    eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]`, estimated with
-    common random numbers and exact tails (no closed-loop simulation), is
-    minimised over a grid of means around the target-reaching one; the prefix
-    u(0..Tu-1) whose nominal state is nearest to the best mean (in the metric that
-    maps it to the final error) is found by the exact subset-sum solver, and the
-    nominal tail after Tu is that mean's optimal tail.
+    eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]` needs no
+    closed-loop simulation: exact tails for Gaussian draws z. It is minimised
+    first on a grid along the principal axes of the estimate's spread
+    (``coarse_samples`` common draws), then by Nelder-Mead with ``samples`` common
+    draws, which keeps the optimiser from fitting the noise of a small sample.
+    The prefix u(0..Tu-1) whose nominal state is nearest to the best mean (in the
+    metric that maps it to the final error) comes from the exact subset-sum
+    solver, and the nominal tail after Tu is that mean's optimal tail. The
+    returned ``criterion`` is re-estimated on independent draws.
     """
+    from scipy.optimize import minimize
+
     from controller.tails import nearest_subset_sum
 
     times = model.check_times(times)
     bits0 = open_loop_plan(model).bits
     m0, cov = estimate_distribution(model, bits0, times, Tu)
     vals, vecs = np.linalg.eigh(cov)
+    root = vecs * np.sqrt(np.clip(vals, 0, None))
     rng = np.random.default_rng(seed)
-    z = (rng.standard_normal((samples, model.n_states)) * np.sqrt(np.clip(vals, 0, None))) @ vecs.T
     solver = tail_solver(model)
 
-    def F(m):
-        return float(solver.solve_batch(m + z, Tu).costs.mean())
+    def draws(count):
+        return rng.standard_normal((count, model.n_states)) @ root.T
 
-    # Search the mean along the principal axes of the estimate's spread (coarse grid, then finer).
-    axes = vecs * np.sqrt(np.clip(vals, 1e-300, None))
-    best_m, best_F = m0, F(m0)
-    for scale in (span, span / 4, span / 16):
-        offsets = np.linspace(-scale, scale, grid if model.n_states <= 2 else 9)
-        for a in offsets:
-            for b in (offsets if model.n_states >= 2 else [0.0]):
-                m = best_m + axes[:, -1] * a + (axes[:, -2] * b if model.n_states >= 2 else 0.0)
-                f = F(m)
-                if f < best_F:
-                    best_m, best_F = m, f
+    def make_F(z):
+        return lambda m: float(solver.solve_batch(np.asarray(m) + z, Tu).costs.mean())
+
+    F_coarse = make_F(draws(coarse_samples))
+    axes = root[:, ::-1]
+    best_m, best_F = m0, F_coarse(m0)
+    offsets = np.linspace(-span, span, grid)
+    second = offsets if model.n_states >= 2 else [0.0]
+    for a in offsets:
+        for b in second:
+            m = m0 + axes[:, 0] * a + (axes[:, 1] * b if model.n_states >= 2 else 0.0)
+            f = F_coarse(m)
+            if f < best_F:
+                best_m, best_F = m, f
+    F_fine = make_F(draws(samples))
+    scale = np.abs(axes[:, 0]) + 1e-300
+    res = minimize(lambda s: F_fine(best_m + s * scale), np.zeros(model.n_states), method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 1e-3 * best_F, "maxfev": 200,
+                            "initial_simplex": np.vstack([np.zeros(model.n_states), 0.25 * np.eye(model.n_states)])})
+    best_m = best_m + res.x * scale
     # The prefix reaching best_m, in the metric of A^{N-Tu} weighted by W.
     L = model.weight_factor()
     P = model.powers()
@@ -171,5 +185,9 @@ def choose_nominal(model: DesignModel, times, Tu: int, *, samples: int = 2000, s
     m_reached = free + cols.T @ prefix
     tail = solver.solve(m_reached, Tu).bits
     bits = np.concatenate([prefix, tail]).astype(np.int8)
-    return {"bits": bits, "criterion": F(m_reached), "criterion_default": F(m0), "mean": m_reached,
-            "default_bits": bits0, "reduced_cost": reduced_objective(model, times), "Tu": Tu}
+    F_check = make_F(draws(samples))  # independent draws: an unbiased estimate
+    J = reduced_objective(model, times)
+    crit, crit0 = F_check(m_reached), F_check(m0)
+    return {"bits": bits, "criterion": crit, "criterion_default": crit0, "mean": m_reached,
+            "default_bits": bits0, "reduced_cost": J, "Tu": Tu,
+            "expected_cost": J + crit, "expected_cost_default": J + crit0}

@@ -180,7 +180,7 @@ def test_energy_weight_trades_switches_for_error(leg):
 
 def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
     """Single update at 23: E cost = J + E residual, and the chosen sequence lowers the residual."""
-    c = choose_nominal(leg_high, (17, 23), 23, samples=2000, seed=0, grid=21)
+    c = choose_nominal(leg_high, (17, 23), 23, samples=20000, seed=0, grid=11)
     assert c["criterion"] < 0.6 * c["criterion_default"]
     draws = draw_noise(leg_high, np.random.default_rng(4242), 4000)  # fresh draws
     new = closed_loop(leg_high, c["bits"], (17, 23), (23,), draws)
@@ -190,6 +190,8 @@ def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
     J = reduced_objective(leg_high, (17, 23))
     assert abs(new.cost.mean() - (J + new.tail_residual[23].mean())) < 3.5 * se
     assert open_loop_from_bits(leg_high, c["bits"]).nominal_cost < 50
+    assert c["expected_cost"] == pytest.approx(J + c["criterion"])
+    assert abs(new.cost.mean() - c["expected_cost"]) < 3.5 * se  # the identity, on fresh closed-loop draws
 
 
 def test_reproduce_small(tmp_path, capsys):
@@ -208,3 +210,16 @@ def test_reproduce_small(tmp_path, capsys):
         assert (tmp_path / "rep" / f"fig{n}.png").stat().st_size > 1000
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "| SMSU | 406.0 | 405.4 |" in report and out["out"].endswith("report.md")
+
+
+@pytest.mark.slow
+def test_table_I_monte_carlo_on_the_fmu(tmp_path):
+    """Table I's Monte Carlo column on the FMU plant with the paper's 1000 samples (3 standard errors)."""
+    smsu = run_campaign("paper-smsu", samples=1000, seed=0, out_dir=tmp_path / "smsu", workers=2,
+                        progress=False).summary()
+    tmsu = run_campaign("paper-tmsu", samples=1000, seed=0, out_dir=tmp_path / "tmsu", workers=2,
+                        progress=False).summary()
+    assert abs(smsu["mean_cost"] - 404.1) < 3 * smsu["stderr"]
+    assert abs(smsu["open_loop_mean_cost"] - 697.9) < 3 * smsu["open_loop_stderr"]
+    assert abs(tmsu["mean_cost"] - 350.3) < 3 * tmsu["stderr"]
+    assert smsu["ip_solved"] == 1000

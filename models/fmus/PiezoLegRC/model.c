@@ -102,12 +102,7 @@ Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
         logError(comp, "setReal: value reference %u is not an input or parameter.", vr);
         return Error;
     }
-    if (!parametersSettable(comp)) {
-        logError(comp, "setReal: parameter %s is fixed after initialization.", name);
-        return Error;
-    }
-    if (requireFinite(comp, name, value) != OK) return Error;
-    *p = value;
+    if (setParameter(comp, name, p, value) != OK) return Error;
     d->dirty = true;
     return OK;
 }

@@ -94,16 +94,11 @@ Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
         logError(comp, "setReal: value reference %u is not an input or parameter.", vr);
         return Error;
     }
-    if (!parametersSettable(comp)) {
-        logError(comp, "setReal: parameter %s is fixed after initialization.", name);
-        return Error;
-    }
-    if (requireFinite(comp, name, value) != OK) return Error;
     if (vr == vr_C_act && value < 0.0) {
         logError(comp, "C_act must be >= 0, got %g.", value);
         return Error;
     }
-    *p = value;
+    if (setParameter(comp, name, p, value) != OK) return Error;
     ltiInvalidate(&d->cache);
     return OK;
 }

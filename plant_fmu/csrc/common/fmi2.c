@@ -46,6 +46,16 @@ Status requireFinite(ModelInstance *comp, const char *name, double value) {
     return Error;
 }
 
+Status setParameter(ModelInstance *comp, const char *name, double *target, double value) {
+    if (!parametersSettable(comp)) {
+        logError(comp, "setReal: parameter %s is fixed after initialization.", name);
+        return Error;
+    }
+    if (requireFinite(comp, name, value) != OK) return Error;
+    *target = value;
+    return OK;
+}
+
 static bool allowed(ModelInstance *comp, const char *function, int states) {
     if (!comp) return false;
     if (comp->state & states) return true;

@@ -39,6 +39,8 @@ void logEvent(ModelInstance *comp, const char *format, ...);
 bool parametersSettable(const ModelInstance *comp);
 /* Rejects NaN and +-Inf with a logged error naming the variable. */
 Status requireFinite(ModelInstance *comp, const char *name, double value);
+/* Writes a fixed parameter: only before initialisation ends, and only a finite value. */
+Status setParameter(ModelInstance *comp, const char *name, double *target, double value);
 
 /* Provided by model.c. */
 void setStartValues(ModelInstance *comp);
