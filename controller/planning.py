@@ -13,13 +13,16 @@ from controller.model import DesignModel, ModelError
 from controller.objective import ScheduleResult, open_loop_covariance, reduced_objective, schedule_measurements
 from controller.objective import shift_earlier as _shift_earlier
 from controller.simulate import closed_loop, draw_noise
-from controller.tails import tail_solver
+from controller.tails import nearest_subset_sum, tail_solver
 
 __all__ = [
+    "ClosedLoopSchedule",
     "OpenLoopPlan",
     "Plan",
     "TailResidual",
     "UpdatePlan",
+    "choose_nominal_sequence",
+    "closed_loop_schedule",
     "estimate_distribution",
     "latest_update_time",
     "multiple_updates",
@@ -398,3 +401,131 @@ def plan(model: DesignModel, a: int, *, delay: int = 0, policy: str = "auto", re
     else:
         upd = multiple_updates(model, ol.bits, final, delay=delay, rel_tol=rel_tol, samples=samples, seed=seed)
     return Plan(ol, sched, final, shifted, J, upd, delay, policy)
+
+
+def choose_nominal_sequence(model: DesignModel, times, Tu: int, *, samples: int = 100_000, seed: int = 0, grid: int = 21,
+                   span: float = 3.0, coarse_samples: int = 4000) -> dict:
+    r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
+
+    With a single update after the last measurement the final error splits into
+    two independent parts, so :math:`E\|x(N) - x_d\|^2_W = J + E[\rho(\hat x(T_u))]`:
+    the reduced objective J (fixed by the measurement times) plus the expected
+    tail residual :math:`\rho`, whose law depends on the nominal sequence only
+    through the mean :math:`m` of :math:`\hat x(T_u)` (its covariance is fixed,
+    eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]` needs no
+    closed-loop simulation: exact tails for Gaussian draws z. It is minimised
+    first on a grid along the principal axes of the estimate's spread
+    (``coarse_samples`` common draws), then by Nelder-Mead with ``samples`` common
+    draws, which keeps the optimiser from fitting the noise of a small sample.
+    The prefix u(0..Tu-1) whose nominal state is nearest to the best mean (in the
+    metric that maps it to the final error) comes from the exact subset-sum
+    solver, and the nominal tail after Tu is that mean's optimal tail. The
+    returned ``criterion`` is re-estimated on independent draws.
+    """
+    from scipy.optimize import minimize
+
+    times = model.check_times(times)
+    bits0 = open_loop_plan(model).bits
+    m0, cov = estimate_distribution(model, bits0, times, Tu)
+    vals, vecs = np.linalg.eigh(cov)
+    root = vecs * np.sqrt(np.clip(vals, 0, None))
+    rng = np.random.default_rng(seed)
+    solver = tail_solver(model)
+
+    def draws(count):
+        return rng.standard_normal((count, model.n_states)) @ root.T
+
+    def make_F(z):
+        return lambda m: float(solver.solve_batch(np.asarray(m) + z, Tu).costs.mean())
+
+    F_coarse = make_F(draws(coarse_samples))
+    axes = root[:, ::-1]
+    best_m, best_F = m0, F_coarse(m0)
+    offsets = np.linspace(-span, span, grid)
+    second = offsets if model.n_states >= 2 else [0.0]
+    for a in offsets:
+        for b in second:
+            m = m0 + axes[:, 0] * a + (axes[:, 1] * b if model.n_states >= 2 else 0.0)
+            f = F_coarse(m)
+            if f < best_F:
+                best_m, best_F = m, f
+    F_fine = make_F(draws(samples))
+    scale = np.abs(axes[:, 0]) + 1e-300
+    res = minimize(lambda s: F_fine(best_m + s * scale), np.zeros(model.n_states), method="Nelder-Mead",
+                   options={"xatol": 1e-3, "fatol": 1e-3 * best_F, "maxfev": 200,
+                            "initial_simplex": np.vstack([np.zeros(model.n_states), 0.25 * np.eye(model.n_states)])})
+    best_m = best_m + res.x * scale
+    # The prefix reaching best_m, in the metric of A^{N-Tu} weighted by W.
+    L = model.weight_factor()
+    P = model.powers()
+    Mfin = L @ P[model.N - Tu]
+    cols = np.stack([P[Tu - 1 - i] @ model.B[:, 0] * (model.levels[1] - model.levels[0]) for i in range(Tu)])
+    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ model.B[:, 0] * model.levels[0] for i in range(Tu)], axis=0)
+    prefix, _ = nearest_subset_sum(cols @ Mfin.T, Mfin @ (best_m - free))
+    m_reached = free + cols.T @ prefix
+    tail = solver.solve(m_reached, Tu).bits
+    bits = np.concatenate([prefix, tail]).astype(np.int8)
+    F_check = make_F(draws(samples))  # independent draws: an unbiased estimate
+    J = reduced_objective(model, times)
+    crit, crit0 = F_check(m_reached), F_check(m0)
+    return {"bits": bits, "criterion": crit, "criterion_default": crit0, "mean": m_reached,
+            "default_bits": bits0, "reduced_cost": J, "Tu": Tu,
+            "expected_cost": J + crit, "expected_cost_default": J + crit0}
+
+
+@dataclass(frozen=True)
+class ClosedLoopSchedule:
+    """Measurement times, update and nominal sequence chosen for the expected closed-loop cost."""
+
+    times: tuple[int, ...]
+    Tu: int
+    bits: np.ndarray
+    expected_cost: float
+    reduced_cost: float
+    residual: float
+    candidates: tuple = ()
+
+
+def closed_loop_schedule(model: DesignModel, a: int, *, delay: int = 0, samples: int = 2000, seed: int = 0,
+                         top: int = 5, max_sets: int = 20_000, nominal_samples: int = 100_000) -> ClosedLoopSchedule:
+    r"""Step 2 with the input constraint inside: the times that minimise the expected closed-loop cost.
+
+    The reduced objective (eq. 18) assumes the tails cancel the projected error,
+    assumption (12). Where that fails (the high-disturbance case, whose best times
+    (18, 24) leave one or two inputs to act), the paper calls for a combined
+    optimisation. With one update at :math:`T_u = T_{la} + T_d` the expected cost
+    is exactly :math:`J(T) + E[\rho(\hat x(T_u))]` (the estimation error is
+    independent of the estimate), so every set of times is scored by that sum:
+    the residual from the estimate's analytic law and exact tails (``samples``
+    common draws), no closed-loop simulation. The ``top`` best sets then get their
+    nominal sequence chosen by :func:`choose_nominal_sequence`, and the lowest
+    expected cost wins.
+    """
+    from itertools import combinations
+    from math import comb
+
+    a = model.check_measurement_count(a)
+    if a == 0:
+        raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
+    if comb(model.N, a) > max_sets:
+        raise ModelError("measurements", f"C({model.N}, {a}) sets exceed max_sets = {max_sets}")
+    bits0 = open_loop_plan(model).bits
+    scored = []
+    for times in combinations(range(model.N), a):
+        Tu = times[-1] + delay
+        if Tu >= model.N:
+            continue
+        J = reduced_objective(model, times)
+        r = tail_residual(model, bits0, times, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
+        scored.append((J + r, times, Tu))
+    scored.sort()
+    best = None
+    candidates = []
+    for _, times, Tu in scored[:top]:
+        c = choose_nominal_sequence(model, times, Tu, samples=nominal_samples, seed=seed)
+        candidates.append((times, Tu, c["expected_cost"]))
+        if best is None or c["expected_cost"] < best[0]["expected_cost"]:
+            best = (c, times, Tu)
+    c, times, Tu = best
+    return ClosedLoopSchedule(tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"],
+                              tuple(candidates))

@@ -294,8 +294,8 @@ def cmd_reproduce(args) -> int:
         for row, r in res["table1"].items():
             print(f"{row:<12} reduced {r['reduced']:8.1f}   Monte Carlo {r['monte_carlo']:8.1f} +- {r['stderr']:.1f}")
         for row, b in res["beyond"].items():
-            print(f"{row:<12} chosen nominal: {b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']}, "
-                  f"bound {b['bound']:.1f})")
+            print(f"{row}: measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+                  f"{b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']})")
     return 0
 
 

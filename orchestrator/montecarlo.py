@@ -75,11 +75,17 @@ def run_chunk(scenario_ref: str, indices: list[int], seed: int, plant: str, solv
 
 
 def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
-    """A plan with another nominal sequence and/or update times (the study of nominal choice)."""
+    """A plan with another nominal sequence, measurement times and/or update times
+    (``{"bits": [...], "times": [...], "updates": [...]}``; the studies beyond the paper)."""
     from controller.planning import open_loop_from_bits
 
     if "bits" in override:
         p = replace(p, open_loop=open_loop_from_bits(scenario.model, override["bits"], C_act=scenario.C_act))
+    if "times" in override:
+        from controller.objective import reduced_objective
+
+        times = scenario.model.check_times(override["times"])
+        p = replace(p, measurement_times=times, reduced_cost=reduced_objective(scenario.model, times))
     if "updates" in override:
         p = replace(p, updates=replace(p.updates, times=tuple(int(t) for t in override["updates"])))
     return p

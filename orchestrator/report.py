@@ -11,11 +11,11 @@ import numpy as np
 
 from controller.lut import build_lookup_table
 from controller.objective import full_state_objective, reduced_objective, reduced_objective_batch
-from controller.planning import open_loop_plan, tail_residual
+from controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_plan, tail_residual
 from orchestrator.errors import UserError
 from orchestrator.montecarlo import run_campaign, scenario_plan
 from orchestrator.scenario import load_scenario
-from orchestrator.studies import bruteforce, choose_nominal, energy_tradeoff
+from orchestrator.studies import bruteforce, energy_tradeoff
 
 __all__ = ["PAPER_TABLE_I", "reproduce"]
 
@@ -116,21 +116,35 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     # -- beyond the paper: the nominal sequence chosen for the expected closed-loop cost ---------
     log(f"choosing nominal sequences for the high-disturbance cases; validating on {fresh_samples} fresh samples ...")
     beyond = {}
-    chosen = choose_nominal(high, plans["TMSU-high"].measurement_times, plans["TMSU-high"].updates.times[-1],
-                            seed=seed)
-    for row in ("TMSU-high", "TMTU-high"):
-        camp = run_campaign(ROWS[row], samples=fresh_samples, seed=seed + 1000, plant=plant, workers=workers,
-                            out_dir=mc_dir / f"{row}-chosen-{plant}-{seed + 1000}-{fresh_samples}", resume=True,
-                            progress=progress, plan_override={"bits": [int(b) for b in chosen["bits"]]},
-                            open_loop=False)
+    chosen = choose_nominal_sequence(high, plans["TMSU-high"].measurement_times, plans["TMSU-high"].updates.times[-1],
+                                     seed=seed)
+    sched = closed_loop_schedule(high, 2, seed=seed)
+    variants = {
+        "TMSU-high": (ROWS["TMSU-high"], {"bits": chosen["bits"]}, chosen["expected_cost"], "paper's times"),
+        "TMTU-high": (ROWS["TMTU-high"], {"bits": chosen["bits"]}, None, "paper's times"),
+        "TMSU-high, times for the closed loop": (
+            ROWS["TMSU-high"], {"bits": sched.bits, "times": sched.times, "updates": [sched.Tu]},
+            sched.expected_cost, "chosen times"),
+        "TMTU-high, times for the closed loop": (
+            ROWS["TMTU-high"], {"bits": sched.bits, "times": sched.times, "updates": list(sched.times)}, None,
+            "chosen times"),
+    }
+    for name, (ref, override, predicted, kind) in variants.items():
+        override = {k: [int(v) for v in vals] for k, vals in override.items()}
+        slug = name.replace(", ", "-").replace(" ", "_")
+        camp = run_campaign(ref, samples=fresh_samples, seed=seed + 1000, plant=plant, workers=workers,
+                            out_dir=mc_dir / f"{slug}-{plant}-{seed + 1000}-{fresh_samples}", resume=True,
+                            progress=progress, plan_override=override, open_loop=False)
         s = camp.summary()
-        beyond[row] = {"ours": s["mean_cost"], "stderr": s["stderr"], "paper": PAPER_TABLE_I[row][1],
-                       "bound": plans[row].reduced_cost, "samples": fresh_samples, "seed": seed + 1000,
-                       "nominal_sequence": [int(b) for b in chosen["bits"]],
-                       "criterion_expected_residual": chosen["criterion"],
-                       "default_expected_residual": chosen["criterion_default"],
-                       "predicted_single_update": chosen["expected_cost"] if row == "TMSU-high" else None,
-                       "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[row][1])}
+        paper_row = "TMTU-high" if name.startswith("TMTU") else "TMSU-high"
+        beyond[name] = {"ours": s["mean_cost"], "stderr": s["stderr"], "paper": PAPER_TABLE_I[paper_row][1],
+                        "paper_bound": PAPER_TABLE_I[paper_row][0], "predicted": predicted, "kind": kind,
+                        "times_measure": override.get("times", list(plans[paper_row].measurement_times)),
+                        "times_update": override.get("updates", list(plans[paper_row].updates.times)),
+                        "samples": fresh_samples, "seed": seed + 1000, "nominal_sequence": override["bits"],
+                        "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[paper_row][1])}
+    beyond_notes = {"residual_paper_times": chosen["criterion"], "residual_default_nominal": chosen["criterion_default"],
+                    "schedule_candidates": [[list(t), u, c] for t, u, c in sched.candidates]}
 
     # -- figures ---------------------------------------------------------------------------------
     log("figures ...")
@@ -143,7 +157,7 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     (out / "lut_16_19.json").write_text(json.dumps(lut.to_json(), indent=1))
     (out / "lut_16_19.h").write_text(lut.to_c_header())
 
-    result = {"table1": table, "beyond": beyond, "energy": energy, "figures": figs,
+    result = {"table1": table, "beyond": beyond, "beyond_notes": beyond_notes, "energy": energy, "figures": figs,
               "lookup_table": {"stored": int(len(lut.sequences)), "of": int(2 ** lut.n_bits), "paper": "31 of 64",
                                "measure_step": 16, "update_step": 19},
               "samples": samples, "seed": seed, "plant": plant, "wall_s": time.perf_counter() - t_start}
@@ -322,25 +336,31 @@ def _write_report(out: Path, res: dict) -> None:
         "one of very many that reach the target almost exactly; what the tails can still correct after the last "
         "measurement depends on which one is chosen (see below).",
         "",
-        "## Beyond the paper: the nominal sequence chosen for the expected closed-loop cost",
+        "## Beyond the paper: the nominal sequence and the times chosen for the expected closed-loop cost",
         "",
-        "With one update the expected cost is exactly the reduced objective plus the expected tail residual, "
-        "and the residual's law depends on the nominal sequence only through the mean estimate at the update. "
-        "We choose that mean by the expected residual over the estimate's distribution (exact tails, no "
-        "closed-loop simulation) and the prefix that reaches it by the exact subset-sum solver.",
+        "With one update the expected cost is exactly the reduced objective J plus the expected tail residual "
+        "(the estimation error is independent of the estimate). The residual's law depends on the nominal "
+        "sequence only through the mean estimate at the update, so we choose that mean by the expected residual "
+        "over the estimate's distribution (exact tails, no closed-loop simulation) and the prefix that reaches it "
+        "by the exact subset-sum solver. Going further, the measurement times themselves are scored by J plus "
+        "that residual: the combined optimisation the paper calls for when assumption (12) fails, at the cost "
+        "of a few thousand exact tails per candidate set.",
         "",
-        "| case | ours (fresh samples) | paper | bound (reduced) | beats the paper (2 se) |",
-        "| --- | --- | --- | --- | --- |",
+        "| case | measure | update | ours (fresh FMU samples) | predicted | paper | beats the paper (2 se) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row, b in res["beyond"].items():
-        lines.append(f"| {row} | {b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | "
-                     f"{b['paper']:.1f} | {b['bound']:.1f} | {'yes' if b['beats_paper'] else 'no'} |")
-    tm = res["beyond"].get("TMSU-high")
-    if tm and tm.get("predicted_single_update"):
-        lines += ["", f"For TMSU-high the identity predicts {tm['predicted_single_update']:.1f} "
-                  f"(J = {tm['bound']:.1f} plus the expected residual {tm['criterion_expected_residual']:.1f}, "
-                  f"from 100k independent draws; {tm['default_expected_residual']:.1f} with the exact open-loop "
-                  "optimum as the nominal sequence)."]
+        pred = f"{b['predicted']:.1f}" if b["predicted"] is not None else ""
+        lines.append(f"| {row} | {tuple(b['times_measure'])} | {tuple(b['times_update'])} | "
+                     f"{b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | {pred} | "
+                     f"{b['paper']:.1f} | {'yes' if b['beats_paper'] else 'no'} |")
+    notes = res["beyond_notes"]
+    lines += ["", f"With the paper's times the chosen nominal sequence has an expected residual of "
+              f"{notes['residual_paper_times']:.1f} against {notes['residual_default_nominal']:.1f} for the exact "
+              "open-loop optimum. 'Predicted' is J plus the expected residual from 100k independent draws "
+              "(single update only). The paper's bound for both rows is 1400.",
+              "", "Candidate sets of the closed-loop schedule (measure, update, expected cost): "
+              + "; ".join(f"{tuple(t)}, {u}: {c:.1f}" for t, u, c in notes["schedule_candidates"])]
     e = res["energy"]
     lines += ["", "## Energy", "", "Energy-aware open-loop plan (eq. 23), closed loop with one measurement:", "",
               "| weight [cost/J] | plan switches | nominal error | mean cost | mean switches |",

@@ -11,13 +11,13 @@ import pytest
 
 from controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
 from controller.objective import reduced_objective
-from controller.planning import open_loop_from_bits, open_loop_plan
+from controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_from_bits, open_loop_plan
 from controller.simulate import closed_loop, draw_noise
 from controller.tails import solve_tails
 from orchestrator.cli import main
 from orchestrator.errors import UserError
 from orchestrator.montecarlo import run_campaign
-from orchestrator.studies import bruteforce, choose_nominal, energy_tradeoff
+from orchestrator.studies import bruteforce, energy_tradeoff
 
 
 def _same(a, b):
@@ -180,7 +180,7 @@ def test_energy_weight_trades_switches_for_error(leg):
 
 def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
     """Single update at 23: E cost = J + E residual, and the chosen sequence lowers the residual."""
-    c = choose_nominal(leg_high, (17, 23), 23, samples=20000, seed=0, grid=11)
+    c = choose_nominal_sequence(leg_high, (17, 23), 23, samples=20000, seed=0, grid=11)
     assert c["criterion"] < 0.6 * c["criterion_default"]
     draws = draw_noise(leg_high, np.random.default_rng(4242), 4000)  # fresh draws
     new = closed_loop(leg_high, c["bits"], (17, 23), (23,), draws)
@@ -223,3 +223,15 @@ def test_table_I_monte_carlo_on_the_fmu(tmp_path):
     assert abs(smsu["open_loop_mean_cost"] - 697.9) < 3 * smsu["open_loop_stderr"]
     assert abs(tmsu["mean_cost"] - 350.3) < 3 * tmsu["stderr"]
     assert smsu["ip_solved"] == 1000
+
+
+def test_closed_loop_schedule_beats_the_papers_high_disturbance_results(leg_high):
+    """Times scored by J + expected residual: the prediction holds on fresh draws and beats Table I's 1565.5."""
+    s = closed_loop_schedule(leg_high, 2, seed=0, nominal_samples=20000)
+    assert s.Tu == s.times[-1] and s.times[-1] <= 22  # leaves inputs to act, unlike (17, 23)
+    assert s.expected_cost == pytest.approx(s.reduced_cost + s.residual)
+    draws = draw_noise(leg_high, np.random.default_rng(9090), 8000)
+    res = closed_loop(leg_high, s.bits, s.times, (s.Tu,), draws)
+    se = res.cost.std(ddof=1) / np.sqrt(8000)
+    assert abs(res.cost.mean() - s.expected_cost) < 3.5 * se
+    assert res.cost.mean() + 3 * se < 1565.5 < 1802.3
