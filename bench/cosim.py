@@ -16,6 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from _timing import timed
+
 from controller.planning import plan
 from orchestrator.cosim import CoSimulation
 from orchestrator.recording import write_recording
@@ -43,16 +44,21 @@ def main() -> None:
                     write_recording(Path(tmp) / f"{s}.rrd", sc, r, fmu_identity=cosim.plant.identity)
                     logged.append(time.perf_counter() - t0)
             key = f"h_{h:g}"
-            result[key] = {"run_s": statistics.median(bare), "run_logged_s": statistics.median(logged),
-                           "logging_overhead_s": statistics.median(logged) - statistics.median(bare)}
+            result[key] = {
+                "run_s": statistics.median(bare),
+                "run_logged_s": statistics.median(logged),
+                "logging_overhead_s": statistics.median(logged) - statistics.median(bare),
+            }
     result["target_run_s_at_10us"] = 0.05
     if args.json:
         print(json.dumps(result))
     else:
         for key, v in result.items():
             if isinstance(v, dict):
-                print(f"{key}: run {v['run_s'] * 1e3:.2f} ms, with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
-                      f"(overhead {v['logging_overhead_s'] * 1e3:.1f} ms)")
+                print(
+                    f"{key}: run {v['run_s'] * 1e3:.2f} ms, with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
+                    f"(overhead {v['logging_overhead_s'] * 1e3:.1f} ms)"
+                )
 
 
 if __name__ == "__main__":

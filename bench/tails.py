@@ -19,8 +19,8 @@ import sys
 import time
 
 import numpy as np
-
 from _timing import timed
+
 from controller._tail_cplex import available as cplex_available
 from controller.model import DesignModel
 from controller.planning import estimate_distribution, open_loop_plan
@@ -30,8 +30,17 @@ SIZES = (6, 9, 12, 16, 20, 25)
 
 
 def paper_model() -> DesignModel:
-    return DesignModel(A=[[0.984, 9.795e-5], [-270.343, 0.955]], B=[1.273e-4, 2.527], C=[[1.0, 0.0]], Q=10.0,
-                       R=1e-4, P0=np.diag([1e-4, 100.0]), N=25, xd=[0.1, 0.0], W=np.diag([5.3e4, 1.0]))
+    return DesignModel(
+        A=[[0.984, 9.795e-5], [-270.343, 0.955]],
+        B=[1.273e-4, 2.527],
+        C=[[1.0, 0.0]],
+        Q=10.0,
+        R=1e-4,
+        P0=np.diag([1e-4, 100.0]),
+        N=25,
+        xd=[0.1, 0.0],
+        W=np.diag([5.3e4, 1.0]),
+    )
 
 
 def draw_estimates(model, bits, Tu, count, rng):
@@ -107,11 +116,12 @@ def main() -> None:
         speedup["bonmin_over_exact_n12"] = medians["bonmin"][12] / medians["exact"][12]
     if "cplex" in medians and 16 in medians["cplex"]:
         speedup["cplex_over_exact_n16"] = medians["cplex"][16] / medians["exact"][16]
-    result = {**{m: {str(k): v for k, v in medians[m].items()} for m in ("exact", "bonmin", "cplex")
-                 if m in medians},
-              "exact_batch_1000_n9": batch,
-              "optimal_fraction": {m: {str(k): v for k, v in optimal[m].items()} for m in methods},
-              "speedup": speedup}
+    result = {
+        **{m: {str(k): v for k, v in medians[m].items()} for m in ("exact", "bonmin", "cplex") if m in medians},
+        "exact_batch_1000_n9": batch,
+        "optimal_fraction": {m: {str(k): v for k, v in optimal[m].items()} for m in methods},
+        "speedup": speedup,
+    }
     if args.json:
         print(json.dumps(result))
     else:

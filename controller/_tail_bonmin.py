@@ -47,9 +47,9 @@ class BonminTail:
         import casadi as ca
 
         n, d = G.shape
-        b = ca.SX.sym("b", n)          # the decision vector: one binary per input of the tail
-        discrete = [True] * n          # Bonmin's integrality flags, next to it
-        r = ca.SX.sym("r", d)          # the weighted target, a parameter
+        b = ca.SX.sym("b", n)  # the decision vector: one binary per input of the tail
+        discrete = [True] * n  # Bonmin's integrality flags, next to it
+        r = ca.SX.sym("r", d)  # the weighted target, a parameter
         err = ca.mtimes(ca.DM(G).T, b) - r
         self.n = n
         self.time_limit = float(time_limit)

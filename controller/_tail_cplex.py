@@ -33,8 +33,7 @@ class CplexTail:
         self.time_limit = float(time_limit)
         H = self.G @ self.G.T
         prob = cplex.Cplex()
-        for stream in (prob.set_log_stream, prob.set_results_stream, prob.set_warning_stream,
-                       prob.set_error_stream):
+        for stream in (prob.set_log_stream, prob.set_results_stream, prob.set_warning_stream, prob.set_error_stream):
             stream(None)
         prob.parameters.threads.set(1)
         prob.parameters.timelimit.set(self.time_limit)
@@ -42,8 +41,13 @@ class CplexTail:
         prob.parameters.mip.tolerances.absmipgap.set(0.0)
         prob.objective.set_sense(prob.objective.sense.minimize)
         names = [f"b{i}" for i in range(self.n)]
-        prob.variables.add(obj=[0.0] * self.n, lb=[0.0] * self.n, ub=[1.0] * self.n,
-                           types=[prob.variables.type.binary] * self.n, names=names)
+        prob.variables.add(
+            obj=[0.0] * self.n,
+            lb=[0.0] * self.n,
+            ub=[1.0] * self.n,
+            types=[prob.variables.type.binary] * self.n,
+            names=names,
+        )
         # CPLEX's quadratic objective is 1/2 b'Qb, so pass Q = 2 H.
         prob.objective.set_quadratic([[list(range(self.n)), list(2.0 * H[i])] for i in range(self.n)])
         self.prob = prob

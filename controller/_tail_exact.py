@@ -237,8 +237,7 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, dirs, 
 
 
 @nb.njit(cache=True, parallel=True)
-def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, out_cost, out_head,
-                out_table):
+def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, out_cost, out_head, out_table):
     for i in nb.prange(targets.shape[0]):
         c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets[i])
         out_cost[i] = c
@@ -257,14 +256,14 @@ class ExactTailKernel:
         self.n, self.d = G.shape
         self.m = min(self.n, M_MAX)
         self.n_head = self.n - self.m
-        tail = G[self.n_head:]
+        tail = G[self.n_head :]
         if rotation is None:
             _, vecs = np.linalg.eigh(tail.T @ tail + 1e-300 * np.eye(self.d))
             rotation = vecs[:, ::-1]
         self.rotation = np.ascontiguousarray(rotation)
         Gr = G @ self.rotation
         self.head = np.ascontiguousarray(Gr[: self.n_head])
-        self.table = table if table is not None else build_table(Gr[self.n_head:])
+        self.table = table if table is not None else build_table(Gr[self.n_head :])
         self.dirs = np.ascontiguousarray(directions(self.d))
         lo, hi = zonotope_bounds(Gr, self.dirs)
         self.lo, self.hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
@@ -283,9 +282,20 @@ class ExactTailKernel:
         :func:`solve_prepared`. Prepared once per (kernel, target map)."""
         t = self.table
         return (
-            np.ascontiguousarray(self.rotation.T @ M), np.ascontiguousarray(self.rotation.T @ c),
-            self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo, self.hi,
-            self.n_head, self.m,
+            np.ascontiguousarray(self.rotation.T @ M),
+            np.ascontiguousarray(self.rotation.T @ c),
+            self.head,
+            self.centers,
+            t.first,
+            t.sums,
+            t.codes,
+            t.buckets,
+            t.grid,
+            self.dirs,
+            self.lo,
+            self.hi,
+            self.n_head,
+            self.m,
         )
 
     def solve_affine(self, M: np.ndarray, c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float, int]:
@@ -300,13 +310,27 @@ class ExactTailKernel:
         hcode = np.empty(S, dtype=np.int64)
         tcode = np.empty(S, dtype=np.int64)
         t = self.table
-        _solve_many(self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo,
-                    self.hi, r, cost, hcode, tcode)
+        _solve_many(
+            self.head,
+            self.centers,
+            t.first,
+            t.sums,
+            t.codes,
+            t.buckets,
+            t.grid,
+            self.dirs,
+            self.lo,
+            self.hi,
+            r,
+            cost,
+            hcode,
+            tcode,
+        )
         shifts = np.arange(self.n_head, dtype=np.int64)
         bits = np.zeros((S, self.n), dtype=np.int8)
         if self.n_head:
             bits[:, : self.n_head] = (hcode[:, None] >> shifts) & 1
-        bits[:, self.n_head:] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1
+        bits[:, self.n_head :] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1
         return bits, cost
 
 

@@ -99,21 +99,31 @@ class LookupTable:
 
     def to_json(self) -> dict:
         return {
-            "measure_step": self.measure_step, "update_step": self.update_step,
-            "breakpoints": self.breakpoints.tolist(), "index": self.index.tolist(),
-            "sequences": self.sequences.tolist(), "probability": self.probability.tolist(),
-            "y_range": list(self.y_range), "samples": self.samples,
+            "measure_step": self.measure_step,
+            "update_step": self.update_step,
+            "breakpoints": self.breakpoints.tolist(),
+            "index": self.index.tolist(),
+            "sequences": self.sequences.tolist(),
+            "probability": self.probability.tolist(),
+            "y_range": list(self.y_range),
+            "samples": self.samples,
             "allowed": None if self.allowed is None else self.allowed.tolist(),
         }
 
     @classmethod
     def from_json(cls, data: dict) -> LookupTable:
         try:
-            return cls(int(data["measure_step"]), int(data["update_step"]),
-                       np.asarray(data["breakpoints"], dtype=float), np.asarray(data["index"], dtype=int),
-                       np.asarray(data["sequences"], dtype=np.int8), np.asarray(data["probability"], dtype=float),
-                       tuple(data["y_range"]), int(data["samples"]),
-                       None if data.get("allowed") is None else np.asarray(data["allowed"], dtype=int))
+            return cls(
+                int(data["measure_step"]),
+                int(data["update_step"]),
+                np.asarray(data["breakpoints"], dtype=float),
+                np.asarray(data["index"], dtype=int),
+                np.asarray(data["sequences"], dtype=np.int8),
+                np.asarray(data["probability"], dtype=float),
+                tuple(data["y_range"]),
+                int(data["samples"]),
+                None if data.get("allowed") is None else np.asarray(data["allowed"], dtype=int),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError("lookup table", f"malformed ({exc})") from None
 
@@ -122,7 +132,7 @@ class LookupTable:
         n_int = len(self.index)
         packed = [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in self.sequences]
         lines = [
-            f"/* Lookup table of stored ON-OFF update sequences (Edamana & Oldham, Section V-B4).",
+            "/* Lookup table of stored ON-OFF update sequences (Edamana & Oldham, Section V-B4).",
             f" * Measure at step {self.measure_step}, update at step {self.update_step}; {len(packed)} sequences of",
             f" * {self.n_bits} bits (bit i = input at step {self.update_step} + i). Find the interval j of the",
             " * measured value y: the first j with y < breakpoints[j] (or the last interval), then",
@@ -136,18 +146,23 @@ class LookupTable:
             f"#define {name.upper()}_INTERVALS {n_int}",
             f"#define {name.upper()}_SEQUENCES {len(packed)}",
             f"static const float {name}_breakpoints[{max(1, n_int - 1)}] = {{"
-            + ", ".join(f"{v:.9g}f" for v in (self.breakpoints if n_int > 1 else [0.0])) + "};",
+            + ", ".join(f"{v:.9g}f" for v in (self.breakpoints if n_int > 1 else [0.0]))
+            + "};",
             f"static const uint8_t {name}_interval_sequence[{n_int}] = {{"
-            + ", ".join(str(int(i)) for i in self.index) + "};",
-            f"static const uint32_t {name}_sequences[{len(packed)}] = {{" + ", ".join(f"0x{p:x}u" for p in packed) + "};",
+            + ", ".join(str(int(i)) for i in self.index)
+            + "};",
+            f"static const uint32_t {name}_sequences[{len(packed)}] = {{"
+            + ", ".join(f"0x{p:x}u" for p in packed)
+            + "};",
             "#endif",
             "",
         ]
         return "\n".join(lines)
 
 
-def build_lookup_table(model: DesignModel, bits, Tl: int, Tu: int, *, samples: int = 1000, seed: int = 0,
-                       tol: float = 1e-12) -> LookupTable:
+def build_lookup_table(
+    model: DesignModel, bits, Tl: int, Tu: int, *, samples: int = 1000, seed: int = 0, tol: float = 1e-12
+) -> LookupTable:
     """Build the table from the Monte Carlo measurements y(T_l) of the open-loop motion.
 
     The measured values are drawn from their law (Gaussian, from the open-loop
@@ -189,5 +204,13 @@ def build_lookup_table(model: DesignModel, bits, Tl: int, Tu: int, *, samples: i
                 hi = mid
         breakpoints.append(0.5 * (lo + hi))
         index.append(int(inverse[j]))
-    return LookupTable(Tl, Tu, np.asarray(breakpoints), np.asarray(index), sequences, probability,
-                       (float(ys[0]), float(ys[-1])), samples)
+    return LookupTable(
+        Tl,
+        Tu,
+        np.asarray(breakpoints),
+        np.asarray(index),
+        sequences,
+        probability,
+        (float(ys[0]), float(ys[-1])),
+        samples,
+    )

@@ -146,8 +146,18 @@ class DesignModel:
             raise ModelError("levels", f"OFF and ON must differ, both are {levels[0]}")
         if not (np.isfinite(self.Ts) and self.Ts > 0):
             raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
-        for name, value in (("A", A), ("B", B), ("Bw", Bw), ("C", C), ("Q", Q), ("R", R), ("P0", P0),
-                            ("W", W), ("xd", xd), ("x0", x0)):
+        for name, value in (
+            ("A", A),
+            ("B", B),
+            ("Bw", Bw),
+            ("C", C),
+            ("Q", Q),
+            ("R", R),
+            ("P0", P0),
+            ("W", W),
+            ("xd", xd),
+            ("x0", x0),
+        ):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "N", int(self.N))

@@ -66,8 +66,10 @@ def full_state_objective(model: DesignModel, t: int) -> float:
     (t,) = model.check_times([t])
     P = model.powers()
     BQB = model.Bw @ model.Q @ model.Bw.T
-    total = sum((P[model.N - 1 - i] @ BQB @ P[model.N - 1 - i].T for i in range(t, model.N)),
-                np.zeros((model.n_states, model.n_states)))
+    total = sum(
+        (P[model.N - 1 - i] @ BQB @ P[model.N - 1 - i].T for i in range(t, model.N)),
+        np.zeros((model.n_states, model.n_states)),
+    )
     return float(np.trace(model.W @ total))
 
 
@@ -162,7 +164,7 @@ def schedule_measurements(
         np.put_along_axis(masks, combos, True, axis=1)
         costs = np.empty(len(combos))
         for lo in range(0, len(combos), 20_000):
-            costs[lo:lo + 20_000] = reduced_objective_batch(model, masks[lo:lo + 20_000])
+            costs[lo : lo + 20_000] = reduced_objective_batch(model, masks[lo : lo + 20_000])
         best = int(np.argmin(costs))
         times = tuple(int(t) for t in combos[best])
         return ScheduleResult(times, reduced_objective(model, times), "exhaustive", len(combos))
@@ -190,7 +192,7 @@ def _branch_and_bound(model: DesignModel, a: int, steps: tuple[int, ...]) -> Sch
         for i in range(start, len(steps) - remaining + 1):
             candidate = prefix + (steps[i],)
             # Lower bound: measure at every allowed step after the new one.
-            bound = cost(candidate + steps[i + 1:]) if remaining > 1 else cost(candidate)
+            bound = cost(candidate + steps[i + 1 :]) if remaining > 1 else cost(candidate)
             if remaining == 1:
                 if bound < best_cost:
                     best_cost, best_times = bound, candidate

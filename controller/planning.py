@@ -184,11 +184,17 @@ def open_loop_from_bits(model: DesignModel, bits, *, energy_weight: float = 0.0,
     per_transition = 0.5 * C_act * model.levels[1] ** 2
     n_trans = transitions(bits)
     return OpenLoopPlan(
-        bits=bits, inputs=model.inputs(bits), nominal_cost=nominal,
+        bits=bits,
+        inputs=model.inputs(bits),
+        nominal_cost=nominal,
         expected_cost=nominal + float(np.trace(model.W @ open_loop_covariance(model))),
-        switches=_switch_ons(bits), transitions=n_trans, switching_energy_J=per_transition * n_trans,
-        energy_weight=float(energy_weight), objective=nominal + energy_weight * per_transition * n_trans,
-        method="given", proven_optimal=False,
+        switches=_switch_ons(bits),
+        transitions=n_trans,
+        switching_energy_J=per_transition * n_trans,
+        energy_weight=float(energy_weight),
+        objective=nominal + energy_weight * per_transition * n_trans,
+        method="given",
+        proven_optimal=False,
     )
 
 
@@ -227,20 +233,23 @@ class TailResidual:
     ip_solved: int
 
 
-def tail_residual(model: DesignModel, bits, times, Tu: int, *, samples: int = 1000,
-                  rng: np.random.Generator | None = None) -> TailResidual:
+def tail_residual(
+    model: DesignModel, bits, times, Tu: int, *, samples: int = 1000, rng: np.random.Generator | None = None
+) -> TailResidual:
     """Step 3, Case 1: draw the estimate at Tu from its distribution and solve each tail exactly."""
     rng = np.random.default_rng(0) if rng is None else rng
     mean, cov = estimate_distribution(model, bits, times, Tu)
     vals, vecs = np.linalg.eigh(cov)
     xs = mean + (rng.standard_normal((samples, model.n_states)) * np.sqrt(np.clip(vals, 0, None))) @ vecs.T
     costs = tail_solver(model).solve_batch(xs, Tu).costs
-    return TailResidual(Tu, float(costs.mean()), float(costs.std(ddof=1) / np.sqrt(samples)) if samples > 1 else 0.0,
-                        samples, samples)
+    return TailResidual(
+        Tu, float(costs.mean()), float(costs.std(ddof=1) / np.sqrt(samples)) if samples > 1 else 0.0, samples, samples
+    )
 
 
-def latest_update_time(model: DesignModel, bits, times, *, rel_tol: float = 0.01, samples: int = 1000,
-                       seed: int = 0) -> tuple[int | None, dict[int, TailResidual]]:
+def latest_update_time(
+    model: DesignModel, bits, times, *, rel_tol: float = 0.01, samples: int = 1000, seed: int = 0
+) -> tuple[int | None, dict[int, TailResidual]]:
     """The latest Tu >= T_la whose tail residual stays below ``rel_tol`` times the reduced objective.
 
     Scans Tu = T_la .. N-1 (common random numbers: the same seed at every Tu) and
@@ -280,8 +289,9 @@ def _mc_final_residual(model, bits, times, updates, draws) -> tuple[float, float
     return float(tail.mean()), float(tail.std(ddof=1) / np.sqrt(len(tail))), res.ip_solved
 
 
-def multiple_updates(model: DesignModel, bits, times, *, delay: int = 0, rel_tol: float = 0.01,
-                     samples: int = 1000, seed: int = 0) -> UpdatePlan:
+def multiple_updates(
+    model: DesignModel, bits, times, *, delay: int = 0, rel_tol: float = 0.01, samples: int = 1000, seed: int = 0
+) -> UpdatePlan:
     """Step 3: check the assumption at the last update and add updates where it fails.
 
     Case 1: a single update at T_la + delay; accepted if the tail residual is at
@@ -315,9 +325,11 @@ def multiple_updates(model: DesignModel, bits, times, *, delay: int = 0, rel_tol
         earliest = min(updates)
         earlier = [t for t in times if t + delay < earliest]
         if len(updates) >= len(times) or not earlier:
-            msg = (f"assumption (12) fails: tail residual {mean:.4g} > {threshold:.4g} even with updates using "
-                   "every measurement; the separation is not exact here and a combined Monte Carlo optimisation "
-                   "of update times would be needed")
+            msg = (
+                f"assumption (12) fails: tail residual {mean:.4g} > {threshold:.4g} even with updates using "
+                "every measurement; the separation is not exact here and a combined Monte Carlo optimisation "
+                "of update times would be needed"
+            )
             return UpdatePlan(tuple(sorted(updates)), mean, se, threshold, False, tuple(history), ip, msg)
         window = range(earlier[0] + delay, earliest)
         chosen = None
@@ -351,9 +363,20 @@ class Plan:
 POLICIES = ("auto", "single", "all")
 
 
-def plan(model: DesignModel, a: int, *, delay: int = 0, policy: str = "auto", rel_tol: float = 0.01,
-         samples: int = 1000, seed: int = 0, energy_weight: float = 0.0, C_act: float = 1e-9,
-         steps_to_act: int = 2, measurement_times=None) -> Plan:
+def plan(
+    model: DesignModel,
+    a: int,
+    *,
+    delay: int = 0,
+    policy: str = "auto",
+    rel_tol: float = 0.01,
+    samples: int = 1000,
+    seed: int = 0,
+    energy_weight: float = 0.0,
+    C_act: float = 1e-9,
+    steps_to_act: int = 2,
+    measurement_times=None,
+) -> Plan:
     """Plan a motion with ``a`` measurements (the three steps of Section IV).
 
     ``policy``: ``"single"`` updates once at T_la + delay; ``"all"`` after every
@@ -387,8 +410,16 @@ def plan(model: DesignModel, a: int, *, delay: int = 0, policy: str = "auto", re
             raise ModelError("computation delay", f"update at {Tu} is outside the horizon N = {model.N}")
         res = tail_residual(model, ol.bits, final, Tu, samples=samples, rng=np.random.default_rng(seed))
         holds = res.mean <= rel_tol * J
-        upd = UpdatePlan((Tu,), res.mean, res.stderr, rel_tol * J, holds, ((Tu,), res.mean), res.ip_solved,
-                         "assumption (12) holds" if holds else "assumption (12) fails at the single update")
+        upd = UpdatePlan(
+            (Tu,),
+            res.mean,
+            res.stderr,
+            rel_tol * J,
+            holds,
+            ((Tu,), res.mean),
+            res.ip_solved,
+            "assumption (12) holds" if holds else "assumption (12) fails at the single update",
+        )
     elif policy == "all":
         ups = tuple(t + delay for t in final)
         if ups[-1] >= model.N:
@@ -396,15 +427,32 @@ def plan(model: DesignModel, a: int, *, delay: int = 0, policy: str = "auto", re
         draws = draw_noise(model, np.random.default_rng(seed), samples)
         mean, se, ip = _mc_final_residual(model, ol.bits, final, ups, draws)
         holds = mean <= rel_tol * J
-        upd = UpdatePlan(ups, mean, se, rel_tol * J, holds, ((ups, mean),), ip,
-                         "assumption (12) holds" if holds else "assumption (12) fails at the final update")
+        upd = UpdatePlan(
+            ups,
+            mean,
+            se,
+            rel_tol * J,
+            holds,
+            ((ups, mean),),
+            ip,
+            "assumption (12) holds" if holds else "assumption (12) fails at the final update",
+        )
     else:
         upd = multiple_updates(model, ol.bits, final, delay=delay, rel_tol=rel_tol, samples=samples, seed=seed)
     return Plan(ol, sched, final, shifted, J, upd, delay, policy)
 
 
-def choose_nominal_sequence(model: DesignModel, times, Tu: int, *, samples: int = 100_000, seed: int = 0, grid: int = 21,
-                   span: float = 3.0, coarse_samples: int = 4000) -> dict:
+def choose_nominal_sequence(
+    model: DesignModel,
+    times,
+    Tu: int,
+    *,
+    samples: int = 100_000,
+    seed: int = 0,
+    grid: int = 21,
+    span: float = 3.0,
+    coarse_samples: int = 4000,
+) -> dict:
     r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
 
     With a single update after the last measurement the final error splits into
@@ -451,9 +499,17 @@ def choose_nominal_sequence(model: DesignModel, times, Tu: int, *, samples: int 
                 best_m, best_F = m, f
     F_fine = make_F(draws(samples))
     scale = np.abs(axes[:, 0]) + 1e-300
-    res = minimize(lambda s: F_fine(best_m + s * scale), np.zeros(model.n_states), method="Nelder-Mead",
-                   options={"xatol": 1e-3, "fatol": 1e-3 * best_F, "maxfev": 200,
-                            "initial_simplex": np.vstack([np.zeros(model.n_states), 0.25 * np.eye(model.n_states)])})
+    res = minimize(
+        lambda s: F_fine(best_m + s * scale),
+        np.zeros(model.n_states),
+        method="Nelder-Mead",
+        options={
+            "xatol": 1e-3,
+            "fatol": 1e-3 * best_F,
+            "maxfev": 200,
+            "initial_simplex": np.vstack([np.zeros(model.n_states), 0.25 * np.eye(model.n_states)]),
+        },
+    )
     best_m = best_m + res.x * scale
     # The prefix reaching best_m, in the metric of A^{N-Tu} weighted by W.
     L = model.weight_factor()
@@ -468,9 +524,17 @@ def choose_nominal_sequence(model: DesignModel, times, Tu: int, *, samples: int 
     F_check = make_F(draws(samples))  # independent draws: an unbiased estimate
     J = reduced_objective(model, times)
     crit, crit0 = F_check(m_reached), F_check(m0)
-    return {"bits": bits, "criterion": crit, "criterion_default": crit0, "mean": m_reached,
-            "default_bits": bits0, "reduced_cost": J, "Tu": Tu,
-            "expected_cost": J + crit, "expected_cost_default": J + crit0}
+    return {
+        "bits": bits,
+        "criterion": crit,
+        "criterion_default": crit0,
+        "mean": m_reached,
+        "default_bits": bits0,
+        "reduced_cost": J,
+        "Tu": Tu,
+        "expected_cost": J + crit,
+        "expected_cost_default": J + crit0,
+    }
 
 
 @dataclass(frozen=True)
@@ -486,8 +550,17 @@ class ClosedLoopSchedule:
     candidates: tuple = ()
 
 
-def closed_loop_schedule(model: DesignModel, a: int, *, delay: int = 0, samples: int = 2000, seed: int = 0,
-                         top: int = 5, max_sets: int = 20_000, nominal_samples: int = 100_000) -> ClosedLoopSchedule:
+def closed_loop_schedule(
+    model: DesignModel,
+    a: int,
+    *,
+    delay: int = 0,
+    samples: int = 2000,
+    seed: int = 0,
+    top: int = 5,
+    max_sets: int = 20_000,
+    nominal_samples: int = 100_000,
+) -> ClosedLoopSchedule:
     r"""Step 2 with the input constraint inside: the times that minimise the expected closed-loop cost.
 
     The reduced objective (eq. 18) assumes the tails cancel the projected error,
@@ -527,5 +600,6 @@ def closed_loop_schedule(model: DesignModel, a: int, *, delay: int = 0, samples:
         if best is None or c["expected_cost"] < best[0]["expected_cost"]:
             best = (c, times, Tu)
     c, times, Tu = best
-    return ClosedLoopSchedule(tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"],
-                              tuple(candidates))
+    return ClosedLoopSchedule(
+        tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates)
+    )

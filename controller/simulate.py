@@ -157,12 +157,12 @@ class OnlineController:
 class ClosedLoopResult:
     """S closed-loop runs on the design model."""
 
-    final_state: np.ndarray      # (S, n)
-    cost: np.ndarray             # (S,) ||x(N) - xd||_W^2
-    tail_residual: dict          # Tu -> (S,) predicted error of the tail solved at Tu
-    bits: np.ndarray             # (S, N) applied bits
-    states: np.ndarray           # (S, N + 1, n)
-    estimates: np.ndarray        # (S, N + 1, n) filter estimate before each step's measurement
+    final_state: np.ndarray  # (S, n)
+    cost: np.ndarray  # (S,) ||x(N) - xd||_W^2
+    tail_residual: dict  # Tu -> (S,) predicted error of the tail solved at Tu
+    bits: np.ndarray  # (S, N) applied bits
+    states: np.ndarray  # (S, N + 1, n)
+    estimates: np.ndarray  # (S, N + 1, n) filter estimate before each step's measurement
     ip_solved: int
 
 
@@ -183,8 +183,9 @@ def closed_loop(
     S = x.shape[0]
     w = np.asarray(draws.w).reshape(S, model.N, -1)
     v = np.asarray(draws.v).reshape(S, model.N, -1)
-    ctrl = OnlineController(model, nominal_bits, measurement_times, update_times, method=method,
-                            batch=S if method == "exact" else None)
+    ctrl = OnlineController(
+        model, nominal_bits, measurement_times, update_times, method=method, batch=S if method == "exact" else None
+    )
     states = np.empty((S, model.N + 1, model.n_states))
     estimates = np.empty_like(states)
     applied = np.empty((S, model.N), dtype=np.int8)
@@ -203,8 +204,9 @@ def closed_loop(
     states[:, model.N] = x
     estimates[:, model.N] = ctrl.filter.x
     err = x - model.xd
-    return ClosedLoopResult(x, model.weighted_cost(err), dict(ctrl.tail_costs), applied, states, estimates,
-                            ctrl.ip_solved)
+    return ClosedLoopResult(
+        x, model.weighted_cost(err), dict(ctrl.tail_costs), applied, states, estimates, ctrl.ip_solved
+    )
 
 
 def _closed_loop_serial(model, ctrl, x, w, v, method) -> ClosedLoopResult:

@@ -192,8 +192,19 @@ class TailSolver:
                 # the hot path of Monte Carlo and co-simulation: one compiled call
                 t0 = perf_counter()
                 bits, cost, nodes = _tail_exact.solve_prepared(args, xhat)
-                return TailResult(Tu, bits, self.model.levels, cost, method, True, True, "optimal",
-                                  "proven optimal", perf_counter() - t0, nodes)
+                return TailResult(
+                    Tu,
+                    bits,
+                    self.model.levels,
+                    cost,
+                    method,
+                    True,
+                    True,
+                    "optimal",
+                    "proven optimal",
+                    perf_counter() - t0,
+                    nodes,
+                )
         Tu = self._check_Tu(Tu)
         if method not in METHODS:
             raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
@@ -214,8 +225,18 @@ class TailSolver:
             bits, cost, proven, status, _ = self._backend(method, Tu).solve(r)
         elapsed = perf_counter() - t0
         if bits is None:
-            return TailResult(Tu, None, self.model.levels, float("inf"), method, False, False, status,
-                              f"{method} found no binary solution within {self.time_limit:g} s ({status})", elapsed)
+            return TailResult(
+                Tu,
+                None,
+                self.model.levels,
+                float("inf"),
+                method,
+                False,
+                False,
+                status,
+                f"{method} found no binary solution within {self.time_limit:g} s ({status})",
+                elapsed,
+            )
         if n:
             cost = float(np.sum((self.columns(Tu).T @ bits - r) ** 2))
         if proven:

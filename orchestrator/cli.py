@@ -65,15 +65,23 @@ def cmd_build_fmu(args) -> int:
     if source is None:
         source = builtin_source_dir(args.model)
     elif not is_fmu_source_dir(source):
-        raise UserError(f"{source}: not an FMU source folder (needs config.h, model.c, modelDescription.xml, "
-                        "buildDescription.xml)")
+        raise UserError(
+            f"{source}: not an FMU source folder (needs config.h, model.c, modelDescription.xml, buildDescription.xml)"
+        )
     out = Path(args.out) if args.out else Path.cwd() / f"{source.name}.fmu"
     info(f"building {source.name} from {source} ...")
     path = build_fmu(source, out)
     fmu = inspect_fmu(path)
     if args.json:
-        emit_json({"fmu": str(path), "model_name": fmu.model_name, "fmi_version": fmu.fmi_version,
-                   "sha256": fmu.sha256, "validation_problems": []})
+        emit_json(
+            {
+                "fmu": str(path),
+                "model_name": fmu.model_name,
+                "fmi_version": fmu.fmi_version,
+                "sha256": fmu.sha256,
+                "validation_problems": [],
+            }
+        )
     else:
         print(f"built {path} (FMI {fmu.fmi_version}, {fmu.model_name}); fmpy validation: no problems")
     return 0
@@ -144,13 +152,17 @@ def cmd_schedule(args) -> int:
     print(f"  expected cost   {ol['expected_cost']:.2f}  (no measurement)")
     print(f"  switches        {ol['switches']} OFF-to-ON ({ol['transitions']} transitions)")
     print("Step 2  measurement times (eq. 18)")
-    shifted = f"  (searched best {tuple(m['searched_times'])}, moved {m['shifted_by']} earlier)" if m["shifted_by"] else ""
+    shifted = (
+        f"  (searched best {tuple(m['searched_times'])}, moved {m['shifted_by']} earlier)" if m["shifted_by"] else ""
+    )
     print(f"  times           {tuple(m['times'])}{shifted}")
     print(f"  reduced cost    {m['reduced_cost']:.2f}")
     print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
     print(f"  times           {tuple(u['times'])}")
-    print(f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
-          f"  (negligible below {u['threshold']:.3g})")
+    print(
+        f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
+        f"  (negligible below {u['threshold']:.3g})"
+    )
     print(f"  verdict         {u['message']}")
     return 0
 
@@ -193,16 +205,20 @@ def cmd_run(args) -> int:
             print(f"final error       {es}")
             print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {p.reduced_cost:.1f})")
         print(f"measurements      {tuple(result.measurement_times)}")
-        print(f"updates           {tuple(result.update_times)}"
-              + ("" if result.tail_proven else "  (a tail was NOT proven optimal)"))
+        print(
+            f"updates           {tuple(result.update_times)}"
+            + ("" if result.tail_proven else "  (a tail was NOT proven optimal)")
+        )
         print(f"switches          {result.switches}")
         print(f"energy            sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ")
         print(f"recording         {rrd}  (open with: rerun {rrd})")
         print(f"time series       {table}")
     if result.error:
-        info(f"onoff-cosim: error: the plant failed at step {result.error_step}"
-             + (f" (t = {result.error_time:.6g} s)" if result.error_time is not None else "")
-             + f": {result.error}\nwhat ran until then is in {rrd}")
+        info(
+            f"onoff-cosim: error: the plant failed at step {result.error_step}"
+            + (f" (t = {result.error_time:.6g} s)" if result.error_time is not None else "")
+            + f": {result.error}\nwhat ran until then is in {rrd}"
+        )
         return EXIT_RUN_FAILED
     return 0
 
@@ -224,8 +240,10 @@ def _with_lut(path: str, scenario, p):
     except ModelError as exc:
         raise UserError(f"--lut {path}: {exc}") from None
     if lut.measure_step not in p.measurement_times:
-        raise UserError(f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
-                        f"{scenario.name} measures at {list(p.measurement_times)}")
+        raise UserError(
+            f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
+            f"{scenario.name} measures at {list(p.measurement_times)}"
+        )
     if lut.update_step >= scenario.model.N or lut.update_step < max(p.measurement_times):
         raise UserError(f"--lut {path}: its update at step {lut.update_step} does not fit the plan")
     return lut, replace(p, updates=replace(p.updates, times=(lut.update_step,)))
@@ -238,15 +256,26 @@ def cmd_montecarlo(args) -> int:
     from orchestrator.montecarlo import run_campaign
 
     load_scenario(args.scenario)  # validate before starting workers
-    camp = run_campaign(args.scenario, samples=args.samples, seed=args.seed, plant=args.plant, workers=args.workers,
-                        dask_address=args.dask, out_dir=args.out, resume=args.resume, solver=args.solver,
-                        progress=not args.quiet)
+    camp = run_campaign(
+        args.scenario,
+        samples=args.samples,
+        seed=args.seed,
+        plant=args.plant,
+        workers=args.workers,
+        dask_address=args.dask,
+        out_dir=args.out,
+        resume=args.resume,
+        solver=args.solver,
+        progress=not args.quiet,
+    )
     out = camp.summary()
     if args.json:
         emit_json(out)
     else:
-        print(f"scenario          {out['scenario']} on the {out['plant']} plant, {out['samples']} samples "
-              f"(seed {out['seed']})")
+        print(
+            f"scenario          {out['scenario']} on the {out['plant']} plant, {out['samples']} samples "
+            f"(seed {out['seed']})"
+        )
         print(f"closed loop       {out['mean_cost']:.1f} +- {out['stderr']:.1f}  (mean cost, standard error)")
         print(f"open loop         {out['open_loop_mean_cost']:.1f} +- {out['open_loop_stderr']:.1f}  (same draws)")
         print(f"reduced objective {out['reduced_cost']:.1f}")
@@ -264,8 +293,9 @@ def cmd_bruteforce(args) -> int:
     a = args.measurements if args.measurements is not None else scenario.measurements
     if a < 1:
         raise UserError("bruteforce needs at least one measurement")
-    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed,
-                     multiple=scenario.update_policy != "single" and a > 1)
+    res = bruteforce(
+        scenario.model, a, samples=args.samples, seed=args.seed, multiple=scenario.update_policy != "single" and a > 1
+    )
     out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
     if not args.grid:
         out.pop("grid")
@@ -274,8 +304,10 @@ def cmd_bruteforce(args) -> int:
     else:
         b = out["best"]
         print(f"{scenario.name}: {len(res.grid)} (measurement, update) combinations x {args.samples} samples")
-        print(f"best              measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
-              f"{b['mean_cost']:.1f} +- {b['stderr']:.1f}")
+        print(
+            f"best              measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+            f"{b['mean_cost']:.1f} +- {b['stderr']:.1f}"
+        )
         print(f"integer programs  {res.ip_solved}  ({res.wall_s:.1f} s)")
     return 0
 
@@ -283,10 +315,22 @@ def cmd_bruteforce(args) -> int:
 def cmd_reproduce(args) -> int:
     from orchestrator.report import reproduce
 
-    res = reproduce(args.out, samples=args.samples, seed=args.seed, workers=args.workers, plant=args.plant,
-                    fresh_samples=args.fresh_samples, progress=not args.quiet, log=info)
-    out = {"out": str(Path(args.out) / "report.md"), "table1": res["table1"], "beyond": res["beyond"],
-           "wall_s": res["wall_s"]}
+    res = reproduce(
+        args.out,
+        samples=args.samples,
+        seed=args.seed,
+        workers=args.workers,
+        plant=args.plant,
+        fresh_samples=args.fresh_samples,
+        progress=not args.quiet,
+        log=info,
+    )
+    out = {
+        "out": str(Path(args.out) / "report.md"),
+        "table1": res["table1"],
+        "beyond": res["beyond"],
+        "wall_s": res["wall_s"],
+    }
     if args.json:
         emit_json(out)
     else:
@@ -294,8 +338,10 @@ def cmd_reproduce(args) -> int:
         for row, r in res["table1"].items():
             print(f"{row:<12} reduced {r['reduced']:8.1f}   Monte Carlo {r['monte_carlo']:8.1f} +- {r['stderr']:.1f}")
         for row, b in res["beyond"].items():
-            print(f"{row}: measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
-                  f"{b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']})")
+            print(
+                f"{row}: measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+                f"{b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']})"
+            )
     return 0
 
 
@@ -304,8 +350,9 @@ def cmd_lut(args) -> int:
 
     scenario = load_scenario(args.scenario)
     p = _plan_for(scenario)
-    lut = build_lookup_table(scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples,
-                             seed=args.seed)
+    lut = build_lookup_table(
+        scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
+    )
     out_json = Path(args.out)
     check_writable_file(out_json)
     tmp = out_json.with_name(f".{out_json.name}.partial")
@@ -314,14 +361,24 @@ def cmd_lut(args) -> int:
     header = out_json.with_suffix(".h")
     header.write_text(lut.to_c_header())
     cov = lut.coverage()
-    out = {"scenario": scenario.name, "measure_step": args.measure, "update_step": args.update,
-           "stored": int(len(lut.sequences)), "possible": int(2 ** lut.n_bits), "intervals": int(len(lut.index)),
-           "coverage": cov.tolist(), "json": str(out_json), "header": str(header)}
+    out = {
+        "scenario": scenario.name,
+        "measure_step": args.measure,
+        "update_step": args.update,
+        "stored": int(len(lut.sequences)),
+        "possible": int(2**lut.n_bits),
+        "intervals": int(len(lut.index)),
+        "coverage": cov.tolist(),
+        "json": str(out_json),
+        "header": str(header),
+    }
     if args.json:
         emit_json(out)
     else:
-        print(f"{out['stored']} of {out['possible']} sequences cover the {args.samples} Monte Carlo measurements "
-              f"({out['intervals']} intervals of the measured value)")
+        print(
+            f"{out['stored']} of {out['possible']} sequences cover the {args.samples} Monte Carlo measurements "
+            f"({out['intervals']} intervals of the measured value)"
+        )
         for k in (1, 2, 4, 8, 16):
             if k <= len(cov):
                 print(f"  {k:>2} stored: optimal update available with probability {cov[k - 1]:.3f}")
@@ -340,17 +397,25 @@ def cmd_energy(args) -> int:
 
     scenario = load_scenario(args.scenario)
     weights = tuple(float(w) for w in args.weights.split(","))
-    res = energy_tradeoff(scenario.model, weights=weights, measurements=range(args.max_measurements + 1),
-                          samples=args.samples, seed=args.seed, C_act=scenario.C_act,
-                          sensor_J=scenario.sensor_energy_J)
+    res = energy_tradeoff(
+        scenario.model,
+        weights=weights,
+        measurements=range(args.max_measurements + 1),
+        samples=args.samples,
+        seed=args.seed,
+        C_act=scenario.C_act,
+        sensor_J=scenario.sensor_energy_J,
+    )
     if args.json:
         emit_json({"scenario": scenario.name, **res})
     else:
         print("energy-aware open loop (eq. 23), one measurement:")
         print("  weight    switches  nominal    mean cost        closed-loop switches")
         for r in res["open_loop_energy"]:
-            print(f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  {r['nominal_cost']:8.3g}  "
-                  f"{r['mean_cost']:8.1f} +- {r['stderr']:5.1f}  {r['mean_switches']:6.2f}")
+            print(
+                f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  {r['nominal_cost']:8.3g}  "
+                f"{r['mean_cost']:8.1f} +- {r['stderr']:5.1f}  {r['mean_switches']:6.2f}"
+            )
         print("energy of a motion against error:")
         print("  a  total nJ  mean cost")
         for r in res["sensing_energy"]:
@@ -370,9 +435,18 @@ def cmd_identify(args) -> int:
     if target.endswith(".fmu") or Path(target).is_dir():
         state = tuple(args.state.split(",")) if args.state else PlantMap().state
         initial = tuple(args.initial_state.split(",")) if args.initial_state else None
-        spec = PlantSpec(fmu=str(Path(target).resolve()), step=args.step or args.Ts / 10,
-                         map=PlantMap(command=args.command, command_levels=None, disturbance=None,
-                                      measured=state[:1], state=state, initial_state=initial))
+        spec = PlantSpec(
+            fmu=str(Path(target).resolve()),
+            step=args.step or args.Ts / 10,
+            map=PlantMap(
+                command=args.command,
+                command_levels=None,
+                disturbance=None,
+                measured=state[:1],
+                state=state,
+                initial_state=initial,
+            ),
+        )
         levels = tuple(float(v) for v in args.levels.split(","))
         plant = FMUPlant(spec, None, levels=levels)
         Ts, name = args.Ts, Path(target).name
@@ -429,8 +503,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
-    p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu",
-                   help="the scenario's FMU (default) or the controller's own discrete model")
+    p.add_argument(
+        "--plant",
+        choices=("fmu", "discrete"),
+        default="fmu",
+        help="the scenario's FMU (default) or the controller's own discrete model",
+    )
     p.add_argument("--solver", choices=("exact", "bonmin", "cplex"), default="exact", help="tail solver")
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -462,8 +540,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="Table I, Figures 3-11 and the studies beyond the paper")
     p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
     p.add_argument("--samples", type=int, default=1000, help="Monte Carlo samples per case (default 1000)")
-    p.add_argument("--fresh-samples", type=int, default=16000,
-                   help="fresh samples validating the chosen nominal sequences (default 4000)")
+    p.add_argument(
+        "--fresh-samples",
+        type=int,
+        default=16000,
+        help="fresh samples validating the chosen nominal sequences (default 4000)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
     p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")

@@ -21,20 +21,20 @@ __all__ = ["CoSimulation", "RunLog", "RunResult"]
 class RunLog:
     """Everything a run produced, as arrays, for the recording and the CSV/Parquet files."""
 
-    fine_time: list = field(default_factory=list)        # s, after each fine step
-    fine_state: list = field(default_factory=list)       # plant state outputs at fine steps
-    fine_w: list = field(default_factory=list)           # disturbance voltage held over each fine step
-    fine_voltage: list = field(default_factory=list)     # applied voltage (FMU output if mapped)
-    step: list = field(default_factory=list)             # control step k
-    step_time: list = field(default_factory=list)        # k Ts
-    command: list = field(default_factory=list)          # bit applied at k
-    estimate: list = field(default_factory=list)         # filter estimate at k after any correction
-    estimate_std: list = field(default_factory=list)     # its standard deviations
-    true_state: list = field(default_factory=list)       # plant state at k
-    sample_step: list = field(default_factory=list)      # steps at which the sensor was read
-    sample_value: list = field(default_factory=list)     # noisy measurements
-    updates: list = field(default_factory=list)          # (k, predicted tail cost, solve seconds, proven)
-    sensor_energy: list = field(default_factory=list)    # cumulative J at each step
+    fine_time: list = field(default_factory=list)  # s, after each fine step
+    fine_state: list = field(default_factory=list)  # plant state outputs at fine steps
+    fine_w: list = field(default_factory=list)  # disturbance voltage held over each fine step
+    fine_voltage: list = field(default_factory=list)  # applied voltage (FMU output if mapped)
+    step: list = field(default_factory=list)  # control step k
+    step_time: list = field(default_factory=list)  # k Ts
+    command: list = field(default_factory=list)  # bit applied at k
+    estimate: list = field(default_factory=list)  # filter estimate at k after any correction
+    estimate_std: list = field(default_factory=list)  # its standard deviations
+    true_state: list = field(default_factory=list)  # plant state at k
+    sample_step: list = field(default_factory=list)  # steps at which the sensor was read
+    sample_value: list = field(default_factory=list)  # noisy measurements
+    updates: list = field(default_factory=list)  # (k, predicted tail cost, solve seconds, proven)
+    sensor_energy: list = field(default_factory=list)  # cumulative J at each step
     actuator_energy: list = field(default_factory=list)  # cumulative J at each step
 
 
@@ -87,8 +87,16 @@ class CoSimulation:
     backend.
     """
 
-    def __init__(self, scenario: Scenario, plan: Plan, *, plant: str = "fmu", solver: str = "exact",
-                 lut=None, time_limit: float = 10.0):
+    def __init__(
+        self,
+        scenario: Scenario,
+        plan: Plan,
+        *,
+        plant: str = "fmu",
+        solver: str = "exact",
+        lut=None,
+        time_limit: float = 10.0,
+    ):
         self.scenario = scenario
         self.plan = plan
         self.model = scenario.model
@@ -96,10 +104,17 @@ class CoSimulation:
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
         if plant == "fmu" and self.model.Q.shape[0] != 1:
             raise UserError("[noise] Q: an FMU plant takes one disturbance input; Q must be a scalar")
-        self.plant = FMUPlant(scenario.plant, self.model, C_act=scenario.C_act) if plant == "fmu" else DiscretePlant(self.model)
+        self.plant = (
+            FMUPlant(scenario.plant, self.model, C_act=scenario.C_act) if plant == "fmu" else DiscretePlant(self.model)
+        )
         self.controller = OnlineController(
-            self.model, plan.open_loop.bits, plan.measurement_times, plan.updates.times,
-            method=solver, time_limit=time_limit, lut=lut,
+            self.model,
+            plan.open_loop.bits,
+            plan.measurement_times,
+            plan.updates.times,
+            method=solver,
+            time_limit=time_limit,
+            lut=lut,
         )
         self.substeps = round(self.model.Ts / scenario.plant.step)
         self.h = self.model.Ts / self.substeps
@@ -160,8 +175,14 @@ class CoSimulation:
                 if isinstance(plant, DiscretePlant):
                     for j in range(n_sub):
                         t = t_k + j * h
-                        plant.disturb(w_k + (ripple.amplitude * math.sin(2 * math.pi * ripple.frequency * t
-                                                                          + ripple.phase) if ripple.enabled else 0.0))
+                        plant.disturb(
+                            w_k
+                            + (
+                                ripple.amplitude * math.sin(2 * math.pi * ripple.frequency * t + ripple.phase)
+                                if ripple.enabled
+                                else 0.0
+                            )
+                        )
                     plant.end_period()
                     if log and fine:
                         rec.fine_time.append(t_k + Ts)
@@ -197,10 +218,22 @@ class CoSimulation:
         actuator_J = self._actuator_energy(applied)
         tail_proven = all(r.proven_optimal for r in ctrl.tail_results)
         return RunResult(
-            scenario=sc.name, seed=seed, plant=plant.kind, final_state=final, cost=cost,
-            measurement_times=tuple(self.plan.measurement_times), update_times=tuple(self.plan.updates.times),
-            switches=switches, sensor_J=sensor_J, actuator_J=actuator_J, ip_solved=ctrl.ip_solved,
-            tail_proven=tail_proven, log=rec, nominal=self.nominal, error=error, error_step=error_step,
+            scenario=sc.name,
+            seed=seed,
+            plant=plant.kind,
+            final_state=final,
+            cost=cost,
+            measurement_times=tuple(self.plan.measurement_times),
+            update_times=tuple(self.plan.updates.times),
+            switches=switches,
+            sensor_J=sensor_J,
+            actuator_J=actuator_J,
+            ip_solved=ctrl.ip_solved,
+            tail_proven=tail_proven,
+            log=rec,
+            nominal=self.nominal,
+            error=error,
+            error_step=error_step,
             error_time=error_time,
         )
 

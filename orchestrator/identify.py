@@ -26,12 +26,18 @@ class Identification:
     samples: int
 
     def to_json(self) -> dict:
-        return {"A": self.A.tolist(), "B": self.B.tolist(), "Ts": self.Ts, "fit_error": self.fit_error,
-                "samples": self.samples}
+        return {
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "Ts": self.Ts,
+            "fit_error": self.fit_error,
+            "samples": self.samples,
+        }
 
 
-def identify(plant: FMUPlant, Ts: float, *, periods: int = 60, runs: int = 6, seed: int = 0,
-             state_scale=None) -> Identification:
+def identify(
+    plant: FMUPlant, Ts: float, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None
+) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period Ts (and, where the
     map has initial-state parameters, random initial states), sample the mapped state
     outputs at every period, and fit (A, B) by least squares. The disturbance input

@@ -38,40 +38,87 @@ def scenario_plan(scenario: Scenario, measurements: int | None = None) -> Plan:
     return plan(scenario.model, a, seed=0, **scenario.plan_kwargs())
 
 
-def run_chunk(scenario_ref: str, indices: list[int], seed: int, plant: str, solver: str = "exact",
-              plan_override: dict | None = None, open_loop: bool = True) -> dict[str, np.ndarray]:
+def run_chunk(
+    scenario_ref: str,
+    indices: list[int],
+    seed: int,
+    plant: str,
+    solver: str = "exact",
+    plan_override: dict | None = None,
+    open_loop: bool = True,
+) -> dict[str, np.ndarray]:
     """Run samples ``indices`` (closed loop and open loop on the same draws); a worker's unit of work.
 
-    Everything is rebuilt from the scenario reference, so the function can run in
-    another process or on a Dask worker; the per-sample seeds make the numbers the
-    same whichever executor ran them.
+    Everything comes from the scenario reference (built once per process), so the
+    function can run in another process or on a Dask worker; the per-sample seeds
+    make the numbers the same whichever executor ran them.
     """
+    p, closed, opened = _worker_setup(scenario_ref, plant, solver, plan_override, open_loop)
+    rows = {f: [] for f in FIELDS}
+    for i in indices:
+        r = closed.run(sample_seed(seed, i), log=False)
+        o = opened.run(sample_seed(seed, i), log=False) if open_loop else None
+        error = r.error or (o.error if o is not None else None)
+        if error:
+            raise UserError(f"sample {i}: {error}")
+        final_update = p.updates.times[-1] if p.updates.times else None
+        residual = closed.controller.tail_costs.get(final_update, np.nan) if final_update is not None else 0.0
+        rows["index"].append(i)
+        rows["cost"].append(r.cost)
+        rows["open_loop_cost"].append(o.cost if o is not None else np.nan)
+        rows["tail_residual"].append(float(residual))
+        rows["switches"].append(r.switches)
+        rows["sensor_J"].append(r.sensor_J)
+        rows["actuator_J"].append(r.actuator_J)
+        rows["ip_solved"].append(r.ip_solved)
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+_WORKERS: dict = {}
+_ATEXIT = []
+
+
+def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dict | None, open_loop: bool):
+    """The plan and the loaded co-simulations of a worker process, built once and reused.
+
+    Planning (with its verification Monte Carlo) and loading the FMU happen once
+    per process and campaign setting, not per chunk; the FMU instance is reset
+    between runs, as FMPy recommends for loops.
+    """
+    import atexit
+
     from orchestrator.cosim import CoSimulation
 
-    scenario = load_scenario(scenario_ref)
-    p = scenario_plan(scenario)
-    if plan_override:
-        p = apply_override(p, scenario, plan_override)
-    rows = {f: [] for f in FIELDS}
-    with CoSimulation(scenario, p, plant=plant, solver=solver) as closed, \
-            CoSimulation(scenario, open_loop_plan_of(p), plant=plant) as opened:
-        for i in indices:
-            r = closed.run(sample_seed(seed, i), log=False)
-            o = opened.run(sample_seed(seed, i), log=False) if open_loop else None
-            error = r.error or (o.error if o is not None else None)
-            if error:
-                raise UserError(f"sample {i}: {error}")
-            final_update = p.updates.times[-1] if p.updates.times else None
-            residual = closed.controller.tail_costs.get(final_update, np.nan) if final_update is not None else 0.0
-            rows["index"].append(i)
-            rows["cost"].append(r.cost)
-            rows["open_loop_cost"].append(o.cost if o is not None else np.nan)
-            rows["tail_residual"].append(float(residual))
-            rows["switches"].append(r.switches)
-            rows["sensor_J"].append(r.sensor_J)
-            rows["actuator_J"].append(r.actuator_J)
-            rows["ip_solved"].append(r.ip_solved)
-    return {k: np.asarray(v) for k, v in rows.items()}
+    path = str(load_scenario(scenario_ref).source)
+    key = (
+        scenario_ref,
+        Path(path).stat().st_mtime_ns,
+        plant,
+        solver,
+        json.dumps(plan_override, sort_keys=True),
+        open_loop,
+    )
+    if key not in _WORKERS:
+        _close_workers()  # one campaign setting per process at a time
+        scenario = load_scenario(scenario_ref)
+        p = scenario_plan(scenario)
+        if plan_override:
+            p = apply_override(p, scenario, plan_override)
+        closed = CoSimulation(scenario, p, plant=plant, solver=solver)
+        opened = CoSimulation(scenario, open_loop_plan_of(p), plant=plant) if open_loop else None
+        if not _ATEXIT:
+            atexit.register(_close_workers)
+            _ATEXIT.append(True)
+        _WORKERS[key] = (p, closed, opened)
+    return _WORKERS[key]
+
+
+def _close_workers() -> None:
+    for value in _WORKERS.values():
+        for cosim in value[1:]:
+            if cosim is not None:
+                cosim.close()
+    _WORKERS.clear()
 
 
 def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
@@ -170,10 +217,21 @@ def _load_done(out_dir: Path) -> dict[int, dict]:
     return done
 
 
-def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fmu", workers: int = 1,
-                 dask_address: str | None = None, out_dir: str | Path | None = None, resume: bool = False,
-                 solver: str = "exact", progress: bool = True, plan_override: dict | None = None,
-                 open_loop: bool = True) -> Campaign:
+def run_campaign(
+    scenario_ref: str,
+    *,
+    samples: int,
+    seed: int,
+    plant: str = "fmu",
+    workers: int = 1,
+    dask_address: str | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    solver: str = "exact",
+    progress: bool = True,
+    plan_override: dict | None = None,
+    open_loop: bool = True,
+) -> Campaign:
     """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
 
     Samples are processed in chunks of 50, each saved atomically under
@@ -188,8 +246,15 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
-    meta = {"scenario": scenario_ref, "samples": samples, "seed": seed, "plant": plant, "solver": solver,
-            "plan_override": plan_override, "open_loop": open_loop}
+    meta = {
+        "scenario": scenario_ref,
+        "samples": samples,
+        "seed": seed,
+        "plant": plant,
+        "solver": solver,
+        "plan_override": plan_override,
+        "open_loop": open_loop,
+    }
     meta_path = out / "campaign.json"
     if out.exists() and any(out.iterdir()):
         if not resume:
@@ -210,6 +275,7 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
     t0 = time.perf_counter()
     tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in starts]
     results = dict(done)
+
     def collect(futures: dict, completed) -> None:
         for fut in completed(futures):
             s = futures[fut]
@@ -229,8 +295,9 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
         except OSError as exc:
             raise UserError(f"--dask {dask_address}: cannot reach the scheduler ({exc})") from None
         with client:
-            collect({client.submit(run_chunk, scenario_ref, idx, *args, pure=False): s for s, idx in tasks},
-                    dask_completed)
+            collect(
+                {client.submit(run_chunk, scenario_ref, idx, *args, pure=False): s for s, idx in tasks}, dask_completed
+            )
     elif workers > 1 and len(tasks) > 1:
         import multiprocessing as mp
 
@@ -244,6 +311,8 @@ def run_campaign(scenario_ref: str, *, samples: int, seed: int, plant: str = "fm
     wall = time.perf_counter() - t0
     rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
     p = scenario_plan(scenario)
+    if plan_override:
+        p = apply_override(p, scenario, plan_override)
     camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out)
     _write_results(out, camp)
     return camp

@@ -96,8 +96,9 @@ class FMUPlant:
             raise PlantError(f"[plant] fmu: {exc}") from None
         problems = check_variables(self.info, _roles(spec))
         if problems:
-            raise PlantError(f"{self.path}: the FMU does not fit the scenario's [plant] table:\n- "
-                             + "\n- ".join(problems))
+            raise PlantError(
+                f"{self.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems)
+            )
         self.parameters = self._parameters()
         cmd = self.info.variable(spec.map.command)
         if spec.map.command_levels is not None:
@@ -115,16 +116,22 @@ class FMUPlant:
             raise PlantError(str(exc)) from None
         self._read_state = self.fmu.getter(list(spec.map.state))
         self._read_measured = self.fmu.getter(list(spec.map.measured))
-        self.identity = {"path": str(self.info.path), "sha256": self.info.sha256, "fmi_version": self.info.fmi_version,
-                         "model_name": self.info.model_name}
+        self.identity = {
+            "path": str(self.info.path),
+            "sha256": self.info.sha256,
+            "fmi_version": self.info.fmi_version,
+            "model_name": self.info.model_name,
+        }
 
     def _parameters(self) -> dict[str, float]:
         params: dict[str, float] = {}
         if self.spec.builtin == "PiezoLeg" and self.model is not None:
             m = self.model
             if not np.allclose(m.Bw, m.B, rtol=0, atol=0):
-                raise PlantError("[model] Bw: the built-in PiezoLeg applies w through B; Bw must equal B "
-                                 "(or swap in an FMU with a separate disturbance path)")
+                raise PlantError(
+                    "[model] Bw: the built-in PiezoLeg applies w through B; Bw must equal B "
+                    "(or swap in an FMU with a separate disturbance path)"
+                )
             try:
                 params.update(piezoleg_parameters(m.A, m.B, m.Ts))
             except ValueError as exc:

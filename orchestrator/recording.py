@@ -14,7 +14,14 @@ from orchestrator.cosim import RunResult
 from orchestrator.errors import UserError
 from orchestrator.scenario import Scenario
 
-__all__ = ["blueprint", "check_writable", "entity_row_counts", "package_versions", "write_recording", "write_timeseries"]
+__all__ = [
+    "blueprint",
+    "check_writable",
+    "entity_row_counts",
+    "package_versions",
+    "write_recording",
+    "write_timeseries",
+]
 
 STATE_NAMES_DEFAULT = ("theta", "omega")
 
@@ -36,8 +43,9 @@ def blueprint(state_names):
 
     views = [
         rrb.TimeSeriesView(
-            origin="/", name=f"{s}", contents=[f"plant/state/{s}", f"estimate/{s}/**", f"nominal/{s}",
-                                               f"target/{s}", f"sensor/{s}"],
+            origin="/",
+            name=f"{s}",
+            contents=[f"plant/state/{s}", f"estimate/{s}/**", f"nominal/{s}", f"target/{s}", f"sensor/{s}"],
         )
         for s in state_names
     ]
@@ -71,8 +79,9 @@ def _commit(tmp: Path, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def write_recording(path: str | Path, scenario: Scenario, result: RunResult, *, state_names=None,
-                    fmu_identity: dict | None = None) -> Path:
+def write_recording(
+    path: str | Path, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity: dict | None = None
+) -> Path:
     """Write the run to ``path`` as a Rerun recording, atomically (temporary file, then rename).
 
     Timelines ``sim_time`` (s) and ``step`` (control step). Entities follow the
@@ -96,19 +105,23 @@ def write_recording(path: str | Path, scenario: Scenario, result: RunResult, *, 
     rec.save(str(tmp), default_blueprint=blueprint(names))
     try:
         meta = {
-            "scenario": scenario.name, "source": scenario.source, "seed": result.seed, "plant": result.plant,
-            "fmu": fmu_identity or {}, "versions": package_versions(),
-            "measurement_times": list(result.measurement_times), "update_times": list(result.update_times),
+            "scenario": scenario.name,
+            "source": scenario.source,
+            "seed": result.seed,
+            "plant": result.plant,
+            "fmu": fmu_identity or {},
+            "versions": package_versions(),
+            "measurement_times": list(result.measurement_times),
+            "update_times": list(result.update_times),
             "error": result.error,
         }
         rec.log("meta/run", rr.TextDocument(json.dumps(meta, indent=2), media_type="text/markdown"), static=True)
         rec.log("meta/scenario", rr.TextDocument(scenario.text or "", media_type="text/plain"), static=True)
-        for i, s in enumerate(names):
+        for s in names:
             rec.log(f"target/{s}", rr.SeriesLines(names=f"target {s}", colors=[120, 120, 120]), static=True)
             rec.log(f"nominal/{s}", rr.SeriesLines(names=f"nominal {s}", colors=[60, 160, 60]), static=True)
             rec.log(f"plant/state/{s}", rr.SeriesLines(names=f"plant {s}", colors=[40, 110, 230]), static=True)
-            rec.log(f"estimate/{s}/mean", rr.SeriesLines(names=f"estimate {s}", colors=[230, 130, 30]),
-                    static=True)
+            rec.log(f"estimate/{s}/mean", rr.SeriesLines(names=f"estimate {s}", colors=[230, 130, 30]), static=True)
 
         def send(entity, times_s, steps, values):
             values = np.asarray(values, dtype=float)
@@ -158,8 +171,12 @@ def write_recording(path: str | Path, scenario: Scenario, result: RunResult, *, 
             rec.set_time("sim_time", duration=float(kk * model.Ts))
             rec.set_time("step", sequence=int(kk))
             note = "proven optimal" if proven else "NOT proven optimal"
-            rec.log("events", rr.TextLog(f"tail update at step {kk}: predicted cost {cost:.4g}, "
-                                         f"{secs * 1e6:.0f} us, {note}", level="INFO"))
+            rec.log(
+                "events",
+                rr.TextLog(
+                    f"tail update at step {kk}: predicted cost {cost:.4g}, {secs * 1e6:.0f} us, {note}", level="INFO"
+                ),
+            )
         if result.error:
             t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * model.Ts
             rec.set_time("sim_time", duration=float(t_err))

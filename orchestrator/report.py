@@ -27,8 +27,13 @@ PAPER_TABLE_I = {
     "TMSU-high": (1400.0, 1802.3, 300001, 1001),
     "TMTU-high": (1400.0, 1565.5, 324001, 2001),
 }
-ROWS = {"open-loop": "paper-smsu", "SMSU": "paper-smsu", "TMSU": "paper-tmsu", "TMSU-high": "paper-tmsu-high",
-        "TMTU-high": "paper-tmtu-high"}
+ROWS = {
+    "open-loop": "paper-smsu",
+    "SMSU": "paper-smsu",
+    "TMSU": "paper-tmsu",
+    "TMSU-high": "paper-tmsu-high",
+    "TMTU-high": "paper-tmtu-high",
+}
 
 
 def _plt():
@@ -71,8 +76,17 @@ def _heatmap(model, title: str, path: Path, highlight=None) -> str:
     return _save(fig, path)
 
 
-def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, workers: int = 1, plant: str = "fmu",
-              fresh_samples: int = 16000, progress: bool = True, log=print) -> dict:
+def reproduce(
+    out_dir: str | Path,
+    *,
+    samples: int = 1000,
+    seed: int = 0,
+    workers: int = 1,
+    plant: str = "fmu",
+    fresh_samples: int = 16000,
+    progress: bool = True,
+    log=print,
+) -> dict:
     """Reproduce Table I and Figures 3-11, and go past the paper where it stopped."""
     out = Path(out_dir)
     try:
@@ -89,9 +103,16 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     campaigns = {}
     for row in ("SMSU", "TMSU", "TMSU-high", "TMTU-high"):
         log(f"Monte Carlo {row}: {samples} samples on the {plant} plant ...")
-        campaigns[row] = run_campaign(ROWS[row], samples=samples, seed=seed, plant=plant, workers=workers,
-                                      out_dir=mc_dir / f"{row}-{plant}-{seed}-{samples}", resume=True,
-                                      progress=progress)
+        campaigns[row] = run_campaign(
+            ROWS[row],
+            samples=samples,
+            seed=seed,
+            plant=plant,
+            workers=workers,
+            out_dir=mc_dir / f"{row}-{plant}-{seed}-{samples}",
+            resume=True,
+            progress=progress,
+        )
     log("brute force over measurement and update times (design model) ...")
     bf = {
         "SMSU": bruteforce(smsu, 1, samples=samples, seed=seed),
@@ -102,49 +123,88 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     table = {}
     ol = plans["SMSU"].open_loop
     c = campaigns["SMSU"].summary()
-    table["open-loop"] = {"reduced": reduced_objective(smsu, ()) + ol.nominal_cost, "monte_carlo": c["open_loop_mean_cost"],
-                          "stderr": c["open_loop_stderr"], "ip_bruteforce": 1, "ip_reduced": 1,
-                          "times_measure": [], "times_update": []}
+    table["open-loop"] = {
+        "reduced": reduced_objective(smsu, ()) + ol.nominal_cost,
+        "monte_carlo": c["open_loop_mean_cost"],
+        "stderr": c["open_loop_stderr"],
+        "ip_bruteforce": 1,
+        "ip_reduced": 1,
+        "times_measure": [],
+        "times_update": [],
+    }
     for row in ("SMSU", "TMSU", "TMSU-high", "TMTU-high"):
         s = campaigns[row].summary()
         p = plans[row]
-        table[row] = {"reduced": p.reduced_cost, "monte_carlo": s["mean_cost"], "stderr": s["stderr"],
-                      "ip_bruteforce": bf[row].ip_solved, "ip_reduced": p.updates.ip_solved + 1,
-                      "times_measure": list(p.measurement_times), "times_update": list(p.updates.times),
-                      "bruteforce_best": bf[row].to_json()["best"]}
+        table[row] = {
+            "reduced": p.reduced_cost,
+            "monte_carlo": s["mean_cost"],
+            "stderr": s["stderr"],
+            "ip_bruteforce": bf[row].ip_solved,
+            "ip_reduced": p.updates.ip_solved + 1,
+            "times_measure": list(p.measurement_times),
+            "times_update": list(p.updates.times),
+            "bruteforce_best": bf[row].to_json()["best"],
+        }
 
     # -- beyond the paper: the nominal sequence chosen for the expected closed-loop cost ---------
     log(f"choosing nominal sequences for the high-disturbance cases; validating on {fresh_samples} fresh samples ...")
     beyond = {}
-    chosen = choose_nominal_sequence(high, plans["TMSU-high"].measurement_times, plans["TMSU-high"].updates.times[-1],
-                                     seed=seed)
+    chosen = choose_nominal_sequence(
+        high, plans["TMSU-high"].measurement_times, plans["TMSU-high"].updates.times[-1], seed=seed
+    )
     sched = closed_loop_schedule(high, 2, seed=seed)
     variants = {
         "TMSU-high": (ROWS["TMSU-high"], {"bits": chosen["bits"]}, chosen["expected_cost"], "paper's times"),
         "TMTU-high": (ROWS["TMTU-high"], {"bits": chosen["bits"]}, None, "paper's times"),
         "TMSU-high, times for the closed loop": (
-            ROWS["TMSU-high"], {"bits": sched.bits, "times": sched.times, "updates": [sched.Tu]},
-            sched.expected_cost, "chosen times"),
+            ROWS["TMSU-high"],
+            {"bits": sched.bits, "times": sched.times, "updates": [sched.Tu]},
+            sched.expected_cost,
+            "chosen times",
+        ),
         "TMTU-high, times for the closed loop": (
-            ROWS["TMTU-high"], {"bits": sched.bits, "times": sched.times, "updates": list(sched.times)}, None,
-            "chosen times"),
+            ROWS["TMTU-high"],
+            {"bits": sched.bits, "times": sched.times, "updates": list(sched.times)},
+            None,
+            "chosen times",
+        ),
     }
     for name, (ref, override, predicted, kind) in variants.items():
         override = {k: [int(v) for v in vals] for k, vals in override.items()}
         slug = name.replace(", ", "-").replace(" ", "_")
-        camp = run_campaign(ref, samples=fresh_samples, seed=seed + 1000, plant=plant, workers=workers,
-                            out_dir=mc_dir / f"{slug}-{plant}-{seed + 1000}-{fresh_samples}", resume=True,
-                            progress=progress, plan_override=override, open_loop=False)
+        camp = run_campaign(
+            ref,
+            samples=fresh_samples,
+            seed=seed + 1000,
+            plant=plant,
+            workers=workers,
+            out_dir=mc_dir / f"{slug}-{plant}-{seed + 1000}-{fresh_samples}",
+            resume=True,
+            progress=progress,
+            plan_override=override,
+            open_loop=False,
+        )
         s = camp.summary()
         paper_row = "TMTU-high" if name.startswith("TMTU") else "TMSU-high"
-        beyond[name] = {"ours": s["mean_cost"], "stderr": s["stderr"], "paper": PAPER_TABLE_I[paper_row][1],
-                        "paper_bound": PAPER_TABLE_I[paper_row][0], "predicted": predicted, "kind": kind,
-                        "times_measure": override.get("times", list(plans[paper_row].measurement_times)),
-                        "times_update": override.get("updates", list(plans[paper_row].updates.times)),
-                        "samples": fresh_samples, "seed": seed + 1000, "nominal_sequence": override["bits"],
-                        "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[paper_row][1])}
-    beyond_notes = {"residual_paper_times": chosen["criterion"], "residual_default_nominal": chosen["criterion_default"],
-                    "schedule_candidates": [[list(t), u, c] for t, u, c in sched.candidates]}
+        beyond[name] = {
+            "ours": s["mean_cost"],
+            "stderr": s["stderr"],
+            "paper": PAPER_TABLE_I[paper_row][1],
+            "paper_bound": PAPER_TABLE_I[paper_row][0],
+            "predicted": predicted,
+            "kind": kind,
+            "times_measure": override.get("times", list(plans[paper_row].measurement_times)),
+            "times_update": override.get("updates", list(plans[paper_row].updates.times)),
+            "samples": fresh_samples,
+            "seed": seed + 1000,
+            "nominal_sequence": override["bits"],
+            "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[paper_row][1]),
+        }
+    beyond_notes = {
+        "residual_paper_times": chosen["criterion"],
+        "residual_default_nominal": chosen["criterion_default"],
+        "schedule_candidates": [[list(t), u, c] for t, u, c in sched.candidates],
+    }
 
     # -- figures ---------------------------------------------------------------------------------
     log("figures ...")
@@ -157,10 +217,24 @@ def reproduce(out_dir: str | Path, *, samples: int = 1000, seed: int = 0, worker
     (out / "lut_16_19.json").write_text(json.dumps(lut.to_json(), indent=1))
     (out / "lut_16_19.h").write_text(lut.to_c_header())
 
-    result = {"table1": table, "beyond": beyond, "beyond_notes": beyond_notes, "energy": energy, "figures": figs,
-              "lookup_table": {"stored": int(len(lut.sequences)), "of": int(2 ** lut.n_bits), "paper": "31 of 64",
-                               "measure_step": 16, "update_step": 19},
-              "samples": samples, "seed": seed, "plant": plant, "wall_s": time.perf_counter() - t_start}
+    result = {
+        "table1": table,
+        "beyond": beyond,
+        "beyond_notes": beyond_notes,
+        "energy": energy,
+        "figures": figs,
+        "lookup_table": {
+            "stored": int(len(lut.sequences)),
+            "of": int(2**lut.n_bits),
+            "paper": "31 of 64",
+            "measure_step": 16,
+            "update_step": 19,
+        },
+        "samples": samples,
+        "seed": seed,
+        "plant": plant,
+        "wall_s": time.perf_counter() - t_start,
+    }
     tmp = out / ".table1.json.partial"
     tmp.write_text(json.dumps(table, indent=2))
     os.replace(tmp, out / "table1.json")
@@ -178,8 +252,10 @@ def _figures(out: Path, scen, plans, bf, seed: int, samples: int) -> dict:
     steps = np.arange(N)
     partial = [reduced_objective(smsu, (t,)) for t in steps]
     full_eq22 = [full_state_objective(full, int(t)) for t in steps]
-    full_res = [tail_residual(full, ol, (int(t),), int(t), samples=min(samples, 1000),
-                              rng=np.random.default_rng(seed)).mean for t in steps]
+    full_res = [
+        tail_residual(full, ol, (int(t),), int(t), samples=min(samples, 1000), rng=np.random.default_rng(seed)).mean
+        for t in steps
+    ]
     # Fig. 3: error functions with full and partial measurements
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(steps, partial, "o-", label="partial measurement, eq. (14)")
@@ -223,11 +299,15 @@ def _figures(out: Path, scen, plans, bf, seed: int, samples: int) -> dict:
     ax.set_title("Fig. 6: complete enumeration, SMSU")
     figs["fig6"] = _save(fig, out / "fig6.png")
     # Figs. 7 and 8: two measurement times (captions: 7 normal, 8 higher disturbance)
-    figs["fig7"] = _heatmap(smsu, "Fig. 7: two measurement times", out / "fig7.png",
-                            highlight=[(plans["TMSU"].measurement_times, "wo")])
-    figs["fig8"] = _heatmap(scen["TMSU-high"].model, "Fig. 8: two measurements, Q = 50", out / "fig8.png",
-                            highlight=[(plans["TMSU-high"].schedule.times, "ws"),
-                                       (plans["TMSU-high"].measurement_times, "ro")])
+    figs["fig7"] = _heatmap(
+        smsu, "Fig. 7: two measurement times", out / "fig7.png", highlight=[(plans["TMSU"].measurement_times, "wo")]
+    )
+    figs["fig8"] = _heatmap(
+        scen["TMSU-high"].model,
+        "Fig. 8: two measurements, Q = 50",
+        out / "fig8.png",
+        highlight=[(plans["TMSU-high"].schedule.times, "ws"), (plans["TMSU-high"].measurement_times, "ro")],
+    )
     figs.update(_responses(out, scen, plans, seed, samples))
     return figs
 
@@ -252,8 +332,11 @@ def _responses(out: Path, scen, plans, seed: int, samples: int) -> dict:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         t = np.arange(sc.model.N + 1) * Ts * 1e3
         ax.plot(t, o.nominal[:, i], "-", color="k", label="nominal (no disturbance)")
-        for res, style, label in ((o, "--", "open loop"), (r1, ":", f"one measurement {tuple(p.measurement_times)}"),
-                                  (r2, "-.", f"two measurements {tuple(p2.measurement_times)}")):
+        for res, style, label in (
+            (o, "--", "open loop"),
+            (r1, ":", f"one measurement {tuple(p.measurement_times)}"),
+            (r2, "-.", f"two measurements {tuple(p2.measurement_times)}"),
+        ):
             ft = np.r_[0.0, np.asarray(res.log.fine_time)] * 1e3
             fx = np.r_[res.log.true_state[0][i], np.asarray(res.log.fine_state)[:, i]]
             ax.plot(ft, fx, style, label=label)
@@ -274,11 +357,18 @@ def _fig11(out: Path, lut) -> str:
         seq = lut.sequences[lut.index[j]]
         a.barh(0, edges[j + 1] - edges[j], left=edges[j], color=f"C{lut.index[j] % 10}", edgecolor="k")
         if edges[j + 1] - edges[j] > 0.006:
-            a.text(0.5 * (edges[j] + edges[j + 1]), 0, "".join(map(str, seq)), rotation=90, ha="center",
-                   va="center", fontsize=7)
+            a.text(
+                0.5 * (edges[j] + edges[j + 1]),
+                0,
+                "".join(map(str, seq)),
+                rotation=90,
+                ha="center",
+                va="center",
+                fontsize=7,
+            )
     a.set_yticks([])
     a.set_xlabel(f"measured angle y({lut.measure_step}) [rad]")
-    a.set_title(f"Fig. 11a: partition, update at {lut.update_step} ({len(lut.sequences)} of {2 ** lut.n_bits} stored)")
+    a.set_title(f"Fig. 11a: partition, update at {lut.update_step} ({len(lut.sequences)} of {2**lut.n_bits} stored)")
     cov = lut.coverage()
     b.step(np.arange(1, len(cov) + 1), cov, where="post")
     b.set_xlabel("number of update sequences stored")
@@ -323,7 +413,8 @@ def _write_report(out: Path, res: dict) -> None:
         lines.append(
             f"| {row} | {r['reduced']:.1f} | {paper[0]:.1f} | {r['monte_carlo']:.1f} ± {r['stderr']:.1f} | "
             f"{paper[1]:.1f} | {r['ip_bruteforce']} / {paper[2]} | {r['ip_reduced']} / {paper[3]} | "
-            f"{tuple(r['times_measure'])} | {tuple(r['times_update'])} |")
+            f"{tuple(r['times_measure'])} | {tuple(r['times_update'])} |"
+        )
     lines += [
         "",
         "± is one standard error. Our open-loop reduced value is trace(W P_N) plus the exact optimum's nominal error "
@@ -351,36 +442,63 @@ def _write_report(out: Path, res: dict) -> None:
     ]
     for row, b in res["beyond"].items():
         pred = f"{b['predicted']:.1f}" if b["predicted"] is not None else ""
-        lines.append(f"| {row} | {tuple(b['times_measure'])} | {tuple(b['times_update'])} | "
-                     f"{b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | {pred} | "
-                     f"{b['paper']:.1f} | {'yes' if b['beats_paper'] else 'no'} |")
+        lines.append(
+            f"| {row} | {tuple(b['times_measure'])} | {tuple(b['times_update'])} | "
+            f"{b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | {pred} | "
+            f"{b['paper']:.1f} | {'yes' if b['beats_paper'] else 'no'} |"
+        )
     notes = res["beyond_notes"]
-    lines += ["", f"With the paper's times the chosen nominal sequence has an expected residual of "
-              f"{notes['residual_paper_times']:.1f} against {notes['residual_default_nominal']:.1f} for the exact "
-              "open-loop optimum. 'Predicted' is J plus the expected residual from 100k independent draws "
-              "(single update only). The paper's bound for both rows is 1400.",
-              "", "Candidate sets of the closed-loop schedule (measure, update, expected cost): "
-              + "; ".join(f"{tuple(t)}, {u}: {c:.1f}" for t, u, c in notes["schedule_candidates"])]
+    lines += [
+        "",
+        f"With the paper's times the chosen nominal sequence has an expected residual of "
+        f"{notes['residual_paper_times']:.1f} against {notes['residual_default_nominal']:.1f} for the exact "
+        "open-loop optimum. 'Predicted' is J plus the expected residual from 100k independent draws "
+        "(single update only). The paper's bound for both rows is 1400.",
+        "",
+        "Candidate sets of the closed-loop schedule (measure, update, expected cost): "
+        + "; ".join(f"{tuple(t)}, {u}: {c:.1f}" for t, u, c in notes["schedule_candidates"]),
+    ]
     e = res["energy"]
-    lines += ["", "## Energy", "", "Energy-aware open-loop plan (eq. 23), closed loop with one measurement:", "",
-              "| weight [cost/J] | plan switches | nominal error | mean cost | mean switches |",
-              "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "## Energy",
+        "",
+        "Energy-aware open-loop plan (eq. 23), closed loop with one measurement:",
+        "",
+        "| weight [cost/J] | plan switches | nominal error | mean cost | mean switches |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for r in e["open_loop_energy"]:
-        lines.append(f"| {r['energy_weight']:.0e} | {r['open_loop_switches']} | {r['nominal_cost']:.3g} | "
-                     f"{r['mean_cost']:.1f} ± {r['stderr']:.1f} | {r['mean_switches']:.2f} |")
-    lines += ["", "Total energy of a motion against the expected error, a = 0..5 measurements "
-              "(sensor 500 nJ a sample; beyond the paper, which left sensor energy out):", "",
-              "| a | times | mean cost | sensor nJ | actuator nJ | total nJ | Pareto |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines.append(
+            f"| {r['energy_weight']:.0e} | {r['open_loop_switches']} | {r['nominal_cost']:.3g} | "
+            f"{r['mean_cost']:.1f} ± {r['stderr']:.1f} | {r['mean_switches']:.2f} |"
+        )
+    lines += [
+        "",
+        "Total energy of a motion against the expected error, a = 0..5 measurements "
+        "(sensor 500 nJ a sample; beyond the paper, which left sensor energy out):",
+        "",
+        "| a | times | mean cost | sensor nJ | actuator nJ | total nJ | Pareto |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in e["sensing_energy"]:
-        lines.append(f"| {r['measurements']} | {tuple(r['times_measure'])} | {r['mean_cost']:.1f} ± {r['stderr']:.1f} | "
-                     f"{r['sensor_J'] * 1e9:.0f} | {r['actuator_J'] * 1e9:.0f} | {r['total_J'] * 1e9:.0f} | "
-                     f"{'yes' if r['pareto_optimal'] else ''} |")
+        lines.append(
+            f"| {r['measurements']} | {tuple(r['times_measure'])} | {r['mean_cost']:.1f} ± {r['stderr']:.1f} | "
+            f"{r['sensor_J'] * 1e9:.0f} | {r['actuator_J'] * 1e9:.0f} | {r['total_J'] * 1e9:.0f} | "
+            f"{'yes' if r['pareto_optimal'] else ''} |"
+        )
     lt = res["lookup_table"]
-    lines += ["", "## Lookup table (Section V-B4)", "",
-              f"Measurement at {lt['measure_step']}, update at {lt['update_step']}: {lt['stored']} of {lt['of']} "
-              f"6-bit sequences cover every Monte Carlo measurement (paper: {lt['paper']}). "
-              "`lut_16_19.json` and `lut_16_19.h` hold the table; `onoff-cosim run --lut lut_16_19.json` uses it.",
-              "", "## Figures", ""]
+    lines += [
+        "",
+        "## Lookup table (Section V-B4)",
+        "",
+        f"Measurement at {lt['measure_step']}, update at {lt['update_step']}: {lt['stored']} of {lt['of']} "
+        f"6-bit sequences cover every Monte Carlo measurement (paper: {lt['paper']}). "
+        "`lut_16_19.json` and `lut_16_19.h` hold the table; `onoff-cosim run --lut lut_16_19.json` uses it.",
+        "",
+        "## Figures",
+        "",
+    ]
     for key, name in res["figures"].items():
         lines.append(f"![{key}]({name})")
     path = out / "report.md"

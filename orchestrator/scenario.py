@@ -29,9 +29,19 @@ BUILTIN_SCENARIOS = ("paper-full-state", "paper-smsu", "paper-tmsu", "paper-tmsu
 
 # Which table and key of the file each DesignModel field comes from (for error messages).
 _MODEL_FIELDS = {
-    "A": ("model", "A"), "B": ("model", "B"), "Bw": ("model", "Bw"), "C": ("model", "C"), "Ts": ("model", "Ts"),
-    "levels": ("input", "levels"), "Q": ("noise", "Q"), "R": ("noise", "R"), "P0": ("noise", "P0"),
-    "x0": ("noise", "x0"), "N": ("task", "N"), "xd": ("task", "xd"), "W": ("task", "W"),
+    "A": ("model", "A"),
+    "B": ("model", "B"),
+    "Bw": ("model", "Bw"),
+    "C": ("model", "C"),
+    "Ts": ("model", "Ts"),
+    "levels": ("input", "levels"),
+    "Q": ("noise", "Q"),
+    "R": ("noise", "R"),
+    "P0": ("noise", "P0"),
+    "x0": ("noise", "x0"),
+    "N": ("task", "N"),
+    "xd": ("task", "xd"),
+    "W": ("task", "W"),
 }
 
 
@@ -119,8 +129,15 @@ class Scenario:
 
     def plan_kwargs(self) -> dict:
         """Keyword arguments of :func:`controller.planning.plan` from this scenario."""
-        return dict(delay=self.delay, policy=self.update_policy, rel_tol=self.rel_tol, samples=self.samples,
-                    energy_weight=self.energy_weight, C_act=self.C_act, measurement_times=self.measurement_times)
+        return dict(
+            delay=self.delay,
+            policy=self.update_policy,
+            rel_tol=self.rel_tol,
+            samples=self.samples,
+            energy_weight=self.energy_weight,
+            C_act=self.C_act,
+            measurement_times=self.measurement_times,
+        )
 
 
 def _resolve(name_or_path: str | Path) -> tuple[Path, str]:
@@ -129,8 +146,9 @@ def _resolve(name_or_path: str | Path) -> tuple[Path, str]:
         path = builtin_scenario_dir() / f"{text}.toml"
         if not path.is_file():
             raise ScenarioError(
-                text, f"no built-in scenario of that name (built-in: {', '.join(BUILTIN_SCENARIOS)}); "
-                "give a path to a .toml file for anything else"
+                text,
+                f"no built-in scenario of that name (built-in: {', '.join(BUILTIN_SCENARIOS)}); "
+                "give a path to a .toml file for anything else",
             )
         return path, text
     path = Path(text)
@@ -256,12 +274,19 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     noise = _Table(src, data, "noise")
     task = _Table(src, data, "task")
     fields = dict(
-        A=_matrix_from(mdl, "A"), B=_matrix_from(mdl, "B"), Bw=_matrix_from(mdl, "Bw", None),
-        C=_matrix_from(mdl, "C"), Ts=mdl.get("Ts", kind=float),
+        A=_matrix_from(mdl, "A"),
+        B=_matrix_from(mdl, "B"),
+        Bw=_matrix_from(mdl, "Bw", None),
+        C=_matrix_from(mdl, "C"),
+        Ts=mdl.get("Ts", kind=float),
         levels=tuple(inp.get("levels", [0.0, 20.0])),
-        Q=_matrix_from(noise, "Q"), R=_matrix_from(noise, "R"), P0=_matrix_from(noise, "P0"),
+        Q=_matrix_from(noise, "Q"),
+        R=_matrix_from(noise, "R"),
+        P0=_matrix_from(noise, "P0"),
         x0=_matrix_from(noise, "x0", None),
-        N=task.get("N", kind=int), xd=_matrix_from(task, "xd"), W=_matrix_from(task, "W"),
+        N=task.get("N", kind=int),
+        xd=_matrix_from(task, "xd"),
+        W=_matrix_from(task, "W"),
     )
     mdl.check_unknown({"A", "B", "Bw", "C", "Ts"})
     inp.check_unknown({"levels"})
@@ -326,9 +351,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
     plant = _plant_spec(src, data, model, path.parent)
     return Scenario(
-        name=name, source=str(path), description=description, model=model, measurements=a,
-        measurement_times=times, update_policy=policy, delay=delay, sensor_energy_J=e_sample, C_act=C_act,
-        energy_weight=energy_weight, plant=plant, ripple=ripple, samples=samples, rel_tol=rel_tol, text=text,
+        name=name,
+        source=str(path),
+        description=description,
+        model=model,
+        measurements=a,
+        measurement_times=times,
+        update_policy=policy,
+        delay=delay,
+        sensor_energy_J=e_sample,
+        C_act=C_act,
+        energy_weight=energy_weight,
+        plant=plant,
+        ripple=ripple,
+        samples=samples,
+        rel_tol=rel_tol,
+        text=text,
     )
 
 
@@ -385,6 +423,17 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         energy=optional_name("energy", "E_act"),
         voltage=optional_name("voltage", "V"),
     )
-    m.check_unknown({"command", "command_levels", "disturbance", "measured", "state", "initial_state",
-                     "switches", "energy", "voltage"})
+    m.check_unknown(
+        {
+            "command",
+            "command_levels",
+            "disturbance",
+            "measured",
+            "state",
+            "initial_state",
+            "switches",
+            "energy",
+            "voltage",
+        }
+    )
     return PlantSpec(fmu=fmu, step=step, map=pmap, parameters=dict(params), base_dir=base_dir)

@@ -20,7 +20,7 @@ __all__ = ["BruteForce", "bruteforce", "energy_tradeoff"]
 class BruteForce:
     """Mean closed-loop cost of every (measurement times, update times) on common draws."""
 
-    grid: dict          # (times, updates) -> (mean, stderr)
+    grid: dict  # (times, updates) -> (mean, stderr)
     best: tuple
     best_mean: float
     best_stderr: float
@@ -30,11 +30,19 @@ class BruteForce:
 
     def to_json(self) -> dict:
         return {
-            "best": {"times_measure": list(self.best[0]), "times_update": list(self.best[1]),
-                     "mean_cost": self.best_mean, "stderr": self.best_stderr},
-            "ip_solved": self.ip_solved, "samples": self.samples, "wall_s": self.wall_s,
-            "grid": [{"times_measure": list(t), "times_update": list(u), "mean_cost": m, "stderr": s}
-                     for (t, u), (m, s) in self.grid.items()],
+            "best": {
+                "times_measure": list(self.best[0]),
+                "times_update": list(self.best[1]),
+                "mean_cost": self.best_mean,
+                "stderr": self.best_stderr,
+            },
+            "ip_solved": self.ip_solved,
+            "samples": self.samples,
+            "wall_s": self.wall_s,
+            "grid": [
+                {"times_measure": list(t), "times_update": list(u), "mean_cost": m, "stderr": s}
+                for (t, u), (m, s) in self.grid.items()
+            ],
         }
 
 
@@ -49,8 +57,9 @@ def _update_choices(times: tuple[int, ...], N: int, multiple: bool):
             yield (Tu,)
 
 
-def bruteforce(model: DesignModel, a: int, *, samples: int = 1000, seed: int = 0, multiple: bool = False,
-               bits=None, progress=None) -> BruteForce:
+def bruteforce(
+    model: DesignModel, a: int, *, samples: int = 1000, seed: int = 0, multiple: bool = False, bits=None, progress=None
+) -> BruteForce:
     """The complete enumeration the paper compares against (Fig. 6, Table I).
 
     Every set of ``a`` measurement times and every update time at or after the last
@@ -75,9 +84,17 @@ def bruteforce(model: DesignModel, a: int, *, samples: int = 1000, seed: int = 0
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
 
 
-def energy_tradeoff(model: DesignModel, *, weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9), measurements=range(6),
-                    samples: int = 2000, seed: int = 0, C_act: float = 1e-9, sensor_J: float = 5e-7,
-                    policy: str = "auto") -> dict:
+def energy_tradeoff(
+    model: DesignModel,
+    *,
+    weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9),
+    measurements=range(6),
+    samples: int = 2000,
+    seed: int = 0,
+    C_act: float = 1e-9,
+    sensor_J: float = 5e-7,
+    policy: str = "auto",
+) -> dict:
     """Two studies of energy.
 
     * The energy-aware open-loop plan (eq. 23) for each ``weight``: the plan's
@@ -97,10 +114,18 @@ def energy_tradeoff(model: DesignModel, *, weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9
         p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
         ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
-        rows.append({"energy_weight": lam, "open_loop_switches": ol.switches, "open_loop_transitions": ol.transitions,
-                     "nominal_cost": ol.nominal_cost, "mean_cost": float(res.cost.mean()),
-                     "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)), "mean_switches": float(ons.mean()),
-                     "mean_actuator_J": float(ons.mean() * per_switch)})
+        rows.append(
+            {
+                "energy_weight": lam,
+                "open_loop_switches": ol.switches,
+                "open_loop_transitions": ol.transitions,
+                "nominal_cost": ol.nominal_cost,
+                "mean_cost": float(res.cost.mean()),
+                "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
+                "mean_switches": float(ons.mean()),
+                "mean_actuator_J": float(ons.mean() * per_switch),
+            }
+        )
     pareto = []
     base = open_loop_plan(model).bits
     for a in measurements:
@@ -110,11 +135,21 @@ def energy_tradeoff(model: DesignModel, *, weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9
         res = closed_loop(model, base, times, ups, draws)
         ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
         actuator = float(ons.mean() * per_switch)
-        pareto.append({"measurements": a, "times_measure": list(times), "times_update": list(ups),
-                       "reduced_cost": reduced_objective(model, times), "mean_cost": float(res.cost.mean()),
-                       "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
-                       "sensor_J": a * sensor_J, "actuator_J": actuator, "total_J": a * sensor_J + actuator})
+        pareto.append(
+            {
+                "measurements": a,
+                "times_measure": list(times),
+                "times_update": list(ups),
+                "reduced_cost": reduced_objective(model, times),
+                "mean_cost": float(res.cost.mean()),
+                "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
+                "sensor_J": a * sensor_J,
+                "actuator_J": actuator,
+                "total_J": a * sensor_J + actuator,
+            }
+        )
     for row in pareto:
-        row["pareto_optimal"] = not any(o["total_J"] <= row["total_J"] and o["mean_cost"] < row["mean_cost"]
-                                        and o is not row for o in pareto)
+        row["pareto_optimal"] = not any(
+            o["total_J"] <= row["total_J"] and o["mean_cost"] < row["mean_cost"] and o is not row for o in pareto
+        )
     return {"open_loop_energy": rows, "sensing_energy": pareto, "per_switch_J": per_switch, "samples": samples}

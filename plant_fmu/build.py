@@ -36,9 +36,7 @@ class FMUBuildError(RuntimeError):
 def builtin_source_dir(name: str) -> Path:
     """Source folder of a built-in model (``builtin:NAME``)."""
     if name not in BUILTIN_MODELS:
-        raise FMUBuildError(
-            f"unknown built-in FMU {name!r}; the built-in models are {', '.join(BUILTIN_MODELS)}"
-        )
+        raise FMUBuildError(f"unknown built-in FMU {name!r}; the built-in models are {', '.join(BUILTIN_MODELS)}")
     return _CSRC / name
 
 
@@ -154,9 +152,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
                         zf.write(path, path.relative_to(unzipdir).as_posix())
             problems = validate_fmu(str(partial))
             if problems:
-                raise FMUBuildError(
-                    f"the FMU built from {source_dir} does not validate:\n- " + "\n- ".join(problems)
-                )
+                raise FMUBuildError(f"the FMU built from {source_dir} does not validate:\n- " + "\n- ".join(problems))
             os.replace(partial, out)
         finally:
             partial.unlink(missing_ok=True)

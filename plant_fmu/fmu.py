@@ -384,4 +384,3 @@ class CoSimulationFMU:
     def step(self, t: float, h: float, *, step: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``)."""
         self._call("DoStep", self._fmu.doStep, t, h, step=step, time=t)
-

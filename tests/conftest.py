@@ -37,8 +37,17 @@ def paper_model(**changes):
     from controller.model import DesignModel
 
     base = dict(
-        A=PAPER_A, B=PAPER_B, C=[[1.0, 0.0]], Q=10.0, R=1e-4, P0=np.diag([1e-4, 100.0]),
-        N=25, xd=[0.1, 0.0], W=np.diag([5.3e4, 1.0]), levels=(0.0, 20.0), Ts=PAPER_TS,
+        A=PAPER_A,
+        B=PAPER_B,
+        C=[[1.0, 0.0]],
+        Q=10.0,
+        R=1e-4,
+        P0=np.diag([1e-4, 100.0]),
+        N=25,
+        xd=[0.1, 0.0],
+        W=np.diag([5.3e4, 1.0]),
+        levels=(0.0, 20.0),
+        Ts=PAPER_TS,
     )
     base.update(changes)
     return DesignModel(**base)

@@ -17,7 +17,6 @@ from controller.objective import (
     schedule_measurements,
     shift_earlier,
 )
-from tests.conftest import paper_model
 
 
 def test_no_measurement_matches_table_I(leg):
@@ -86,9 +85,18 @@ def _random_model(seed: int, n: int, N: int) -> DesignModel:
     A = rng.normal(size=(n, n))
     A /= 1.05 * np.abs(np.linalg.eigvals(A)).max()
     P0 = rng.normal(size=(n, n))
-    return DesignModel(A=A, B=rng.normal(size=(n, 1)), C=rng.normal(size=(1, n)), Q=rng.uniform(0.1, 2),
-                       R=rng.uniform(0.01, 1), P0=P0 @ P0.T, N=N, xd=rng.normal(size=n),
-                       W=np.eye(n), levels=(0.0, 1.0))
+    return DesignModel(
+        A=A,
+        B=rng.normal(size=(n, 1)),
+        C=rng.normal(size=(1, n)),
+        Q=rng.uniform(0.1, 2),
+        R=rng.uniform(0.01, 1),
+        P0=P0 @ P0.T,
+        N=N,
+        xd=rng.normal(size=n),
+        W=np.eye(n),
+        levels=(0.0, 1.0),
+    )
 
 
 @settings(max_examples=15, deadline=None)

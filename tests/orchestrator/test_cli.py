@@ -51,8 +51,18 @@ def test_schedule_measurement_override_and_table(capsys):
 def test_run_json_and_recording(tmp_path, capsys):
     rrd = tmp_path / "r" / "smsu.rrd"
     out = _json(capsys, "run", "paper-smsu", "--seed", "4", "--rrd", str(rrd))
-    assert set(out) >= {"scenario", "seed", "plant", "final_state", "cost", "measurement_times", "update_times",
-                        "switches", "energy", "rrd"}
+    assert set(out) >= {
+        "scenario",
+        "seed",
+        "plant",
+        "final_state",
+        "cost",
+        "measurement_times",
+        "update_times",
+        "switches",
+        "energy",
+        "rrd",
+    }
     assert out["seed"] == 4 and out["plant"] == "fmu" and out["rrd"] == str(rrd)
     assert set(out["energy"]) == {"sensor_J", "actuator_J"}
     xN = np.array(out["final_state"])
@@ -93,9 +103,13 @@ def test_swap_in_plant_end_to_end(tmp_path, capsys):
     """The second plant: other source, other names, three states, ripple on."""
     scenario = str(builtin_scenario_dir() / "rc-leg.toml")
     ident = _json(capsys, "identify", scenario)
-    sc_A = np.array([[0.986363076912456, 9.796368864447795e-05, 1.2017191696822555e-05],
-                     [-270.6647413548365, 0.9550010090595991, 0.12353500921979588],
-                     [0.0, 0.0, 2.061153114851772e-09]])
+    sc_A = np.array(
+        [
+            [0.986363076912456, 9.796368864447795e-05, 1.2017191696822555e-05],
+            [-270.6647413548365, 0.9550010090595991, 0.12353500921979588],
+            [0.0, 0.0, 2.061153114851772e-09],
+        ]
+    )
     np.testing.assert_allclose(np.array(ident["A"])[:2], sc_A[:2], rtol=1e-6)
     assert ident["fit_error"] < 1e-9 and ident["state"] == ["angle", "rate", "v_piezo"]
     out = _json(capsys, "run", scenario, "--rrd", str(tmp_path / "rc.rrd"))
@@ -152,7 +166,9 @@ def test_missing_mapped_variables_are_all_listed(tmp_path, capsys):
 def test_fmu_error_mid_run_keeps_the_recording(tmp_path, capsys):
     scenario = tmp_path / "stop.toml"
     text = (builtin_scenario_dir() / "rc-leg.toml").read_text()
-    text = text.replace('fmu = "../fmus/PiezoLegRC"', f'fmu = "{builtin_scenario_dir().parent / "fmus" / "PiezoLegRC"}"')
+    text = text.replace(
+        'fmu = "../fmus/PiezoLegRC"', f'fmu = "{builtin_scenario_dir().parent / "fmus" / "PiezoLegRC"}"'
+    )
     text = text.replace("C_piezo = 1e-9", "C_piezo = 1e-9\nangle_stop = 0.05")
     scenario.write_text(text)
     rrd = tmp_path / "stop.rrd"

@@ -53,8 +53,9 @@ def test_fine_step_and_energy_accounting(smsu):
 
 def test_ripple_is_resolved_at_the_fine_step(tmp_path):
     path = tmp_path / "ripple.toml"
-    path.write_text('[scenario]\nextends = "paper-smsu"\n[disturbance]\nripple_amplitude = 2.0\n'
-                    'ripple_frequency = 25000.0\n')
+    path.write_text(
+        '[scenario]\nextends = "paper-smsu"\n[disturbance]\nripple_amplitude = 2.0\nripple_frequency = 25000.0\n'
+    )
     sc = load_scenario(path)
     p = plan(sc.model, 1, **sc.plan_kwargs())
     with CoSimulation(sc, p) as cosim:

@@ -37,8 +37,15 @@ def test_campaign_on_a_local_dask_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     serial = run_campaign("paper-smsu", samples=60, seed=5, plant="discrete", out_dir=tmp_path / "s", progress=False)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
-        remote = run_campaign("paper-smsu", samples=60, seed=5, plant="discrete", out_dir=tmp_path / "d",
-                              dask_address=cl.scheduler_address, progress=False)
+        remote = run_campaign(
+            "paper-smsu",
+            samples=60,
+            seed=5,
+            plant="discrete",
+            out_dir=tmp_path / "d",
+            dask_address=cl.scheduler_address,
+            progress=False,
+        )
     _same(serial, remote)
 
 
@@ -53,18 +60,42 @@ def test_interrupted_campaign_resumes(tmp_path):
         run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False)
     with pytest.raises(UserError, match="other settings"):
         run_campaign("paper-smsu", samples=130, seed=9, plant="discrete", out_dir=part, progress=False, resume=True)
-    resumed = run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False,
-                           resume=True)
+    resumed = run_campaign(
+        "paper-smsu", samples=130, seed=8, plant="discrete", out_dir=part, progress=False, resume=True
+    )
     _same(full, resumed)
 
 
 def test_montecarlo_cli_json(tmp_path, capsys):
-    code = main(["montecarlo", "paper-smsu", "--samples", "40", "--seed", "1", "--out", str(tmp_path / "mc"),
-                 "--quiet", "--json"])
+    code = main(
+        [
+            "montecarlo",
+            "paper-smsu",
+            "--samples",
+            "40",
+            "--seed",
+            "1",
+            "--out",
+            str(tmp_path / "mc"),
+            "--quiet",
+            "--json",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
     assert code == 0
-    assert set(out) >= {"scenario", "samples", "seed", "plant", "mean_cost", "stderr", "open_loop_mean_cost",
-                        "reduced_cost", "tail_residual_mean", "ip_solved", "wall_s"}
+    assert set(out) >= {
+        "scenario",
+        "samples",
+        "seed",
+        "plant",
+        "mean_cost",
+        "stderr",
+        "open_loop_mean_cost",
+        "reduced_cost",
+        "tail_residual_mean",
+        "ip_solved",
+        "wall_s",
+    }
     assert out["samples"] == 40 and out["plant"] == "fmu" and out["ip_solved"] == 40
     assert (tmp_path / "mc" / "summary.json").is_file()
 
@@ -147,11 +178,16 @@ def test_c_header_compiles_and_agrees(lut_16_19, tmp_path):
         "    float y = strtof(argv[a], NULL); int j = 0;\n"
         "    while (j < ONOFF_LUT_INTERVALS - 1 && !(y < onoff_lut_breakpoints[j])) j++;\n"
         '    printf("%u\\n", (unsigned)onoff_lut_sequences[onoff_lut_interval_sequence[j]]);\n'
-        "  }\n  return 0;\n}\n")
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "lut"), str(tmp_path / "main.c")],
-                   check=True, cwd=tmp_path)
-    out = subprocess.run([str(tmp_path / "lut")] + [f"{y:.9g}" for y in ys], capture_output=True, text=True,
-                         check=True).stdout.split()
+        "  }\n  return 0;\n}\n"
+    )
+    subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Werror", "-o", str(tmp_path / "lut"), str(tmp_path / "main.c")],
+        check=True,
+        cwd=tmp_path,
+    )
+    out = subprocess.run(
+        [str(tmp_path / "lut")] + [f"{y:.9g}" for y in ys], capture_output=True, text=True, check=True
+    ).stdout.split()
     py = [int(sum(int(b) << i for i, b in enumerate(lut.select(np.float32(y))))) for y in ys]
     assert [int(v) for v in out] == py
 
@@ -195,15 +231,35 @@ def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
 
 
 def test_reproduce_small(tmp_path, capsys):
-    code = main(["reproduce", "--out", str(tmp_path / "rep"), "--samples", "60", "--fresh-samples", "100",
-                 "--plant", "discrete", "--quiet", "--json"])
+    code = main(
+        [
+            "reproduce",
+            "--out",
+            str(tmp_path / "rep"),
+            "--samples",
+            "60",
+            "--fresh-samples",
+            "100",
+            "--plant",
+            "discrete",
+            "--quiet",
+            "--json",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     table = json.loads((tmp_path / "rep" / "table1.json").read_text())
     assert list(table) == ["open-loop", "SMSU", "TMSU", "TMSU-high", "TMTU-high"]
     for row in table.values():
-        assert set(row) >= {"reduced", "monte_carlo", "stderr", "ip_bruteforce", "ip_reduced", "times_measure",
-                            "times_update"}
+        assert set(row) >= {
+            "reduced",
+            "monte_carlo",
+            "stderr",
+            "ip_bruteforce",
+            "ip_reduced",
+            "times_measure",
+            "times_update",
+        }
     assert table["SMSU"]["reduced"] == pytest.approx(405.4, rel=0.01)
     assert table["TMSU-high"]["times_measure"] == [17, 23]
     for n in range(3, 12):
@@ -215,10 +271,12 @@ def test_reproduce_small(tmp_path, capsys):
 @pytest.mark.slow
 def test_table_I_monte_carlo_on_the_fmu(tmp_path):
     """Table I's Monte Carlo column on the FMU plant with the paper's 1000 samples (3 standard errors)."""
-    smsu = run_campaign("paper-smsu", samples=1000, seed=0, out_dir=tmp_path / "smsu", workers=2,
-                        progress=False).summary()
-    tmsu = run_campaign("paper-tmsu", samples=1000, seed=0, out_dir=tmp_path / "tmsu", workers=2,
-                        progress=False).summary()
+    smsu = run_campaign(
+        "paper-smsu", samples=1000, seed=0, out_dir=tmp_path / "smsu", workers=2, progress=False
+    ).summary()
+    tmsu = run_campaign(
+        "paper-tmsu", samples=1000, seed=0, out_dir=tmp_path / "tmsu", workers=2, progress=False
+    ).summary()
     assert abs(smsu["mean_cost"] - 404.1) < 3 * smsu["stderr"]
     assert abs(smsu["open_loop_mean_cost"] - 697.9) < 3 * smsu["open_loop_stderr"]
     assert abs(tmsu["mean_cost"] - 350.3) < 3 * tmsu["stderr"]

@@ -61,8 +61,6 @@ def test_missing_cmake_says_what_to_install(tmp_path, monkeypatch):
 def test_missing_compiler_says_what_to_install(tmp_path, monkeypatch):
     real_which = shutil.which
     monkeypatch.delenv("CC", raising=False)
-    monkeypatch.setattr(
-        build_module.shutil, "which", lambda name: real_which(name) if name == "cmake" else None
-    )
+    monkeypatch.setattr(build_module.shutil, "which", lambda name: real_which(name) if name == "cmake" else None)
     with pytest.raises(FMUBuildError, match="No C compiler was found.*apt-get install gcc"):
         build_fmu(builtin_source_dir("PiezoLeg"), tmp_path / "x.fmu")

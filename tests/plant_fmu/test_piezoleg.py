@@ -99,7 +99,6 @@ def test_step_splitting_invariance(piezoleg_fmu, h, k):
             plant.start({"theta0": 0.013, "omega0": -7.0})
             plant.set("u", True)
             plant.set("w", 1.7)
-            t = 0.0
             for j in range(n_steps):
                 plant.step(j * (h / n_steps), h / n_steps)
             results.append(np.array([plant.get("theta"), plant.get("omega")]))
