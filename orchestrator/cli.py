@@ -565,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("energy", help="energy-aware planning (eq. 23) and energy against error")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
-    p.add_argument("--weights", default="0,1e7,3e7,1e8,3e8,1e9", help="energy weights in cost per joule")
+    p.add_argument("--weights", default="0,1e5,1e6,3e6,1e7,1e8", help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=int, default=5, help="largest number of measurements (default 5)")
     p.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")

@@ -423,9 +423,10 @@ def _write_report(out: Path, res: dict) -> None:
         "solves more integer programs; every one is solved exactly. Our reduced-optimisation count is the "
         "verification Monte Carlo plus the open-loop plan.",
         "",
-        "Why the Monte Carlo column is above the paper's: the nominal sequence is the exact optimum of eq. (17), "
-        "one of very many that reach the target almost exactly; what the tails can still correct after the last "
-        "measurement depends on which one is chosen (see below).",
+        "SMSU, TMSU and the open loop agree with the paper within the statistical error. TMSU-high is far above "
+        "it: its nominal sequence is the exact optimum of eq. (17), one of very many that reach the target almost "
+        "exactly, and what the two inputs left after the update at 23 can still correct depends on which one is "
+        "chosen (see below). TMTU-high's second update hides most of that.",
         "",
         "## Beyond the paper: the nominal sequence and the times chosen for the expected closed-loop cost",
         "",
@@ -487,6 +488,11 @@ def _write_report(out: Path, res: dict) -> None:
             f"{r['sensor_J'] * 1e9:.0f} | {r['actuator_J'] * 1e9:.0f} | {r['total_J'] * 1e9:.0f} | "
             f"{'yes' if r['pareto_optimal'] else ''} |"
         )
+    lines += [
+        "",
+        "More measurements stop paying once the reduced objective puts the last one where too few inputs are left "
+        "to act on it (assumption (12) fails): the expected error then rises while the sensor energy keeps growing.",
+    ]
     lt = res["lookup_table"]
     lines += [
         "",

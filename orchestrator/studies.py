@@ -87,7 +87,7 @@ def bruteforce(
 def energy_tradeoff(
     model: DesignModel,
     *,
-    weights=(0.0, 1e7, 3e7, 1e8, 3e8, 1e9),
+    weights=(0.0, 1e5, 1e6, 3e6, 1e7, 1e8),
     measurements=range(6),
     samples: int = 2000,
     seed: int = 0,
