@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from _timing import timed
+
 from orchestrator.montecarlo import run_campaign
 from orchestrator.scenario import load_scenario
 from orchestrator.studies import bruteforce

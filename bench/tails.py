@@ -22,25 +22,11 @@ import numpy as np
 from _timing import timed
 
 from controller._tail_cplex import available as cplex_available
-from controller.model import DesignModel
 from controller.planning import estimate_distribution, open_loop_plan
 from controller.tails import tail_solver
+from orchestrator.scenario import load_scenario
 
 SIZES = (6, 9, 12, 16, 20, 25)
-
-
-def paper_model() -> DesignModel:
-    return DesignModel(
-        A=[[0.984, 9.795e-5], [-270.343, 0.955]],
-        B=[1.273e-4, 2.527],
-        C=[[1.0, 0.0]],
-        Q=10.0,
-        R=1e-4,
-        P0=np.diag([1e-4, 100.0]),
-        N=25,
-        xd=[0.1, 0.0],
-        W=np.diag([5.3e4, 1.0]),
-    )
 
 
 def draw_estimates(model, bits, Tu, count, rng):
@@ -59,7 +45,7 @@ def main() -> None:
     parser.add_argument("--skip-bonmin", action="store_true", help="leave Bonmin out (quick runs)")
     args = parser.parse_args()
 
-    model = paper_model()
+    model = load_scenario("paper-smsu").model  # the paper's leg, from the scenario file
     bits = open_loop_plan(model).bits
     exact = tail_solver(model)
     slow = tail_solver(model, time_limit=args.bonmin_limit)

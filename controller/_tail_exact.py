@@ -277,26 +277,17 @@ class ExactTailKernel:
         """Bits, squared distance and DFS leaves for one target (unrotated coordinates)."""
         return self.solve_affine(np.eye(self.d), np.zeros(self.d), target)
 
+    def _core(self) -> tuple:
+        """The arrays every compiled solve takes, in its argument order."""
+        t = self.table
+        return (self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo, self.hi)
+
     def affine_args(self, M: np.ndarray, c: np.ndarray) -> tuple:
         """Arguments of the compiled solve for targets ``M @ x + c``; append x and call
         :func:`solve_prepared`. Prepared once per (kernel, target map)."""
-        t = self.table
-        return (
-            np.ascontiguousarray(self.rotation.T @ M),
-            np.ascontiguousarray(self.rotation.T @ c),
-            self.head,
-            self.centers,
-            t.first,
-            t.sums,
-            t.codes,
-            t.buckets,
-            t.grid,
-            self.dirs,
-            self.lo,
-            self.hi,
-            self.n_head,
-            self.m,
-        )
+        rot_M = np.ascontiguousarray(self.rotation.T @ M)
+        rot_c = np.ascontiguousarray(self.rotation.T @ c)
+        return (rot_M, rot_c, *self._core(), self.n_head, self.m)
 
     def solve_affine(self, M: np.ndarray, c: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, float, int]:
         """As :meth:`solve` for the target ``M @ x + c``."""
@@ -309,18 +300,8 @@ class ExactTailKernel:
         cost = np.empty(S)
         hcode = np.empty(S, dtype=np.int64)
         tcode = np.empty(S, dtype=np.int64)
-        t = self.table
         _solve_many(
-            self.head,
-            self.centers,
-            t.first,
-            t.sums,
-            t.codes,
-            t.buckets,
-            t.grid,
-            self.dirs,
-            self.lo,
-            self.hi,
+            *self._core(),
             r,
             cost,
             hcode,
