@@ -70,7 +70,7 @@ def cmd_build_fmu(args) -> int:
         )
     out = Path(args.out) if args.out else Path.cwd() / f"{source.name}.fmu"
     info(f"building {source.name} from {source} ...")
-    path = build_fmu(source, out)
+    path = build_fmu(source, out, fmi_version=args.fmi)
     fmu = inspect_fmu(path)
     if args.json:
         emit_json(
@@ -489,6 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="where to write the .fmu (default ./<Model>.fmu)")
     p.add_argument("--model", default="PiezoLeg", help="built-in model (default PiezoLeg)")
     p.add_argument("--source", help="build a model source folder instead of a built-in model")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_build_fmu)
 

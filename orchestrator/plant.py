@@ -39,12 +39,12 @@ def resolve_fmu(spec: PlantSpec) -> Path:
     """
     try:
         if spec.builtin is not None:
-            return builtin_fmu(spec.builtin)
+            return builtin_fmu(spec.builtin, fmi_version=spec.fmi_version)
         path = Path(spec.fmu).expanduser()
         if not path.is_absolute():
             path = spec.base_dir / path
         if is_fmu_source_dir(path):
-            return ensure_built(path)
+            return ensure_built(path, fmi_version=spec.fmi_version)
         if not path.exists():
             raise PlantError(f"[plant] fmu: {path} does not exist")
         return path

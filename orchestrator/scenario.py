@@ -100,6 +100,7 @@ class PlantSpec:
     map: PlantMap
     parameters: dict = field(default_factory=dict)
     base_dir: Path = Path(".")
+    fmi_version: int = 2  # for built-in models and source folders; a .fmu file says its own
 
     @property
     def builtin(self) -> str | None:
@@ -379,12 +380,15 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     ratio = model.Ts / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise plant.error("step", f"{step:g} s must divide the sample time Ts = {model.Ts:g} s")
+    fmi_version = plant.get("fmi_version", 2, kind=int)
+    if fmi_version not in (2, 3):
+        raise plant.error("fmi_version", f"must be 2 or 3, got {fmi_version}")
     params = plant.get("parameters", {})
     if not isinstance(params, dict) or not all(
         isinstance(v, int | float) and not isinstance(v, bool) for v in params.values()
     ):
         raise plant.error("parameters", "must be a table of numeric parameter values")
-    plant.check_unknown({"fmu", "step", "map", "parameters"})
+    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version"})
     m = _Table(src, data, "plant.map", required=False)
     defaults = PlantMap()
     levels = m.get("command_levels", None)
@@ -436,4 +440,4 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
             "voltage",
         }
     )
-    return PlantSpec(fmu=fmu, step=step, map=pmap, parameters=dict(params), base_dir=base_dir)
+    return PlantSpec(fmu=fmu, step=step, map=pmap, parameters=dict(params), base_dir=base_dir, fmi_version=fmi_version)

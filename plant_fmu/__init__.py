@@ -42,6 +42,6 @@ __all__ = [
 ]
 
 
-def builtin_fmu(name: str = "PiezoLeg"):
-    """Path of the built-in FMU *name*, built into the cache on first use."""
-    return ensure_built(builtin_source_dir(name))
+def builtin_fmu(name: str = "PiezoLeg", *, fmi_version: int = 2):
+    """Path of the built-in FMU *name* (FMI 2.0 or 3.0), built into the cache on first use."""
+    return ensure_built(builtin_source_dir(name), fmi_version=fmi_version)

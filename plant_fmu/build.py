@@ -58,15 +58,28 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "onoff-cosim"
 
 
+def _descriptions(source_dir: Path, fmi_version: int) -> tuple[Path, Path]:
+    """The model and build descriptions of a model folder for FMI 2.0 (top level) or 3.0 (``fmi3/``)."""
+    if fmi_version not in (2, 3):
+        raise FMUBuildError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    folder = source_dir if fmi_version == 2 else source_dir / "fmi3"
+    md, bd = folder / "modelDescription.xml", folder / "buildDescription.xml"
+    missing = [str(p.relative_to(source_dir)) for p in (md, bd) if not p.is_file()]
+    if missing:
+        raise FMUBuildError(f"{source_dir}: no FMI {fmi_version}.0 description ({', '.join(missing)} missing)")
+    return md, bd
+
+
 def _source_files(source_dir: Path) -> list[Path]:
-    model = sorted(p for p in source_dir.iterdir() if p.is_file() and p.suffix in {".c", ".h", ".xml", ".md"})
+    """The C sources and notes of a model folder and of the shared glue (descriptions apart)."""
+    model = sorted(p for p in source_dir.iterdir() if p.is_file() and p.suffix in {".c", ".h", ".md"})
     common = sorted(p for p in _COMMON.iterdir() if p.is_file())
     return model + common
 
 
-def _source_hash(source_dir: Path) -> str:
+def _source_hash(source_dir: Path, fmi_version: int) -> str:
     digest = hashlib.sha256()
-    for path in _source_files(source_dir):
+    for path in _source_files(source_dir) + list(_descriptions(source_dir, fmi_version)):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
@@ -88,13 +101,14 @@ def _check_toolchain() -> tuple[str, str]:
     return cmake, compiler
 
 
-def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
+def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_version: int = 2) -> Path:
     """Compile a model folder into a co-simulation FMU at *out* and validate it.
 
     The folder holds ``config.h``, ``model.c``, ``modelDescription.xml`` and
-    ``buildDescription.xml``; the shared FMI glue of ``plant_fmu/csrc/common`` is
-    added. The sources are laid out as a source FMU and compiled with FMPy's
-    build support (CMake settings from ``buildDescription.xml``), with
+    ``buildDescription.xml`` (FMI 2.0), and optionally ``fmi3/modelDescription.xml``
+    and ``fmi3/buildDescription.xml`` for ``fmi_version=3``; the shared FMI glue of
+    ``plant_fmu/csrc/common`` (``fmi2.c`` or ``fmi3.c``) is added. The sources are
+    laid out as a source FMU and compiled with FMPy's build support (CMake settings from ``buildDescription.xml``), with
     ``-fvisibility=hidden`` so only the FMI functions are exported. The .fmu is
     written to a temporary name and moved into place only once it is complete and
     ``fmpy.validation.validate_fmu`` reports no problem.
@@ -107,6 +121,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     if not is_fmu_source_dir(source_dir):
         missing = [f for f in _MODEL_FILES if not (source_dir / f).is_file()]
         raise FMUBuildError(f"{source_dir}: not an FMU source folder (missing {', '.join(missing)})")
+    md, bd = _descriptions(source_dir, fmi_version)
     cmake, compiler = _check_toolchain()
     import fmpy
 
@@ -114,10 +129,10 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
         unzipdir = Path(tmp) / "fmu"
         sources = unzipdir / "sources"
         sources.mkdir(parents=True)
-        shutil.copy2(source_dir / "modelDescription.xml", unzipdir / "modelDescription.xml")
+        shutil.copy2(md, unzipdir / "modelDescription.xml")
+        shutil.copy2(bd, sources / "buildDescription.xml")
         for path in _source_files(source_dir):
-            if path.name != "modelDescription.xml":
-                shutil.copy2(path, sources / path.name)
+            shutil.copy2(path, sources / path.name)
         if (source_dir / "readme.md").is_file():
             (unzipdir / "documentation").mkdir()
             shutil.copy2(source_dir / "readme.md", unzipdir / "documentation" / "readme.md")
@@ -159,7 +174,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike) -> Path:
     return out
 
 
-def ensure_built(source_dir: str | os.PathLike) -> Path:
+def ensure_built(source_dir: str | os.PathLike, *, fmi_version: int = 2) -> Path:
     """Return the cached FMU built from *source_dir*, building it on first use.
 
     The cache key is a hash of the model's and the shared glue's sources, so an
@@ -168,9 +183,9 @@ def ensure_built(source_dir: str | os.PathLike) -> Path:
     source_dir = Path(source_dir).resolve()
     if not is_fmu_source_dir(source_dir):
         raise FMUBuildError(f"{source_dir}: not an FMU source folder")
-    target = cache_dir() / f"{source_dir.name}-{_source_hash(source_dir)}.fmu"
+    target = cache_dir() / f"{source_dir.name}-fmi{fmi_version}-{_source_hash(source_dir, fmi_version)}.fmu"
     if not target.is_file():
-        build_fmu(source_dir, target)
+        build_fmu(source_dir, target, fmi_version=fmi_version)
     return target
 
 

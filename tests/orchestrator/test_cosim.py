@@ -72,3 +72,17 @@ def test_bonmin_tails_in_the_loop(smsu):
         rb, re = b.run(5, log=False), e.run(5, log=False)
     assert rb.tail_proven
     np.testing.assert_allclose(rb.final_state, re.final_state, rtol=1e-9)
+
+
+def test_fmi3_plant_gives_the_same_run(tmp_path, smsu):
+    """The master drives an FMI 3.0 FMU (the built-in leg built as FMI 3.0) to the same numbers."""
+    path = tmp_path / "fmi3.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\nfmi_version = 3\n')
+    sc3 = load_scenario(path)
+    sc, p = smsu
+    with CoSimulation(sc, p) as two, CoSimulation(sc3, p) as three:
+        assert three.plant.info.fmi_version == "3.0"
+        for seed in (0, 1):
+            a, b = two.run(seed), three.run(seed)
+            assert np.array_equal(a.final_state, b.final_state) and a.switches == b.switches
+            assert a.actuator_J == b.actuator_J

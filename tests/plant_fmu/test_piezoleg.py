@@ -12,34 +12,44 @@ from plant_fmu import CoSimulationFMU, FMUStepError, inspect_fmu
 from tests.conftest import PAPER_A, PAPER_B, PAPER_TS
 
 
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def leg_fmu(request, _fmu_cache):
+    """The built-in FMU in both FMI versions, built from the same sources."""
+    from plant_fmu import builtin_fmu
+
+    return builtin_fmu("PiezoLeg", fmi_version=request.param)
+
+
 @pytest.fixture
-def plant(piezoleg_fmu):
-    fmu = CoSimulationFMU(piezoleg_fmu)
+def plant(leg_fmu):
+    fmu = CoSimulationFMU(leg_fmu)
     yield fmu
     fmu.close()
 
 
-def test_validates_with_fmpy(piezoleg_fmu):
+def test_validates_with_fmpy(leg_fmu):
     from fmpy.validation import validate_fmu
 
-    assert validate_fmu(str(piezoleg_fmu)) == []
+    assert validate_fmu(str(leg_fmu)) == []
+    assert inspect_fmu(leg_fmu).fmi_version in ("2.0", "3.0")
 
 
-def test_variables_units_and_experiment(piezoleg_fmu):
-    info = inspect_fmu(piezoleg_fmu)
-    assert info.fmi_version == "2.0" and info.co_simulation and not info.model_exchange
+def test_variables_units_and_experiment(leg_fmu):
+    info = inspect_fmu(leg_fmu)
+    assert info.co_simulation and not info.model_exchange
+    real, integer = ("Real", "Integer") if info.fmi_version == "2.0" else ("Float64", "Int32")
     expect = {
         "u": ("input", "Boolean", None),
-        "w": ("input", "Real", "V"),
-        "theta": ("output", "Real", "rad"),
-        "omega": ("output", "Real", "rad/s"),
-        "V": ("output", "Real", "V"),
-        "switches": ("output", "Integer", None),
-        "E_act": ("output", "Real", "J"),
-        "V_on": ("parameter", "Real", "V"),
-        "C_act": ("parameter", "Real", "F"),
-        "theta0": ("parameter", "Real", "rad"),
-        "omega0": ("parameter", "Real", "rad/s"),
+        "w": ("input", real, "V"),
+        "theta": ("output", real, "rad"),
+        "omega": ("output", real, "rad/s"),
+        "V": ("output", real, "V"),
+        "switches": ("output", integer, None),
+        "E_act": ("output", real, "J"),
+        "V_on": ("parameter", real, "V"),
+        "C_act": ("parameter", real, "F"),
+        "theta0": ("parameter", real, "rad"),
+        "omega0": ("parameter", real, "rad/s"),
     }
     for name, (causality, type_, unit) in expect.items():
         var = info.variable(name)
@@ -91,11 +101,11 @@ def test_matches_discrete_model_over_25_periods(plant, seed):
 
 @pytest.mark.parametrize("h", [1e-7, 1e-6, 1e-5, 1e-4, 1e-3])
 @pytest.mark.parametrize("k", [2, 7, 10])
-def test_step_splitting_invariance(piezoleg_fmu, h, k):
+def test_step_splitting_invariance(leg_fmu, h, k):
     """One step of h and k steps of h/k agree to 1e-12 relative."""
     results = []
     for n_steps in (1, k):
-        with CoSimulationFMU(piezoleg_fmu) as plant:
+        with CoSimulationFMU(leg_fmu) as plant:
             plant.start({"theta0": 0.013, "omega0": -7.0})
             plant.set("u", True)
             plant.set("w", 1.7)
@@ -128,8 +138,8 @@ def test_reset_returns_to_start_values(plant):
     assert plant.get("switches") == 0 and plant.get("E_act") == 0.0
 
 
-def test_two_instances_are_independent(piezoleg_fmu):
-    with CoSimulationFMU(piezoleg_fmu, instance_name="a") as a, CoSimulationFMU(piezoleg_fmu, instance_name="b") as b:
+def test_two_instances_are_independent(leg_fmu):
+    with CoSimulationFMU(leg_fmu, instance_name="a") as a, CoSimulationFMU(leg_fmu, instance_name="b") as b:
         a.start({"theta0": 0.02})
         b.start({"theta0": -0.01})
         a.set("u", True)
@@ -168,5 +178,22 @@ def test_non_finite_parameter_is_rejected(plant):
 
 
 def test_do_step_before_initialization_is_rejected(plant):
-    with pytest.raises(FMUStepError, match="fmi2DoStep must not be called in the current state"):
+    with pytest.raises(FMUStepError, match="fmi[23]DoStep must not be called in the current state"):
         plant.step(0.0, 1e-5)
+
+
+def test_fmi2_and_fmi3_builds_agree_exactly(_fmu_cache):
+    """The two FMI versions share the model sources: the same inputs give the same numbers."""
+    from plant_fmu import builtin_fmu
+
+    out = []
+    for version in (2, 3):
+        with CoSimulationFMU(builtin_fmu(fmi_version=version)) as plant:
+            plant.start({"theta0": 0.01, "omega0": -3.0})
+            for k in range(25):
+                plant.set("u", k % 3 == 0)
+                plant.set("w", 0.5 * k)
+                for j in range(10):
+                    plant.step((10 * k + j) * 1e-5, 1e-5)
+            out.append([plant.get(n) for n in ("theta", "omega", "switches", "E_act")])
+    assert out[0] == out[1]

@@ -52,7 +52,7 @@ Status exitInitialization(ModelInstance *comp) {
     return OK;
 }
 
-static double *parameter(ModelData *d, fmi2ValueReference vr, const char **name) {
+static double *parameter(ModelData *d, ValueRef vr, const char **name) {
     switch (vr) {
     case vr_omega_n: *name = "omega_n"; return &d->omega_n;
     case vr_zeta: *name = "zeta"; return &d->zeta;
@@ -67,7 +67,7 @@ static double *parameter(ModelData *d, fmi2ValueReference vr, const char **name)
     }
 }
 
-Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value) {
+Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     ModelData *d = &comp->data;
     const char *name;
     double *p = parameter(d, vr, &name);
@@ -89,7 +89,7 @@ Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value) {
     }
 }
 
-Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
+Status setReal(ModelInstance *comp, ValueRef vr, double value) {
     ModelData *d = &comp->data;
     if (vr == vr_drive || vr == vr_supply_ripple) {
         if (requireFinite(comp, vr == vr_drive ? "drive" : "supply_ripple", value) != OK) return Error;
@@ -107,25 +107,25 @@ Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
     return OK;
 }
 
-Status getInteger(ModelInstance *comp, fmi2ValueReference vr, int *value) {
+Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
     (void)value;
     logError(comp, "getInteger: the FMU has no Integer variables (value reference %u).", vr);
     return Error;
 }
 
-Status setInteger(ModelInstance *comp, fmi2ValueReference vr, int value) {
+Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
     (void)value;
     logError(comp, "setInteger: the FMU has no Integer variables (value reference %u).", vr);
     return Error;
 }
 
-Status getBoolean(ModelInstance *comp, fmi2ValueReference vr, bool *value) {
+Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
     (void)value;
     logError(comp, "getBoolean: the FMU has no Boolean variables (value reference %u).", vr);
     return Error;
 }
 
-Status setBoolean(ModelInstance *comp, fmi2ValueReference vr, bool value) {
+Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
     (void)value;
     logError(comp, "setBoolean: the FMU has no Boolean variables (value reference %u).", vr);
     return Error;

@@ -40,7 +40,7 @@ Status exitInitialization(ModelInstance *comp) {
 
 static double appliedVoltage(const ModelData *d) { return (d->u ? d->V_on : 0.0) + d->w; }
 
-Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value) {
+Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     ModelData *d = &comp->data;
     switch (vr) {
     case vr_time: *value = comp->time; return OK;
@@ -65,7 +65,7 @@ Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value) {
     }
 }
 
-static double *parameter(ModelData *d, fmi2ValueReference vr, const char **name) {
+static double *parameter(ModelData *d, ValueRef vr, const char **name) {
     switch (vr) {
     case vr_V_on: *name = "V_on"; return &d->V_on;
     case vr_C_act: *name = "C_act"; return &d->C_act;
@@ -81,7 +81,7 @@ static double *parameter(ModelData *d, fmi2ValueReference vr, const char **name)
     }
 }
 
-Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
+Status setReal(ModelInstance *comp, ValueRef vr, double value) {
     ModelData *d = &comp->data;
     if (vr == vr_w) {
         if (requireFinite(comp, "w", value) != OK) return Error;
@@ -103,7 +103,7 @@ Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value) {
     return OK;
 }
 
-Status getInteger(ModelInstance *comp, fmi2ValueReference vr, int *value) {
+Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
     if (vr == vr_switches) {
         *value = comp->data.switches;
         return OK;
@@ -112,13 +112,13 @@ Status getInteger(ModelInstance *comp, fmi2ValueReference vr, int *value) {
     return Error;
 }
 
-Status setInteger(ModelInstance *comp, fmi2ValueReference vr, int value) {
+Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
     (void)value;
     logError(comp, "setInteger: value reference %u is not an Integer input.", vr);
     return Error;
 }
 
-Status getBoolean(ModelInstance *comp, fmi2ValueReference vr, bool *value) {
+Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
     if (vr == vr_u) {
         *value = comp->data.u;
         return OK;
@@ -127,7 +127,7 @@ Status getBoolean(ModelInstance *comp, fmi2ValueReference vr, bool *value) {
     return Error;
 }
 
-Status setBoolean(ModelInstance *comp, fmi2ValueReference vr, bool value) {
+Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
     if (vr == vr_u) {
         comp->data.u = value;
         return OK;

@@ -8,6 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi2Functions.h"
 #include "model.h"
 
 #define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
@@ -17,8 +18,8 @@ static void vlog(ModelInstance *comp, fmi2Status status, const char *category,
     if (!comp || !comp->logger) return;
     char message[1024];
     vsnprintf(message, sizeof(message), format, args);
-    comp->logger(comp->componentEnvironment, comp->instanceName, status, category,
-                 "%s", message);
+    ((fmi2CallbackLogger)comp->logger)(comp->environment, comp->instanceName, status, category,
+                                       "%s", message);
 }
 
 void logError(ModelInstance *comp, const char *format, ...) {
@@ -104,8 +105,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     if (len) memcpy(name, instanceName, len);
     name[len] = '\0';
     comp->instanceName = name;
-    comp->componentEnvironment = functions ? functions->componentEnvironment : NULL;
-    comp->logger = logger;
+    comp->environment = functions ? functions->componentEnvironment : NULL;
+    comp->logger = (void (*)(void))logger;
     comp->loggingOn = loggingOn;
     comp->state = Instantiated;
     comp->time = 0.0;

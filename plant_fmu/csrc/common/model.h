@@ -1,19 +1,24 @@
-/* Interface between the shared FMI 2.0 glue (fmi2.c) and one model (model.c).
+/* Interface between the shared FMI glue (fmi2.c for FMI 2.0, fmi3.c for FMI 3.0)
+ * and one model (model.c).
  *
  * Each model folder provides config.h (MODEL_IDENTIFIER, INSTANTIATION_TOKEN,
  * the ValueReference enum and the ModelData struct) and model.c (start values,
- * physics, get/set by value reference).  The glue is written once.
+ * physics, get/set by value reference).  The glue is written once per FMI version
+ * and the model does not depend on the version.
  */
 #ifndef ONOFF_MODEL_H
 #define ONOFF_MODEL_H
 
 #include <stdbool.h>
-#include "fmi2Functions.h"
+#include <stddef.h>
 #include "config.h"
+
+typedef unsigned int ValueRef;
 
 typedef enum { OK = 0, Warning = 1, Discard = 2, Error = 3, Fatal = 4 } Status;
 
-/* The FMI 2.0 co-simulation state machine (FMI 2.0.4, section 4.2.4). */
+/* The co-simulation state machine (FMI 2.0.4 section 4.2.4; FMI 3.0 section 4.2):
+ * StepComplete is FMI 2.0's name for FMI 3.0's Step Mode. */
 typedef enum {
     Instantiated = 1 << 0,
     InitializationMode = 1 << 1,
@@ -23,8 +28,8 @@ typedef enum {
 
 typedef struct {
     const char *instanceName;
-    fmi2ComponentEnvironment componentEnvironment;
-    fmi2CallbackLogger logger;
+    void *environment;     /* the importer's component / instance environment */
+    void (*logger)(void);  /* the importer's logger, cast back by the glue that set it */
     bool loggingOn;
     ModelState state;
     double time;
@@ -45,12 +50,12 @@ Status setParameter(ModelInstance *comp, const char *name, double *target, doubl
 /* Provided by model.c. */
 void setStartValues(ModelInstance *comp);
 Status exitInitialization(ModelInstance *comp);
-Status getReal(ModelInstance *comp, fmi2ValueReference vr, double *value);
-Status setReal(ModelInstance *comp, fmi2ValueReference vr, double value);
-Status getInteger(ModelInstance *comp, fmi2ValueReference vr, int *value);
-Status setInteger(ModelInstance *comp, fmi2ValueReference vr, int value);
-Status getBoolean(ModelInstance *comp, fmi2ValueReference vr, bool *value);
-Status setBoolean(ModelInstance *comp, fmi2ValueReference vr, bool value);
+Status getReal(ModelInstance *comp, ValueRef vr, double *value);
+Status setReal(ModelInstance *comp, ValueRef vr, double value);
+Status getInteger(ModelInstance *comp, ValueRef vr, int *value);
+Status setInteger(ModelInstance *comp, ValueRef vr, int value);
+Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value);
+Status setBoolean(ModelInstance *comp, ValueRef vr, bool value);
 /* Advance the physics by h > 0 with the inputs held (zero-order hold). */
 Status doStepModel(ModelInstance *comp, double h);
 
