@@ -11,6 +11,7 @@
   <CoSimulation modelIdentifier="PiezoLegRC" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true" canNotUseMemoryManagementFunctions="true">
     <SourceFiles>
       <File name="fmi2.c"/>
+      <File name="instance.c"/>
       <File name="lti.c"/>
       <File name="model.c"/>
     </SourceFiles>

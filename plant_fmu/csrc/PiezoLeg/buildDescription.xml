@@ -3,6 +3,7 @@
   <BuildConfiguration modelIdentifier="PiezoLeg">
     <SourceFileSet language="C99">
       <SourceFile name="fmi2.c"/>
+      <SourceFile name="instance.c"/>
       <SourceFile name="lti.c"/>
       <SourceFile name="model.c"/>
     </SourceFileSet>

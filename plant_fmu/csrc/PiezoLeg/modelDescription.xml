@@ -15,6 +15,7 @@
     canNotUseMemoryManagementFunctions="true">
     <SourceFiles>
       <File name="fmi2.c"/>
+      <File name="instance.c"/>
       <File name="lti.c"/>
       <File name="model.c"/>
     </SourceFiles>

@@ -1,5 +1,5 @@
-/* Shared FMI 2.0 co-simulation glue: instance life cycle, the state machine,
- * logging and get/set dispatch.  Written once; a model adds only config.h and
+/* The FMI 2.0 co-simulation API over the shared glue (instance.c): the state
+ * machine and get/set dispatch.  Written once; a model adds only config.h and
  * model.c (see model.h).  Every misuse returns fmi2Error and logs through the
  * importer's logger instead of crashing the host. */
 #include <math.h>
@@ -13,64 +13,15 @@
 
 #define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
 
-static void vlog(ModelInstance *comp, fmi2Status status, const char *category,
-                 const char *format, va_list args) {
-    if (!comp || !comp->logger) return;
-    char message[1024];
-    vsnprintf(message, sizeof(message), format, args);
-    ((fmi2CallbackLogger)comp->logger)(comp->environment, comp->instanceName, status, category,
-                                       "%s", message);
+static void emit2(const ModelInstance *comp, Status status, const char *category, const char *message) {
+    ((fmi2CallbackLogger)comp->logger)(comp->environment, comp->instanceName, (fmi2Status)status, category, "%s",
+                                       message);
 }
 
-void logError(ModelInstance *comp, const char *format, ...) {
-    va_list args;
-    va_start(args, format);
-    vlog(comp, fmi2Error, "logStatusError", format, args);
-    va_end(args);
-}
-
-void logEvent(ModelInstance *comp, const char *format, ...) {
-    if (!comp || !comp->loggingOn) return;
-    va_list args;
-    va_start(args, format);
-    vlog(comp, fmi2OK, "logEvents", format, args);
-    va_end(args);
-}
-
-bool parametersSettable(const ModelInstance *comp) {
-    return (comp->state & (Instantiated | InitializationMode)) != 0;
-}
-
-Status requireFinite(ModelInstance *comp, const char *name, double value) {
-    if (isfinite(value)) return OK;
-    logError(comp, "%s must be finite, got %g.", name, value);
-    return Error;
-}
-
-Status setParameter(ModelInstance *comp, const char *name, double *target, double value) {
-    if (!parametersSettable(comp)) {
-        logError(comp, "setReal: parameter %s is fixed after initialization.", name);
-        return Error;
-    }
-    if (requireFinite(comp, name, value) != OK) return Error;
-    *target = value;
-    return OK;
-}
-
-static bool allowed(ModelInstance *comp, const char *function, int states) {
-    if (!comp) return false;
-    if (comp->state & states) return true;
-    logError(comp, "%s must not be called in the current state (%d).", function,
-             (int)comp->state);
-    return false;
-}
-
-static bool checkArrays(ModelInstance *comp, const char *function, size_t n,
-                        const void *vr, const void *value) {
+static bool checkArrays(ModelInstance *comp, const char *function, size_t n, const void *vr, const void *value) {
     if (n == 0) return true;
     if (vr && value) return true;
-    logError(comp, "%s: the value reference and value arrays must not be NULL.",
-             function);
+    logError(comp, "%s: the value reference and value arrays must not be NULL.", function);
     return false;
 }
 
@@ -94,39 +45,18 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                        : "The GUID does not match this FMU's modelDescription.xml.");
         return NULL;
     }
-    ModelInstance *comp = calloc(1, sizeof(ModelInstance));
-    if (!comp) return NULL;
-    size_t len = instanceName ? strlen(instanceName) : 0;
-    char *name = malloc(len + 1);
-    if (!name) {
-        free(comp);
-        return NULL;
-    }
-    if (len) memcpy(name, instanceName, len);
-    name[len] = '\0';
-    comp->instanceName = name;
-    comp->environment = functions ? functions->componentEnvironment : NULL;
-    comp->logger = (void (*)(void))logger;
-    comp->loggingOn = loggingOn;
-    comp->state = Instantiated;
-    comp->time = 0.0;
-    setStartValues(comp);
-    return comp;
+    return createInstance(instanceName, functions ? functions->componentEnvironment : NULL, (void (*)(void))logger,
+                          emit2, loggingOn);
 }
 
-void fmi2FreeInstance(fmi2Component c) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!comp) return;
-    free((void *)comp->instanceName);
-    free(comp);
-}
+void fmi2FreeInstance(fmi2Component c) { freeInstance((ModelInstance *)c); }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn,
                                size_t nCategories, const fmi2String categories[]) {
     (void)nCategories;
     (void)categories;
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2SetDebugLogging", ALL_STATES)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2SetDebugLogging", ALL_STATES)) return fmi2Error;
     comp->loggingOn = loggingOn;
     return fmi2OK;
 }
@@ -139,7 +69,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     (void)stopTimeDefined;
     (void)stopTime;
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2SetupExperiment", Instantiated)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2SetupExperiment", Instantiated)) return fmi2Error;
     if (requireFinite(comp, "startTime", startTime) != OK) return fmi2Error;
     comp->time = startTime;
     return fmi2OK;
@@ -147,14 +77,14 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2EnterInitializationMode", Instantiated)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2EnterInitializationMode", Instantiated)) return fmi2Error;
     comp->state = InitializationMode;
     return fmi2OK;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2ExitInitializationMode", InitializationMode))
+    if (!stateAllowed(comp, "fmi2ExitInitializationMode", InitializationMode))
         return fmi2Error;
     if (exitInitialization(comp) != OK) return fmi2Error;
     comp->state = StepComplete;
@@ -163,17 +93,15 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2Terminate", StepComplete)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2Terminate", StepComplete)) return fmi2Error;
     comp->state = Terminated;
     return fmi2OK;
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2Reset", ALL_STATES)) return fmi2Error;
-    comp->state = Instantiated;
-    comp->time = 0.0;
-    setStartValues(comp);
+    if (!stateAllowed(comp, "fmi2Reset", ALL_STATES)) return fmi2Error;
+    resetInstance(comp);
     return fmi2OK;
 }
 
@@ -181,7 +109,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
                     FMITYPE value[]) {                                             \
         ModelInstance *comp = (ModelInstance *)c;                                  \
-        if (!allowed(comp, #NAME, ALL_STATES)) return fmi2Error;                   \
+        if (!stateAllowed(comp, #NAME, ALL_STATES)) return fmi2Error;                   \
         if (!checkArrays(comp, #NAME, nvr, vr, value)) return fmi2Error;           \
         for (size_t i = 0; i < nvr; i++) {                                         \
             CTYPE v;                                                               \
@@ -195,7 +123,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
                     const FMITYPE value[]) {                                       \
         ModelInstance *comp = (ModelInstance *)c;                                  \
-        if (!allowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) \
+        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) \
             return fmi2Error;                                                      \
         if (!checkArrays(comp, #NAME, nvr, vr, value)) return fmi2Error;           \
         for (size_t i = 0; i < nvr; i++)                                           \
@@ -231,34 +159,21 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return unsupported(c, "fmi2SetString (the FMU has no String variables)");
 }
 
-/* FMU state: a plain copy of the model data, time and state machine. */
-typedef struct {
-    ModelState state;
-    double time;
-    ModelData data;
-} Snapshot;
-
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2GetFMUstate", ALL_STATES)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2GetFMUstate", ALL_STATES)) return fmi2Error;
     if (!FMUstate) return unsupported(c, "fmi2GetFMUstate with a NULL pointer");
-    Snapshot *s = *FMUstate ? (Snapshot *)*FMUstate : malloc(sizeof(Snapshot));
+    void *s = saveState(comp, *FMUstate);
     if (!s) return fmi2Error;
-    s->state = comp->state;
-    s->time = comp->time;
-    s->data = comp->data;
     *FMUstate = s;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2SetFMUstate", ALL_STATES)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2SetFMUstate", ALL_STATES)) return fmi2Error;
     if (!FMUstate) return unsupported(c, "fmi2SetFMUstate with a NULL state");
-    const Snapshot *s = (const Snapshot *)FMUstate;
-    comp->state = s->state;
-    comp->time = s->time;
-    comp->data = s->data;
+    restoreState(comp, FMUstate);
     return fmi2OK;
 }
 
@@ -335,22 +250,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     ModelInstance *comp = (ModelInstance *)c;
-    if (!allowed(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
-    if (!isfinite(communicationStepSize) || communicationStepSize <= 0.0) {
-        logError(comp, "fmi2DoStep: communicationStepSize must be finite and > 0, "
-                       "got %g.", communicationStepSize);
-        return fmi2Error;
-    }
-    if (!isfinite(currentCommunicationPoint) ||
-        fabs(currentCommunicationPoint - comp->time) >
-            1e-9 * (1.0 + fabs(comp->time))) {
-        logError(comp, "fmi2DoStep: currentCommunicationPoint %.17g does not match "
-                       "the FMU's time %.17g.", currentCommunicationPoint, comp->time);
-        return fmi2Error;
-    }
-    if (doStepModel(comp, communicationStepSize) != OK) return fmi2Error;
-    comp->time = currentCommunicationPoint + communicationStepSize;
-    return fmi2OK;
+    if (!stateAllowed(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
+    return stepInstance(comp, "fmi2DoStep", currentCommunicationPoint, communicationStepSize) == OK ? fmi2OK
+                                                                                                  : fmi2Error;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

@@ -1,5 +1,5 @@
-/* Shared FMI 3.0 co-simulation glue, over the same model interface as fmi2.c
- * (model.h).  Float64, Int32 and Boolean variables map to the model's real,
+/* The FMI 3.0 co-simulation API over the shared glue (instance.c) and the same
+ * model interface as fmi2.c (model.h).  Float64, Int32 and Boolean variables map to the model's real,
  * integer and boolean accessors; the other types, model exchange, scheduled
  * execution, clocks and event mode are not offered by these models and return
  * fmi3Error with a logged message.  Every misuse returns fmi3Error and logs
@@ -15,54 +15,8 @@
 
 #define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
 
-static void vlog(ModelInstance *comp, fmi3Status status, const char *category,
-                 const char *format, va_list args) {
-    if (!comp || !comp->logger) return;
-    char message[1024];
-    vsnprintf(message, sizeof(message), format, args);
-    ((fmi3LogMessageCallback)comp->logger)(comp->environment, status, category, message);
-}
-
-void logError(ModelInstance *comp, const char *format, ...) {
-    va_list args;
-    va_start(args, format);
-    vlog(comp, fmi3Error, "logStatusError", format, args);
-    va_end(args);
-}
-
-void logEvent(ModelInstance *comp, const char *format, ...) {
-    if (!comp || !comp->loggingOn) return;
-    va_list args;
-    va_start(args, format);
-    vlog(comp, fmi3OK, "logEvents", format, args);
-    va_end(args);
-}
-
-bool parametersSettable(const ModelInstance *comp) {
-    return (comp->state & (Instantiated | InitializationMode)) != 0;
-}
-
-Status requireFinite(ModelInstance *comp, const char *name, double value) {
-    if (isfinite(value)) return OK;
-    logError(comp, "%s must be finite, got %g.", name, value);
-    return Error;
-}
-
-Status setParameter(ModelInstance *comp, const char *name, double *target, double value) {
-    if (!parametersSettable(comp)) {
-        logError(comp, "setFloat64: parameter %s is fixed after initialization.", name);
-        return Error;
-    }
-    if (requireFinite(comp, name, value) != OK) return Error;
-    *target = value;
-    return OK;
-}
-
-static bool allowed(ModelInstance *comp, const char *function, int states) {
-    if (!comp) return false;
-    if (comp->state & states) return true;
-    logError(comp, "%s must not be called in the current state (%d).", function, (int)comp->state);
-    return false;
+static void emit3(const ModelInstance *comp, Status status, const char *category, const char *message) {
+    ((fmi3LogMessageCallback)comp->logger)(comp->environment, (fmi3Status)status, category, message);
 }
 
 static fmi3Status unsupported(fmi3Instance instance, const char *function) {
@@ -77,7 +31,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     (void)nCategories;
     (void)categories;
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3SetDebugLogging", ALL_STATES)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3SetDebugLogging", ALL_STATES)) return fmi3Error;
     comp->loggingOn = loggingOn;
     return fmi3OK;
 }
@@ -103,24 +57,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                      : "The instantiation token does not match this FMU's modelDescription.xml.");
         return NULL;
     }
-    ModelInstance *comp = calloc(1, sizeof(ModelInstance));
-    if (!comp) return NULL;
-    size_t len = instanceName ? strlen(instanceName) : 0;
-    char *name = malloc(len + 1);
-    if (!name) {
-        free(comp);
-        return NULL;
-    }
-    if (len) memcpy(name, instanceName, len);
-    name[len] = '\0';
-    comp->instanceName = name;
-    comp->environment = instanceEnvironment;
-    comp->logger = (void (*)(void))logMessage;
-    comp->loggingOn = loggingOn;
-    comp->state = Instantiated;
-    comp->time = 0.0;
-    setStartValues(comp);
-    return comp;
+    return createInstance(instanceName, instanceEnvironment, (void (*)(void))logMessage, emit3, loggingOn);
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -157,12 +94,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
     return NULL;
 }
 
-void fmi3FreeInstance(fmi3Instance instance) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!comp) return;
-    free((void *)comp->instanceName);
-    free(comp);
-}
+void fmi3FreeInstance(fmi3Instance instance) { freeInstance((ModelInstance *)instance); }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
@@ -171,7 +103,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     (void)stopTimeDefined;
     (void)stopTime;
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3EnterInitializationMode", Instantiated)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3EnterInitializationMode", Instantiated)) return fmi3Error;
     if (requireFinite(comp, "startTime", startTime) != OK) return fmi3Error;
     comp->time = startTime;
     comp->state = InitializationMode;
@@ -180,7 +112,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3ExitInitializationMode", InitializationMode)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3ExitInitializationMode", InitializationMode)) return fmi3Error;
     if (exitInitialization(comp) != OK) return fmi3Error;
     comp->state = StepComplete;
     return fmi3OK;
@@ -188,23 +120,21 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
 
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3EnterStepMode", StepComplete)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3EnterStepMode", StepComplete)) return fmi3Error;
     return fmi3OK;  /* without event mode the instance is in Step Mode after initialisation */
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3Terminate", StepComplete)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3Terminate", StepComplete)) return fmi3Error;
     comp->state = Terminated;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3Reset", ALL_STATES)) return fmi3Error;
-    comp->state = Instantiated;
-    comp->time = 0.0;
-    setStartValues(comp);
+    if (!stateAllowed(comp, "fmi3Reset", ALL_STATES)) return fmi3Error;
+    resetInstance(comp);
     return fmi3OK;
 }
 
@@ -223,7 +153,7 @@ static bool checkArrays(ModelInstance *comp, const char *function, size_t nvr, s
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, FMITYPE values[],      \
                     size_t nValues) {                                                                         \
         ModelInstance *comp = (ModelInstance *)instance;                                                      \
-        if (!allowed(comp, #NAME, ALL_STATES)) return fmi3Error;                                              \
+        if (!stateAllowed(comp, #NAME, ALL_STATES)) return fmi3Error;                                              \
         if (!checkArrays(comp, #NAME, nvr, nValues, vr, values)) return fmi3Error;                            \
         for (size_t i = 0; i < nvr; i++) {                                                                    \
             CTYPE v;                                                                                          \
@@ -237,7 +167,7 @@ static bool checkArrays(ModelInstance *comp, const char *function, size_t nvr, s
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const FMITYPE values[], \
                     size_t nValues) {                                                                         \
         ModelInstance *comp = (ModelInstance *)instance;                                                      \
-        if (!allowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) return fmi3Error;        \
+        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) return fmi3Error;        \
         if (!checkArrays(comp, #NAME, nvr, nValues, vr, values)) return fmi3Error;                            \
         for (size_t i = 0; i < nvr; i++)                                                                      \
             if (MODELFN(comp, vr[i], (CTYPE)values[i]) != OK) return fmi3Error;                               \
@@ -318,34 +248,21 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return nvr == 0 ? fmi3OK : unsupported(instance, "fmi3SetClock");
 }
 
-/* FMU state: a plain copy of the model data, time and state machine. */
-typedef struct {
-    ModelState state;
-    double time;
-    ModelData data;
-} Snapshot;
-
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3GetFMUState", ALL_STATES)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3GetFMUState", ALL_STATES)) return fmi3Error;
     if (!FMUState) return unsupported(instance, "fmi3GetFMUState with a NULL pointer");
-    Snapshot *s = *FMUState ? (Snapshot *)*FMUState : malloc(sizeof(Snapshot));
+    void *s = saveState(comp, *FMUState);
     if (!s) return fmi3Error;
-    s->state = comp->state;
-    s->time = comp->time;
-    s->data = comp->data;
     *FMUState = s;
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3SetFMUState", ALL_STATES)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3SetFMUState", ALL_STATES)) return fmi3Error;
     if (!FMUState) return unsupported(instance, "fmi3SetFMUState with a NULL state");
-    const Snapshot *s = (const Snapshot *)FMUState;
-    comp->state = s->state;
-    comp->time = s->time;
-    comp->data = s->data;
+    restoreState(comp, FMUState);
     return fmi3OK;
 }
 
@@ -364,25 +281,13 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Float64 *lastSuccessfulTime) {
     (void)noSetFMUStatePriorToCurrentPoint;
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!allowed(comp, "fmi3DoStep", StepComplete)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3DoStep", StepComplete)) return fmi3Error;
     if (eventHandlingNeeded) *eventHandlingNeeded = false;
     if (terminateSimulation) *terminateSimulation = false;
     if (earlyReturn) *earlyReturn = false;
+    Status status = stepInstance(comp, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
     if (lastSuccessfulTime) *lastSuccessfulTime = comp->time;
-    if (!isfinite(communicationStepSize) || communicationStepSize <= 0.0) {
-        logError(comp, "fmi3DoStep: communicationStepSize must be finite and > 0, got %g.", communicationStepSize);
-        return fmi3Error;
-    }
-    if (!isfinite(currentCommunicationPoint) ||
-        fabs(currentCommunicationPoint - comp->time) > 1e-9 * (1.0 + fabs(comp->time))) {
-        logError(comp, "fmi3DoStep: currentCommunicationPoint %.17g does not match the FMU's time %.17g.",
-                 currentCommunicationPoint, comp->time);
-        return fmi3Error;
-    }
-    if (doStepModel(comp, communicationStepSize) != OK) return fmi3Error;
-    comp->time = currentCommunicationPoint + communicationStepSize;
-    if (lastSuccessfulTime) *lastSuccessfulTime = comp->time;
-    return fmi3OK;
+    return status == OK ? fmi3OK : fmi3Error;
 }
 
 /* The rest of the FMI 3.0 API: interfaces and features these models do not offer. */

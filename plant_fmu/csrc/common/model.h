@@ -26,17 +26,23 @@ typedef enum {
     Terminated = 1 << 3
 } ModelState;
 
-typedef struct {
+struct ModelInstance;
+/* Hands one formatted message to the importer's logger (set by the FMI 2.0 or 3.0 glue). */
+typedef void (*EmitMessage)(const struct ModelInstance *comp, Status status, const char *category,
+                            const char *message);
+
+typedef struct ModelInstance {
     const char *instanceName;
     void *environment;     /* the importer's component / instance environment */
-    void (*logger)(void);  /* the importer's logger, cast back by the glue that set it */
+    void (*logger)(void);  /* the importer's logger, cast back by the glue's emit */
+    EmitMessage emit;
     bool loggingOn;
     ModelState state;
     double time;
     ModelData data;
 } ModelInstance;
 
-/* Provided by the glue. */
+/* Provided by instance.c, the version-independent part of the glue. */
 void logError(ModelInstance *comp, const char *format, ...);
 void logEvent(ModelInstance *comp, const char *format, ...);
 /* Parameters may be set only before initialisation ends (causality parameter,
@@ -46,6 +52,19 @@ bool parametersSettable(const ModelInstance *comp);
 Status requireFinite(ModelInstance *comp, const char *name, double value);
 /* Writes a fixed parameter: only before initialisation ends, and only a finite value. */
 Status setParameter(ModelInstance *comp, const char *name, double *target, double value);
+/* True if the instance is in one of ``states``; else logs that ``function`` is not allowed now. */
+bool stateAllowed(ModelInstance *comp, const char *function, int states);
+/* A new instance in state Instantiated with the model's start values (NULL if out of memory). */
+ModelInstance *createInstance(const char *instanceName, void *environment, void (*logger)(void),
+                              EmitMessage emit, bool loggingOn);
+void freeInstance(ModelInstance *comp);
+/* Back to the start values (FMI Reset). */
+void resetInstance(ModelInstance *comp);
+/* One communication step from t by h, after checking both (FMI DoStep). */
+Status stepInstance(ModelInstance *comp, const char *function, double t, double h);
+/* FMU state: a copy of the model data, time and state machine. */
+void *saveState(ModelInstance *comp, void *reuse);
+void restoreState(ModelInstance *comp, const void *state);
 
 /* Provided by model.c. */
 void setStartValues(ModelInstance *comp);

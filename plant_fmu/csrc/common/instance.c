@@ -1,0 +1,129 @@
+/* The version-independent part of the FMI glue, shared by fmi2.c and fmi3.c:
+ * logging, the parameter and state rules, instance life cycle, the checked
+ * communication step and FMU-state snapshots.  See model.h. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "model.h"
+
+static void vlog(ModelInstance *comp, Status status, const char *category, const char *format, va_list args) {
+    if (!comp || !comp->emit || !comp->logger) return;
+    char message[1024];
+    vsnprintf(message, sizeof(message), format, args);
+    comp->emit(comp, status, category, message);
+}
+
+void logError(ModelInstance *comp, const char *format, ...) {
+    va_list args;
+    va_start(args, format);
+    vlog(comp, Error, "logStatusError", format, args);
+    va_end(args);
+}
+
+void logEvent(ModelInstance *comp, const char *format, ...) {
+    if (!comp || !comp->loggingOn) return;
+    va_list args;
+    va_start(args, format);
+    vlog(comp, OK, "logEvents", format, args);
+    va_end(args);
+}
+
+bool parametersSettable(const ModelInstance *comp) {
+    return (comp->state & (Instantiated | InitializationMode)) != 0;
+}
+
+Status requireFinite(ModelInstance *comp, const char *name, double value) {
+    if (isfinite(value)) return OK;
+    logError(comp, "%s must be finite, got %g.", name, value);
+    return Error;
+}
+
+Status setParameter(ModelInstance *comp, const char *name, double *target, double value) {
+    if (!parametersSettable(comp)) {
+        logError(comp, "parameter %s is fixed after initialization.", name);
+        return Error;
+    }
+    if (requireFinite(comp, name, value) != OK) return Error;
+    *target = value;
+    return OK;
+}
+
+bool stateAllowed(ModelInstance *comp, const char *function, int states) {
+    if (!comp) return false;
+    if (comp->state & states) return true;
+    logError(comp, "%s must not be called in the current state (%d).", function, (int)comp->state);
+    return false;
+}
+
+ModelInstance *createInstance(const char *instanceName, void *environment, void (*logger)(void),
+                              EmitMessage emit, bool loggingOn) {
+    ModelInstance *comp = calloc(1, sizeof(ModelInstance));
+    if (!comp) return NULL;
+    size_t len = instanceName ? strlen(instanceName) : 0;
+    char *name = malloc(len + 1);
+    if (!name) {
+        free(comp);
+        return NULL;
+    }
+    if (len) memcpy(name, instanceName, len);
+    name[len] = '\0';
+    comp->instanceName = name;
+    comp->environment = environment;
+    comp->logger = logger;
+    comp->emit = emit;
+    comp->loggingOn = loggingOn;
+    resetInstance(comp);
+    return comp;
+}
+
+void freeInstance(ModelInstance *comp) {
+    if (!comp) return;
+    free((void *)comp->instanceName);
+    free(comp);
+}
+
+void resetInstance(ModelInstance *comp) {
+    comp->state = Instantiated;
+    comp->time = 0.0;
+    setStartValues(comp);
+}
+
+Status stepInstance(ModelInstance *comp, const char *function, double t, double h) {
+    if (!isfinite(h) || h <= 0.0) {
+        logError(comp, "%s: communicationStepSize must be finite and > 0, got %g.", function, h);
+        return Error;
+    }
+    if (!isfinite(t) || fabs(t - comp->time) > 1e-9 * (1.0 + fabs(comp->time))) {
+        logError(comp, "%s: currentCommunicationPoint %.17g does not match the FMU's time %.17g.", function, t,
+                 comp->time);
+        return Error;
+    }
+    if (doStepModel(comp, h) != OK) return Error;
+    comp->time = t + h;
+    return OK;
+}
+
+typedef struct {
+    ModelState state;
+    double time;
+    ModelData data;
+} Snapshot;
+
+void *saveState(ModelInstance *comp, void *reuse) {
+    Snapshot *s = reuse ? (Snapshot *)reuse : malloc(sizeof(Snapshot));
+    if (!s) return NULL;
+    s->state = comp->state;
+    s->time = comp->time;
+    s->data = comp->data;
+    return s;
+}
+
+void restoreState(ModelInstance *comp, const void *state) {
+    const Snapshot *s = (const Snapshot *)state;
+    comp->state = s->state;
+    comp->time = s->time;
+    comp->data = s->data;
+}
