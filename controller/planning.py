@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numba as nb
 import numpy as np
@@ -149,29 +149,15 @@ def open_loop_plan(model: DesignModel, *, energy_weight: float = 0.0, C_act: flo
     per_transition = 0.5 * C_act * model.levels[1] ** 2
     rho = energy_weight * per_transition
     if rho == 0.0:
-        res = solver.solve(model.x0, 0)
-        bits, nominal = res.bits, res.cost
+        bits = solver.solve(model.x0, 0).bits
     else:
         G = solver.columns(0)
         r = solver.target(model.x0, 0)
         dirs = _tail_exact.directions(model.n_states)
         lo, hi = _tail_exact.zonotope_bounds(G, dirs)
         bits, _ = _dfs_penalized(np.ascontiguousarray(G), np.ascontiguousarray(r), rho, dirs, lo, hi)
-        nominal = float(np.sum((G.T @ bits - r) ** 2))
-    bits = np.asarray(bits, dtype=np.int8)
-    n_trans = transitions(bits)
-    expected = nominal + float(np.trace(model.W @ open_loop_covariance(model)))
-    return OpenLoopPlan(
-        bits=bits,
-        inputs=model.inputs(bits),
-        nominal_cost=float(nominal),
-        expected_cost=expected,
-        switches=_switch_ons(bits),
-        transitions=n_trans,
-        switching_energy_J=per_transition * n_trans,
-        energy_weight=float(energy_weight),
-        objective=float(nominal + rho * n_trans),
-    )
+    found = open_loop_from_bits(model, bits, energy_weight=energy_weight, C_act=C_act)
+    return replace(found, method="exact", proven_optimal=True)
 
 
 def open_loop_from_bits(model: DesignModel, bits, *, energy_weight: float = 0.0, C_act: float = 1e-9) -> OpenLoopPlan:

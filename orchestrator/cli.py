@@ -91,14 +91,11 @@ def cmd_build_fmu(args) -> int:
 
 
 def _plan_for(scenario, measurements=None, seed: int = 0):
-    from controller.planning import plan
+    """The scenario's plan, with a model error reported as the user's (file named)."""
+    from orchestrator.montecarlo import scenario_plan
 
-    a = scenario.measurements if measurements is None else measurements
-    kwargs = scenario.plan_kwargs()
-    if measurements is not None and scenario.measurement_times is not None and len(scenario.measurement_times) != a:
-        kwargs["measurement_times"] = None
     try:
-        return plan(scenario.model, a, seed=seed, **kwargs)
+        return scenario_plan(scenario, measurements, seed=seed)
     except ModelError as exc:
         raise UserError(f"{scenario.source}: {exc}") from None
 
@@ -354,7 +351,9 @@ def cmd_lut(args) -> int:
         scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
     )
     out_json = Path(args.out)
-    check_writable_file(out_json)
+    from orchestrator.recording import check_writable
+
+    check_writable(out_json)
     tmp = out_json.with_name(f".{out_json.name}.partial")
     tmp.write_text(json.dumps(lut.to_json(), indent=1))
     tmp.replace(out_json)
@@ -384,12 +383,6 @@ def cmd_lut(args) -> int:
                 print(f"  {k:>2} stored: optimal update available with probability {cov[k - 1]:.3f}")
         print(f"table             {out_json}  (C header {header})")
     return 0
-
-
-def check_writable_file(path: Path) -> None:
-    from orchestrator.recording import check_writable
-
-    check_writable(path)
 
 
 def cmd_energy(args) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,14 +174,7 @@ class CoSimulation:
                 if isinstance(plant, DiscretePlant):
                     for j in range(n_sub):
                         t = t_k + j * h
-                        plant.disturb(
-                            w_k
-                            + (
-                                ripple.amplitude * math.sin(2 * math.pi * ripple.frequency * t + ripple.phase)
-                                if ripple.enabled
-                                else 0.0
-                            )
-                        )
+                        plant.disturb(w_k + ripple.at(t))
                     plant.end_period()
                     if log and fine:
                         rec.fine_time.append(t_k + Ts)
@@ -194,9 +186,8 @@ class CoSimulation:
                         plant.disturb(w_k, step=k, time=t_k)
                     for j in range(n_sub):
                         t = (k * n_sub + j) * h
-                        w_t = w_k
+                        w_t = w_k + ripple.at(t)
                         if ripple.enabled:
-                            w_t += ripple.amplitude * math.sin(2 * math.pi * ripple.frequency * t + ripple.phase)
                             plant.disturb(w_t, step=k, time=t)
                         plant.advance(t, h, step=k)
                         if log and fine:

@@ -32,10 +32,15 @@ def open_loop_plan_of(p: Plan) -> Plan:
     return replace(p, measurement_times=(), updates=UpdatePlan((), 0.0, 0.0, 0.0, True))
 
 
-def scenario_plan(scenario: Scenario, measurements: int | None = None) -> Plan:
-    """The offline plan of a scenario (its verification Monte Carlo uses the fixed seed 0)."""
+def scenario_plan(scenario: Scenario, measurements: int | None = None, *, seed: int = 0) -> Plan:
+    """The offline plan of a scenario; its verification Monte Carlo uses ``seed`` (0 for runs
+    and campaigns, so the plan does not change with their seeds). Fixed measurement times in
+    the scenario give way when ``measurements`` asks for another count."""
     a = scenario.measurements if measurements is None else measurements
-    return plan(scenario.model, a, seed=0, **scenario.plan_kwargs())
+    kwargs = scenario.plan_kwargs()
+    if kwargs["measurement_times"] is not None and len(kwargs["measurement_times"]) != a:
+        kwargs["measurement_times"] = None
+    return plan(scenario.model, a, seed=seed, **kwargs)
 
 
 def run_chunk(
@@ -89,10 +94,10 @@ def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dic
 
     from orchestrator.cosim import CoSimulation
 
-    path = str(load_scenario(scenario_ref).source)
+    scenario = load_scenario(scenario_ref)
     key = (
         scenario_ref,
-        Path(path).stat().st_mtime_ns,
+        Path(scenario.source).stat().st_mtime_ns,
         plant,
         solver,
         json.dumps(plan_override, sort_keys=True),
@@ -100,7 +105,6 @@ def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dic
     )
     if key not in _WORKERS:
         _close_workers()  # one campaign setting per process at a time
-        scenario = load_scenario(scenario_ref)
         p = scenario_plan(scenario)
         if plan_override:
             p = apply_override(p, scenario, plan_override)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import importlib.resources
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,6 +75,12 @@ class Ripple:
     @property
     def enabled(self) -> bool:
         return self.amplitude != 0.0 and self.frequency != 0.0
+
+    def at(self, t: float) -> float:
+        """The ripple voltage at time t (0 when off)."""
+        if not self.enabled:
+            return 0.0
+        return self.amplitude * math.sin(2 * math.pi * self.frequency * t + self.phase)
 
 
 @dataclass(frozen=True)

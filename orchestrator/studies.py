@@ -84,6 +84,12 @@ def bruteforce(
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
 
 
+def _switch_ons(bits: np.ndarray) -> np.ndarray:
+    """OFF-to-ON switches of each row of applied bits (u(-1) = 0)."""
+    padded = np.concatenate([np.zeros((len(bits), 1), np.int8), bits], axis=1)
+    return np.sum(np.diff(padded, axis=1) == 1, axis=1)
+
+
 def energy_tradeoff(
     model: DesignModel,
     *,
@@ -113,7 +119,7 @@ def energy_tradeoff(
         ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
         p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
-        ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
+        ons = _switch_ons(res.bits)
         rows.append(
             {
                 "energy_weight": lam,
@@ -133,7 +139,7 @@ def energy_tradeoff(
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         res = closed_loop(model, base, times, ups, draws)
-        ons = np.sum(np.diff(np.concatenate([np.zeros((samples, 1), np.int8), res.bits], 1), axis=1) == 1, 1)
+        ons = _switch_ons(res.bits)
         actuator = float(ons.mean() * per_switch)
         pareto.append(
             {
