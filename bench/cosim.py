@@ -17,10 +17,10 @@ from pathlib import Path
 
 from _timing import timed
 
-from controller.planning import plan
-from orchestrator.cosim import CoSimulation
-from orchestrator.recording import write_recording
-from orchestrator.scenario import load_scenario
+from onoff_cosim.controller.planning import plan
+from onoff_cosim.orchestrator.cosim import CoSimulation
+from onoff_cosim.orchestrator.recording import write_recording
+from onoff_cosim.orchestrator.scenario import load_scenario
 
 
 def main() -> None:

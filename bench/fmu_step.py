@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from plant_fmu import CoSimulationFMU, builtin_fmu
+from onoff_cosim.plant_fmu import CoSimulationFMU, builtin_fmu
 
 
 def main() -> None:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.model import DesignModel
+from .model import DesignModel
 
 __all__ = ["CovarianceHistory", "IntermittentKalmanFilter", "covariance_history", "gain"]
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from controller.kalman import covariance_history, gain
-from controller.model import DesignModel, ModelError
-from controller.planning import nominal_trajectory
-from controller.tails import tail_solver
+from .kalman import covariance_history, gain
+from .model import DesignModel, ModelError
+from .planning import nominal_trajectory
+from .tails import tail_solver
 
 __all__ = ["LookupTable", "build_lookup_table", "estimate_from_measurement"]
 

@@ -7,8 +7,8 @@ from itertools import combinations
 
 import numpy as np
 
-from controller.kalman import covariance_history, gain
-from controller.model import DesignModel, ModelError
+from .kalman import covariance_history, gain
+from .model import DesignModel, ModelError
 
 __all__ = [
     "ScheduleResult",

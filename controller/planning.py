@@ -7,13 +7,13 @@ from dataclasses import dataclass, field, replace
 import numba as nb
 import numpy as np
 
-from controller import _tail_exact
-from controller.kalman import covariance_history
-from controller.model import DesignModel, ModelError
-from controller.objective import ScheduleResult, open_loop_covariance, reduced_objective, schedule_measurements
-from controller.objective import shift_earlier as _shift_earlier
-from controller.simulate import closed_loop, draw_noise
-from controller.tails import nearest_subset_sum, tail_solver
+from . import _tail_exact
+from .kalman import covariance_history
+from .model import DesignModel, ModelError
+from .objective import ScheduleResult, open_loop_covariance, reduced_objective, schedule_measurements
+from .objective import shift_earlier as _shift_earlier
+from .simulate import closed_loop, draw_noise
+from .tails import nearest_subset_sum, tail_solver
 
 __all__ = [
     "ClosedLoopSchedule",

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.kalman import IntermittentKalmanFilter
-from controller.model import DesignModel, ModelError
-from controller.tails import TailResult, tail_solver
+from .kalman import IntermittentKalmanFilter
+from .model import DesignModel, ModelError
+from .tails import TailResult, tail_solver
 
 __all__ = ["ClosedLoopResult", "NoiseDraws", "OnlineController", "closed_loop", "draw_noise"]
 

@@ -20,8 +20,8 @@ from time import perf_counter
 
 import numpy as np
 
-from controller import _tail_exact
-from controller.model import DesignModel, ModelError
+from . import _tail_exact
+from .model import DesignModel, ModelError
 
 __all__ = [
     "METHODS",
@@ -250,11 +250,11 @@ class TailSolver:
         store = self._bonmin if method == "bonmin" else self._cplex
         if n not in store:
             if method == "bonmin":
-                from controller._tail_bonmin import BonminTail
+                from ._tail_bonmin import BonminTail
 
                 store[n] = BonminTail(self.columns(Tu), time_limit=self.time_limit)
             else:
-                from controller._tail_cplex import CplexTail
+                from ._tail_cplex import CplexTail
 
                 store[n] = CplexTail(self.columns(Tu), time_limit=self.time_limit)
         return store[n]

@@ -1,7 +1,7 @@
-"""``python -m orchestrator`` is the ``onoff-cosim`` command."""
+"""``python -m onoff_cosim.orchestrator`` is the ``onoff-cosim`` command."""
 
 import sys
 
-from orchestrator.cli import main
+from .cli import main
 
 sys.exit(main())

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.model import ModelError
-from orchestrator.errors import UserError
-from orchestrator.scenario import BUILTIN_SCENARIOS, PlantMap, PlantSpec, ScenarioError, load_scenario
-from plant_fmu import FMUBuildError, FMUError
+from onoff_cosim.controller.model import ModelError
+from .errors import UserError
+from .scenario import BUILTIN_SCENARIOS, PlantMap, PlantSpec, ScenarioError, load_scenario
+from onoff_cosim.plant_fmu import FMUBuildError, FMUError
 
 __all__ = ["main"]
 
@@ -59,7 +59,7 @@ def info(message: str) -> None:
 
 
 def cmd_build_fmu(args) -> int:
-    from plant_fmu import build_fmu, builtin_source_dir, inspect_fmu, is_fmu_source_dir
+    from onoff_cosim.plant_fmu import build_fmu, builtin_source_dir, inspect_fmu, is_fmu_source_dir
 
     source = Path(args.source) if args.source else None
     if source is None:
@@ -92,7 +92,7 @@ def cmd_build_fmu(args) -> int:
 
 def _plan_for(scenario, measurements=None, seed: int = 0):
     """The scenario's plan, with a model error reported as the user's (file named)."""
-    from orchestrator.montecarlo import scenario_plan
+    from .montecarlo import scenario_plan
 
     try:
         return scenario_plan(scenario, measurements, seed=seed)
@@ -168,8 +168,8 @@ def cmd_schedule(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.cosim import CoSimulation
-    from orchestrator.recording import check_writable, write_recording, write_timeseries
+    from .cosim import CoSimulation
+    from .recording import check_writable, write_recording, write_timeseries
 
     scenario = load_scenario(args.scenario)
     rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
@@ -224,7 +224,7 @@ def _with_lut(path: str, scenario, p):
     """Load a lookup table and make the plan's single update the table's."""
     from dataclasses import replace
 
-    from controller.lut import LookupTable
+    from onoff_cosim.controller.lut import LookupTable
 
     try:
         data = json.loads(Path(path).read_text())
@@ -250,7 +250,7 @@ def _with_lut(path: str, scenario, p):
 
 
 def cmd_montecarlo(args) -> int:
-    from orchestrator.montecarlo import run_campaign
+    from .montecarlo import run_campaign
 
     load_scenario(args.scenario)  # validate before starting workers
     camp = run_campaign(
@@ -284,7 +284,7 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_bruteforce(args) -> int:
-    from orchestrator.studies import bruteforce
+    from .studies import bruteforce
 
     scenario = load_scenario(args.scenario)
     a = args.measurements if args.measurements is not None else scenario.measurements
@@ -310,7 +310,7 @@ def cmd_bruteforce(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from orchestrator.report import reproduce
+    from .report import reproduce
 
     res = reproduce(
         args.out,
@@ -343,7 +343,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_lut(args) -> int:
-    from controller.lut import build_lookup_table
+    from onoff_cosim.controller.lut import build_lookup_table
 
     scenario = load_scenario(args.scenario)
     p = _plan_for(scenario)
@@ -351,7 +351,7 @@ def cmd_lut(args) -> int:
         scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
     )
     out_json = Path(args.out)
-    from orchestrator.recording import check_writable
+    from .recording import check_writable
 
     check_writable(out_json)
     tmp = out_json.with_name(f".{out_json.name}.partial")
@@ -386,7 +386,7 @@ def cmd_lut(args) -> int:
 
 
 def cmd_energy(args) -> int:
-    from orchestrator.studies import energy_tradeoff
+    from .studies import energy_tradeoff
 
     scenario = load_scenario(args.scenario)
     weights = tuple(float(w) for w in args.weights.split(","))
@@ -421,8 +421,8 @@ def cmd_energy(args) -> int:
 
 
 def cmd_identify(args) -> int:
-    from orchestrator.identify import identify
-    from orchestrator.plant import FMUPlant
+    from .identify import identify
+    from .plant import FMUPlant
 
     target = args.target
     if target.endswith(".fmu") or Path(target).is_dir():

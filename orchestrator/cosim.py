@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.planning import Plan, nominal_trajectory
-from controller.simulate import OnlineController, draw_noise
-from orchestrator.errors import UserError
-from orchestrator.plant import DiscretePlant, FMUPlant
-from orchestrator.scenario import Scenario
-from plant_fmu import FMUStepError
+from onoff_cosim.controller.planning import Plan, nominal_trajectory
+from onoff_cosim.controller.simulate import OnlineController, draw_noise
+from .errors import UserError
+from .plant import DiscretePlant, FMUPlant
+from .scenario import Scenario
+from onoff_cosim.plant_fmu import FMUStepError
 
 __all__ = ["CoSimulation", "RunLog", "RunResult"]
 

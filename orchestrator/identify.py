@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orchestrator.plant import FMUPlant
+from .plant import FMUPlant
 
 __all__ = ["Identification", "identify"]
 

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.planning import Plan, UpdatePlan, plan
-from orchestrator.errors import UserError
-from orchestrator.scenario import Scenario, load_scenario
+from onoff_cosim.controller.planning import Plan, UpdatePlan, plan
+from .errors import UserError
+from .scenario import Scenario, load_scenario
 
 __all__ = ["Campaign", "open_loop_plan_of", "run_campaign", "run_chunk", "sample_seed"]
 
@@ -92,7 +92,7 @@ def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dic
     """
     import atexit
 
-    from orchestrator.cosim import CoSimulation
+    from .cosim import CoSimulation
 
     scenario = load_scenario(scenario_ref)
     key = (
@@ -128,12 +128,12 @@ def _close_workers() -> None:
 def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
     """A plan with another nominal sequence, measurement times and/or update times
     (``{"bits": [...], "times": [...], "updates": [...]}``; the studies beyond the paper)."""
-    from controller.planning import open_loop_from_bits
+    from onoff_cosim.controller.planning import open_loop_from_bits
 
     if "bits" in override:
         p = replace(p, open_loop=open_loop_from_bits(scenario.model, override["bits"], C_act=scenario.C_act))
     if "times" in override:
-        from controller.objective import reduced_objective
+        from onoff_cosim.controller.objective import reduced_objective
 
         times = scenario.model.check_times(override["times"])
         p = replace(p, measurement_times=times, reduced_cost=reduced_objective(scenario.model, times))

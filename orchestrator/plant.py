@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.model import DesignModel
-from orchestrator.errors import UserError
-from orchestrator.scenario import PlantSpec
-from plant_fmu import (
+from onoff_cosim.controller.model import DesignModel
+from .errors import UserError
+from .scenario import PlantSpec
+from onoff_cosim.plant_fmu import (
     CoSimulationFMU,
     FMUBuildError,
     FMUError,

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.cosim import RunResult
-from orchestrator.errors import UserError
-from orchestrator.scenario import Scenario
+from .cosim import RunResult
+from .errors import UserError
+from .scenario import Scenario
 
 __all__ = [
     "blueprint",

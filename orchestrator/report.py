@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.lut import build_lookup_table
-from controller.objective import full_state_objective, reduced_objective, reduced_objective_batch
-from controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_plan, tail_residual
-from orchestrator.errors import UserError
-from orchestrator.montecarlo import run_campaign, scenario_plan
-from orchestrator.scenario import load_scenario
-from orchestrator.studies import bruteforce, energy_tradeoff
+from onoff_cosim.controller.lut import build_lookup_table
+from onoff_cosim.controller.objective import full_state_objective, reduced_objective, reduced_objective_batch
+from onoff_cosim.controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_plan, tail_residual
+from .errors import UserError
+from .montecarlo import run_campaign, scenario_plan
+from .scenario import load_scenario
+from .studies import bruteforce, energy_tradeoff
 
 __all__ = ["PAPER_TABLE_I", "reproduce"]
 
@@ -314,8 +314,8 @@ def _figures(out: Path, scen, plans, bf, seed: int, samples: int) -> dict:
 
 def _responses(out: Path, scen, plans, seed: int, samples: int) -> dict:
     """Figs. 9-10: one of the worst open-loop draws on the FMU, nominal vs open vs closed loop."""
-    from orchestrator.cosim import CoSimulation
-    from orchestrator.montecarlo import open_loop_plan_of, sample_seed
+    from .cosim import CoSimulation
+    from .montecarlo import open_loop_plan_of, sample_seed
 
     plt = _plt()
     sc, sc2 = scen["SMSU"], scen["TMSU"]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.model import DesignModel, ModelError
-from controller.planning import POLICIES
+from onoff_cosim.controller.model import DesignModel, ModelError
+from onoff_cosim.controller.planning import POLICIES
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -61,7 +61,7 @@ class ScenarioError(ValueError):
 
 def builtin_scenario_dir() -> Path:
     """The folder of the built-in scenario files (``models/scenarios``)."""
-    return Path(str(importlib.resources.files("onoff_cosim_models") / "scenarios"))
+    return Path(str(importlib.resources.files("onoff_cosim.models") / "scenarios"))
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,10 @@ from itertools import combinations
 
 import numpy as np
 
-from controller.model import DesignModel
-from controller.objective import reduced_objective
-from controller.planning import open_loop_plan, plan
-from controller.simulate import closed_loop, draw_noise
+from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.planning import open_loop_plan, plan
+from onoff_cosim.controller.simulate import closed_loop, draw_noise
 
 __all__ = ["BruteForce", "bruteforce", "energy_tradeoff"]
 

@@ -1,6 +1,6 @@
 """The plant as an FMU: C sources of the FMI models, their build, and a loader that steps any FMU."""
 
-from plant_fmu.build import (
+from .build import (
     BUILTIN_MODELS,
     FMUBuildError,
     build_fmu,
@@ -10,7 +10,7 @@ from plant_fmu.build import (
     is_fmu_source_dir,
     piezoleg_parameters,
 )
-from plant_fmu.fmu import (
+from .fmu import (
     CoSimulationFMU,
     FMUError,
     FMUInfo,

@@ -22,7 +22,7 @@ def _fmu_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def piezoleg_fmu(_fmu_cache):
-    from plant_fmu import builtin_fmu
+    from onoff_cosim.plant_fmu import builtin_fmu
 
     return builtin_fmu("PiezoLeg")
 
@@ -34,7 +34,7 @@ def rng():
 
 def paper_model(**changes):
     """The Section V leg joint with the readings of shared/DESIGN.md (case SMSU)."""
-    from controller.model import DesignModel
+    from onoff_cosim.controller.model import DesignModel
 
     base = dict(
         A=PAPER_A,

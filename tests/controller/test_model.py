@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.model import ModelError
+from onoff_cosim.controller.model import ModelError
 from tests.conftest import paper_model
 
 

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from controller.kalman import IntermittentKalmanFilter, covariance_history
-from controller.model import DesignModel, ModelError
-from controller.objective import (
+from onoff_cosim.controller.kalman import IntermittentKalmanFilter, covariance_history
+from onoff_cosim.controller.model import DesignModel, ModelError
+from onoff_cosim.controller.objective import (
     full_state_objective,
     reduced_objective,
     reduced_objective_batch,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.objective import reduced_objective
-from controller.planning import (
+from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.planning import (
     estimate_distribution,
     latest_update_time,
     multiple_updates,
@@ -15,7 +15,7 @@ from controller.planning import (
     tail_residual,
     transitions,
 )
-from controller.simulate import closed_loop, draw_noise
+from onoff_cosim.controller.simulate import closed_loop, draw_noise
 from tests.conftest import paper_model
 
 

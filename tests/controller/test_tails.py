@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from controller._tail_cplex import available as cplex_available
-from controller.model import ModelError
-from controller.tails import nearest_subset_sum, solve_tail, solve_tails, tail_solver
+from onoff_cosim.controller._tail_cplex import available as cplex_available
+from onoff_cosim.controller.model import ModelError
+from onoff_cosim.controller.tails import nearest_subset_sum, solve_tail, solve_tails, tail_solver
 
 
 def _random_columns(rng, n, d=2):

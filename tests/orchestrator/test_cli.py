@@ -11,9 +11,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.recording import entity_row_counts
-from orchestrator.scenario import builtin_scenario_dir
+from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.recording import entity_row_counts
+from onoff_cosim.orchestrator.scenario import builtin_scenario_dir
 
 
 def _run(capsys, *argv):
@@ -193,6 +193,6 @@ def test_unwritable_output(tmp_path, capsys):
 
 def test_console_script_exit_code_and_no_traceback(tmp_path):
     exe = shutil.which("onoff-cosim")
-    cmd = [exe] if exe else [sys.executable, "-m", "orchestrator"]
+    cmd = [exe] if exe else [sys.executable, "-m", "onoff_cosim.orchestrator"]
     proc = subprocess.run(cmd + ["schedule", "paper-none"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "no built-in scenario" in proc.stderr

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.planning import plan
-from orchestrator.cosim import CoSimulation
-from orchestrator.scenario import load_scenario
+from onoff_cosim.controller.planning import plan
+from onoff_cosim.orchestrator.cosim import CoSimulation
+from onoff_cosim.orchestrator.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
+from onoff_cosim.orchestrator.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
 
 
 @pytest.mark.parametrize("name", BUILTIN_SCENARIOS)

@@ -9,15 +9,15 @@ import subprocess
 import numpy as np
 import pytest
 
-from controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
-from controller.objective import reduced_objective
-from controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_from_bits, open_loop_plan
-from controller.simulate import closed_loop, draw_noise
-from controller.tails import solve_tails
-from orchestrator.cli import main
-from orchestrator.errors import UserError
-from orchestrator.montecarlo import run_campaign
-from orchestrator.studies import bruteforce, energy_tradeoff
+from onoff_cosim.controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
+from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_from_bits, open_loop_plan
+from onoff_cosim.controller.simulate import closed_loop, draw_noise
+from onoff_cosim.controller.tails import solve_tails
+from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.errors import UserError
+from onoff_cosim.orchestrator.montecarlo import run_campaign
+from onoff_cosim.orchestrator.studies import bruteforce, energy_tradeoff
 
 
 def _same(a, b):
@@ -143,8 +143,8 @@ def test_lookup_table_selects_the_optimum(lut_16_19):
     assert lut.coverage()[-1] == pytest.approx(1.0)
     assert np.all(np.diff(lut.breakpoints) > 0)
     # fresh measurements from their law: the stored interval gives the exact optimum almost always
-    from controller.kalman import covariance_history
-    from controller.planning import nominal_trajectory
+    from onoff_cosim.controller.kalman import covariance_history
+    from onoff_cosim.controller.planning import nominal_trajectory
 
     mu = nominal_trajectory(model, bits)[16][0]
     sd = np.sqrt(covariance_history(model).prior[16][0, 0] + model.R[0, 0])

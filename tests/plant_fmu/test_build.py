@@ -7,8 +7,8 @@ import zipfile
 
 import pytest
 
-from plant_fmu import FMUBuildError, build_fmu, builtin_source_dir, ensure_built
-from plant_fmu import build as build_module
+from onoff_cosim.plant_fmu import FMUBuildError, build_fmu, builtin_source_dir, ensure_built
+from onoff_cosim.plant_fmu import build as build_module
 
 
 def test_build_writes_a_complete_fmu(tmp_path):

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from plant_fmu import CoSimulationFMU, FMUStepError, inspect_fmu
+from onoff_cosim.plant_fmu import CoSimulationFMU, FMUStepError, inspect_fmu
 from tests.conftest import PAPER_A, PAPER_B, PAPER_TS
 
 
 @pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
 def leg_fmu(request, _fmu_cache):
     """The built-in FMU in both FMI versions, built from the same sources."""
-    from plant_fmu import builtin_fmu
+    from onoff_cosim.plant_fmu import builtin_fmu
 
     return builtin_fmu("PiezoLeg", fmi_version=request.param)
 
@@ -184,7 +184,7 @@ def test_do_step_before_initialization_is_rejected(plant):
 
 def test_fmi2_and_fmi3_builds_agree_exactly(_fmu_cache):
     """The two FMI versions share the model sources: the same inputs give the same numbers."""
-    from plant_fmu import builtin_fmu
+    from onoff_cosim.plant_fmu import builtin_fmu
 
     out = []
     for version in (2, 3):
