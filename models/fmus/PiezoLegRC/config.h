@@ -8,6 +8,10 @@
 #define MODEL_IDENTIFIER PiezoLegRC
 #define INSTANTIATION_TOKEN "{b3e0c7a2-48d1-4f6e-8c55-2a9e1d7f4c63}"
 
+/* The accessors model.c implements; the shared glue supplies the rest (instance.c). */
+#define GET_REAL
+#define SET_REAL
+
 typedef enum {
     vr_time = 0,
     vr_drive = 1,

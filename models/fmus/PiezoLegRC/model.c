@@ -107,30 +107,6 @@ Status setReal(ModelInstance *comp, ValueRef vr, double value) {
     return OK;
 }
 
-Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
-    (void)value;
-    logError(comp, "getInteger: the FMU has no Integer variables (value reference %u).", vr);
-    return Error;
-}
-
-Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
-    (void)value;
-    logError(comp, "setInteger: the FMU has no Integer variables (value reference %u).", vr);
-    return Error;
-}
-
-Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
-    (void)value;
-    logError(comp, "getBoolean: the FMU has no Boolean variables (value reference %u).", vr);
-    return Error;
-}
-
-Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
-    (void)value;
-    logError(comp, "setBoolean: the FMU has no Boolean variables (value reference %u).", vr);
-    return Error;
-}
-
 Status doStepModel(ModelInstance *comp, double h) {
     ModelData *d = &comp->data;
     if (d->dirty) buildMatrices(d);

@@ -9,6 +9,13 @@
 #define MODEL_IDENTIFIER PiezoLeg
 #define INSTANTIATION_TOKEN "{5d1f2a64-6c0e-4b7e-9a43-0f2d7c1e9b10}"
 
+/* The accessors model.c implements; the shared glue supplies the rest (instance.c). */
+#define GET_REAL
+#define SET_REAL
+#define GET_INTEGER
+#define GET_BOOLEAN
+#define SET_BOOLEAN
+
 typedef enum {
     vr_time = 0,
     vr_u = 1,

@@ -112,12 +112,6 @@ Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
     return Error;
 }
 
-Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
-    (void)value;
-    logError(comp, "setInteger: value reference %u is not an Integer input.", vr);
-    return Error;
-}
-
 Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
     if (vr == vr_u) {
         *value = comp->data.u;

@@ -127,3 +127,50 @@ void restoreState(ModelInstance *comp, const void *state) {
     comp->time = s->time;
     comp->data = s->data;
 }
+
+/* Default accessors (the Reference-FMUs pattern): a model defines GET_REAL, SET_REAL,
+ * GET_INTEGER, SET_INTEGER, GET_BOOLEAN or SET_BOOLEAN in its config.h for each
+ * accessor that model.c implements; the others answer every value reference with
+ * an error naming the call, so a model writes only the accessors it needs. */
+#ifndef GET_REAL
+Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
+    (void)value;
+    logError(comp, "getReal: value reference %u is not a Real variable of this model.", vr);
+    return Error;
+}
+#endif
+#ifndef SET_REAL
+Status setReal(ModelInstance *comp, ValueRef vr, double value) {
+    (void)value;
+    logError(comp, "setReal: value reference %u is not a Real input or parameter of this model.", vr);
+    return Error;
+}
+#endif
+#ifndef GET_INTEGER
+Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
+    (void)value;
+    logError(comp, "getInteger: value reference %u is not an Integer variable of this model.", vr);
+    return Error;
+}
+#endif
+#ifndef SET_INTEGER
+Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
+    (void)value;
+    logError(comp, "setInteger: value reference %u is not an Integer input of this model.", vr);
+    return Error;
+}
+#endif
+#ifndef GET_BOOLEAN
+Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
+    (void)value;
+    logError(comp, "getBoolean: value reference %u is not a Boolean variable of this model.", vr);
+    return Error;
+}
+#endif
+#ifndef SET_BOOLEAN
+Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
+    (void)value;
+    logError(comp, "setBoolean: value reference %u is not a Boolean input of this model.", vr);
+    return Error;
+}
+#endif

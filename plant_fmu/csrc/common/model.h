@@ -69,6 +69,8 @@ void restoreState(ModelInstance *comp, const void *state);
 /* Provided by model.c. */
 void setStartValues(ModelInstance *comp);
 Status exitInitialization(ModelInstance *comp);
+/* Provided by model.c where config.h defines GET_REAL, SET_REAL, ..., else by instance.c
+ * (an error for every value reference). */
 Status getReal(ModelInstance *comp, ValueRef vr, double *value);
 Status setReal(ModelInstance *comp, ValueRef vr, double value);
 Status getInteger(ModelInstance *comp, ValueRef vr, int *value);
