@@ -22,8 +22,9 @@ import numpy as np
 from _timing import timed
 
 from onoff_cosim.controller._tail_cplex import available as cplex_available
-from onoff_cosim.controller.planning import estimate_distribution, open_loop_plan
+from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.controller.tails import tail_solver
+from onoff_cosim.controller.verification import estimate_distribution
 from onoff_cosim.orchestrator.scenario import load_scenario
 
 SIZES = (6, 9, 12, 16, 20, 25)

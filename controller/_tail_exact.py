@@ -28,7 +28,15 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["SubsetSumTable", "build_table", "directions", "solve_batch", "solve_one", "zonotope_bounds"]
+__all__ = [
+    "SubsetSumTable",
+    "build_table",
+    "directions",
+    "enumerate_sums",
+    "solve_batch",
+    "solve_one",
+    "zonotope_bounds",
+]
 
 #: Largest number of columns enumerated into a sorted table.
 M_MAX = 20
@@ -78,15 +86,19 @@ class SubsetSumTable:
         self.grid = np.array([f0, 1.0 / width, float(n_buckets)])
 
 
-def build_table(G: np.ndarray) -> SubsetSumTable:
-    """Enumerate the sums of the rows of G (m x d) by doubling; bit p of a code is column p."""
-    m, d = G.shape
-    sums = np.zeros((1, d))
+def enumerate_sums(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All 2^m subset sums of the rows of G (m x d) by doubling, and their codes (bit p = row p)."""
+    sums = np.zeros((1, G.shape[1]))
     codes = np.zeros(1, dtype=np.int64)
-    for p in range(m):
+    for p in range(G.shape[0]):
         sums = np.concatenate([sums, sums + G[p]])
         codes = np.concatenate([codes, codes | (np.int64(1) << p)])
-    return SubsetSumTable(sums, codes)
+    return sums, codes
+
+
+def build_table(G: np.ndarray) -> SubsetSumTable:
+    """The sorted table of all subset sums of the rows of G (m x d)."""
+    return SubsetSumTable(*enumerate_sums(G))
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -160,6 +172,8 @@ def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targe
     """Exact search: DFS over the head columns, sorted scan at each leaf.
 
     Returns (best squared distance, head bits as int64 code, table code, nodes).
+    The one function of the packages over 60 lines, on purpose: a numba kernel whose
+    explicit stack (residual, child state and order per level) reads best in one piece.
     """
     n_head = head.shape[0]
     d = target.shape[0]

@@ -16,7 +16,7 @@ import numpy as np
 
 from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
-from .planning import nominal_trajectory
+from .openloop import nominal_trajectory
 from .tails import tail_solver
 
 __all__ = ["LookupTable", "build_lookup_table", "estimate_from_measurement"]

@@ -8,49 +8,45 @@ import numpy as np
 
 from .kalman import IntermittentKalmanFilter
 from .model import DesignModel, ModelError
+from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
 
-__all__ = ["ClosedLoopResult", "NoiseDraws", "OnlineController", "closed_loop", "draw_noise"]
+__all__ = ["ClosedLoopResult", "ControlStep", "OnlineController", "closed_loop"]
 
 
 @dataclass(frozen=True)
-class NoiseDraws:
-    """Random inputs of one run (shapes (n,), (N, m), (N, p)) or of S runs (a leading S axis).
+class ControlStep:
+    """What the controller did at control step k: the record :meth:`OnlineController.step` returns.
 
-    Drawn in a fixed order from one generator, so a seed fixes every number:
-    x(0) ~ N(x0, P0), then w(0..N-1) ~ N(0, Q), then v(0..N-1) ~ N(0, R).
+    ``bit`` is the ON/OFF command for step k (one per run in a batch); ``estimate`` and
+    ``std`` the filter's estimate and its standard deviations after any correction at k;
+    ``tail`` the re-solved tail at an update time (single runs with an online solve),
+    ``tail_cost`` the predicted final error of the tail applied at an update (any
+    backend, a lookup table or a batch), ``solved`` the integer programs solved at k.
     """
 
-    x0: np.ndarray
-    w: np.ndarray
-    v: np.ndarray
+    k: int
+    bit: int | np.ndarray
+    estimate: np.ndarray
+    std: np.ndarray
+    measured: bool = False
+    tail: TailResult | None = None
+    tail_cost: float | np.ndarray | None = None
+    solved: int = 0
 
-
-def _gaussian(rng: np.random.Generator, cov: np.ndarray, size: tuple) -> np.ndarray:
-    """Zero-mean draws with covariance ``cov`` (PSD allowed), shape size + (dim,)."""
-    vals, vecs = np.linalg.eigh(cov)
-    factor = vecs * np.sqrt(np.clip(vals, 0.0, None))
-    z = rng.standard_normal(size + (cov.shape[0],))
-    return z @ factor.T
-
-
-def draw_noise(model: DesignModel, rng: np.random.Generator, samples: int | None = None) -> NoiseDraws:
-    """Draw x(0), w and v for one run (``samples=None``) or S runs."""
-    lead = () if samples is None else (int(samples),)
-    x0 = model.x0 + _gaussian(rng, model.P0, lead)
-    w = _gaussian(rng, model.Q, lead + (model.N,))
-    v = _gaussian(rng, model.R, lead + (model.N,))
-    return NoiseDraws(x0=x0, w=w, v=v)
+    @property
+    def updated(self) -> bool:
+        return self.tail_cost is not None
 
 
 class OnlineController:
     """The controller as it runs on the device: configure once, then ``reset()`` and ``step()``.
 
     At each control step k the caller asks :meth:`measures` whether the sensor is
-    read, passes the measurement (if any) to :meth:`command`, which corrects the
-    filter (eq. 4), re-solves the binary tail at update times (eq. 7) and returns
-    the ON/OFF bit for step k; after applying it the caller calls
-    :meth:`advance` with the applied input (the filter's prediction, eqs. 3, 5).
+    read and passes the measurement (if any) to :meth:`step`, which corrects the
+    filter (eq. 4), re-solves the binary tail at update times (eq. 7), predicts the
+    filter with the commanded input (eqs. 3, 5) and returns a :class:`ControlStep`
+    with the ON/OFF bit for step k.
 
     With ``batch=S`` it runs S independent closed loops at once (vectorised
     filter, batch tail solves; exact method only).
@@ -87,70 +83,69 @@ class OnlineController:
         self.method = method
         self.batch = batch
         if lut is not None:
-            if batch is not None:
-                raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
-            if lut.measure_step not in self.times or lut.update_step not in self._update_set:
-                raise ModelError(
-                    "lookup table",
-                    f"stores a measurement at {lut.measure_step} and an update at {lut.update_step}, but the plan "
-                    f"measures at {sorted(self.times)} and updates at {list(self.updates)}",
-                )
+            self._check_lut(lut)
         self.lut = lut
         self.solver = tail_solver(model, time_limit=time_limit)
         self.reset()
 
+    def _check_lut(self, lut) -> None:
+        if self.batch is not None:
+            raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
+        if lut.measure_step not in self.times or lut.update_step not in self._update_set:
+            raise ModelError(
+                "lookup table",
+                f"stores a measurement at {lut.measure_step} and an update at {lut.update_step}, but the plan "
+                f"measures at {sorted(self.times)} and updates at {list(self.updates)}",
+            )
+
     def reset(self) -> None:
         """Start a new run: filter at (x0, P0), the nominal input sequence."""
-        self.filter = IntermittentKalmanFilter(self.model, batch=self.batch)
+        self._filter = IntermittentKalmanFilter(self.model, batch=self.batch)
         shape = (self.model.N,) if self.batch is None else (self.batch, self.model.N)
-        self.bits = np.broadcast_to(self.nominal, shape).copy()
-        self.tail_costs: dict[int, np.ndarray | float] = {}
-        self.tail_results: list[TailResult] = []
-        self.ip_solved = 0
-        self.last_y = None
+        self._bits = np.broadcast_to(self.nominal, shape).copy()
+        self._last_y = None
 
     def measures(self, k: int) -> bool:
         """Whether the sensor is read at step k."""
         return k in self.times
 
-    def command(self, k: int, y=None):
-        """The bit for step k, after correcting with y (if measured) and updating (if due)."""
-        if k in self.times:
+    @property
+    def estimate(self) -> np.ndarray:
+        """The filter's current estimate (before the next step's measurement)."""
+        return self._filter.x.copy()
+
+    def step(self, k: int, y=None) -> ControlStep:
+        """Step k: correct with y (if measured), update the tail (if due), predict; the bit to apply."""
+        measured = k in self.times
+        if measured:
             if y is None:
                 raise ModelError("y", f"step {k} is a measurement time but no measurement was given")
-            self.filter.correct(y)
-            self.last_y = y
-        if k in self._update_set:
-            self._update(k)
-        return self.bits[..., k]
+            self._filter.correct(y)
+            self._last_y = y
+        tail, cost, solved = self._update(k) if k in self._update_set else (None, None, 0)
+        bit = self._bits[..., k].copy() if self.batch is not None else int(self._bits[k])
+        record = ControlStep(k, bit, self._filter.x.copy(), self._filter.std, measured, tail, cost, solved)
+        self._filter.predict(self.model.inputs(bit))
+        return record
 
-    def _update(self, k: int) -> None:
-        xhat = self.filter.x
+    def _update(self, k: int):
+        """Re-solve the tail from step k (eq. 7): (tail result or None, predicted cost, IPs solved)."""
+        xhat = self._filter.x
         if self.lut is not None:
-            y = None if self.last_y is None else float(np.ravel(self.last_y)[0])
+            y = None if self._last_y is None else float(np.ravel(self._last_y)[0])
             bits, cost = self.lut.lookup(self.model, xhat, k, y=y)
-            self.bits[..., k:] = bits
-            self.tail_costs[k] = cost
-            return
+            self._bits[..., k:] = bits
+            return None, cost, 0
         if self.batch is not None:
             res = self.solver.solve_batch(xhat, k)
-            self.bits[:, k:] = res.bits
-            self.tail_costs[k] = res.costs
-            self.ip_solved += xhat.shape[0]
-            return
+            self._bits[:, k:] = res.bits
+            return None, res.costs, xhat.shape[0]
         res = self.solver.solve(xhat, k, method=self.method)
-        self.ip_solved += 1
-        self.tail_results.append(res)
         if not res.success:
             # keep the previous plan rather than apply nothing; the result says why
-            self.tail_costs[k] = float("nan")
-            return
-        self.bits[k:] = res.bits
-        self.tail_costs[k] = res.cost
-
-    def advance(self, u) -> None:
-        """Predict the filter one step with the applied input u (volts)."""
-        self.filter.predict(u)
+            return res, float("nan"), 1
+        self._bits[k:] = res.bits
+        return res, res.cost, 1
 
 
 @dataclass(frozen=True)
@@ -166,6 +161,29 @@ class ClosedLoopResult:
     ip_solved: int
 
 
+def _simulate(model: DesignModel, ctrl: OnlineController, x0, w, v):
+    """The closed loop of eq. (1) with the controller's steps, for one run (x0 of shape (n,))
+    or a batch ((S, n)): the one place the design-model loop is written."""
+    x = np.array(x0, dtype=float)
+    lead = x.shape[:-1]
+    states = np.empty(lead + (model.N + 1, model.n_states))
+    estimates = np.empty_like(states)
+    applied = np.empty(lead + (model.N,), dtype=np.int8)
+    tails, solved = {}, 0
+    ctrl.reset()
+    for k in range(model.N):
+        states[..., k, :], estimates[..., k, :] = x, ctrl.estimate
+        y = x @ model.C.T + v[..., k, :] if ctrl.measures(k) else None
+        act = ctrl.step(k, y)
+        applied[..., k] = act.bit
+        x = x @ model.A.T + np.multiply.outer(model.inputs(act.bit), model.B[:, 0]) + w[..., k, :] @ model.Bw.T
+        if act.updated:
+            tails[k] = act.tail_cost
+        solved += act.solved
+    states[..., model.N, :], estimates[..., model.N, :] = x, ctrl.estimate
+    return states, estimates, applied, tails, solved
+
+
 def closed_loop(
     model: DesignModel,
     nominal_bits,
@@ -177,68 +195,22 @@ def closed_loop(
 ) -> ClosedLoopResult:
     """Run the closed loop on the design model itself, for all draws at once.
 
-    x(k+1) = A x(k) + B u(k) + B_w w(k), y(k) = C x(k) + v(k), eq. (1).
+    x(k+1) = A x(k) + B u(k) + B_w w(k), y(k) = C x(k) + v(k), eq. (1). The exact
+    method runs all draws as one batch; Bonmin and CPLEX run them one at a time
+    through the same loop.
     """
     x = np.atleast_2d(np.asarray(draws.x0, dtype=float))
     S = x.shape[0]
     w = np.asarray(draws.w).reshape(S, model.N, -1)
     v = np.asarray(draws.v).reshape(S, model.N, -1)
-    ctrl = OnlineController(
-        model, nominal_bits, measurement_times, update_times, method=method, batch=S if method == "exact" else None
-    )
-    states = np.empty((S, model.N + 1, model.n_states))
-    estimates = np.empty_like(states)
-    applied = np.empty((S, model.N), dtype=np.int8)
-    Bu = model.B[:, 0]
-    if ctrl.batch is None:
-        return _closed_loop_serial(model, ctrl, x, w, v, method)
-    for k in range(model.N):
-        states[:, k] = x
-        estimates[:, k] = ctrl.filter.x
-        y = x @ model.C.T + v[:, k] if ctrl.measures(k) else None
-        b = ctrl.command(k, y)
-        applied[:, k] = b
-        u = model.inputs(b)
-        x = x @ model.A.T + np.multiply.outer(u, Bu) + w[:, k] @ model.Bw.T
-        ctrl.advance(u)
-    states[:, model.N] = x
-    estimates[:, model.N] = ctrl.filter.x
-    err = x - model.xd
-    return ClosedLoopResult(
-        x, model.weighted_cost(err), dict(ctrl.tail_costs), applied, states, estimates, ctrl.ip_solved
-    )
-
-
-def _closed_loop_serial(model, ctrl, x, w, v, method) -> ClosedLoopResult:
-    """One run at a time (for the Bonmin and CPLEX backends)."""
-    S = x.shape[0]
-    results = []
-    for s in range(S):
-        draws = NoiseDraws(x[s], w[s], v[s])
-        results.append(_single_run(model, ctrl, draws))
-    tails = {Tu: np.array([r[4][Tu] for r in results]) for Tu in results[0][4]} if results else {}
-    return ClosedLoopResult(
-        np.array([r[0][-1] for r in results]),
-        np.array([model.weighted_cost(r[0][-1] - model.xd) for r in results]),
-        tails,
-        np.array([r[2] for r in results]),
-        np.array([r[0] for r in results]),
-        np.array([r[1] for r in results]),
-        sum(r[3] for r in results),
-    )
-
-
-def _single_run(model, ctrl: OnlineController, draws: NoiseDraws):
-    ctrl.reset()
-    x = np.array(draws.x0, dtype=float)
-    states, estimates, bits = [x.copy()], [ctrl.filter.x.copy()], []
-    for k in range(model.N):
-        y = model.C @ x + draws.v[k] if ctrl.measures(k) else None
-        b = int(ctrl.command(k, y))
-        u = model.levels[b]
-        x = model.A @ x + model.B[:, 0] * u + model.Bw @ draws.w[k]
-        ctrl.advance(u)
-        bits.append(b)
-        states.append(x.copy())
-        estimates.append(ctrl.filter.x.copy())
-    return np.array(states), np.array(estimates), np.array(bits), ctrl.ip_solved, dict(ctrl.tail_costs)
+    batch = S if method == "exact" else None
+    ctrl = OnlineController(model, nominal_bits, measurement_times, update_times, method=method, batch=batch)
+    if batch is not None:
+        states, estimates, applied, tails, solved = _simulate(model, ctrl, x, w, v)
+    else:
+        runs = [_simulate(model, ctrl, x[s], w[s], v[s]) for s in range(S)]
+        states, estimates, applied = (np.array([r[i] for r in runs]) for i in range(3))
+        tails = {Tu: np.array([r[3][Tu] for r in runs]) for Tu in (runs[0][3] if runs else {})}
+        solved = sum(r[4] for r in runs)
+    final = states[:, model.N]
+    return ClosedLoopResult(final, model.weighted_cost(final - model.xd), tails, applied, states, estimates, solved)

@@ -78,15 +78,6 @@ class TailBatch:
     proven_optimal: bool = True
 
 
-def _enumerate_sums(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    sums = np.zeros((1, G.shape[1]))
-    codes = np.zeros(1, dtype=np.int64)
-    for p in range(G.shape[0]):
-        sums = np.concatenate([sums, sums + G[p]])
-        codes = np.concatenate([codes, codes | (np.int64(1) << p)])
-    return sums, codes
-
-
 def _bits(code: int, n: int) -> np.ndarray:
     return ((int(code) >> np.arange(n)) & 1).astype(np.int8)
 
@@ -108,7 +99,7 @@ def nearest_subset_sum(G, target, *, method: str = "exact") -> tuple[np.ndarray,
     if method == "enumerate":
         if n > 24:
             raise ModelError("method", "enumeration is limited to n <= 24 columns")
-        sums, codes = _enumerate_sums(G)
+        sums, codes = _tail_exact.enumerate_sums(G)
         dist = np.sum((sums - target) ** 2, axis=1)
         j = int(np.argmin(dist))
         return _bits(codes[j], n), float(dist[j])
@@ -116,8 +107,8 @@ def nearest_subset_sum(G, target, *, method: str = "exact") -> tuple[np.ndarray,
         from scipy.spatial import cKDTree
 
         n1 = n // 2
-        s1, c1 = _enumerate_sums(G[:n1])
-        s2, c2 = _enumerate_sums(G[n1:])
+        s1, c1 = _tail_exact.enumerate_sums(G[:n1])
+        s2, c2 = _tail_exact.enumerate_sums(G[n1:])
         dist, idx = cKDTree(s2).query(target - s1, k=1)
         j = int(np.argmin(dist))
         bits = np.concatenate([_bits(c1[j], n1), _bits(c2[idx[j]], n - n1)])

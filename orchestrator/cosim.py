@@ -1,40 +1,24 @@
-"""The co-simulation master: plant step, sensor, estimator, planner, once per control period."""
+"""The co-simulation master: sensor, controller, plant and observer, once per control period."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from onoff_cosim.controller.planning import Plan, nominal_trajectory
-from onoff_cosim.controller.simulate import OnlineController, draw_noise
-from .errors import UserError
-from .plant import DiscretePlant, FMUPlant
-from .scenario import Scenario
+from onoff_cosim.controller.noise import NoiseDraws, draw_noise
+from onoff_cosim.controller.openloop import nominal_trajectory
+from onoff_cosim.controller.planning import Plan
+from onoff_cosim.controller.simulate import ControlStep, OnlineController
+from onoff_cosim.controller.switching import switch_ons, switching_energy
 from onoff_cosim.plant_fmu import FMUStepError
 
+from .errors import UserError
+from .plant import DiscretePlant, FMUPlant, Plant
+from .runlog import NullObserver, RunLog, RunObserver
+from .scenario import Scenario
+
 __all__ = ["CoSimulation", "RunLog", "RunResult"]
-
-
-@dataclass
-class RunLog:
-    """Everything a run produced, as arrays, for the recording and the CSV/Parquet files."""
-
-    fine_time: list = field(default_factory=list)  # s, after each fine step
-    fine_state: list = field(default_factory=list)  # plant state outputs at fine steps
-    fine_w: list = field(default_factory=list)  # disturbance voltage held over each fine step
-    fine_voltage: list = field(default_factory=list)  # applied voltage (FMU output if mapped)
-    step: list = field(default_factory=list)  # control step k
-    step_time: list = field(default_factory=list)  # k Ts
-    command: list = field(default_factory=list)  # bit applied at k
-    estimate: list = field(default_factory=list)  # filter estimate at k after any correction
-    estimate_std: list = field(default_factory=list)  # its standard deviations
-    true_state: list = field(default_factory=list)  # plant state at k
-    sample_step: list = field(default_factory=list)  # steps at which the sensor was read
-    sample_value: list = field(default_factory=list)  # noisy measurements
-    updates: list = field(default_factory=list)  # (k, predicted tail cost, solve seconds, proven)
-    sensor_energy: list = field(default_factory=list)  # cumulative J at each step
-    actuator_energy: list = field(default_factory=list)  # cumulative J at each step
 
 
 @dataclass
@@ -53,8 +37,9 @@ class RunResult:
     actuator_J: float
     ip_solved: int
     tail_proven: bool
-    log: RunLog
+    log: RunLog | None
     nominal: np.ndarray
+    tail_costs: dict
     error: str | None = None
     error_step: int | None = None
     error_time: float | None = None
@@ -98,16 +83,16 @@ class CoSimulation:
     ):
         self.scenario = scenario
         self.plan = plan
-        self.model = scenario.model
+        self.model = model = scenario.model
         if plant not in ("fmu", "discrete"):
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
-        if plant == "fmu" and self.model.Q.shape[0] != 1:
+        if plant == "fmu" and model.Q.shape[0] != 1:
             raise UserError("[noise] Q: an FMU plant takes one disturbance input; Q must be a scalar")
-        self.plant = (
-            FMUPlant(scenario.plant, self.model, C_act=scenario.C_act) if plant == "fmu" else DiscretePlant(self.model)
+        self.plant: Plant = (
+            FMUPlant(scenario.plant, model, C_act=scenario.C_act) if plant == "fmu" else DiscretePlant(model)
         )
         self.controller = OnlineController(
-            self.model,
+            model,
             plan.open_loop.bits,
             plan.measurement_times,
             plan.updates.times,
@@ -115,9 +100,12 @@ class CoSimulation:
             time_limit=time_limit,
             lut=lut,
         )
-        self.substeps = round(self.model.Ts / scenario.plant.step)
-        self.h = self.model.Ts / self.substeps
-        self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
+        self.substeps = round(model.Ts / scenario.plant.step)
+        self.h = model.Ts / self.substeps
+        # The supply ripple at the start of every fine step of every period, volts.
+        fine = [[(k * self.substeps + j) * self.h for j in range(self.substeps)] for k in range(model.N)]
+        self._ripple = np.array([[scenario.ripple.at(t) for t in row] for row in fine])
+        self.nominal = nominal_trajectory(model, plan.open_loop.bits)
 
     def close(self) -> None:
         self.plant.close()
@@ -128,124 +116,57 @@ class CoSimulation:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def run(self, seed, *, log: bool = True, fine: bool = True) -> RunResult:
+    def run(self, seed, *, log: bool = True) -> RunResult:
         """One closed-loop run; ``seed`` (an int, or a list such as [campaign seed, sample])
-        fixes every draw (x(0), w, v)."""
-        model, sc, ctrl, plant = self.model, self.scenario, self.controller, self.plant
-        rng = np.random.default_rng(seed)
-        draws = draw_noise(model, rng)
-        ripple = sc.ripple
-        pm = sc.plant.map if isinstance(plant, FMUPlant) else None
-        rec = RunLog()
+        fixes every draw (x(0), w, v). With ``log`` the result carries the :class:`RunLog`."""
+        draws = draw_noise(self.model, np.random.default_rng(seed))
+        sc = self.scenario
+        observer = RunLog(sc.sensor_energy_J, sc.C_act, self.model.levels, Ts=self.model.Ts) if log else NullObserver()
+        steps, final, failure = self._loop(draws, observer)
+        return self._result(seed, steps, final, failure, observer if log else None)
+
+    def _loop(self, draws: NoiseDraws, observer: RunObserver):
+        """The closed loop: (controller records, final state or None, (step, FMU failure) or None)."""
+        ctrl, plant, steps, k = self.controller, self.plant, [], 0
         ctrl.reset()
-        sensor_J = 0.0
-        samples = 0
-        error = error_step = error_time = None
-        Ts, h, n_sub = model.Ts, self.h, self.substeps
-        k = 0
         try:
             plant.start(draws.x0)
-            for k in range(model.N):
-                t_k = k * Ts
-                y = None
-                if ctrl.measures(k):
-                    y = plant.measured() + draws.v[k]
-                    sensor_J += sc.sensor_energy_J
-                    samples += 1
-                    if log:
-                        rec.sample_step.append(k)
-                        rec.sample_value.append(y.copy())
-                if log:
-                    rec.true_state.append(plant.state())
-                bit = int(ctrl.command(k, y))
-                if log:
-                    if k in ctrl.tail_costs and ctrl.tail_results and ctrl.tail_results[-1].Tu == k:
-                        r = ctrl.tail_results[-1]
-                        rec.updates.append((k, r.cost, r.solve_time, r.proven_optimal))
-                    elif k in ctrl.tail_costs:
-                        rec.updates.append((k, float(ctrl.tail_costs[k]), 0.0, True))
-                    rec.step.append(k)
-                    rec.step_time.append(t_k)
-                    rec.command.append(bit)
-                    rec.estimate.append(np.array(ctrl.filter.x))
-                    rec.estimate_std.append(ctrl.filter.std)
-                plant.apply(bit, step=k, time=t_k)
-                w_k = float(draws.w[k][0])
-                if isinstance(plant, DiscretePlant):
-                    for j in range(n_sub):
-                        t = t_k + j * h
-                        plant.disturb(w_k + ripple.at(t))
-                    plant.end_period()
-                    if log and fine:
-                        rec.fine_time.append(t_k + Ts)
-                        rec.fine_state.append(plant.state())
-                        rec.fine_w.append(w_k)
-                        rec.fine_voltage.append(model.levels[bit] + w_k)
-                else:
-                    if not ripple.enabled:
-                        plant.disturb(w_k, step=k, time=t_k)
-                    for j in range(n_sub):
-                        t = (k * n_sub + j) * h
-                        w_t = w_k + ripple.at(t)
-                        if ripple.enabled:
-                            plant.disturb(w_t, step=k, time=t)
-                        plant.advance(t, h, step=k)
-                        if log and fine:
-                            rec.fine_time.append(t + h)
-                            rec.fine_state.append(plant.state())
-                            rec.fine_w.append(w_t)
-                            v = plant.read(pm.voltage) if pm.voltage else model.levels[bit] + w_t
-                            rec.fine_voltage.append(v)
-                ctrl.advance(model.levels[bit])
-                if log:
-                    rec.sensor_energy.append(sensor_J)
-                    rec.actuator_energy.append(self._actuator_energy(ctrl.bits[: k + 1]))
-            final = plant.state()
+            for k in range(self.model.N):
+                y = plant.measured() + draws.v[k] if ctrl.measures(k) else None
+                steps.append(act := ctrl.step(k, y))
+                observer.control(k, plant.state(), y, act)
+                w = float(draws.w[k][0]) + self._ripple[k]  # per-period Gaussian, ripple at the fine step
+                observer.period(k, plant.hold(k, act.bit, w, trace=observer.fine))
+            return steps, plant.state(), None
         except FMUStepError as exc:
-            error, error_step, error_time, final = str(exc), exc.step if exc.step is not None else k, exc.time, None
-        cost = None if final is None else float(model.weighted_cost(final - model.xd))
-        applied = ctrl.bits[: model.N]
-        switches = self._switches(applied)
-        actuator_J = self._actuator_energy(applied)
-        tail_proven = all(r.proven_optimal for r in ctrl.tail_results)
+            observer.failed(k, getattr(exc, "partial", None))
+            return steps, None, (k if exc.step is None else exc.step, exc)
+
+    def _result(self, seed, steps: list[ControlStep], final, failure, log) -> RunResult:
+        model, counters = self.model, self.plant.counters()
+        applied = self.controller.nominal.copy()
+        applied[: len(steps)] = [s.bit for s in steps]
+        switches = counters.switches if counters.switches is not None else switch_ons(applied)
+        own_energy = counters.energy_J
+        charged = switching_energy(self.scenario.C_act, model.levels, float(switch_ons(applied)))
+        samples = sum(1 for s in steps if s.measured)
         return RunResult(
-            scenario=sc.name,
+            scenario=self.scenario.name,
             seed=seed,
-            plant=plant.kind,
+            plant=self.plant.kind,
             final_state=final,
-            cost=cost,
+            cost=None if final is None else float(model.weighted_cost(final - model.xd)),
             measurement_times=tuple(self.plan.measurement_times),
             update_times=tuple(self.plan.updates.times),
             switches=switches,
-            sensor_J=sensor_J,
-            actuator_J=actuator_J,
-            ip_solved=ctrl.ip_solved,
-            tail_proven=tail_proven,
-            log=rec,
+            sensor_J=samples * self.scenario.sensor_energy_J,
+            actuator_J=own_energy if own_energy is not None else charged,
+            ip_solved=sum(s.solved for s in steps),
+            tail_proven=all(s.tail.proven_optimal for s in steps if s.tail is not None),
+            log=log,
             nominal=self.nominal,
-            error=error,
-            error_step=error_step,
-            error_time=error_time,
+            tail_costs={s.k: s.tail_cost for s in steps if s.updated},
+            error=None if failure is None else str(failure[1]),
+            error_step=None if failure is None else failure[0],
+            error_time=None if failure is None else failure[1].time,
         )
-
-    def _switches(self, bits) -> int:
-        pm = self.scenario.plant.map
-        if isinstance(self.plant, FMUPlant) and pm.switches:
-            try:
-                return int(round(self.plant.read(pm.switches)))
-            except FMUStepError:
-                pass
-        b = np.concatenate([[0], np.asarray(bits, dtype=int)])
-        return int(np.sum(np.diff(b) == 1))
-
-    def _actuator_energy(self, bits) -> float:
-        """Charging energy: the FMU's counter if mapped, else 1/2 C_act V_on^2 per OFF-to-ON switch."""
-        pm = self.scenario.plant.map
-        if isinstance(self.plant, FMUPlant) and pm.energy:
-            try:
-                return float(self.plant.read(pm.energy))
-            except FMUStepError:
-                pass
-        b = np.concatenate([[0], np.asarray(bits, dtype=int)])
-        span = self.model.levels[1] - self.model.levels[0]
-        return float(np.sum(np.diff(b) == 1)) * 0.5 * self.scenario.C_act * span**2

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .plant import FMUPlant
+from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
-__all__ = ["Identification", "identify"]
+from .errors import UserError
+from .plant import FMUPlant
+from .scenario import PlantMap, PlantSpec
+
+__all__ = ["Identification", "bare_fmu_plant", "identify"]
 
 
 @dataclass(frozen=True)
@@ -35,19 +40,16 @@ class Identification:
         }
 
 
-def identify(
-    plant: FMUPlant, Ts: float, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None
-) -> Identification:
-    """Excite the FMU with random ON/OFF commands held over each period Ts (and, where the
+def identify(plant: FMUPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None) -> Identification:
+    """Excite the FMU with random ON/OFF commands held over each period (and, where the
     map has initial-state parameters, random initial states), sample the mapped state
     outputs at every period, and fit (A, B) by least squares. The disturbance input
     (if mapped) is held at zero. B is per unit of the input levels (volts)."""
     rng = np.random.default_rng(seed)
-    n_sub = max(1, round(Ts / plant.spec.step))
-    h = Ts / n_sub
     levels = plant.levels
     X, U, Xn = [], [], []
     n = len(plant.spec.map.state)
+    quiet = np.zeros(plant.substeps)  # the disturbance input (if mapped) held at zero
     # Without a given scale, later runs start from random states the size of half the
     # response that the first run (from rest) reached.
     scale = None if state_scale is None else np.asarray(state_scale, dtype=float)
@@ -56,13 +58,10 @@ def identify(
             scale = 0.5 * np.abs(np.array(Xn)).max(axis=0)
         x0 = rng.normal(size=n) * scale if (plant.spec.map.initial_state and run) else np.zeros(n)
         plant.start(x0)
-        plant.disturb(0.0, step=0, time=0.0)
         x = plant.state()
         for k in range(periods):
             bit = int(rng.integers(0, 2))
-            plant.apply(bit, step=k, time=k * Ts)
-            for j in range(n_sub):
-                plant.advance((k * n_sub + j) * h, h, step=k)
+            plant.hold(k, bit, quiet)
             xn = plant.state()
             X.append(x)
             U.append([levels[bit]])
@@ -77,4 +76,37 @@ def identify(
     AB = (theta / col[:, None]).T
     resid = Xn - Z @ AB.T
     fit = float(np.linalg.norm(resid) / max(np.linalg.norm(Xn), 1e-300))
-    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=float(Ts), fit_error=fit, samples=len(X))
+    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.Ts, fit_error=fit, samples=len(X))
+
+
+def bare_fmu_plant(
+    target: str | Path,
+    *,
+    Ts: float,
+    levels=(0.0, 20.0),
+    step: float | None = None,
+    command: str | None = None,
+    state: tuple[str, ...] | None = None,
+    initial_state: tuple[str, ...] | None = None,
+) -> FMUPlant:
+    """An FMU (or model folder) without a scenario, mapped for identification.
+
+    Names not given come from a model folder's ``plant.toml``; a bare .fmu needs the
+    command input and the state outputs named.
+    """
+    path = Path(target).resolve()
+    data = PlantData.read(path) if is_fmu_source_dir(path) else PlantData()
+    command = command or data.map.get("command")
+    state = state or data.map.get("state")
+    if initial_state is None and (state is None or state == data.map.get("state")):
+        initial_state = data.map.get("initial_state")
+    if not command or not state:
+        raise UserError(f"identify {target}: name the command input (--command) and the state outputs (--state)")
+    state = (state,) if isinstance(state, str) else tuple(state)
+    spec = PlantSpec(
+        fmu=str(path),
+        step=step or Ts / 10,
+        map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
+        data=data,
+    )
+    return FMUPlant(spec, None, Ts=Ts, levels=levels)

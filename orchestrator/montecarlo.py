@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -12,8 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller.planning import Plan, UpdatePlan, plan
+from onoff_cosim.controller.planning import Plan, plan
+from onoff_cosim.controller.verification import UpdatePlan
+from onoff_cosim.plant_fmu import atomic_path, atomic_write
+
 from .errors import UserError
+from .jsonout import dumps
 from .scenario import Scenario, load_scenario
 
 __all__ = ["Campaign", "open_loop_plan_of", "run_campaign", "run_chunk", "sample_seed"]
@@ -66,8 +69,7 @@ def run_chunk(
         error = r.error or (o.error if o is not None else None)
         if error:
             raise UserError(f"sample {i}: {error}")
-        final_update = p.updates.times[-1] if p.updates.times else None
-        residual = closed.controller.tail_costs.get(final_update, np.nan) if final_update is not None else 0.0
+        residual = r.tail_costs.get(p.updates.times[-1], np.nan) if p.updates.times else 0.0
         rows["index"].append(i)
         rows["cost"].append(r.cost)
         rows["open_loop_cost"].append(o.cost if o is not None else np.nan)
@@ -128,7 +130,7 @@ def _close_workers() -> None:
 def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
     """A plan with another nominal sequence, measurement times and/or update times
     (``{"bits": [...], "times": [...], "updates": [...]}``; the studies beyond the paper)."""
-    from onoff_cosim.controller.planning import open_loop_from_bits
+    from onoff_cosim.controller.openloop import open_loop_from_bits
 
     if "bits" in override:
         p = replace(p, open_loop=open_loop_from_bits(scenario.model, override["bits"], C_act=scenario.C_act))
@@ -205,20 +207,70 @@ def _chunk_path(out_dir: Path, start: int) -> Path:
 
 
 def _save_chunk(out_dir: Path, start: int, rows: dict) -> None:
-    path = _chunk_path(out_dir, start)
-    tmp = path.with_name(path.name + ".partial.npz")
-    np.savez(tmp, **rows)
-    os.replace(tmp, path)
+    with atomic_path(_chunk_path(out_dir, start)) as tmp:
+        np.savez(tmp, **rows)
 
 
 def _load_done(out_dir: Path) -> dict[int, dict]:
     done = {}
     for path in sorted((out_dir / "chunks").glob("samples-*.npz")):
-        if path.name.endswith(".partial.npz"):
+        if ".partial" in path.name:  # left by an interrupted write of an older version
             continue
         with np.load(path) as data:
             done[int(path.stem.split("-")[1])] = {k: data[k] for k in FIELDS}
     return done
+
+
+def _prepare_out(out: Path, meta: dict, resume: bool) -> dict[int, dict]:
+    """Check the results folder against ``resume``, record the settings; the chunks already done."""
+    meta_path = out / "campaign.json"
+    if out.exists() and any(out.iterdir()):
+        if not resume:
+            raise UserError(f"{out} already holds a campaign; pass --resume to continue it or choose another --out")
+        if meta_path.is_file():
+            old = json.loads(meta_path.read_text())
+            if {k: old.get(k) for k in meta} != meta:
+                raise UserError(f"{out}: --resume with other settings than the saved campaign ({meta_path})")
+    try:
+        (out / "chunks").mkdir(parents=True, exist_ok=True)
+        atomic_write(meta_path, dumps(meta, indent=2))
+    except OSError as exc:
+        raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    return _load_done(out) if resume else {}
+
+
+def _dask_client(address: str):
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UserError("--dask needs dask.distributed: pip install 'onoff-cosim[dask]'") from None
+    try:
+        return Client(address, timeout="10s")
+    except OSError as exc:
+        raise UserError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+
+
+def _execute(tasks, args: tuple, *, workers: int, dask_address: str | None, finished) -> None:
+    """Run the chunks serially, on local worker processes or on a Dask cluster; ``finished(start, rows)``
+    is called as each completes."""
+    scenario_ref = args[0]
+    if dask_address:
+        from distributed import as_completed as dask_completed
+
+        with _dask_client(dask_address) as client:
+            futures = {client.submit(run_chunk, scenario_ref, idx, *args[1:], pure=False): s for s, idx in tasks}
+            for fut in dask_completed(futures):
+                finished(futures[fut], fut.result())
+    elif workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_chunk, scenario_ref, idx, *args[1:]): s for s, idx in tasks}
+            for fut in as_completed(futures):
+                finished(futures[fut], fut.result())
+    else:
+        for s, idx in tasks:
+            finished(s, run_chunk(scenario_ref, idx, *args[1:]))
 
 
 def run_campaign(
@@ -250,68 +302,21 @@ def run_campaign(
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
-    meta = {
-        "scenario": scenario_ref,
-        "samples": samples,
-        "seed": seed,
-        "plant": plant,
-        "solver": solver,
-        "plan_override": plan_override,
-        "open_loop": open_loop,
-    }
-    meta_path = out / "campaign.json"
-    if out.exists() and any(out.iterdir()):
-        if not resume:
-            raise UserError(f"{out} already holds a campaign; pass --resume to continue it or choose another --out")
-        if meta_path.is_file():
-            old = json.loads(meta_path.read_text())
-            if {k: old.get(k) for k in meta} != meta:
-                raise UserError(f"{out}: --resume with other settings than the saved campaign ({meta_path})")
-    try:
-        (out / "chunks").mkdir(parents=True, exist_ok=True)
-        meta_path.write_text(json.dumps(meta, indent=2))
-    except OSError as exc:
-        raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
-    done = _load_done(out) if resume else {}
-    starts = [s for s in range(0, samples, CHUNK) if s not in done]
+    args = (scenario_ref, seed, plant, solver, plan_override, open_loop)
+    meta = {"scenario": scenario_ref, "samples": samples, "seed": seed, "plant": plant, "solver": solver}
+    meta.update(plan_override=plan_override, open_loop=open_loop)
+    results = _prepare_out(out, meta, resume)
     bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
-    bar.advance(sum(len(v["index"]) for v in done.values()))
+    bar.advance(sum(len(v["index"]) for v in results.values()))
+    tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in range(0, samples, CHUNK) if s not in results]
+
+    def finished(start: int, rows: dict) -> None:
+        results[start] = rows
+        _save_chunk(out, start, rows)
+        bar.advance(len(rows["index"]))
+
     t0 = time.perf_counter()
-    tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in starts]
-    results = dict(done)
-
-    def collect(futures: dict, completed) -> None:
-        for fut in completed(futures):
-            s = futures[fut]
-            results[s] = fut.result()
-            _save_chunk(out, s, results[s])
-            bar.advance(len(results[s]["index"]))
-
-    args = (seed, plant, solver, plan_override, open_loop)
-    if dask_address:
-        try:
-            from distributed import Client
-            from distributed import as_completed as dask_completed
-        except ImportError:
-            raise UserError("--dask needs dask.distributed: pip install 'onoff-cosim[dask]'") from None
-        try:
-            client = Client(dask_address, timeout="10s")
-        except OSError as exc:
-            raise UserError(f"--dask {dask_address}: cannot reach the scheduler ({exc})") from None
-        with client:
-            collect(
-                {client.submit(run_chunk, scenario_ref, idx, *args, pure=False): s for s, idx in tasks}, dask_completed
-            )
-    elif workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            collect({pool.submit(run_chunk, scenario_ref, idx, *args): s for s, idx in tasks}, as_completed)
-    else:
-        for s, idx in tasks:
-            results[s] = run_chunk(scenario_ref, idx, *args)
-            _save_chunk(out, s, results[s])
-            bar.advance(len(idx))
+    _execute(tasks, args, workers=workers, dask_address=dask_address, finished=finished)
     wall = time.perf_counter() - t0
     rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
     p = scenario_plan(scenario)
@@ -326,10 +331,6 @@ def _write_results(out: Path, camp: Campaign) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = out / ".samples.parquet.partial"
-    pq.write_table(pa.table({k: v for k, v in camp.rows.items()}), tmp)
-    os.replace(tmp, out / "samples.parquet")
-    summary = camp.summary()
-    tmp = out / ".summary.json.partial"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, out / "summary.json")
+    with atomic_path(out / "samples.parquet") as tmp:
+        pq.write_table(pa.table(dict(camp.rows)), tmp)
+    atomic_write(out / "summary.json", dumps(camp.summary(), indent=2))

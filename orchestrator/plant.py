@@ -1,41 +1,90 @@
-"""The plant a run steps: a mapped co-simulation FMU (any FMI 2.0/3.0) or the design model itself."""
+"""The plants a run steps: one protocol, met by a mapped FMU (any FMI 2.0/3.0) and by the design model."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from onoff_cosim.controller.model import DesignModel
-from .errors import UserError
-from .scenario import PlantSpec
 from onoff_cosim.plant_fmu import (
     CoSimulationFMU,
     FMUBuildError,
     FMUError,
     FMUInfo,
+    FMUStepError,
     VariableRole,
     builtin_fmu,
     check_variables,
     ensure_built,
     inspect_fmu,
     is_fmu_source_dir,
-    piezoleg_parameters,
 )
 
-__all__ = ["DiscretePlant", "FMUPlant", "PlantError", "resolve_fmu"]
+from .errors import UserError
+from .scenario import PlantSpec
+
+__all__ = ["Counters", "DiscretePlant", "FMUPlant", "Period", "Plant", "PlantError", "resolve_fmu"]
 
 
 class PlantError(UserError):
     """The plant FMU cannot be used as the scenario maps it."""
 
 
+@dataclass(frozen=True)
+class Period:
+    """The fine-step trace of one control period: at the end of each fine step, the time [s],
+    the plant's state, the disturbance voltage held over the step and the applied voltage;
+    ``energy_J`` is the plant's own actuator-energy counter at the end (None if it has none)."""
+
+    time: np.ndarray
+    state: np.ndarray
+    w: np.ndarray
+    voltage: np.ndarray
+    energy_J: float | None = None
+
+
+@dataclass(frozen=True)
+class Counters:
+    """The plant's own counts at the end of a run, None where it keeps none."""
+
+    switches: int | None = None
+    energy_J: float | None = None
+
+
+class Plant(Protocol):
+    """What the co-simulation master steps: start from x(0), hold a command over one control
+    period with its fine-step disturbance, read the state and the measured outputs."""
+
+    kind: str
+    identity: dict
+    messages: list[str]
+
+    def start(self, x0: np.ndarray) -> None: ...
+
+    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
+        """Apply ``bit`` over period k with the disturbance ``w`` (one value per fine step);
+        with ``trace``, return the fine-step trace. An FMI failure raises
+        :class:`FMUStepError`, whose ``partial`` holds the trace up to the failure."""
+        ...
+
+    def state(self) -> np.ndarray: ...
+
+    def measured(self) -> np.ndarray: ...
+
+    def counters(self) -> Counters: ...
+
+    def close(self) -> None: ...
+
+
 def resolve_fmu(spec: PlantSpec) -> Path:
     """The .fmu file a ``[plant] fmu`` entry names, building it from C sources if needed.
 
     ``builtin:NAME`` is a model shipped in ``plant_fmu``; a path (relative to the
-    scenario file) is either a ``.fmu`` or a model source folder shaped like
-    ``plant_fmu/csrc/PiezoLeg``, which is built into the cache on first use.
+    scenario file) is either a ``.fmu`` or a model source folder shaped like the
+    built-in ones, which is built into the cache on first use.
     """
     try:
         if spec.builtin is not None:
@@ -53,10 +102,11 @@ def resolve_fmu(spec: PlantSpec) -> Path:
 
 
 def _roles(spec: PlantSpec) -> list[VariableRole]:
+    """Each mapped variable with the causalities and types its role allows."""
     m = spec.map
     inputs = ("input",)
     outputs = ("output", "local")
-    roles = [VariableRole("[plant.map] command", m.command, inputs)]
+    roles = [VariableRole("[plant.map] command", m.command, inputs)] if m.command else []
     if m.disturbance:
         roles.append(VariableRole("[plant.map] disturbance", m.disturbance, inputs, ("real",)))
     roles += [VariableRole("[plant.map] measured", name, outputs, ("real",)) for name in m.measured]
@@ -72,44 +122,48 @@ def _roles(spec: PlantSpec) -> list[VariableRole]:
     return roles
 
 
+def _unmapped(spec: PlantSpec) -> list[str]:
+    """The map entries every plant needs that neither the scenario nor the model folder gives."""
+    need = {"command": spec.map.command, "measured": spec.map.measured, "state": spec.map.state}
+    return [f"[plant.map] {key}: not mapped (the FMU carries no defaults; name it)" for key, v in need.items() if not v]
+
+
 class FMUPlant:
     """A co-simulation FMU stepped at the fine step with the scenario's variable map.
 
     Checked before the first run (FMI version, co-simulation, each mapped
     variable's presence, causality and type, FMPy's validation; all problems in
-    one error), instantiated once, and reset between runs.
+    one error), instantiated once, and reset between runs. Parameters named in
+    the model folder's ``plant.toml`` ``[design]`` follow from ``model``.
     """
 
     kind = "fmu"
 
-    def __init__(self, spec: PlantSpec, model: DesignModel | None, *, levels=None, C_act: float | None = None):
-        """``model`` is the scenario's design model (needed for the built-in FMU, whose
-        parameters are derived from it); without one, ``levels`` gives the input levels."""
+    def __init__(
+        self, spec: PlantSpec, model: DesignModel | None = None, *, Ts=None, levels=None, C_act: float | None = None
+    ):
+        """``model`` is the scenario's design model; without one (identifying a bare FMU),
+        ``Ts`` and ``levels`` give the control period and the input levels."""
         self.spec = spec
         self.model = model
         self.levels = tuple(levels) if levels is not None else model.levels
-        self.C_act = C_act
+        self.Ts = float(Ts) if Ts is not None else model.Ts
+        self.substeps = max(1, round(self.Ts / spec.step))
+        self.h = self.Ts / self.substeps
         self.path = resolve_fmu(spec)
         try:
             self.info: FMUInfo = inspect_fmu(self.path)
         except FMUError as exc:
             raise PlantError(f"[plant] fmu: {exc}") from None
-        problems = check_variables(self.info, _roles(spec))
+        problems = _unmapped(spec) + check_variables(self.info, _roles(spec))
         if problems:
             raise PlantError(
                 f"{self.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems)
             )
-        self.parameters = self._parameters()
-        cmd = self.info.variable(spec.map.command)
-        if spec.map.command_levels is not None:
-            self.command_levels = spec.map.command_levels
-        elif cmd.kind in ("boolean", "integer"):
-            self.command_levels = (0, 1)
-        else:
-            self.command_levels = self.levels
-        self._w_offset = 0.0
-        if spec.builtin == "PiezoLeg":
-            self._w_offset = self.levels[0]  # OFF volts ride on w; V_on is the ON-OFF span
+        self.parameters = self._parameters(C_act)
+        self.command_levels = self._command_levels()
+        via_w = spec.data.design.off_level_via_disturbance
+        self._w_offset = self.levels[0] if via_w else 0.0
         try:
             self.fmu = CoSimulationFMU(self.info)
         except FMUError as exc:
@@ -123,22 +177,23 @@ class FMUPlant:
             "model_name": self.info.model_name,
         }
 
-    def _parameters(self) -> dict[str, float]:
+    def _command_levels(self) -> tuple:
+        """Values written to the command input for OFF and ON."""
+        if self.spec.map.command_levels is not None:
+            return self.spec.map.command_levels
+        if self.info.variable(self.spec.map.command).kind in ("boolean", "integer"):
+            return (0, 1)
+        return self.levels
+
+    def _parameters(self, C_act: float | None) -> dict[str, float]:
+        """The ``[design]`` parameters from the design model, then the scenario's overrides."""
         params: dict[str, float] = {}
-        if self.spec.builtin == "PiezoLeg" and self.model is not None:
-            m = self.model
-            if not np.allclose(m.Bw, m.B, rtol=0, atol=0):
-                raise PlantError(
-                    "[model] Bw: the built-in PiezoLeg applies w through B; Bw must equal B "
-                    "(or swap in an FMU with a separate disturbance path)"
-                )
+        m = self.model
+        if m is not None:
             try:
-                params.update(piezoleg_parameters(m.A, m.B, m.Ts))
+                params.update(self.spec.data.design.values(m.A, m.B, m.Bw, m.Ts, m.levels, C_act))
             except ValueError as exc:
-                raise PlantError(f"[model] A, B: {exc}") from None
-            params["V_on"] = m.levels[1] - m.levels[0]
-            if self.C_act is not None:
-                params["C_act"] = self.C_act
+                raise PlantError(f"[model] {exc}") from None
         params.update({k: float(v) for k, v in self.spec.parameters.items()})
         return params
 
@@ -151,15 +206,33 @@ class FMUPlant:
         except FMUError as exc:
             raise PlantError(str(exc)) from None
 
-    def apply(self, bit: int, *, step: int, time: float) -> None:
-        self.fmu.set(self.spec.map.command, self.command_levels[int(bit)], step=step, time=time)
+    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
+        """The command set once, then ``DoStep`` per fine step (a true step, no interpolation);
+        the disturbance is written once if it is constant over the period, else every fine step."""
+        pm, n, h = self.spec.map, self.substeps, self.h
+        self.fmu.set(pm.command, self.command_levels[int(bit)], step=k, time=k * self.Ts)
+        w = np.asarray(w, dtype=float)
+        constant = bool(np.all(w == w[0]))
+        rows: list[tuple] = []
+        try:
+            for j in range(n):
+                t = (k * n + j) * h
+                if pm.disturbance and (j == 0 or not constant):
+                    self.fmu.set(pm.disturbance, w[j] + self._w_offset, step=k, time=t)
+                self.fmu.step(t, h, step=k)
+                if trace:
+                    volts = self.fmu.get(pm.voltage) if pm.voltage else self.levels[int(bit)] + w[j]
+                    rows.append((t + h, self._read_state(), w[j], volts))
+        except FMUStepError as exc:
+            exc.partial = self._period(rows, energy=False)
+            raise
+        return self._period(rows) if trace else None
 
-    def disturb(self, w: float, *, step: int, time: float) -> None:
-        if self.spec.map.disturbance:
-            self.fmu.set(self.spec.map.disturbance, w + self._w_offset, step=step, time=time)
-
-    def advance(self, t: float, h: float, *, step: int) -> None:
-        self.fmu.step(t, h, step=step)
+    def _period(self, rows: list[tuple], *, energy: bool = True) -> Period:
+        n = len(self.spec.map.state)
+        t, x, w, v = (list(col) for col in zip(*rows, strict=True)) if rows else ([], [], [], [])
+        e = self.counters().energy_J if energy else None
+        return Period(np.array(t), np.array(x, dtype=float).reshape(len(t), n), np.array(w), np.array(v), e)
 
     def state(self) -> np.ndarray:
         return np.array(self._read_state())
@@ -167,8 +240,16 @@ class FMUPlant:
     def measured(self) -> np.ndarray:
         return np.array(self._read_measured())
 
-    def read(self, name: str | None) -> float | None:
-        return None if not name else self.fmu.get(name)
+    def counters(self) -> Counters:
+        """The FMU's switch and energy counters, where the map names them and they can be read."""
+        pm = self.spec.map
+        values = {}
+        for key, name, conv in (("switches", pm.switches, lambda v: int(round(v))), ("energy_J", pm.energy, float)):
+            try:
+                values[key] = conv(self.fmu.get(name)) if name else None
+            except FMUStepError:
+                values[key] = None
+        return Counters(**values)
 
     @property
     def messages(self) -> list[str]:
@@ -193,23 +274,18 @@ class DiscretePlant:
     def __init__(self, model: DesignModel):
         self.model = model
         self.x = np.zeros(model.n_states)
-        self._bit, self._w = 0, []
 
     def start(self, x0) -> None:
         self.x = np.array(x0, dtype=float)
-        self._bit, self._w = 0, []
 
-    def apply(self, bit: int, **_) -> None:
-        self._bit = int(bit)
-
-    def disturb(self, w: float, **_) -> None:
-        self._w.append(float(w))
-
-    def end_period(self) -> None:
+    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
         m = self.model
-        w = np.mean(self._w) if self._w else 0.0
-        self.x = m.A @ self.x + m.B[:, 0] * m.levels[self._bit] + m.Bw[:, 0] * w
-        self._w = []
+        w_mean = np.mean(w)
+        self.x = m.A @ self.x + m.B[:, 0] * m.levels[int(bit)] + m.Bw[:, 0] * w_mean
+        if not trace:
+            return None
+        volts = m.levels[int(bit)] + w_mean
+        return Period(np.array([k * m.Ts + m.Ts]), self.x.copy()[None, :], np.array([w_mean]), np.array([volts]))
 
     def state(self) -> np.ndarray:
         return self.x.copy()
@@ -217,8 +293,8 @@ class DiscretePlant:
     def measured(self) -> np.ndarray:
         return self.model.C @ self.x
 
-    def read(self, name) -> None:
-        return None
+    def counters(self) -> Counters:
+        return Counters()
 
     def close(self) -> None:
         pass

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from importlib.metadata import PackageNotFoundError, version
@@ -10,8 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from onoff_cosim.plant_fmu import atomic_path
+
 from .cosim import RunResult
 from .errors import UserError
+from .jsonout import dumps
 from .scenario import Scenario
 
 __all__ = [
@@ -22,8 +24,6 @@ __all__ = [
     "write_recording",
     "write_timeseries",
 ]
-
-STATE_NAMES_DEFAULT = ("theta", "omega")
 
 
 def package_versions() -> dict[str, str]:
@@ -75,8 +75,107 @@ def check_writable(path: Path) -> None:
         raise UserError(f"{path} is a folder, not a file")
 
 
-def _commit(tmp: Path, path: Path) -> None:
-    os.replace(tmp, path)
+def _rows(values, count: int, width: int) -> np.ndarray:
+    """A list of per-step vectors as a (count, width) array (also when empty)."""
+    return np.asarray(values, dtype=float).reshape(count, -1) if count else np.zeros((0, width))
+
+
+class _Series:
+    """Scalar series sent column-wise on the ``sim_time`` (and ``step``) timelines."""
+
+    def __init__(self, rec):
+        import rerun as rr
+
+        self.rr, self.rec = rr, rec
+
+    def send(self, entity: str, times_s, steps, values) -> None:
+        rr = self.rr
+        values = np.asarray(values, dtype=float)
+        if len(values) == 0:
+            return
+        indexes = [rr.TimeColumn("sim_time", duration=np.asarray(times_s, dtype=float))]
+        if steps is not None:
+            indexes.append(rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)))
+        self.rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+
+    def event(self, k: int, t: float, text: str, level: str = "INFO") -> None:
+        self.rec.set_time("sim_time", duration=float(t))
+        self.rec.set_time("step", sequence=int(k))
+        self.rec.log("events", self.rr.TextLog(text, level=level))
+
+
+def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity: dict | None) -> None:
+    """``meta/*`` (scenario, seed, FMU identity, versions) and the series styles, once."""
+    import rerun as rr
+
+    meta = {
+        "scenario": scenario.name,
+        "source": scenario.source,
+        "seed": result.seed,
+        "plant": result.plant,
+        "fmu": fmu_identity or {},
+        "versions": package_versions(),
+        "measurement_times": list(result.measurement_times),
+        "update_times": list(result.update_times),
+        "error": result.error,
+    }
+    rec.log("meta/run", rr.TextDocument(dumps(meta, indent=2), media_type="text/markdown"), static=True)
+    rec.log("meta/scenario", rr.TextDocument(scenario.text or "", media_type="text/plain"), static=True)
+    for s in names:
+        rec.log(f"target/{s}", rr.SeriesLines(names=f"target {s}", colors=[120, 120, 120]), static=True)
+        rec.log(f"nominal/{s}", rr.SeriesLines(names=f"nominal {s}", colors=[60, 160, 60]), static=True)
+        rec.log(f"plant/state/{s}", rr.SeriesLines(names=f"plant {s}", colors=[40, 110, 230]), static=True)
+        rec.log(f"estimate/{s}/mean", rr.SeriesLines(names=f"estimate {s}", colors=[230, 130, 30]), static=True)
+
+
+def _log_fine(series: _Series, log, names, Ts: float) -> None:
+    """The plant's states, the applied voltage and the disturbance at every fine step."""
+    fine_t = np.asarray(log.fine_time)
+    fine_x = _rows(log.fine_state, len(fine_t), len(names))
+    fine_step = np.floor(fine_t / Ts - 1e-9).astype(np.int64) if len(fine_t) else None
+    for i, s in enumerate(names):
+        series.send(f"plant/state/{s}", fine_t, fine_step, fine_x[:, i])
+    series.send("input/voltage", fine_t, fine_step, log.fine_voltage)
+    series.send("disturbance/w", fine_t, fine_step, log.fine_w)
+
+
+def _log_steps(series: _Series, result: RunResult, model, names, measured_names) -> None:
+    """Command, estimate band, nominal, target, samples, energy and tail solves at the control steps."""
+    log, Ts = result.log, model.Ts
+    k = np.asarray(log.step, dtype=np.int64)
+    tk = np.asarray(log.step_time, dtype=float)
+    series.send("input/command", tk, k, log.command)
+    est, std = _rows(log.estimate, len(k), len(names)), _rows(log.estimate_std, len(k), len(names))
+    nk = np.arange(model.N + 1)
+    for i, s in enumerate(names):
+        series.send(f"estimate/{s}/mean", tk, k, est[:, i])
+        series.send(f"estimate/{s}/upper", tk, k, est[:, i] + 2 * std[:, i])
+        series.send(f"estimate/{s}/lower", tk, k, est[:, i] - 2 * std[:, i])
+        series.send(f"nominal/{s}", nk * Ts, nk, result.nominal[:, i])
+        series.send(f"target/{s}", [0.0, model.N * Ts], [0, model.N], [model.xd[i]] * 2)
+    ks = np.asarray(log.sample_step, dtype=np.int64)
+    ys = _rows(log.sample_value, len(ks), len(measured_names))
+    for i, s in enumerate(measured_names):
+        series.send(f"sensor/{s}", ks * Ts, ks, ys[:, i])
+    done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
+    series.send("energy/sensor_J", tk[:done] + Ts, k[:done] + 1, log.sensor_energy)
+    series.send("energy/actuator_J", tk[:done] + Ts, k[:done] + 1, log.actuator_energy)
+    if log.updates:
+        ku = np.array([u[0] for u in log.updates], dtype=np.int64)
+        series.send("solver/tail_solve_time", ku * Ts, ku, [u[2] for u in log.updates])
+        series.send("solver/tail_cost", ku * Ts, ku, [u[1] for u in log.updates])
+
+
+def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
+    """Measurements, tail updates and a plant failure in the event log."""
+    for kk in result.log.sample_step:
+        series.event(kk, kk * Ts, f"measurement at step {kk}")
+    for kk, cost, secs, proven in result.log.updates:
+        note = "proven optimal" if proven else "NOT proven optimal"
+        series.event(kk, kk * Ts, f"tail update at step {kk}: predicted cost {cost:.4g}, {secs * 1e6:.0f} us, {note}")
+    if result.error:
+        t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * Ts
+        series.event(result.error_step or 0, t_err, f"plant error: {result.error}", level="ERROR")
 
 
 def write_recording(
@@ -96,97 +195,17 @@ def write_recording(
 
     path = Path(path)
     check_writable(path)
-    model = scenario.model
     names = tuple(state_names or scenario.plant.map.state)
-    measured_names = tuple(scenario.plant.map.measured)
-    log = result.log
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    rec.save(str(tmp), default_blueprint=blueprint(names))
-    try:
-        meta = {
-            "scenario": scenario.name,
-            "source": scenario.source,
-            "seed": result.seed,
-            "plant": result.plant,
-            "fmu": fmu_identity or {},
-            "versions": package_versions(),
-            "measurement_times": list(result.measurement_times),
-            "update_times": list(result.update_times),
-            "error": result.error,
-        }
-        rec.log("meta/run", rr.TextDocument(json.dumps(meta, indent=2), media_type="text/markdown"), static=True)
-        rec.log("meta/scenario", rr.TextDocument(scenario.text or "", media_type="text/plain"), static=True)
-        for s in names:
-            rec.log(f"target/{s}", rr.SeriesLines(names=f"target {s}", colors=[120, 120, 120]), static=True)
-            rec.log(f"nominal/{s}", rr.SeriesLines(names=f"nominal {s}", colors=[60, 160, 60]), static=True)
-            rec.log(f"plant/state/{s}", rr.SeriesLines(names=f"plant {s}", colors=[40, 110, 230]), static=True)
-            rec.log(f"estimate/{s}/mean", rr.SeriesLines(names=f"estimate {s}", colors=[230, 130, 30]), static=True)
-
-        def send(entity, times_s, steps, values):
-            values = np.asarray(values, dtype=float)
-            if len(values) == 0:
-                return
-            indexes = [rr.TimeColumn("sim_time", duration=np.asarray(times_s, dtype=float))]
-            if steps is not None:
-                indexes.append(rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)))
-            rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
-
-        fine_t = np.asarray(log.fine_time)
-        fine_x = np.asarray(log.fine_state).reshape(len(fine_t), -1) if len(fine_t) else np.zeros((0, len(names)))
-        fine_step = np.floor(fine_t / model.Ts - 1e-9).astype(np.int64) if len(fine_t) else None
-        for i, s in enumerate(names):
-            send(f"plant/state/{s}", fine_t, fine_step, fine_x[:, i])
-        send("input/voltage", fine_t, fine_step, log.fine_voltage)
-        send("disturbance/w", fine_t, fine_step, log.fine_w)
-
-        k = np.asarray(log.step, dtype=np.int64)
-        tk = np.asarray(log.step_time, dtype=float)
-        send("input/command", tk, k, log.command)
-        est = np.asarray(log.estimate).reshape(len(k), -1) if len(k) else np.zeros((0, len(names)))
-        std = np.asarray(log.estimate_std).reshape(len(k), -1) if len(k) else np.zeros((0, len(names)))
-        for i, s in enumerate(names):
-            send(f"estimate/{s}/mean", tk, k, est[:, i])
-            send(f"estimate/{s}/upper", tk, k, est[:, i] + 2 * std[:, i])
-            send(f"estimate/{s}/lower", tk, k, est[:, i] - 2 * std[:, i])
-            nk = np.arange(model.N + 1)
-            send(f"nominal/{s}", nk * model.Ts, nk, result.nominal[:, i])
-            send(f"target/{s}", [0.0, model.N * model.Ts], [0, model.N], [model.xd[i]] * 2)
-        ks = np.asarray(log.sample_step, dtype=np.int64)
-        ys = np.asarray(log.sample_value).reshape(len(ks), -1) if len(ks) else np.zeros((0, len(measured_names)))
-        for i, s in enumerate(measured_names):
-            send(f"sensor/{s}", ks * model.Ts, ks, ys[:, i])
-        done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
-        send("energy/sensor_J", tk[:done] + model.Ts, k[:done] + 1, log.sensor_energy)
-        send("energy/actuator_J", tk[:done] + model.Ts, k[:done] + 1, log.actuator_energy)
-        if log.updates:
-            ku = np.array([u[0] for u in log.updates], dtype=np.int64)
-            send("solver/tail_solve_time", ku * model.Ts, ku, [u[2] for u in log.updates])
-            send("solver/tail_cost", ku * model.Ts, ku, [u[1] for u in log.updates])
-        for kk in ks:
-            rec.set_time("sim_time", duration=float(kk * model.Ts))
-            rec.set_time("step", sequence=int(kk))
-            rec.log("events", rr.TextLog(f"measurement at step {kk}", level="INFO"))
-        for kk, cost, secs, proven in log.updates:
-            rec.set_time("sim_time", duration=float(kk * model.Ts))
-            rec.set_time("step", sequence=int(kk))
-            note = "proven optimal" if proven else "NOT proven optimal"
-            rec.log(
-                "events",
-                rr.TextLog(
-                    f"tail update at step {kk}: predicted cost {cost:.4g}, {secs * 1e6:.0f} us, {note}", level="INFO"
-                ),
-            )
-        if result.error:
-            t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * model.Ts
-            rec.set_time("sim_time", duration=float(t_err))
-            rec.set_time("step", sequence=int(result.error_step or 0))
-            rec.log("events", rr.TextLog(f"plant error: {result.error}", level="ERROR"))
+    with atomic_path(path) as tmp:
+        rec.save(str(tmp), default_blueprint=blueprint(names))
+        series = _Series(rec)
+        _log_static(rec, scenario, result, names, fmu_identity)
+        _log_fine(series, result.log, names, scenario.model.Ts)
+        _log_steps(series, result, scenario.model, names, tuple(scenario.plant.map.measured))
+        _log_events(series, result, scenario.model.Ts)
         rec.flush()
         rec.disconnect()
-        _commit(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -198,31 +217,27 @@ def write_timeseries(path: str | Path, scenario: Scenario, result: RunResult) ->
     path = Path(path)
     check_writable(path)
     log = result.log
-    names = scenario.plant.map.state
+    n = len(log.step)
     cols: dict[str, list] = {"step": list(log.step), "sim_time_s": list(log.step_time), "command": list(log.command)}
-    true = np.asarray(log.true_state).reshape(len(log.step), -1)
-    est = np.asarray(log.estimate).reshape(len(log.step), -1)
-    std = np.asarray(log.estimate_std).reshape(len(log.step), -1)
-    for i, s in enumerate(names):
+    true, est, std = (
+        _rows(v, n, len(scenario.plant.map.state)) for v in (log.true_state, log.estimate, log.estimate_std)
+    )
+    for i, s in enumerate(scenario.plant.map.state):
         cols[f"{s}"] = true[:, i].tolist()
         cols[f"{s}_estimate"] = est[:, i].tolist()
         cols[f"{s}_std"] = std[:, i].tolist()
-        cols[f"{s}_nominal"] = result.nominal[: len(log.step), i].tolist()
+        cols[f"{s}_nominal"] = result.nominal[:n, i].tolist()
     sampled = dict(zip(log.sample_step, log.sample_value, strict=True))
     for j, s in enumerate(scenario.plant.map.measured):
         cols[f"sensor_{s}"] = [float(sampled[k][j]) if k in sampled else None for k in log.step]
     updates = {u[0]: u for u in log.updates}
     cols["tail_update"] = [k in updates for k in log.step]
     cols["tail_cost"] = [float(updates[k][1]) if k in updates else None for k in log.step]
-    missing = [None] * (len(log.step) - len(log.sensor_energy))  # a period the plant failed in
+    missing = [None] * (n - len(log.sensor_energy))  # a period the plant failed in
     cols["sensor_energy_J"] = list(log.sensor_energy) + missing
     cols["actuator_energy_J"] = list(log.actuator_energy) + missing
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(pa.table(cols), tmp)
-        _commit(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -6,13 +6,22 @@ import copy
 import importlib.resources
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from onoff_cosim.controller.model import DesignModel, ModelError
 from onoff_cosim.controller.planning import POLICIES
+from onoff_cosim.plant_fmu import (
+    DEFAULT_MODEL,
+    MAP_KEYS,
+    FMUBuildError,
+    PlantData,
+    PlantDataError,
+    builtin_source_dir,
+    is_fmu_source_dir,
+)
 
 __all__ = [
     "BUILTIN_SCENARIOS",
@@ -85,14 +94,19 @@ class Ripple:
 
 @dataclass(frozen=True)
 class PlantMap:
-    """How the plant FMU's variables serve the controller (``[plant.map]``)."""
+    """How the plant FMU's variables serve the controller (``[plant.map]``).
 
-    command: str = "u"
+    Unset entries come from the model folder's ``plant.toml`` (see
+    :class:`onoff_cosim.plant_fmu.PlantData`); an FMU without one is mapped in full by
+    its scenario, and what is still missing is reported when the plant is loaded.
+    """
+
+    command: str | None = None
     command_levels: tuple | None = None
-    disturbance: str | None = "w"
-    measured: tuple[str, ...] = ("theta",)
-    state: tuple[str, ...] = ("theta", "omega")
-    initial_state: tuple[str, ...] | None = ("theta0", "omega0")
+    disturbance: str | None = None
+    measured: tuple[str, ...] = ()
+    state: tuple[str, ...] = ()
+    initial_state: tuple[str, ...] | None = None
     switches: str | None = None
     energy: str | None = None
     voltage: str | None = None
@@ -100,7 +114,10 @@ class PlantMap:
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """``[plant]``: which FMU, its fine step, variable map and parameter overrides."""
+    """``[plant]``: which FMU, its fine step, variable map and parameter overrides.
+
+    ``data`` is the model folder's ``plant.toml`` (empty for a bare .fmu file).
+    """
 
     fmu: str
     step: float
@@ -108,10 +125,19 @@ class PlantSpec:
     parameters: dict = field(default_factory=dict)
     base_dir: Path = Path(".")
     fmi_version: int = 2  # for built-in models and source folders; a .fmu file says its own
+    data: PlantData = PlantData()
 
     @property
     def builtin(self) -> str | None:
         return self.fmu.split(":", 1)[1] if self.fmu.startswith("builtin:") else None
+
+    def model_folder(self) -> Path | None:
+        """The model source folder the FMU is built from (None for a .fmu file)."""
+        if self.builtin is not None:
+            return builtin_source_dir(self.builtin)
+        path = Path(self.fmu).expanduser()
+        path = path if path.is_absolute() else self.base_dir / path
+        return path if is_fmu_source_dir(path) else None
 
 
 @dataclass(frozen=True)
@@ -261,6 +287,11 @@ def _matrix_from(table: _Table, key: str, default=...):
     return arr
 
 
+def _model_error(table: _Table, key: str, exc: ModelError) -> ScenarioError:
+    """A controller-side validation error, re-worded to name the file, table and key."""
+    return table.error(key, str(exc).split(": ", 1)[1] if ": " in str(exc) else str(exc))
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name or any scenario file by path.
 
@@ -273,10 +304,25 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     for key in data:
         if key not in known:
             raise ScenarioError(src, f"unknown table [{key}] (allowed: {', '.join(sorted(known))})")
-
     meta = _Table(src, data, "scenario", required=False)
     description = meta.get("description", "", kind=str)
     meta.get("extends", None)
+    model = _design_model(src, data)
+    return Scenario(
+        name=name,
+        source=str(path),
+        description=description,
+        model=model,
+        **_sensing(src, data, model),
+        **_planning(src, data),
+        ripple=_ripple(src, data),
+        plant=_plant_spec(src, data, model, path.parent),
+        text=text,
+    )
+
+
+def _design_model(src, data: dict) -> DesignModel:
+    """``[model]``, ``[input]``, ``[noise]`` and ``[task]``: the design model of eqs. (1)-(2)."""
     mdl = _Table(src, data, "model")
     inp = _Table(src, data, "input", required=False)
     noise = _Table(src, data, "noise")
@@ -301,24 +347,27 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     noise.check_unknown({"Q", "R", "P0", "x0"})
     task.check_unknown({"N", "xd", "W"})
     try:
-        model = DesignModel(**fields)
+        return DesignModel(**fields)
     except ModelError as exc:
         table, key = _MODEL_FIELDS.get(exc.field, ("model", exc.field))
         message = str(exc).split(": ", 1)[1] if ": " in str(exc) else str(exc)
         raise ScenarioError(src, message, table=table, key=key) from None
 
+
+def _sensing(src, data: dict, model: DesignModel) -> dict:
+    """``[sensing]``: how many measurements, fixed times, update policy, delay, energy per sample."""
     sensing = _Table(src, data, "sensing", required=False)
     a = sensing.get("measurements", 1, kind=int)
     try:
         model.check_measurement_count(a)
     except ModelError as exc:
-        raise sensing.error("measurements", str(exc).split(": ", 1)[1]) from None
+        raise _model_error(sensing, "measurements", exc) from None
     times = sensing.get("times", None)
     if times is not None:
         try:
             times = model.check_times(times)
         except ModelError as exc:
-            raise sensing.error("times", str(exc).split(": ", 1)[1]) from None
+            raise _model_error(sensing, "times", exc) from None
         if len(times) != a:
             raise sensing.error("times", f"lists {len(times)} times but measurements = {a}")
     policy = sensing.get("update_policy", "auto", kind=str)
@@ -331,7 +380,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if e_sample < 0:
         raise sensing.error("energy_per_sample", f"must be >= 0 J, got {e_sample}")
     sensing.check_unknown({"measurements", "times", "update_policy", "delay", "energy_per_sample"})
+    return dict(measurements=a, measurement_times=times, update_policy=policy, delay=delay, sensor_energy_J=e_sample)
 
+
+def _ripple(src, data: dict) -> Ripple:
+    """``[disturbance]``: the supply ripple on top of the per-period Gaussian disturbance."""
     dist = _Table(src, data, "disturbance", required=False)
     ripple = Ripple(
         amplitude=dist.get("ripple_amplitude", 0.0, kind=float),
@@ -341,7 +394,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if ripple.frequency < 0:
         raise dist.error("ripple_frequency", f"must be >= 0 Hz, got {ripple.frequency}")
     dist.check_unknown({"ripple_amplitude", "ripple_frequency", "ripple_phase"})
+    return ripple
 
+
+def _planning(src, data: dict) -> dict:
+    """``[planning]``: Monte Carlo size and tolerance of Step 3, and the energy terms of eq. (23)."""
     planning = _Table(src, data, "planning", required=False)
     samples = planning.get("samples", 1000, kind=int)
     if samples < 2:
@@ -356,31 +413,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if C_act < 0:
         raise planning.error("C_act", f"must be >= 0 F, got {C_act}")
     planning.check_unknown({"samples", "rel_tol", "energy_weight", "C_act"})
-
-    plant = _plant_spec(src, data, model, path.parent)
-    return Scenario(
-        name=name,
-        source=str(path),
-        description=description,
-        model=model,
-        measurements=a,
-        measurement_times=times,
-        update_policy=policy,
-        delay=delay,
-        sensor_energy_J=e_sample,
-        C_act=C_act,
-        energy_weight=energy_weight,
-        plant=plant,
-        ripple=ripple,
-        samples=samples,
-        rel_tol=rel_tol,
-        text=text,
-    )
+    return dict(samples=samples, rel_tol=rel_tol, energy_weight=energy_weight, C_act=C_act)
 
 
 def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpec:
+    """``[plant]``: the FMU (a built-in model by default), its fine step, parameters and map."""
     plant = _Table(src, data, "plant", required=False)
-    fmu = plant.get("fmu", "builtin:PiezoLeg", kind=str)
+    fmu = plant.get("fmu", f"builtin:{DEFAULT_MODEL}", kind=str)
     step = plant.get("step", model.Ts / 10, kind=float)
     if not (step > 0 and np.isfinite(step)):
         raise plant.error("step", f"must be a positive number of seconds, got {step}")
@@ -396,55 +435,47 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     ):
         raise plant.error("parameters", "must be a table of numeric parameter values")
     plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version"})
+    spec = PlantSpec(fmu=fmu, step=step, map=PlantMap(), base_dir=base_dir, fmi_version=fmi_version)
+    try:
+        folder = spec.model_folder()
+        folder_data = PlantData.read(folder) if folder is not None else PlantData()
+    except (FMUBuildError, PlantDataError) as exc:
+        raise plant.error("fmu", str(exc)) from None
+    pmap = _plant_map(src, data, model, folder_data.map)
+    return replace(spec, map=pmap, parameters=dict(params), data=folder_data)
+
+
+def _plant_map(src, data: dict, model: DesignModel, defaults: dict) -> PlantMap:
+    """``[plant.map]`` over the model folder's defaults, with the counts checked against the model."""
     m = _Table(src, data, "plant.map", required=False)
-    defaults = PlantMap()
-    levels = m.get("command_levels", None)
-    if levels is not None:
-        if not (isinstance(levels, list) and len(levels) == 2 and all(isinstance(v, int | float) for v in levels)):
-            raise m.error("command_levels", f"must be two values [OFF, ON], got {levels!r}")
-        if levels[0] == levels[1]:
-            raise m.error("command_levels", "OFF and ON must differ")
-        levels = tuple(levels)
-    state = m.get("state", defaults.state, kind="names")
-    if len(state) != model.n_states:
-        raise m.error("state", f"maps {len(state)} outputs but the design model has {model.n_states} states")
-    measured = m.get("measured", defaults.measured, kind="names")
-    if len(measured) != model.n_outputs:
-        raise m.error("measured", f"maps {len(measured)} outputs but C has {model.n_outputs} rows")
-    builtin = fmu == "builtin:PiezoLeg"
-    # The built-in FMU's own names are the defaults; any other FMU maps its variables explicitly.
-    if "initial_state" in m.data:
-        initial = m.get("initial_state", kind="names")
-        if len(initial) != model.n_states:
-            raise m.error("initial_state", f"maps {len(initial)} parameters but the model has {model.n_states} states")
-    else:
-        initial = defaults.initial_state if builtin else None
+    m.check_unknown(set(MAP_KEYS))
+    given = {}
+    for key in m.data:
+        if key == "command_levels":
+            given[key] = _command_levels(m)
+        elif key in ("measured", "state", "initial_state"):
+            given[key] = m.get(key, kind="names")
+        else:
+            given[key] = m.get(key, kind=str)
+    values = {**defaults, **given}
+    for key in ("measured", "state", "initial_state"):
+        if isinstance(values.get(key), str):
+            values[key] = (values[key],)
+    counts = {"state": model.n_states, "initial_state": model.n_states, "measured": model.n_outputs}
+    for key, n in counts.items():
+        names = values.get(key)
+        if names is not None and len(names) != n:
+            what = "C has" if key == "measured" else "the design model has"
+            unit = "rows" if key == "measured" else "states"
+            kind = "parameters" if key == "initial_state" else "outputs"
+            raise m.error(key, f"maps {len(names)} {kind} but {what} {n} {unit}")
+    return PlantMap(**values)
 
-    def optional_name(key: str, builtin_default: str) -> str | None:
-        return m.get(key, kind=str) if key in m.data else (builtin_default if builtin else None)
 
-    pmap = PlantMap(
-        command=m.get("command", defaults.command, kind=str),
-        command_levels=levels,
-        disturbance=optional_name("disturbance", "w"),
-        measured=measured,
-        state=state,
-        initial_state=initial,
-        switches=optional_name("switches", "switches"),
-        energy=optional_name("energy", "E_act"),
-        voltage=optional_name("voltage", "V"),
-    )
-    m.check_unknown(
-        {
-            "command",
-            "command_levels",
-            "disturbance",
-            "measured",
-            "state",
-            "initial_state",
-            "switches",
-            "energy",
-            "voltage",
-        }
-    )
-    return PlantSpec(fmu=fmu, step=step, map=pmap, parameters=dict(params), base_dir=base_dir, fmi_version=fmi_version)
+def _command_levels(m: _Table) -> tuple:
+    levels = m.get("command_levels")
+    if not (isinstance(levels, list) and len(levels) == 2 and all(isinstance(v, int | float) for v in levels)):
+        raise m.error("command_levels", f"must be two values [OFF, ON], got {levels!r}")
+    if levels[0] == levels[1]:
+        raise m.error("command_levels", "OFF and ON must differ")
+    return tuple(levels)

@@ -9,9 +9,12 @@ from itertools import combinations
 import numpy as np
 
 from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.planning import open_loop_plan, plan
-from onoff_cosim.controller.simulate import closed_loop, draw_noise
+from onoff_cosim.controller.openloop import open_loop_plan
+from onoff_cosim.controller.planning import plan
+from onoff_cosim.controller.simulate import closed_loop
+from onoff_cosim.controller.switching import switch_ons, switching_energy
 
 __all__ = ["BruteForce", "bruteforce", "energy_tradeoff"]
 
@@ -84,10 +87,62 @@ def bruteforce(
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
 
 
-def _switch_ons(bits: np.ndarray) -> np.ndarray:
-    """OFF-to-ON switches of each row of applied bits (u(-1) = 0)."""
-    padded = np.concatenate([np.zeros((len(bits), 1), np.int8), bits], axis=1)
-    return np.sum(np.diff(padded, axis=1) == 1, axis=1)
+def _mean_and_stderr(cost: np.ndarray) -> dict:
+    return {"mean_cost": float(cost.mean()), "stderr": float(cost.std(ddof=1) / np.sqrt(len(cost)))}
+
+
+def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list[dict]:
+    """Eq. (23) for each weight: the plan's switches and nominal error, and the closed loop
+    with one measurement built on it."""
+    per_switch = switching_energy(C_act, model.levels)
+    rows = []
+    for lam in weights:
+        ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
+        p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
+        res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
+        ons = switch_ons(res.bits)
+        rows.append(
+            {
+                "energy_weight": lam,
+                "open_loop_switches": ol.switches,
+                "open_loop_transitions": ol.transitions,
+                "nominal_cost": ol.nominal_cost,
+                **_mean_and_stderr(res.cost),
+                "mean_switches": float(ons.mean()),
+                "mean_actuator_J": float(ons.mean() * per_switch),
+            }
+        )
+    return rows
+
+
+def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, policy) -> list[dict]:
+    """For a = 0, 1, ... measurements: the expected error against the energy of a motion."""
+    per_switch = switching_energy(C_act, model.levels)
+    base = open_loop_plan(model).bits
+    rows = []
+    for a in measurements:
+        p = plan(model, a, policy=policy, samples=min(samples, 1000)) if a else None
+        times = p.measurement_times if p else ()
+        ups = p.updates.times if p else ()
+        res = closed_loop(model, base, times, ups, draws)
+        actuator = float(switch_ons(res.bits).mean() * per_switch)
+        rows.append(
+            {
+                "measurements": a,
+                "times_measure": list(times),
+                "times_update": list(ups),
+                "reduced_cost": reduced_objective(model, times),
+                **_mean_and_stderr(res.cost),
+                "sensor_J": a * sensor_J,
+                "actuator_J": actuator,
+                "total_J": a * sensor_J + actuator,
+            }
+        )
+    for row in rows:
+        row["pareto_optimal"] = not any(
+            o["total_J"] <= row["total_J"] and o["mean_cost"] < row["mean_cost"] and o is not row for o in rows
+        )
+    return rows
 
 
 def energy_tradeoff(
@@ -113,49 +168,10 @@ def energy_tradeoff(
     Monte Carlo on the design model with common draws.
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    per_switch = 0.5 * C_act * (model.levels[1] - model.levels[0]) ** 2
-    rows = []
-    for lam in weights:
-        ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
-        p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
-        res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
-        ons = _switch_ons(res.bits)
-        rows.append(
-            {
-                "energy_weight": lam,
-                "open_loop_switches": ol.switches,
-                "open_loop_transitions": ol.transitions,
-                "nominal_cost": ol.nominal_cost,
-                "mean_cost": float(res.cost.mean()),
-                "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
-                "mean_switches": float(ons.mean()),
-                "mean_actuator_J": float(ons.mean() * per_switch),
-            }
-        )
-    pareto = []
-    base = open_loop_plan(model).bits
-    for a in measurements:
-        p = plan(model, a, policy=policy, samples=min(samples, 1000)) if a else None
-        times = p.measurement_times if p else ()
-        ups = p.updates.times if p else ()
-        res = closed_loop(model, base, times, ups, draws)
-        ons = _switch_ons(res.bits)
-        actuator = float(ons.mean() * per_switch)
-        pareto.append(
-            {
-                "measurements": a,
-                "times_measure": list(times),
-                "times_update": list(ups),
-                "reduced_cost": reduced_objective(model, times),
-                "mean_cost": float(res.cost.mean()),
-                "stderr": float(res.cost.std(ddof=1) / np.sqrt(samples)),
-                "sensor_J": a * sensor_J,
-                "actuator_J": actuator,
-                "total_J": a * sensor_J + actuator,
-            }
-        )
-    for row in pareto:
-        row["pareto_optimal"] = not any(
-            o["total_J"] <= row["total_J"] and o["mean_cost"] < row["mean_cost"] and o is not row for o in pareto
-        )
-    return {"open_loop_energy": rows, "sensing_energy": pareto, "per_switch_J": per_switch, "samples": samples}
+    kw = dict(samples=samples, C_act=C_act, policy=policy)
+    return {
+        "open_loop_energy": _energy_aware_rows(model, weights, draws, **kw),
+        "sensing_energy": _sensing_rows(model, measurements, draws, sensor_J=sensor_J, **kw),
+        "per_switch_J": switching_energy(C_act, model.levels),
+        "samples": samples,
+    }

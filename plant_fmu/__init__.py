@@ -1,15 +1,17 @@
 """The plant as an FMU: C sources of the FMI models, their build, and a loader that steps any FMU."""
 
 from .build import (
-    BUILTIN_MODELS,
+    DEFAULT_MODEL,
     FMUBuildError,
+    build_description,
     build_fmu,
+    builtin_models,
     builtin_source_dir,
     cache_dir,
     ensure_built,
     is_fmu_source_dir,
-    piezoleg_parameters,
 )
+from .files import atomic_path, atomic_write
 from .fmu import (
     CoSimulationFMU,
     FMUError,
@@ -20,28 +22,37 @@ from .fmu import (
     check_variables,
     inspect_fmu,
 )
+from .modelfolder import MAP_KEYS, DesignParameters, PlantData, PlantDataError, continuous_model
 
 __all__ = [
-    "BUILTIN_MODELS",
+    "DEFAULT_MODEL",
+    "MAP_KEYS",
     "CoSimulationFMU",
+    "DesignParameters",
     "FMUBuildError",
     "FMUError",
     "FMUInfo",
     "FMUStepError",
     "FMUVariable",
+    "PlantData",
+    "PlantDataError",
     "VariableRole",
+    "atomic_path",
+    "atomic_write",
+    "build_description",
     "build_fmu",
     "builtin_fmu",
+    "builtin_models",
     "builtin_source_dir",
     "cache_dir",
     "check_variables",
+    "continuous_model",
     "ensure_built",
     "inspect_fmu",
     "is_fmu_source_dir",
-    "piezoleg_parameters",
 ]
 
 
-def builtin_fmu(name: str = "PiezoLeg", *, fmi_version: int = 2):
+def builtin_fmu(name: str = DEFAULT_MODEL, *, fmi_version: int = 2):
     """Path of the built-in FMU *name* (FMI 2.0 or 3.0), built into the cache on first use."""
     return ensure_built(builtin_source_dir(name), fmi_version=fmi_version)

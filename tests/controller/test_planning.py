@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.planning import (
+from onoff_cosim.controller.openloop import open_loop_plan
+from onoff_cosim.controller.planning import plan
+from onoff_cosim.controller.simulate import closed_loop
+from onoff_cosim.controller.switching import transitions
+from onoff_cosim.controller.verification import (
     estimate_distribution,
     latest_update_time,
     multiple_updates,
-    open_loop_plan,
-    plan,
     tail_residual,
-    transitions,
 )
-from onoff_cosim.controller.simulate import closed_loop, draw_noise
 from tests.conftest import paper_model
 
 

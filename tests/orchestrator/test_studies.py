@@ -9,10 +9,12 @@ import subprocess
 import numpy as np
 import pytest
 
+from onoff_cosim.controller.beyond import choose_nominal_sequence, closed_loop_schedule
 from onoff_cosim.controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
+from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.planning import choose_nominal_sequence, closed_loop_schedule, open_loop_from_bits, open_loop_plan
-from onoff_cosim.controller.simulate import closed_loop, draw_noise
+from onoff_cosim.controller.openloop import open_loop_from_bits, open_loop_plan
+from onoff_cosim.controller.simulate import closed_loop
 from onoff_cosim.controller.tails import solve_tails
 from onoff_cosim.orchestrator.cli import main
 from onoff_cosim.orchestrator.errors import UserError
@@ -144,7 +146,7 @@ def test_lookup_table_selects_the_optimum(lut_16_19):
     assert np.all(np.diff(lut.breakpoints) > 0)
     # fresh measurements from their law: the stored interval gives the exact optimum almost always
     from onoff_cosim.controller.kalman import covariance_history
-    from onoff_cosim.controller.planning import nominal_trajectory
+    from onoff_cosim.controller.openloop import nominal_trajectory
 
     mu = nominal_trajectory(model, bits)[16][0]
     sd = np.sqrt(covariance_history(model).prior[16][0, 0] + model.R[0, 0])

@@ -1,0 +1,198 @@
+"""Beyond the paper: the nominal sequence and the measurement times chosen for the expected closed-loop cost."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import DesignModel, ModelError
+from .noise import gaussian_root
+from .objective import reduced_objective
+from .openloop import open_loop_plan
+from .tails import TailSolver, nearest_subset_sum, tail_solver
+from .verification import estimate_distribution, tail_residual
+
+__all__ = ["ClosedLoopSchedule", "choose_nominal_sequence", "closed_loop_schedule"]
+
+
+class _ResidualCriterion:
+    r"""F(m) = E_z[rho(m + z)]: the expected exact tail residual at Tu for estimates m + z,
+    z ~ N(0, cov) drawn from one generator (common draws within one criterion)."""
+
+    def __init__(self, solver: TailSolver, Tu: int, root: np.ndarray, rng: np.random.Generator):
+        self.solver, self.Tu, self.root, self.rng = solver, Tu, root, rng
+
+    def with_draws(self, count: int):
+        z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
+        return lambda m: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())
+
+
+def _grid_search(F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float) -> tuple[np.ndarray, float]:
+    """The best mean (and its F) on a grid along the two principal axes of the estimate's spread."""
+    best_m, best_F = m0, F(m0)
+    offsets = np.linspace(-span, span, grid)
+    second = offsets if axes.shape[1] >= 2 else [0.0]
+    for a in offsets:
+        for b in second:
+            m = m0 + axes[:, 0] * a + (axes[:, 1] * b if axes.shape[1] >= 2 else 0.0)
+            f = F(m)
+            if f < best_F:
+                best_m, best_F = m, f
+    return best_m, best_F
+
+
+def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
+    """Nelder-Mead from m in the coordinates m + s * scale."""
+    from scipy.optimize import minimize
+
+    n = len(m)
+    res = minimize(
+        lambda s: F(m + s * scale),
+        np.zeros(n),
+        method="Nelder-Mead",
+        options={
+            "xatol": 1e-3,
+            "fatol": fatol,
+            "maxfev": 200,
+            "initial_simplex": np.vstack([np.zeros(n), 0.25 * np.eye(n)]),
+        },
+    )
+    return m + res.x * scale
+
+
+def _sequence_reaching(model: DesignModel, solver: TailSolver, m: np.ndarray, Tu: int):
+    """The prefix u(0..Tu-1) whose nominal state is nearest m (in the metric that maps it to the
+    final error, exact subset sum), then that state's optimal tail; returns (bits, state reached)."""
+    L = model.weight_factor()
+    P = model.powers()
+    Mfin = L @ P[model.N - Tu]
+    B = model.B[:, 0]
+    cols = np.stack([P[Tu - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(Tu)])
+    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ B * model.levels[0] for i in range(Tu)], axis=0)
+    prefix, _ = nearest_subset_sum(cols @ Mfin.T, Mfin @ (m - free))
+    reached = free + cols.T @ prefix
+    tail = solver.solve(reached, Tu).bits
+    return np.concatenate([prefix, tail]).astype(np.int8), reached
+
+
+def choose_nominal_sequence(
+    model: DesignModel,
+    times,
+    Tu: int,
+    *,
+    samples: int = 100_000,
+    seed: int = 0,
+    grid: int = 21,
+    span: float = 3.0,
+    coarse_samples: int = 4000,
+) -> dict:
+    r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
+
+    With a single update after the last measurement the final error splits into
+    two independent parts, so :math:`E\|x(N) - x_d\|^2_W = J + E[\rho(\hat x(T_u))]`:
+    the reduced objective J (fixed by the measurement times) plus the expected
+    tail residual :math:`\rho`, whose law depends on the nominal sequence only
+    through the mean :math:`m` of :math:`\hat x(T_u)` (its covariance is fixed,
+    eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]` needs no
+    closed-loop simulation: exact tails for Gaussian draws z. It is minimised
+    first on a grid along the principal axes of the estimate's spread
+    (``coarse_samples`` common draws), then by Nelder-Mead with ``samples`` common
+    draws, which keeps the optimiser from fitting the noise of a small sample.
+    The prefix u(0..Tu-1) whose nominal state is nearest to the best mean (in the
+    metric that maps it to the final error) comes from the exact subset-sum
+    solver, and the nominal tail after Tu is that mean's optimal tail. The
+    returned ``criterion`` is re-estimated on independent draws.
+    """
+    times = model.check_times(times)
+    bits0 = open_loop_plan(model).bits
+    m0, cov = estimate_distribution(model, bits0, times, Tu)
+    root = gaussian_root(cov)
+    solver = tail_solver(model)
+    criterion = _ResidualCriterion(solver, Tu, root, np.random.default_rng(seed))
+    axes = root[:, ::-1]
+    best_m, best_F = _grid_search(criterion.with_draws(coarse_samples), m0, axes, grid=grid, span=span)
+    best_m = _refine(criterion.with_draws(samples), best_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
+    bits, m_reached = _sequence_reaching(model, solver, best_m, Tu)
+    F_check = criterion.with_draws(samples)  # independent draws: an unbiased estimate
+    J = reduced_objective(model, times)
+    crit, crit0 = F_check(m_reached), F_check(m0)
+    return {
+        "bits": bits,
+        "criterion": crit,
+        "criterion_default": crit0,
+        "mean": m_reached,
+        "default_bits": bits0,
+        "reduced_cost": J,
+        "Tu": Tu,
+        "expected_cost": J + crit,
+        "expected_cost_default": J + crit0,
+    }
+
+
+@dataclass(frozen=True)
+class ClosedLoopSchedule:
+    """Measurement times, update and nominal sequence chosen for the expected closed-loop cost."""
+
+    times: tuple[int, ...]
+    Tu: int
+    bits: np.ndarray
+    expected_cost: float
+    reduced_cost: float
+    residual: float
+    candidates: tuple = ()
+
+
+def closed_loop_schedule(
+    model: DesignModel,
+    a: int,
+    *,
+    delay: int = 0,
+    samples: int = 2000,
+    seed: int = 0,
+    top: int = 5,
+    max_sets: int = 20_000,
+    nominal_samples: int = 100_000,
+) -> ClosedLoopSchedule:
+    r"""Step 2 with the input constraint inside: the times that minimise the expected closed-loop cost.
+
+    The reduced objective (eq. 18) assumes the tails cancel the projected error,
+    assumption (12). Where that fails (the high-disturbance case, whose best times
+    (18, 24) leave one or two inputs to act), the paper calls for a combined
+    optimisation. With one update at :math:`T_u = T_{la} + T_d` the expected cost
+    is exactly :math:`J(T) + E[\rho(\hat x(T_u))]` (the estimation error is
+    independent of the estimate), so every set of times is scored by that sum:
+    the residual from the estimate's analytic law and exact tails (``samples``
+    common draws), no closed-loop simulation. The ``top`` best sets then get their
+    nominal sequence chosen by :func:`choose_nominal_sequence`, and the lowest
+    expected cost wins.
+    """
+    from itertools import combinations
+    from math import comb
+
+    a = model.check_measurement_count(a)
+    if a == 0:
+        raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
+    if comb(model.N, a) > max_sets:
+        raise ModelError("measurements", f"C({model.N}, {a}) sets exceed max_sets = {max_sets}")
+    bits0 = open_loop_plan(model).bits
+    scored = []
+    for times in combinations(range(model.N), a):
+        Tu = times[-1] + delay
+        if Tu >= model.N:
+            continue
+        J = reduced_objective(model, times)
+        r = tail_residual(model, bits0, times, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
+        scored.append((J + r, times, Tu))
+    scored.sort()
+    best = None
+    candidates = []
+    for _, times, Tu in scored[:top]:
+        c = choose_nominal_sequence(model, times, Tu, samples=nominal_samples, seed=seed)
+        candidates.append((times, Tu, c["expected_cost"]))
+        if best is None or c["expected_cost"] < best[0]["expected_cost"]:
+            best = (c, times, Tu)
+    c, times, Tu = best
+    return ClosedLoopSchedule(
+        tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates)
+    )

@@ -1,0 +1,289 @@
+"""The ``onoff-cosim`` commands: each takes the parsed arguments and returns the exit status."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.model import ModelError
+
+from . import render
+from .errors import UserError
+from .scenario import load_scenario
+
+__all__ = [
+    "EXIT_RUN_FAILED",
+    "EXIT_USER_ERROR",
+    "cmd_bruteforce",
+    "cmd_build_fmu",
+    "cmd_energy",
+    "cmd_identify",
+    "cmd_lut",
+    "cmd_montecarlo",
+    "cmd_reproduce",
+    "cmd_run",
+    "cmd_schedule",
+    "schedule_json",
+]
+
+EXIT_USER_ERROR = 2
+EXIT_RUN_FAILED = 3
+
+
+def _plan_for(scenario, measurements=None, seed: int = 0):
+    """The scenario's plan, with a model error reported as the user's (file named)."""
+    from .montecarlo import scenario_plan
+
+    try:
+        return scenario_plan(scenario, measurements, seed=seed)
+    except ModelError as exc:
+        raise UserError(f"{scenario.source}: {exc}") from None
+
+
+def cmd_build_fmu(args) -> int:
+    from onoff_cosim.plant_fmu import build_fmu, builtin_source_dir, inspect_fmu, is_fmu_source_dir
+
+    source = Path(args.source) if args.source else builtin_source_dir(args.model)
+    if not is_fmu_source_dir(source):
+        raise UserError(f"{source}: not an FMU source folder (needs config.h, model.c, modelDescription.xml)")
+    out = Path(args.out) if args.out else Path.cwd() / f"{source.name}.fmu"
+    render.info(f"building {source.name} from {source} ...")
+    path = build_fmu(source, out, fmi_version=args.fmi)
+    fmu = inspect_fmu(path)
+    if args.json:
+        fields = {"model_name": fmu.model_name, "fmi_version": fmu.fmi_version, "sha256": fmu.sha256}
+        render.emit_json({"fmu": str(path), **fields, "validation_problems": []})
+    else:
+        print(f"built {path} (FMI {fmu.fmi_version}, {fmu.model_name}); fmpy validation: no problems")
+    return 0
+
+
+def schedule_json(scenario, p) -> dict:
+    """The ``schedule --json`` object (its field names are an interface)."""
+    ol = p.open_loop
+    return {
+        "scenario": scenario.name,
+        "horizon": scenario.model.N,
+        "open_loop": {
+            "sequence": [int(b) for b in ol.bits],
+            "nominal_cost": ol.nominal_cost,
+            "expected_cost": ol.expected_cost,
+            "switches": ol.switches,
+            "transitions": ol.transitions,
+        },
+        "measurements": {
+            "times": list(p.measurement_times),
+            "reduced_cost": p.reduced_cost,
+            "searched_times": list(p.schedule.times),
+            "shifted_by": p.shifted_by,
+            "search": p.schedule.method,
+        },
+        "updates": {
+            "times": list(p.updates.times),
+            "policy": p.policy,
+            "delay": p.delay,
+            "assumption_holds": p.updates.assumption_holds,
+            "threshold": p.updates.threshold,
+            "message": p.updates.message,
+        },
+        "tail_residual": p.updates.residual,
+        "tail_residual_stderr": p.updates.residual_stderr,
+        "ip_solved": p.updates.ip_solved,
+    }
+
+
+def cmd_schedule(args) -> int:
+    scenario = load_scenario(args.scenario)
+    p = _plan_for(scenario, args.measurements, seed=args.seed)
+    out = schedule_json(scenario, p)
+    if args.json:
+        render.emit_json(out)
+    else:
+        render.print_schedule(scenario, p, out)
+    return 0
+
+
+def _with_lut(path: str, scenario, p):
+    """Load a lookup table and make the plan's single update the table's."""
+    from .lutfile import read_lookup_table
+
+    lut = read_lookup_table(path)
+    if lut.measure_step not in p.measurement_times:
+        raise UserError(
+            f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
+            f"{scenario.name} measures at {list(p.measurement_times)}"
+        )
+    if lut.update_step >= scenario.model.N or lut.update_step < max(p.measurement_times):
+        raise UserError(f"--lut {path}: its update at step {lut.update_step} does not fit the plan")
+    return lut, replace(p, updates=replace(p.updates, times=(lut.update_step,)))
+
+
+def cmd_run(args) -> int:
+    from .cosim import CoSimulation
+    from .recording import check_writable, write_recording, write_timeseries
+
+    scenario = load_scenario(args.scenario)
+    rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
+    if rrd.suffix != ".rrd":
+        raise UserError(f"--rrd {rrd}: a Rerun recording file must end in .rrd")
+    check_writable(rrd)
+    p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
+    lut, p = _with_lut(args.lut, scenario, p) if args.lut else (None, p)
+    render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
+    with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:
+        result = cosim.run(args.seed)
+        identity = cosim.plant.identity
+    write_recording(rrd, scenario, result, fmu_identity=identity)
+    table = write_timeseries(rrd.with_suffix(".parquet"), scenario, result)
+    if args.json:
+        render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
+    else:
+        render.print_run(scenario, result, p.reduced_cost, rrd, table)
+    if result.error:
+        at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
+        render.info(
+            f"onoff-cosim: error: the plant failed at step {result.error_step}{at}: {result.error}\n"
+            f"what ran until then is in {rrd}"
+        )
+        return EXIT_RUN_FAILED
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    from .montecarlo import run_campaign
+
+    load_scenario(args.scenario)  # validate before starting workers
+    camp = run_campaign(
+        args.scenario,
+        samples=args.samples,
+        seed=args.seed,
+        plant=args.plant,
+        workers=args.workers,
+        dask_address=args.dask,
+        out_dir=args.out,
+        resume=args.resume,
+        solver=args.solver,
+        progress=not args.quiet,
+    )
+    out = camp.summary()
+    render.emit_json(out) if args.json else render.print_campaign(out)
+    return 0
+
+
+def cmd_bruteforce(args) -> int:
+    from .studies import bruteforce
+
+    scenario = load_scenario(args.scenario)
+    a = args.measurements if args.measurements is not None else scenario.measurements
+    if a < 1:
+        raise UserError("bruteforce needs at least one measurement")
+    multiple = scenario.update_policy != "single" and a > 1
+    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple)
+    out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
+    if not args.grid:
+        out.pop("grid")
+    render.emit_json(out) if args.json else render.print_bruteforce(scenario, res, out, args.samples)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .report import reproduce
+
+    res = reproduce(
+        args.out,
+        samples=args.samples,
+        seed=args.seed,
+        workers=args.workers,
+        plant=args.plant,
+        fresh_samples=args.fresh_samples,
+        progress=not args.quiet,
+        log=render.info,
+    )
+    out = {"out": str(Path(args.out) / "report.md"), "table1": res["table1"], "beyond": res["beyond"]}
+    out["wall_s"] = res["wall_s"]
+    render.emit_json(out) if args.json else render.print_reproduce(res, out)
+    return 0
+
+
+def cmd_lut(args) -> int:
+    from onoff_cosim.controller.lut import build_lookup_table
+
+    from .lutfile import write_lookup_table
+    from .recording import check_writable
+
+    scenario = load_scenario(args.scenario)
+    p = _plan_for(scenario)
+    check_writable(Path(args.out))
+    lut = build_lookup_table(
+        scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
+    )
+    out_json, header = write_lookup_table(lut, args.out)
+    cov = lut.coverage()
+    out = {
+        "scenario": scenario.name,
+        "measure_step": args.measure,
+        "update_step": args.update,
+        "stored": int(len(lut.sequences)),
+        "possible": int(2**lut.n_bits),
+        "intervals": int(len(lut.index)),
+        "coverage": cov.tolist(),
+        "json": str(out_json),
+        "header": str(header),
+    }
+    render.emit_json(out) if args.json else render.print_lut(out, cov, args.samples)
+    return 0
+
+
+def cmd_energy(args) -> int:
+    from .studies import energy_tradeoff
+
+    scenario = load_scenario(args.scenario)
+    res = energy_tradeoff(
+        scenario.model,
+        weights=tuple(float(w) for w in args.weights.split(",")),
+        measurements=range(args.max_measurements + 1),
+        samples=args.samples,
+        seed=args.seed,
+        C_act=scenario.C_act,
+        sensor_J=scenario.sensor_energy_J,
+    )
+    render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
+    return 0
+
+
+def _identify_plant(args):
+    """The plant to identify and its state scale: a scenario's [plant], or a bare FMU or model folder."""
+    from .identify import bare_fmu_plant
+    from .plant import FMUPlant
+
+    target = args.target
+    if target.endswith(".fmu") or Path(target).is_dir():
+        plant = bare_fmu_plant(
+            target,
+            Ts=args.Ts,
+            levels=tuple(float(v) for v in args.levels.split(",")),
+            step=args.step,
+            command=args.command,
+            state=tuple(args.state.split(",")) if args.state else None,
+            initial_state=tuple(args.initial_state.split(",")) if args.initial_state else None,
+        )
+        return plant, Path(target).name, None
+    scenario = load_scenario(target)
+    plant = FMUPlant(scenario.plant, scenario.model, C_act=scenario.C_act)
+    P0 = scenario.model.P0
+    return plant, scenario.name, (np.sqrt(np.clip(np.diag(P0), 0, None)) if P0.any() else None)
+
+
+def cmd_identify(args) -> int:
+    from .identify import identify
+
+    plant, name, scale = _identify_plant(args)
+    try:
+        result = identify(plant, seed=args.seed, state_scale=scale)
+    finally:
+        plant.close()
+    out = {**result.to_json(), "source": name, "state": list(plant.spec.map.state)}
+    render.emit_json(out) if args.json else render.print_identification(result, out, name)
+    return 0

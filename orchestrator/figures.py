@@ -1,0 +1,207 @@
+"""The figures of ``onoff-cosim reproduce``: Figs. 3-11 of Section V and the energy trade-off."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.objective import full_state_objective, reduced_objective, reduced_objective_batch
+from onoff_cosim.controller.openloop import open_loop_plan
+from onoff_cosim.controller.verification import tail_residual
+from onoff_cosim.plant_fmu import atomic_path
+
+__all__ = ["energy_figure", "lookup_table_figure", "section_v_figures"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> str:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return path.name
+
+
+def _heatmap(model, title: str, path: Path, highlight=None) -> str:
+    """The reduced objective of eq. (15) over every pair of measurement times (Figs. 7-8)."""
+    plt = _plt()
+    N = model.N
+    grid = np.full((N, N), np.nan)
+    pairs = [(i, j) for i in range(N) for j in range(i + 1, N)]
+    masks = np.zeros((len(pairs), N), dtype=bool)
+    for r, (i, j) in enumerate(pairs):
+        masks[r, [i, j]] = True
+    for (i, j), v in zip(pairs, reduced_objective_batch(model, masks), strict=True):
+        grid[j, i] = v
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    im = ax.imshow(grid, origin="lower", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="reduced objective, eq. (15)")
+    for (i, j), mk in highlight or ():
+        ax.plot(i, j, mk, ms=9, mfc="none", mew=2)
+    ax.set_xlabel("first measurement time $T_{l1}$")
+    ax.set_ylabel("second measurement time $T_{l2}$")
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def _single_measurement_figures(out: Path, smsu, full, seed: int, samples: int) -> dict:
+    """Figs. 3-5: one measurement, partial (eq. 14) and full state (eq. 22 plus the tail residual)."""
+    plt = _plt()
+    steps = np.arange(smsu.N)
+    ol = open_loop_plan(smsu).bits
+    partial = [reduced_objective(smsu, (t,)) for t in steps]
+    full_eq22 = np.array([full_state_objective(full, int(t)) for t in steps])
+    rng = np.random.default_rng
+    full_res = np.array(
+        [tail_residual(full, ol, (int(t),), int(t), samples=min(samples, 1000), rng=rng(seed)).mean for t in steps]
+    )
+    figs = {}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(steps, partial, "o-", label="partial measurement, eq. (14)")
+    ax.plot(steps, full_eq22 + full_res, "s-", label="full state, eq. (22) + tail residual")
+    ax.plot(steps, full_res, "^--", label="tail residual alone (input constraint)")
+    ax.set_xlabel("measurement (= update) time")
+    ax.set_ylabel("expected cost [(rad/s)$^2$]")
+    ax.set_ylim(0, 800)
+    ax.legend()
+    ax.set_title("Fig. 3: full and partial measurements")
+    figs["fig3"] = _save(fig, out / "fig3.png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    sel = steps >= 8
+    ax.plot(steps[sel], full_eq22[sel], "o-", label="eq. (22)")
+    ax.plot(steps[sel], (full_eq22 + full_res)[sel], "s-", label="eq. (22) + Monte Carlo tail residual")
+    ax.set_xlabel("measurement time $T_l$")
+    ax.set_ylabel("expected cost")
+    ax.legend()
+    ax.set_title("Fig. 4: full state, no noise")
+    figs["fig4"] = _save(fig, out / "fig4.png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(steps, partial, "o-")
+    best = int(np.argmin(partial))
+    ax.axvline(best, color="gray", ls=":")
+    ax.set_xlabel("measurement time $T_l$")
+    ax.set_ylabel("reduced objective, eq. (14)")
+    ax.set_title(f"Fig. 5: partial measurement (minimum at {best})")
+    figs["fig5"] = _save(fig, out / "fig5.png")
+    return figs
+
+
+def _bruteforce_figure(out: Path, bf, N: int) -> str:
+    """Fig. 6: the Monte Carlo mean over every (measurement, update) pair."""
+    plt = _plt()
+    grid = np.full((N, N), np.nan)
+    for ((tl,), (tu,)), (mean, _) in bf.grid.items():
+        grid[tu, tl] = mean
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    im = ax.imshow(np.minimum(grid, 800), origin="lower", cmap="magma")
+    fig.colorbar(im, ax=ax, label="Monte Carlo mean cost (clipped at 800)")
+    (btl,), (btu,) = bf.best
+    ax.plot(btl, btu, "wo", mfc="none", ms=10, mew=2)
+    ax.set_xlabel("measurement time $T_l$")
+    ax.set_ylabel("update time $T_u$")
+    ax.set_title("Fig. 6: complete enumeration, SMSU")
+    return _save(fig, out / "fig6.png")
+
+
+def section_v_figures(out: Path, scen: dict, plans: dict, bf: dict, full_model, seed: int, samples: int) -> dict:
+    """Figs. 3-10 from the row scenarios, their plans and the brute-force enumeration."""
+    smsu = scen["SMSU"].model
+    figs = _single_measurement_figures(out, smsu, full_model, seed, samples)
+    figs["fig6"] = _bruteforce_figure(out, bf["SMSU"], smsu.N)
+    figs["fig7"] = _heatmap(
+        smsu, "Fig. 7: two measurement times", out / "fig7.png", highlight=[(plans["TMSU"].measurement_times, "wo")]
+    )
+    high = plans["TMSU-high"]
+    figs["fig8"] = _heatmap(
+        scen["TMSU-high"].model,
+        "Fig. 8: two measurements, Q = 50",
+        out / "fig8.png",
+        highlight=[(high.schedule.times, "ws"), (high.measurement_times, "ro")],
+    )
+    figs.update(_responses(out, scen, plans, seed, samples))
+    return figs
+
+
+def _responses(out: Path, scen, plans, seed: int, samples: int) -> dict:
+    """Figs. 9-10: one of the worst open-loop draws on the FMU, nominal vs open vs closed loop."""
+    from .cosim import CoSimulation
+    from .montecarlo import open_loop_plan_of, sample_seed
+
+    plt = _plt()
+    sc, sc2 = scen["SMSU"], scen["TMSU"]
+    p, p2 = plans["SMSU"], plans["TMSU"]
+    with CoSimulation(sc, open_loop_plan_of(p)) as opened:
+        costs = [opened.run(sample_seed(seed, i), log=False).cost for i in range(min(samples, 300))]
+        worst = int(np.argmax(costs))
+        o = opened.run(sample_seed(seed, worst))
+        units = [opened.plant.info.variable(s).unit or "" for s in sc.plant.map.state]
+    with CoSimulation(sc, p) as c1, CoSimulation(sc2, p2) as c2:
+        r1, r2 = c1.run(sample_seed(seed, worst)), c2.run(sample_seed(seed, worst))
+    figs = {}
+    t = np.arange(sc.model.N + 1) * sc.model.Ts * 1e3
+    for i, (name, unit) in enumerate(zip(sc.plant.map.state[:2], units, strict=False)):
+        fig_no = 9 + i
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        ax.plot(t, o.nominal[:, i], "-", color="k", label="nominal (no disturbance)")
+        for res, style, label in (
+            (o, "--", "open loop"),
+            (r1, ":", f"one measurement {tuple(p.measurement_times)}"),
+            (r2, "-.", f"two measurements {tuple(p2.measurement_times)}"),
+        ):
+            ft = np.r_[0.0, np.asarray(res.log.fine_time)] * 1e3
+            fx = np.r_[res.log.true_state[0][i], np.asarray(res.log.fine_state)[:, i]]
+            ax.plot(ft, fx, style, label=label)
+        ax.axhline(sc.model.xd[i], color="gray", lw=0.8)
+        ax.set_xlabel("time [ms]")
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.set_title(f"Fig. {fig_no}: {name}, sample {worst} (worst open loop of {len(costs)}), FMU plant")
+        ax.legend(fontsize=8)
+        figs[f"fig{fig_no}"] = _save(fig, out / f"fig{fig_no}.png")
+    return figs
+
+
+def lookup_table_figure(out: Path, lut) -> str:
+    """Fig. 11: the partition of the measured value into stored sequences, and their coverage."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    edges = np.concatenate([[lut.y_range[0]], lut.breakpoints, [lut.y_range[1]]])
+    for j in range(len(lut.index)):
+        seq = lut.sequences[lut.index[j]]
+        a.barh(0, edges[j + 1] - edges[j], left=edges[j], color=f"C{lut.index[j] % 10}", edgecolor="k")
+        if edges[j + 1] - edges[j] > 0.006:
+            mid = 0.5 * (edges[j] + edges[j + 1])
+            a.text(mid, 0, "".join(map(str, seq)), rotation=90, ha="center", va="center", fontsize=7)
+    a.set_yticks([])
+    a.set_xlabel(f"measured angle y({lut.measure_step}) [rad]")
+    a.set_title(f"Fig. 11a: partition, update at {lut.update_step} ({len(lut.sequences)} of {2**lut.n_bits} stored)")
+    cov = lut.coverage()
+    b.step(np.arange(1, len(cov) + 1), cov, where="post")
+    b.set_xlabel("number of update sequences stored")
+    b.set_ylabel("probability the optimal update is stored")
+    b.set_ylim(0, 1.02)
+    b.set_title("Fig. 11b: coverage")
+    return _save(fig, out / "fig11.png")
+
+
+def energy_figure(out: Path, energy: dict) -> str:
+    """Expected error against the energy of a motion, a = 0..5 measurements (beyond the paper)."""
+    plt = _plt()
+    rows = energy["sensing_energy"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    x = [r["total_J"] * 1e9 for r in rows]
+    y = [r["mean_cost"] for r in rows]
+    ax.errorbar(x, y, yerr=[2 * r["stderr"] for r in rows], fmt="o-")
+    for r, xi, yi in zip(rows, x, y, strict=True):
+        ax.annotate(f"a = {r['measurements']}", (xi, yi), textcoords="offset points", xytext=(5, 5))
+    ax.set_xlabel("energy of a motion: sensor + actuator [nJ]")
+    ax.set_ylabel("expected final error [(rad/s)$^2$]")
+    ax.set_title("Energy against error (beyond the paper)")
+    return _save(fig, out / "pareto.png")

@@ -1,0 +1,38 @@
+"""Lookup tables of stored update sequences (Section V-B4) as files: JSON for runs, a C header for devices."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from onoff_cosim.controller.lut import LookupTable
+from onoff_cosim.controller.model import ModelError
+from onoff_cosim.plant_fmu import atomic_write
+
+from .errors import UserError
+from .jsonout import dumps
+
+__all__ = ["read_lookup_table", "write_lookup_table"]
+
+
+def write_lookup_table(lut: LookupTable, path: str | Path) -> tuple[Path, Path]:
+    """Write the table to *path* (JSON) and its C header beside it (``.h``), each atomically."""
+    path = Path(path)
+    header = path.with_suffix(".h")
+    atomic_write(path, dumps(lut.to_json(), indent=1))
+    atomic_write(header, lut.to_c_header())
+    return path, header
+
+
+def read_lookup_table(path: str | Path) -> LookupTable:
+    """A table written by :func:`write_lookup_table`; errors name the file (``--lut``)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UserError(f"--lut {path}: cannot read the file ({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"--lut {path}: not JSON ({exc})") from None
+    try:
+        return LookupTable.from_json(data)
+    except ModelError as exc:
+        raise UserError(f"--lut {path}: {exc}") from None

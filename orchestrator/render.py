@@ -1,0 +1,143 @@
+"""What the commands print without ``--json``: stdout for results, stderr for progress."""
+
+from __future__ import annotations
+
+import sys
+
+from .jsonout import dumps
+
+__all__ = [
+    "emit_json",
+    "info",
+    "print_bruteforce",
+    "print_campaign",
+    "print_energy",
+    "print_identification",
+    "print_lut",
+    "print_reproduce",
+    "print_run",
+    "print_schedule",
+]
+
+
+def emit_json(obj: dict) -> None:
+    """Print exactly one JSON object on stdout (strict JSON: NaN and infinity as null)."""
+    sys.stdout.write(dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def info(message: str) -> None:
+    """Progress and logs go to stderr, so that stdout holds only results."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def print_schedule(scenario, p, out: dict) -> None:
+    ol, m, u = out["open_loop"], out["measurements"], out["updates"]
+    print(f"scenario          {scenario.name}  ({scenario.description})")
+    print(f"horizon           N = {scenario.model.N} steps of {scenario.model.Ts:g} s")
+    print("Step 1  open loop (eq. 17" + (", 23)" if p.open_loop.energy_weight else ")"))
+    print(f"  sequence        {''.join(map(str, ol['sequence']))}")
+    print(f"  nominal cost    {ol['nominal_cost']:.4g}")
+    print(f"  expected cost   {ol['expected_cost']:.2f}  (no measurement)")
+    print(f"  switches        {ol['switches']} OFF-to-ON ({ol['transitions']} transitions)")
+    print("Step 2  measurement times (eq. 18)")
+    shifted = (
+        f"  (searched best {tuple(m['searched_times'])}, moved {m['shifted_by']} earlier)" if m["shifted_by"] else ""
+    )
+    print(f"  times           {tuple(m['times'])}{shifted}")
+    print(f"  reduced cost    {m['reduced_cost']:.2f}")
+    print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
+    print(f"  times           {tuple(u['times'])}")
+    print(
+        f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
+        f"  (negligible below {u['threshold']:.3g})"
+    )
+    print(f"  verdict         {u['message']}")
+
+
+def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
+    names = scenario.plant.map.state
+    if result.final_state is not None:
+        err = result.final_state - scenario.model.xd
+        fs = ", ".join(f"{n} = {v:.5g}" for n, v in zip(names, result.final_state, strict=True))
+        es = ", ".join(f"{n} {v:+.4g}" for n, v in zip(names, err, strict=True))
+        print(f"final state       {fs}")
+        print(f"final error       {es}")
+        print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {reduced_cost:.1f})")
+    print(f"measurements      {tuple(result.measurement_times)}")
+    proven = "" if result.tail_proven else "  (a tail was NOT proven optimal)"
+    print(f"updates           {tuple(result.update_times)}{proven}")
+    print(f"switches          {result.switches}")
+    print(f"energy            sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ")
+    print(f"recording         {rrd}  (open with: rerun {rrd})")
+    print(f"time series       {table}")
+
+
+def print_campaign(out: dict) -> None:
+    where = f"{out['scenario']} on the {out['plant']} plant"
+    print(f"scenario          {where}, {out['samples']} samples (seed {out['seed']})")
+    print(f"closed loop       {out['mean_cost']:.1f} +- {out['stderr']:.1f}  (mean cost, standard error)")
+    print(f"open loop         {out['open_loop_mean_cost']:.1f} +- {out['open_loop_stderr']:.1f}  (same draws)")
+    print(f"reduced objective {out['reduced_cost']:.1f}")
+    print(f"tail residual     {out['tail_residual_mean']:.2f}  (mean, at the final update)")
+    print(f"integer programs  {out['ip_solved']}")
+    print(f"wall time         {out['wall_s']:.1f} s")
+    print(f"results           {out['results']}")
+
+
+def print_bruteforce(scenario, res, out: dict, samples: int) -> None:
+    b = out["best"]
+    print(f"{scenario.name}: {len(res.grid)} (measurement, update) combinations x {samples} samples")
+    print(
+        f"best              measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+        f"{b['mean_cost']:.1f} +- {b['stderr']:.1f}"
+    )
+    print(f"integer programs  {res.ip_solved}  ({res.wall_s:.1f} s)")
+
+
+def print_reproduce(res: dict, out: dict) -> None:
+    print(f"report            {out['out']}")
+    for row, r in res["table1"].items():
+        print(f"{row:<12} reduced {r['reduced']:8.1f}   Monte Carlo {r['monte_carlo']:8.1f} +- {r['stderr']:.1f}")
+    for row, b in res["beyond"].items():
+        print(
+            f"{row}: measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
+            f"{b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']})"
+        )
+
+
+def print_lut(out: dict, cov, samples: int) -> None:
+    print(
+        f"{out['stored']} of {out['possible']} sequences cover the {samples} Monte Carlo measurements "
+        f"({out['intervals']} intervals of the measured value)"
+    )
+    for k in (1, 2, 4, 8, 16):
+        if k <= len(cov):
+            print(f"  {k:>2} stored: optimal update available with probability {cov[k - 1]:.3f}")
+    print(f"table             {out['json']}  (C header {out['header']})")
+
+
+def print_energy(res: dict) -> None:
+    print("energy-aware open loop (eq. 23), one measurement:")
+    print("  weight    switches  nominal    mean cost        closed-loop switches")
+    for r in res["open_loop_energy"]:
+        print(
+            f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  {r['nominal_cost']:8.3g}  "
+            f"{r['mean_cost']:8.1f} +- {r['stderr']:5.1f}  {r['mean_switches']:6.2f}"
+        )
+    print("energy of a motion against error:")
+    print("  a  total nJ  mean cost")
+    for r in res["sensing_energy"]:
+        mark = "  (Pareto)" if r["pareto_optimal"] else ""
+        print(f"  {r['measurements']}  {r['total_J'] * 1e9:8.0f}  {r['mean_cost']:8.1f} +- {r['stderr']:.1f}{mark}")
+
+
+def print_identification(result, out: dict, name: str) -> None:
+    import numpy as np
+
+    print(
+        f"identified from {name} at Ts = {result.Ts:g} s ({result.samples} samples, states {', '.join(out['state'])})"
+    )
+    print("A =\n" + np.array2string(result.A, precision=6))
+    print("B =\n" + np.array2string(result.B, precision=6))
+    print(f"fit error (relative) = {result.fit_error:.3g}")
