@@ -98,36 +98,8 @@ class DesignModel:
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        A = _matrix("A", self.A)
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise ModelError("A", f"must be square, got shape {A.shape}")
-        B = _matrix("B", self.B)
-        if B.shape != (n, 1):
-            raise ModelError("B", f"must have shape ({n}, 1) to match A, got {B.shape}")
-        Bw = B if self.Bw is None else _matrix("Bw", self.Bw)
-        if Bw.shape[0] != n:
-            raise ModelError("Bw", f"must have {n} rows to match A, got shape {Bw.shape}")
-        C = _matrix("C", self.C)
-        if C.shape[1] != n:
-            raise ModelError("C", f"must have {n} columns to match A, got shape {C.shape}")
-        p = C.shape[0]
-        Q = _matrix("Q", self.Q)
-        if Q.shape != (Bw.shape[1], Bw.shape[1]):
-            raise ModelError("Q", f"must be {Bw.shape[1]} x {Bw.shape[1]} to match Bw, got {Q.shape}")
-        _check_psd("Q", Q)
-        R = _matrix("R", self.R)
-        if R.shape != (p, p):
-            raise ModelError("R", f"must be {p} x {p} to match C, got {R.shape}")
-        _check_psd("R", R)
-        P0 = _matrix("P0", self.P0)
-        if P0.shape != (n, n):
-            raise ModelError("P0", f"must be {n} x {n}, got {P0.shape}")
-        _check_psd("P0", P0)
-        W = _matrix("W", self.W)
-        if W.shape != (n, n):
-            raise ModelError("W", f"must be {n} x {n}, got {W.shape}")
-        _check_psd("W", W, definite=True)
+        arrays = self._checked_matrices()
+        n = arrays["A"].shape[0]
         xd = _matrix("xd", self.xd, ndim=1)
         if xd.shape != (n,):
             raise ModelError("xd", f"must have {n} entries, got {xd.shape[0]}")
@@ -146,23 +118,42 @@ class DesignModel:
             raise ModelError("levels", f"OFF and ON must differ, both are {levels[0]}")
         if not (np.isfinite(self.Ts) and self.Ts > 0):
             raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
-        for name, value in (
-            ("A", A),
-            ("B", B),
-            ("Bw", Bw),
-            ("C", C),
-            ("Q", Q),
-            ("R", R),
-            ("P0", P0),
-            ("W", W),
-            ("xd", xd),
-            ("x0", x0),
-        ):
+        for name, value in {**arrays, "xd": xd, "x0": x0}.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "N", int(self.N))
         object.__setattr__(self, "levels", levels)
         object.__setattr__(self, "Ts", float(self.Ts))
+
+    def _checked_matrices(self) -> dict[str, np.ndarray]:
+        """A, B, Bw, C and the covariances and weight, with shapes that fit and PSD where required."""
+        A = _matrix("A", self.A)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ModelError("A", f"must be square, got shape {A.shape}")
+        B = _matrix("B", self.B)
+        if B.shape != (n, 1):
+            raise ModelError("B", f"must have shape ({n}, 1) to match A, got {B.shape}")
+        Bw = B if self.Bw is None else _matrix("Bw", self.Bw)
+        if Bw.shape[0] != n:
+            raise ModelError("Bw", f"must have {n} rows to match A, got shape {Bw.shape}")
+        C = _matrix("C", self.C)
+        if C.shape[1] != n:
+            raise ModelError("C", f"must have {n} columns to match A, got shape {C.shape}")
+        m, p = Bw.shape[1], C.shape[0]
+        out = {"A": A, "B": B, "Bw": Bw, "C": C}
+        for name, value, shape, what in (
+            ("Q", self.Q, (m, m), "to match Bw"),
+            ("R", self.R, (p, p), "to match C"),
+            ("P0", self.P0, (n, n), ""),
+            ("W", self.W, (n, n), ""),
+        ):
+            M = _matrix(name, value)
+            if M.shape != shape:
+                raise ModelError(name, f"must be {shape[0]} x {shape[1]}{' ' + what if what else ''}, got {M.shape}")
+            _check_psd(name, M, definite=name == "W")
+            out[name] = M
+        return out
 
     # -- derived quantities ---------------------------------------------------------
 

@@ -180,31 +180,28 @@ class TailSolver:
         if method == "exact":
             args = self._prepared.get(Tu)
             if args is not None and xhat.shape == (self.model.n_states,):
-                # the hot path of Monte Carlo and co-simulation: one compiled call
-                t0 = perf_counter()
-                bits, cost, nodes = _tail_exact.solve_prepared(args, xhat)
-                return TailResult(
-                    Tu,
-                    bits,
-                    self.model.levels,
-                    cost,
-                    method,
-                    True,
-                    True,
-                    "optimal",
-                    "proven optimal",
-                    perf_counter() - t0,
-                    nodes,
-                )
+                return self._solve_prepared(args, xhat, Tu)  # the hot path: one compiled call
         Tu = self._check_Tu(Tu)
         if method not in METHODS:
             raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
         if xhat.shape != (self.model.n_states,):
             raise ModelError("xhat", f"must have {self.model.n_states} entries, got shape {xhat.shape}")
-        n = self.model.N - Tu
-        if method == "exact" and n > 0:
+        if method == "exact" and Tu < self.model.N:
             self._prepared[Tu] = self.kernel(Tu).affine_args(*self.target_map(Tu))
-            return self.solve(xhat, Tu)
+            return self._solve_prepared(self._prepared[Tu], xhat, Tu)
+        return self._solve_other(xhat, Tu, method)
+
+    def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:
+        """The compiled exact solve of a tail whose kernel and target map are prepared."""
+        t0 = perf_counter()
+        bits, cost, nodes = _tail_exact.solve_prepared(args, xhat)
+        elapsed = perf_counter() - t0
+        levels = self.model.levels
+        return TailResult(Tu, bits, levels, cost, "exact", True, True, "optimal", "proven optimal", elapsed, nodes)
+
+    def _solve_other(self, xhat: np.ndarray, Tu: int, method: str) -> TailResult:
+        """An empty tail, meet in the middle, or the Bonmin / CPLEX backends (time-limited)."""
+        n = self.model.N - Tu
         t0 = perf_counter()
         r = self.target(xhat, Tu)
         if n == 0:
@@ -215,26 +212,17 @@ class TailSolver:
         else:
             bits, cost, proven, status, _ = self._backend(method, Tu).solve(r)
         elapsed = perf_counter() - t0
+        levels = self.model.levels
         if bits is None:
-            return TailResult(
-                Tu,
-                None,
-                self.model.levels,
-                float("inf"),
-                method,
-                False,
-                False,
-                status,
-                f"{method} found no binary solution within {self.time_limit:g} s ({status})",
-                elapsed,
-            )
+            message = f"{method} found no binary solution within {self.time_limit:g} s ({status})"
+            return TailResult(Tu, None, levels, float("inf"), method, False, False, status, message, elapsed)
         if n:
             cost = float(np.sum((self.columns(Tu).T @ bits - r) ** 2))
         if proven:
             message = "proven optimal"
         else:
             message = f"not proven optimal: {method} stopped with status {status} (time limit {self.time_limit:g} s)"
-        return TailResult(Tu, bits, self.model.levels, cost, method, True, proven, status, message, elapsed)
+        return TailResult(Tu, bits, levels, cost, method, True, proven, status, message, elapsed)
 
     def _backend(self, method: str, Tu: int):
         n = self.model.N - Tu
