@@ -11,7 +11,16 @@ from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.controller.verification import tail_residual
 from onoff_cosim.plant_fmu import atomic_path
 
-__all__ = ["energy_figure", "lookup_table_figure", "section_v_figures"]
+__all__ = [
+    "bruteforce_figure",
+    "energy_figure",
+    "heatmap_figure",
+    "lookup_table_figure",
+    "response_figures",
+    "save_figure",
+    "section_v_figures",
+    "single_measurement_figures",
+]
 
 
 def _plt():
@@ -23,15 +32,17 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> str:
+def save_figure(fig, path: Path) -> str:
+    """Write *fig* as a PNG atomically and close it; the file's name."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
     _plt().close(fig)
     return path.name
 
 
-def _heatmap(model, title: str, path: Path, highlight=None) -> str:
-    """The reduced objective of eq. (15) over every pair of measurement times (Figs. 7-8)."""
+def heatmap_figure(model, title: str, highlight=None):
+    """The reduced objective of eq. (15) over every pair of measurement times (Figs. 7-8);
+    the image's entry [j, i] is the pair (i, j)."""
     plt = _plt()
     N = model.N
     grid = np.full((N, N), np.nan)
@@ -49,10 +60,10 @@ def _heatmap(model, title: str, path: Path, highlight=None) -> str:
     ax.set_xlabel("first measurement time $T_{l1}$")
     ax.set_ylabel("second measurement time $T_{l2}$")
     ax.set_title(title)
-    return _save(fig, path)
+    return fig
 
 
-def _single_measurement_figures(out: Path, smsu, full, seed: int, samples: int) -> dict:
+def single_measurement_figures(smsu, full, seed: int, samples: int) -> dict:
     """Figs. 3-5: one measurement, partial (eq. 14) and full state (eq. 22 plus the tail residual)."""
     plt = _plt()
     steps = np.arange(smsu.N)
@@ -73,7 +84,7 @@ def _single_measurement_figures(out: Path, smsu, full, seed: int, samples: int) 
     ax.set_ylim(0, 800)
     ax.legend()
     ax.set_title("Fig. 3: full and partial measurements")
-    figs["fig3"] = _save(fig, out / "fig3.png")
+    figs["fig3"] = fig
     fig, ax = plt.subplots(figsize=(6, 4))
     sel = steps >= 8
     ax.plot(steps[sel], full_eq22[sel], "o-", label="eq. (22)")
@@ -82,7 +93,7 @@ def _single_measurement_figures(out: Path, smsu, full, seed: int, samples: int) 
     ax.set_ylabel("expected cost")
     ax.legend()
     ax.set_title("Fig. 4: full state, no noise")
-    figs["fig4"] = _save(fig, out / "fig4.png")
+    figs["fig4"] = fig
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(steps, partial, "o-")
     best = int(np.argmin(partial))
@@ -90,11 +101,11 @@ def _single_measurement_figures(out: Path, smsu, full, seed: int, samples: int) 
     ax.set_xlabel("measurement time $T_l$")
     ax.set_ylabel("reduced objective, eq. (14)")
     ax.set_title(f"Fig. 5: partial measurement (minimum at {best})")
-    figs["fig5"] = _save(fig, out / "fig5.png")
+    figs["fig5"] = fig
     return figs
 
 
-def _bruteforce_figure(out: Path, bf, N: int) -> str:
+def bruteforce_figure(bf, N: int):
     """Fig. 6: the Monte Carlo mean over every (measurement, update) pair."""
     plt = _plt()
     grid = np.full((N, N), np.nan)
@@ -108,29 +119,26 @@ def _bruteforce_figure(out: Path, bf, N: int) -> str:
     ax.set_xlabel("measurement time $T_l$")
     ax.set_ylabel("update time $T_u$")
     ax.set_title("Fig. 6: complete enumeration, SMSU")
-    return _save(fig, out / "fig6.png")
+    return fig
 
 
 def section_v_figures(out: Path, scen: dict, plans: dict, bf: dict, full_model, seed: int, samples: int) -> dict:
-    """Figs. 3-10 from the row scenarios, their plans and the brute-force enumeration."""
+    """Figs. 3-10 from the row scenarios, their plans and the brute-force enumeration, saved in *out*."""
     smsu = scen["SMSU"].model
-    figs = _single_measurement_figures(out, smsu, full_model, seed, samples)
-    figs["fig6"] = _bruteforce_figure(out, bf["SMSU"], smsu.N)
-    figs["fig7"] = _heatmap(
-        smsu, "Fig. 7: two measurement times", out / "fig7.png", highlight=[(plans["TMSU"].measurement_times, "wo")]
-    )
     high = plans["TMSU-high"]
-    figs["fig8"] = _heatmap(
+    figs = single_measurement_figures(smsu, full_model, seed, samples)
+    figs["fig6"] = bruteforce_figure(bf["SMSU"], smsu.N)
+    figs["fig7"] = heatmap_figure(smsu, "Fig. 7: two measurement times", [(plans["TMSU"].measurement_times, "wo")])
+    figs["fig8"] = heatmap_figure(
         scen["TMSU-high"].model,
         "Fig. 8: two measurements, Q = 50",
-        out / "fig8.png",
-        highlight=[(high.schedule.times, "ws"), (high.measurement_times, "ro")],
+        [(high.schedule.times, "ws"), (high.measurement_times, "ro")],
     )
-    figs.update(_responses(out, scen, plans, seed, samples))
-    return figs
+    figs.update(response_figures(scen, plans, seed, samples))
+    return {key: save_figure(fig, out / f"{key}.png") for key, fig in figs.items()}
 
 
-def _responses(out: Path, scen, plans, seed: int, samples: int) -> dict:
+def response_figures(scen, plans, seed: int, samples: int) -> dict:
     """Figs. 9-10: one of the worst open-loop draws on the FMU, nominal vs open vs closed loop."""
     from .cosim import CoSimulation
     from .montecarlo import open_loop_plan_of, sample_seed
@@ -164,11 +172,11 @@ def _responses(out: Path, scen, plans, seed: int, samples: int) -> dict:
         ax.set_ylabel(f"{name} [{unit}]")
         ax.set_title(f"Fig. {fig_no}: {name}, sample {worst} (worst open loop of {len(costs)}), FMU plant")
         ax.legend(fontsize=8)
-        figs[f"fig{fig_no}"] = _save(fig, out / f"fig{fig_no}.png")
+        figs[f"fig{fig_no}"] = fig
     return figs
 
 
-def lookup_table_figure(out: Path, lut) -> str:
+def lookup_table_figure(lut):
     """Fig. 11: the partition of the measured value into stored sequences, and their coverage."""
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
@@ -188,10 +196,10 @@ def lookup_table_figure(out: Path, lut) -> str:
     b.set_ylabel("probability the optimal update is stored")
     b.set_ylim(0, 1.02)
     b.set_title("Fig. 11b: coverage")
-    return _save(fig, out / "fig11.png")
+    return fig
 
 
-def energy_figure(out: Path, energy: dict) -> str:
+def energy_figure(energy: dict):
     """Expected error against the energy of a motion, a = 0..5 measurements (beyond the paper)."""
     plt = _plt()
     rows = energy["sensing_energy"]
@@ -204,4 +212,4 @@ def energy_figure(out: Path, energy: dict) -> str:
     ax.set_xlabel("energy of a motion: sensor + actuator [nJ]")
     ax.set_ylabel("expected final error [(rad/s)$^2$]")
     ax.set_title("Energy against error (beyond the paper)")
-    return _save(fig, out / "pareto.png")
+    return fig

@@ -11,7 +11,7 @@ from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.plant_fmu import atomic_write
 
 from .errors import UserError
-from .figures import energy_figure, lookup_table_figure, section_v_figures
+from .figures import energy_figure, lookup_table_figure, save_figure, section_v_figures
 from .jsonout import dumps
 from .lutfile import write_lookup_table
 from .markdown import PAPER_TABLE_I, write_report
@@ -194,9 +194,9 @@ def reproduce(
     log("energy trade-off and lookup table ...")
     smsu = scen["SMSU"]
     energy = energy_tradeoff(smsu.model, samples=max(1000, samples), seed=seed, sensor_J=smsu.sensor_energy_J)
-    figs["pareto"] = energy_figure(out, energy)
+    figs["pareto"] = save_figure(energy_figure(energy), out / "pareto.png")
     lut = build_lookup_table(smsu.model, plans["SMSU"].open_loop.bits, 16, 19, samples=samples, seed=seed)
-    figs["fig11"] = lookup_table_figure(out, lut)
+    figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")
     write_lookup_table(lut, out / "lut_16_19.json")
     lookup = {"stored": int(len(lut.sequences)), "of": int(2**lut.n_bits), "paper": "31 of 64"}
     result = {

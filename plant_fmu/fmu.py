@@ -80,6 +80,7 @@ class FMUInfo:
     variables: Mapping[str, FMUVariable] = field(repr=False)
     default_step: float | None = None
     default_stop: float | None = None
+    can_get_and_set_state: bool = False
     _model_description: object = field(default=None, repr=False, compare=False)
 
     def variable(self, name: str) -> FMUVariable:
@@ -137,6 +138,7 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         variables=variables,
         default_step=float(de.stepSize) if de is not None and de.stepSize is not None else None,
         default_stop=float(de.stopTime) if de is not None and de.stopTime is not None else None,
+        can_get_and_set_state=bool(cs is not None and cs.canGetAndSetFMUstate),
         _model_description=md,
     )
 
@@ -380,6 +382,19 @@ class CoSimulationFMU:
         else:
             raise FMUError(f"{self.info.path}: cannot read {name!r} of type {var.type}")
         return float(self._call(f"reading {name}", fn, [var.value_reference])[0])
+
+    def get_state(self):
+        """A snapshot of the instance (FMI ``GetFMUstate``): state, time and counters; free it
+        with :meth:`free_state`. Needs an FMU with ``canGetAndSetFMUstate``."""
+        return self._call("GetFMUstate", self._fmu.getFMUState)
+
+    def set_state(self, state) -> None:
+        """Return the instance to a snapshot taken by :meth:`get_state` (FMI ``SetFMUstate``)."""
+        self._call("SetFMUstate", self._fmu.setFMUState, state)
+
+    def free_state(self, state) -> None:
+        """Release a snapshot (FMI ``FreeFMUstate``)."""
+        self._call("FreeFMUstate", self._fmu.freeFMUState, state)
 
     def step(self, t: float, h: float, *, step: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``)."""

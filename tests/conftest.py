@@ -1,14 +1,38 @@
-"""Shared fixtures: the built-in FMU built once per session into a temporary cache."""
+"""Shared fixtures: the paper's case study (golden data), a seeded generator, and the FMUs built once."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-#: The paper's discrete model (Section V; shared/DESIGN.md).
-PAPER_A = np.array([[0.984, 9.795e-5], [-270.343, 0.955]])
-PAPER_B = np.array([[1.273e-4], [2.527]])
-PAPER_TS = 1e-4
+_PAPER = json.loads((Path(__file__).parent / "data" / "paper_section_v.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def paper():
+    """The Section V numbers of ``data/paper_section_v.json`` (A, B as arrays, Ts, ...)."""
+    return SimpleNamespace(**{k: np.array(v) if isinstance(v, list) else v for k, v in _PAPER.items()})
+
+
+def _paper_model(**changes):
+    """The Section V leg joint with the readings of shared/DESIGN.md (case SMSU)."""
+    from onoff_cosim.controller.model import DesignModel
+
+    keys = ("A", "B", "C", "Q", "R", "P0", "N", "xd", "W", "levels", "Ts")
+    base = {k: _PAPER[k] for k in keys}
+    base["levels"] = tuple(base["levels"])
+    base.update(changes)
+    return DesignModel(**base)
+
+
+@pytest.fixture(scope="session")
+def paper_model():
+    """A factory: the paper's design model with some fields changed, ``paper_model(N=16)``."""
+    return _paper_model
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -29,35 +53,15 @@ def piezoleg_fmu(_fmu_cache):
 
 @pytest.fixture
 def rng():
+    """A generator with a fixed seed, fresh for every test."""
     return np.random.default_rng(20261213)
-
-
-def paper_model(**changes):
-    """The Section V leg joint with the readings of shared/DESIGN.md (case SMSU)."""
-    from onoff_cosim.controller.model import DesignModel
-
-    base = dict(
-        A=PAPER_A,
-        B=PAPER_B,
-        C=[[1.0, 0.0]],
-        Q=10.0,
-        R=1e-4,
-        P0=np.diag([1e-4, 100.0]),
-        N=25,
-        xd=[0.1, 0.0],
-        W=np.diag([5.3e4, 1.0]),
-        levels=(0.0, 20.0),
-        Ts=PAPER_TS,
-    )
-    base.update(changes)
-    return DesignModel(**base)
 
 
 @pytest.fixture(scope="session")
 def leg():
-    return paper_model()
+    return _paper_model()
 
 
 @pytest.fixture(scope="session")
 def leg_high():
-    return paper_model(Q=50.0)
+    return _paper_model(Q=_PAPER["Q_high"])

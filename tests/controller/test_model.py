@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from onoff_cosim.controller.model import ModelError
-from tests.conftest import paper_model
 
 
 @pytest.mark.parametrize(
@@ -30,7 +29,7 @@ from tests.conftest import paper_model
         ({"Ts": -1.0}, "Ts", "positive"),
     ],
 )
-def test_bad_models_name_the_field(changes, field, match):
+def test_bad_models_name_the_field(paper_model, changes, field, match):
     with pytest.raises(ModelError, match=match) as info:
         paper_model(**changes)
     assert info.value.field == field

@@ -63,8 +63,7 @@ def test_eq16_equals_the_filter_final_covariance(leg):
         assert reduced_objective(leg, times) == pytest.approx(np.trace(leg.W @ hist.final), rel=1e-10)
 
 
-def test_batch_objective_matches_scalar(leg):
-    rng = np.random.default_rng(3)
+def test_batch_objective_matches_scalar(leg, rng):
     masks = rng.random((40, leg.N)) < 0.15
     batch = reduced_objective_batch(leg, masks)
     single = [reduced_objective(leg, np.flatnonzero(m)) for m in masks]

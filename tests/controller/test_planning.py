@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import groupby
+
 import numpy as np
 import pytest
 
@@ -10,14 +12,12 @@ from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.controller.planning import plan
 from onoff_cosim.controller.simulate import closed_loop
-from onoff_cosim.controller.switching import transitions
 from onoff_cosim.controller.verification import (
     estimate_distribution,
     latest_update_time,
     multiple_updates,
     tail_residual,
 )
-from tests.conftest import paper_model
 
 
 def _enumerate_open_loop(model, penalty=0.0):
@@ -50,18 +50,20 @@ def test_open_loop_is_the_enumerated_optimum(leg):
     assert ol.nominal_cost == pytest.approx(best, rel=1e-9, abs=1e-12)
     assert ol.nominal_cost < 1e-4  # many sequences reach the target almost exactly
     assert ol.expected_cost == pytest.approx(694.7, abs=0.05)
-    assert ol.switches == int(np.sum(np.diff(np.r_[0, ol.bits]) == 1))
+    text = "0" + "".join(map(str, ol.bits))  # u(-1) = 0
+    assert ol.switches == text.count("01")  # OFF-to-ON, counted on the text of the sequence
 
 
 @pytest.mark.parametrize("weight", [2e7, 1e8, 1e9])
-def test_energy_aware_plan_is_the_enumerated_optimum(weight):
+def test_energy_aware_plan_is_the_enumerated_optimum(paper_model, weight):
     model = paper_model(N=16)
     per = 0.5 * 1e-9 * 20.0**2
     ol = open_loop_plan(model, energy_weight=weight)
     bits, best = _enumerate_open_loop(model, penalty=weight * per)
     assert ol.objective == pytest.approx(best, rel=1e-9, abs=1e-12)
-    assert ol.transitions == transitions(ol.bits)
-    assert ol.switching_energy_J == pytest.approx(per * ol.transitions)
+    runs = [len(list(g)) for _, g in groupby("0" + "".join(map(str, ol.bits)))]
+    assert ol.transitions == len(runs) - 1  # every change starts a new run of equal inputs
+    assert ol.switching_energy_J == pytest.approx(2e-7 * (len(runs) - 1), rel=1e-12)  # 1/2 1 nF (20 V)^2 each
 
 
 def test_energy_weight_trades_switches_for_error(leg):

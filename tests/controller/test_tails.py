@@ -17,8 +17,7 @@ def _random_columns(rng, n, d=2):
 
 
 @pytest.mark.parametrize("n", range(1, 21))
-def test_exact_equals_enumeration(n):
-    rng = np.random.default_rng(1000 + n)
+def test_exact_equals_enumeration(n, rng):
     for _ in range(6):
         G, t = _random_columns(rng, n)
         bits, cost = nearest_subset_sum(G, t, method="exact")
@@ -29,8 +28,7 @@ def test_exact_equals_enumeration(n):
 
 @pytest.mark.parametrize("n", [21, 22, 23, 24, 25])
 @pytest.mark.parametrize("d", [2, 3])
-def test_exact_equals_meet_in_the_middle(n, d):
-    rng = np.random.default_rng(n * 10 + d)
+def test_exact_equals_meet_in_the_middle(n, d, rng):
     for _ in range(3):
         G, t = _random_columns(rng, n, d)
         _, cost = nearest_subset_sum(G, t, method="exact")
@@ -38,8 +36,7 @@ def test_exact_equals_meet_in_the_middle(n, d):
         assert cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
 
 
-def test_paper_tails_exact_vs_mitm_every_length(leg):
-    rng = np.random.default_rng(7)
+def test_paper_tails_exact_vs_mitm_every_length(leg, rng):
     solver = tail_solver(leg)
     for Tu in range(0, leg.N):
         for x in rng.normal(size=(3, 2)) * [0.02, 20.0]:
@@ -52,8 +49,7 @@ def test_paper_tails_exact_vs_mitm_every_length(leg):
             assert exact.cost == pytest.approx(leg.weighted_cost(xN - leg.xd), rel=1e-8, abs=1e-10)
 
 
-def test_batch_equals_single(leg):
-    rng = np.random.default_rng(11)
+def test_batch_equals_single(leg, rng):
     xs = rng.normal(size=(200, 2)) * [0.02, 20.0]
     for Tu in (0, 9, 16, 24):
         batch = solve_tails(leg, xs, Tu)
@@ -76,8 +72,7 @@ def test_tail_errors(leg):
 
 
 @pytest.mark.bonmin
-def test_bonmin_agrees_with_exact_up_to_10(leg):
-    rng = np.random.default_rng(5)
+def test_bonmin_agrees_with_exact_up_to_10(leg, rng):
     for n in range(1, 11):
         Tu = leg.N - n
         for x in rng.normal(size=(2, 2)) * [0.01, 10.0]:
@@ -97,8 +92,7 @@ def test_bonmin_time_limit_is_reported_not_hidden(leg, capfd):
 
 @pytest.mark.cplex
 @pytest.mark.skipif(not cplex_available(), reason="the optional cplex package is not installed")
-def test_cplex_agrees_with_exact(leg):
-    rng = np.random.default_rng(9)
+def test_cplex_agrees_with_exact(leg, rng):
     for n in (3, 9, 14):
         for x in rng.normal(size=(2, 2)) * [0.01, 10.0]:
             c = solve_tail(leg, x, leg.N - n, method="cplex")

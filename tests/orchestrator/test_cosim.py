@@ -66,6 +66,7 @@ def test_ripple_is_resolved_at_the_fine_step(tmp_path):
     np.testing.assert_allclose(w, expected, atol=1e-12)
 
 
+@pytest.mark.bonmin
 def test_bonmin_tails_in_the_loop(smsu):
     sc, p = smsu
     with CoSimulation(sc, p, solver="bonmin") as b, CoSimulation(sc, p) as e:

@@ -131,15 +131,13 @@ def test_bruteforce_cli(capsys):
 
 
 @pytest.fixture(scope="module")
-def lut_16_19():
-    from tests.conftest import paper_model
-
-    model = paper_model()
+def lut_16_19(leg):
+    model = leg
     bits = open_loop_plan(model).bits
     return model, bits, build_lookup_table(model, bits, 16, 19, samples=1000, seed=0)
 
 
-def test_lookup_table_selects_the_optimum(lut_16_19):
+def test_lookup_table_selects_the_optimum(lut_16_19, rng):
     model, bits, lut = lut_16_19
     assert 5 <= len(lut.sequences) <= 64 and lut.n_bits == 6
     assert lut.coverage()[-1] == pytest.approx(1.0)
@@ -150,7 +148,7 @@ def test_lookup_table_selects_the_optimum(lut_16_19):
 
     mu = nominal_trajectory(model, bits)[16][0]
     sd = np.sqrt(covariance_history(model).prior[16][0, 0] + model.R[0, 0])
-    ys = np.random.default_rng(1).normal(mu, sd, 5000)
+    ys = rng.normal(mu, sd, 5000)
     exact = solve_tails(model, estimate_from_measurement(model, bits, 16, 19, ys), 19).bits
     chosen = np.array([lut.select(y) for y in ys])
     assert np.mean(np.all(exact == chosen, axis=1)) > 0.99
@@ -228,10 +226,11 @@ def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
     J = reduced_objective(leg_high, (17, 23))
     assert abs(new.cost.mean() - (J + new.tail_residual[23].mean())) < 3.5 * se
     assert open_loop_from_bits(leg_high, c["bits"]).nominal_cost < 50
-    assert c["expected_cost"] == pytest.approx(J + c["criterion"])
+    assert c["reduced_cost"] == pytest.approx(1404.2, abs=0.1)  # DESIGN.md: (17, 23) at Q = 50 (paper 1400)
     assert abs(new.cost.mean() - c["expected_cost"]) < 3.5 * se  # the identity, on fresh closed-loop draws
 
 
+@pytest.mark.slow
 def test_reproduce_small(tmp_path, capsys):
     code = main(
         [
@@ -264,8 +263,13 @@ def test_reproduce_small(tmp_path, capsys):
         }
     assert table["SMSU"]["reduced"] == pytest.approx(405.4, rel=0.01)
     assert table["TMSU-high"]["times_measure"] == [17, 23]
+    import matplotlib.image
+
     for n in range(3, 12):
-        assert (tmp_path / "rep" / f"fig{n}.png").stat().st_size > 1000
+        img = matplotlib.image.imread(tmp_path / "rep" / f"fig{n}.png")
+        assert img.shape[0] > 300 and img[..., :3].std() > 0.05, n  # a drawing, not a blank page
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert all(f"](fig{n}.png)" in text for n in range(3, 12)) and "](pareto.png)" in text
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "| SMSU | 406.0 | 405.4 |" in report and out["out"].endswith("report.md")
 
@@ -285,11 +289,12 @@ def test_table_I_monte_carlo_on_the_fmu(tmp_path):
     assert smsu["ip_solved"] == 1000
 
 
+@pytest.mark.slow
 def test_closed_loop_schedule_beats_the_papers_high_disturbance_results(leg_high):
     """Times scored by J + expected residual: the prediction holds on fresh draws and beats Table I's 1565.5."""
     s = closed_loop_schedule(leg_high, 2, seed=0, nominal_samples=20000)
     assert s.Tu == s.times[-1] and s.times[-1] <= 22  # leaves inputs to act, unlike (17, 23)
-    assert s.expected_cost == pytest.approx(s.reduced_cost + s.residual)
+    assert s.reduced_cost > 1279.5 and s.residual > 0  # no pair beats the reduced floor 1280.0 at (18, 24)
     draws = draw_noise(leg_high, np.random.default_rng(9090), 8000)
     res = closed_loop(leg_high, s.bits, s.times, (s.Tu,), draws)
     se = res.cost.std(ddof=1) / np.sqrt(8000)

@@ -9,7 +9,6 @@ import pytest
 from numpy.testing import assert_allclose
 
 from onoff_cosim.plant_fmu import CoSimulationFMU, FMUStepError, inspect_fmu
-from tests.conftest import PAPER_A, PAPER_B, PAPER_TS
 
 
 @pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
@@ -58,27 +57,27 @@ def test_variables_units_and_experiment(leg_fmu):
     assert info.default_stop == pytest.approx(2.5e-3) and info.default_step == pytest.approx(1e-5)
 
 
-def _sample(plant, x0, u, w, h):
+def _sample(plant, x0, u, w, h, Ts):
     """One period Ts of the FMU from x0 with command u and disturbance w, in steps of h."""
     plant.start({"theta0": x0[0], "omega0": x0[1]})
     plant.set("u", u)
     plant.set("w", w)
-    n = round(PAPER_TS / h)
+    n = round(Ts / h)
     for j in range(n):
         plant.step(j * h, h)
     return np.array([plant.get("theta"), plant.get("omega")])
 
 
-def test_zero_order_hold_reproduces_paper_A_B(plant):
+def test_zero_order_hold_reproduces_paper_A_B(plant, paper):
     """Sampling at Ts gives the paper's A and B to 1e-6 relative per entry."""
-    A = np.column_stack([_sample(plant, e, 0, 0.0, 1e-5) for e in np.eye(2)])
-    B = _sample(plant, [0.0, 0.0], 0, 1.0, 1e-5)  # one volt of w
-    assert_allclose(A, PAPER_A, rtol=1e-6, atol=0)
-    assert_allclose(B, PAPER_B[:, 0], rtol=1e-6, atol=0)
+    A = np.column_stack([_sample(plant, e, 0, 0.0, 1e-5, paper.Ts) for e in np.eye(2)])
+    B = _sample(plant, [0.0, 0.0], 0, 1.0, 1e-5, paper.Ts)  # one volt of w
+    assert_allclose(A, paper.A, rtol=1e-6, atol=0)
+    assert_allclose(B, paper.B[:, 0], rtol=1e-6, atol=0)
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_matches_discrete_model_over_25_periods(plant, seed):
+def test_matches_discrete_model_over_25_periods(plant, paper, seed):
     rng = np.random.default_rng(seed)
     u = rng.integers(0, 2, 25)
     w = rng.normal(0.0, math.sqrt(50.0), 25)
@@ -91,7 +90,7 @@ def test_matches_discrete_model_over_25_periods(plant, seed):
         plant.set("w", w[k])
         for j in range(10):
             plant.step((10 * k + j) * h, h)
-        x = PAPER_A @ x + PAPER_B[:, 0] * (20.0 * u[k] + w[k])
+        x = paper.A @ x + paper.B[:, 0] * (20.0 * u[k] + w[k])
         fmu_traj.append([plant.get("theta"), plant.get("omega")])
         model_traj.append(x)
     fmu_traj, model_traj = np.array(fmu_traj), np.array(model_traj)
@@ -197,3 +196,33 @@ def test_fmi2_and_fmi3_builds_agree_exactly(_fmu_cache):
                     plant.step((10 * k + j) * 1e-5, 1e-5)
             out.append([plant.get(n) for n in ("theta", "omega", "switches", "E_act")])
     assert out[0] == out[1]
+
+
+def _periods(plant, k0, commands, w, h=1e-5):
+    """Hold each command (and w) over one period of 10 fine steps, from period k0."""
+    for i, u in enumerate(commands):
+        plant.set("u", bool(u))
+        plant.set("w", w)
+        for j in range(10):
+            plant.step((10 * (k0 + i) + j) * h, h)
+    return np.array([plant.get(n) for n in ("theta", "omega", "switches", "E_act", "time")])
+
+
+def test_state_snapshots_restore_state_time_and_counters(plant, leg_fmu, paper):
+    """The FMU advertises get/set FMU state: a snapshot taken mid-run restores everything exactly,
+    and a continuation from it follows the paper's discrete model."""
+    assert inspect_fmu(leg_fmu).can_get_and_set_state
+    plant.start({"theta0": 0.01, "omega0": -4.0})
+    at5 = _periods(plant, 0, [1, 1, 0, 1, 0], 0.3)
+    snap = plant.get_state()
+    ahead = _periods(plant, 5, [1, 0, 0, 1, 1], -0.7)
+    plant.set_state(snap)
+    assert np.array_equal(np.array([plant.get(n) for n in ("theta", "omega", "switches", "E_act", "time")]), at5)
+    again = _periods(plant, 5, [1, 0, 0, 1, 1], -0.7)
+    assert np.array_equal(again, ahead)  # bit for bit
+    plant.set_state(snap)  # a snapshot can be restored more than once
+    off = _periods(plant, 5, [0], 2.0)
+    x6 = paper.A @ at5[:2] + paper.B[:, 0] * 2.0  # u = 0: only w drives, through B
+    assert_allclose(off[:2], x6, rtol=1e-6)
+    assert off[2] == at5[2] and off[4] == pytest.approx(6e-4)
+    plant.free_state(snap)

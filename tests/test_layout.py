@@ -1,0 +1,77 @@
+"""The layout DESIGN.md fixes: one namespace, imports that point one way, functions that fit on a screen."""
+
+from __future__ import annotations
+
+import ast
+import importlib.metadata
+import sys
+from pathlib import Path
+
+import pytest
+
+import onoff_cosim.controller
+
+ROOT = Path(onoff_cosim.controller.__file__).resolve().parents[1]
+PACKAGES = ("controller", "orchestrator", "plant_fmu", "models")
+
+
+def _modules(package: str):
+    return sorted((ROOT / package).glob("*.py"))
+
+
+def _imported(path: Path) -> set[str]:
+    """The onoff_cosim packages a module imports (absolute or relative)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level >= 2 and node.module:
+                found.add(node.module.split(".")[0])
+            elif node.level == 0 and node.module and node.module.startswith("onoff_cosim."):
+                found.add(node.module.split(".")[1])
+        elif isinstance(node, ast.Import):
+            found.update(a.name.split(".")[1] for a in node.names if a.name.startswith("onoff_cosim."))
+    return found
+
+
+def _installed_distribution():
+    """The installed onoff-cosim (not an egg-info a build left in the checkout, which may be on sys.path)."""
+    paths = [p for p in sys.path if p and Path(p).resolve() != ROOT]
+    found = importlib.metadata.distributions(name="onoff-cosim", path=paths)
+    return next(iter(found))
+
+
+def test_one_namespace_in_site_packages():
+    dist = _installed_distribution()
+    top = {Path(str(f)).parts[0] for f in dist.files or ()}
+    # besides the metadata, the console script (in ../bin) and an editable install's finder
+    ours = {t for t in top if not t.endswith((".dist-info", ".pth")) and not t.startswith(("__editable__", ".."))}
+    assert ours <= {"onoff_cosim", "__pycache__"}, ours
+    for name in PACKAGES:
+        assert importlib.util.find_spec(f"onoff_cosim.{name}") is not None
+
+
+@pytest.mark.parametrize(
+    ("package", "forbidden"),
+    [("controller", {"orchestrator", "plant_fmu"}), ("plant_fmu", {"controller", "orchestrator"})],
+)
+def test_imports_point_one_way(package, forbidden):
+    for path in _modules(package):
+        assert not (_imported(path) & forbidden), f"{path.name} imports {_imported(path) & forbidden}"
+
+
+def test_no_orchestrator_module_names_a_builtin_plant():
+    for path in _modules("orchestrator"):
+        assert "PiezoLeg" not in path.read_text(), path.name
+
+
+def test_functions_fit_on_a_screen():
+    """No function over 60 lines, but the numba kernel that says so in its docstring."""
+    long = []
+    for package in PACKAGES:
+        for path in _modules(package):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno + 1 > 60:
+                    doc = ast.get_docstring(node) or ""
+                    if "over 60 lines, on purpose" not in doc:
+                        long.append(f"{path.name}:{node.name} ({node.end_lineno - node.lineno + 1} lines)")
+    assert not long
