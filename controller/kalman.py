@@ -8,7 +8,7 @@ import numpy as np
 
 from .model import DesignModel
 
-__all__ = ["CovarianceHistory", "IntermittentKalmanFilter", "covariance_history", "gain"]
+__all__ = ["CovarianceHistory", "IntermittentKalmanFilter", "covariance_history", "gain", "standard_deviations"]
 
 
 def gain(P: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -105,4 +105,9 @@ class IntermittentKalmanFilter:
     @property
     def std(self) -> np.ndarray:
         """Standard deviation of each state's estimation error."""
-        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        return standard_deviations(self.P)
+
+
+def standard_deviations(P: np.ndarray) -> np.ndarray:
+    """The square roots of a covariance's diagonal (negative rounding clipped to 0)."""
+    return np.sqrt(np.clip(np.diag(P), 0.0, None))

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kalman import IntermittentKalmanFilter
+from .kalman import IntermittentKalmanFilter, standard_deviations
 from .model import DesignModel, ModelError
 from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
@@ -19,7 +19,8 @@ class ControlStep:
     """What the controller did at control step k: the record :meth:`OnlineController.step` returns.
 
     ``bit`` is the ON/OFF command for step k (one per run in a batch); ``estimate`` and
-    ``std`` the filter's estimate and its standard deviations after any correction at k;
+    ``covariance`` the filter's estimate and error covariance after any correction at k
+    (``std`` its standard deviations);
     ``tail`` the re-solved tail at an update time (single runs with an online solve),
     ``tail_cost`` the predicted final error of the tail applied at an update (any
     backend, a lookup table or a batch), ``solved`` the integer programs solved at k.
@@ -28,7 +29,7 @@ class ControlStep:
     k: int
     bit: int | np.ndarray
     estimate: np.ndarray
-    std: np.ndarray
+    covariance: np.ndarray
     measured: bool = False
     tail: TailResult | None = None
     tail_cost: float | np.ndarray | None = None
@@ -37,6 +38,11 @@ class ControlStep:
     @property
     def updated(self) -> bool:
         return self.tail_cost is not None
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviation of each state's estimation error."""
+        return standard_deviations(self.covariance)
 
 
 class OnlineController:
@@ -123,9 +129,15 @@ class OnlineController:
             self._filter.correct(y)
             self._last_y = y
         tail, cost, solved = self._update(k) if k in self._update_set else (None, None, 0)
-        bit = self._bits[..., k].copy() if self.batch is not None else int(self._bits[k])
-        record = ControlStep(k, bit, self._filter.x.copy(), self._filter.std, measured, tail, cost, solved)
-        self._filter.predict(self.model.inputs(bit))
+        if self.batch is None:
+            bit = int(self._bits[k])
+            u = self.model.levels[bit]
+        else:
+            bit = self._bits[:, k].copy()
+            u = self.model.inputs(bit)
+        # The filter replaces (never mutates) its estimate and covariance, so the record keeps them as they are.
+        record = ControlStep(k, bit, self._filter.x, self._filter.P, measured, tail, cost, solved)
+        self._filter.predict(u)
         return record
 
     def _update(self, k: int):

@@ -102,9 +102,10 @@ class CoSimulation:
         )
         self.substeps = round(model.Ts / scenario.plant.step)
         self.h = model.Ts / self.substeps
-        # The supply ripple at the start of every fine step of every period, volts.
+        # The supply ripple at the start of every fine step of every period, volts (None when off).
         fine = [[(k * self.substeps + j) * self.h for j in range(self.substeps)] for k in range(model.N)]
-        self._ripple = np.array([[scenario.ripple.at(t) for t in row] for row in fine])
+        ripple = scenario.ripple
+        self._ripple = np.array([[ripple.at(t) for t in row] for row in fine]) if ripple.enabled else None
         self.nominal = nominal_trajectory(model, plan.open_loop.bits)
 
     def close(self) -> None:
@@ -134,8 +135,9 @@ class CoSimulation:
             for k in range(self.model.N):
                 y = plant.measured() + draws.v[k] if ctrl.measures(k) else None
                 steps.append(act := ctrl.step(k, y))
-                observer.control(k, plant.state(), y, act)
-                w = float(draws.w[k][0]) + self._ripple[k]  # per-period Gaussian, ripple at the fine step
+                observer.control(k, plant.state, y, act)
+                w = float(draws.w[k][0])  # the per-period Gaussian, and the ripple at the fine step
+                w = w if self._ripple is None else w + self._ripple[k]
                 observer.period(k, plant.hold(k, act.bit, w, trace=observer.fine))
             return steps, plant.state(), None
         except FMUStepError as exc:

@@ -64,10 +64,10 @@ class Plant(Protocol):
 
     def start(self, x0: np.ndarray) -> None: ...
 
-    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
-        """Apply ``bit`` over period k with the disturbance ``w`` (one value per fine step);
-        with ``trace``, return the fine-step trace. An FMI failure raises
-        :class:`FMUStepError`, whose ``partial`` holds the trace up to the failure."""
+    def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
+        """Apply ``bit`` over period k with the disturbance ``w`` (one value per fine step, or
+        one number held over the period); with ``trace``, return the fine-step trace. An FMI
+        failure raises :class:`FMUStepError`, whose ``partial`` holds the trace up to the failure."""
         ...
 
     def state(self) -> np.ndarray: ...
@@ -170,12 +170,23 @@ class FMUPlant:
             raise PlantError(str(exc)) from None
         self._read_state = self.fmu.getter(list(spec.map.state))
         self._read_measured = self.fmu.getter(list(spec.map.measured))
+        self._read_voltage = self._reader(spec.map.voltage)
+        self._read_energy = self._reader(spec.map.energy)
         self.identity = {
             "path": str(self.info.path),
             "sha256": self.info.sha256,
             "fmi_version": self.info.fmi_version,
             "model_name": self.info.model_name,
         }
+
+    def _reader(self, name: str | None):
+        """A reader of one optional output as a float (the fast path for Real outputs), or None."""
+        if not name:
+            return None
+        if self.info.variable(name).kind == "real":
+            read = self.fmu.getter([name])
+            return lambda: read()[0]
+        return lambda: self.fmu.get(name)
 
     def _command_levels(self) -> tuple:
         """Values written to the command input for OFF and ON."""
@@ -206,13 +217,13 @@ class FMUPlant:
         except FMUError as exc:
             raise PlantError(str(exc)) from None
 
-    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
+    def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
         """The command set once, then ``DoStep`` per fine step (a true step, no interpolation);
-        the disturbance is written once if it is constant over the period, else every fine step."""
+        a disturbance held over the period is written once, one that varies every fine step."""
         pm, n, h = self.spec.map, self.substeps, self.h
         self.fmu.set(pm.command, self.command_levels[int(bit)], step=k, time=k * self.Ts)
-        w = np.asarray(w, dtype=float)
-        constant = bool(np.all(w == w[0]))
+        constant = np.ndim(w) == 0
+        w = np.full(n, float(w)) if constant else np.asarray(w, dtype=float)
         rows: list[tuple] = []
         try:
             for j in range(n):
@@ -221,7 +232,7 @@ class FMUPlant:
                     self.fmu.set(pm.disturbance, w[j] + self._w_offset, step=k, time=t)
                 self.fmu.step(t, h, step=k)
                 if trace:
-                    volts = self.fmu.get(pm.voltage) if pm.voltage else self.levels[int(bit)] + w[j]
+                    volts = self._read_voltage() if self._read_voltage else self.levels[int(bit)] + w[j]
                     rows.append((t + h, self._read_state(), w[j], volts))
         except FMUStepError as exc:
             exc.partial = self._period(rows, energy=False)
@@ -231,7 +242,7 @@ class FMUPlant:
     def _period(self, rows: list[tuple], *, energy: bool = True) -> Period:
         n = len(self.spec.map.state)
         t, x, w, v = (list(col) for col in zip(*rows, strict=True)) if rows else ([], [], [], [])
-        e = self.counters().energy_J if energy else None
+        e = float(self._read_energy()) if energy and self._read_energy else None
         return Period(np.array(t), np.array(x, dtype=float).reshape(len(t), n), np.array(w), np.array(v), e)
 
     def state(self) -> np.ndarray:
@@ -278,7 +289,7 @@ class DiscretePlant:
     def start(self, x0) -> None:
         self.x = np.array(x0, dtype=float)
 
-    def hold(self, k: int, bit: int, w: np.ndarray, *, trace: bool = False) -> Period | None:
+    def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
         m = self.model
         w_mean = np.mean(w)
         self.x = m.A @ self.x + m.B[:, 0] * m.levels[int(bit)] + m.Bw[:, 0] * w_mean

@@ -17,15 +17,16 @@ __all__ = ["NullObserver", "RunLog", "RunObserver"]
 class RunObserver:
     """What the co-simulation master tells an observer, once per control step.
 
-    ``control`` comes before the plant holds the command (the state at step k, the
-    sample if one was taken, the controller's record); ``period`` after it, with the
+    ``control`` comes before the plant holds the command (a reader of the plant's state at
+    step k, called only by an observer that keeps it; the sample if one was taken; the
+    controller's record); ``period`` after it, with the
     fine-step trace when ``fine`` is set; ``failed`` when the plant failed mid-period,
     with the trace up to the failure. This base class keeps nothing.
     """
 
     fine = False
 
-    def control(self, k: int, x: np.ndarray, y: np.ndarray | None, act: ControlStep) -> None:
+    def control(self, k: int, state, y: np.ndarray | None, act: ControlStep) -> None:
         pass
 
     def period(self, k: int, period: Period | None) -> None:
@@ -67,11 +68,11 @@ class RunLog(RunObserver):
     Ts: float = 1e-4
     fine = True
 
-    def control(self, k: int, x, y, act: ControlStep) -> None:
+    def control(self, k: int, state, y, act: ControlStep) -> None:
         if y is not None:
             self.sample_step.append(k)
             self.sample_value.append(np.array(y))
-        self.true_state.append(np.array(x))
+        self.true_state.append(np.array(state()))
         if act.updated:
             t = act.tail
             entry = (k, t.cost, t.solve_time, t.proven_optimal) if t else (k, float(act.tail_cost), 0.0, True)
@@ -86,8 +87,9 @@ class RunLog(RunObserver):
         self._fine(period)
         self.sensor_energy.append(len(self.sample_step) * self.sensor_J)
         own = period.energy_J if period is not None else None
-        charged = switching_energy(self.C_act, self.levels, float(switch_ons(self.command)))
-        self.actuator_energy.append(own if own is not None else charged)
+        if own is None:  # the plant keeps no count: 1/2 C V^2 per OFF-to-ON switch so far
+            own = switching_energy(self.C_act, self.levels, float(switch_ons(self.command)))
+        self.actuator_energy.append(own)
 
     def failed(self, k: int, partial: Period | None) -> None:
         self._fine(partial)

@@ -87,3 +87,18 @@ def test_fmi3_plant_gives_the_same_run(tmp_path, smsu):
             a, b = two.run(seed), three.run(seed)
             assert np.array_equal(a.final_state, b.final_state) and a.switches == b.switches
             assert a.actuator_J == b.actuator_J
+
+
+def test_discrete_plant_through_the_master_is_the_design_model_loop(smsu):
+    """The master on --plant discrete and controller.simulate.closed_loop run the same control
+    law on the same draws: the same final states to the last bit."""
+    from onoff_cosim.controller.noise import draw_noise
+    from onoff_cosim.controller.simulate import closed_loop
+
+    sc, p = smsu
+    with CoSimulation(sc, p, plant="discrete") as disc:
+        runs = [disc.run(seed, log=False) for seed in range(3)]
+    for seed, run in enumerate(runs):
+        draws = draw_noise(sc.model, np.random.default_rng(seed))
+        ref = closed_loop(sc.model, p.open_loop.bits, p.measurement_times, p.updates.times, draws)
+        assert np.array_equal(run.final_state, ref.final_state[0])
