@@ -19,14 +19,10 @@ void setStartValues(ModelInstance *comp) {
     d->Ac[1][1] = -320.11281971861035;
     d->Bc[0] = -0.0005148819519519482;
     d->Bc[1] = 25795.22158942;
-    d->x[0] = d->theta0;
-    d->x[1] = d->omega0;
-    d->u_prev = false;
-    d->switches = 0;
-    d->E_act = 0.0;
-    ltiInvalidate(&d->cache);
+    exitInitialization(comp);
 }
 
+/* The state starts at (theta0, omega0), the counters at zero. */
 Status exitInitialization(ModelInstance *comp) {
     ModelData *d = &comp->data;
     d->x[0] = d->theta0;
@@ -39,31 +35,6 @@ Status exitInitialization(ModelInstance *comp) {
 }
 
 static double appliedVoltage(const ModelData *d) { return (d->u ? d->V_on : 0.0) + d->w; }
-
-Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
-    ModelData *d = &comp->data;
-    switch (vr) {
-    case vr_time: *value = comp->time; return OK;
-    case vr_w: *value = d->w; return OK;
-    case vr_theta: *value = d->x[0]; return OK;
-    case vr_omega: *value = d->x[1]; return OK;
-    case vr_V: *value = appliedVoltage(d); return OK;
-    case vr_E_act: *value = d->E_act; return OK;
-    case vr_V_on: *value = d->V_on; return OK;
-    case vr_C_act: *value = d->C_act; return OK;
-    case vr_theta0: *value = d->theta0; return OK;
-    case vr_omega0: *value = d->omega0; return OK;
-    case vr_Ac11: *value = d->Ac[0][0]; return OK;
-    case vr_Ac12: *value = d->Ac[0][1]; return OK;
-    case vr_Ac21: *value = d->Ac[1][0]; return OK;
-    case vr_Ac22: *value = d->Ac[1][1]; return OK;
-    case vr_Bc1: *value = d->Bc[0]; return OK;
-    case vr_Bc2: *value = d->Bc[1]; return OK;
-    default:
-        logError(comp, "getReal: unknown value reference %u.", vr);
-        return Error;
-    }
-}
 
 static double *parameter(ModelData *d, ValueRef vr, const char **name) {
     switch (vr) {
@@ -78,6 +49,27 @@ static double *parameter(ModelData *d, ValueRef vr, const char **name) {
     case vr_Bc1: *name = "Bc1"; return &d->Bc[0];
     case vr_Bc2: *name = "Bc2"; return &d->Bc[1];
     default: return NULL;
+    }
+}
+
+Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
+    ModelData *d = &comp->data;
+    const char *name;
+    double *p = parameter(d, vr, &name);
+    if (p) {
+        *value = *p;
+        return OK;
+    }
+    switch (vr) {
+    case vr_time: *value = comp->time; return OK;
+    case vr_w: *value = d->w; return OK;
+    case vr_theta: *value = d->x[0]; return OK;
+    case vr_omega: *value = d->x[1]; return OK;
+    case vr_V: *value = appliedVoltage(d); return OK;
+    case vr_E_act: *value = d->E_act; return OK;
+    default:
+        logError(comp, "getReal: unknown value reference %u.", vr);
+        return Error;
     }
 }
 
