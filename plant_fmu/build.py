@@ -71,11 +71,10 @@ def build_description(source_dir: Path, fmi_version: int) -> str:
 
     Written from the folder, not kept by hand per FMI version: the shared glue for the
     version (``fmi2.c`` or ``fmi3.c``), ``instance.c`` and ``lti.c``, then the model's
-    own C files; the model identifier comes from ``config.h``.
+    own C files; the model identifier comes from ``config.h``. (For FMI 2.0 the same list
+    also goes into the description's ``<SourceFiles>``.)
     """
-    glue = [f"fmi{fmi_version}.c", "instance.c", "lti.c"]
-    own = sorted(p.name for p in source_dir.iterdir() if p.is_file() and p.suffix == ".c")
-    files = "\n".join(f'      <SourceFile name="{name}"/>' for name in glue + own)
+    files = "\n".join(f'      <SourceFile name="{name}"/>' for name in _source_file_names(source_dir, fmi_version))
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         '<fmiBuildDescription fmiVersion="3.0">\n'
@@ -144,11 +143,46 @@ def _check_toolchain() -> tuple[str, str]:
     return cmake, compiler
 
 
+def _source_file_names(source_dir: Path, fmi_version: int) -> list[str]:
+    """The C files of a build: the glue for the FMI version, then the model's own."""
+    own = sorted(p.name for p in source_dir.iterdir() if p.is_file() and p.suffix == ".c")
+    return [f"fmi{fmi_version}.c", "instance.c", "lti.c"] + own
+
+
+def _fmi2_description(source_dir: Path) -> bytes:
+    """The FMI 2.0 model description with its ``<SourceFiles>`` written from the folder.
+
+    FMI 2.0 lists a source FMU's files in the description itself (FMPy builds from that
+    list; FMI 3.0 uses ``buildDescription.xml``), so the list is generated here rather
+    than kept by hand in each model's description.
+    """
+    from lxml import etree
+
+    path = _model_description(source_dir, 2)
+    try:
+        tree = etree.parse(str(path))
+    except etree.XMLSyntaxError as exc:
+        raise FMUBuildError(f"{path}: not valid XML ({exc})") from None
+    cs = tree.getroot().find("CoSimulation")
+    if cs is None:
+        raise FMUBuildError(f"{path}: no <CoSimulation> element (onoff-cosim builds co-simulation FMUs)")
+    for old in cs.findall("SourceFiles"):
+        cs.remove(old)
+    files = etree.Element("SourceFiles")
+    for name in _source_file_names(source_dir, 2):
+        etree.SubElement(files, "File", name=name)
+    cs.insert(0, files)
+    return etree.tostring(tree, xml_declaration=True, encoding="UTF-8")
+
+
 def _layout_source_fmu(source_dir: Path, unzipdir: Path, fmi_version: int) -> None:
     """Lay a model folder out as a source FMU: description, sources, generated build description, readme."""
     sources = unzipdir / "sources"
     sources.mkdir(parents=True)
-    shutil.copy2(_model_description(source_dir, fmi_version), unzipdir / "modelDescription.xml")
+    if fmi_version == 2:
+        (unzipdir / "modelDescription.xml").write_bytes(_fmi2_description(source_dir))
+    else:
+        shutil.copy2(_model_description(source_dir, fmi_version), unzipdir / "modelDescription.xml")
     (sources / "buildDescription.xml").write_text(build_description(source_dir, fmi_version), encoding="utf-8")
     for path in _source_files(source_dir):
         shutil.copy2(path, sources / path.name)
@@ -163,15 +197,18 @@ def _compile(source_dir: Path, unzipdir: Path, build_dir: Path) -> None:
     from fmpy.build import create_cmake_settings
 
     cmake, compiler = _check_toolchain()
-    create_cmake_settings(
-        unzipdir,
-        build_dir,
-        configuration="Release",
-        cmake_options={
-            "CMAKE_C_COMPILER:FILEPATH": compiler,
-            "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2",
-        },
-    )
+    try:
+        create_cmake_settings(
+            unzipdir,
+            build_dir,
+            configuration="Release",
+            cmake_options={
+                "CMAKE_C_COMPILER:FILEPATH": compiler,
+                "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2",
+            },
+        )
+    except Exception as exc:  # FMPy raises plain exceptions for descriptions it cannot read
+        raise FMUBuildError(f"{source_dir}: FMPy cannot read the model's build settings ({exc})") from None
     source = Path(fmpy.__file__).parent / "c-code"
     for command in (
         [cmake, "-S", str(source), "-B", str(build_dir)],

@@ -9,12 +9,6 @@
   numberOfEventIndicators="0">
 
   <CoSimulation modelIdentifier="PiezoLegRC" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true" canNotUseMemoryManagementFunctions="true">
-    <SourceFiles>
-      <File name="fmi2.c"/>
-      <File name="instance.c"/>
-      <File name="lti.c"/>
-      <File name="model.c"/>
-    </SourceFiles>
   </CoSimulation>
 
   <UnitDefinitions>

@@ -13,12 +13,6 @@
     canHandleVariableCommunicationStepSize="true"
     canGetAndSetFMUstate="true"
     canNotUseMemoryManagementFunctions="true">
-    <SourceFiles>
-      <File name="fmi2.c"/>
-      <File name="instance.c"/>
-      <File name="lti.c"/>
-      <File name="model.c"/>
-    </SourceFiles>
   </CoSimulation>
 
   <UnitDefinitions>

@@ -1,0 +1,40 @@
+/* Faulty: the paper's leg joint with a fault switched on by parameters, for the tests.
+ * fault = 0 none, 1 NaN angle output, 2 doStep never returns, 3 abort(), 4 segfault,
+ * 5 doStep returns an error; each from time >= fault_time. */
+#ifndef FAULTY_CONFIG_H
+#define FAULTY_CONFIG_H
+
+#include <stdbool.h>
+#include "lti.h"
+
+#define MODEL_IDENTIFIER Faulty
+#define INSTANTIATION_TOKEN "{7c0e5f3a-1b2d-4e6f-9a8b-3c4d5e6f7a8b}"
+
+#define GET_REAL
+#define SET_REAL
+#define GET_INTEGER
+#define SET_INTEGER
+#define SET_BOOLEAN
+#define GET_BOOLEAN
+
+typedef enum {
+    vr_time = 0,
+    vr_u = 1,
+    vr_w = 2,
+    vr_theta = 3,
+    vr_omega = 4,
+    vr_theta0 = 5,
+    vr_omega0 = 6,
+    vr_fault = 7,
+    vr_fault_time = 8
+} ValueReference;
+
+typedef struct {
+    bool u;
+    double w, theta0, omega0, fault_time;
+    int fault;
+    double x[2];
+    LtiCache cache;
+} ModelData;
+
+#endif

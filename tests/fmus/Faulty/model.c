@@ -1,0 +1,99 @@
+/* Faulty physics: the paper's leg (dx/dt = Ac x + Bc (20 u + w)), then the chosen fault. */
+#include <math.h>
+#include <signal.h>
+#include <stdlib.h>
+#include <unistd.h>
+
+#include "model.h"
+
+static const double Ac[2][2] = {{-23.730446519278395, 1.001057015685336}, {-2762927.583373343, -320.11281971861035}};
+static const double Bc[2] = {-0.0005148819519519482, 25795.22158942};
+
+void setStartValues(ModelInstance *comp) {
+    ModelData *d = &comp->data;
+    d->u = false;
+    d->w = 0.0;
+    d->theta0 = d->omega0 = 0.0;
+    d->fault = 0;
+    d->fault_time = 0.0;
+    exitInitialization(comp);
+}
+
+Status exitInitialization(ModelInstance *comp) {
+    ModelData *d = &comp->data;
+    d->x[0] = d->theta0;
+    d->x[1] = d->omega0;
+    ltiInvalidate(&d->cache);
+    return OK;
+}
+
+static bool faulty(const ModelInstance *comp, int fault) {
+    return comp->data.fault == fault && comp->time >= comp->data.fault_time;
+}
+
+Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
+    ModelData *d = &comp->data;
+    switch (vr) {
+    case vr_time: *value = comp->time; return OK;
+    case vr_w: *value = d->w; return OK;
+    case vr_theta: *value = faulty(comp, 1) ? NAN : d->x[0]; return OK;
+    case vr_omega: *value = d->x[1]; return OK;
+    case vr_theta0: *value = d->theta0; return OK;
+    case vr_omega0: *value = d->omega0; return OK;
+    case vr_fault_time: *value = d->fault_time; return OK;
+    default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
+    }
+}
+
+Status setReal(ModelInstance *comp, ValueRef vr, double value) {
+    ModelData *d = &comp->data;
+    if (vr == vr_w) {
+        d->w = value;
+        return OK;
+    }
+    double *p = vr == vr_theta0 ? &d->theta0 : vr == vr_omega0 ? &d->omega0 : vr == vr_fault_time ? &d->fault_time : NULL;
+    if (!p) {
+        logError(comp, "setReal: value reference %u is not an input or parameter.", vr);
+        return Error;
+    }
+    return setParameter(comp, "parameter", p, value);
+}
+
+Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
+    if (vr != vr_fault) return Error;
+    *value = comp->data.fault;
+    return OK;
+}
+
+Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
+    if (vr != vr_fault || !parametersSettable(comp)) return Error;
+    comp->data.fault = value;
+    return OK;
+}
+
+Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
+    if (vr != vr_u) return Error;
+    *value = comp->data.u;
+    return OK;
+}
+
+Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
+    if (vr != vr_u) return Error;
+    comp->data.u = value;
+    return OK;
+}
+
+Status doStepModel(ModelInstance *comp, double h) {
+    ModelData *d = &comp->data;
+    if (faulty(comp, 2))
+        for (;;) pause(); /* never returns */
+    if (faulty(comp, 3)) abort();
+    if (faulty(comp, 4)) raise(SIGSEGV);
+    if (faulty(comp, 5)) {
+        logError(comp, "doStep: the model reports a fault at t = %g s.", comp->time);
+        return Error;
+    }
+    double v = (d->u ? 20.0 : 0.0) + d->w;
+    if (!ltiStep(&d->cache, 2, 1, &Ac[0][0], Bc, h, d->x, &v)) return Error;
+    return OK;
+}
