@@ -28,9 +28,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .model import ModelError
+
 __all__ = [
     "SubsetSumTable",
     "build_table",
+    "checked",
     "directions",
     "enumerate_sums",
     "solve_batch",
@@ -40,6 +43,33 @@ __all__ = [
 
 #: Largest number of columns enumerated into a sorted table.
 M_MAX = 20
+
+#: Largest magnitude of an input entry: squared distances of larger numbers overflow.
+LIMIT = 1e100
+
+
+def checked(name: str, value, *, ndim: int, width: int | None = None) -> np.ndarray:
+    """``value`` as a C-contiguous float64 array of ``ndim`` dimensions (last of ``width``),
+    finite and below :data:`LIMIT` in magnitude, or a :class:`ModelError` naming it.
+
+    Every compiled entry point calls this first: the kernels index tables with numbers
+    computed from their inputs, so a NaN there is a crash, not a wrong answer.
+    """
+    try:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ModelError(name, f"must be numeric, got {type(value).__name__}") from None
+    if arr.ndim != ndim or (width is not None and arr.shape[-1] != width) or 0 in arr.shape[1:]:
+        if width is None:
+            want = f"be {ndim}-D with no empty axis but the first"
+        else:
+            want = f"have {width} entries" if ndim == 1 else f"have {width} columns"
+        raise ModelError(name, f"must {want}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(name, "must be finite (found NaN or infinity)")
+    if arr.size and np.abs(arr).max() > LIMIT:
+        raise ModelError(name, f"entries of magnitude {np.abs(arr).max():.3g} are out of range (at most {LIMIT:g})")
+    return arr
 
 
 def directions(d: int, count: int = 24) -> np.ndarray:
@@ -266,7 +296,7 @@ class ExactTailKernel:
     """
 
     def __init__(self, G: np.ndarray, *, table: SubsetSumTable | None = None, rotation: np.ndarray | None = None):
-        G = np.asarray(G, dtype=float)
+        G = checked("columns", G, ndim=2)
         self.n, self.d = G.shape
         self.m = min(self.n, M_MAX)
         self.n_head = self.n - self.m
@@ -309,7 +339,7 @@ class ExactTailKernel:
 
     def solve_many(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bits (S, n) and squared distances (S,) for many targets, in parallel."""
-        r = np.ascontiguousarray(np.asarray(targets, dtype=float).reshape(-1, self.d) @ self.rotation)
+        r = np.ascontiguousarray(checked("targets", targets, ndim=2, width=self.d) @ self.rotation)
         S = r.shape[0]
         cost = np.empty(S)
         hcode = np.empty(S, dtype=np.int64)
@@ -331,12 +361,13 @@ class ExactTailKernel:
 
 def solve_prepared(args: tuple, x: np.ndarray) -> tuple[np.ndarray, float, int]:
     """Bits, squared distance and leaves for prepared arguments and an estimate x."""
-    return _solve_bits(*args, np.ascontiguousarray(x, dtype=np.float64))
+    return _solve_bits(*args, checked("xhat", x, ndim=1, width=args[0].shape[1]))
 
 
 def solve_one(G: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
     """Exact nearest subset sum for columns G (n, d) and a target (d,)."""
-    bits, cost, _ = ExactTailKernel(G).solve(target)
+    kernel = ExactTailKernel(G)
+    bits, cost, _ = kernel.solve(checked("target", target, ndim=1, width=kernel.d))
     return bits, cost
 
 

@@ -111,11 +111,13 @@ def open_loop_plan(model: DesignModel, *, energy_weight: float = 0.0, C_act: flo
     if rho == 0.0:
         bits = solver.solve(model.x0, 0).bits
     else:
-        G = solver.columns(0)
-        r = solver.target(model.x0, 0)
+        G = _tail_exact.checked("columns", solver.columns(0), ndim=2)
+        r = _tail_exact.checked("target", solver.target(model.x0, 0), ndim=1, width=G.shape[1])
+        if not (np.isfinite(rho) and rho <= _tail_exact.LIMIT):
+            raise ModelError("energy_weight", f"energy_weight x switching energy = {rho:g} is out of range")
         dirs = _tail_exact.directions(model.n_states)
         lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-        bits, _ = _dfs_penalized(np.ascontiguousarray(G), np.ascontiguousarray(r), rho, dirs, lo, hi)
+        bits, _ = _dfs_penalized(G, r, rho, dirs, lo, hi)
     return open_loop_from_bits(model, bits, energy_weight=energy_weight, C_act=C_act, method="exact")
 
 

@@ -89,8 +89,8 @@ def nearest_subset_sum(G, target, *, method: str = "exact") -> tuple[np.ndarray,
     ``"mitm"``: meet in the middle (both halves' sums, a k-d tree on one);
     ``"enumerate"``: all 2^n sums (reference for tests, n <= 24).
     """
-    G = np.atleast_2d(np.asarray(G, dtype=float))
-    target = np.asarray(target, dtype=float)
+    G = _tail_exact.checked("G", np.atleast_2d(G), ndim=2)
+    target = _tail_exact.checked("target", target, ndim=1, width=G.shape[1])
     n = G.shape[0]
     if n == 0:
         return np.zeros(0, dtype=np.int8), float(target @ target)
@@ -176,7 +176,7 @@ class TailSolver:
 
     def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
         """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
-        xhat = np.asarray(xhat, dtype=float)
+        xhat = _tail_exact.checked("xhat", xhat, ndim=1, width=self.model.n_states)
         if method == "exact":
             args = self._prepared.get(Tu)
             if args is not None and xhat.shape == (self.model.n_states,):
@@ -184,8 +184,6 @@ class TailSolver:
         Tu = self._check_Tu(Tu)
         if method not in METHODS:
             raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
-        if xhat.shape != (self.model.n_states,):
-            raise ModelError("xhat", f"must have {self.model.n_states} entries, got shape {xhat.shape}")
         if method == "exact" and Tu < self.model.N:
             self._prepared[Tu] = self.kernel(Tu).affine_args(*self.target_map(Tu))
             return self._solve_prepared(self._prepared[Tu], xhat, Tu)
@@ -241,9 +239,7 @@ class TailSolver:
     def solve_batch(self, xhats, Tu: int) -> TailBatch:
         """Exact tails for many estimates (S, n) at one update time, in parallel."""
         Tu = self._check_Tu(Tu)
-        xhats = np.atleast_2d(np.asarray(xhats, dtype=float))
-        if xhats.shape[1] != self.model.n_states:
-            raise ModelError("xhat", f"must have {self.model.n_states} columns, got shape {xhats.shape}")
+        xhats = _tail_exact.checked("xhat", np.atleast_2d(xhats), ndim=2, width=self.model.n_states)
         r = self.target(xhats, Tu)
         if Tu == self.model.N:
             return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
