@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builtin_models
 
 from . import commands as cmd
-from .errors import UserError
+from .errors import RunFailed, UserError
 from .scenario import BUILTIN_SCENARIOS, ScenarioError
 
 __all__ = ["build_parser", "main"]
@@ -146,20 +147,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame) -> None:
+    """SIGTERM stops a command as Ctrl-C does: the same cleanup, the same exit status."""
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
+    """Run a command. Exit status: 0 done, 2 a user error, 3 a plant failure (an FMI error,
+    a non-finite output, a crash or a timeout), 130 interrupted (Ctrl-C or SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return cmd.EXIT_USER_ERROR
     try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
+    try:
         return args.func(args)
+    except RunFailed as exc:
+        print(f"onoff-cosim: error: the plant failed: {exc}", file=sys.stderr)
+        return cmd.EXIT_RUN_FAILED
     except (UserError, ScenarioError, ModelError, FMUError, FMUBuildError) as exc:
         print(f"onoff-cosim: error: {exc}", file=sys.stderr)
         return cmd.EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("onoff-cosim: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -256,7 +256,7 @@ def cmd_energy(args) -> int:
 def _identify_plant(args):
     """The plant to identify and its state scale: a scenario's [plant], or a bare FMU or model folder."""
     from .identify import bare_fmu_plant
-    from .plant import FMUPlant
+    from .isolation import IsolatedPlant
 
     target = args.target
     if target.endswith(".fmu") or Path(target).is_dir():
@@ -271,7 +271,7 @@ def _identify_plant(args):
         )
         return plant, Path(target).name, None
     scenario = load_scenario(target)
-    plant = FMUPlant(scenario.plant, scenario.model, C_act=scenario.C_act)
+    plant = IsolatedPlant(scenario.plant, scenario.model, C_act=scenario.C_act)
     P0 = scenario.model.P0
     return plant, scenario.name, (np.sqrt(np.clip(np.diag(P0), 0, None)) if P0.any() else None)
 

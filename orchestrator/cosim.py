@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,10 +12,11 @@ from onoff_cosim.controller.openloop import nominal_trajectory
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.controller.simulate import ControlStep, OnlineController
 from onoff_cosim.controller.switching import switch_ons, switching_energy
-from onoff_cosim.plant_fmu import FMUStepError
+from onoff_cosim.plant_fmu import FMUStepError, unpack_fmu
 
 from .errors import UserError
-from .plant import DiscretePlant, FMUPlant, Plant
+from .isolation import Child, ChildFailure, step_error
+from .plant import DiscretePlant, FMUPlant, Plant, PlantError
 from .runlog import NullObserver, RunLog, RunObserver
 from .scenario import Scenario
 
@@ -68,8 +70,12 @@ class CoSimulation:
     Configure once (the FMU is loaded, checked and instantiated here), then call
     :meth:`run` for each seed; the FMU is reset between runs. ``plant`` is
     ``"fmu"`` or ``"discrete"`` (the design model itself); ``solver`` the tail
-    backend.
+    backend. With ``isolate`` (the default) an FMU plant and the loop run in a child
+    process (:mod:`.isolation`): a crash or a step longer than ``[plant] step_timeout``
+    ends the run with an error and what ran, not the tool.
     """
+
+    _send_event = None  # in the child: where the run log's events go as they happen
 
     def __init__(
         self,
@@ -80,6 +86,8 @@ class CoSimulation:
         solver: str = "exact",
         lut=None,
         time_limit: float = 10.0,
+        isolate: bool = True,
+        unzipdir=None,
     ):
         self.scenario = scenario
         self.plan = plan
@@ -88,9 +96,14 @@ class CoSimulation:
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
         if plant == "fmu" and model.Q.shape[0] != 1:
             raise UserError("[noise] Q: an FMU plant takes one disturbance input; Q must be a scalar")
-        self.plant: Plant = (
-            FMUPlant(scenario.plant, model, C_act=scenario.C_act) if plant == "fmu" else DiscretePlant(model)
-        )
+        self._child = self._unzipdir = None
+        if plant == "fmu" and isolate:
+            # The parent keeps the checked contract (identity, variables) and runs nothing native.
+            self.plant: Plant = FMUPlant(scenario.plant, model, C_act=scenario.C_act, instantiate=False)
+        elif plant == "fmu":
+            self.plant = FMUPlant(scenario.plant, model, C_act=scenario.C_act, unzipdir=unzipdir)
+        else:
+            self.plant = DiscretePlant(model)
         self.controller = OnlineController(
             model,
             plan.open_loop.bits,
@@ -107,9 +120,40 @@ class CoSimulation:
         ripple = scenario.ripple
         self._ripple = np.array([[ripple.at(t) for t in row] for row in fine]) if ripple.enabled else None
         self.nominal = nominal_trajectory(model, plan.open_loop.bits)
+        if plant == "fmu" and isolate:
+            self._start_child(solver=solver, lut=lut, time_limit=time_limit)
+
+    def _start_child(self, **options) -> None:
+        """Fork the child that runs the closed loop with the FMU (see :mod:`.isolation`)."""
+        self._unzipdir = unpack_fmu(self.plant.info)
+        scenario, plan, unzipdir = self.scenario, self.plan, self._unzipdir
+
+        def factory(heartbeat, send_event):
+            inner = CoSimulation(scenario, plan, isolate=False, unzipdir=unzipdir, **options)
+            inner.plant.heartbeat = heartbeat
+            inner._send_event = send_event
+            return inner
+
+        try:
+            self._child = Child(factory, step_timeout=scenario.plant.step_timeout, name=self.plant.info.path.name)
+        except ChildFailure as failure:
+            self.close()
+            raise PlantError(str(step_error(self.plant.info.path.name, failure, k=None, **self._grid()))) from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _grid(self) -> dict:
+        return dict(steps_before=0, substeps=self.substeps, h=self.h)
 
     def close(self) -> None:
+        if self._child is not None:
+            self._child.close()
+            self._child = None
         self.plant.close()
+        if self._unzipdir is not None:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            self._unzipdir = None
 
     def __enter__(self) -> CoSimulation:
         return self
@@ -120,11 +164,37 @@ class CoSimulation:
     def run(self, seed, *, log: bool = True) -> RunResult:
         """One closed-loop run; ``seed`` (an int, or a list such as [campaign seed, sample])
         fixes every draw (x(0), w, v). With ``log`` the result carries the :class:`RunLog`."""
+        if self._child is not None:
+            return self._run_in_child(seed, log)
         draws = draw_noise(self.model, np.random.default_rng(seed))
-        sc = self.scenario
-        observer = RunLog(sc.sensor_energy_J, sc.C_act, self.model.levels, Ts=self.model.Ts) if log else NullObserver()
+        observer = self._new_log() if log else NullObserver()
+        if log and self._send_event is not None:
+            observer = _Forwarding(observer, self._send_event)
         steps, final, failure = self._loop(draws, observer)
-        return self._result(seed, steps, final, failure, observer if log else None)
+        return self._result(seed, steps, final, failure, getattr(observer, "log", observer) if log else None)
+
+    def _new_log(self) -> RunLog:
+        sc = self.scenario
+        return RunLog(sc.sensor_energy_J, sc.C_act, self.model.levels, Ts=self.model.Ts)
+
+    def _run_in_child(self, seed, log: bool) -> RunResult:
+        """The run in the child; if the child dies or hangs, the result of what it reported."""
+        mirror, steps = (self._new_log() if log else None), []
+
+        def on_event(event) -> None:
+            kind, k, *rest = event
+            if kind == "control":
+                x, y, act = rest
+                steps.append(act)
+                mirror.control(k, lambda: x, y, act)
+            else:
+                getattr(mirror, kind)(k, rest[0])
+
+        try:
+            return self._child.call("run", seed, log=log, on_event=on_event if log else None)
+        except ChildFailure as failure:
+            exc = step_error(self.plant.info.path.name, failure, k=None, **self._grid())
+            return self._result(seed, steps, None, (exc.step, exc), mirror)
 
     def _loop(self, draws: NoiseDraws, observer: RunObserver):
         """The closed loop: (controller records, final state or None, (step, FMU failure) or None)."""
@@ -172,3 +242,24 @@ class CoSimulation:
             error_step=None if failure is None else failure[0],
             error_time=None if failure is None else failure[1].time,
         )
+
+
+class _Forwarding(RunObserver):
+    """In the child: a run log that also sends each event to the parent as it happens, so the
+    parent holds what ran if the child dies mid-run."""
+
+    def __init__(self, log: RunLog, send):
+        self.log, self._send, self.fine = log, send, log.fine
+
+    def control(self, k, state, y, act) -> None:
+        x = state()
+        self.log.control(k, lambda: x, y, act)
+        self._send(("control", k, x, y, act))
+
+    def period(self, k, period) -> None:
+        self.log.period(k, period)
+        self._send(("period", k, period))
+
+    def failed(self, k, partial) -> None:
+        self.log.failed(k, partial)
+        self._send(("failed", k, partial))

@@ -10,6 +10,7 @@ import numpy as np
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
 from .errors import UserError
+from .isolation import IsolatedPlant
 from .plant import FMUPlant
 from .scenario import PlantMap, PlantSpec
 
@@ -88,7 +89,7 @@ def bare_fmu_plant(
     command: str | None = None,
     state: tuple[str, ...] | None = None,
     initial_state: tuple[str, ...] | None = None,
-) -> FMUPlant:
+) -> IsolatedPlant:
     """An FMU (or model folder) without a scenario, mapped for identification.
 
     Names not given come from a model folder's ``plant.toml``; a bare .fmu needs the
@@ -109,4 +110,4 @@ def bare_fmu_plant(
         map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
         data=data,
     )
-    return FMUPlant(spec, None, Ts=Ts, levels=levels)
+    return IsolatedPlant(spec, None, Ts=Ts, levels=levels)

@@ -15,7 +15,7 @@ from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.verification import UpdatePlan
 from onoff_cosim.plant_fmu import atomic_path, atomic_write
 
-from .errors import UserError
+from .errors import RunFailed, UserError
 from .jsonout import dumps
 from .scenario import Scenario, load_scenario
 
@@ -68,7 +68,7 @@ def run_chunk(
         o = opened.run(sample_seed(seed, i), log=False) if open_loop else None
         error = r.error or (o.error if o is not None else None)
         if error:
-            raise UserError(f"sample {i}: {error}")
+            raise RunFailed(f"sample {i} (seed {sample_seed(seed, i)}): {error}")
         residual = r.tail_costs.get(p.updates.times[-1], np.nan) if p.updates.times else 0.0
         rows["index"].append(i)
         rows["cost"].append(r.cost)
@@ -250,6 +250,37 @@ def _dask_client(address: str):
         raise UserError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
 
 
+def _worker_init() -> None:
+    """A local worker ignores Ctrl-C (the campaign decides) and dies with the campaign."""
+    import signal
+
+    from .isolation import _die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+
+
+def _execute_local(tasks, args: tuple, *, workers: int, finished) -> None:
+    """Chunks on local worker processes. On Ctrl-C, SIGTERM, a failed chunk or a dead worker
+    the pool is stopped at once (workers killed, pending chunks dropped): what completed is kept."""
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    try:
+        futures = {pool.submit(run_chunk, args[0], idx, *args[1:]): s for s, idx in tasks}
+        for fut in as_completed(futures):
+            try:
+                rows = fut.result()
+            except BrokenProcessPool:
+                raise RunFailed("a worker process died (killed from outside, or out of memory)") from None
+            finished(futures[fut], rows)
+    finally:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _execute(tasks, args: tuple, *, workers: int, dask_address: str | None, finished) -> None:
     """Run the chunks serially, on local worker processes or on a Dask cluster; ``finished(start, rows)``
     is called as each completes."""
@@ -262,12 +293,7 @@ def _execute(tasks, args: tuple, *, workers: int, dask_address: str | None, fini
             for fut in dask_completed(futures):
                 finished(futures[fut], fut.result())
     elif workers > 1 and len(tasks) > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_chunk, scenario_ref, idx, *args[1:]): s for s, idx in tasks}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
+        _execute_local(tasks, args, workers=workers, finished=finished)
     else:
         for s, idx in tasks:
             finished(s, run_chunk(scenario_ref, idx, *args[1:]))

@@ -140,10 +140,20 @@ class FMUPlant:
     kind = "fmu"
 
     def __init__(
-        self, spec: PlantSpec, model: DesignModel | None = None, *, Ts=None, levels=None, C_act: float | None = None
+        self,
+        spec: PlantSpec,
+        model: DesignModel | None = None,
+        *,
+        Ts=None,
+        levels=None,
+        C_act: float | None = None,
+        instantiate: bool = True,
+        unzipdir=None,
     ):
         """``model`` is the scenario's design model; without one (identifying a bare FMU),
-        ``Ts`` and ``levels`` give the control period and the input levels."""
+        ``Ts`` and ``levels`` give the control period and the input levels. With
+        ``instantiate=False`` the FMU is checked and its parameters worked out, but its
+        native code is not loaded (see :class:`IsolatedPlant`, which runs it elsewhere)."""
         self.spec = spec
         self.model = model
         self.levels = tuple(levels) if levels is not None else model.levels
@@ -164,20 +174,27 @@ class FMUPlant:
         self.command_levels = self._command_levels()
         via_w = spec.data.design.off_level_via_disturbance
         self._w_offset = self.levels[0] if via_w else 0.0
-        try:
-            self.fmu = CoSimulationFMU(self.info)
-        except FMUError as exc:
-            raise PlantError(str(exc)) from None
-        self._read_state = self.fmu.getter(list(spec.map.state))
-        self._read_measured = self.fmu.getter(list(spec.map.measured))
-        self._read_voltage = self._reader(spec.map.voltage)
-        self._read_energy = self._reader(spec.map.energy)
         self.identity = {
             "path": str(self.info.path),
             "sha256": self.info.sha256,
             "fmi_version": self.info.fmi_version,
             "model_name": self.info.model_name,
         }
+        #: Called after every communication step (the isolated plant's progress counter).
+        self.heartbeat = None
+        if instantiate:
+            self._instantiate(unzipdir)
+
+    def _instantiate(self, unzipdir) -> None:
+        spec = self.spec
+        try:
+            self.fmu = CoSimulationFMU(self.info, unzipdir=unzipdir)
+        except FMUError as exc:
+            raise PlantError(str(exc)) from None
+        self._read_state = self.fmu.getter(list(spec.map.state))
+        self._read_measured = self.fmu.getter(list(spec.map.measured))
+        self._read_voltage = self._reader(spec.map.voltage)
+        self._read_energy = self._reader(spec.map.energy)
 
     def _reader(self, name: str | None):
         """A reader of one optional output as a float (the fast path for Real outputs), or None."""
@@ -231,6 +248,8 @@ class FMUPlant:
                 if pm.disturbance and (j == 0 or not constant):
                     self.fmu.set(pm.disturbance, w[j] + self._w_offset, step=k, time=t)
                 self.fmu.step(t, h, step=k)
+                if self.heartbeat is not None:
+                    self.heartbeat()
                 if trace:
                     volts = self._read_voltage() if self._read_voltage else self.levels[int(bit)] + w[j]
                     rows.append((t + h, self._read_state(), w[j], volts))
@@ -253,6 +272,8 @@ class FMUPlant:
 
     def counters(self) -> Counters:
         """The FMU's switch and energy counters, where the map names them and they can be read."""
+        if not hasattr(self, "fmu"):  # not instantiated here (the FMU runs in a child process)
+            return Counters()
         pm = self.spec.map
         values = {}
         for key, name, conv in (("switches", pm.switches, lambda v: int(round(v))), ("energy_J", pm.energy, float)):
@@ -264,10 +285,11 @@ class FMUPlant:
 
     @property
     def messages(self) -> list[str]:
-        return self.fmu.messages
+        return self.fmu.messages if hasattr(self, "fmu") else []
 
     def close(self) -> None:
-        self.fmu.close()
+        if hasattr(self, "fmu"):
+            self.fmu.close()
 
 
 class DiscretePlant:

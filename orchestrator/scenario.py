@@ -126,6 +126,7 @@ class PlantSpec:
     base_dir: Path = Path(".")
     fmi_version: int = 2  # for built-in models and source folders; a .fmu file says its own
     data: PlantData = PlantData()
+    step_timeout: float = 10.0  # seconds of wall time one communication step may take
 
     @property
     def builtin(self) -> str | None:
@@ -434,8 +435,13 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         isinstance(v, int | float) and not isinstance(v, bool) for v in params.values()
     ):
         raise plant.error("parameters", "must be a table of numeric parameter values")
-    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version"})
-    spec = PlantSpec(fmu=fmu, step=step, map=PlantMap(), base_dir=base_dir, fmi_version=fmi_version)
+    step_timeout = plant.get("step_timeout", 10.0, kind=float)
+    if not step_timeout > 0:
+        raise plant.error("step_timeout", f"must be a positive number of seconds, got {step_timeout}")
+    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version", "step_timeout"})
+    spec = PlantSpec(
+        fmu=fmu, step=step, map=PlantMap(), base_dir=base_dir, fmi_version=fmi_version, step_timeout=step_timeout
+    )
     try:
         folder = spec.model_folder()
         folder_data = PlantData.read(folder) if folder is not None else PlantData()

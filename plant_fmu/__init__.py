@@ -21,6 +21,8 @@ from .fmu import (
     VariableRole,
     check_variables,
     inspect_fmu,
+    sweep_unpacked,
+    unpack_fmu,
 )
 from .modelfolder import MAP_KEYS, DesignParameters, PlantData, PlantDataError, continuous_model
 
@@ -50,6 +52,8 @@ __all__ = [
     "ensure_built",
     "inspect_fmu",
     "is_fmu_source_dir",
+    "sweep_unpacked",
+    "unpack_fmu",
 ]
 
 

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
+import math
 import os
 import shutil
 import tempfile
+import weakref
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -13,6 +16,8 @@ from pathlib import Path
 
 __all__ = [
     "CoSimulationFMU",
+    "sweep_unpacked",
+    "unpack_fmu",
     "FMUError",
     "FMUInfo",
     "FMUStepError",
@@ -188,6 +193,49 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
     return problems
 
 
+_INSTANCES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_INSTANCE_NUMBERS = itertools.count(1)
+_UNPACK_PREFIX = "onoff-fmu-"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def sweep_unpacked() -> int:
+    """Remove the unpack folders of processes that died without cleaning up (kill -9, a crash);
+    returns how many were removed. Folders are named ``onoff-fmu-<pid>-*`` in the temp dir."""
+    removed = 0
+    for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
+        pid = path.name[len(_UNPACK_PREFIX) :].split("-", 1)[0]
+        if path.is_dir() and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
+            removed += 1
+    return removed
+
+
+def unpack_fmu(info: FMUInfo) -> str:
+    """Unpack the FMU into a fresh temporary folder ``onoff-fmu-<pid>-*``; the caller removes it.
+
+    Stale folders of dead processes are swept first, so none accumulate.
+    """
+    sweep_unpacked()
+    folder = tempfile.mkdtemp(prefix=f"{_UNPACK_PREFIX}{os.getpid()}-")
+    try:
+        with zipfile.ZipFile(info.path) as zf:
+            zf.extractall(folder)
+    except Exception as exc:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise FMUError(f"{info.path}: cannot unpack the FMU: {exc}") from exc
+    return folder
+
+
 class CoSimulationFMU:
     """One co-simulation instance of an FMU, instantiated once and reset between runs.
 
@@ -201,7 +249,9 @@ class CoSimulationFMU:
     messages (collected through the logger callback) in the text.
     """
 
-    def __init__(self, info: FMUInfo | str | os.PathLike, *, instance_name: str = "plant"):
+    def __init__(self, info: FMUInfo | str | os.PathLike, *, instance_name: str = "plant", unzipdir=None):
+        """``unzipdir``: a folder the FMU is already unpacked in (see :func:`unpack_fmu`), kept
+        by its owner; without one the archive is unpacked here and removed on :meth:`close`."""
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
@@ -209,17 +259,19 @@ class CoSimulationFMU:
         if not self.info.co_simulation:
             raise FMUError(f"{self.info.path}: the FMU does not support co-simulation")
         self.messages: list[str] = []
-        self._unzipdir = tempfile.mkdtemp(prefix="onoff-fmu-")
+        self._owns_dir = unzipdir is None
+        self._unzipdir = unpack_fmu(self.info) if unzipdir is None else str(unzipdir)
+        # Unique, so that FMI 2.0 log messages (one logger proxy per process) find their instance.
+        self.instance_name = f"{instance_name}#{next(_INSTANCE_NUMBERS)}"
+        _INSTANCES[self.instance_name] = self
         try:
-            with zipfile.ZipFile(self.info.path) as zf:
-                zf.extractall(self._unzipdir)
             self._fmi3 = self.info.fmi_version.startswith("3.")
             cls = FMU3Slave if self._fmi3 else FMU2Slave
             self._fmu = cls(
                 guid=self.info.instantiation_token,
                 unzipDirectory=self._unzipdir,
                 modelIdentifier=self.info.model_identifier,
-                instanceName=instance_name,
+                instanceName=self.instance_name,
             )
             self._instantiate()
         except FMUError:
@@ -252,7 +304,10 @@ class CoSimulationFMU:
             self._fmu.instantiate(callbacks=self._callbacks)
 
     def _log_fmi2(self, env, instance_name, status, category, message) -> None:
-        self._record(status, message)
+        # FMPy's logger proxy keeps one Python logger per process (the last instantiated),
+        # so route by the instance name the FMU passes back.
+        name = instance_name.decode("utf-8", "replace") if isinstance(instance_name, bytes) else str(instance_name)
+        _INSTANCES.get(name, self)._record(status, message)
 
     def _log_fmi3(self, env, status, category, message) -> None:
         self._record(status, message)
@@ -314,9 +369,9 @@ class CoSimulationFMU:
         self._cleanup_dir()
 
     def _cleanup_dir(self) -> None:
-        if getattr(self, "_unzipdir", None):
+        if getattr(self, "_unzipdir", None) and self._owns_dir:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
-            self._unzipdir = None
+        self._unzipdir = None
 
     def __enter__(self) -> CoSimulationFMU:
         return self
@@ -359,15 +414,45 @@ class CoSimulationFMU:
         self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], step=step, time=time)
 
     def getter(self, names: Sequence[str]):
-        """A fast reader of Real variables *names*: call it to get a list of floats."""
+        """A fast reader of Real variables *names*: call it to get a list of floats.
+
+        A failed read, or a value that is NaN or infinite, raises :class:`FMUStepError`
+        naming the variable: a non-finite output is the FMU's error, not a number.
+        """
         vrs = []
+        names = list(names)
         for name in names:
             var = self.info.variable(name)
             if var.kind != "real":
                 raise FMUError(f"{self.info.path}: {name!r} is {var.type}, not a real-valued output")
             vrs.append(var.value_reference)
         fn = self._fmu.getFloat64 if self._fmi3 else self._fmu.getReal
-        return lambda: fn(vrs)
+        what = f"reading {', '.join(names)}"
+
+        def read() -> list[float]:
+            values = self._call(what, fn, vrs)
+            if not all(math.isfinite(v) for v in values):
+                self._not_finite(names, values)
+            return values
+
+        return read
+
+    def _not_finite(self, names, values) -> None:
+        bad = ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True) if not math.isfinite(v))
+        time = self._fmu_time()
+        where = f" at t = {time:.6g} s" if time is not None else ""
+        raise FMUStepError(f"{self.info.path.name}: the FMU returned a non-finite output{where}: {bad}", time=time)
+
+    def _fmu_time(self) -> float | None:
+        """The FMU's own time if it exposes the independent variable, else None (for messages)."""
+        var = next((v for v in self.info.variables.values() if v.causality == "independent"), None)
+        if var is None or var.kind != "real":
+            return None
+        fn = self._fmu.getFloat64 if self._fmi3 else self._fmu.getReal
+        try:
+            return float(fn([var.value_reference])[0])
+        except Exception:
+            return None
 
     def get(self, name: str) -> float:
         """Read one variable by name as a float."""
@@ -381,7 +466,10 @@ class CoSimulationFMU:
             fn = fmu.getBoolean
         else:
             raise FMUError(f"{self.info.path}: cannot read {name!r} of type {var.type}")
-        return float(self._call(f"reading {name}", fn, [var.value_reference])[0])
+        value = float(self._call(f"reading {name}", fn, [var.value_reference])[0])
+        if not math.isfinite(value):
+            self._not_finite([name], [value])
+        return value
 
     def get_state(self):
         """A snapshot of the instance (FMI ``GetFMUstate``): state, time and counters; free it

@@ -1,6 +1,7 @@
 /* Faulty: the paper's leg joint with a fault switched on by parameters, for the tests.
  * fault = 0 none, 1 NaN angle output, 2 doStep never returns, 3 abort(), 4 segfault,
- * 5 doStep returns an error; each from time >= fault_time. */
+ * 5 doStep returns an error; each from time >= fault_time, and only in runs that start
+ * with theta0 > fault_above (so that a campaign can fail in some samples only). */
 #ifndef FAULTY_CONFIG_H
 #define FAULTY_CONFIG_H
 
@@ -26,12 +27,13 @@ typedef enum {
     vr_theta0 = 5,
     vr_omega0 = 6,
     vr_fault = 7,
-    vr_fault_time = 8
+    vr_fault_time = 8,
+    vr_fault_above = 9
 } ValueReference;
 
 typedef struct {
     bool u;
-    double w, theta0, omega0, fault_time;
+    double w, theta0, omega0, fault_time, fault_above;
     int fault;
     double x[2];
     LtiCache cache;

@@ -16,6 +16,7 @@ void setStartValues(ModelInstance *comp) {
     d->theta0 = d->omega0 = 0.0;
     d->fault = 0;
     d->fault_time = 0.0;
+    d->fault_above = -1e300;
     exitInitialization(comp);
 }
 
@@ -28,7 +29,8 @@ Status exitInitialization(ModelInstance *comp) {
 }
 
 static bool faulty(const ModelInstance *comp, int fault) {
-    return comp->data.fault == fault && comp->time >= comp->data.fault_time;
+    const ModelData *d = &comp->data;
+    return d->fault == fault && comp->time >= d->fault_time && d->theta0 > d->fault_above;
 }
 
 Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
@@ -41,6 +43,7 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_theta0: *value = d->theta0; return OK;
     case vr_omega0: *value = d->omega0; return OK;
     case vr_fault_time: *value = d->fault_time; return OK;
+    case vr_fault_above: *value = d->fault_above; return OK;
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }
@@ -51,7 +54,11 @@ Status setReal(ModelInstance *comp, ValueRef vr, double value) {
         d->w = value;
         return OK;
     }
-    double *p = vr == vr_theta0 ? &d->theta0 : vr == vr_omega0 ? &d->omega0 : vr == vr_fault_time ? &d->fault_time : NULL;
+    double *p = vr == vr_theta0      ? &d->theta0
+              : vr == vr_omega0      ? &d->omega0
+              : vr == vr_fault_time  ? &d->fault_time
+              : vr == vr_fault_above ? &d->fault_above
+                                     : NULL;
     if (!p) {
         logError(comp, "setReal: value reference %u is not an input or parameter.", vr);
         return Error;

@@ -19,6 +19,7 @@
     <ScalarVariable name="omega0" valueReference="6" causality="parameter" variability="fixed" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="fault" valueReference="7" causality="parameter" variability="fixed" initial="exact"><Integer start="0"/></ScalarVariable>
     <ScalarVariable name="fault_time" valueReference="8" causality="parameter" variability="fixed" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="fault_above" valueReference="9" causality="parameter" variability="fixed" initial="exact"><Real start="-1e300"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>

@@ -1,0 +1,122 @@
+"""Faults from plants we did not design (tests/fmus/Faulty): no crash, no hang, no silent
+mix-up; exit 3 with the step, the time and the cause, and what ran kept."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.recording import entity_row_counts
+
+FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
+
+
+def _scenario(tmp_path, fault: int, *, at: float = 1e-3, above: float | None = None, timeout: float = 10.0):
+    params = f"fault = {fault}\nfault_time = {at}\n" + (f"fault_above = {above}\n" if above is not None else "")
+    path = tmp_path / f"faulty-{fault}.toml"
+    path.write_text(
+        '[scenario]\nextends = "paper-smsu"\n'
+        f'[plant]\nfmu = "{FAULTY}"\nstep_timeout = {timeout}\n[plant.parameters]\n{params}'
+    )
+    return str(path)
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    ("fault", "message", "step", "fine_rows"),
+    [
+        # the angle read at the end of period 9 (t = 1 ms) is NaN: nine of its ten fine rows are kept
+        (1, "non-finite output at t = 0.001 s: theta = nan", 9, 99),
+        (3, "died with signal SIGABRT", 10, 100),
+        (4, "died with signal SIGSEGV", 10, 100),
+        (5, "the model reports a fault at t = 0.001 s", 10, 100),
+    ],
+    ids=["nan", "abort", "segfault", "error-status"],
+)
+def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, message, step, fine_rows):
+    rrd = tmp_path / "r.rrd"
+    code, out, err = _run(capsys, "run", _scenario(tmp_path, fault), "--rrd", str(rrd), "--json")
+    assert code == 3, err
+    result = json.loads(out)
+    assert message in result["error"] and result["cost"] is None
+    assert f"the plant failed at step {step}" in err and "(t = 0.001 s)" in err and "Traceback" not in err
+    rows = entity_row_counts(rrd)  # what ran before the fault, at the fine step
+    assert rows["/plant/state/theta"] == fine_rows and rows["/input/command"] >= 10
+    assert rrd.with_suffix(".parquet").is_file()
+
+
+def test_a_step_that_never_returns_times_out(tmp_path, capsys):
+    rrd = tmp_path / "hang.rrd"
+    t0 = time.monotonic()
+    code, out, err = _run(capsys, "run", _scenario(tmp_path, 2, timeout=1.0), "--rrd", str(rrd), "--json")
+    assert code == 3 and time.monotonic() - t0 < 8
+    assert "no communication step finished within step_timeout = 1 s" in json.loads(out)["error"]
+    assert "at step 10 (t = 0.001 s)" in err
+    assert entity_row_counts(rrd)["/plant/state/theta"] == 100
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_campaign_with_a_crashing_sample_exits_3_and_keeps_completed_chunks(tmp_path, capsys, workers):
+    # theta0 ~ N(0, 0.01): samples that start above 0.012 (about 12 %) segfault at t = 1 ms
+    scenario = _scenario(tmp_path, 4, above=0.012)
+    out_dir = tmp_path / "mc"
+    argv = ["montecarlo", scenario, "--samples", "150", "--out", str(out_dir), "--quiet", "--workers", str(workers)]
+    code, out, err = _run(capsys, *argv)
+    assert code == 3 and out == ""
+    assert "the plant failed: sample" in err and "SIGSEGV" in err and "Traceback" not in err
+    assert "BrokenProcessPool" not in err
+    assert not (out_dir / "samples.parquet").exists()  # no summary of an incomplete campaign
+
+
+def test_sigterm_stops_a_hanging_campaign_and_leaves_no_process(tmp_path):
+    scenario = _scenario(tmp_path, 2, timeout=60.0)
+    cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "montecarlo", scenario, "--samples", "100"]
+    cmd += ["--workers", "2", "--out", str(tmp_path / "mc"), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    time.sleep(6.0)  # workers started, their FMUs hang at t = 1 ms
+    before = _descendants(proc.pid)
+    assert before, "the campaign should have started worker processes"
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=10)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None
+    assert proc.returncode == 130, err
+    time.sleep(0.5)
+    assert not [p for p in before if _alive(p)], "orphaned processes left behind"
+    assert not list(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{proc.pid}-*"))
+
+
+def _descendants(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-e", "-o", "pid=,ppid="], capture_output=True, text=True).stdout.split()
+    pairs = list(zip(map(int, out[::2]), map(int, out[1::2]), strict=True))
+    found, frontier = [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        kids = [p for p, pp in pairs if pp == parent]
+        found += kids
+        frontier += kids
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
