@@ -3,6 +3,8 @@
     python bench/cosim.py [--json] [--repeat R]
 
 Target (issue 4): at most 50 ms a run at 10 us without logging; the logging overhead is reported.
+Each configuration also runs with the FMU in the same process (``isolate=False``), so the
+cost of the child process that survives crashes and hangs (issue 10) is measured beside it.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for h in (1e-5, 1e-6):
             sc = replace(base, plant=replace(base.plant, step=h))
+            with CoSimulation(sc, p, isolate=False) as local:
+                local.run(0, log=False)
+                in_process = [timed(lambda s=s: local.run(s, log=False)) for s in range(args.repeat)]
             with CoSimulation(sc, p) as cosim:
                 cosim.run(0, log=False)
                 bare = [timed(lambda s=s: cosim.run(s, log=False)) for s in range(args.repeat)]
@@ -45,6 +50,7 @@ def main() -> None:
                     logged.append(time.perf_counter() - t0)
             key = f"h_{h:g}"
             result[key] = {
+                "run_in_process_s": statistics.median(in_process),
                 "run_s": statistics.median(bare),
                 "run_logged_s": statistics.median(logged),
                 "logging_overhead_s": statistics.median(logged) - statistics.median(bare),
@@ -56,7 +62,8 @@ def main() -> None:
         for key, v in result.items():
             if isinstance(v, dict):
                 print(
-                    f"{key}: run {v['run_s'] * 1e3:.2f} ms, with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
+                    f"{key}: run {v['run_s'] * 1e3:.2f} ms (FMU in the same process "
+                    f"{v['run_in_process_s'] * 1e3:.2f} ms), with Rerun logging {v['run_logged_s'] * 1e3:.1f} ms "
                     f"(overhead {v['logging_overhead_s'] * 1e3:.1f} ms)"
                 )
 
