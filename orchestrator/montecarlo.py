@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -171,7 +174,7 @@ class Campaign:
             "open_loop_mean_cost": float(np.mean(o)) if np.isfinite(o).all() else None,
             "open_loop_stderr": float(np.std(o, ddof=1) / np.sqrt(n)) if n > 1 and np.isfinite(o).all() else None,
             "reduced_cost": self.reduced_cost,
-            "tail_residual_mean": float(np.nanmean(self.rows["tail_residual"])),
+            "tail_residual_mean": _finite_mean(self.rows["tail_residual"]),
             "ip_solved": int(np.sum(self.rows["ip_solved"])),
             "mean_switches": float(np.mean(self.rows["switches"])),
             "mean_actuator_J": float(np.mean(self.rows["actuator_J"])),
@@ -179,6 +182,12 @@ class Campaign:
             "wall_s": self.wall_s,
             "results": str(self.out_dir / "samples.parquet"),
         }
+
+
+def _finite_mean(values: np.ndarray) -> float | None:
+    """The mean of the finite values (tails a backend could not solve are NaN), None if there are none."""
+    finite = np.asarray(values, dtype=float)[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else None
 
 
 class Progress:
@@ -212,31 +221,129 @@ def _save_chunk(out_dir: Path, start: int, rows: dict) -> None:
 
 
 def _load_done(out_dir: Path) -> dict[int, dict]:
+    """The completed chunks; a damaged one (truncated, garbage, wrong rows) is dropped with a
+    warning, so that its samples run again (the per-sample seeds give the same numbers)."""
     done = {}
     for path in sorted((out_dir / "chunks").glob("samples-*.npz")):
         if ".partial" in path.name:  # left by an interrupted write of an older version
             continue
-        with np.load(path) as data:
-            done[int(path.stem.split("-")[1])] = {k: data[k] for k in FIELDS}
+        try:
+            start = int(path.stem.split("-")[1])
+            with np.load(path) as data:
+                rows = {k: np.array(data[k]) for k in FIELDS}
+            n = len(rows["index"])
+            if not (0 < n <= CHUNK and all(len(v) == n for v in rows.values())):
+                raise ValueError(f"{n} rows, or columns of different lengths")
+            if not np.array_equal(rows["index"], np.arange(start, start + n)):
+                raise ValueError("its sample numbers do not match its name")
+        except Exception as exc:
+            print(f"onoff-cosim: warning: {path} is damaged ({exc}); its samples run again", file=sys.stderr)
+            path.unlink(missing_ok=True)
+            continue
+        done[start] = rows
     return done
 
 
-def _prepare_out(out: Path, meta: dict, resume: bool) -> dict[int, dict]:
-    """Check the results folder against ``resume``, record the settings; the chunks already done."""
+def _flatten(data: dict, prefix: str = "") -> dict:
+    """Nested tables as ``{"[table] key": value}`` for naming what differs."""
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}.{key}" if prefix else key))
+        else:
+            out[f"[{prefix}] {key}" if prefix else key] = value
+    return out
+
+
+def campaign_record(scenario: Scenario, p: Plan, settings: dict, fmu_sha256: str | None) -> dict:
+    """What identifies a campaign: the fully resolved scenario, the plan, the plant FMU and the
+    settings, with a hash of all of it (``identity``). Stored as ``campaign.json``."""
+    plan = {
+        "nominal_sequence": [int(b) for b in p.open_loop.bits],
+        "measurement_times": list(p.measurement_times),
+        "update_times": list(p.updates.times),
+    }
+    record = {"settings": settings, "scenario": scenario.data, "plan": plan, "fmu_sha256": fmu_sha256}
+    record = json.loads(dumps(record))
+    record["identity"] = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+    return {"format": 1, **record}
+
+
+def _differences(old: dict, new: dict) -> list[str]:
+    """What differs between two campaign records, in words."""
+    out = []
+    for key in new["settings"]:
+        if old.get("settings", {}).get(key) != new["settings"][key]:
+            out.append(f"{key}: {old.get('settings', {}).get(key)!r} saved, {new['settings'][key]!r} now")
+    a, b = _flatten(old.get("scenario", {})), _flatten(new["scenario"])
+    for key in sorted(set(a) | set(b)):
+        if a.get(key) != b.get(key):
+            out.append(f"scenario {key}: {a.get(key, 'unset')!r} saved, {b.get(key, 'unset')!r} now")
+    for key in new["plan"]:
+        if old.get("plan", {}).get(key) != new["plan"][key]:
+            out.append(f"plan {key}: {old.get('plan', {}).get(key)} saved, {new['plan'][key]} now")
+    if old.get("fmu_sha256") != new["fmu_sha256"]:
+        out.append(f"plant FMU sha256: {old.get('fmu_sha256')} saved, {new['fmu_sha256']} now")
+    return out
+
+
+def _read_record(meta_path: Path, out: Path) -> dict:
+    start_over = f"remove {out} to start over, or choose another --out"
+    if not meta_path.is_file():
+        raise UserError(
+            f"{out} holds result chunks but no campaign.json, so they cannot be matched to a scenario; {start_over}"
+        )
+    try:
+        old = json.loads(meta_path.read_text())
+        if not isinstance(old, dict) or "identity" not in old:
+            raise ValueError("no campaign identity in it")
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{meta_path} is damaged ({exc}); {start_over}") from None
+    return old
+
+
+def _prepare_out(out: Path, record: dict, resume: bool) -> dict[int, dict]:
+    """Check the results folder against ``resume`` and the campaign's identity, record it;
+    the chunks already done."""
     meta_path = out / "campaign.json"
-    if out.exists() and any(out.iterdir()):
+    has_results = (out / "samples.parquet").exists() or any((out / "chunks").glob("samples-*.npz"))
+    if has_results:
         if not resume:
             raise UserError(f"{out} already holds a campaign; pass --resume to continue it or choose another --out")
-        if meta_path.is_file():
-            old = json.loads(meta_path.read_text())
-            if {k: old.get(k) for k in meta} != meta:
-                raise UserError(f"{out}: --resume with other settings than the saved campaign ({meta_path})")
+        old = _read_record(meta_path, out)
+        if old["identity"] != record["identity"]:
+            diff = _differences(old, record) or ["the saved identity does not match (an older or edited file)"]
+            raise UserError(f"{out}: --resume with other settings than the saved campaign:\n- " + "\n- ".join(diff))
     try:
         (out / "chunks").mkdir(parents=True, exist_ok=True)
-        atomic_write(meta_path, dumps(meta, indent=2))
+        atomic_write(meta_path, dumps(record, indent=2))
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
     return _load_done(out) if resume else {}
+
+
+@contextmanager
+def _exclusive(out: Path):
+    """Hold ``out/.lock`` (an flock, released when the process ends, however it ends): one
+    campaign at a time writes a folder."""
+    import fcntl
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
+            raise UserError(f"{out}: another campaign (pid {holder}) is writing to this folder") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 def _dask_client(address: str):
@@ -329,28 +436,41 @@ def run_campaign(
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     args = (scenario_ref, seed, plant, solver, plan_override, open_loop)
-    meta = {"scenario": scenario_ref, "samples": samples, "seed": seed, "plant": plant, "solver": solver}
-    meta.update(plan_override=plan_override, open_loop=open_loop)
-    results = _prepare_out(out, meta, resume)
-    bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
-    bar.advance(sum(len(v["index"]) for v in results.values()))
-    tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in range(0, samples, CHUNK) if s not in results]
-
-    def finished(start: int, rows: dict) -> None:
-        results[start] = rows
-        _save_chunk(out, start, rows)
-        bar.advance(len(rows["index"]))
-
-    t0 = time.perf_counter()
-    _execute(tasks, args, workers=workers, dask_address=dask_address, finished=finished)
-    wall = time.perf_counter() - t0
-    rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
+    settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
+    settings.update(plan_override=plan_override, open_loop=open_loop)
     p = scenario_plan(scenario)
     if plan_override:
         p = apply_override(p, scenario, plan_override)
-    camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out)
-    _write_results(out, camp)
+    record = campaign_record(scenario, p, settings, _fmu_sha256(scenario) if plant == "fmu" else None)
+    if dask_address:
+        _dask_client(dask_address).close()  # reach the scheduler before anything is written
+    with _exclusive(out):
+        results = _prepare_out(out, record, resume)
+        bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
+        bar.advance(sum(len(v["index"]) for v in results.values()))
+        tasks = [(s, list(range(s, min(s + CHUNK, samples)))) for s in range(0, samples, CHUNK) if s not in results]
+
+        def finished(start: int, rows: dict) -> None:
+            results[start] = rows
+            _save_chunk(out, start, rows)
+            bar.advance(len(rows["index"]))
+
+        t0 = time.perf_counter()
+        _execute(tasks, args, workers=workers, dask_address=dask_address, finished=finished)
+        wall = time.perf_counter() - t0
+        rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
+        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out)
+        _write_results(out, camp)
     return camp
+
+
+def _fmu_sha256(scenario: Scenario) -> str:
+    """The sha256 of the plant FMU the scenario names (built first if it is a source folder)."""
+    from onoff_cosim.plant_fmu import inspect_fmu
+
+    from .plant import resolve_fmu
+
+    return inspect_fmu(resolve_fmu(scenario.plant)).sha256
 
 
 def _write_results(out: Path, camp: Campaign) -> None:

@@ -73,13 +73,19 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     print(f"time series       {table}")
 
 
+def _num(value, spec: str = ".1f") -> str:
+    """A number for the terminal; ``n/a`` where there is none (one sample has no standard error)."""
+    return "n/a" if value is None else format(value, spec)
+
+
 def print_campaign(out: dict) -> None:
     where = f"{out['scenario']} on the {out['plant']} plant"
     print(f"scenario          {where}, {out['samples']} samples (seed {out['seed']})")
-    print(f"closed loop       {out['mean_cost']:.1f} +- {out['stderr']:.1f}  (mean cost, standard error)")
-    print(f"open loop         {out['open_loop_mean_cost']:.1f} +- {out['open_loop_stderr']:.1f}  (same draws)")
-    print(f"reduced objective {out['reduced_cost']:.1f}")
-    print(f"tail residual     {out['tail_residual_mean']:.2f}  (mean, at the final update)")
+    print(f"closed loop       {_num(out['mean_cost'])} +- {_num(out['stderr'])}  (mean cost, standard error)")
+    open_loop = f"{_num(out['open_loop_mean_cost'])} +- {_num(out['open_loop_stderr'])}"
+    print(f"open loop         {open_loop}  (same draws)")
+    print(f"reduced objective {_num(out['reduced_cost'])}")
+    print(f"tail residual     {_num(out['tail_residual_mean'], '.2f')}  (mean, at the final update)")
     print(f"integer programs  {out['ip_solved']}")
     print(f"wall time         {out['wall_s']:.1f} s")
     print(f"results           {out['results']}")

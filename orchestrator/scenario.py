@@ -161,6 +161,7 @@ class Scenario:
     samples: int
     rel_tol: float
     text: str = field(repr=False, default="")
+    data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
 
     def plan_kwargs(self) -> dict:
         """Keyword arguments of :func:`controller.planning.plan` from this scenario."""
@@ -319,6 +320,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         ripple=_ripple(src, data),
         plant=_plant_spec(src, data, model, path.parent),
         text=text,
+        data=data,
     )
 
 

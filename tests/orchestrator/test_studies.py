@@ -300,3 +300,74 @@ def test_closed_loop_schedule_beats_the_papers_high_disturbance_results(leg_high
     se = res.cost.std(ddof=1) / np.sqrt(8000)
     assert abs(res.cost.mean() - s.expected_cost) < 3.5 * se
     assert res.cost.mean() + 3 * se < 1565.5 < 1802.3
+
+
+# -- campaign identity, damaged files, one writer (issue 10) ---------------------------------------
+
+
+def _smsu_copy(tmp_path, Q: float = 10.0):
+    path = tmp_path / "scenario.toml"
+    path.write_text(f'[scenario]\nextends = "paper-smsu"\n[noise]\nQ = {Q}\n')
+    return str(path)
+
+
+def test_resume_refuses_an_edited_scenario_and_names_the_change(tmp_path):
+    scenario, out = _smsu_copy(tmp_path), tmp_path / "mc"
+    run_campaign(scenario, samples=60, seed=1, plant="discrete", out_dir=out, progress=False)
+    (out / "samples.parquet").unlink()
+    _smsu_copy(tmp_path, Q=40.0)  # the file is edited between the kill and the resume
+    with pytest.raises(UserError, match=r"scenario \[noise\] Q: 10\.0 saved, 40\.0 now"):
+        run_campaign(scenario, samples=60, seed=1, plant="discrete", out_dir=out, progress=False, resume=True)
+
+
+def test_missing_or_damaged_campaign_json_is_refused_with_a_way_out(tmp_path):
+    out = tmp_path / "mc"
+    run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False)
+    (out / "campaign.json").write_text("{ not json")
+    with pytest.raises(UserError, match=r"campaign.json is damaged .* remove .* to start over"):
+        run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False, resume=True)
+    (out / "campaign.json").unlink()
+    with pytest.raises(UserError, match="holds result chunks but no campaign.json"):
+        run_campaign("paper-tmsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False, resume=True)
+
+
+def test_a_damaged_chunk_is_run_again_with_the_same_numbers(tmp_path, capsys):
+    out = tmp_path / "mc"
+    full = run_campaign("paper-smsu", samples=120, seed=4, plant="discrete", out_dir=out, progress=False)
+    chunks = sorted((out / "chunks").glob("samples-*.npz"))
+    chunks[1].write_bytes(chunks[1].read_bytes()[:100])  # truncated, as by a full disk
+    again = run_campaign("paper-smsu", samples=120, seed=4, plant="discrete", out_dir=out, progress=False, resume=True)
+    assert "is damaged" in capsys.readouterr().err
+    _same(full, again)
+
+
+def test_one_campaign_writes_a_folder_at_a_time(tmp_path):
+    import fcntl
+    import os
+
+    out = tmp_path / "mc"
+    out.mkdir()
+    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT)
+    os.write(fd, b"4242")
+    fcntl.flock(fd, fcntl.LOCK_EX)  # as another campaign holds it
+    try:
+        with pytest.raises(UserError, match=r"another campaign \(pid 4242\) is writing"):
+            run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False)
+    finally:
+        os.close(fd)
+    run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False)  # free again
+
+
+def test_an_unreachable_dask_scheduler_leaves_nothing_behind(tmp_path):
+    pytest.importorskip("distributed")
+    out = tmp_path / "mc"
+    with pytest.raises(UserError, match="cannot reach the scheduler"):
+        run_campaign("paper-smsu", samples=60, seed=1, out_dir=out, progress=False, dask_address="tcp://127.0.0.1:9")
+    assert not out.exists()
+    run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False)  # a plain rerun
+
+
+def test_montecarlo_text_summary_of_one_sample(tmp_path, capsys):
+    code = main(["montecarlo", "paper-smsu", "--samples", "1", "--plant", "discrete", "--out", str(tmp_path / "one")])
+    out = capsys.readouterr().out
+    assert code == 0 and "1 samples" in out and "+- n/a" in out  # one sample has no standard error
