@@ -19,7 +19,7 @@ from .model import DesignModel, ModelError
 from .openloop import nominal_trajectory
 from .tails import tail_solver
 
-__all__ = ["LookupTable", "build_lookup_table", "estimate_from_measurement"]
+__all__ = ["LookupTable", "build_lookup_table", "estimate_from_measurement", "plan_fingerprint"]
 
 
 def estimate_from_measurement(model: DesignModel, bits, Tl: int, Tu: int, y) -> np.ndarray:
@@ -59,6 +59,7 @@ class LookupTable:
     y_range: tuple[float, float]
     samples: int
     allowed: np.ndarray | None = None  # indices of the sequences a truncated table keeps
+    fingerprint: str = ""  # of the design model and nominal sequence it was made for (:func:`plan_fingerprint`)
 
     @property
     def n_bits(self) -> int:
@@ -99,6 +100,7 @@ class LookupTable:
 
     def to_json(self) -> dict:
         return {
+            "fingerprint": self.fingerprint,
             "measure_step": self.measure_step,
             "update_step": self.update_step,
             "breakpoints": self.breakpoints.tolist(),
@@ -112,20 +114,46 @@ class LookupTable:
 
     @classmethod
     def from_json(cls, data: dict) -> LookupTable:
-        try:
-            return cls(
-                int(data["measure_step"]),
-                int(data["update_step"]),
-                np.asarray(data["breakpoints"], dtype=float),
-                np.asarray(data["index"], dtype=int),
-                np.asarray(data["sequences"], dtype=np.int8),
-                np.asarray(data["probability"], dtype=float),
-                tuple(data["y_range"]),
-                int(data["samples"]),
-                None if data.get("allowed") is None else np.asarray(data["allowed"], dtype=int),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelError("lookup table", f"malformed ({exc})") from None
+        """A table from :meth:`to_json`, every field checked; a :class:`ModelError` names the field."""
+        if not isinstance(data, dict):
+            raise ModelError("lookup table", f"must be a JSON object, got {type(data).__name__}")
+        missing = [k for k in _JSON_FIELDS if k not in data]
+        if missing:
+            raise ModelError("lookup table", f"missing {', '.join(missing)} (made by another tool or version?)")
+        seqs = _integers(data, "sequences", ndim=2, low=0, high=1)
+        n_seq = len(seqs)
+        index = _integers(data, "index", ndim=1, low=0, high=n_seq - 1)
+        breakpoints = _numbers(data, "breakpoints", ndim=1)
+        if len(index) != len(breakpoints) + 1:
+            raise _field("index", f"has {len(index)} intervals but there are {len(breakpoints)} breakpoints")
+        if np.any(np.diff(breakpoints) <= 0):
+            raise _field("breakpoints", "must be strictly increasing")
+        probability = _numbers(data, "probability", ndim=1)
+        if len(probability) != n_seq or np.any((probability < 0) | (probability > 1)):
+            raise _field("probability", f"must be {n_seq} numbers in [0, 1]")
+        y_range = _numbers(data, "y_range", ndim=1)
+        if len(y_range) != 2 or y_range[0] > y_range[1]:
+            raise _field("y_range", f"must be [low, high], got {data['y_range']!r}")
+        allowed = None if data.get("allowed") is None else _integers(data, "allowed", ndim=1, low=0, high=n_seq - 1)
+        fingerprint = data["fingerprint"]
+        if not isinstance(fingerprint, str) or not fingerprint:
+            raise _field("fingerprint", "must be the text written by onoff-cosim lut")
+        measure, update = _step(data, "measure_step"), _step(data, "update_step")
+        if update < measure:
+            raise _field("update_step", f"{update} precedes the measurement at {measure}")
+        samples = _step(data, "samples")
+        return cls(
+            measure,
+            update,
+            breakpoints,
+            index,
+            seqs.astype(np.int8),
+            probability,
+            tuple(y_range),
+            samples,
+            allowed,
+            fingerprint,
+        )
 
     def to_c_header(self, name: str = "onoff_lut") -> str:
         """A C header for a microcontroller: breakpoints, interval-to-sequence map, packed sequences."""
@@ -158,6 +186,72 @@ class LookupTable:
             "",
         ]
         return "\n".join(lines)
+
+
+_JSON_FIELDS = (
+    "fingerprint",
+    "measure_step",
+    "update_step",
+    "breakpoints",
+    "index",
+    "sequences",
+    "probability",
+    "y_range",
+    "samples",
+)
+
+
+def _field(name: str, message: str) -> ModelError:
+    return ModelError("lookup table", f"{name}: {message}")
+
+
+def _step(data: dict, name: str) -> int:
+    value = data[name]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise _field(name, f"must be a whole number >= 0, got {value!r}")
+    return value
+
+
+def _numbers(data: dict, name: str, *, ndim: int) -> np.ndarray:
+    value = data[name]
+
+    def leaves(v):
+        return [x for item in v for x in leaves(item)] if isinstance(v, list) else [v]
+
+    if not isinstance(value, list) or not all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in leaves(value)
+    ):
+        raise _field(name, f"must be a list of numbers, got {str(value)[:60]}")
+    try:
+        arr = np.array(value, dtype=float)
+    except ValueError:
+        raise _field(name, "must be a rectangular list") from None
+    if arr.ndim != ndim and not (arr.size == 0 and ndim >= 1):
+        raise _field(name, f"must be {ndim}-D, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise _field(name, "must be finite")
+    return arr.reshape(-1) if ndim == 1 else arr
+
+
+def _integers(data: dict, name: str, *, ndim: int, low: int, high: int) -> np.ndarray:
+    arr = _numbers(data, name, ndim=ndim)
+    if np.any(arr != np.round(arr)) or np.any((arr < low) | (arr > high)):
+        bad = arr[(arr != np.round(arr)) | (arr < low) | (arr > high)][0]
+        raise _field(name, f"entry {bad:g} is not a whole number in {low}..{high}")
+    return arr.astype(np.int64)
+
+
+def plan_fingerprint(model: DesignModel, bits, Tl: int, Tu: int) -> str:
+    """A short hash of what a table is valid for: the design model, the nominal sequence and (Tl, Tu)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for arr in (model.A, model.B, model.Bw, model.C, model.Q, model.R, model.P0, model.W, model.xd, model.x0):
+        h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+    h.update(np.asarray(model.levels + (model.Ts,), dtype=float).tobytes())
+    h.update(np.asarray([model.N, Tl, Tu], dtype=np.int64).tobytes())
+    h.update(np.asarray(bits, dtype=np.int8).tobytes())
+    return h.hexdigest()[:16]
 
 
 def build_lookup_table(
@@ -213,4 +307,5 @@ def build_lookup_table(
         probability,
         (float(ys[0]), float(ys[-1])),
         samples,
+        fingerprint=plan_fingerprint(model, bits, Tl, Tu),
     )

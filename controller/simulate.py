@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kalman import IntermittentKalmanFilter, standard_deviations
+from .lut import plan_fingerprint
 from .model import DesignModel, ModelError
 from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
@@ -102,6 +103,16 @@ class OnlineController:
                 "lookup table",
                 f"stores a measurement at {lut.measure_step} and an update at {lut.update_step}, but the plan "
                 f"measures at {sorted(self.times)} and updates at {list(self.updates)}",
+            )
+        if lut.fingerprint != plan_fingerprint(self.model, self.nominal, lut.measure_step, lut.update_step):
+            raise ModelError(
+                "lookup table",
+                "was made for another design model or nominal sequence (its fingerprint does not match this "
+                "plan's); build one for this scenario with onoff-cosim lut",
+            )
+        if lut.n_bits != self.model.N - lut.update_step:
+            raise ModelError(
+                "lookup table", f"sequences of {lut.n_bits} bits do not fill the tail from {lut.update_step}"
             )
 
     def reset(self) -> None:

@@ -107,6 +107,8 @@ def cmd_schedule(args) -> int:
 
 def _with_lut(path: str, scenario, p):
     """Load a lookup table and make the plan's single update the table's."""
+    from onoff_cosim.controller.lut import plan_fingerprint
+
     from .lutfile import read_lookup_table
 
     lut = read_lookup_table(path)
@@ -117,6 +119,11 @@ def _with_lut(path: str, scenario, p):
         )
     if lut.update_step >= scenario.model.N or lut.update_step < max(p.measurement_times):
         raise UserError(f"--lut {path}: its update at step {lut.update_step} does not fit the plan")
+    if lut.fingerprint != plan_fingerprint(scenario.model, p.open_loop.bits, lut.measure_step, lut.update_step):
+        raise UserError(
+            f"--lut {path}: the table was made for another scenario or plan than {scenario.name} "
+            "(its fingerprint does not match); build one with onoff-cosim lut for this scenario"
+        )
     return lut, replace(p, updates=replace(p.updates, times=(lut.update_step,)))
 
 

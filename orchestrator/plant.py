@@ -206,12 +206,23 @@ class FMUPlant:
         return lambda: self.fmu.get(name)
 
     def _command_levels(self) -> tuple:
-        """Values written to the command input for OFF and ON."""
-        if self.spec.map.command_levels is not None:
-            return self.spec.map.command_levels
-        if self.info.variable(self.spec.map.command).kind in ("boolean", "integer"):
-            return (0, 1)
-        return self.levels
+        """Values written to the command input for OFF and ON, checked against its type."""
+        name, levels = self.spec.map.command, self.spec.map.command_levels
+        kind = self.info.variable(name).kind
+        if levels is None:
+            return (0, 1) if kind in ("boolean", "integer") else self.levels
+        if kind == "boolean" and tuple(levels) != (0, 1):  # (False, True) == (0, 1) too
+            raise PlantError(
+                f"[plant.map] command_levels: the command input {name!r} is Boolean; give [0, 1] or "
+                f"[false, true], got {list(levels)}"
+            )
+        if kind == "integer" and not all(float(v).is_integer() for v in levels):
+            raise PlantError(
+                f"[plant.map] command_levels: the command input {name!r} is an Integer; got {list(levels)}"
+            )
+        if kind == "real" and any(isinstance(v, bool) for v in levels):
+            raise PlantError(f"[plant.map] command_levels: the command input {name!r} is Real; give two numbers")
+        return tuple(levels)
 
     def _parameters(self, C_act: float | None) -> dict[str, float]:
         """The ``[design]`` parameters from the design model, then the scenario's overrides."""

@@ -255,6 +255,8 @@ class _Table:
         if kind is float:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise self.error(key, f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise self.error(key, f"must be finite, got {value!r}")
             return float(value)
         if kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
@@ -278,15 +280,24 @@ class _Table:
             raise self.error(unknown[0], f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
+def _leaves(value):
+    return [x for item in value for x in _leaves(item)] if isinstance(value, list) else [value]
+
+
 def _matrix_from(table: _Table, key: str, default=...):
+    """A number or (nested) list of numbers: no strings or Booleans, every entry finite."""
     value = table.get(key, default)
     if value is None:
         return None
+    bad = [x for x in _leaves(value) if isinstance(x, bool) or not isinstance(x, int | float)]
+    if bad:
+        raise table.error(key, f"must be a number or a (nested) list of numbers, got {bad[0]!r} in {value!r}")
+    if not all(math.isfinite(x) for x in _leaves(value)):
+        raise table.error(key, f"must be finite, got {value!r}")
     try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise table.error(key, f"must be a number or a (nested) list of numbers, got {value!r}") from None
-    return arr
+        return np.array(value, dtype=float)
+    except ValueError:
+        raise table.error(key, f"must be a rectangular (nested) list, got {value!r}") from None
 
 
 def _model_error(table: _Table, key: str, exc: ModelError) -> ScenarioError:
@@ -309,6 +320,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     meta = _Table(src, data, "scenario", required=False)
     description = meta.get("description", "", kind=str)
     meta.get("extends", None)
+    meta.check_unknown({"description", "extends"})
     model = _design_model(src, data)
     return Scenario(
         name=name,
@@ -336,7 +348,7 @@ def _design_model(src, data: dict) -> DesignModel:
         Bw=_matrix_from(mdl, "Bw", None),
         C=_matrix_from(mdl, "C"),
         Ts=mdl.get("Ts", kind=float),
-        levels=tuple(inp.get("levels", [0.0, 20.0])),
+        levels=tuple(_matrix_from(inp, "levels", [0.0, 20.0]).reshape(-1)),
         Q=_matrix_from(noise, "Q"),
         R=_matrix_from(noise, "R"),
         P0=_matrix_from(noise, "P0"),
@@ -434,9 +446,9 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         raise plant.error("fmi_version", f"must be 2 or 3, got {fmi_version}")
     params = plant.get("parameters", {})
     if not isinstance(params, dict) or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) for v in params.values()
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in params.values()
     ):
-        raise plant.error("parameters", "must be a table of numeric parameter values")
+        raise plant.error("parameters", "must be a table of finite numeric parameter values")
     step_timeout = plant.get("step_timeout", 10.0, kind=float)
     if not step_timeout > 0:
         raise plant.error("step_timeout", f"must be a positive number of seconds, got {step_timeout}")
@@ -481,9 +493,13 @@ def _plant_map(src, data: dict, model: DesignModel, defaults: dict) -> PlantMap:
 
 
 def _command_levels(m: _Table) -> tuple:
+    """[OFF, ON] as written to the command input: two numbers, or two Booleans."""
     levels = m.get("command_levels")
-    if not (isinstance(levels, list) and len(levels) == 2 and all(isinstance(v, int | float) for v in levels)):
-        raise m.error("command_levels", f"must be two values [OFF, ON], got {levels!r}")
+    ok = isinstance(levels, list) and len(levels) == 2
+    booleans = ok and all(isinstance(v, bool) for v in levels)
+    numbers = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in levels)
+    if not (booleans or numbers):
+        raise m.error("command_levels", f"must be two finite numbers or two Booleans [OFF, ON], got {levels!r}")
     if levels[0] == levels[1]:
         raise m.error("command_levels", "OFF and ON must differ")
     return tuple(levels)

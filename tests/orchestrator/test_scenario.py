@@ -90,3 +90,43 @@ def test_extends_cycle(tmp_path):
     _write(tmp_path, '[scenario]\nextends = "a.toml"\n', "b.toml")
     with pytest.raises(ScenarioError, match="in a cycle"):
         load_scenario(tmp_path / "a.toml")
+
+
+# -- strict values (issue 10) ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("toml", "message"),
+    [
+        ('[model]\nA = [["0.984", 9.795e-5], [-270.343, 0.955]]', r"\[model\] A: must be a number .* got '0.984'"),
+        ('[input]\nlevels = ["0", "20"]', r"\[input\] levels: must be a number"),
+        ("[input]\nlevels = [0.0, nan]", r"\[input\] levels: must be finite"),
+        ("[sensing]\nenergy_per_sample = nan", r"\[sensing\] energy_per_sample: must be finite"),
+        ("[disturbance]\nripple_amplitude = nan", r"\[disturbance\] ripple_amplitude: must be finite"),
+        ("[disturbance]\nripple_frequency = inf", r"\[disturbance\] ripple_frequency: must be finite"),
+        ("[plant.map]\ncommand_levels = [0.0, nan]", r"\[plant.map\] command_levels: must be two finite numbers"),
+        ('[plant.map]\ncommand_levels = [0, "1"]', r"\[plant.map\] command_levels: must be two finite numbers"),
+        ("[plant.parameters]\nC_act = nan", r"\[plant\] parameters: must be a table of finite"),
+        ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
+    ],
+)
+def test_values_are_typed_strictly(tmp_path, toml, message):
+    path = tmp_path / "s.toml"
+    head = '[scenario]\nextends = "paper-smsu"\n' if not toml.startswith("[scenario]") else ""
+    text = head + toml + "\n"
+    if toml.startswith("[scenario]"):
+        text = toml.replace("extend =", 'extends = "paper-smsu"\nextend =') + "\n"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(path)
+
+
+def test_boolean_command_takes_only_0_1(tmp_path, capsys):
+    from onoff_cosim.orchestrator.cli import main
+
+    path = tmp_path / "b.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[plant.map]\ncommand_levels = [1.0, 2.0]\n')
+    code = main(["run", str(path), "--rrd", str(tmp_path / "r.rrd")])
+    assert code == 2 and "'u' is Boolean; give [0, 1] or [false, true], got [1.0, 2.0]" in capsys.readouterr().err
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[plant.map]\ncommand_levels = [false, true]\n')
+    assert main(["run", str(path), "--rrd", str(tmp_path / "r.rrd")]) == 0

@@ -371,3 +371,45 @@ def test_montecarlo_text_summary_of_one_sample(tmp_path, capsys):
     code = main(["montecarlo", "paper-smsu", "--samples", "1", "--plant", "discrete", "--out", str(tmp_path / "one")])
     out = capsys.readouterr().out
     assert code == 0 and "1 samples" in out and "+- n/a" in out  # one sample has no standard error
+
+
+def _lut_file(tmp_path, capsys, scenario="paper-smsu"):
+    path = tmp_path / f"{scenario}-lut.json"
+    assert main(["lut", scenario, "--out", str(path), "--samples", "200", "--json"]) == 0
+    capsys.readouterr()
+    return path
+
+
+def test_a_lookup_table_for_another_scenario_is_refused(tmp_path, capsys):
+    other = tmp_path / "other.toml"
+    other.write_text('[scenario]\nextends = "paper-smsu"\n[noise]\nQ = 50.0\n[sensing]\ntimes = [16]\n')
+    lut = _lut_file(tmp_path, capsys, str(other))  # same steps, another disturbance: another optimum
+    code = main(["run", "--lut", str(lut), "--rrd", str(tmp_path / "r.rrd")])
+    err = capsys.readouterr().err
+    assert code == 2 and "made for another scenario or plan than paper-smsu" in err
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["sequences"][0].__setitem__(0, 2), "sequences: entry 2 is not a whole number in 0..1"),
+        (lambda d: d["sequences"][0].__setitem__(0, -1), "sequences: entry -1 is not a whole number in 0..1"),
+        (lambda d: d["sequences"].__setitem__(0, d["sequences"][0][:3]), "sequences: must be a rectangular list"),
+        (lambda d: d["index"].__setitem__(0, 99), "index: entry 99 is not a whole number"),
+        (lambda d: d.__setitem__("breakpoints", d["breakpoints"][::-1]), "breakpoints: must be strictly increasing"),
+        (lambda d: d.__setitem__("measure_step", 16.7), "measure_step: must be a whole number >= 0, got 16.7"),
+        (lambda d: d.pop("fingerprint"), "missing fingerprint"),
+        (lambda d: d.__setitem__("y_range", ["a", 1]), "y_range: must be a list of numbers"),
+    ],
+    ids=["bit-2", "bit-minus-1", "ragged", "index-99", "unsorted", "step-16.7", "no-fingerprint", "strings"],
+)
+def test_lookup_table_contents_are_checked_field_by_field(tmp_path, capsys, edit, message):
+    path = _lut_file(tmp_path, capsys)
+    data = json.loads(path.read_text())
+    if len(data["breakpoints"]) < 2:
+        pytest.skip("needs a table with at least two breakpoints")
+    edit(data)
+    path.write_text(json.dumps(data))
+    code = main(["run", "--lut", str(path), "--rrd", str(tmp_path / "r.rrd")])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err, err
