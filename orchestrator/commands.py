@@ -129,7 +129,7 @@ def _with_lut(path: str, scenario, p):
 
 def cmd_run(args) -> int:
     from .cosim import CoSimulation
-    from .recording import check_writable, write_recording, write_timeseries
+    from .recording import check_writable, write_run
 
     scenario = load_scenario(args.scenario)
     rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
@@ -142,8 +142,7 @@ def cmd_run(args) -> int:
     with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:
         result = cosim.run(args.seed)
         identity = cosim.plant.identity
-    write_recording(rrd, scenario, result, fmu_identity=identity)
-    table = write_timeseries(rrd.with_suffix(".parquet"), scenario, result)
+    rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
     if args.json:
         render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
     else:

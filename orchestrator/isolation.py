@@ -61,9 +61,12 @@ def _reply_for(exc: BaseException) -> tuple:
 
 def _serve(conn, factory, progress) -> None:
     """The child: build the object (``factory(heartbeat, send_event)``) and answer calls until closed."""
+    import faulthandler
+
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    faulthandler.disable()  # a native crash here is reported by the parent, with its signal
 
     def heartbeat() -> None:
         progress.value += 1

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.plant_fmu import atomic_path
+from onoff_cosim.plant_fmu import atomic_path, atomic_paths
 
 from .cosim import RunResult
 from .errors import UserError
@@ -22,6 +22,7 @@ __all__ = [
     "entity_row_counts",
     "package_versions",
     "write_recording",
+    "write_run",
     "write_timeseries",
 ]
 
@@ -104,11 +105,12 @@ class _Series:
         self.rec.log("events", self.rr.TextLog(text, level=level))
 
 
-def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity: dict | None) -> None:
+def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity: dict | None, run_id=None) -> None:
     """``meta/*`` (scenario, seed, FMU identity, versions) and the series styles, once."""
     import rerun as rr
 
     meta = {
+        "run_id": run_id,
         "scenario": scenario.name,
         "source": scenario.source,
         "seed": result.seed,
@@ -191,37 +193,62 @@ def write_recording(
     ``solver/tail_solve_time``, ``energy/{sensor_J,actuator_J}``; static
     ``meta/*``: scenario, seed, FMU identity, package versions.
     """
-    import rerun as rr
-
     path = Path(path)
     check_writable(path)
+    with atomic_path(path) as tmp:
+        _record_to(tmp, scenario, result, state_names=state_names, fmu_identity=fmu_identity)
+    return path
+
+
+def write_run(path: str | Path, scenario: Scenario, result: RunResult, *, fmu_identity: dict | None = None):
+    """The recording at ``path`` and the Parquet series beside it, as a pair: both files are
+    renamed into place together, under a lock, or neither is (see
+    :func:`~onoff_cosim.plant_fmu.atomic_paths`). Both carry the same ``run_id``."""
+    import uuid
+
+    rrd = Path(path)
+    parquet = rrd.with_suffix(".parquet")
+    check_writable(rrd)
+    run_id = uuid.uuid4().hex
+    with atomic_paths(rrd, parquet) as (tmp_rrd, tmp_parquet):
+        _record_to(tmp_rrd, scenario, result, fmu_identity=fmu_identity, run_id=run_id)
+        _series_to(tmp_parquet, scenario, result, run_id=run_id)
+    return rrd, parquet
+
+
+def _record_to(path: Path, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity=None, run_id=None):
+    import rerun as rr
+
     names = tuple(state_names or scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    with atomic_path(path) as tmp:
-        rec.save(str(tmp), default_blueprint=blueprint(names))
-        series = _Series(rec)
-        _log_static(rec, scenario, result, names, fmu_identity)
-        _log_fine(series, result.log, names, scenario.model.Ts)
-        _log_steps(series, result, scenario.model, names, tuple(scenario.plant.map.measured))
-        _log_events(series, result, scenario.model.Ts)
-        rec.flush()
-        rec.disconnect()
-    return path
+    rec.save(str(path), default_blueprint=blueprint(names))
+    series = _Series(rec)
+    _log_static(rec, scenario, result, names, fmu_identity, run_id)
+    _log_fine(series, result.log, names, scenario.model.Ts)
+    _log_steps(series, result, scenario.model, names, tuple(scenario.plant.map.measured))
+    _log_events(series, result, scenario.model.Ts)
+    rec.flush()
+    rec.disconnect()
 
 
 def write_timeseries(path: str | Path, scenario: Scenario, result: RunResult) -> Path:
     """Write the control-step series (Parquet) beside the recording, atomically."""
+    path = Path(path)
+    check_writable(path)
+    with atomic_path(path) as tmp:
+        _series_to(tmp, scenario, result)
+    return path
+
+
+def _series_to(path: Path, scenario: Scenario, result: RunResult, *, run_id: str | None = None) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    path = Path(path)
-    check_writable(path)
     log = result.log
     n = len(log.step)
     cols: dict[str, list] = {"step": list(log.step), "sim_time_s": list(log.step_time), "command": list(log.command)}
-    true, est, std = (
-        _rows(v, n, len(scenario.plant.map.state)) for v in (log.true_state, log.estimate, log.estimate_std)
-    )
+    width = len(scenario.plant.map.state)
+    true, est, std = (_rows(v, n, width) for v in (log.true_state, log.estimate, log.estimate_std))
     for i, s in enumerate(scenario.plant.map.state):
         cols[f"{s}"] = true[:, i].tolist()
         cols[f"{s}_estimate"] = est[:, i].tolist()
@@ -236,9 +263,10 @@ def write_timeseries(path: str | Path, scenario: Scenario, result: RunResult) ->
     missing = [None] * (n - len(log.sensor_energy))  # a period the plant failed in
     cols["sensor_energy_J"] = list(log.sensor_energy) + missing
     cols["actuator_energy_J"] = list(log.actuator_energy) + missing
-    with atomic_path(path) as tmp:
-        pq.write_table(pa.table(cols), tmp)
-    return path
+    meta = {"onoff_cosim.scenario": scenario.name, "onoff_cosim.seed": dumps(result.seed)}
+    if run_id:
+        meta["onoff_cosim.run_id"] = run_id
+    pq.write_table(pa.table(cols).replace_schema_metadata(meta), path)
 
 
 def entity_row_counts(path: str | Path) -> dict[str, int]:

@@ -11,7 +11,7 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import atomic_path, atomic_write
+from .files import atomic_path, atomic_paths, atomic_write
 from .fmu import (
     CoSimulationFMU,
     FMUError,
@@ -40,6 +40,7 @@ __all__ = [
     "PlantDataError",
     "VariableRole",
     "atomic_path",
+    "atomic_paths",
     "atomic_write",
     "build_description",
     "build_fmu",

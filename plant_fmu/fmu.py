@@ -14,6 +14,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .files import _pid_alive
+
 __all__ = [
     "CoSimulationFMU",
     "sweep_unpacked",
@@ -196,16 +198,6 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
 _INSTANCES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
 _INSTANCE_NUMBERS = itertools.count(1)
 _UNPACK_PREFIX = "onoff-fmu-"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def sweep_unpacked() -> int:

@@ -120,3 +120,79 @@ def _alive(pid: int) -> bool:
         return False
     stat = Path(f"/proc/{pid}/stat")
     return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+# -- what is left on disk, and by whom (issue 10) --------------------------------------------------
+
+
+def _dead_pid() -> int:
+    proc = subprocess.Popen(["true"])
+    proc.wait()
+    return proc.pid
+
+
+def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, piezoleg_fmu):
+    from onoff_cosim.plant_fmu import atomic_write, inspect_fmu, unpack_fmu
+
+    pid = _dead_pid()
+    stale_dir = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{pid}-"))
+    folder = unpack_fmu(inspect_fmu(piezoleg_fmu))
+    try:
+        assert not stale_dir.exists() and Path(folder).is_dir()
+        assert Path(folder).name.startswith(f"onoff-fmu-{os.getpid()}-")
+    finally:
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+    stale = tmp_path / f".x.rrd.{pid}.partial.rrd"
+    stale.write_bytes(b"half a recording")
+    mine = tmp_path / f".x.rrd.{os.getpid() + 10**7}.partial.rrd"  # a pid that cannot exist: swept too
+    atomic_write(tmp_path / "x.rrd", b"done")
+    assert not stale.exists() and not mine.exists() and (tmp_path / "x.rrd").read_bytes() == b"done"
+
+
+def test_a_crashed_run_leaves_no_unpack_folder(tmp_path, capsys):
+    before = set(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*"))
+    code, _, _ = _run(capsys, "run", _scenario(tmp_path, 4), "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 3
+    assert set(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*")) == before
+
+
+def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatch):
+    import pyarrow.parquet as pq
+
+    from onoff_cosim.orchestrator import recording
+
+    rrd = tmp_path / "pair.rrd"
+    assert _run(capsys, "run", "--seed", "1", "--rrd", str(rrd))[0] == 0
+    first = (rrd.read_bytes(), rrd.with_suffix(".parquet").read_bytes())
+
+    def broken(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(recording, "_series_to", broken)
+    with pytest.raises(OSError):
+        main(["run", "--seed", "2", "--rrd", str(rrd)])
+    monkeypatch.undo()
+    assert (rrd.read_bytes(), rrd.with_suffix(".parquet").read_bytes()) == first  # neither was replaced
+    assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+    meta = pq.read_schema(rrd.with_suffix(".parquet")).metadata
+    run_id = meta[b"onoff_cosim.run_id"].decode()
+    from rerun.chunk import RrdReader
+
+    texts = [str(c.to_record_batch()) for c in RrdReader(str(rrd)).stream() if c.entity_path == "/meta/run"]
+    assert any(run_id in t for t in texts)  # the two files are of the same run
+
+
+def test_fmi2_log_messages_reach_their_own_instance(piezoleg_fmu):
+    import math
+
+    from onoff_cosim.plant_fmu import CoSimulationFMU, FMUStepError
+
+    with CoSimulationFMU(piezoleg_fmu, instance_name="a") as a, CoSimulationFMU(piezoleg_fmu, instance_name="b") as b:
+        a.start()
+        b.start()
+        with pytest.raises(FMUStepError, match="w must be finite"):
+            a.set("w", math.nan)  # a was instantiated first: FMPy's proxy points at b's logger
+        assert any("w must be finite" in m for m in a.messages)
+        assert not any("w must be finite" in m for m in b.messages)
