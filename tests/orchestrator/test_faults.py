@@ -71,18 +71,27 @@ def test_a_step_that_never_returns_times_out(tmp_path, capsys):
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_campaign_with_a_crashing_sample_exits_3_and_keeps_completed_chunks(tmp_path, capsys, workers):
-    # theta0 ~ N(0, 0.01): samples that start above 0.012 (about 12 %) segfault at t = 1 ms
-    scenario = _scenario(tmp_path, 4, above=0.012)
+    # theta0 ~ N(0, 0.01): samples that start above 0.015 segfault at t = 1 ms; with seed 0 the
+    # first is sample 78, so the first chunk (samples 0-49) completes before the crash
+    scenario = _scenario(tmp_path, 4, above=0.015)
     out_dir = tmp_path / "mc"
     argv = ["montecarlo", scenario, "--samples", "150", "--out", str(out_dir), "--quiet", "--workers", str(workers)]
     code, out, err = _run(capsys, *argv)
     assert code == 3 and out == ""
     assert "the plant failed: sample" in err and "SIGSEGV" in err and "Traceback" not in err
     assert "BrokenProcessPool" not in err
+    # serially sample 78 fails first; two workers may reach sample 96 or 105 (a later chunk) first
+    assert "sample 78 " in err if workers == 1 else any(f"sample {i} " in err for i in (78, 96, 105))
     assert not (out_dir / "samples.parquet").exists()  # no summary of an incomplete campaign
+    if workers == 1:  # chunks run in order: the completed one is kept
+        import numpy as np
+
+        with np.load(out_dir / "chunks" / "samples-0000000.npz") as chunk:
+            assert list(chunk["index"]) == list(range(50))
 
 
-def test_sigterm_stops_a_hanging_campaign_and_leaves_no_process(tmp_path):
+@pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
+def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     scenario = _scenario(tmp_path, 2, timeout=60.0)
     cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "montecarlo", scenario, "--samples", "100"]
     cmd += ["--workers", "2", "--out", str(tmp_path / "mc"), "--quiet"]
@@ -90,7 +99,10 @@ def test_sigterm_stops_a_hanging_campaign_and_leaves_no_process(tmp_path):
     time.sleep(6.0)  # workers started, their FMUs hang at t = 1 ms
     before = _descendants(proc.pid)
     assert before, "the campaign should have started worker processes"
-    proc.send_signal(signal.SIGTERM)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)
+    else:  # a terminal sends SIGINT to the whole foreground process group
+        os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=10)
     finally:
