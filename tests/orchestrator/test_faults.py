@@ -208,3 +208,11 @@ def test_fmi2_log_messages_reach_their_own_instance(piezoleg_fmu):
             a.set("w", math.nan)  # a was instantiated first: FMPy's proxy points at b's logger
         assert any("w must be finite" in m for m in a.messages)
         assert not any("w must be finite" in m for m in b.messages)
+
+
+def test_a_hanging_campaign_times_out_with_exit_3(tmp_path, capsys):
+    scenario = _scenario(tmp_path, 2, timeout=1.0)
+    t0 = time.monotonic()
+    code, out, err = _run(capsys, "montecarlo", scenario, "--samples", "20", "--out", str(tmp_path / "mc"), "--quiet")
+    assert code == 3 and time.monotonic() - t0 < 10
+    assert "sample 0 " in err and "step_timeout = 1 s" in err
