@@ -193,8 +193,7 @@ def step_error(name: str, failure: ChildFailure, *, k: int | None, steps_before:
     if k is None and done == 0:
         return FMUStepError(f"{name} while loading it: {failure.why}")
     k = done // substeps if k is None else k
-    t = done * h
-    return FMUStepError(f"{name} at step {k} (t = {t:.6g} s): {failure.why}", step=k, time=t)
+    return FMUStepError(f"{name}: {failure.why}", step=k, time=done * h)
 
 
 class IsolatedPlant:

@@ -69,9 +69,12 @@ def run_chunk(
     for i in indices:
         r = closed.run(sample_seed(seed, i), log=False)
         o = opened.run(sample_seed(seed, i), log=False) if open_loop else None
-        error = r.error or (o.error if o is not None else None)
-        if error:
-            raise RunFailed(f"sample {i} (seed {sample_seed(seed, i)}): {error}")
+        failed = r if r.error else o if o is not None and o.error else None
+        if failed is not None:
+            at = f" at step {failed.error_step}" if failed.error_step is not None else ""
+            at += f" (t = {failed.error_time:.6g} s)" if failed.error_time is not None else ""
+            loop = "" if failed is r else " (open loop)"
+            raise RunFailed(f"sample {i}{loop} (seed {sample_seed(seed, i)}){at}: {failed.error}")
         residual = r.tail_costs.get(p.updates.times[-1], np.nan) if p.updates.times else 0.0
         rows["index"].append(i)
         rows["cost"].append(r.cost)
