@@ -60,7 +60,9 @@ def test_subset_sum_refuses_bad_columns_and_targets(G, t):
     assert (res is not None) == (G.shape[1] == t.shape[0] and finite and small)
     if res is not None and len(G):
         _, best = nearest_subset_sum(G, t, method="enumerate")
-        assert res[1] == pytest.approx(best, rel=1e-9, abs=1e-12)
+        # distances of large vectors carry rounding of order eps * |vector|^2: the tolerance scales with it
+        scale = np.abs(t).sum() + np.abs(G).sum()
+        assert res[1] == pytest.approx(best, rel=1e-9, abs=1e-12 + 1e-14 * scale**2)
 
 
 @pytest.mark.parametrize("value", ["0.1", ["a", "b"], None, object(), [[0.1, 0.2]], [], [0.1, "x"]])
