@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,8 @@ class RunResult:
     error: str | None = None
     error_step: int | None = None
     error_time: float | None = None
+    reduced_cost: float | None = None  # the plan's reduced objective (eq. 16), for the recording
+    units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
 
     def summary(self) -> dict:
         """The ``run --json`` fields (without ``rrd``)."""
@@ -241,7 +243,16 @@ class CoSimulation:
             error=None if failure is None else str(failure[1]),
             error_step=None if failure is None else failure[0],
             error_time=None if failure is None else failure[1].time,
+            reduced_cost=self.plan.reduced_cost,
+            units=self._units(),
         )
+
+    def _units(self) -> dict:
+        """The state outputs' units, as the FMU declares them (none for the design model)."""
+        info = getattr(self.plant, "info", None)
+        if info is None:
+            return {}
+        return {s: info.variables[s].unit for s in self.scenario.plant.map.state if s in info.variables}
 
 
 class _Forwarding(RunObserver):

@@ -15,9 +15,9 @@ from .cosim import RunResult
 from .errors import UserError
 from .jsonout import dumps
 from .scenario import Scenario
+from .views import COLORS, run_blueprint
 
 __all__ = [
-    "blueprint",
     "check_writable",
     "entity_row_counts",
     "package_versions",
@@ -35,33 +35,6 @@ def package_versions() -> dict[str, str]:
         except PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def blueprint(state_names):
-    """The default layout: one time-series view per state (plant, estimate band, nominal,
-    target, samples), then input and disturbance, energy, and the event log."""
-    import rerun.blueprint as rrb
-
-    views = [
-        rrb.TimeSeriesView(
-            origin="/",
-            name=f"{s}",
-            contents=[f"plant/state/{s}", f"estimate/{s}/**", f"nominal/{s}", f"target/{s}", f"sensor/{s}"],
-        )
-        for s in state_names
-    ]
-    return rrb.Blueprint(
-        rrb.Vertical(
-            rrb.Horizontal(*views),
-            rrb.Horizontal(
-                rrb.TimeSeriesView(origin="/", name="input", contents=["input/**", "disturbance/**"]),
-                rrb.TimeSeriesView(origin="/", name="energy and solver", contents=["energy/**", "solver/**"]),
-                rrb.TextLogView(origin="events", name="events"),
-            ),
-            row_shares=[2, 1],
-        ),
-        collapse_panels=True,
-    )
 
 
 def check_writable(path: Path) -> None:
@@ -99,14 +72,50 @@ class _Series:
             indexes.append(rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64)))
         self.rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
 
+    def style(self, entity: str, name: str, color: str, *, points: bool = False, step: bool = False, width=None):
+        """The legend name and colour of a series (static); ``step`` draws a held value."""
+        rr = self.rr
+        if points:
+            kind = rr.SeriesPoints(names=name, colors=[COLORS[color]], markers="circle", marker_sizes=6.0)
+        else:
+            mode = rr.components.InterpolationMode.StepAfter if step else None
+            kind = rr.SeriesLines(names=name, colors=[COLORS[color]], widths=width, interpolation_mode=mode)
+        self.rec.log(entity, kind, static=True)
+
     def event(self, k: int, t: float, text: str, level: str = "INFO") -> None:
         self.rec.set_time("sim_time", duration=float(t))
         self.rec.set_time("step", sequence=int(k))
         self.rec.log("events", self.rr.TextLog(text, level=level))
 
 
+def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict | None) -> str:
+    """The run at a glance, for the viewer's text panel."""
+    fmu = fmu_identity or {}
+    cost = "failed" if result.cost is None else f"{result.cost:.4g}"
+    reduced = "" if result.reduced_cost is None else f"{result.reduced_cost:.1f}"
+    lines = [
+        f"## {scenario.name}, seed {result.seed}",
+        "",
+        scenario.description,
+        "",
+        "| | |",
+        "| --- | --- |",
+        f"| plant | {result.plant}: {fmu.get('model_name', '')} (FMI {fmu.get('fmi_version') or '-'}) |",
+        f"| FMU sha256 | `{(fmu.get('sha256') or '-')[:16]}` |",
+        f"| cost | {cost} (W-weighted final error) |",
+        f"| reduced objective | {reduced} |",
+        f"| measurements | {list(result.measurement_times)} |",
+        f"| updates | {list(result.update_times)} |",
+        f"| switches | {result.switches} |",
+        f"| energy | sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ |",
+    ]
+    if result.error:
+        lines += ["", f"**The plant failed at step {result.error_step}:** {result.error}"]
+    return "\n".join(lines)
+
+
 def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity: dict | None, run_id=None) -> None:
-    """``meta/*`` (scenario, seed, FMU identity, versions) and the series styles, once."""
+    """``meta/*`` (scenario, seed, FMU identity, versions), the summary, and the series styles, once."""
     import rerun as rr
 
     meta = {
@@ -121,24 +130,40 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
         "update_times": list(result.update_times),
         "error": result.error,
     }
-    rec.log("meta/run", rr.TextDocument(dumps(meta, indent=2), media_type="text/markdown"), static=True)
+    rec.log("meta/run", rr.TextDocument(dumps(meta, indent=2), media_type="text/plain"), static=True)
     rec.log("meta/scenario", rr.TextDocument(scenario.text or "", media_type="text/plain"), static=True)
+    summary = _summary_markdown(scenario, result, fmu_identity)
+    rec.log("summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
+    series = _Series(rec)
     for s in names:
-        rec.log(f"target/{s}", rr.SeriesLines(names=f"target {s}", colors=[120, 120, 120]), static=True)
-        rec.log(f"nominal/{s}", rr.SeriesLines(names=f"nominal {s}", colors=[60, 160, 60]), static=True)
-        rec.log(f"plant/state/{s}", rr.SeriesLines(names=f"plant {s}", colors=[40, 110, 230]), static=True)
-        rec.log(f"estimate/{s}/mean", rr.SeriesLines(names=f"estimate {s}", colors=[230, 130, 30]), static=True)
+        series.style(f"target/{s}", "target", "target")
+        series.style(f"nominal/{s}", "nominal", "nominal")
+        series.style(f"plant/state/{s}", "plant", "plant", width=2.0)
+        series.style(f"estimate/{s}/mean", "estimate", "estimate", width=2.0)
+        series.style(f"estimate/{s}/upper", "estimate + 2σ", "band")
+        series.style(f"estimate/{s}/lower", "estimate − 2σ", "band")
+    for s in scenario.plant.map.measured:
+        series.style(f"sensor/{s}", "measurement", "measurement", points=True)
+    series.style("input/command", "command", "command", step=True)
+    series.style("input/voltage", "applied voltage", "voltage", step=True)
+    series.style("disturbance/w", "disturbance", "disturbance", step=True)
+    series.style("energy/sensor_nJ", "sensor", "sensor_energy", step=True)
+    series.style("energy/actuator_nJ", "actuator", "actuator_energy", step=True)
+    series.style("solver/tail_solve_time_us", "tail solve", "solver", points=True)
+    series.style("solver/tail_cost", "predicted tail cost", "solver", points=True)
 
 
 def _log_fine(series: _Series, log, names, Ts: float) -> None:
-    """The plant's states, the applied voltage and the disturbance at every fine step."""
+    """The plant's states at the end of every fine step; the applied voltage and the
+    disturbance from the start of the fine step they are held over (drawn as steps)."""
     fine_t = np.asarray(log.fine_time)
     fine_x = _rows(log.fine_state, len(fine_t), len(names))
     fine_step = np.floor(fine_t / Ts - 1e-9).astype(np.int64) if len(fine_t) else None
     for i, s in enumerate(names):
         series.send(f"plant/state/{s}", fine_t, fine_step, fine_x[:, i])
-    series.send("input/voltage", fine_t, fine_step, log.fine_voltage)
-    series.send("disturbance/w", fine_t, fine_step, log.fine_w)
+    held = np.r_[0.0, fine_t[:-1]] if len(fine_t) else fine_t  # each value holds from the row before
+    series.send("input/voltage", held, fine_step, log.fine_voltage)
+    series.send("disturbance/w", held, fine_step, log.fine_w)
 
 
 def _log_steps(series: _Series, result: RunResult, model, names, measured_names) -> None:
@@ -160,11 +185,11 @@ def _log_steps(series: _Series, result: RunResult, model, names, measured_names)
     for i, s in enumerate(measured_names):
         series.send(f"sensor/{s}", ks * Ts, ks, ys[:, i])
     done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
-    series.send("energy/sensor_J", tk[:done] + Ts, k[:done] + 1, log.sensor_energy)
-    series.send("energy/actuator_J", tk[:done] + Ts, k[:done] + 1, log.actuator_energy)
+    series.send("energy/sensor_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) * 1e9)
+    series.send("energy/actuator_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) * 1e9)
     if log.updates:
         ku = np.array([u[0] for u in log.updates], dtype=np.int64)
-        series.send("solver/tail_solve_time", ku * Ts, ku, [u[2] for u in log.updates])
+        series.send("solver/tail_solve_time_us", ku * Ts, ku, [u[2] * 1e6 for u in log.updates])
         series.send("solver/tail_cost", ku * Ts, ku, [u[1] for u in log.updates])
 
 
@@ -221,7 +246,7 @@ def _record_to(path: Path, scenario: Scenario, result: RunResult, *, state_names
 
     names = tuple(state_names or scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    rec.save(str(path), default_blueprint=blueprint(names))
+    rec.save(str(path), default_blueprint=run_blueprint(names, result.units))
     series = _Series(rec)
     _log_static(rec, scenario, result, names, fmu_identity, run_id)
     _log_fine(series, result.log, names, scenario.model.Ts)

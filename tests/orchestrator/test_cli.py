@@ -75,7 +75,8 @@ def test_run_json_and_recording(tmp_path, capsys):
     for s in ("theta", "omega"):
         assert rows[f"/estimate/{s}/mean"] == rows[f"/estimate/{s}/upper"] == rows[f"/estimate/{s}/lower"] == 25
         assert rows[f"/nominal/{s}"] == 26 and rows[f"/target/{s}"] == 2
-    assert rows["/solver/tail_solve_time"] == 1 and rows["/events"] == 2
+    assert rows["/solver/tail_solve_time_us"] == 1 and rows["/events"] == 2
+    assert rows["/energy/sensor_nJ"] == rows["/energy/actuator_nJ"] == 25 and "/summary" in rows
     assert "/meta/run" in rows and "/meta/scenario" in rows
     import pyarrow.parquet as pq
 
