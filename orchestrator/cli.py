@@ -49,7 +49,16 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
         "measurements": parent(
             (("--measurements", "-a"), dict(type=int, help="number of measurements (default: the scenario's)"))
         ),
+        "viewer": _viewer_parent(),
     }
+
+
+def _viewer_parent() -> argparse.ArgumentParser:
+    from .recording import add_viewer_args
+
+    p = argparse.ArgumentParser(add_help=False)
+    add_viewer_args(p)
+    return p
 
 
 def _add_planning_commands(sub, P) -> None:
@@ -70,7 +79,7 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the verification Monte Carlo (default 0)")
     p.set_defaults(func=cmd.cmd_schedule)
 
-    parents = [P["seed"], P["plant"], P["solver"], P["json"]]
+    parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"]]
     p = sub.add_parser("run", parents=parents, help="one closed-loop co-simulation, recorded to a Rerun .rrd file")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
@@ -90,8 +99,9 @@ def _add_planning_commands(sub, P) -> None:
 
 
 def _add_study_commands(sub, P) -> None:
-    parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"]]
+    parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"], P["viewer"]]
     p = sub.add_parser("montecarlo", parents=parents, help="a Monte Carlo campaign of closed-loop runs")
+    p.add_argument("--rrd", help="also write the campaign's Rerun recording to this .rrd file")
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--seed", type=int, default=0, help="campaign seed; sample i uses [seed, i] (default 0)")
     p.add_argument("--dask", metavar="ADDRESS", help="send the work to a dask.distributed scheduler")

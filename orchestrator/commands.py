@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -129,9 +131,11 @@ def _with_lut(path: str, scenario, p):
 
 def cmd_run(args) -> int:
     from .cosim import CoSimulation
-    from .recording import check_writable, write_run
+    from .recording import check_writable, send_run, wants_viewer, write_run
 
     scenario = load_scenario(args.scenario)
+    if args.json and args.stdout:
+        raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
     rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
     if rrd.suffix != ".rrd":
         raise UserError(f"--rrd {rrd}: a Rerun recording file must end in .rrd")
@@ -143,10 +147,17 @@ def cmd_run(args) -> int:
         result = cosim.run(args.seed)
         identity = cosim.plant.identity
     rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
+    if wants_viewer(args):
+        send_run(args, scenario, result, fmu_identity=identity)
     if args.json:
         render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
+    elif args.stdout:  # standard output carries the recording: the text goes to stderr
+        with contextlib.redirect_stdout(sys.stderr):
+            render.print_run(scenario, result, p.reduced_cost, rrd, table)
     else:
         render.print_run(scenario, result, p.reduced_cost, rrd, table)
+    if args.serve:
+        _serve_until_interrupted()
     if result.error:
         at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
         render.info(
@@ -157,10 +168,29 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _serve_until_interrupted() -> None:
+    """With ``--serve``, keep the web viewer's server up until Ctrl-C."""
+    import time
+
+    render.info("serving the recording to the web viewer; Ctrl-C to stop")
+    try:
+        while True:
+            time.sleep(1)
+    except KeyboardInterrupt:
+        pass
+
+
 def cmd_montecarlo(args) -> int:
     from .montecarlo import run_campaign
+    from .recording import check_writable, wants_viewer
 
     load_scenario(args.scenario)  # validate before starting workers
+    if args.json and args.stdout:
+        raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
+    if args.rrd:
+        if Path(args.rrd).suffix != ".rrd":
+            raise UserError(f"--rrd {args.rrd}: a Rerun recording file must end in .rrd")
+        check_writable(Path(args.rrd))
     camp = run_campaign(
         args.scenario,
         samples=args.samples,
@@ -174,7 +204,23 @@ def cmd_montecarlo(args) -> int:
         progress=not args.quiet,
     )
     out = camp.summary()
-    render.emit_json(out) if args.json else render.print_campaign(out)
+    scenario = load_scenario(args.scenario)
+    if args.rrd:
+        from .campaign_recording import write_campaign_recording
+
+        out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
+    if wants_viewer(args):
+        from .campaign_recording import record_campaign
+        from .recording import viewer_sink
+
+        record_campaign(viewer_sink(args), scenario, camp, plant=args.plant)
+    if args.json:
+        render.emit_json(out)
+    else:
+        with contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext():
+            render.print_campaign(out)
+    if args.serve:
+        _serve_until_interrupted()
     return 0
 
 

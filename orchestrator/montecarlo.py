@@ -25,7 +25,18 @@ from .scenario import Scenario, load_scenario
 __all__ = ["Campaign", "open_loop_plan_of", "run_campaign", "run_chunk", "sample_seed"]
 
 CHUNK = 50
-FIELDS = ("index", "cost", "open_loop_cost", "tail_residual", "switches", "sensor_J", "actuator_J", "ip_solved")
+FIELDS = (
+    "index",
+    "cost",
+    "open_loop_cost",
+    "tail_residual",
+    "switches",
+    "sensor_J",
+    "actuator_J",
+    "ip_solved",
+    "final_state",  # (samples, n)
+    "open_loop_final_state",  # (samples, n), NaN without the open loop
+)
 
 
 def sample_seed(seed: int, index: int) -> list[int]:
@@ -84,6 +95,8 @@ def run_chunk(
         rows["sensor_J"].append(r.sensor_J)
         rows["actuator_J"].append(r.actuator_J)
         rows["ip_solved"].append(r.ip_solved)
+        rows["final_state"].append(np.asarray(r.final_state, dtype=float))
+        rows["open_loop_final_state"].append(o.final_state if o is not None else np.full(len(r.final_state), np.nan))
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
@@ -480,6 +493,12 @@ def _write_results(out: Path, camp: Campaign) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    columns = {}
+    for key, values in camp.rows.items():  # a state vector per sample becomes one column per state
+        if np.ndim(values) == 2:
+            columns.update({f"{key}_{j}": values[:, j] for j in range(values.shape[1])})
+        else:
+            columns[key] = values
     with atomic_path(out / "samples.parquet") as tmp:
-        pq.write_table(pa.table(dict(camp.rows)), tmp)
+        pq.write_table(pa.table(columns), tmp)
     atomic_write(out / "summary.json", dumps(camp.summary(), indent=2))

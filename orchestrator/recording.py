@@ -18,7 +18,10 @@ from .scenario import Scenario
 from .views import COLORS, run_blueprint
 
 __all__ = [
+    "add_viewer_args",
     "check_writable",
+    "send_run",
+    "wants_viewer",
     "entity_row_counts",
     "package_versions",
     "write_recording",
@@ -242,11 +245,24 @@ def write_run(path: str | Path, scenario: Scenario, result: RunResult, *, fmu_id
 
 
 def _record_to(path: Path, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity=None, run_id=None):
+    """The run's recording into the file *path*."""
+    _record(
+        lambda rec, bp: rec.save(str(path), default_blueprint=bp),
+        scenario,
+        result,
+        state_names=state_names,
+        fmu_identity=fmu_identity,
+        run_id=run_id,
+    )
+
+
+def _record(open_sink, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity=None, run_id=None):
+    """Log the run into a new recording whose sink ``open_sink(rec, blueprint)`` opens."""
     import rerun as rr
 
     names = tuple(state_names or scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    rec.save(str(path), default_blueprint=run_blueprint(names, result.units))
+    open_sink(rec, run_blueprint(names, result.units))
     series = _Series(rec)
     _log_static(rec, scenario, result, names, fmu_identity, run_id)
     _log_fine(series, result.log, names, scenario.model.Ts)
@@ -254,6 +270,49 @@ def _record_to(path: Path, scenario: Scenario, result: RunResult, *, state_names
     _log_events(series, result, scenario.model.Ts)
     rec.flush()
     rec.disconnect()
+
+
+def add_viewer_args(parser) -> None:
+    """Rerun's standard script arguments (``--save``, ``--connect``, ``--url``, ``--serve``,
+    ``--headless``, ``--stdout``) and ``--spawn``: where the recording goes besides ``--rrd``."""
+    import rerun as rr
+
+    group = parser.add_argument_group("Rerun viewer (the .rrd file is written either way)")
+    rr.script_add_args(group)
+    group.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the recording to it")
+
+
+def wants_viewer(args) -> bool:
+    return bool(args.spawn or args.connect or args.serve or args.save or args.stdout)
+
+
+def viewer_sink(args):
+    """``open_sink(rec, blueprint)`` for the viewer the arguments ask for (see :func:`add_viewer_args`)."""
+    import rerun as rr
+
+    def open_sink(rec, blueprint) -> None:
+        if args.stdout:
+            rec.stdout(default_blueprint=blueprint)
+        elif args.serve:
+            url = rec.serve_grpc(default_blueprint=blueprint)
+            rr.serve_web_viewer(open_browser=not args.headless, connect_to=url)
+        elif args.connect:
+            rec.connect_grpc(args.url, default_blueprint=blueprint)
+        elif args.save:
+            rec.save(args.save, default_blueprint=blueprint)
+        else:
+            rec.spawn(default_blueprint=blueprint)
+
+    return open_sink
+
+
+def send_run(args, scenario: Scenario, result: RunResult, *, fmu_identity: dict | None = None) -> None:
+    """Stream the run's recording to the viewer the arguments name (``--save`` writes atomically)."""
+    if args.save:
+        with atomic_path(Path(args.save)) as tmp:
+            _record_to(tmp, scenario, result, fmu_identity=fmu_identity)
+        return
+    _record(viewer_sink(args), scenario, result, fmu_identity=fmu_identity)
 
 
 def write_timeseries(path: str | Path, scenario: Scenario, result: RunResult) -> Path:

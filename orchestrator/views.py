@@ -77,23 +77,30 @@ def run_blueprint(state_names, units: dict | None = None):
 
 
 def campaign_blueprint(state_names):
-    """The campaign: final states in the (x1, x2) plane with the target and the cost
-    ellipse, the cost histograms, the running mean with its band, the first trajectories,
-    and the summary."""
+    """The campaign: final states in the plane of the first two states with the target and the
+    mean-cost ellipse, the cost histograms, the running mean with its band against samples,
+    the first trajectories on ``sim_time``, and the summary."""
     import rerun.blueprint as rrb
 
+    first = state_names[0]
+    plane = rrb.Spatial2DView(origin="final_state", name="final states (closed loop blue, open loop orange)")
+    hist = rrb.Horizontal(
+        rrb.BarChartView(origin="cost/histogram/closed_loop", name="cost histogram, closed loop"),
+        rrb.BarChartView(origin="cost/histogram/open_loop", name="cost histogram, open loop"),
+    )
+    running = rrb.TimeSeriesView(origin="cost/running_mean", name="running mean cost ± 2 se, against samples")
+    overview = rrb.Horizontal(
+        rrb.Vertical(plane, hist, row_shares=[3, 2]),
+        rrb.Vertical(running, rrb.TextDocumentView(origin="summary", name="campaign summary"), row_shares=[1, 1]),
+        column_shares=[3, 2],
+        name="campaign (timeline: sample)",
+    )
+    paths = rrb.Vertical(
+        *[rrb.TimeSeriesView(origin=f"trajectories/{s}", name=f"{s}: first samples") for s in state_names],
+        name=f"first trajectories (timeline: sim_time) — {first} …",
+    )
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="final_state", name=f"final ({state_names[0]}, {state_names[1]})"),
-                rrb.BarChartView(origin="cost/histogram", name="final cost histogram"),
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="cost/running_mean", name="running mean cost against samples"),
-                rrb.TimeSeriesView(origin="trajectories", name=f"first trajectories: {state_names[0]}"),
-            ),
-            rrb.TextDocumentView(origin="summary", name="campaign summary"),
-            column_shares=[2, 2, 1],
-        ),
+        rrb.Tabs(overview, paths, active_tab=0),
+        rrb.TimePanel(timeline="sample", state="collapsed"),
         collapse_panels=True,
     )

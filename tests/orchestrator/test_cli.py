@@ -197,3 +197,41 @@ def test_console_script_exit_code_and_no_traceback(tmp_path):
     cmd = [exe] if exe else [sys.executable, "-m", "onoff_cosim.orchestrator"]
     proc = subprocess.run(cmd + ["schedule", "paper-none"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "no built-in scenario" in proc.stderr
+
+
+def test_run_takes_rerun_script_arguments(tmp_path):
+    """--save writes a second recording; --stdout streams one that Rerun's own reader accepts,
+    with the text summary moved to stderr."""
+    exe = shutil.which("onoff-cosim")
+    cmd = [exe] if exe else [sys.executable, "-m", "onoff_cosim.orchestrator"]
+    rrd, saved = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    proc = subprocess.run(cmd + ["run", "--rrd", str(rrd), "--save", str(saved)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert entity_row_counts(saved) == entity_row_counts(rrd)
+    proc = subprocess.run(cmd + ["run", "--rrd", str(rrd), "--stdout"], capture_output=True)
+    assert proc.returncode == 0 and b"final state" in proc.stderr
+    streamed = tmp_path / "streamed.rrd"
+    streamed.write_bytes(proc.stdout)
+    assert entity_row_counts(streamed)["/plant/state/theta"] == 250
+    proc = subprocess.run(cmd + ["run", "--rrd", str(rrd), "--stdout", "--json"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "choose one" in proc.stderr
+
+
+def test_run_recording_archetypes_and_timelines(tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "r.rrd"
+    assert main(["run", "--rrd", str(rrd)]) == 0
+    capsys.readouterr()
+    kinds, timelines = {}, {}
+    for chunk in RrdReader(str(rrd)).stream():
+        batch = chunk.to_record_batch()
+        kinds.setdefault(chunk.entity_path, set()).update(f.name for f in batch.schema)
+        timelines.setdefault(chunk.entity_path, set()).update(
+            n for n in batch.schema.names if n in ("sim_time", "step")
+        )
+    text = " ".join(sorted(kinds["/sensor/theta"]))
+    assert "SeriesPoints" in text  # samples as markers
+    assert "SeriesLines" in " ".join(sorted(kinds["/input/voltage"]))
+    assert "TextDocument" in " ".join(sorted(kinds["/summary"]))
+    assert timelines["/plant/state/theta"] == {"sim_time", "step"}

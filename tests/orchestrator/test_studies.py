@@ -413,3 +413,29 @@ def test_lookup_table_contents_are_checked_field_by_field(tmp_path, capsys, edit
     code = main(["run", "--lut", str(path), "--rrd", str(tmp_path / "r.rrd")])
     err = capsys.readouterr().err
     assert code == 2 and message in err and "Traceback" not in err, err
+
+
+def test_campaign_recording(tmp_path, capsys):
+    """montecarlo --rrd: every final state as a point (closed and open loop), the cost histograms,
+    the running mean on the sample timeline, the first trajectories, the summary inside."""
+    from rerun.chunk import RrdReader
+
+    from onoff_cosim.orchestrator.recording import entity_row_counts
+
+    rrd = tmp_path / "camp.rrd"
+    argv = ["montecarlo", "paper-smsu", "--samples", "60", "--plant", "discrete", "--out", str(tmp_path / "mc")]
+    assert main(argv + ["--rrd", str(rrd), "--quiet", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["rrd"] == str(rrd)
+    points = {}
+    for chunk in RrdReader(str(rrd)).stream():
+        if chunk.entity_path.startswith("/final_state/") and chunk.entity_path.endswith("_loop"):
+            batch = chunk.to_record_batch()
+            column = next(n for n in batch.schema.names if "positions" in n)
+            points[chunk.entity_path] = len(batch.column(column)[0])
+    assert points == {"/final_state/closed_loop": 60, "/final_state/open_loop": 60}
+    rows = entity_row_counts(rrd)
+    assert rows["/cost/running_mean/closed_loop/mean"] == 60 and "/cost/histogram/open_loop" in rows
+    assert "/summary" in rows and "/final_state/mean_cost_ellipse" in rows
+    assert rows["/trajectories/theta/closed_loop/0"] == 25  # the discrete plant: one row per period
+    assert sum(1 for k in rows if k.startswith("/trajectories/theta/closed_loop/")) == 50
