@@ -13,6 +13,7 @@ from onoff_cosim.plant_fmu import atomic_path
 
 __all__ = [
     "bruteforce_figure",
+    "close_figure",
     "energy_figure",
     "heatmap_figure",
     "lookup_table_figure",
@@ -32,12 +33,18 @@ def _plt():
     return plt
 
 
-def save_figure(fig, path: Path) -> str:
-    """Write *fig* as a PNG atomically and close it; the file's name."""
+def save_figure(fig, path: Path, *, close: bool = True) -> str:
+    """Write *fig* as a PNG atomically (and close it); the file's name."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
+    if close:
+        _plt().close(fig)
     return path.name
+
+
+def close_figure(fig) -> None:
+    """Release a figure kept open after saving."""
+    _plt().close(fig)
 
 
 def heatmap_figure(model, title: str, highlight=None):
@@ -122,8 +129,8 @@ def bruteforce_figure(bf, N: int):
     return fig
 
 
-def section_v_figures(out: Path, scen: dict, plans: dict, bf: dict, full_model, seed: int, samples: int) -> dict:
-    """Figs. 3-10 from the row scenarios, their plans and the brute-force enumeration, saved in *out*."""
+def section_v_figures(scen: dict, plans: dict, bf: dict, full_model, seed: int, samples: int) -> dict:
+    """Figs. 3-10 from the row scenarios, their plans and the brute-force enumeration (not saved yet)."""
     smsu = scen["SMSU"].model
     high = plans["TMSU-high"]
     figs = single_measurement_figures(smsu, full_model, seed, samples)
@@ -135,7 +142,7 @@ def section_v_figures(out: Path, scen: dict, plans: dict, bf: dict, full_model, 
         [(high.schedule.times, "ws"), (high.measurement_times, "ro")],
     )
     figs.update(response_figures(scen, plans, seed, samples))
-    return {key: save_figure(fig, out / f"{key}.png") for key, fig in figs.items()}
+    return figs
 
 
 def response_figures(scen, plans, seed: int, samples: int) -> dict:

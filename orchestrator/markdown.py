@@ -6,7 +6,7 @@ from pathlib import Path
 
 from onoff_cosim.plant_fmu import atomic_write
 
-__all__ = ["PAPER_TABLE_I", "write_report"]
+__all__ = ["PAPER_TABLE_I", "table1_markdown", "write_report"]
 
 #: Table I as printed: reduced, Monte Carlo, IPs brute force, IPs reduced.
 PAPER_TABLE_I = {
@@ -18,7 +18,8 @@ PAPER_TABLE_I = {
 }
 
 
-def _table1(res: dict) -> list[str]:
+def table1_markdown(res: dict) -> list[str]:
+    """The title and Table I, ours beside the paper's, as markdown lines."""
     t = res["table1"]
     lines = [
         "# onoff-cosim: Edamana & Oldham, Section V reproduced",
@@ -145,5 +146,5 @@ def _lookup_and_figures(res: dict) -> list[str]:
 
 def write_report(out: Path, res: dict) -> Path:
     """Write ``out/report.md`` from the result of :func:`onoff_cosim.orchestrator.report.reproduce`."""
-    lines = _table1(res) + _beyond(res) + _energy(res["energy"]) + _lookup_and_figures(res)
+    lines = table1_markdown(res) + _beyond(res) + _energy(res["energy"]) + _lookup_and_figures(res)
     return atomic_write(Path(out) / "report.md", "\n".join(lines) + "\n")

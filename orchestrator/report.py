@@ -11,11 +11,12 @@ from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.plant_fmu import atomic_write
 
 from .errors import UserError
-from .figures import energy_figure, lookup_table_figure, save_figure, section_v_figures
+from .figures import close_figure, energy_figure, lookup_table_figure, save_figure, section_v_figures
 from .jsonout import dumps
 from .lutfile import write_lookup_table
-from .markdown import PAPER_TABLE_I, write_report
+from .markdown import PAPER_TABLE_I, table1_markdown, write_report
 from .montecarlo import run_campaign, scenario_plan
+from .report_recording import write_report_recording
 from .scenario import load_scenario
 from .studies import bruteforce, energy_tradeoff
 
@@ -190,7 +191,8 @@ def reproduce(
     beyond = _beyond(mc_dir, plans, variants, fresh_samples=fresh_samples, **run)
     log("figures ...")
     full = load_scenario("paper-full-state").model
-    figs = section_v_figures(out, scen, plans, bf, full, seed, samples)
+    drawn = section_v_figures(scen, plans, bf, full, seed, samples)
+    figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
     log("energy trade-off and lookup table ...")
     smsu = scen["SMSU"]
     energy = energy_tradeoff(smsu.model, samples=max(1000, samples), seed=seed, sensor_J=smsu.sensor_energy_J)
@@ -213,4 +215,7 @@ def reproduce(
     }
     atomic_write(out / "table1.json", dumps(table, indent=2))
     write_report(out, result)
+    write_report_recording(out / "report.rrd", drawn, "\n".join(table1_markdown(result)))
+    for fig in drawn.values():
+        close_figure(fig)
     return result

@@ -272,6 +272,17 @@ def test_reproduce_small(tmp_path, capsys):
     assert all(f"](fig{n}.png)" in text for n in range(3, 12)) and "](pareto.png)" in text
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "| SMSU | 406.0 | 405.4 |" in report and out["out"].endswith("report.md")
+    from rerun.chunk import RrdReader
+
+    from onoff_cosim.orchestrator.recording import entity_row_counts
+
+    rows = entity_row_counts(tmp_path / "rep" / "report.rrd")  # Table I and Figs. 3-8 as Rerun views
+    assert "/table1" in rows and "/fig7/heat_map" in rows and "/fig8/heat_map" in rows
+    assert rows["/fig5/series_0"] == 25  # the reduced objective at each measurement time
+    table = [c for c in RrdReader(str(tmp_path / "rep" / "report.rrd")).stream() if c.entity_path == "/table1"]
+    batch = table[0].to_record_batch()
+    text = batch.column(next(n for n in batch.schema.names if n.endswith(":text"))).to_pylist()[0][0]
+    assert "| SMSU | 406.0 | 405.4 |" in text
 
 
 @pytest.mark.slow
