@@ -19,6 +19,11 @@ __all__ = ["RECORDED_FIGURES", "write_report_recording"]
 RECORDED_FIGURES = ("fig3", "fig4", "fig5", "fig6", "fig7", "fig8")
 
 
+def _plain(label: str) -> str:
+    """A matplotlib label without its TeX markup ($T_{l1}$ -> T_l1)."""
+    return re.sub(r"[${}]", "", label or "")
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_") or "series"
 
@@ -28,16 +33,15 @@ def _log_figure(rec, rr, key: str, fig) -> list:
     import rerun.blueprint as rrb
 
     ax = fig.axes[0]
-    title = ax.get_title() or key
+    title = _plain(ax.get_title()) or key
     views = []
     for image in ax.images:
         grid = np.ma.filled(np.asarray(image.get_array(), dtype=float), np.nan)
-        rec.log(
-            f"{key}/heat_map",
-            rr.Tensor(grid, dim_names=[ax.get_ylabel() or "row", ax.get_xlabel() or "column"]),
-            static=True,
-        )
-        views.append(rrb.TensorView(origin=f"{key}/heat_map", name=f"{title} (rows: {ax.get_ylabel()})"))
+        if image.origin == "lower":  # drawn bottom-up in the PNG: the same way up here
+            grid = grid[::-1]
+        rows, cols = _plain(ax.get_ylabel()) or "row", _plain(ax.get_xlabel()) or "column"
+        rec.log(f"{key}/heat_map", rr.Tensor(grid, dim_names=[f"{rows} (top: last)", cols]), static=True)
+        views.append(rrb.TensorView(origin=f"{key}/heat_map", name=f"{title} (rows: {rows})"))
     lines = [ln for ln in ax.get_lines() if len(np.atleast_1d(ln.get_xdata())) > 2]
     for i, line in enumerate(lines):
         x = np.asarray(line.get_xdata(), dtype=float)
@@ -49,7 +53,7 @@ def _log_figure(rec, rr, key: str, fig) -> list:
             entity, indexes=[rr.TimeColumn("step", sequence=x.astype(np.int64))], columns=rr.Scalars.columns(scalars=y)
         )
     if lines:
-        views.append(rrb.TimeSeriesView(origin=key, name=f"{title} (against {ax.get_xlabel()})"))
+        views.append(rrb.TimeSeriesView(origin=key, name=f"{title} (against {_plain(ax.get_xlabel())})"))
     return views
 
 
