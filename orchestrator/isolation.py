@@ -17,6 +17,7 @@ closed loop in a child instead: one round trip per run.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import shutil
 import signal
 import sys
@@ -67,6 +68,10 @@ def _serve(conn, factory, progress) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     faulthandler.disable()  # a native crash here is reported by the parent, with its signal
+    # Native code that prints (an FMU's banner) must not reach the parent's stdout, which may
+    # carry --json or a --stdout recording: file descriptor 1 becomes stderr here.
+    sys.stdout.flush()
+    os.dup2(2, 1)
 
     def heartbeat() -> None:
         progress.value += 1

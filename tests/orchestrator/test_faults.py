@@ -216,3 +216,12 @@ def test_a_hanging_campaign_times_out_with_exit_3(tmp_path, capsys):
     code, out, err = _run(capsys, "montecarlo", scenario, "--samples", "20", "--out", str(tmp_path / "mc"), "--quiet")
     assert code == 3 and time.monotonic() - t0 < 10
     assert "sample 0 " in err and "step_timeout = 1 s" in err
+
+
+def test_an_fmu_that_prints_does_not_break_json(tmp_path):
+    """Native output of the FMU goes to stderr: stdout keeps exactly one JSON object."""
+    cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", _scenario(tmp_path, 6, at=0.0)]
+    proc = subprocess.run(cmd + ["--rrd", str(tmp_path / "r.rrd"), "--json"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["error"] is None and len(proc.stdout.strip().splitlines()) == 1
+    assert "licensed to nobody" in proc.stderr

@@ -1,6 +1,7 @@
 /* Faulty physics: the paper's leg (dx/dt = Ac x + Bc (20 u + w)), then the chosen fault. */
 #include <math.h>
 #include <signal.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <unistd.h>
 
@@ -96,6 +97,10 @@ Status doStepModel(ModelInstance *comp, double h) {
         for (;;) pause(); /* never returns */
     if (faulty(comp, 3)) abort();
     if (faulty(comp, 4)) raise(SIGSEGV);
+    if (faulty(comp, 6)) {
+        printf("*** Faulty FMU, licensed to nobody ***\n");
+        fflush(stdout);
+    }
     if (faulty(comp, 5)) {
         logError(comp, "doStep: the model reports a fault at t = %g s.", comp->time);
         return Error;
