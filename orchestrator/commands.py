@@ -134,8 +134,7 @@ def cmd_run(args) -> int:
     from .recording import check_writable, send_run, wants_viewer, write_run
 
     scenario = load_scenario(args.scenario)
-    if args.json and args.stdout:
-        raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
+    _check_outputs(args)
     rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
     if rrd.suffix != ".rrd":
         raise UserError(f"--rrd {rrd}: a Rerun recording file must end in .rrd")
@@ -151,11 +150,9 @@ def cmd_run(args) -> int:
         send_run(args, scenario, result, fmu_identity=identity)
     if args.json:
         render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
-    elif args.stdout:  # standard output carries the recording: the text goes to stderr
-        with contextlib.redirect_stdout(sys.stderr):
-            render.print_run(scenario, result, p.reduced_cost, rrd, table)
     else:
-        render.print_run(scenario, result, p.reduced_cost, rrd, table)
+        with _text_out(args):
+            render.print_run(scenario, result, p.reduced_cost, rrd, table)
     if args.serve:
         _serve_until_interrupted()
     if result.error:
@@ -166,6 +163,16 @@ def cmd_run(args) -> int:
         )
         return EXIT_RUN_FAILED
     return 0
+
+
+def _check_outputs(args) -> None:
+    if args.json and args.stdout:
+        raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
+
+
+def _text_out(args):
+    """Where the text result goes: stdout, or stderr when --stdout carries the recording."""
+    return contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext()
 
 
 def _serve_until_interrupted() -> None:
@@ -185,8 +192,7 @@ def cmd_montecarlo(args) -> int:
     from .recording import check_writable, wants_viewer
 
     load_scenario(args.scenario)  # validate before starting workers
-    if args.json and args.stdout:
-        raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
+    _check_outputs(args)
     if args.rrd:
         if Path(args.rrd).suffix != ".rrd":
             raise UserError(f"--rrd {args.rrd}: a Rerun recording file must end in .rrd")
@@ -217,7 +223,7 @@ def cmd_montecarlo(args) -> int:
     if args.json:
         render.emit_json(out)
     else:
-        with contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext():
+        with _text_out(args):
             render.print_campaign(out)
     if args.serve:
         _serve_until_interrupted()

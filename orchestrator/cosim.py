@@ -74,10 +74,9 @@ class CoSimulation:
     ``"fmu"`` or ``"discrete"`` (the design model itself); ``solver`` the tail
     backend. With ``isolate`` (the default) an FMU plant and the loop run in a child
     process (:mod:`.isolation`): a crash or a step longer than ``[plant] step_timeout``
-    ends the run with an error and what ran, not the tool.
+    ends the run with an error and what ran, not the tool. ``events`` (in that child)
+    receives the run log's events as they happen.
     """
-
-    _send_event = None  # in the child: where the run log's events go as they happen
 
     def __init__(
         self,
@@ -90,9 +89,11 @@ class CoSimulation:
         time_limit: float = 10.0,
         isolate: bool = True,
         unzipdir=None,
+        events=None,
     ):
         self.scenario = scenario
         self.plan = plan
+        self._send_event = events  # in the child: where the run log's events go as they happen
         self.model = model = scenario.model
         if plant not in ("fmu", "discrete"):
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
@@ -131,9 +132,8 @@ class CoSimulation:
         scenario, plan, unzipdir = self.scenario, self.plan, self._unzipdir
 
         def factory(heartbeat, send_event):
-            inner = CoSimulation(scenario, plan, isolate=False, unzipdir=unzipdir, **options)
+            inner = CoSimulation(scenario, plan, isolate=False, unzipdir=unzipdir, events=send_event, **options)
             inner.plant.heartbeat = heartbeat
-            inner._send_event = send_event
             return inner
 
         try:

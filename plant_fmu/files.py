@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_paths", "atomic_write", "partial_name"]
+__all__ = ["atomic_path", "atomic_paths", "atomic_write", "partial_name", "pid_alive", "sweep_partials"]
 
 
 def partial_name(path: Path) -> Path:
@@ -25,7 +25,8 @@ def partial_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.partial{path.suffix}")
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id exists (one we may not signal counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -39,7 +40,7 @@ def sweep_partials(path: Path) -> None:
     """Remove temporary siblings of *path* left by processes that died mid-write (kill -9)."""
     for stale in path.parent.glob(f".{path.name}.*.partial*"):
         pid = stale.name[len(path.name) + 2 :].split(".", 1)[0]
-        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             stale.unlink(missing_ok=True)
 
 

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .files import _pid_alive
+from .files import pid_alive
 
 __all__ = [
     "CoSimulationFMU",
@@ -206,7 +206,7 @@ def sweep_unpacked() -> int:
     removed = 0
     for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
         pid = path.name[len(_UNPACK_PREFIX) :].split("-", 1)[0]
-        if path.is_dir() and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if path.is_dir() and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(path, ignore_errors=True)
             removed += 1
     return removed
