@@ -103,8 +103,10 @@ class CoSimulation:
         if plant == "fmu" and isolate:
             # The parent keeps the checked contract (identity, variables) and runs nothing native.
             self.plant: Plant = FMUPlant(scenario.plant, model, C_act=scenario.C_act, instantiate=False)
-        elif plant == "fmu":
-            self.plant = FMUPlant(scenario.plant, model, C_act=scenario.C_act, unzipdir=unzipdir)
+        elif plant == "fmu":  # in the child (or on request): checked by the parent already if unpacked there
+            self.plant = FMUPlant(
+                scenario.plant, model, C_act=scenario.C_act, unzipdir=unzipdir, checked=unzipdir is not None
+            )
         else:
             self.plant = DiscretePlant(model)
         self.controller = OnlineController(

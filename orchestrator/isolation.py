@@ -213,7 +213,7 @@ class IsolatedPlant:
         self.messages: list[str] = []
         self._state = self._measured = None
         self._unzipdir = unpack_fmu(self.info)
-        kwargs = dict(Ts=Ts, levels=levels, C_act=C_act, unzipdir=self._unzipdir)
+        kwargs = dict(Ts=Ts, levels=levels, C_act=C_act, unzipdir=self._unzipdir, checked=True)
 
         def factory(heartbeat, _send_event):
             plant = _ReadingPlant(spec, model, **kwargs)

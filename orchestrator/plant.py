@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -21,6 +22,7 @@ from onoff_cosim.plant_fmu import (
     ensure_built,
     inspect_fmu,
     is_fmu_source_dir,
+    validation_problems,
 )
 
 from .errors import UserError
@@ -149,11 +151,13 @@ class FMUPlant:
         C_act: float | None = None,
         instantiate: bool = True,
         unzipdir=None,
+        checked: bool = False,
     ):
         """``model`` is the scenario's design model; without one (identifying a bare FMU),
         ``Ts`` and ``levels`` give the control period and the input levels. With
         ``instantiate=False`` the FMU is checked and its parameters worked out, but its
-        native code is not loaded (see :class:`IsolatedPlant`, which runs it elsewhere)."""
+        native code is not loaded (see :mod:`.isolation`, which runs it elsewhere); ``checked``
+        skips the checks that such a parent already made."""
         self.spec = spec
         self.model = model
         self.levels = tuple(levels) if levels is not None else model.levels
@@ -165,11 +169,8 @@ class FMUPlant:
             self.info: FMUInfo = inspect_fmu(self.path)
         except FMUError as exc:
             raise PlantError(f"[plant] fmu: {exc}") from None
-        problems = _unmapped(spec) + check_variables(self.info, _roles(spec))
-        if problems:
-            raise PlantError(
-                f"{self.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems)
-            )
+        if not checked:
+            self._check()
         self.parameters = self._parameters(C_act)
         self.command_levels = self._command_levels()
         via_w = spec.data.design.off_level_via_disturbance
@@ -195,6 +196,23 @@ class FMUPlant:
         self._read_measured = self.fmu.getter(list(spec.map.measured))
         self._read_voltage = self._reader(spec.map.voltage)
         self._read_energy = self._reader(spec.map.energy)
+
+    def _check(self) -> None:
+        """Every problem with the map and FMPy's validation in one error; with ``[plant]
+        validation = "warn"``, validation problems are printed instead and the run goes on."""
+        spec = self.spec
+        problems = _unmapped(spec) + check_variables(self.info, _roles(spec), validate=False)
+        found = validation_problems(self.info) if self.info.co_simulation else []
+        if spec.validation == "warn":
+            for problem in found:
+                print(f"onoff-cosim: warning: {self.path.name}: FMPy validation: {problem}", file=sys.stderr)
+        else:
+            hint = ' ([plant] validation = "warn" runs it anyway)'
+            problems += [f"validation: {p}{hint}" for p in found]
+        if problems:
+            raise PlantError(
+                f"{self.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems)
+            )
 
     def _reader(self, name: str | None):
         """A reader of one optional output as a float (the fast path for Real outputs), or None."""

@@ -127,6 +127,7 @@ class PlantSpec:
     fmi_version: int = 2  # for built-in models and source folders; a .fmu file says its own
     data: PlantData = PlantData()
     step_timeout: float = 10.0  # seconds of wall time one communication step may take
+    validation: str = "error"  # FMPy's validation problems: "error" stops, "warn" prints them and goes on
 
     @property
     def builtin(self) -> str | None:
@@ -452,9 +453,18 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     step_timeout = plant.get("step_timeout", 10.0, kind=float)
     if not step_timeout > 0:
         raise plant.error("step_timeout", f"must be a positive number of seconds, got {step_timeout}")
-    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version", "step_timeout"})
+    validation = plant.get("validation", "error", kind=str)
+    if validation not in ("error", "warn"):
+        raise plant.error("validation", f"must be 'error' or 'warn', got {validation!r}")
+    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version", "step_timeout", "validation"})
     spec = PlantSpec(
-        fmu=fmu, step=step, map=PlantMap(), base_dir=base_dir, fmi_version=fmi_version, step_timeout=step_timeout
+        fmu=fmu,
+        step=step,
+        map=PlantMap(),
+        base_dir=base_dir,
+        fmi_version=fmi_version,
+        step_timeout=step_timeout,
+        validation=validation,
     )
     try:
         folder = spec.model_folder()

@@ -23,6 +23,7 @@ from .fmu import (
     inspect_fmu,
     sweep_unpacked,
     unpack_fmu,
+    validation_problems,
 )
 from .modelfolder import MAP_KEYS, DesignParameters, PlantData, PlantDataError, continuous_model
 
@@ -55,6 +56,7 @@ __all__ = [
     "is_fmu_source_dir",
     "sweep_unpacked",
     "unpack_fmu",
+    "validation_problems",
 ]
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "CoSimulationFMU",
     "sweep_unpacked",
     "unpack_fmu",
+    "validation_problems",
     "FMUError",
     "FMUInfo",
     "FMUStepError",
@@ -176,7 +177,7 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
     for role in roles:
         var = info.variables.get(role.name)
         if var is None:
-            problems.append(f"{role.role}: no variable named {role.name!r}")
+            problems.append(f"{role.role}: no variable named {role.name!r}{_candidates(info, role)}")
             continue
         if var.causality not in role.causalities:
             problems.append(
@@ -186,13 +187,28 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
         if var.kind not in role.kinds:
             problems.append(f"{role.role}: {role.name!r} has type {var.type}, needs {' or '.join(role.kinds)}")
     if validate and info.co_simulation:
-        from fmpy.validation import validate_fmu
-
-        try:
-            problems.extend(f"validation: {p}" for p in validate_fmu(str(info.path)))
-        except Exception as exc:
-            problems.append(f"validation failed: {exc}")
+        problems.extend(f"validation: {p}" for p in validation_problems(info))
     return problems
+
+
+def validation_problems(info: FMUInfo) -> list[str]:
+    """What FMPy's ``validate_fmu`` finds wrong with the FMU (an empty list when nothing)."""
+    from fmpy.validation import validate_fmu
+
+    try:
+        return list(validate_fmu(str(info.path)))
+    except Exception as exc:
+        return [f"the validation itself failed: {exc}"]
+
+
+def _candidates(info: FMUInfo, role: VariableRole) -> str:
+    """The FMU's variables that could serve a role, for the message about a missing one."""
+    names = [v.name for v in info.variables.values() if v.causality in role.causalities and v.kind in role.kinds]
+    what = " or ".join(role.causalities)
+    if not names:
+        return f" (the FMU has no {what} variables of type {' or '.join(role.kinds)})"
+    more = f", ... ({len(names)} in all)" if len(names) > 12 else ""
+    return f" (its {what} variables: {', '.join(names[:12])}{more})"
 
 
 _INSTANCES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()

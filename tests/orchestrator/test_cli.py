@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -235,3 +236,42 @@ def test_run_recording_archetypes_and_timelines(tmp_path, capsys):
     assert "SeriesLines" in " ".join(sorted(kinds["/input/voltage"]))
     assert "TextDocument" in " ".join(sorted(kinds["/summary"]))
     assert timelines["/plant/state/theta"] == {"sim_time", "step"}
+
+
+def _quirky_fmu(tmp_path, piezoleg_fmu):
+    """The built-in leg with an InitialUnknowns detail FMPy's validation refuses (as in some tool
+    exports) but that FMPy simulates fine."""
+    import re
+
+    path = tmp_path / "quirky.fmu"
+    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(path, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(r"<InitialUnknowns>.*?</InitialUnknowns>", "", data.decode(), flags=re.S).encode()
+            dst.writestr(item, data)
+    return path
+
+
+def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
+    _quirky_fmu(tmp_path, piezoleg_fmu)
+    strict = _scenario_with(
+        tmp_path,
+        '[plant]\nfmu = "quirky.fmu"\n[plant.map]\ncommand = "u"\n'
+        'measured = "theta"\nstate = ["theta", "omega"]\ninitial_state = ["theta0", "omega0"]\n'
+        'disturbance = "w"\n',
+        "strict.toml",
+    )
+    code, _, err = _run(capsys, "run", strict, "--rrd", str(tmp_path / "s.rrd"))
+    assert code == 2 and "InitialUnknowns does not contain" in err and '[plant] validation = "warn"' in err
+    lenient = tmp_path / "lenient.toml"
+    lenient.write_text(
+        Path(strict).read_text().replace('fmu = "quirky.fmu"', 'fmu = "quirky.fmu"\nvalidation = "warn"')
+    )
+    code, _, err = _run(capsys, "run", str(lenient), "--rrd", str(tmp_path / "l.rrd"))
+    assert code == 0 and "warning: quirky.fmu: FMPy validation: ModelStructure/InitialUnknowns" in err
+
+
+def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
+    assert code == 2 and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act)" in err
