@@ -127,6 +127,32 @@ class CoSimulation:
         self.nominal = nominal_trajectory(model, plan.open_loop.bits)
         if plant == "fmu" and isolate:
             self._start_child(solver=solver, lut=lut, time_limit=time_limit)
+        elif plant == "fmu":
+            self._check_model()
+
+    def _check_model(self) -> None:
+        """Compare the plant with ``[model]`` over one probe period each: ON from the mean
+        x(0), and OFF from x(0) one standard deviation away (if the map sets x(0)). A
+        relative mismatch (W-norm of the difference over that of the response) above
+        ``[plant] model_tolerance`` is an error: the controller would plan for another plant."""
+        model, spec = self.model, self.scenario.plant
+        starts = [(model.x0, 1)]
+        if spec.map.initial_state:
+            starts.append((model.x0 + np.sqrt(np.clip(np.diag(model.P0), 0.0, None)), 0))
+        worst = 0.0
+        for x0, bit in starts:
+            self.plant.start(x0)
+            self.plant.hold(0, bit, 0.0)
+            got = self.plant.state()
+            want = model.A @ x0 + model.B[:, 0] * model.levels[bit]
+            scale = np.sqrt(model.weighted_cost(want - x0)) + np.sqrt(model.weighted_cost(want)) * 1e-12
+            worst = max(worst, float(np.sqrt(model.weighted_cost(got - want)) / max(scale, 1e-300)))
+        if worst > spec.model_tolerance:
+            raise PlantError(
+                f"[model] does not fit the plant: over one probe period the FMU and A, B differ by {worst:.3g} "
+                f"relative (W-norm), more than [plant] model_tolerance = {spec.model_tolerance:g}. Identify the "
+                "model from the FMU (onoff-cosim identify SCENARIO) or check [plant.map] state."
+            )
 
     def _start_child(self, **options) -> None:
         """Fork the child that runs the closed loop with the FMU (see :mod:`.isolation`)."""

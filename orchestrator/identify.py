@@ -30,6 +30,7 @@ class Identification:
     Ts: float
     fit_error: float
     samples: int
+    condition: float = float("nan")  # of the scaled regressors [X U]; large means barely determined
 
     def to_json(self) -> dict:
         return {
@@ -38,6 +39,7 @@ class Identification:
             "Ts": self.Ts,
             "fit_error": self.fit_error,
             "samples": self.samples,
+            "condition": self.condition,
         }
 
 
@@ -68,16 +70,37 @@ def identify(plant: FMUPlant, *, periods: int = 60, runs: int = 6, seed: int = 0
             U.append([levels[bit]])
             Xn.append(xn)
             x = xn
-    X, U, Xn = np.array(X), np.array(U), np.array(Xn)
+    return _fit(np.array(X), np.array(U), np.array(Xn), plant)
+
+
+#: Above this condition number of the scaled regressors the fit is refused as degenerate.
+MAX_CONDITION = 1e8
+
+
+def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant) -> Identification:
+    """Least squares for [A B], refused when the data cannot determine it: collinear or
+    constant states, or a command with no visible effect (B at the level of rounding)."""
+    n = X.shape[1]
     Z = np.hstack([X, U])
     # Scale columns so that states of very different size (rad vs rad/s) fit equally well.
     col = np.abs(Z).max(axis=0)
     col[col == 0] = 1.0
+    condition = float(np.linalg.cond(Z / col))
+    names = ", ".join(plant.spec.map.state)
+    if not np.isfinite(condition) or condition > MAX_CONDITION:
+        raise UserError(
+            f"identify: the responses do not determine (A, B): the states ({names}) and the command are "
+            f"collinear or constant (condition number {condition:.3g} > {MAX_CONDITION:g}); map independent "
+            "states, or let the map set x(0) so that the runs start apart"
+        )
     theta, *_ = np.linalg.lstsq(Z / col, Xn, rcond=None)
     AB = (theta / col[:, None]).T
     resid = Xn - Z @ AB.T
     fit = float(np.linalg.norm(resid) / max(np.linalg.norm(Xn), 1e-300))
-    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.Ts, fit_error=fit, samples=len(X))
+    effect = np.abs(AB[:, n:] * (U.max() - U.min())).max(initial=0.0)
+    if effect <= 1e-9 * max(np.abs(Xn).max(initial=0.0), 1e-300):
+        raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
+    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.Ts, fit_error=fit, samples=len(X), condition=condition)
 
 
 def bare_fmu_plant(

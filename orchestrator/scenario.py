@@ -128,6 +128,7 @@ class PlantSpec:
     data: PlantData = PlantData()
     step_timeout: float = 10.0  # seconds of wall time one communication step may take
     validation: str = "error"  # FMPy's validation problems: "error" stops, "warn" prints them and goes on
+    model_tolerance: float = 0.01  # relative mismatch of [model] and the plant over a probe period
 
     @property
     def builtin(self) -> str | None:
@@ -453,10 +454,15 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     step_timeout = plant.get("step_timeout", 10.0, kind=float)
     if not step_timeout > 0:
         raise plant.error("step_timeout", f"must be a positive number of seconds, got {step_timeout}")
+    model_tolerance = plant.get("model_tolerance", 0.01, kind=float)
+    if not model_tolerance > 0:
+        raise plant.error("model_tolerance", f"must be a positive relative error, got {model_tolerance}")
     validation = plant.get("validation", "error", kind=str)
     if validation not in ("error", "warn"):
         raise plant.error("validation", f"must be 'error' or 'warn', got {validation!r}")
-    plant.check_unknown({"fmu", "step", "map", "parameters", "fmi_version", "step_timeout", "validation"})
+    plant.check_unknown(
+        {"fmu", "step", "map", "parameters", "fmi_version", "step_timeout", "validation", "model_tolerance"}
+    )
     spec = PlantSpec(
         fmu=fmu,
         step=step,
@@ -465,6 +471,7 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         fmi_version=fmi_version,
         step_timeout=step_timeout,
         validation=validation,
+        model_tolerance=model_tolerance,
     )
     try:
         folder = spec.model_folder()

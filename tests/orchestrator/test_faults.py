@@ -225,3 +225,25 @@ def test_an_fmu_that_prints_does_not_break_json(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["error"] is None and len(proc.stdout.strip().splitlines()) == 1
     assert "licensed to nobody" in proc.stderr
+
+
+def test_a_model_that_does_not_fit_the_plant_is_refused(tmp_path, capsys):
+    """[model] A off by a little (the FMU keeps the paper's dynamics): refused before the run."""
+    path = tmp_path / "mismatch.toml"
+    path.write_text(
+        '[scenario]\nextends = "paper-smsu"\n'
+        "[model]\nA = [[0.984, 9.795e-5], [-250.0, 0.955]]\n"
+        f'[plant]\nfmu = "{FAULTY}"\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "m.rrd"))
+    assert code == 2 and "[model] does not fit the plant" in err and "model_tolerance = 0.01" in err
+    path.write_text(path.read_text() + "model_tolerance = 10.0\n")
+    assert _run(capsys, "run", str(path), "--rrd", str(tmp_path / "m.rrd"))[0] == 0  # the user's call
+
+
+def test_identify_refuses_a_degenerate_fit(capsys):
+    code, _, err = _run(capsys, "identify", str(FAULTY), "--state", "theta,theta", "--initial-state", "theta0,omega0")
+    assert code == 2 and "collinear or constant (condition number" in err
+    code, out, _ = _run(capsys, "identify", str(FAULTY), "--json")
+    result = json.loads(out)
+    assert code == 0 and 1 < result["condition"] < 1e8 and result["fit_error"] < 1e-9
