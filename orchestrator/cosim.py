@@ -136,6 +136,7 @@ class CoSimulation:
         relative mismatch (W-norm of the difference over that of the response) above
         ``[plant] model_tolerance`` is an error: the controller would plan for another plant."""
         model, spec = self.model, self.scenario.plant
+        self.plant.check_reset(model.x0)
         starts = [(model.x0, 1)]
         if spec.map.initial_state:
             starts.append((model.x0 + np.sqrt(np.clip(np.diag(model.P0), 0.0, None)), 0))

@@ -23,6 +23,8 @@ import signal
 import sys
 import time
 
+import numpy as np
+
 from onoff_cosim.plant_fmu import FMUError, FMUStepError, unpack_fmu
 
 from .errors import UserError
@@ -218,6 +220,7 @@ class IsolatedPlant:
         def factory(heartbeat, _send_event):
             plant = _ReadingPlant(spec, model, **kwargs)
             plant.heartbeat = heartbeat
+            FMUPlant.check_reset(plant, np.zeros(len(spec.map.state)))
             return plant
 
         timeout = step_timeout if step_timeout is not None else spec.step_timeout

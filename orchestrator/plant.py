@@ -183,6 +183,9 @@ class FMUPlant:
         }
         #: Called after every communication step (the isolated plant's progress counter).
         self.heartbeat = None
+        #: Instantiate afresh for every run instead of FMI reset (see :meth:`check_reset`).
+        self.fresh_each_run = False
+        self._unzipdir = unzipdir
         if instantiate:
             self._instantiate(unzipdir)
 
@@ -254,7 +257,29 @@ class FMUPlant:
         params.update({k: float(v) for k, v in self.spec.parameters.items()})
         return params
 
+    def check_reset(self, x0) -> bool:
+        """Run one probe period twice with an FMI reset between; if the FMU does not repeat
+        itself bit for bit (a broken reset: corrupted or frozen state), instantiate it afresh
+        for every run from now on, and say so once on stderr. Returns whether reset works."""
+        outputs = []
+        for _ in range(2):
+            self.start(x0)
+            self.hold(0, 1, 0.0)
+            outputs.append(self.state())
+        if np.array_equal(outputs[0], outputs[1]):
+            return True
+        self.fresh_each_run = True
+        print(
+            f"onoff-cosim: note: {self.path.name} does not return to its start values after an FMI reset "
+            "(a probe run differed); it is instantiated afresh for every run",
+            file=sys.stderr,
+        )
+        return False
+
     def start(self, x0: np.ndarray) -> None:
+        if self.fresh_each_run and self.fmu.initialized:
+            self.fmu.close()
+            self._instantiate(self._unzipdir)
         params = dict(self.parameters)
         if self.spec.map.initial_state:
             params.update(zip(self.spec.map.initial_state, map(float, x0), strict=True))

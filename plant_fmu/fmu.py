@@ -355,6 +355,11 @@ class CoSimulationFMU:
         self._call("ExitInitializationMode", fmu.exitInitializationMode)
         self._initialized = True
 
+    @property
+    def initialized(self) -> bool:
+        """Whether :meth:`start` has initialised the instance (and not reset it since)."""
+        return self._initialized
+
     def reset(self) -> None:
         """Return to the start values (FMI ``Reset``), ready for :meth:`start`."""
         self._call("Reset", self._fmu.reset)

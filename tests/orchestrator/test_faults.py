@@ -12,6 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from onoff_cosim.orchestrator.cli import main
@@ -247,3 +248,29 @@ def test_identify_refuses_a_degenerate_fit(capsys):
     code, out, _ = _run(capsys, "identify", str(FAULTY), "--json")
     result = json.loads(out)
     assert code == 0 and 1 < result["condition"] < 1e8 and result["fit_error"] < 1e-9
+
+
+def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
+    """Fault 7: after an FMI reset the plant no longer moves. The probe sees it, says so once,
+    and every run then uses a fresh instance: the same numbers as the built-in FMU."""
+    from onoff_cosim.orchestrator.cosim import CoSimulation
+    from onoff_cosim.orchestrator.montecarlo import scenario_plan
+    from onoff_cosim.orchestrator.scenario import load_scenario
+
+    broken = load_scenario(_scenario(tmp_path, 7))
+    good = load_scenario("paper-smsu")
+    p = scenario_plan(good)
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from onoff_cosim.orchestrator.cli import main; sys.exit(main(sys.argv[1:]))",
+    ]
+    proc = subprocess.run(
+        cmd + ["run", _scenario(tmp_path, 7), "--rrd", str(tmp_path / "r.rrd")], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and proc.stderr.count("does not return to its start values after an FMI reset") == 1
+    with CoSimulation(broken, p) as b, CoSimulation(good, p) as g:
+        for seed in range(3):
+            np.testing.assert_allclose(
+                b.run(seed, log=False).final_state, g.run(seed, log=False).final_state, rtol=1e-9
+            )

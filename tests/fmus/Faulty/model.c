@@ -12,6 +12,7 @@ static const double Bc[2] = {-0.0005148819519519482, 25795.22158942};
 
 void setStartValues(ModelInstance *comp) {
     ModelData *d = &comp->data;
+    d->starts += 1;
     d->u = false;
     d->w = 0.0;
     d->theta0 = d->omega0 = 0.0;
@@ -93,6 +94,7 @@ Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
 
 Status doStepModel(ModelInstance *comp, double h) {
     ModelData *d = &comp->data;
+    if (d->fault == 7 && d->starts > 1) return OK; /* a broken reset: the state is frozen */
     if (faulty(comp, 2))
         for (;;) pause(); /* never returns */
     if (faulty(comp, 3)) abort();
