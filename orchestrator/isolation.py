@@ -129,11 +129,13 @@ class Child:
         """
         if not self.alive:
             raise ChildFailure("the FMU process is no longer running", 0)
+        start = self._progress.value  # before the request: the child may step before we look again
         self._conn.send((op, args, kwargs))
-        return self._wait(on_event)
+        return self._wait(on_event, start)
 
-    def _wait(self, on_event):
-        start = last = self._progress.value
+    def _wait(self, on_event, start: int | None = None):
+        start = self._progress.value if start is None else start
+        last = self._progress.value
         since = time.monotonic()
         while True:
             while not self._conn.poll(_SLICE):

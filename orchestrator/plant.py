@@ -281,12 +281,28 @@ class FMUPlant:
             self.fmu.close()
             self._instantiate(self._unzipdir)
         params = dict(self.parameters)
-        if self.spec.map.initial_state:
-            params.update(zip(self.spec.map.initial_state, map(float, x0), strict=True))
+        initial = self.spec.map.initial_state
+        if initial:
+            params.update(zip(initial, map(float, x0), strict=True))
         try:
             self.fmu.start(params)
         except FMUError as exc:
             raise PlantError(str(exc)) from None
+        if initial:
+            self._check_start(np.asarray(x0, dtype=float))
+
+    def _check_start(self, x0: np.ndarray) -> None:
+        """After initialisation the mapped state must read back as the x(0) that was set."""
+        got = self.state()
+        if np.allclose(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
+            return
+        m = self.spec.map
+        set_ = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.initial_state, x0, strict=True))
+        read = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.state, got, strict=True))
+        raise PlantError(
+            f"{self.path.name}: the FMU did not start where it was told: set {set_} ([plant.map] initial_state), "
+            f"read {read} ([plant.map] state) after initialisation"
+        )
 
     def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
         """The command set once, then ``DoStep`` per fine step (a true step, no interpolation);

@@ -243,7 +243,7 @@ def test_a_model_that_does_not_fit_the_plant_is_refused(tmp_path, capsys):
 
 
 def test_identify_refuses_a_degenerate_fit(capsys):
-    code, _, err = _run(capsys, "identify", str(FAULTY), "--state", "theta,theta", "--initial-state", "theta0,omega0")
+    code, _, err = _run(capsys, "identify", str(FAULTY), "--state", "theta,theta")  # every run from rest
     assert code == 2 and "collinear or constant (condition number" in err
     code, out, _ = _run(capsys, "identify", str(FAULTY), "--json")
     result = json.loads(out)
@@ -274,3 +274,15 @@ def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
             np.testing.assert_allclose(
                 b.run(seed, log=False).final_state, g.run(seed, log=False).final_state, rtol=1e-9
             )
+
+
+def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, capsys):
+    """initial_state mapped to parameters that do not set the state: the read-back catches it."""
+    path = tmp_path / "start.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{FAULTY}"\n'
+        '[plant.map]\ninitial_state = ["fault_time", "fault_above"]\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "s.rrd"))
+    assert code == 2 and "the FMU did not start where it was told: set fault_time = 0.01" in err
+    assert "read theta = 0, omega = 0" in err
