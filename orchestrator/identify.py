@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +51,13 @@ def identify(plant: FMUPlant, *, periods: int = 60, runs: int = 6, seed: int = 0
     (if mapped) is held at zero. B is per unit of the input levels (volts)."""
     rng = np.random.default_rng(seed)
     levels = plant.levels
+    default = plant.info.default_step
+    if default is not None and not np.isclose(default, plant.h, rtol=1e-9, atol=0.0):
+        print(
+            f"onoff-cosim: warning: {plant.info.path.name}'s default experiment steps by {default:g} s; "
+            f"identifying with a communication step of {plant.h:g} s (set --step or [plant] step to change it)",
+            file=sys.stderr,
+        )
     X, U, Xn = [], [], []
     n = len(plant.spec.map.state)
     quiet = np.zeros(plant.substeps)  # the disturbance input (if mapped) held at zero

@@ -45,8 +45,9 @@ def _run(capsys, *argv):
         (3, "died with signal SIGABRT", 10, 100),
         (4, "died with signal SIGSEGV", 10, 100),
         (5, "the model reports a fault at t = 0.001 s", 10, 100),
+        (8, "setting w = ", 10, 100),  # a failing set, with the FMU's own log line
     ],
-    ids=["nan", "abort", "segfault", "error-status"],
+    ids=["nan", "abort", "segfault", "error-status", "failing-set"],
 )
 def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, message, step, fine_rows):
     rrd = tmp_path / "r.rrd"
@@ -54,6 +55,8 @@ def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, 
     assert code == 3, err
     result = json.loads(out)
     assert message in result["error"] and result["cost"] is None
+    if fault == 8:
+        assert "the supply input w is not accepted at t = 0.001 s" in result["error"]
     assert f"the plant failed at step {step}" in err and "(t = 0.001 s)" in err and "Traceback" not in err
     rows = entity_row_counts(rrd)  # what ran before the fault, at the fine step
     assert rows["/plant/state/theta"] == fine_rows and rows["/input/command"] >= 10
@@ -286,3 +289,10 @@ def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, capsy
     code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "s.rrd"))
     assert code == 2 and "the FMU did not start where it was told: set fault_time = 0.01" in err
     assert "read theta = 0, omega = 0" in err
+
+
+def test_identify_warns_when_the_fmu_steps_otherwise(capsys):
+    code, _, err = _run(capsys, "identify", str(FAULTY), "--step", "2e-5", "--json")
+    assert code == 0 and "default experiment steps by 1e-05 s; identifying with a communication step of 2e-05 s" in err
+    code, _, err = _run(capsys, "identify", str(FAULTY), "--json")
+    assert code == 0 and "default experiment" not in err

@@ -53,6 +53,10 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
 Status setReal(ModelInstance *comp, ValueRef vr, double value) {
     ModelData *d = &comp->data;
     if (vr == vr_w) {
+        if (faulty(comp, 8)) {
+            logError(comp, "setReal: the supply input w is not accepted at t = %g s.", comp->time);
+            return Error;
+        }
         d->w = value;
         return OK;
     }
