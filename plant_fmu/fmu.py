@@ -186,9 +186,33 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
             )
         if var.kind not in role.kinds:
             problems.append(f"{role.role}: {role.name!r} has type {var.type}, needs {' or '.join(role.kinds)}")
+    problems.extend(binary_problems(info))
     if validate and info.co_simulation:
         problems.extend(f"validation: {p}" for p in validation_problems(info))
     return problems
+
+
+def binary_problems(info: FMUInfo) -> list[str]:
+    """Whether the FMU carries a binary for this platform, and if not, which platforms it has."""
+    import fmpy
+
+    if not info.co_simulation or not info.model_identifier:
+        return []
+    platform = fmpy.platform_tuple if info.fmi_version.startswith("3.") else fmpy.platform
+    with zipfile.ZipFile(info.path) as zf:
+        names = zf.namelist()
+    binaries = [n.split("/") for n in names if n.startswith("binaries/") and n.count("/") >= 2]
+    ours = [parts for parts in binaries if parts[1] == platform and parts[-1].startswith(info.model_identifier + ".")]
+    if ours:
+        return []
+    others = sorted({parts[1] for parts in binaries if parts[1]})
+    has = f"it has binaries for {', '.join(others)}" if others else "it has no binaries at all"
+    sources = (
+        " (it ships sources: build it for this platform, or name its source folder)"
+        if any(n.startswith("sources/") for n in names)
+        else ""
+    )
+    return [f"no binary for this platform ({platform}): {has}{sources}"]
 
 
 def validation_problems(info: FMUInfo) -> list[str]:

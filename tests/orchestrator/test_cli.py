@@ -275,3 +275,13 @@ def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
 def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
     assert code == 2 and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act)" in err
+
+
+def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):
+    other = tmp_path / "windows-only.fmu"
+    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            name = item.filename.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll")
+            dst.writestr(name, src.read(item))
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))
+    assert code == 2 and "no binary for this platform (linux64): it has binaries for win64" in err
