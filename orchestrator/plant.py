@@ -114,7 +114,7 @@ def _roles(spec: PlantSpec) -> list[VariableRole]:
     roles += [VariableRole("[plant.map] measured", name, outputs, ("real",)) for name in m.measured]
     roles += [VariableRole("[plant.map] state", name, outputs, ("real",)) for name in m.state]
     for name in m.initial_state or ():
-        roles.append(VariableRole("[plant.map] initial_state", name, ("parameter",), ("real",)))
+        roles.append(VariableRole("[plant.map] initial_state", name, ("parameter",), ("real",), start_settable=True))
     for key in ("switches", "energy", "voltage"):
         name = getattr(m, key)
         if name:

@@ -60,6 +60,19 @@ class FMUVariable:
     start: object = None
     unit: str | None = None
     description: str | None = None
+    initial: str | None = None  # "exact", "approx" or "calculated" (FMI), None where not given
+
+    @property
+    def start_settable(self) -> bool:
+        """Whether FMI lets the start value be set before initialisation: a parameter, or a
+        local or output variable with ``initial="exact"`` or ``"approx"`` (not a constant)."""
+        if self.causality == "parameter":
+            return True
+        return (
+            self.causality in ("local", "output")
+            and self.initial in ("exact", "approx")
+            and (self.variability != "constant")
+        )
 
     @property
     def kind(self) -> str:
@@ -129,6 +142,7 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
             start=v.start,
             unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None),
             description=v.description,
+            initial=getattr(v, "initial", None),
         )
         for v in md.modelVariables
     }
@@ -159,6 +173,7 @@ class VariableRole:
     name: str
     causalities: tuple[str, ...]
     kinds: tuple[str, ...] = ("real", "integer", "boolean")
+    start_settable: bool = False  # instead of the causalities: any variable whose start FMI lets us set
 
 
 def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: bool = True) -> list[str]:
@@ -179,7 +194,13 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
         if var is None:
             problems.append(f"{role.role}: no variable named {role.name!r}{_candidates(info, role)}")
             continue
-        if var.causality not in role.causalities:
+        if role.start_settable and not var.start_settable:
+            problems.append(
+                f"{role.role}: {role.name!r} has causality {var.causality!r}, needs 'parameter' (or a local "
+                f"or output variable whose start can be set: initial='exact' or 'approx'; it has initial="
+                f"{var.initial or 'unset'!r})"
+            )
+        elif not role.start_settable and var.causality not in role.causalities:
             problems.append(
                 f"{role.role}: {role.name!r} has causality {var.causality!r}, "
                 f"needs {' or '.join(repr(c) for c in role.causalities)}"

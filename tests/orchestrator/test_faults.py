@@ -296,3 +296,23 @@ def test_identify_warns_when_the_fmu_steps_otherwise(capsys):
     assert code == 0 and "default experiment steps by 1e-05 s; identifying with a communication step of 2e-05 s" in err
     code, _, err = _run(capsys, "identify", str(FAULTY), "--json")
     assert code == 0 and "default experiment" not in err
+
+
+def test_a_state_local_with_a_start_value_sets_x0(tmp_path):
+    """Tool exports expose their states as locals with initial='exact' (e.g. Dymola's
+    damper.phi_rel): mapped as initial_state they set x(0), and the runs match the
+    parameter-started ones."""
+    from onoff_cosim.orchestrator.cosim import CoSimulation
+    from onoff_cosim.orchestrator.montecarlo import scenario_plan
+    from onoff_cosim.orchestrator.scenario import load_scenario
+
+    path = tmp_path / "locals.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{FAULTY}"\n'
+        '[plant.map]\nmeasured = "phi"\nstate = ["phi", "dphi"]\ninitial_state = ["phi", "dphi"]\n'
+    )
+    by_locals, by_params = load_scenario(path), load_scenario(_scenario(tmp_path, 0))
+    p = scenario_plan(by_params)
+    with CoSimulation(by_locals, p) as a, CoSimulation(by_params, p) as b:
+        for seed in range(3):
+            assert np.array_equal(a.run(seed, log=False).final_state, b.run(seed, log=False).final_state)

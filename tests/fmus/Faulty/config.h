@@ -29,13 +29,16 @@ typedef enum {
     vr_omega0 = 6,
     vr_fault = 7,
     vr_fault_time = 8,
-    vr_fault_above = 9
+    vr_fault_above = 9,
+    vr_phi = 10, /* the state itself, as a local with a start value (as tool exports have) */
+    vr_dphi = 11
 } ValueReference;
 
 typedef struct {
     bool u;
     double w, theta0, omega0, fault_time, fault_above;
     int fault;
+    bool phi_set, dphi_set; /* a start value was set for the state locals */
     int starts; /* setStartValues calls since instantiation (calloc'd to 0, kept by reset) */
     double x[2];
     LtiCache cache;

@@ -24,8 +24,9 @@ void setStartValues(ModelInstance *comp) {
 
 Status exitInitialization(ModelInstance *comp) {
     ModelData *d = &comp->data;
-    d->x[0] = d->theta0;
-    d->x[1] = d->omega0;
+    if (!d->phi_set) d->x[0] = d->theta0;
+    if (!d->dphi_set) d->x[1] = d->omega0;
+    d->phi_set = d->dphi_set = false;
     ltiInvalidate(&d->cache);
     return OK;
 }
@@ -46,12 +47,23 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_omega0: *value = d->omega0; return OK;
     case vr_fault_time: *value = d->fault_time; return OK;
     case vr_fault_above: *value = d->fault_above; return OK;
+    case vr_phi: *value = d->x[0]; return OK;
+    case vr_dphi: *value = d->x[1]; return OK;
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }
 
 Status setReal(ModelInstance *comp, ValueRef vr, double value) {
     ModelData *d = &comp->data;
+    if (vr == vr_phi || vr == vr_dphi) { /* a start value: only before initialisation ends */
+        if (!parametersSettable(comp)) {
+            logError(comp, "setReal: the start of a state can be set only before initialisation ends.");
+            return Error;
+        }
+        d->x[vr == vr_phi ? 0 : 1] = value;
+        if (vr == vr_phi) d->phi_set = true; else d->dphi_set = true;
+        return OK;
+    }
     if (vr == vr_w) {
         if (faulty(comp, 8)) {
             logError(comp, "setReal: the supply input w is not accepted at t = %g s.", comp->time);

@@ -20,6 +20,8 @@
     <ScalarVariable name="fault" valueReference="7" causality="parameter" variability="fixed" initial="exact"><Integer start="0"/></ScalarVariable>
     <ScalarVariable name="fault_time" valueReference="8" causality="parameter" variability="fixed" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="fault_above" valueReference="9" causality="parameter" variability="fixed" initial="exact"><Real start="-1e300"/></ScalarVariable>
+    <ScalarVariable name="phi" valueReference="10" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="dphi" valueReference="11" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
