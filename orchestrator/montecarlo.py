@@ -16,7 +16,7 @@ import numpy as np
 
 from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.verification import UpdatePlan
-from onoff_cosim.plant_fmu import atomic_path, atomic_write
+from onoff_cosim.plant_fmu import atomic_path, atomic_write, sweep_unpacked
 
 from .errors import RunFailed, UserError
 from .jsonout import dumps
@@ -402,6 +402,7 @@ def _execute_local(tasks, args: tuple, *, workers: int, finished) -> None:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
+        sweep_unpacked()  # the FMU folders of workers killed mid-chunk
 
 
 def _execute(tasks, args: tuple, *, workers: int, dask_address: str | None, finished) -> None:

@@ -114,7 +114,8 @@ def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     assert proc.returncode == 130, err
     time.sleep(0.5)
     assert not [p for p in before if _alive(p)], "orphaned processes left behind"
-    assert not list(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{proc.pid}-*"))
+    left = [d for pid in [proc.pid, *before] for d in Path(tempfile.gettempdir()).glob(f"onoff-fmu-{pid}-*")]
+    assert not left, f"unpack folders left behind: {left}"
 
 
 def _descendants(pid: int) -> list[int]:
