@@ -131,14 +131,11 @@ def _with_lut(path: str, scenario, p):
 
 def cmd_run(args) -> int:
     from .cosim import CoSimulation
-    from .recording import check_writable, send_run, wants_viewer, write_run
+    from .recording import send_run, wants_viewer, write_run
 
     scenario = load_scenario(args.scenario)
     _check_outputs(args)
-    rrd = Path(args.rrd) if args.rrd else Path("runs") / f"{scenario.name}-{args.seed}.rrd"
-    if rrd.suffix != ".rrd":
-        raise UserError(f"--rrd {rrd}: a Rerun recording file must end in .rrd")
-    check_writable(rrd)
+    rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
     p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
     lut, p = _with_lut(args.lut, scenario, p) if args.lut else (None, p)
     render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
@@ -165,6 +162,17 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _recording_path(path) -> Path:
+    """A --rrd path that ends in .rrd and can be written."""
+    from .recording import check_writable
+
+    path = Path(path)
+    if path.suffix != ".rrd":
+        raise UserError(f"--rrd {path}: a Rerun recording file must end in .rrd")
+    check_writable(path)
+    return path
+
+
 def _check_outputs(args) -> None:
     if args.json and args.stdout:
         raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
@@ -189,14 +197,12 @@ def _serve_until_interrupted() -> None:
 
 def cmd_montecarlo(args) -> int:
     from .montecarlo import run_campaign
-    from .recording import check_writable, wants_viewer
+    from .recording import wants_viewer
 
-    load_scenario(args.scenario)  # validate before starting workers
+    scenario = load_scenario(args.scenario)  # validate before starting workers
     _check_outputs(args)
     if args.rrd:
-        if Path(args.rrd).suffix != ".rrd":
-            raise UserError(f"--rrd {args.rrd}: a Rerun recording file must end in .rrd")
-        check_writable(Path(args.rrd))
+        _recording_path(args.rrd)
     camp = run_campaign(
         args.scenario,
         samples=args.samples,
@@ -210,7 +216,6 @@ def cmd_montecarlo(args) -> int:
         progress=not args.quiet,
     )
     out = camp.summary()
-    scenario = load_scenario(args.scenario)
     if args.rrd:
         from .campaign_recording import write_campaign_recording
 

@@ -141,17 +141,24 @@ def test_corrupt_fmu(tmp_path, capsys):
     assert code == 2 and "not an FMU (not a ZIP archive)" in err
 
 
+def _rewritten_fmu(src, dst, *, description=None, rename=None):
+    """A copy of the FMU *src* at *dst*, its modelDescription.xml passed through ``description``
+    (text to text) and its file names through ``rename``: the misbehaving exports of the tests."""
+    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dst, "w") as b:
+        for item in a.infolist():
+            data = a.read(item)
+            if item.filename == "modelDescription.xml" and description:
+                data = description(data.decode()).encode()
+            b.writestr(rename(item.filename) if rename else item.filename, data)
+    return dst
+
+
 def test_model_exchange_only_fmu(tmp_path, capsys, piezoleg_fmu):
-    me = tmp_path / "me.fmu"
-    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(me, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                text = data.decode()
-                start, end = text.index("<CoSimulation"), text.index("</CoSimulation>") + len("</CoSimulation>")
-                text = text[:start] + '<ModelExchange modelIdentifier="PiezoLeg"/>' + text[end:]
-                data = text.encode()
-            dst.writestr(item, data)
+    def model_exchange_only(text):
+        start, end = text.index("<CoSimulation"), text.index("</CoSimulation>") + len("</CoSimulation>")
+        return text[:start] + '<ModelExchange modelIdentifier="PiezoLeg"/>' + text[end:]
+
+    _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=model_exchange_only)
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "me.fmu"\n'))
     assert code == 2 and "does not support co-simulation (model exchange only)" in err
 
@@ -243,14 +250,10 @@ def _quirky_fmu(tmp_path, piezoleg_fmu):
     exports) but that FMPy simulates fine."""
     import re
 
-    path = tmp_path / "quirky.fmu"
-    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(path, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                data = re.sub(r"<InitialUnknowns>.*?</InitialUnknowns>", "", data.decode(), flags=re.S).encode()
-            dst.writestr(item, data)
-    return path
+    def without_initial_unknowns(text):
+        return re.sub(r"<InitialUnknowns>.*?</InitialUnknowns>", "", text, flags=re.S)
+
+    return _rewritten_fmu(piezoleg_fmu, tmp_path / "quirky.fmu", description=without_initial_unknowns)
 
 
 def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
@@ -278,10 +281,9 @@ def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
 
 
 def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):
-    other = tmp_path / "windows-only.fmu"
-    with zipfile.ZipFile(piezoleg_fmu) as src, zipfile.ZipFile(other, "w") as dst:
-        for item in src.infolist():
-            name = item.filename.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll")
-            dst.writestr(name, src.read(item))
+    def windows_only(name):
+        return name.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll")
+
+    _rewritten_fmu(piezoleg_fmu, tmp_path / "windows-only.fmu", rename=windows_only)
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))
     assert code == 2 and "no binary for this platform (linux64): it has binaries for win64" in err
