@@ -339,7 +339,19 @@ class ExactTailKernel:
 
     def solve_many(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bits (S, n) and squared distances (S,) for many targets, in parallel."""
-        r = np.ascontiguousarray(checked("targets", targets, ndim=2, width=self.d) @ self.rotation)
+        return self.solve_rows(checked("targets", targets, ndim=2, width=self.d))
+
+    def solve_rows(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`solve_many` for targets the caller derived from checked input.
+
+        :class:`~.tails.TailSolver` maps estimates within :data:`LIMIT` through the
+        model, so its targets may exceed :data:`LIMIT` by the model's gain, exactly as
+        in the one-estimate path (which maps inside the kernel); they only have to be
+        finite, which keeps the bucket lookup of :func:`_scan` defined.
+        """
+        if not np.all(np.isfinite(targets)):
+            raise ModelError("xhat", "estimates this large put the tail target out of floating-point range")
+        r = np.ascontiguousarray(np.asarray(targets, dtype=np.float64) @ self.rotation)
         S = r.shape[0]
         cost = np.empty(S)
         hcode = np.empty(S, dtype=np.int64)

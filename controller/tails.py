@@ -243,7 +243,7 @@ class TailSolver:
         r = self.target(xhats, Tu)
         if Tu == self.model.N:
             return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
-        bits, costs = self.kernel(Tu).solve_many(r)
+        bits, costs = self.kernel(Tu).solve_rows(r)
         return TailBatch(Tu, bits, costs)
 
 

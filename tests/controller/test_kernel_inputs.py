@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -40,12 +40,19 @@ def test_solve_refuses_non_finite_and_out_of_range_estimates(leg, x, Tu):
 
 @settings(max_examples=100, deadline=None)
 @given(xs=hnp.arrays(np.float64, st.tuples(st.integers(0, 5), st.integers(1, 3)), elements=floats))
+# Estimates in range whose tail target lands at or past LIMIT (found by CI): the batch
+# must accept them, as the one-estimate path does, and agree with it.
+@example(xs=np.array([[7.02101209e96, 7.02101209e96]]))
+@example(xs=np.array([[1e100, -1e100], [0.0, 0.0]]))
 def test_batch_refuses_bad_rows(leg, xs):
-    res = _outcome(lambda: tail_solver(leg).solve_batch(xs, 16))
+    solver = tail_solver(leg)
+    res = _outcome(lambda: solver.solve_batch(xs, 16))
     ok = xs.shape[1] == 2 and np.all(np.isfinite(xs)) and (xs.size == 0 or np.abs(xs).max() <= _tail_exact.LIMIT)
     assert (res is not None) == ok
     if res is not None:
         assert res.costs.shape == (xs.shape[0],) and np.all(np.isfinite(res.costs))
+        for x, cost in zip(xs, res.costs):
+            assert cost == pytest.approx(solver.solve(x, 16).cost, rel=1e-12)
 
 
 @settings(max_examples=100, deadline=None)
