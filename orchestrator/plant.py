@@ -205,6 +205,11 @@ class FMUPlant:
         validation = "warn"``, validation problems are printed instead and the run goes on."""
         spec = self.spec
         problems = _unmapped(spec) + check_variables(self.info, _roles(spec), validate=False)
+        for name, value in spec.parameters.items():
+            var = self.info.variables.get(name)
+            problem = var.value_problem(value) if var is not None else None
+            if problem:
+                problems.append(f"[plant.parameters] {name} = {value!r}: {name!r} {problem}")
         found = validation_problems(self.info) if self.info.co_simulation else []
         if spec.validation == "warn":
             for problem in found:
@@ -229,17 +234,21 @@ class FMUPlant:
     def _command_levels(self) -> tuple:
         """Values written to the command input for OFF and ON, checked against its type."""
         name, levels = self.spec.map.command, self.spec.map.command_levels
-        kind = self.info.variable(name).kind
-        if levels is None:
-            return (0, 1) if kind in ("boolean", "integer") else self.levels
+        var = self.info.variable(name)
+        kind, default = var.kind, levels is None
+        if default:
+            levels = (0, 1) if kind in ("boolean", "integer") else self.levels
+        if kind == "integer":  # in the type's range and, for an Enumeration, among its items
+            for value in levels:
+                problem = var.value_problem(value)
+                if problem:
+                    given = "command_levels (default [0, 1])" if default else "command_levels"
+                    raise PlantError(f"[plant.map] {given}: the command input {name!r} {problem}")
+            return tuple(int(v) for v in levels)
         if kind == "boolean" and tuple(levels) != (0, 1):  # (False, True) == (0, 1) too
             raise PlantError(
                 f"[plant.map] command_levels: the command input {name!r} is Boolean; give [0, 1] or "
                 f"[false, true], got {list(levels)}"
-            )
-        if kind == "integer" and not all(float(v).is_integer() for v in levels):
-            raise PlantError(
-                f"[plant.map] command_levels: the command input {name!r} is an Integer; got {list(levels)}"
             )
         if kind == "real" and any(isinstance(v, bool) for v in levels):
             raise PlantError(f"[plant.map] command_levels: the command input {name!r} is Real; give two numbers")

@@ -34,6 +34,24 @@ _REAL_TYPES = {"Real", "Float64", "Float32"}
 _INTEGER_TYPES = {"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
 _BOOLEAN_TYPES = {"Boolean"}
 
+#: The range of each integer type (FMI 2.0's Integer and Enumeration are 32-bit).
+_INTEGER_RANGES = {
+    "Integer": (-(2**31), 2**31 - 1),
+    "Int8": (-(2**7), 2**7 - 1),
+    "UInt8": (0, 2**8 - 1),
+    "Int16": (-(2**15), 2**15 - 1),
+    "UInt16": (0, 2**16 - 1),
+    "Int32": (-(2**31), 2**31 - 1),
+    "UInt32": (0, 2**32 - 1),
+    "Int64": (-(2**63), 2**63 - 1),
+    "UInt64": (0, 2**64 - 1),
+}
+
+#: The get/set function of each type: FMI 3.0 has one per type (an Enumeration is read and
+#: written as Int64), FMI 2.0 one per kind (an Enumeration as Integer).
+_FMI3_CALL = {t: t for t in ("Float64", "Float32", "Boolean", *_INTEGER_RANGES)} | {"Enumeration": "Int64"}
+_FMI2_CALL = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+
 
 class FMUError(RuntimeError):
     """An FMU is missing, corrupt, unsupported, or does not fit its variable map."""
@@ -61,6 +79,24 @@ class FMUVariable:
     unit: str | None = None
     description: str | None = None
     initial: str | None = None  # "exact", "approx" or "calculated" (FMI), None where not given
+    dimensions: tuple = ()  # FMI 3.0 <Dimension> elements: an array variable when not empty
+    items: tuple = ()  # an Enumeration's item values
+
+    def value_problem(self, value) -> str | None:
+        """Why *value* cannot be written to this variable (None when it can): an integer
+        type takes integral values in its range, an Enumeration one of its item values."""
+        if self.kind == "real":
+            return None if isinstance(value, (int, float)) and not isinstance(value, bool) else "needs a number"
+        if self.kind == "boolean":
+            return None if value in (0, 1) else "is Boolean: needs 0 or 1 (false or true)"
+        if not float(value).is_integer():
+            return f"is {self.type}: needs an integer, got {value!r}"
+        if self.type == "Enumeration" and self.items and int(value) not in self.items:
+            return f"is an Enumeration: needs one of its item values {list(self.items)}, got {int(value)}"
+        lo, hi = _INTEGER_RANGES.get(self.type, _INTEGER_RANGES["Integer"])
+        if not lo <= int(value) <= hi:
+            return f"is {self.type}: needs a value in [{lo}, {hi}], got {int(value)}"
+        return None
 
     @property
     def start_settable(self) -> bool:
@@ -143,6 +179,8 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
             unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None),
             description=v.description,
             initial=getattr(v, "initial", None),
+            dimensions=tuple(getattr(v, "dimensions", None) or ()),
+            items=_item_values(v),
         )
         for v in md.modelVariables
     }
@@ -163,6 +201,13 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         can_get_and_set_state=bool(cs is not None and cs.canGetAndSetFMUstate),
         _model_description=md,
     )
+
+
+def _item_values(variable) -> tuple:
+    """The item values of an Enumeration variable's declared type (empty for other types)."""
+    declared = getattr(variable, "declaredType", None)
+    items = getattr(declared, "items", None) or ()
+    return tuple(int(item.value) for item in items if item.value is not None)
 
 
 @dataclass(frozen=True)
@@ -207,6 +252,11 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
             )
         if var.kind not in role.kinds:
             problems.append(f"{role.role}: {role.name!r} has type {var.type}, needs {' or '.join(role.kinds)}")
+        if var.dimensions:
+            problems.append(
+                f"{role.role}: {role.name!r} is an array variable (FMI 3.0 <Dimension>); arrays are not "
+                "supported: map scalar variables (an export's per-element variables, if it has them)"
+            )
     problems.extend(binary_problems(info))
     if validate and info.co_simulation:
         problems.extend(f"validation: {p}" for p in validation_problems(info))
@@ -445,30 +495,29 @@ class CoSimulationFMU:
 
     # -- values -----------------------------------------------------------------
 
+    def _typed(self, var: FMUVariable, verb: str):
+        """The FMPy call that gets or sets *var* by its own type (``getFloat32``, ``setInt8``, ...)."""
+        calls = _FMI3_CALL if self._fmi3 else _FMI2_CALL
+        suffix = calls.get(var.type)
+        if suffix is None:
+            raise FMUError(f"{self.info.path}: cannot {verb} {var.name!r} of type {var.type}")
+        return getattr(self._fmu, verb + suffix)
+
     def _setter(self, name: str):
         cached = self._setters.get(name)
-        if cached is not None:
-            return cached
-        var = self.info.variable(name)
-        fmu = self._fmu
-        if var.kind == "real":
-            fn = fmu.setFloat64 if self._fmi3 else fmu.setReal
-            conv = float
-        elif var.kind == "integer":
-            fn = fmu.setInt32 if self._fmi3 else fmu.setInteger
-            conv = int
-        elif var.kind == "boolean":
-            fn = fmu.setBoolean
-            conv = bool
-        else:
-            raise FMUError(f"{self.info.path}: cannot set {name!r} of type {var.type}")
-        cached = (fn, [var.value_reference], conv)
-        self._setters[name] = cached
+        if cached is None:
+            var = self.info.variable(name)
+            conv = {"real": float, "integer": int, "boolean": bool}.get(var.kind)
+            cached = self._setters[name] = (self._typed(var, "set"), [var.value_reference], conv, var)
         return cached
 
     def set(self, name: str, value: float, *, step: int | None = None, time: float | None = None) -> None:
         """Write one variable by name (type taken from the model description)."""
-        fn, vr, conv = self._setter(name)
+        fn, vr, conv, var = self._setter(name)
+        if conv is not float:  # ctypes would wrap an out-of-range integer without a word
+            problem = var.value_problem(value)
+            if problem:
+                raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
         self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], step=step, time=time)
 
     def getter(self, names: Sequence[str]):
@@ -477,18 +526,26 @@ class CoSimulationFMU:
         A failed read, or a value that is NaN or infinite, raises :class:`FMUStepError`
         naming the variable: a non-finite output is the FMU's error, not a number.
         """
-        vrs = []
         names = list(names)
-        for name in names:
+        groups: dict[str, tuple] = {}  # one call per FMI type: (function, value refs, positions)
+        for i, name in enumerate(names):
             var = self.info.variable(name)
             if var.kind != "real":
                 raise FMUError(f"{self.info.path}: {name!r} is {var.type}, not a real-valued output")
+            fn, vrs, where = groups.setdefault(var.type, (self._typed(var, "get"), [], []))
             vrs.append(var.value_reference)
-        fn = self._fmu.getFloat64 if self._fmi3 else self._fmu.getReal
+            where.append(i)
         what = f"reading {', '.join(names)}"
+        calls = list(groups.values())
 
         def read() -> list[float]:
-            values = self._call(what, fn, vrs)
+            if len(calls) == 1:
+                values = [float(v) for v in self._call(what, calls[0][0], calls[0][1])]
+            else:
+                values = [0.0] * len(names)
+                for fn, vrs, where in calls:
+                    for i, v in zip(where, self._call(what, fn, vrs), strict=True):
+                        values[i] = float(v)
             if not all(math.isfinite(v) for v in values):
                 self._not_finite(names, values)
             return values
@@ -506,25 +563,15 @@ class CoSimulationFMU:
         var = next((v for v in self.info.variables.values() if v.causality == "independent"), None)
         if var is None or var.kind != "real":
             return None
-        fn = self._fmu.getFloat64 if self._fmi3 else self._fmu.getReal
         try:
-            return float(fn([var.value_reference])[0])
+            return float(self._typed(var, "get")([var.value_reference])[0])
         except Exception:
             return None
 
     def get(self, name: str) -> float:
         """Read one variable by name as a float."""
         var = self.info.variable(name)
-        fmu = self._fmu
-        if var.kind == "real":
-            fn = fmu.getFloat64 if self._fmi3 else fmu.getReal
-        elif var.kind == "integer":
-            fn = fmu.getInt32 if self._fmi3 else fmu.getInteger
-        elif var.kind == "boolean":
-            fn = fmu.getBoolean
-        else:
-            raise FMUError(f"{self.info.path}: cannot read {name!r} of type {var.type}")
-        value = float(self._call(f"reading {name}", fn, [var.value_reference])[0])
+        value = float(self._call(f"reading {name}", self._typed(var, "get"), [var.value_reference])[0])
         if not math.isfinite(value):
             self._not_finite([name], [value])
         return value

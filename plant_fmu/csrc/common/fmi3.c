@@ -1,11 +1,13 @@
 /* The FMI 3.0 co-simulation API over the shared glue (instance.c) and the same
  * model interface as fmi2.c (model.h).  Float64, Int32 and Boolean variables map to the model's real,
- * integer and boolean accessors; the other types, model exchange, scheduled
+ * integer and boolean accessors, Float32 and the other integer types to the typed ones
+ * of model.h; Strings, Binaries, model exchange, scheduled
  * execution, clocks and event mode are not offered by these models and return
  * fmi3Error with a logged message.  Every misuse returns fmi3Error and logs
  * through the importer's callback instead of crashing the host. */
 #include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -199,24 +201,46 @@ SETTER(fmi3SetBoolean, fmi3Boolean, bool, setBoolean)
         return nvr == 0 ? fmi3OK : unsupported(instance, #NAME " (the FMU has no variables of this type)");  \
     }
 
-NO_GETTER(fmi3GetFloat32, fmi3Float32)
-NO_GETTER(fmi3GetInt8, fmi3Int8)
-NO_GETTER(fmi3GetUInt8, fmi3UInt8)
-NO_GETTER(fmi3GetInt16, fmi3Int16)
-NO_GETTER(fmi3GetUInt16, fmi3UInt16)
-NO_GETTER(fmi3GetUInt32, fmi3UInt32)
-NO_GETTER(fmi3GetInt64, fmi3Int64)
-NO_GETTER(fmi3GetUInt64, fmi3UInt64)
 NO_GETTER(fmi3GetString, fmi3String)
-NO_SETTER(fmi3SetFloat32, fmi3Float32)
-NO_SETTER(fmi3SetInt8, fmi3Int8)
-NO_SETTER(fmi3SetUInt8, fmi3UInt8)
-NO_SETTER(fmi3SetInt16, fmi3Int16)
-NO_SETTER(fmi3SetUInt16, fmi3UInt16)
-NO_SETTER(fmi3SetUInt32, fmi3UInt32)
-NO_SETTER(fmi3SetInt64, fmi3Int64)
-NO_SETTER(fmi3SetUInt64, fmi3UInt64)
 NO_SETTER(fmi3SetString, fmi3String)
+
+/* The other numeric types go through the model's widest accessor of their kind; a value
+ * the model holds outside the declared type's range is an error, never a wrapped number. */
+#define RANGED_GETTER(NAME, FMITYPE, CTYPE, MODELFN, LO, HI, FORMAT)                                          \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, FMITYPE values[],      \
+                    size_t nValues) {                                                                         \
+        ModelInstance *comp = (ModelInstance *)instance;                                                      \
+        if (!stateAllowed(comp, #NAME, ALL_STATES)) return fmi3Error;                                         \
+        if (!checkArrays(comp, #NAME, nvr, nValues, vr, values)) return fmi3Error;                            \
+        for (size_t i = 0; i < nvr; i++) {                                                                    \
+            CTYPE v;                                                                                          \
+            if (MODELFN(comp, vr[i], &v) != OK) return fmi3Error;                                             \
+            if (!(v >= LO && v <= HI)) {                                                                      \
+                logError(comp, #NAME ": value reference %u holds " FORMAT ", out of the type's range.", vr[i], \
+                         v);                                                                                  \
+                return fmi3Error;                                                                             \
+            }                                                                                                 \
+            values[i] = (FMITYPE)v;                                                                           \
+        }                                                                                                     \
+        return fmi3OK;                                                                                        \
+    }
+
+GETTER(fmi3GetFloat32, fmi3Float32, float, getFloat32)
+RANGED_GETTER(fmi3GetInt8, fmi3Int8, long long, getInt64, INT8_MIN, INT8_MAX, "%lld")
+RANGED_GETTER(fmi3GetInt16, fmi3Int16, long long, getInt64, INT16_MIN, INT16_MAX, "%lld")
+GETTER(fmi3GetInt64, fmi3Int64, long long, getInt64)
+RANGED_GETTER(fmi3GetUInt8, fmi3UInt8, unsigned long long, getUInt64, 0u, UINT8_MAX, "%llu")
+RANGED_GETTER(fmi3GetUInt16, fmi3UInt16, unsigned long long, getUInt64, 0u, UINT16_MAX, "%llu")
+RANGED_GETTER(fmi3GetUInt32, fmi3UInt32, unsigned long long, getUInt64, 0u, UINT32_MAX, "%llu")
+GETTER(fmi3GetUInt64, fmi3UInt64, unsigned long long, getUInt64)
+SETTER(fmi3SetFloat32, fmi3Float32, float, setFloat32)
+SETTER(fmi3SetInt8, fmi3Int8, long long, setInt64)
+SETTER(fmi3SetInt16, fmi3Int16, long long, setInt64)
+SETTER(fmi3SetInt64, fmi3Int64, long long, setInt64)
+SETTER(fmi3SetUInt8, fmi3UInt8, unsigned long long, setUInt64)
+SETTER(fmi3SetUInt16, fmi3UInt16, unsigned long long, setUInt64)
+SETTER(fmi3SetUInt32, fmi3UInt32, unsigned long long, setUInt64)
+SETTER(fmi3SetUInt64, fmi3UInt64, unsigned long long, setUInt64)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
                          fmi3Binary values[], size_t nValues) {

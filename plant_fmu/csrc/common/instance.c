@@ -129,9 +129,34 @@ void restoreState(ModelInstance *comp, const void *state) {
 }
 
 /* Default accessors (the Reference-FMUs pattern): a model defines GET_REAL, SET_REAL,
- * GET_INTEGER, SET_INTEGER, GET_BOOLEAN or SET_BOOLEAN in its config.h for each
- * accessor that model.c implements; the others answer every value reference with
- * an error naming the call, so a model writes only the accessors it needs. */
+ * GET_INTEGER, SET_INTEGER, GET_BOOLEAN, SET_BOOLEAN (and for FMI 3.0's other types
+ * GET_FLOAT32, SET_FLOAT32, GET_INT64, SET_INT64, GET_UINT64, SET_UINT64) in its config.h
+ * for each accessor that model.c implements; the others answer every value reference
+ * with an error naming the call, so a model writes only the accessors it needs. */
+#define NO_ACCESSOR(NAME, CTYPE, WHAT)                                                        \
+    Status NAME(ModelInstance *comp, ValueRef vr, CTYPE value) {                           \
+        (void)value;                                                                       \
+        logError(comp, #NAME ": value reference %u is not " WHAT " of this model.", vr); \
+        return Error;                                                                      \
+    }
+#ifndef GET_FLOAT32
+NO_ACCESSOR(getFloat32, float *, "a Float32 variable")
+#endif
+#ifndef SET_FLOAT32
+NO_ACCESSOR(setFloat32, float, "a Float32 input or parameter")
+#endif
+#ifndef GET_INT64
+NO_ACCESSOR(getInt64, long long *, "an Int8, Int16, Int64 or Enumeration variable")
+#endif
+#ifndef SET_INT64
+NO_ACCESSOR(setInt64, long long, "an Int8, Int16, Int64 or Enumeration input or parameter")
+#endif
+#ifndef GET_UINT64
+NO_ACCESSOR(getUInt64, unsigned long long *, "a UInt8, UInt16, UInt32 or UInt64 variable")
+#endif
+#ifndef SET_UINT64
+NO_ACCESSOR(setUInt64, unsigned long long, "a UInt8, UInt16, UInt32 or UInt64 input or parameter")
+#endif
 #ifndef GET_REAL
 Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     (void)value;

@@ -77,6 +77,16 @@ Status getInteger(ModelInstance *comp, ValueRef vr, int *value);
 Status setInteger(ModelInstance *comp, ValueRef vr, int value);
 Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value);
 Status setBoolean(ModelInstance *comp, ValueRef vr, bool value);
+/* FMI 3.0's other numeric types (fmi3.c only): Float32; the signed integers Int8, Int16,
+ * Int64 and Enumeration (which FMI 3.0 reads and writes as Int64); the unsigned UInt8 to
+ * UInt64.  The glue widens each value on the way in and checks the range of the declared
+ * type on the way out.  A model defines GET_FLOAT32, SET_INT64, ... for those it has. */
+Status getFloat32(ModelInstance *comp, ValueRef vr, float *value);
+Status setFloat32(ModelInstance *comp, ValueRef vr, float value);
+Status getInt64(ModelInstance *comp, ValueRef vr, long long *value);
+Status setInt64(ModelInstance *comp, ValueRef vr, long long value);
+Status getUInt64(ModelInstance *comp, ValueRef vr, unsigned long long *value);
+Status setUInt64(ModelInstance *comp, ValueRef vr, unsigned long long value);
 /* Advance the physics by h > 0 with the inputs held (zero-order hold). */
 Status doStepModel(ModelInstance *comp, double h);
 
