@@ -11,7 +11,6 @@ import numpy as np
 
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.plant_fmu import (
-    CoSimulationFMU,
     FMUBuildError,
     FMUError,
     FMUInfo,
@@ -22,6 +21,7 @@ from onoff_cosim.plant_fmu import (
     ensure_built,
     inspect_fmu,
     is_fmu_source_dir,
+    open_fmu,
     validation_problems,
 )
 
@@ -180,11 +180,13 @@ class FMUPlant:
             "sha256": self.info.sha256,
             "fmi_version": self.info.fmi_version,
             "model_name": self.info.model_name,
+            "interface": self.info.interface(spec.interface),
         }
         #: Called after every communication step (the isolated plant's progress counter).
         self.heartbeat = None
-        #: Instantiate afresh for every run instead of FMI reset (see :meth:`check_reset`).
-        self.fresh_each_run = False
+        #: Instantiate afresh for every run instead of FMI reset (``[plant] instances``; with
+        #: ``auto``, :meth:`check_reset` decides).
+        self.fresh_each_run = spec.instances == "fresh"
         self._unzipdir = unzipdir
         if instantiate:
             self._instantiate(unzipdir)
@@ -192,7 +194,7 @@ class FMUPlant:
     def _instantiate(self, unzipdir) -> None:
         spec = self.spec
         try:
-            self.fmu = CoSimulationFMU(self.info, unzipdir=unzipdir)
+            self.fmu = open_fmu(self.info, interface=spec.interface, tolerance=spec.tolerance, unzipdir=unzipdir)
         except FMUError as exc:
             raise PlantError(str(exc)) from None
         self._read_state = self.fmu.getter(list(spec.map.state))
@@ -204,13 +206,13 @@ class FMUPlant:
         """Every problem with the map and FMPy's validation in one error; with ``[plant]
         validation = "warn"``, validation problems are printed instead and the run goes on."""
         spec = self.spec
-        problems = _unmapped(spec) + check_variables(self.info, _roles(spec), validate=False)
+        problems = _unmapped(spec) + check_variables(self.info, _roles(spec), validate=False, interface=spec.interface)
         for name, value in spec.parameters.items():
             var = self.info.variables.get(name)
             problem = var.value_problem(value) if var is not None else None
             if problem:
                 problems.append(f"[plant.parameters] {name} = {value!r}: {name!r} {problem}")
-        found = validation_problems(self.info) if self.info.co_simulation else []
+        found = validation_problems(self.info)
         if spec.validation == "warn":
             for problem in found:
                 print(f"onoff-cosim: warning: {self.path.name}: FMPy validation: {problem}", file=sys.stderr)
@@ -269,7 +271,10 @@ class FMUPlant:
     def check_reset(self, x0) -> bool:
         """Run one probe period twice with an FMI reset between; if the FMU does not repeat
         itself bit for bit (a broken reset: corrupted or frozen state), instantiate it afresh
-        for every run from now on, and say so once on stderr. Returns whether reset works."""
+        for every run from now on, and say so once on stderr. Returns whether reset is used.
+        Only with ``[plant] instances = "auto"``; ``reset`` and ``fresh`` are taken as given."""
+        if self.spec.instances != "auto":
+            return not self.fresh_each_run
         outputs = []
         for _ in range(2):
             self.start(x0)

@@ -15,6 +15,7 @@ from onoff_cosim.controller.model import DesignModel, ModelError
 from onoff_cosim.controller.planning import POLICIES
 from onoff_cosim.plant_fmu import (
     DEFAULT_MODEL,
+    INTERFACES,
     MAP_KEYS,
     FMUBuildError,
     PlantData,
@@ -129,6 +130,9 @@ class PlantSpec:
     step_timeout: float = 10.0  # seconds of wall time one communication step may take
     validation: str = "error"  # FMPy's validation problems: "error" stops, "warn" prints them and goes on
     model_tolerance: float = 0.01  # relative mismatch of [model] and the plant over a probe period
+    instances: str = "auto"  # "reset" reuses one instance, "fresh" instantiates per run, "auto" checks reset
+    interface: str = "auto"  # "co-simulation", "model-exchange", or "auto" (co-simulation where present)
+    tolerance: float | None = None  # CVode's relative tolerance for model exchange (None: the FMU's, else 1e-8)
 
     @property
     def builtin(self) -> str | None:
@@ -460,8 +464,18 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     validation = plant.get("validation", "error", kind=str)
     if validation not in ("error", "warn"):
         raise plant.error("validation", f"must be 'error' or 'warn', got {validation!r}")
+    instances = plant.get("instances", "auto", kind=str)
+    if instances not in ("auto", "reset", "fresh"):
+        raise plant.error("instances", f"must be 'auto', 'reset' or 'fresh', got {instances!r}")
+    interface = plant.get("interface", "auto", kind=str)
+    if interface not in INTERFACES:
+        raise plant.error("interface", f"must be one of {', '.join(map(repr, INTERFACES))}, got {interface!r}")
+    tolerance = plant.get("tolerance", None, kind=float)
+    if tolerance is not None and not 0 < tolerance < 1:
+        raise plant.error("tolerance", f"must be a relative tolerance between 0 and 1, got {tolerance}")
     plant.check_unknown(
-        {"fmu", "step", "map", "parameters", "fmi_version", "step_timeout", "validation", "model_tolerance"}
+        {"fmu", "step", "map", "parameters", "fmi_version", "step_timeout", "validation", "model_tolerance",
+         "instances", "interface", "tolerance"}
     )
     spec = PlantSpec(
         fmu=fmu,
@@ -472,6 +486,9 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         step_timeout=step_timeout,
         validation=validation,
         model_tolerance=model_tolerance,
+        instances=instances,
+        interface=interface,
+        tolerance=tolerance,
     )
     try:
         folder = spec.model_folder()

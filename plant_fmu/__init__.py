@@ -13,8 +13,10 @@ from .build import (
 )
 from .files import atomic_path, atomic_paths, atomic_write
 from .fmu import (
+    INTERFACES,
     CoSimulationFMU,
     FMUError,
+    FMUInstance,
     FMUInfo,
     FMUStepError,
     FMUVariable,
@@ -25,18 +27,23 @@ from .fmu import (
     unpack_fmu,
     validation_problems,
 )
+from .modelexchange import DEFAULT_TOLERANCE, ModelExchangeFMU
 from .modelfolder import MAP_KEYS, DesignParameters, PlantData, PlantDataError, continuous_model
 
 __all__ = [
     "DEFAULT_MODEL",
+    "DEFAULT_TOLERANCE",
+    "INTERFACES",
     "MAP_KEYS",
     "CoSimulationFMU",
     "DesignParameters",
     "FMUBuildError",
     "FMUError",
     "FMUInfo",
+    "FMUInstance",
     "FMUStepError",
     "FMUVariable",
+    "ModelExchangeFMU",
     "PlantData",
     "PlantDataError",
     "VariableRole",
@@ -57,9 +64,20 @@ __all__ = [
     "sweep_unpacked",
     "unpack_fmu",
     "validation_problems",
+    "open_fmu",
 ]
 
 
 def builtin_fmu(name: str = DEFAULT_MODEL, *, fmi_version: int = 2):
     """Path of the built-in FMU *name* (FMI 2.0 or 3.0), built into the cache on first use."""
     return ensure_built(builtin_source_dir(name), fmi_version=fmi_version)
+
+
+def open_fmu(info, *, interface: str = "auto", tolerance: float | None = None, **kwargs) -> FMUInstance:
+    """An instance of the FMU through the interface ``[plant] interface`` asks for:
+    co-simulation where the FMU has it (``auto``), else model exchange integrated by CVode
+    at the relative ``tolerance`` (see :mod:`.modelexchange`)."""
+    info = info if isinstance(info, FMUInfo) else inspect_fmu(info)
+    if info.interface(interface) == "model-exchange":
+        return ModelExchangeFMU(info, tolerance=tolerance, **kwargs)
+    return CoSimulationFMU(info, **kwargs)

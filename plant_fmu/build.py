@@ -163,15 +163,19 @@ def _fmi2_description(source_dir: Path) -> bytes:
         tree = etree.parse(str(path))
     except etree.XMLSyntaxError as exc:
         raise FMUBuildError(f"{path}: not valid XML ({exc})") from None
-    cs = tree.getroot().find("CoSimulation")
-    if cs is None:
+    root = tree.getroot()
+    if root.find("CoSimulation") is None:
         raise FMUBuildError(f"{path}: no <CoSimulation> element (onoff-cosim builds co-simulation FMUs)")
-    for old in cs.findall("SourceFiles"):
-        cs.remove(old)
-    files = etree.Element("SourceFiles")
-    for name in _source_file_names(source_dir, 2):
-        etree.SubElement(files, "File", name=name)
-    cs.insert(0, files)
+    for interface in ("CoSimulation", "ModelExchange"):  # each interface lists the sources
+        element = root.find(interface)
+        if element is None:
+            continue
+        for old in element.findall("SourceFiles"):
+            element.remove(old)
+        files = etree.Element("SourceFiles")
+        for name in _source_file_names(source_dir, 2):
+            etree.SubElement(files, "File", name=name)
+        element.insert(0, files)
     return etree.tostring(tree, xml_declaration=True, encoding="UTF-8")
 
 

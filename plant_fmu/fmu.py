@@ -1,4 +1,4 @@
-"""Load, check and step any FMI 2.0 / 3.0 co-simulation FMU through FMPy."""
+"""Load, check and step any FMI 2.0 / 3.0 FMU through FMPy (model exchange: :mod:`.modelexchange`)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ from .files import pid_alive
 
 __all__ = [
     "CoSimulationFMU",
+    "FMUInstance",
+    "INTERFACES",
     "sweep_unpacked",
     "unpack_fmu",
     "validation_problems",
@@ -29,6 +31,9 @@ __all__ = [
     "check_variables",
     "inspect_fmu",
 ]
+
+#: ``[plant] interface``: ``auto`` takes co-simulation where the FMU has both.
+INTERFACES = ("auto", "co-simulation", "model-exchange")
 
 _REAL_TYPES = {"Real", "Float64", "Float32"}
 _INTEGER_TYPES = {"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
@@ -138,7 +143,30 @@ class FMUInfo:
     default_step: float | None = None
     default_stop: float | None = None
     can_get_and_set_state: bool = False
+    model_exchange_identifier: str | None = None
+    default_tolerance: float | None = None  # the DefaultExperiment's tolerance
     _model_description: object = field(default=None, repr=False, compare=False)
+
+    def identifier(self, interface: str) -> str | None:
+        """The model identifier (binary name) of ``"co-simulation"`` or ``"model-exchange"``."""
+        return self.model_identifier if interface == "co-simulation" else self.model_exchange_identifier
+
+    def interface(self, requested: str = "auto") -> str:
+        """The interface a run uses: co-simulation where the FMU has it, unless model
+        exchange is asked for; :class:`FMUError` if the FMU lacks the one asked for."""
+        if requested not in INTERFACES:
+            raise FMUError(f"unknown FMU interface {requested!r}; use one of {', '.join(INTERFACES)}")
+        has = {"co-simulation": self.co_simulation, "model-exchange": self.model_exchange}
+        if requested == "auto":
+            if not any(has.values()):
+                raise FMUError(f"{self.path}: the FMU has neither a co-simulation nor a model-exchange interface")
+            return "co-simulation" if self.co_simulation else "model-exchange"
+        if not has[requested]:
+            others = [name for name, present in has.items() if present]
+            raise FMUError(
+                f"{self.path}: the FMU has no {requested} interface (it has {' and '.join(others) or 'neither'})"
+            )
+        return requested
 
     def variable(self, name: str) -> FMUVariable:
         try:
@@ -184,7 +212,7 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         )
         for v in md.modelVariables
     }
-    cs = md.coSimulation
+    cs, me = md.coSimulation, md.modelExchange
     de = md.defaultExperiment
     return FMUInfo(
         path=path.resolve(),
@@ -199,6 +227,8 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         default_step=float(de.stepSize) if de is not None and de.stepSize is not None else None,
         default_stop=float(de.stopTime) if de is not None and de.stopTime is not None else None,
         can_get_and_set_state=bool(cs is not None and cs.canGetAndSetFMUstate),
+        model_exchange_identifier=me.modelIdentifier if me is not None else None,
+        default_tolerance=float(de.tolerance) if de is not None and de.tolerance is not None else None,
         _model_description=md,
     )
 
@@ -221,19 +251,23 @@ class VariableRole:
     start_settable: bool = False  # instead of the causalities: any variable whose start FMI lets us set
 
 
-def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: bool = True) -> list[str]:
+def check_variables(
+    info: FMUInfo, roles: Iterable[VariableRole], *, validate: bool = True, interface: str = "auto"
+) -> list[str]:
     """List every problem that stops *info* from serving the given roles.
 
-    Checks the FMI version (2.0 or 3.0), co-simulation support, that each named
-    variable exists with an allowed causality and type, and (``validate``)
-    FMPy's ``validate_fmu``. Returns an empty list when the FMU fits.
+    Checks the FMI version (2.0 or 3.0), the interface (see :meth:`FMUInfo.interface`),
+    that each named variable exists with an allowed causality and type, and
+    (``validate``) FMPy's ``validate_fmu``. Returns an empty list when the FMU fits.
     """
     problems: list[str] = []
     if not (info.fmi_version.startswith("2.") or info.fmi_version.startswith("3.")):
         problems.append(f"FMI version {info.fmi_version} is not supported (need 2.0 or 3.0)")
-    if not info.co_simulation:
-        kind = "model exchange only" if info.model_exchange else "no co-simulation interface"
-        problems.append(f"the FMU does not support co-simulation ({kind})")
+    try:
+        interface = info.interface(interface)
+    except FMUError as exc:
+        problems.append(str(exc).replace(f"{info.path}: ", ""))
+        interface = None
     for role in roles:
         var = info.variables.get(role.name)
         if var is None:
@@ -257,23 +291,25 @@ def check_variables(info: FMUInfo, roles: Iterable[VariableRole], *, validate: b
                 f"{role.role}: {role.name!r} is an array variable (FMI 3.0 <Dimension>); arrays are not "
                 "supported: map scalar variables (an export's per-element variables, if it has them)"
             )
-    problems.extend(binary_problems(info))
-    if validate and info.co_simulation:
+    if interface is not None:
+        problems.extend(binary_problems(info, interface))
+    if validate:
         problems.extend(f"validation: {p}" for p in validation_problems(info))
     return problems
 
 
-def binary_problems(info: FMUInfo) -> list[str]:
+def binary_problems(info: FMUInfo, interface: str = "co-simulation") -> list[str]:
     """Whether the FMU carries a binary for this platform, and if not, which platforms it has."""
     import fmpy
 
-    if not info.co_simulation or not info.model_identifier:
+    identifier = info.identifier(interface)
+    if not identifier:
         return []
     platform = fmpy.platform_tuple if info.fmi_version.startswith("3.") else fmpy.platform
     with zipfile.ZipFile(info.path) as zf:
         names = zf.namelist()
     binaries = [n.split("/") for n in names if n.startswith("binaries/") and n.count("/") >= 2]
-    ours = [parts for parts in binaries if parts[1] == platform and parts[-1].startswith(info.model_identifier + ".")]
+    ours = [parts for parts in binaries if parts[1] == platform and parts[-1].startswith(identifier + ".")]
     if ours:
         return []
     others = sorted({parts[1] for parts in binaries if parts[1]})
@@ -339,8 +375,10 @@ def unpack_fmu(info: FMUInfo) -> str:
     return folder
 
 
-class CoSimulationFMU:
-    """One co-simulation instance of an FMU, instantiated once and reset between runs.
+class FMUInstance:
+    """One instance of an FMU, instantiated once and reset between runs: what co-simulation
+    (:class:`CoSimulationFMU`) and model exchange (:class:`.modelexchange.ModelExchangeFMU`)
+    share. A subclass names its FMPy class and how it advances time (:meth:`step`).
 
     The life cycle follows FMPy's ``efficient_loops`` example: the archive is
     extracted and the library loaded once; :meth:`start` sets parameters and
@@ -352,15 +390,14 @@ class CoSimulationFMU:
     messages (collected through the logger callback) in the text.
     """
 
+    interface = ""  # "co-simulation" or "model-exchange"
+    tolerance: float | None = None  # the relative tolerance passed to the FMU (model exchange: the solver's)
+
     def __init__(self, info: FMUInfo | str | os.PathLike, *, instance_name: str = "plant", unzipdir=None):
         """``unzipdir``: a folder the FMU is already unpacked in (see :func:`unpack_fmu`), kept
         by its owner; without one the archive is unpacked here and removed on :meth:`close`."""
-        from fmpy.fmi2 import FMU2Slave
-        from fmpy.fmi3 import FMU3Slave
-
         self.info = info if isinstance(info, FMUInfo) else inspect_fmu(info)
-        if not self.info.co_simulation:
-            raise FMUError(f"{self.info.path}: the FMU does not support co-simulation")
+        self.info.interface(self.interface)  # an FMUError if the FMU lacks it
         self.messages: list[str] = []
         self._owns_dir = unzipdir is None
         self._unzipdir = unpack_fmu(self.info) if unzipdir is None else str(unzipdir)
@@ -369,11 +406,10 @@ class CoSimulationFMU:
         _INSTANCES[self.instance_name] = self
         try:
             self._fmi3 = self.info.fmi_version.startswith("3.")
-            cls = FMU3Slave if self._fmi3 else FMU2Slave
-            self._fmu = cls(
+            self._fmu = self._fmpy_class()(
                 guid=self.info.instantiation_token,
                 unzipDirectory=self._unzipdir,
-                modelIdentifier=self.info.model_identifier,
+                modelIdentifier=self.info.identifier(self.interface),
                 instanceName=self.instance_name,
             )
             self._instantiate()
@@ -385,6 +421,9 @@ class CoSimulationFMU:
             raise FMUError(f"{self.info.path}: cannot load or instantiate the FMU: {exc}{self._log_tail()}") from exc
         self._setters: dict[str, tuple] = {}
         self._initialized = False
+
+    def _fmpy_class(self) -> type:
+        raise NotImplementedError
 
     # -- life cycle -------------------------------------------------------------
 
@@ -439,12 +478,16 @@ class CoSimulationFMU:
         if self._initialized:
             self.reset()
         fmu = self._fmu
+        tol = self.tolerance
         if not self._fmi3:
-            self._call("fmi2SetupExperiment", fmu.setupExperiment, None, start_time)
+            self._call("fmi2SetupExperiment", fmu.setupExperiment, tol, start_time)
         for name, value in (parameters or {}).items():
             self.set(name, value)
         if self._fmi3:
-            self._call("fmi3EnterInitializationMode", lambda: fmu.enterInitializationMode(startTime=start_time))
+            self._call(
+                "fmi3EnterInitializationMode",
+                lambda: fmu.enterInitializationMode(tolerance=tol, startTime=start_time),
+            )
         else:
             self._call("fmi2EnterInitializationMode", fmu.enterInitializationMode)
         self._call("ExitInitializationMode", fmu.exitInitializationMode)
@@ -481,7 +524,7 @@ class CoSimulationFMU:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
         self._unzipdir = None
 
-    def __enter__(self) -> CoSimulationFMU:
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
@@ -588,6 +631,22 @@ class CoSimulationFMU:
     def free_state(self, state) -> None:
         """Release a snapshot (FMI ``FreeFMUstate``)."""
         self._call("FreeFMUstate", self._fmu.freeFMUState, state)
+
+    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+        """Advance from *t* by *h* with the inputs held."""
+        raise NotImplementedError
+
+
+class CoSimulationFMU(FMUInstance):
+    """A co-simulation instance: the FMU steps itself (FMI ``DoStep``)."""
+
+    interface = "co-simulation"
+
+    def _fmpy_class(self) -> type:
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        return FMU3Slave if self._fmi3 else FMU2Slave
 
     def step(self, t: float, h: float, *, step: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``)."""

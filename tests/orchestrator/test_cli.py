@@ -153,14 +153,38 @@ def _rewritten_fmu(src, dst, *, description=None, rename=None):
     return dst
 
 
-def test_model_exchange_only_fmu(tmp_path, capsys, piezoleg_fmu):
-    def model_exchange_only(text):
-        start, end = text.index("<CoSimulation"), text.index("</CoSimulation>") + len("</CoSimulation>")
-        return text[:start] + '<ModelExchange modelIdentifier="PiezoLeg"/>' + text[end:]
+def _model_exchange_only(text):
+    """The built-in leg's description without its <CoSimulation>: what many tool exports are."""
+    start, end = text.index("<CoSimulation"), text.index("</CoSimulation>") + len("</CoSimulation>")
+    return text[:start] + text[end:]
 
-    _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=model_exchange_only)
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "me.fmu"\n'))
-    assert code == 2 and "does not support co-simulation (model exchange only)" in err
+
+_BARE_MAP = '[plant.map]\ncommand = "u"\ndisturbance = "w"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
+_BARE_MAP += 'initial_state = ["theta0", "omega0"]\nswitches = "switches"\n'
+
+
+def test_model_exchange_only_fmu_runs_like_the_co_simulation_build(tmp_path, capsys, piezoleg_fmu):
+    """An ME-only export is integrated by CVode at the fine step with the inputs held: the
+    same decisions as the CS build, and its end state and cost to 1e-6 relative."""
+    _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=_model_exchange_only)
+    code, out, err = _run(capsys, "run", "--json", "--rrd", str(tmp_path / "cs.rrd"))
+    assert code == 0, err
+    cs = json.loads(out)
+    scenario = _scenario_with(tmp_path, '[plant]\nfmu = "me.fmu"\n' + _BARE_MAP)
+    code, out, err = _run(capsys, "run", scenario, "--json", "--rrd", str(tmp_path / "me.rrd"))
+    assert code == 0, err
+    me = json.loads(out)
+    assert me["plant_fmu"]["interface"] == "model-exchange" and cs["plant_fmu"]["interface"] == "co-simulation"
+    assert me["measurement_times"] == cs["measurement_times"] and me["switches"] == cs["switches"] == 8
+    assert me["final_state"] == pytest.approx(cs["final_state"], rel=1e-6)
+    assert me["cost"] == pytest.approx(cs["cost"], rel=1e-6)
+
+
+def test_an_interface_the_fmu_lacks_is_refused(tmp_path, capsys, piezoleg_fmu):
+    _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=_model_exchange_only)
+    toml = '[plant]\nfmu = "me.fmu"\ninterface = "co-simulation"\n' + _BARE_MAP
+    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, toml))
+    assert code == 2 and "the FMU has no co-simulation interface (it has model-exchange)" in err
 
 
 def test_missing_mapped_variables_are_all_listed(tmp_path, capsys):
@@ -277,7 +301,7 @@ def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
 
 def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
-    assert code == 2 and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act)" in err
+    assert code == 2 and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act, der(theta), der(omega))" in err
 
 
 def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):

@@ -280,6 +280,30 @@ def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
             )
 
 
+@pytest.mark.parametrize("instances", ["fresh", "reset"])
+def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances):
+    """``[plant] instances`` overrides the probe: ``fresh`` gives the right numbers without
+    a note; ``reset`` reuses the instance although fault 7 breaks it, so the plant no longer
+    moves after the first reset, which the [model] check then reports."""
+    from onoff_cosim.orchestrator.cosim import CoSimulation
+    from onoff_cosim.orchestrator.montecarlo import scenario_plan
+    from onoff_cosim.orchestrator.plant import PlantError
+    from onoff_cosim.orchestrator.scenario import load_scenario
+
+    path = Path(_scenario(tmp_path, 7))
+    path.write_text(path.read_text().replace("[plant]\n", f'[plant]\ninstances = "{instances}"\n'))
+    broken, good = load_scenario(path), load_scenario("paper-smsu")
+    p = scenario_plan(good)
+    if instances == "reset":
+        with pytest.raises(PlantError, match="over one probe period the FMU and A, B differ by 1 relative"):
+            CoSimulation(broken, p)
+        return
+    with CoSimulation(broken, p) as b, CoSimulation(good, p) as g:
+        for seed in range(2):
+            np.testing.assert_allclose(b.run(seed, log=False).final_state, g.run(seed, log=False).final_state, rtol=1e-9)
+    assert "after an FMI reset" not in capsys.readouterr().err  # no probe, no note
+
+
 def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, capsys):
     """initial_state mapped to parameters that do not set the state: the read-back catches it."""
     path = tmp_path / "start.toml"

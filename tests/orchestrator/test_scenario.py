@@ -108,6 +108,10 @@ def test_extends_cycle(tmp_path):
         ('[plant.map]\ncommand_levels = [0, "1"]', r"\[plant.map\] command_levels: must be two finite numbers"),
         ("[plant.parameters]\nC_act = nan", r"\[plant\] parameters: must be a table of finite"),
         ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
+        ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be 'auto', 'reset' or 'fresh', got 'sometimes'"),
+        ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
+        ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance between 0 and 1, got 2.0"),
+        ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
     ],
 )
 def test_values_are_typed_strictly(tmp_path, toml, message):

@@ -16,6 +16,10 @@
 #define GET_BOOLEAN
 #define SET_BOOLEAN
 
+/* Also a model-exchange FMU (fmi2.c): the state x = (theta, omega) is continuous. */
+#define MODEL_EXCHANGE
+#define NUMBER_OF_STATES 2
+
 typedef enum {
     vr_time = 0,
     vr_u = 1,
@@ -34,7 +38,9 @@ typedef enum {
     vr_Ac21 = 14,
     vr_Ac22 = 15,
     vr_Bc1 = 16,
-    vr_Bc2 = 17
+    vr_Bc2 = 17,
+    vr_der_theta = 18, /* der(theta) and der(omega): the derivatives model exchange integrates */
+    vr_der_omega = 19
 } ValueReference;
 
 typedef struct {

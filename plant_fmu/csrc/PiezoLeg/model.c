@@ -3,6 +3,8 @@
  * step is exact for the linear ODE (lti.c).  The default Ac, Bc are the matrix
  * logarithm of the paper's discrete (A, B) at Ts = 1e-4 s, so sampling this
  * FMU with zero-order hold reproduces Section V's model. */
+#include <math.h>
+
 #include "model.h"
 
 void setStartValues(ModelInstance *comp) {
@@ -67,6 +69,13 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_omega: *value = d->x[1]; return OK;
     case vr_V: *value = appliedVoltage(d); return OK;
     case vr_E_act: *value = d->E_act; return OK;
+    case vr_der_theta:
+    case vr_der_omega: {
+        double dx[2];
+        if (getDerivatives(comp, dx) != OK) return Error;
+        *value = dx[vr == vr_der_theta ? 0 : 1];
+        return OK;
+    }
     default:
         logError(comp, "getReal: unknown value reference %u.", vr);
         return Error;
@@ -122,13 +131,18 @@ Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
     return Error;
 }
 
-Status doStepModel(ModelInstance *comp, double h) {
-    ModelData *d = &comp->data;
+/* An OFF-to-ON transition of the command charges the actuator: 1/2 C_act V_on^2. */
+static void countSwitch(ModelData *d) {
     if (d->u && !d->u_prev) {
         d->switches += 1;
         d->E_act += 0.5 * d->C_act * d->V_on * d->V_on;
     }
     d->u_prev = d->u;
+}
+
+Status doStepModel(ModelInstance *comp, double h) {
+    ModelData *d = &comp->data;
+    countSwitch(d);
     double v = appliedVoltage(d);
     if (!ltiStep(&d->cache, 2, 1, &d->Ac[0][0], d->Bc, h, d->x, &v)) {
         logError(comp, "doStep: the dynamics (Ac, Bc) or step size are not finite.");
@@ -136,3 +150,30 @@ Status doStepModel(ModelInstance *comp, double h) {
     }
     return OK;
 }
+
+/* Model exchange: the same ODE, integrated by the importer; the command is a discrete
+ * input, so its transitions are counted at the event that sets it. */
+void getContinuousStates(ModelInstance *comp, double x[]) {
+    x[0] = comp->data.x[0];
+    x[1] = comp->data.x[1];
+}
+
+void setContinuousStates(ModelInstance *comp, const double x[]) {
+    comp->data.x[0] = x[0];
+    comp->data.x[1] = x[1];
+}
+
+Status getDerivatives(ModelInstance *comp, double dx[]) {
+    const ModelData *d = &comp->data;
+    double v = appliedVoltage(d);
+    for (int i = 0; i < 2; i++) {
+        dx[i] = d->Ac[i][0] * d->x[0] + d->Ac[i][1] * d->x[1] + d->Bc[i] * v;
+        if (!isfinite(dx[i])) {
+            logError(comp, "getDerivatives: d(%s)/dt is not finite.", i == 0 ? "theta" : "omega");
+            return Error;
+        }
+    }
+    return OK;
+}
+
+void eventUpdate(ModelInstance *comp) { countSwitch(&comp->data); }

@@ -15,10 +15,18 @@
     canNotUseMemoryManagementFunctions="true">
   </CoSimulation>
 
+  <ModelExchange
+    modelIdentifier="PiezoLeg"
+    completedIntegratorStepNotNeeded="true"
+    canGetAndSetFMUstate="true"
+    canNotUseMemoryManagementFunctions="true">
+  </ModelExchange>
+
   <UnitDefinitions>
     <Unit name="s"><BaseUnit s="1"/></Unit>
     <Unit name="rad"/>
     <Unit name="rad/s"><BaseUnit s="-1"/></Unit>
+    <Unit name="rad/s2"><BaseUnit s="-2"/></Unit>
     <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>
     <Unit name="F"><BaseUnit kg="-1" m="-2" s="4" A="2"/></Unit>
     <Unit name="J"><BaseUnit kg="1" m="2" s="-2"/></Unit>
@@ -33,7 +41,7 @@
     <Category name="logStatusError" description="Log error states"/>
   </LogCategories>
 
-  <DefaultExperiment startTime="0" stopTime="2.5e-3" stepSize="1e-5"/>
+  <DefaultExperiment startTime="0" stopTime="2.5e-3" tolerance="1e-10" stepSize="1e-5"/>
 
   <ModelVariables>
     <!-- index 1 -->
@@ -108,6 +116,14 @@
     <ScalarVariable name="Bc2" valueReference="17" causality="parameter" variability="fixed" initial="exact" description="Continuous input matrix entry 2: piezo torque over inertia, d(omega)/dt per volt">
       <Real unit="rad/(V.s2)" start="25795.22158942"/>
     </ScalarVariable>
+    <!-- index 19 -->
+    <ScalarVariable name="der(theta)" valueReference="18" causality="local" variability="continuous" initial="calculated" description="Time derivative of the joint angle">
+      <Real unit="rad/s" derivative="4"/>
+    </ScalarVariable>
+    <!-- index 20 -->
+    <ScalarVariable name="der(omega)" valueReference="19" causality="local" variability="continuous" initial="calculated" description="Time derivative of the angular velocity">
+      <Real unit="rad/s2" derivative="5"/>
+    </ScalarVariable>
   </ModelVariables>
 
   <ModelStructure>
@@ -118,12 +134,18 @@
       <Unknown index="7"/>
       <Unknown index="8"/>
     </Outputs>
+    <Derivatives>
+      <Unknown index="19"/>
+      <Unknown index="20"/>
+    </Derivatives>
     <InitialUnknowns>
       <Unknown index="4"/>
       <Unknown index="5"/>
       <Unknown index="6"/>
       <Unknown index="7"/>
       <Unknown index="8"/>
+      <Unknown index="19"/>
+      <Unknown index="20"/>
     </InitialUnknowns>
   </ModelStructure>
 

@@ -1,7 +1,8 @@
-/* The FMI 2.0 co-simulation API over the shared glue (instance.c): the state
- * machine and get/set dispatch.  Written once; a model adds only config.h and
- * model.c (see model.h).  Every misuse returns fmi2Error and logs through the
- * importer's logger instead of crashing the host. */
+/* The FMI 2.0 co-simulation API over the shared glue (instance.c), and model exchange
+ * for a model whose config.h defines MODEL_EXCHANGE: the state machines and get/set
+ * dispatch.  Written once; a model adds only config.h and model.c (see model.h).  Every
+ * misuse returns fmi2Error and logs through the importer's logger instead of crashing
+ * the host. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -11,7 +12,8 @@
 #include "fmi2Functions.h"
 #include "model.h"
 
-#define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
+#define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated | EventMode | ContinuousTimeMode)
+#define RUNNING (StepComplete | EventMode | ContinuousTimeMode)
 
 static void emit2(const ModelInstance *comp, Status status, const char *category, const char *message) {
     ((fmi2CallbackLogger)comp->logger)(comp->environment, comp->instanceName, (fmi2Status)status, category, "%s",
@@ -35,18 +37,24 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     (void)fmuResourceLocation;
     (void)visible;
     fmi2CallbackLogger logger = functions ? functions->logger : NULL;
-    if (fmuType != fmi2CoSimulation || !fmuGUID ||
-        strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
+#ifdef MODEL_EXCHANGE
+    bool typeOffered = fmuType == fmi2CoSimulation || fmuType == fmi2ModelExchange;
+#else
+    bool typeOffered = fmuType == fmi2CoSimulation;
+#endif
+    if (!typeOffered || !fmuGUID || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
         if (logger)
             logger(functions->componentEnvironment, instanceName, fmi2Error,
                    "logStatusError",
-                   fmuType != fmi2CoSimulation
+                   !typeOffered
                        ? "This FMU supports co-simulation only."
                        : "The GUID does not match this FMU's modelDescription.xml.");
         return NULL;
     }
-    return createInstance(instanceName, functions ? functions->componentEnvironment : NULL, (void (*)(void))logger,
-                          emit2, loggingOn);
+    ModelInstance *comp = createInstance(instanceName, functions ? functions->componentEnvironment : NULL,
+                                         (void (*)(void))logger, emit2, loggingOn);
+    if (comp) comp->modelExchange = fmuType == fmi2ModelExchange;
+    return comp;
 }
 
 void fmi2FreeInstance(fmi2Component c) { freeInstance((ModelInstance *)c); }
@@ -87,13 +95,13 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     if (!stateAllowed(comp, "fmi2ExitInitializationMode", InitializationMode))
         return fmi2Error;
     if (exitInitialization(comp) != OK) return fmi2Error;
-    comp->state = StepComplete;
+    comp->state = comp->modelExchange ? EventMode : StepComplete;
     return fmi2OK;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2Terminate", StepComplete)) return fmi2Error;
+    if (!stateAllowed(comp, "fmi2Terminate", RUNNING)) return fmi2Error;
     comp->state = Terminated;
     return fmi2OK;
 }
@@ -123,7 +131,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,    \
                     const FMITYPE value[]) {                                       \
         ModelInstance *comp = (ModelInstance *)c;                                  \
-        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) \
+        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | RUNNING)) \
             return fmi2Error;                                                      \
         if (!checkArrays(comp, #NAME, nvr, vr, value)) return fmi2Error;           \
         for (size_t i = 0; i < nvr; i++)                                           \
@@ -294,3 +302,102 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s,
     (void)value;
     return unsupported(c, "fmi2GetStringStatus");
 }
+
+#ifdef MODEL_EXCHANGE
+/* Model exchange (FMI 2.0.4 chapter 3): the importer integrates dx/dt = f(x, u, t) and
+ * calls fmi2NewDiscreteStates at events (here: a changed command, counted as CS counts it
+ * at the start of a step).  The models have no state or time events of their own. */
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2EnterEventMode", EventMode | ContinuousTimeMode)) return fmi2Error;
+    comp->state = EventMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2NewDiscreteStates", EventMode)) return fmi2Error;
+    if (!eventInfo) return unsupported(c, "fmi2NewDiscreteStates with a NULL event info");
+    eventUpdate(comp);
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
+    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->nextEventTime = 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2EnterContinuousTimeMode", EventMode)) return fmi2Error;
+    comp->state = ContinuousTimeMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2CompletedIntegratorStep", ContinuousTimeMode)) return fmi2Error;
+    if (!enterEventMode || !terminateSimulation) return unsupported(c, "fmi2CompletedIntegratorStep with NULL outputs");
+    *enterEventMode = fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2SetTime", EventMode | ContinuousTimeMode)) return fmi2Error;
+    if (requireFinite(comp, "time", time) != OK) return fmi2Error;
+    comp->time = time;
+    return fmi2OK;
+}
+
+static bool checkStates(ModelInstance *comp, const char *function, const void *x, size_t nx) {
+    if (nx == NUMBER_OF_STATES && x) return true;
+    logError(comp, "%s: %zu states given, the model has %d.", function, x ? nx : 0, NUMBER_OF_STATES);
+    return false;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2SetContinuousStates", ContinuousTimeMode)) return fmi2Error;
+    if (!checkStates(comp, "fmi2SetContinuousStates", x, nx)) return fmi2Error;
+    for (size_t i = 0; i < nx; i++)
+        if (requireFinite(comp, "a continuous state", x[i]) != OK) return fmi2Error;
+    setContinuousStates(comp, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2GetDerivatives", InitializationMode | EventMode | ContinuousTimeMode | Terminated))
+        return fmi2Error;
+    if (!checkStates(comp, "fmi2GetDerivatives", derivatives, nx)) return fmi2Error;
+    return getDerivatives(comp, derivatives) == OK ? fmi2OK : fmi2Error;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    (void)eventIndicators;
+    if (ni == 0) return fmi2OK;
+    return unsupported(c, "fmi2GetEventIndicators (the model has no event indicators)");
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!stateAllowed(comp, "fmi2GetContinuousStates", InitializationMode | EventMode | ContinuousTimeMode | Terminated))
+        return fmi2Error;
+    if (!checkStates(comp, "fmi2GetContinuousStates", x, nx)) return fmi2Error;
+    getContinuousStates(comp, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)c;
+    if (!checkStates(comp, "fmi2GetNominalsOfContinuousStates", x_nominal, nx)) return fmi2Error;
+    for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
+    return fmi2OK;
+}
+#endif

@@ -17,13 +17,16 @@ typedef unsigned int ValueRef;
 
 typedef enum { OK = 0, Warning = 1, Discard = 2, Error = 3, Fatal = 4 } Status;
 
-/* The co-simulation state machine (FMI 2.0.4 section 4.2.4; FMI 3.0 section 4.2):
- * StepComplete is FMI 2.0's name for FMI 3.0's Step Mode. */
+/* The state machines of co-simulation (FMI 2.0.4 section 4.2.4; FMI 3.0 section 4.2:
+ * StepComplete is FMI 2.0's name for FMI 3.0's Step Mode) and of model exchange
+ * (FMI 2.0.4 section 3.2.3: Event Mode and Continuous-Time Mode). */
 typedef enum {
     Instantiated = 1 << 0,
     InitializationMode = 1 << 1,
     StepComplete = 1 << 2,
-    Terminated = 1 << 3
+    Terminated = 1 << 3,
+    EventMode = 1 << 4,
+    ContinuousTimeMode = 1 << 5
 } ModelState;
 
 struct ModelInstance;
@@ -37,6 +40,7 @@ typedef struct ModelInstance {
     void (*logger)(void);  /* the importer's logger, cast back by the glue's emit */
     EmitMessage emit;
     bool loggingOn;
+    bool modelExchange; /* instantiated for model exchange (else co-simulation) */
     ModelState state;
     double time;
     ModelData data;
@@ -89,5 +93,16 @@ Status getUInt64(ModelInstance *comp, ValueRef vr, unsigned long long *value);
 Status setUInt64(ModelInstance *comp, ValueRef vr, unsigned long long value);
 /* Advance the physics by h > 0 with the inputs held (zero-order hold). */
 Status doStepModel(ModelInstance *comp, double h);
+
+#ifdef MODEL_EXCHANGE
+/* Model exchange (fmi2.c), for a model whose config.h defines MODEL_EXCHANGE and
+ * NUMBER_OF_STATES: the continuous states, their derivatives dx/dt at the current time,
+ * states and inputs, and the discrete update at an event (FMI 2.0.4 section 3.1:
+ * fmi2GetContinuousStates, fmi2GetDerivatives, fmi2NewDiscreteStates). */
+void getContinuousStates(ModelInstance *comp, double x[]);
+void setContinuousStates(ModelInstance *comp, const double x[]);
+Status getDerivatives(ModelInstance *comp, double dx[]);
+void eventUpdate(ModelInstance *comp);
+#endif
 
 #endif

@@ -33,7 +33,7 @@
     <Category name="logStatusError" description="Log error states"/>
   </LogCategories>
 
-  <DefaultExperiment startTime="0" stopTime="2.5e-3" stepSize="1e-5"/>
+  <DefaultExperiment startTime="0" stopTime="2.5e-3" tolerance="1e-10" stepSize="1e-5"/>
 
   <ModelVariables>
     <Float64 name="time" valueReference="0" causality="independent" variability="continuous" description="Simulation time" unit="s"/>

@@ -1,0 +1,211 @@
+"""A model-exchange FMU as a plant: FMPy's CVode integrates it between communication points.
+
+Co-simulation FMUs step themselves; a model-exchange FMU gives only dx/dt = f(x, u, t),
+its event indicators and its discrete update (FMI 2.0.4 chapter 3, FMI 3.0 section 3), and
+the importer integrates. :class:`ModelExchangeFMU` does this the way FMPy's own
+``simulateME`` does, with CVode (BDF, dense Newton) from ``fmpy.sundials``, but over the
+communication steps the orchestrator asks for and with the inputs *held*:
+
+- a discrete input (the ON-OFF command) is written in Event Mode, followed by the event
+  iteration (``NewDiscreteStates`` / ``UpdateDiscreteStates`` until no new states are
+  needed), and CVode is restarted at that time;
+- a continuous input (the disturbance, held over each fine step) is written in
+  Continuous-Time Mode; its jump restarts CVode too, so that no step spans it;
+- state events (roots of the event indicators), time events (``nextEventTime``) and step
+  events (``CompletedIntegratorStep``) stop the integration, run the event iteration and
+  restart CVode, as in ``simulateME``.
+
+The relative tolerance is ``[plant] tolerance`` (default: the FMU's default experiment,
+else 1e-8); the absolute tolerance is that times the FMU's state nominals.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from .fmu import FMUInfo, FMUInstance, FMUStepError
+
+__all__ = ["DEFAULT_TOLERANCE", "ModelExchangeFMU"]
+
+#: CVode's relative tolerance when neither the scenario nor the FMU gives one.
+DEFAULT_TOLERANCE = 1e-8
+
+
+class _HeldInputs:
+    """What ``fmpy.sundials.CVodeSolver`` asks of its ``input``: inputs here are written by
+    :meth:`ModelExchangeFMU.set` and held, so between communication points there is nothing
+    to apply."""
+
+    def apply(self, time, continuous=True, discrete=True, after_event=False) -> None:
+        return None
+
+
+class ModelExchangeFMU(FMUInstance):
+    """A model-exchange instance, integrated with CVode between communication points."""
+
+    interface = "model-exchange"
+
+    def __init__(
+        self,
+        info: FMUInfo | str | os.PathLike,
+        *,
+        tolerance: float | None = None,
+        instance_name: str = "plant",
+        unzipdir=None,
+    ):
+        super().__init__(info, instance_name=instance_name, unzipdir=unzipdir)
+        self.tolerance = float(tolerance or self.info.default_tolerance or DEFAULT_TOLERANCE)
+        md = self.info._model_description
+        self.n_states = int(md.numberOfContinuousStates)
+        self.n_indicators = int(md.numberOfEventIndicators or 0)
+        self._needs_completed_step = bool(md.modelExchange.needsCompletedIntegratorStep)
+        self._discrete = {v.name for v in self.info.variables.values() if v.variability in ("discrete", "fixed", "tunable")}
+        self._solver = None
+        self._time = 0.0
+        self._restart = False
+        self._next_event: float | None = None
+
+    def _fmpy_class(self) -> type:
+        from fmpy.fmi2 import FMU2Model
+        from fmpy.fmi3 import FMU3Model
+
+        return FMU3Model if self._fmi3 else FMU2Model
+
+    # -- life cycle -------------------------------------------------------------
+
+    def start(self, parameters=None, *, start_time: float = 0.0) -> None:
+        """Initialise (see :meth:`FMUInstance.start`), run the initial event iteration and
+        enter Continuous-Time Mode with a fresh CVode at *start_time*."""
+        self._solver = None
+        super().start(parameters, start_time=start_time)
+        self._time = float(start_time)
+        self._event_iteration()
+        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
+        self._solver = self._new_solver(start_time)
+        self._restart = False
+
+    def reset(self) -> None:
+        self._solver = None
+        super().reset()
+
+    def close(self) -> None:
+        self._solver = None
+        super().close()
+
+    def _new_solver(self, t: float):
+        from fmpy.sundials import CVodeSolver
+
+        fmu = self._fmu
+        return CVodeSolver(
+            nx=self.n_states,
+            nz=self.n_indicators,
+            get_x=fmu.getContinuousStates,
+            set_x=fmu.setContinuousStates,
+            get_dx=fmu.getContinuousStateDerivatives if self._fmi3 else fmu.getDerivatives,
+            get_z=fmu.getEventIndicators,
+            get_nominals=fmu.getNominalsOfContinuousStates,
+            set_time=fmu.setTime,
+            input=_HeldInputs(),
+            startTime=t,
+            relativeTolerance=self.tolerance,
+        )
+
+    def _event_iteration(self, *, step: int | None = None) -> None:
+        """Update the discrete states until the FMU needs no more (in Event Mode)."""
+        update = self._fmu.updateDiscreteStates if self._fmi3 else self._fmu.newDiscreteStates
+        for _ in range(1000):
+            needed, terminate, _, _, defined, next_time = self._call(
+                "the event iteration", update, step=step, time=self._time
+            )
+            if terminate:
+                raise FMUStepError(
+                    f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",
+                    step=step,
+                    time=self._time,
+                )
+            if not needed:
+                self._next_event = float(next_time) if defined else None
+                return
+        raise FMUStepError(
+            f"{self.info.path.name}: the event iteration at t = {self._time:.6g} s did not converge "
+            f"in 1000 updates{self._log_tail()}",
+            step=step,
+            time=self._time,
+        )
+
+    def _handle_event(self, *, step: int | None = None) -> None:
+        """Event Mode, the event iteration, back to Continuous-Time Mode; CVode restarts."""
+        self._call("EnterEventMode", self._fmu.enterEventMode, step=step, time=self._time)
+        self._event_iteration(step=step)
+        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, step=step, time=self._time)
+        self._restart = True
+
+    # -- values -----------------------------------------------------------------
+
+    def set(self, name: str, value: float, *, step: int | None = None, time: float | None = None) -> None:
+        """Write one input; a discrete one at an event (FMI: only in Event Mode)."""
+        if self._solver is None or name not in self._discrete:
+            super().set(name, value, step=step, time=time)
+            self._restart = self._solver is not None
+            return
+        self._call("EnterEventMode", self._fmu.enterEventMode, step=step, time=self._time)
+        super().set(name, value, step=step, time=time)
+        self._event_iteration(step=step)
+        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, step=step, time=self._time)
+        self._restart = True
+
+    def get_state(self):
+        """A snapshot: the FMU state (FMI ``GetFMUstate``) and the integrator's time."""
+        return (super().get_state(), self._time, self._next_event)
+
+    def set_state(self, state) -> None:
+        fmu_state, self._time, self._next_event = state
+        super().set_state(fmu_state)
+        self._restart = True
+
+    def free_state(self, state) -> None:
+        super().free_state(state[0])
+
+    # -- time -------------------------------------------------------------------
+
+    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+        """Integrate from *t* to *t + h* with the inputs held, stopping at every event."""
+        if self._solver is None:
+            raise FMUStepError(f"{self.info.path.name}: step before start", step=step, time=t)
+        if not math.isclose(t, self._time, rel_tol=1e-12, abs_tol=1e-12):
+            raise FMUStepError(
+                f"{self.info.path.name}: step from t = {t!r} s, but the integration is at {self._time!r} s",
+                step=step,
+                time=t,
+            )
+        end = t + h
+        while not math.isclose(self._time, end, rel_tol=1e-12, abs_tol=1e-15) and self._time < end:
+            self._advance(end, step)
+        self._time = end
+
+    def _advance(self, end: float, step: int | None) -> None:
+        """One stretch of CVode: to *end*, or to the next time event, or to a state event."""
+        fmu, solver = self._fmu, self._solver
+        if self._restart:
+            self._call("restarting CVode", solver.reset, self._time, step=step, time=self._time)
+            self._restart = False
+        target = end
+        time_event = self._next_event is not None and self._next_event < end
+        if time_event:
+            target = max(self._next_event, self._time)
+        state_event, _, reached = self._call("CVode", solver.step, self._time, target, step=step, time=self._time)
+        self._time = float(reached)
+        self._call("SetTime", fmu.setTime, self._time, step=step, time=self._time)
+        step_event = False
+        if self._needs_completed_step:
+            step_event, terminate = self._call("CompletedIntegratorStep", fmu.completedIntegratorStep, step=step)
+            if terminate:
+                raise FMUStepError(
+                    f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",
+                    step=step,
+                    time=self._time,
+                )
+        at_time_event = time_event and math.isclose(self._time, target, rel_tol=1e-12, abs_tol=1e-15)
+        if state_event or step_event or at_time_event:
+            self._handle_event(step=step)
