@@ -34,10 +34,18 @@ def _drive(fmu, periods=25, h=1e-5):
     return np.array(rows)
 
 
+@pytest.fixture(scope="module", params=[2, 3], ids=["fmi2", "fmi3"])
+def leg_fmu(request, _fmu_cache):
+    """The built-in leg in both FMI versions, each with both interfaces."""
+    from onoff_cosim.plant_fmu import builtin_fmu
+
+    return builtin_fmu("PiezoLeg", fmi_version=request.param)
+
+
 @pytest.fixture(scope="module")
-def exact(piezoleg_fmu):
+def exact(leg_fmu):
     """The co-simulation build: the exact zero-order-hold solution (matrix exponential)."""
-    with CoSimulationFMU(piezoleg_fmu) as fmu:
+    with CoSimulationFMU(leg_fmu) as fmu:
         return _drive(fmu), fmu.get("switches"), fmu.get("E_act")
 
 
@@ -46,9 +54,9 @@ def _error(rows, exact_rows):
     return np.max(np.abs(rows - exact_rows) / np.abs(exact_rows).max(axis=0))
 
 
-def test_model_exchange_agrees_with_co_simulation_to_1e_6(piezoleg_fmu, exact):
-    assert inspect_fmu(piezoleg_fmu).default_tolerance == 1e-10  # the model's own default experiment
-    with open_fmu(piezoleg_fmu, interface="model-exchange") as fmu:
+def test_model_exchange_agrees_with_co_simulation_to_1e_6(leg_fmu, exact):
+    assert inspect_fmu(leg_fmu).default_tolerance == 1e-10  # the model's own default experiment
+    with open_fmu(leg_fmu, interface="model-exchange") as fmu:
         assert isinstance(fmu, ModelExchangeFMU) and fmu.tolerance == 1e-10
         rows = _drive(fmu)
         # the command's transitions are counted at the events that set it, as CS counts them per step
@@ -56,17 +64,17 @@ def test_model_exchange_agrees_with_co_simulation_to_1e_6(piezoleg_fmu, exact):
     assert _error(rows, exact[0]) < 1e-6
 
 
-def test_the_tolerance_is_what_cvode_gets(piezoleg_fmu, exact):
+def test_the_tolerance_is_what_cvode_gets(leg_fmu, exact):
     errors = []
     for tol in (1e-5, 1e-7, 1e-9):
-        with ModelExchangeFMU(piezoleg_fmu, tolerance=tol) as fmu:
+        with ModelExchangeFMU(leg_fmu, tolerance=tol) as fmu:
             errors.append(_error(_drive(fmu), exact[0]))
     # tighter tolerances, smaller errors, each well within its tolerance's reach
     assert errors[0] > 10 * errors[1] > 100 * errors[2] and errors[0] < 1e-2
 
 
-def test_snapshots_restore_the_integration(piezoleg_fmu):
-    with ModelExchangeFMU(piezoleg_fmu) as fmu:
+def test_snapshots_restore_the_integration(leg_fmu):
+    with ModelExchangeFMU(leg_fmu) as fmu:
         fmu.start()
         fmu.set("u", True)
         for j in range(5):
@@ -83,8 +91,8 @@ def test_snapshots_restore_the_integration(piezoleg_fmu):
         fmu.free_state(snap)
 
 
-def test_stepping_from_the_wrong_time_is_an_error(piezoleg_fmu):
-    with ModelExchangeFMU(piezoleg_fmu) as fmu:
+def test_stepping_from_the_wrong_time_is_an_error(leg_fmu):
+    with ModelExchangeFMU(leg_fmu) as fmu:
         fmu.start()
         with pytest.raises(FMUStepError, match="step from t = 0.001 s, but the integration is at 0.0 s"):
             fmu.step(1e-3, 1e-5)

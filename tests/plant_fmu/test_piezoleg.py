@@ -35,8 +35,7 @@ def test_validates_with_fmpy(leg_fmu):
 
 def test_variables_units_and_experiment(leg_fmu):
     info = inspect_fmu(leg_fmu)
-    # FMI 2.0: co-simulation and model exchange (same sources); FMI 3.0: co-simulation
-    assert info.co_simulation and info.model_exchange == info.fmi_version.startswith("2.")
+    assert info.co_simulation and info.model_exchange  # both interfaces, from the same sources
     real, integer = ("Real", "Integer") if info.fmi_version == "2.0" else ("Float64", "Int32")
     expect = {
         "u": ("input", "Boolean", None),

@@ -1,7 +1,7 @@
 /* The FMI 3.0 co-simulation API over the shared glue (instance.c) and the same
  * model interface as fmi2.c (model.h).  Float64, Int32 and Boolean variables map to the model's real,
  * integer and boolean accessors, Float32 and the other integer types to the typed ones
- * of model.h; Strings, Binaries, model exchange, scheduled
+ * of model.h; model exchange where config.h defines MODEL_EXCHANGE.  Strings, Binaries, scheduled
  * execution, clocks and event mode are not offered by these models and return
  * fmi3Error with a logged message.  Every misuse returns fmi3Error and logs
  * through the importer's callback instead of crashing the host. */
@@ -15,7 +15,8 @@
 #include "fmi3Functions.h"
 #include "model.h"
 
-#define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated)
+#define ALL_STATES (Instantiated | InitializationMode | StepComplete | Terminated | EventMode | ContinuousTimeMode)
+#define RUNNING (StepComplete | EventMode | ContinuousTimeMode)
 
 static void emit3(const ModelInstance *comp, Status status, const char *category, const char *message) {
     ((fmi3LogMessageCallback)comp->logger)(comp->environment, (fmi3Status)status, category, message);
@@ -66,14 +67,27 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName;
-    (void)instantiationToken;
     (void)resourcePath;
     (void)visible;
+#ifdef MODEL_EXCHANGE
+    if (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN) != 0) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "The instantiation token does not match this FMU's modelDescription.xml.");
+        return NULL;
+    }
+    ModelInstance *comp =
+        createInstance(instanceName, instanceEnvironment, (void (*)(void))logMessage, emit3, loggingOn);
+    if (comp) comp->modelExchange = true;
+    return comp;
+#else
+    (void)instanceName;
+    (void)instantiationToken;
     (void)loggingOn;
     if (logMessage)
         logMessage(instanceEnvironment, fmi3Error, "logStatusError", "This FMU supports co-simulation only.");
     return NULL;
+#endif
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -116,7 +130,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
     if (!stateAllowed(comp, "fmi3ExitInitializationMode", InitializationMode)) return fmi3Error;
     if (exitInitialization(comp) != OK) return fmi3Error;
-    comp->state = StepComplete;
+    comp->state = comp->modelExchange ? EventMode : StepComplete;
     return fmi3OK;
 }
 
@@ -128,7 +142,7 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3Terminate", StepComplete)) return fmi3Error;
+    if (!stateAllowed(comp, "fmi3Terminate", RUNNING)) return fmi3Error;
     comp->state = Terminated;
     return fmi3OK;
 }
@@ -169,7 +183,7 @@ static bool checkArrays(ModelInstance *comp, const char *function, size_t nvr, s
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const FMITYPE values[], \
                     size_t nValues) {                                                                         \
         ModelInstance *comp = (ModelInstance *)instance;                                                      \
-        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | StepComplete)) return fmi3Error;        \
+        if (!stateAllowed(comp, #NAME, Instantiated | InitializationMode | RUNNING)) return fmi3Error;             \
         if (!checkArrays(comp, #NAME, nvr, nValues, vr, values)) return fmi3Error;                            \
         for (size_t i = 0; i < nvr; i++)                                                                      \
             if (MODELFN(comp, vr[i], (CTYPE)values[i]) != OK) return fmi3Error;                               \
@@ -318,11 +332,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 #define UNSUPPORTED1(NAME)                                                                                    \
     fmi3Status NAME(fmi3Instance instance) { return unsupported(instance, #NAME); }
 
-UNSUPPORTED1(fmi3EnterEventMode)
 UNSUPPORTED1(fmi3EnterConfigurationMode)
 UNSUPPORTED1(fmi3ExitConfigurationMode)
 UNSUPPORTED1(fmi3EvaluateDiscreteStates)
-UNSUPPORTED1(fmi3EnterContinuousTimeMode)
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
                                                size_t *nDependencies) {
@@ -455,6 +467,117 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
     return unsupported(instance, "fmi3SetShiftFraction");
 }
 
+#ifdef MODEL_EXCHANGE
+/* Model exchange (FMI 3.0 section 3): the importer integrates dx/dt and updates the
+ * discrete states at events (a changed command); no state or time events of its own. */
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3EnterEventMode", EventMode | ContinuousTimeMode)) return fmi3Error;
+    comp->state = EventMode;
+    return fmi3OK;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3UpdateDiscreteStates", EventMode)) return fmi3Error;
+    eventUpdate(comp);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3EnterContinuousTimeMode", EventMode)) return fmi3Error;
+    comp->state = ContinuousTimeMode;
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3CompletedIntegratorStep", ContinuousTimeMode)) return fmi3Error;
+    if (enterEventMode) *enterEventMode = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3SetTime", EventMode | ContinuousTimeMode)) return fmi3Error;
+    if (requireFinite(comp, "time", time) != OK) return fmi3Error;
+    comp->time = time;
+    return fmi3OK;
+}
+
+static bool checkStates(ModelInstance *comp, const char *function, const void *x, size_t nx) {
+    if (nx == NUMBER_OF_STATES && x) return true;
+    logError(comp, "%s: %zu states given, the model has %d.", function, x ? nx : 0, NUMBER_OF_STATES);
+    return false;
+}
+
+#define QUERY_STATES (InitializationMode | EventMode | ContinuousTimeMode | Terminated)
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3SetContinuousStates", ContinuousTimeMode)) return fmi3Error;
+    if (!checkStates(comp, "fmi3SetContinuousStates", x, nx)) return fmi3Error;
+    for (size_t i = 0; i < nx; i++)
+        if (requireFinite(comp, "a continuous state", x[i]) != OK) return fmi3Error;
+    setContinuousStates(comp, x);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3GetContinuousStateDerivatives", QUERY_STATES)) return fmi3Error;
+    if (!checkStates(comp, "fmi3GetContinuousStateDerivatives", derivatives, nx)) return fmi3Error;
+    return getDerivatives(comp, derivatives) == OK ? fmi3OK : fmi3Error;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!stateAllowed(comp, "fmi3GetContinuousStates", QUERY_STATES)) return fmi3Error;
+    if (!checkStates(comp, "fmi3GetContinuousStates", x, nx)) return fmi3Error;
+    getContinuousStates(comp, x);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
+    ModelInstance *comp = (ModelInstance *)instance;
+    if (!checkStates(comp, "fmi3GetNominalsOfContinuousStates", nominals, nx)) return fmi3Error;
+    for (size_t i = 0; i < nx; i++) nominals[i] = 1.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t ni) {
+    (void)eventIndicators;
+    return ni == 0 ? fmi3OK : unsupported(instance, "fmi3GetEventIndicators (the model has no event indicators)");
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    (void)instance;
+    if (nEventIndicators) *nEventIndicators = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    (void)instance;
+    if (nContinuousStates) *nContinuousStates = NUMBER_OF_STATES;
+    return fmi3OK;
+}
+#else
+UNSUPPORTED1(fmi3EnterEventMode)
+UNSUPPORTED1(fmi3EnterContinuousTimeMode)
+
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
@@ -503,6 +626,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
     (void)nContinuousStates;
     return unsupported(instance, "fmi3GetNumberOfContinuousStates (model exchange)");
 }
+
+#endif
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {

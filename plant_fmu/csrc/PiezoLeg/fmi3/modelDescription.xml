@@ -7,6 +7,11 @@
   generationTool="onoff-cosim"
   variableNamingConvention="flat">
 
+  <ModelExchange
+    modelIdentifier="PiezoLeg"
+    needsCompletedIntegratorStep="false"
+    canGetAndSetFMUState="true"/>
+
   <CoSimulation
     modelIdentifier="PiezoLeg"
     canHandleVariableCommunicationStepSize="true"
@@ -19,6 +24,7 @@
     <Unit name="s"><BaseUnit s="1"/></Unit>
     <Unit name="rad"/>
     <Unit name="rad/s"><BaseUnit s="-1"/></Unit>
+    <Unit name="rad/s2"><BaseUnit s="-2"/></Unit>
     <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>
     <Unit name="F"><BaseUnit kg="-1" m="-2" s="4" A="2"/></Unit>
     <Unit name="J"><BaseUnit kg="1" m="2" s="-2"/></Unit>
@@ -54,6 +60,8 @@
     <Float64 name="Ac22" valueReference="15" causality="parameter" variability="fixed" initial="exact" description="Continuous state matrix entry (2,2): damping over inertia, d(omega)/dt per rad/s" unit="1/s" start="-320.11281971861035"/>
     <Float64 name="Bc1" valueReference="16" causality="parameter" variability="fixed" initial="exact" description="Continuous input matrix entry 1: d(theta)/dt per volt" unit="rad/(V.s)" start="-0.0005148819519519482"/>
     <Float64 name="Bc2" valueReference="17" causality="parameter" variability="fixed" initial="exact" description="Continuous input matrix entry 2: piezo torque over inertia, d(omega)/dt per volt" unit="rad/(V.s2)" start="25795.22158942"/>
+    <Float64 name="der(theta)" valueReference="18" causality="local" variability="continuous" initial="calculated" description="Time derivative of the joint angle" unit="rad/s" derivative="3"/>
+    <Float64 name="der(omega)" valueReference="19" causality="local" variability="continuous" initial="calculated" description="Time derivative of the angular velocity" unit="rad/s2" derivative="4"/>
   </ModelVariables>
 
   <ModelStructure>
@@ -62,11 +70,15 @@
     <Output valueReference="5"/>
     <Output valueReference="6"/>
     <Output valueReference="7"/>
+    <ContinuousStateDerivative valueReference="18"/>
+    <ContinuousStateDerivative valueReference="19"/>
     <InitialUnknown valueReference="3"/>
     <InitialUnknown valueReference="4"/>
     <InitialUnknown valueReference="5"/>
     <InitialUnknown valueReference="6"/>
     <InitialUnknown valueReference="7"/>
+    <InitialUnknown valueReference="18"/>
+    <InitialUnknown valueReference="19"/>
   </ModelStructure>
 
 </fmiModelDescription>
