@@ -316,6 +316,19 @@ def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, capsy
     assert "read theta = 0, omega = 0" in err
 
 
+def test_a_negated_state_output_is_caught_at_the_start(tmp_path, capsys):
+    """Mapped to an output that is minus the state, the read-back after initialisation differs
+    from the x(0) that was set (here x(0) = (0.02, 0): theta0 set, theta_neg read -0.02)."""
+    path = tmp_path / "neg.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[noise]\nx0 = [0.02, 0.0]\n[plant]\nfmu = "{FAULTY}"\n'
+        '[plant.map]\nstate = ["theta_neg", "omega"]\nmeasured = "theta"\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    assert code == 2 and "the FMU did not start where it was told: set theta0 = 0.02, omega0 = 0" in err
+    assert "read theta_neg = -0.02, omega = 0" in err
+
+
 def test_identify_warns_when_the_fmu_steps_otherwise(capsys):
     code, _, err = _run(capsys, "identify", str(FAULTY), "--step", "2e-5", "--json")
     assert code == 0 and "default experiment steps by 1e-05 s; identifying with a communication step of 2e-05 s" in err

@@ -49,6 +49,7 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_fault_above: *value = d->fault_above; return OK;
     case vr_phi: *value = d->x[0]; return OK;
     case vr_dphi: *value = d->x[1]; return OK;
+    case vr_theta_neg: *value = -d->x[0]; return OK;
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }

@@ -22,15 +22,18 @@
     <ScalarVariable name="fault_above" valueReference="9" causality="parameter" variability="fixed" initial="exact"><Real start="-1e300"/></ScalarVariable>
     <ScalarVariable name="phi" valueReference="10" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="dphi" valueReference="11" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+    <ScalarVariable name="theta_neg" valueReference="12" causality="output" variability="continuous" initial="calculated" description="minus theta (an export whose output is the negated state)"><Real/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="4"/>
       <Unknown index="5"/>
+      <Unknown index="13"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="4"/>
       <Unknown index="5"/>
+      <Unknown index="13"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
