@@ -25,12 +25,17 @@ Leaves run the exact scan of 2., so the search as a whole is exact.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from time import perf_counter
+
 import numba as nb
 import numpy as np
 
 from .model import ModelError
 
 __all__ = [
+    "Certificate",
     "SubsetSumTable",
     "build_table",
     "checked",
@@ -198,38 +203,58 @@ def _lower_bound_sq(q, dirs, lo, hi, level):
 
 
 @nb.njit(cache=True, fastmath=False)
-def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, target):
-    """Exact search: DFS over the head columns, sorted scan at each leaf.
+def _start(n_head, target):
+    """A fresh search state for one target: (resid, state, order, bits, best_bits, f, i).
 
-    Returns (best squared distance, head bits as int64 code, table code, nodes).
+    ``resid[l]`` is the residual after fixing head columns 0..l-1, ``state[l]`` how many
+    children of level l were tried (0, 1, 2), ``order[l]`` which bit is tried first,
+    ``bits`` the head bits on the current path and ``best_bits`` those of the incumbent.
+    ``f = [best, gap_lb]`` (incumbent squared distance; least bound of a node pruned by the
+    gap) and ``i = [level, best table code, leaves, done]``.
+    """
+    d = target.shape[0]
+    resid = np.empty((n_head + 1, d))
+    resid[0, :] = target
+    state = np.zeros(n_head + 1, dtype=np.int64)
+    order = np.zeros(n_head + 1, dtype=np.int64)
+    bits = np.zeros(n_head, dtype=np.int8)
+    best_bits = np.zeros(n_head, dtype=np.int8)
+    f = np.array([np.inf, np.inf])
+    i = np.zeros(4, dtype=np.int64)
+    return resid, state, order, bits, best_bits, f, i
+
+
+@nb.njit(cache=True, fastmath=False)
+def _search(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, gap, budget, resid, state, order, bits,
+            best_bits, f, i):
+    """Resumable search: DFS over the head columns, the exact sorted scan at each leaf.
+
+    Runs at most ``budget`` node steps from the state of :func:`_start` (updated in
+    place) and returns True once the tree is exhausted. A node is pruned when its bound
+    reaches the incumbent (exact), or ``best - gap`` (then its bound is kept in
+    ``f[1]``): the result is within ``gap`` of the optimum, which is at least
+    ``min(best, f[1])``, and with ``gap = 0`` it is the optimum.
     The one function of the packages over 60 lines, on purpose: a numba kernel whose
     explicit stack (residual, child state and order per level) reads best in one piece.
     """
     n_head = head.shape[0]
-    d = target.shape[0]
-    best = np.inf
-    best_table = np.int64(0)
-    best_head = np.int64(0)
-    if n_head == 0:
-        best, best_table = _scan(first, sums, codes, buckets, grid, target, best, best_table)
-        return best, best_head, best_table, 1
-    # Explicit stack: residual per level, next choice to try, choice order.
-    resid = np.empty((n_head + 1, d))
-    resid[0, :] = target
-    state = np.zeros(n_head + 1, dtype=np.int64)  # 0: first child next, 1: second, 2: done
-    order = np.zeros(n_head + 1, dtype=np.int64)  # which bit value is tried first
-    code = np.int64(0)
-    level = 0
-    nodes = 0
-    # decide child order at the root
-    while True:
+    d = resid.shape[1]
+    best, gap_lb = f[0], f[1]
+    level, best_table, leaves = i[0], i[1], i[2]
+    done = False
+    steps = 0
+    while steps < budget:
+        steps += 1
         if level == n_head:
-            nodes += 1
+            leaves += 1
             before = best
             best, tcode = _scan(first, sums, codes, buckets, grid, resid[level], best, best_table)
             if best < before:
                 best_table = tcode
-                best_head = code
+                best_bits[:] = bits
+            if level == 0:
+                done = True
+                break
             level -= 1
             continue
         if state[level] == 0:
@@ -244,8 +269,8 @@ def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targe
             order[level] = 1 if s1 < s0 else 0
         if state[level] >= 2:
             state[level] = 0
-            code &= ~(np.int64(1) << level)
             if level == 0:
+                done = True
                 break
             level -= 1
             continue
@@ -253,14 +278,56 @@ def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targe
         state[level] += 1
         for c in range(d):
             resid[level + 1, c] = resid[level, c] - bit * head[level, c]
-        if _lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1) >= best:
+        bound = _lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1)
+        if bound >= best:
             continue
-        if bit == 1:
-            code |= np.int64(1) << level
-        else:
-            code &= ~(np.int64(1) << level)
+        if bound >= best - gap:
+            if bound < gap_lb:
+                gap_lb = bound
+            continue
+        bits[level] = bit
         level += 1
-    return best, best_head, best_table, nodes
+    f[0], f[1] = best, gap_lb
+    i[0], i[1], i[2], i[3] = level, best_table, leaves, 1 if done else 0
+    return done
+
+
+@nb.njit(cache=True, fastmath=False)
+def _open_bound(head, dirs, lo, hi, resid, state, order, level):
+    """The least bound over the nodes a stopped search has not explored yet: the untried
+    children on its stack (and the leaf it stands on). With the incumbent and the gap
+    bound it bounds the optimum from below."""
+    n_head = head.shape[0]
+    d = resid.shape[1]
+    out = np.inf
+    q = np.empty(d)
+    if level == n_head:
+        out = _lower_bound_sq(resid[level], dirs, lo, hi, level)
+        level -= 1
+    for lvl in range(level, -1, -1):
+        if state[lvl] == 0:  # not entered: the node itself
+            b = _lower_bound_sq(resid[lvl], dirs, lo, hi, lvl)
+            if b < out:
+                out = b
+            continue
+        if state[lvl] == 1:  # its second child is untried
+            bit = 1 - order[lvl]
+            for c in range(d):
+                q[c] = resid[lvl, c] - bit * head[lvl, c]
+            b = _lower_bound_sq(q, dirs, lo, hi, lvl + 1)
+            if b < out:
+                out = b
+    return out
+
+
+@nb.njit(cache=True, fastmath=False)
+def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, target, gap):
+    """Search one target to the end: (best squared distance, head bits, table code, leaves);
+    exact with ``gap = 0``, else within ``gap`` of the optimum."""
+    resid, state, order, bits, best_bits, f, i = _start(head.shape[0], target)
+    _search(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, gap, np.int64(1) << 62, resid, state,
+            order, bits, best_bits, f, i)
+    return f[0], best_bits, i[1], i[2]
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -269,24 +336,59 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, dirs, 
     d = cr.shape[0]
     r = cr.copy()
     for j in range(d):
-        for i in range(x.shape[0]):
-            r[j] += Mr[j, i] * x[i]
-    cost, hcode, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, r)
+        for k in range(x.shape[0]):
+            r[j] += Mr[j, k] * x[k]
+    cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, r, 0.0)
     bits = np.zeros(n_head + m, dtype=np.int8)
-    for p in range(n_head):
-        bits[p] = (hcode >> p) & 1
+    bits[:n_head] = hbits
     for p in range(m):
         bits[n_head + p] = (tcode >> p) & 1
     return bits, cost, nodes
 
 
 @nb.njit(cache=True, parallel=True)
-def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, out_cost, out_head, out_table):
-    for i in nb.prange(targets.shape[0]):
-        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets[i])
-        out_cost[i] = c
-        out_head[i] = h
-        out_table[i] = t
+def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, gap, out_cost, out_head,
+                out_table):
+    for s in nb.prange(targets.shape[0]):
+        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets[s], gap)
+        out_cost[s] = c
+        out_head[s, :] = h
+        out_table[s] = t
+
+
+#: Node steps of one compiled slice of :meth:`ExactTailKernel.search` (a few ms).
+SLICE_STEPS = 50_000
+
+
+def _check_gap(gap) -> float:
+    if not (isinstance(gap, (int, float)) and math.isfinite(gap) and gap >= 0):
+        raise ModelError("gap", f"must be a finite number >= 0, got {gap!r}")
+    return float(gap)
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """A search's answer with its proof: ``cost`` is achieved by ``bits``, and no binary
+    sequence does better than ``lower_bound``. ``status``: ``"optimal"`` (exhausted with
+    no gap pruning: cost is the optimum), ``"within gap"`` (cost - lower_bound <= gap), or
+    ``"time limit"`` (stopped; the gap reached is :attr:`gap_reached`)."""
+
+    bits: np.ndarray
+    cost: float
+    lower_bound: float
+    leaves: int
+    elapsed: float
+    status: str
+    gap: float
+
+    @property
+    def gap_reached(self) -> float:
+        return max(0.0, self.cost - self.lower_bound)
+
+    @property
+    def proven(self) -> bool:
+        """Whether the cost is within the requested gap of the optimum."""
+        return self.status != "time limit" or self.gap_reached <= self.gap
 
 
 class ExactTailKernel:
@@ -295,10 +397,19 @@ class ExactTailKernel:
     ``G`` is (n, d): row i is the weighted column of the i-th input of the tail.
     """
 
-    def __init__(self, G: np.ndarray, *, table: SubsetSumTable | None = None, rotation: np.ndarray | None = None):
+    def __init__(
+        self,
+        G: np.ndarray,
+        *,
+        table: SubsetSumTable | None = None,
+        rotation: np.ndarray | None = None,
+        table_columns: int = M_MAX,
+    ):
+        """``table_columns``: how many of the last columns go into the sorted table (at most
+        :data:`M_MAX`; fewer makes the search tree deeper, as the tests want)."""
         G = checked("columns", G, ndim=2)
         self.n, self.d = G.shape
-        self.m = min(self.n, M_MAX)
+        self.m = min(self.n, M_MAX, int(table_columns))
         self.n_head = self.n - self.m
         tail = G[self.n_head :]
         if rotation is None:
@@ -337,11 +448,40 @@ class ExactTailKernel:
         """As :meth:`solve` for the target ``M @ x + c``."""
         return solve_prepared(self.affine_args(M, c), x)
 
-    def solve_many(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bits (S, n) and squared distances (S,) for many targets, in parallel."""
-        return self.solve_rows(checked("targets", targets, ndim=2, width=self.d))
+    def solve_many(self, targets: np.ndarray, *, gap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Bits (S, n) and squared distances (S,) for many targets, in parallel (each within
+        ``gap`` of its optimum; exact with 0)."""
+        return self.solve_rows(checked("targets", targets, ndim=2, width=self.d), gap=gap)
 
-    def solve_rows(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def search(
+        self, target: np.ndarray, *, gap: float = 0.0, time_limit: float = math.inf, slice_steps: int = 0
+    ) -> Certificate:
+        """One target (unrotated) with a certificate: the search runs in compiled slices
+        of :data:`SLICE_STEPS` node steps, so that Ctrl-C (a ``KeyboardInterrupt`` between
+        slices) stops it within a fraction of a second, and stops once the incumbent is
+        within ``gap`` of the optimum (proven) or at ``time_limit`` seconds (the gap
+        reached is reported)."""
+        gap = _check_gap(gap)
+        t0 = perf_counter()
+        r = np.ascontiguousarray(checked("target", target, ndim=1, width=self.d) @ self.rotation)
+        st = _start(self.n_head, r)
+        core = self._core()
+        done = False
+        while not done:
+            done = _search(*core, gap, slice_steps or SLICE_STEPS, *st)
+            if not done and perf_counter() - t0 > time_limit and st[5][0] < math.inf:  # stop once there is an incumbent
+                break
+        resid, state, order, _, best_bits, f, i = st
+        bound = min(f[0], f[1])
+        if not done:
+            bound = min(bound, _open_bound(self.head, self.dirs, self.lo, self.hi, resid, state, order, int(i[0])))
+        bits = np.zeros(self.n, dtype=np.int8)
+        bits[: self.n_head] = best_bits
+        bits[self.n_head :] = (int(i[1]) >> np.arange(self.m, dtype=np.int64)) & 1
+        status = ("optimal" if f[1] == math.inf else "within gap") if done else "time limit"
+        return Certificate(bits, float(f[0]), max(0.0, float(bound)), int(i[2]), perf_counter() - t0, status, gap)
+
+    def solve_rows(self, targets: np.ndarray, *, gap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`solve_many` for targets the caller derived from checked input.
 
         :class:`~.tails.TailSolver` maps estimates within :data:`LIMIT` through the
@@ -354,19 +494,11 @@ class ExactTailKernel:
         r = np.ascontiguousarray(np.asarray(targets, dtype=np.float64) @ self.rotation)
         S = r.shape[0]
         cost = np.empty(S)
-        hcode = np.empty(S, dtype=np.int64)
+        head = np.zeros((S, self.n_head), dtype=np.int8)
         tcode = np.empty(S, dtype=np.int64)
-        _solve_many(
-            *self._core(),
-            r,
-            cost,
-            hcode,
-            tcode,
-        )
-        shifts = np.arange(self.n_head, dtype=np.int64)
+        _solve_many(*self._core(), r, _check_gap(gap), cost, head, tcode)
         bits = np.zeros((S, self.n), dtype=np.int8)
-        if self.n_head:
-            bits[:, : self.n_head] = (hcode[:, None] >> shifts) & 1
+        bits[:, : self.n_head] = head
         bits[:, self.n_head :] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1
         return bits, cost
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from time import perf_counter
 
 import numba as nb
 import numpy as np
@@ -13,7 +14,7 @@ from .objective import open_loop_covariance
 from .switching import switch_ons, switching_energy, transitions
 from .tails import tail_solver
 
-__all__ = ["OpenLoopPlan", "nominal_trajectory", "open_loop_from_bits", "open_loop_plan"]
+__all__ = ["OpenLoopPlan", "default_gap", "nominal_trajectory", "open_loop_from_bits", "open_loop_plan"]
 
 
 @dataclass(frozen=True)
@@ -36,27 +37,42 @@ class OpenLoopPlan:
     objective: float
     method: str = "exact"
     proven_optimal: bool = True
+    lower_bound: float | None = None  # proven: no sequence has a smaller objective
+    gap: float = 0.0  # objective - lower_bound
+    gap_limit: float = 0.0  # the gap asked for ([planning] open_loop_gap)
+    proven: bool = True  # gap <= gap_limit (False: the time limit came first)
+    status: str = "optimal"  # "optimal", "within gap", "time limit", or "given"
+    solve_time: float = 0.0
 
 
 @nb.njit(cache=True)
-def _dfs_penalized(G, r, rho, dirs, lo, hi):
-    """Exact min ||G'b - r||^2 + rho * transitions(b) over b in {0,1}^n, u(-1) = 0.
+def _penalized_start(n, r):
+    """A fresh state for :func:`_penalized_search`: (resid, trans, state, bits, best_bits, f, i)."""
+    resid = np.empty((n + 1, r.shape[0]))
+    resid[0] = r
+    trans = np.zeros(n + 1, dtype=np.int64)
+    state = np.zeros(n + 1, dtype=np.int64)
+    bits = np.zeros(n, dtype=np.int8)
+    best_bits = np.zeros(n, dtype=np.int8)
+    f = np.array([np.inf, np.inf])  # incumbent, least bound pruned by the gap
+    i = np.zeros(2, dtype=np.int64)  # level, done
+    return resid, trans, state, bits, best_bits, f, i
+
+
+@nb.njit(cache=True)
+def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bits, best_bits, f, i):
+    """Min ||G'b - r||^2 + rho * transitions(b) over b in {0,1}^n, u(-1) = 0, resumable.
 
     Depth-first over all inputs in time order; a node is pruned when its
     transitions so far times rho plus the squared distance from its residual to
     the zonotope of the free inputs (the lower bound of :mod:`._tail_exact`)
-    reaches the incumbent.
+    reaches the incumbent, or ``incumbent - gap`` (its bound then kept in ``f[1]``).
+    At most ``budget`` steps per call; returns True when the tree is exhausted.
     """
     n, d = G.shape
-    best = np.inf
-    best_bits = np.zeros(n, dtype=np.int8)
-    bits = np.zeros(n, dtype=np.int8)
-    resid = np.empty((n + 1, d))
-    resid[0] = r
-    trans = np.zeros(n + 1, dtype=np.int64)
-    state = np.zeros(n + 1, dtype=np.int64)
-    level = 0
-    while level >= 0:
+    best, gap_lb, level = f[0], f[1], i[0]
+    done = False
+    for _ in range(budget):
         if level == n:
             cost = rho * trans[n]
             for c in range(d):
@@ -68,6 +84,9 @@ def _dfs_penalized(G, r, rho, dirs, lo, hi):
             continue
         if state[level] >= 2:
             state[level] = 0
+            if level == 0:
+                done = True
+                break
             level -= 1
             continue
         prev = bits[level - 1] if level > 0 else 0
@@ -76,12 +95,56 @@ def _dfs_penalized(G, r, rho, dirs, lo, hi):
         for c in range(d):
             resid[level + 1, c] = resid[level, c] - bit * G[level, c]
         trans[level + 1] = trans[level] + (1 if bit != prev else 0)
-        bound_sq = _tail_exact._lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1)
-        if bound_sq + rho * trans[level + 1] >= best:
+        bound = _tail_exact._lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1) + rho * trans[level + 1]
+        if bound >= best:
+            continue
+        if bound >= best - gap:
+            gap_lb = min(gap_lb, bound)
             continue
         bits[level] = bit
         level += 1
-    return best_bits, best
+    f[0], f[1], i[0], i[1] = best, gap_lb, level, 1 if done else 0
+    return done
+
+
+@nb.njit(cache=True)
+def _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, level):
+    """The least bound over the nodes a stopped :func:`_penalized_search` has not explored."""
+    out = np.inf
+    q = np.empty(resid.shape[1])
+    n = G.shape[0]
+    if level == n:  # a leaf not evaluated yet
+        out = rho * trans[n] + np.sum(resid[n] ** 2)
+    for lvl in range(min(level, n - 1), -1, -1):
+        if state[lvl] == 1:  # the second child is untried
+            prev = bits[lvl - 1] if lvl > 0 else 0
+            bit = 1 - prev
+            for c in range(q.shape[0]):
+                q[c] = resid[lvl, c] - bit * G[lvl, c]
+            b = _tail_exact._lower_bound_sq(q, dirs, lo, hi, lvl + 1) + rho * (trans[lvl] + 1)
+            out = min(out, b)
+        elif state[lvl] == 0:
+            out = min(out, _tail_exact._lower_bound_sq(resid[lvl], dirs, lo, hi, lvl) + rho * trans[lvl])
+    return out
+
+
+def _penalized(G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0) -> _tail_exact.Certificate:
+    """Eq. (23)'s search in compiled slices (Ctrl-C between them), with its certificate."""
+    t0 = perf_counter()
+    dirs = _tail_exact.directions(G.shape[1])
+    lo, hi = _tail_exact.zonotope_bounds(G, dirs)
+    st = _penalized_start(G.shape[0], r)
+    done = False
+    while not done:
+        done = _penalized_search(G, rho, dirs, lo, hi, gap, slice_steps or _tail_exact.SLICE_STEPS, *st)
+        if not done and perf_counter() - t0 > time_limit and st[5][0] < np.inf:  # stop once there is an incumbent
+            break
+    resid, trans, state, bits, best_bits, f, i = st
+    bound = min(f[0], f[1])
+    if not done:
+        bound = min(bound, _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, int(i[0])))
+    status = ("optimal" if f[1] == np.inf else "within gap") if done else "time limit"
+    return _tail_exact.Certificate(best_bits.copy(), float(f[0]), max(0.0, float(bound)), 0, perf_counter() - t0, status, gap)
 
 
 def nominal_trajectory(model: DesignModel, bits) -> np.ndarray:
@@ -94,31 +157,61 @@ def nominal_trajectory(model: DesignModel, bits) -> np.ndarray:
     return x
 
 
-def open_loop_plan(model: DesignModel, *, energy_weight: float = 0.0, C_act: float = 1e-9) -> OpenLoopPlan:
-    r"""Step 1: the optimal open-loop sequence from the mean initial state, exactly.
+def default_gap(model: DesignModel) -> float:
+    """The default ``[planning] open_loop_gap``: 1e-9 x trace(W P_N) with no measurement, far
+    below anything the closed loop can feel (its cost is at least trace(W P_N) reduced)."""
+    return 1e-9 * float(np.trace(model.W @ open_loop_covariance(model)))
+
+
+def open_loop_plan(
+    model: DesignModel,
+    *,
+    energy_weight: float = 0.0,
+    C_act: float = 1e-9,
+    gap: float | None = None,
+    time_limit: float = 30.0,
+) -> OpenLoopPlan:
+    r"""Step 1: the optimal open-loop sequence from the mean initial state, with a certificate.
 
     Eq. (17): :math:`\min_u \|\sum_i A^{N-1-i} B u(i) - x_d\|^2_W` (from x(0) = x0,
     the mean). With ``energy_weight`` :math:`\lambda > 0`, eq. (23) is added:
     :math:`\lambda J_C`, :math:`J_C = \frac12 C_\mathrm{act} u_\max^2
     \sum_k (u(k) - u(k-1))^2`, in cost units per joule.
+
+    The search (:mod:`._tail_exact`, branch and bound) stops once the best sequence is
+    proven within ``gap`` of the optimum (absolute, default :func:`default_gap`; 0 asks
+    for the exact optimum) or after ``time_limit`` seconds, and the plan carries the proven
+    ``lower_bound`` and the gap reached. Where exactness is cheap (N = 25) the search ends
+    with no gap pruning and the plan is the exact optimum.
     """
     if not (np.isfinite(energy_weight) and energy_weight >= 0):
         raise ModelError("energy_weight", f"must be a finite number >= 0, got {energy_weight!r}")
     if not (np.isfinite(C_act) and C_act >= 0):
         raise ModelError("C_act", f"must be a finite capacitance >= 0 F, got {C_act!r}")
+    if not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise ModelError("time_limit", f"must be a positive number of seconds, got {time_limit!r}")
+    gap = default_gap(model) if gap is None else _tail_exact._check_gap(gap)
     solver = tail_solver(model)
     rho = energy_weight * switching_energy(C_act, model.levels)
     if rho == 0.0:
-        bits = solver.solve(model.x0, 0).bits
+        cert = solver.kernel(0).search(solver.target(model.x0, 0), gap=gap, time_limit=time_limit)
     else:
         G = _tail_exact.checked("columns", solver.columns(0), ndim=2)
         r = _tail_exact.checked("target", solver.target(model.x0, 0), ndim=1, width=G.shape[1])
         if not (np.isfinite(rho) and rho <= _tail_exact.LIMIT):
             raise ModelError("energy_weight", f"energy_weight x switching energy = {rho:g} is out of range")
-        dirs = _tail_exact.directions(model.n_states)
-        lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-        bits, _ = _dfs_penalized(G, r, rho, dirs, lo, hi)
-    return open_loop_from_bits(model, bits, energy_weight=energy_weight, C_act=C_act, method="exact")
+        cert = _penalized(G, r, rho, gap=gap, time_limit=time_limit)
+    plan = open_loop_from_bits(model, cert.bits, energy_weight=energy_weight, C_act=C_act, method="exact")
+    return replace(
+        plan,
+        proven_optimal=cert.status == "optimal",
+        lower_bound=cert.lower_bound,
+        gap=max(0.0, plan.objective - cert.lower_bound),
+        gap_limit=gap,
+        proven=cert.proven,
+        status=cert.status,
+        solve_time=cert.elapsed,
+    )
 
 
 def open_loop_from_bits(
@@ -144,4 +237,7 @@ def open_loop_from_bits(
         objective=nominal + energy_weight * per_transition * n_trans,
         method=method,
         proven_optimal=method == "exact",
+        lower_bound=nominal + energy_weight * per_transition * n_trans if method == "exact" else None,
+        proven=method == "exact",
+        status="optimal" if method == "exact" else "given",
     )
