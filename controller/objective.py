@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
+from time import perf_counter
 
 import numpy as np
 
@@ -107,6 +108,9 @@ class ScheduleResult:
     evaluated: int
     success: bool = True
     message: str = "optimal over the allowed times"
+    lower_bound: float | None = None  # proven: no allowed set of times does better
+    gap: float = 0.0  # reduced_cost - lower_bound (0: optimal)
+    solve_time: float = 0.0
 
 
 def shift_earlier(times, N: int, *, steps_to_act: int = 2, delay: int = 0) -> tuple[int, ...]:
@@ -128,7 +132,9 @@ def schedule_measurements(
     *,
     method: str = "auto",
     allowed=None,
-    max_exhaustive: int = 200_000,
+    max_exhaustive: int = 2_000,
+    gap: float = 0.0,
+    time_limit: float = 30.0,
 ) -> ScheduleResult:
     """Best ``a`` measurement times minimising the reduced objective, eq. (18).
 
@@ -139,13 +145,15 @@ def schedule_measurements(
         Number of measurements.
     method : {"auto", "exhaustive", "branch_and_bound"}
         ``"exhaustive"`` evaluates all C(N, a) sets (vectorised);
-        ``"branch_and_bound"`` is exact too: it fixes times in increasing order and
-        prunes a partial set with the cost of measuring at *every* later step, a
-        valid lower bound because an extra measurement never increases the
-        covariance (the Riccati map is monotone). ``"auto"`` uses exhaustive up to
-        ``max_exhaustive`` sets.
+        ``"branch_and_bound"`` is the compiled search of :mod:`._schedule_bb` (times fixed
+        from the last backwards, bounded by measuring at every earlier step), exact when it
+        finishes. ``"auto"`` uses exhaustive up to ``max_exhaustive`` sets.
     allowed : iterable of int, optional
         Steps at which the sensor may be used (default all of 0..N-1).
+    gap, time_limit :
+        The branch and bound stops once its best set is within ``gap`` of the optimum
+        (0: exact) or after ``time_limit`` seconds; the result carries the proven
+        ``lower_bound`` and the ``gap`` reached, and says which in ``message``.
     """
     a = model.check_measurement_count(a)
     steps = tuple(range(model.N)) if allowed is None else model.check_times(allowed, name="allowed steps")
@@ -154,51 +162,56 @@ def schedule_measurements(
     if method not in {"auto", "exhaustive", "branch_and_bound"}:
         raise ModelError("method", f"must be 'auto', 'exhaustive' or 'branch_and_bound', got {method!r}")
     if a == 0:
-        return ScheduleResult((), reduced_objective(model, ()), "exhaustive", 1)
+        cost = reduced_objective(model, ())
+        return ScheduleResult((), cost, "exhaustive", 1, lower_bound=cost)
     from math import comb
 
     count = comb(len(steps), a)
     if method == "exhaustive" or (method == "auto" and count <= max_exhaustive):
-        combos = np.array(list(combinations(steps, a)), dtype=int)
-        masks = np.zeros((len(combos), model.N), dtype=bool)
-        np.put_along_axis(masks, combos, True, axis=1)
-        costs = np.empty(len(combos))
-        for lo in range(0, len(combos), 20_000):
-            costs[lo : lo + 20_000] = reduced_objective_batch(model, masks[lo : lo + 20_000])
-        best = int(np.argmin(costs))
-        times = tuple(int(t) for t in combos[best])
-        return ScheduleResult(times, reduced_objective(model, times), "exhaustive", len(combos))
-    return _branch_and_bound(model, a, steps)
+        return _exhaustive(model, a, steps)
+    return _branch_and_bound(model, a, steps, gap=gap, time_limit=time_limit)
 
 
-def _branch_and_bound(model: DesignModel, a: int, steps: tuple[int, ...]) -> ScheduleResult:
-    best_cost, best_times, evaluated = np.inf, (), 0
+def _exhaustive(model: DesignModel, a: int, steps: tuple[int, ...]) -> ScheduleResult:
+    t0 = perf_counter()
+    combos = np.array(list(combinations(steps, a)), dtype=int)
+    masks = np.zeros((len(combos), model.N), dtype=bool)
+    np.put_along_axis(masks, combos, True, axis=1)
+    costs = np.empty(len(combos))
+    for lo in range(0, len(combos), 20_000):
+        costs[lo : lo + 20_000] = reduced_objective_batch(model, masks[lo : lo + 20_000])
+    best = int(np.argmin(costs))
+    times = tuple(int(t) for t in combos[best])
+    cost = reduced_objective(model, times)
+    return ScheduleResult(times, cost, "exhaustive", len(combos), lower_bound=cost, solve_time=perf_counter() - t0)
 
-    def cost(times) -> float:
-        nonlocal evaluated
-        evaluated += 1
-        mask = np.zeros((1, model.N), dtype=bool)
-        mask[0, list(times)] = True
-        return float(reduced_objective_batch(model, mask)[0])
 
-    def visit(prefix: tuple[int, ...], start: int) -> None:
-        nonlocal best_cost, best_times
-        remaining = a - len(prefix)
-        if remaining == 0:
-            c = cost(prefix)
-            if c < best_cost:
-                best_cost, best_times = c, prefix
-            return
-        for i in range(start, len(steps) - remaining + 1):
-            candidate = prefix + (steps[i],)
-            # Lower bound: measure at every allowed step after the new one.
-            bound = cost(candidate + steps[i + 1 :]) if remaining > 1 else cost(candidate)
-            if remaining == 1:
-                if bound < best_cost:
-                    best_cost, best_times = bound, candidate
-                continue
-            if bound < best_cost:
-                visit(candidate, i + 1)
+def _branch_and_bound(model: DesignModel, a: int, steps, *, gap: float, time_limit: float) -> ScheduleResult:
+    """The compiled search in slices (Ctrl-C between them), with its certificate."""
+    from ._schedule_bb import ScheduleSearch
 
-    visit((), 0)
-    return ScheduleResult(tuple(best_times), reduced_objective(model, best_times), "branch_and_bound", evaluated)
+    t0 = perf_counter()
+    allowed = np.zeros(model.N, dtype=bool)
+    allowed[list(steps)] = True
+    search = ScheduleSearch(model, a, allowed)
+    state = search.start()
+    done = False
+    while not done:
+        done = search.run(state, gap, 20_000)
+        if not done and perf_counter() - t0 > time_limit and state[6][0] < np.inf:
+            break
+    best_times, f, i = state[5], state[6], state[7]
+    bound = min(f[0], f[1]) if done else min(f[0], f[1], search.open_bound(state))
+    times = tuple(sorted(int(t) for t in best_times))
+    cost = reduced_objective(model, times)
+    reached = max(0.0, float(f[0]) - bound)  # in the search's own arithmetic
+    bound = cost - reached
+    if done and f[1] == np.inf:
+        message = "optimal over the allowed times"
+    elif done:
+        message = f"within the gap {gap:g} of the optimum"
+    else:
+        message = f"stopped at the time limit of {time_limit:g} s, {reached:.3g} from the proven bound"
+    return ScheduleResult(
+        times, cost, "branch_and_bound", int(i[1]), True, message, float(bound), reached, perf_counter() - t0
+    )

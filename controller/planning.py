@@ -57,6 +57,8 @@ def plan(
     C_act: float = 1e-9,
     steps_to_act: int = 2,
     measurement_times=None,
+    open_loop_gap: float | None = None,
+    time_limit: float = 30.0,
 ) -> Plan:
     """Plan a motion with ``a`` measurements (the three steps of Section IV).
 
@@ -64,14 +66,15 @@ def plan(
     measurement; ``"auto"`` runs the multiple-update algorithm. Measurement times
     that leave fewer than ``steps_to_act`` inputs after the last update are moved
     earlier (Section V-B3). ``measurement_times`` fixes the times instead of
-    searching.
+    searching. ``open_loop_gap`` and ``time_limit`` bound the searches (see
+    :func:`.openloop.open_loop_plan`; the gap also applies to the tails of Step 3).
     """
     if policy not in POLICIES:
         raise ModelError("update policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
     if isinstance(delay, bool) or int(delay) != delay or delay < 0:
         raise ModelError("computation delay", f"must be an integer number of steps >= 0, got {delay!r}")
     delay = int(delay)
-    ol = open_loop_plan(model, energy_weight=energy_weight, C_act=C_act)
+    ol = open_loop_plan(model, energy_weight=energy_weight, C_act=C_act, gap=open_loop_gap, time_limit=time_limit)
     sched, final = _measurement_times(model, a, measurement_times, delay=delay, steps_to_act=steps_to_act)
     shifted = (sched.times[-1] - final[-1]) if final else 0
     if final:

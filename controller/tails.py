@@ -24,6 +24,7 @@ from . import _tail_exact
 from .model import DesignModel, ModelError
 
 __all__ = [
+    "EXACT_TAIL_LENGTH",
     "METHODS",
     "TailBatch",
     "TailResult",
@@ -33,6 +34,11 @@ __all__ = [
     "solve_tails",
     "tail_solver",
 ]
+
+#: Tails up to this many inputs are solved exactly in one compiled call; longer ones to a
+#: gap with a certificate (near-exact sequences abound there, and proving the last digits
+#: is what costs: N = 45 took 20 s exactly, 10 ms to the default gap).
+EXACT_TAIL_LENGTH = 32
 
 #: Backends of :func:`solve_tail`: a proven optimum ("exact", "mitm"), Bonmin
 #: through CasADi, and CPLEX (optional extra).
@@ -58,6 +64,7 @@ class TailResult:
     message: str
     solve_time: float
     nodes: int | None = None
+    lower_bound: float | None = None  # proven bound on the optimum (None: cost is the optimum or unknown)
 
     @property
     def inputs(self) -> np.ndarray | None:
@@ -69,13 +76,15 @@ class TailResult:
 
 @dataclass(frozen=True)
 class TailBatch:
-    """Many tails of one length solved together (exact)."""
+    """Many tails of one length solved together: exact, or each within ``gap`` of its
+    optimum for tails longer than :data:`EXACT_TAIL_LENGTH`."""
 
     Tu: int
     bits: np.ndarray
     costs: np.ndarray
     method: str = "exact"
     proven_optimal: bool = True
+    gap: float = 0.0
 
 
 def _bits(code: int, n: int) -> np.ndarray:
@@ -124,11 +133,17 @@ class TailSolver:
     ----------
     model : DesignModel
     time_limit : float
-        Seconds per solve for the "bonmin" and "cplex" backends.
+        Seconds per solve for the "bonmin" and "cplex" backends, and for an exact tail
+        longer than :data:`EXACT_TAIL_LENGTH`.
+    gap : float, optional
+        Tails longer than :data:`EXACT_TAIL_LENGTH` are solved to within this absolute
+        gap of the optimum, with a certificate (default: 1e-9 x trace(W P_N), see
+        :func:`.openloop.default_gap`); shorter ones exactly, in one compiled call.
     """
 
     model: DesignModel
     time_limit: float = 10.0
+    gap: float | None = None
     _kernels: dict = field(default_factory=dict, repr=False)
     _prepared: dict = field(default_factory=dict, repr=False)
     _bonmin: dict = field(default_factory=dict, repr=False)
@@ -174,6 +189,17 @@ class TailSolver:
                 self._kernels[n] = _tail_exact.ExactTailKernel(G)
         return self._kernels[n]
 
+    def tail_gap(self, Tu: int) -> float:
+        """The gap a tail from Tu is solved to: 0 (exact) up to :data:`EXACT_TAIL_LENGTH`
+        inputs, else :attr:`gap`."""
+        if self.model.N - Tu <= EXACT_TAIL_LENGTH:
+            return 0.0
+        if self.gap is None:
+            from .openloop import default_gap
+
+            self.gap = default_gap(self.model)
+        return self.gap
+
     def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
         """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
         xhat = _tail_exact.checked("xhat", xhat, ndim=1, width=self.model.n_states)
@@ -184,10 +210,27 @@ class TailSolver:
         Tu = self._check_Tu(Tu)
         if method not in METHODS:
             raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
+        if method == "exact" and self.tail_gap(Tu) > 0:
+            return self._solve_certified(xhat, Tu)
         if method == "exact" and Tu < self.model.N:
             self._prepared[Tu] = self.kernel(Tu).affine_args(*self.target_map(Tu))
             return self._solve_prepared(self._prepared[Tu], xhat, Tu)
         return self._solve_other(xhat, Tu, method)
+
+    def _solve_certified(self, xhat: np.ndarray, Tu: int) -> TailResult:
+        """A long tail: the search in slices, within :meth:`tail_gap` or the time limit."""
+        cert = self.kernel(Tu).search(self.target(xhat, Tu), gap=self.tail_gap(Tu), time_limit=self.time_limit)
+        exact = cert.status == "optimal"
+        if exact:
+            message = "proven optimal"
+        elif cert.proven:
+            message = f"within {cert.gap_reached:.3g} of the optimum (gap {cert.gap:.3g})"
+        else:
+            message = f"stopped at the time limit of {self.time_limit:g} s, {cert.gap_reached:.3g} from the bound"
+        return TailResult(
+            Tu, cert.bits, self.model.levels, cert.cost, "exact", True, exact, cert.status, message,
+            cert.elapsed, cert.leaves, cert.lower_bound,
+        )
 
     def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:
         """The compiled exact solve of a tail whose kernel and target map are prepared."""
@@ -243,8 +286,9 @@ class TailSolver:
         r = self.target(xhats, Tu)
         if Tu == self.model.N:
             return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
-        bits, costs = self.kernel(Tu).solve_rows(r)
-        return TailBatch(Tu, bits, costs)
+        gap = self.tail_gap(Tu)
+        bits, costs = self.kernel(Tu).solve_rows(r, gap=gap)
+        return TailBatch(Tu, bits, costs, proven_optimal=gap == 0.0, gap=gap)
 
 
 def tail_solver(model: DesignModel, *, time_limit: float = 10.0) -> TailSolver:

@@ -166,6 +166,8 @@ class Scenario:
     ripple: Ripple
     samples: int
     rel_tol: float
+    open_loop_gap: float | None = None  # absolute; None: 1e-9 x trace(W P_N)
+    time_limit: float = 30.0  # seconds for each planning search
     text: str = field(repr=False, default="")
     data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
 
@@ -179,6 +181,8 @@ class Scenario:
             energy_weight=self.energy_weight,
             C_act=self.C_act,
             measurement_times=self.measurement_times,
+            open_loop_gap=self.open_loop_gap,
+            time_limit=self.time_limit,
         )
 
 
@@ -433,8 +437,21 @@ def _planning(src, data: dict) -> dict:
         raise planning.error("energy_weight", f"must be >= 0, got {energy_weight}")
     if C_act < 0:
         raise planning.error("C_act", f"must be >= 0 F, got {C_act}")
-    planning.check_unknown({"samples", "rel_tol", "energy_weight", "C_act"})
-    return dict(samples=samples, rel_tol=rel_tol, energy_weight=energy_weight, C_act=C_act)
+    open_loop_gap = planning.get("open_loop_gap", None, kind=float)
+    if open_loop_gap is not None and open_loop_gap < 0:
+        raise planning.error("open_loop_gap", f"must be >= 0 (0: the exact optimum), got {open_loop_gap}")
+    time_limit = planning.get("time_limit", 30.0, kind=float)
+    if not time_limit > 0:
+        raise planning.error("time_limit", f"must be a positive number of seconds, got {time_limit}")
+    planning.check_unknown({"samples", "rel_tol", "energy_weight", "C_act", "open_loop_gap", "time_limit"})
+    return dict(
+        samples=samples,
+        rel_tol=rel_tol,
+        energy_weight=energy_weight,
+        C_act=C_act,
+        open_loop_gap=open_loop_gap,
+        time_limit=time_limit,
+    )
 
 
 def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpec:

@@ -85,3 +85,38 @@ def test_a_stopped_search_reports_the_time_limit(leg):
     assert cert.status == "time limit" and not cert.proven and 0.0 <= cert.lower_bound <= cert.cost
     fine = kernel.search(target, gap=1e-9)  # a sequence within 1e-9 of the optimum exists
     assert fine.status == "within gap" and cert.lower_bound <= fine.cost
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    N=st.integers(4, 14),
+    a=st.integers(1, 4),
+    seed=st.integers(0, 2**32 - 1),
+    q=st.sampled_from([0.1, 10.0, 1000.0]),
+)
+def test_measurement_branch_and_bound_is_exhaustive_search(paper_model, N, a, seed, q):
+    """The compiled search finds the exhaustive optimum over random allowed steps."""
+    from onoff_cosim.controller.objective import schedule_measurements
+
+    rng = np.random.default_rng(seed)
+    allowed = sorted(rng.choice(N, size=max(a, int(rng.integers(a, N + 1))), replace=False).tolist())
+    model = paper_model(N=N, Q=[[q]])
+    bb = schedule_measurements(model, a, method="branch_and_bound", allowed=allowed)
+    ex = schedule_measurements(model, a, method="exhaustive", allowed=allowed)
+    assert bb.reduced_cost == pytest.approx(ex.reduced_cost, rel=1e-10)
+    assert bb.gap == 0.0 and bb.lower_bound == pytest.approx(ex.reduced_cost, rel=1e-10)
+    assert set(bb.times) <= set(allowed)
+
+
+def test_measurement_search_stopped_by_the_time_limit_still_bounds(paper_model):
+    from onoff_cosim.controller._schedule_bb import ScheduleSearch
+    from onoff_cosim.controller.objective import schedule_measurements
+
+    model = paper_model(N=40)
+    exact = schedule_measurements(model, 4, method="exhaustive")
+    search = ScheduleSearch(model, 4, np.ones(40, dtype=bool))
+    state = search.start()
+    for _ in range(3):  # three tiny slices, then stop
+        search.run(state, 0.0, 5)
+    bound = min(state[6][0], search.open_bound(state))
+    assert bound <= exact.reduced_cost * (1 + 1e-12) <= state[6][0] * (1 + 1e-12)

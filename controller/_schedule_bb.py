@@ -1,0 +1,173 @@
+"""Compiled branch and bound for the measurement times of eq. (18), with a certificate.
+
+The reduced objective of a set of times T is trace(W P_N) after the intermittent filter
+(eqs. 16, 21). The search fixes times from the *last* one backwards. For a partial set
+S = {s_1 < ... < s_j} with r times still to place before s_1, a lower bound is the cost
+of S applied to the covariance P_all(s_1) reached by measuring at *every* allowed step
+before s_1: the filter's Riccati map is monotone (a smaller prior covariance gives a
+smaller posterior, and propagation keeps the order), so no r measurements before s_1
+can leave a covariance below P_all(s_1), and the map from the covariance at s_1 to
+trace(W P_N) through S is monotone too. A complete set is evaluated exactly from the
+covariance with no earlier measurement. Children are sorted by their bounds, so a level
+stops at the first child that cannot beat the incumbent.
+
+Between measurements the covariance moves by P -> A^d P A'^d + S_d with the tables
+A^d and S_d = sum_{i<d} A^i Bw Q Bw' A'^i, so evaluating a set costs O(a) small matrix
+products, not O(N).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["ScheduleSearch"]
+
+
+@nb.njit(cache=True)
+def _measure(P, C, R):
+    """The measurement update P - P C' (C P C' + R)^-1 C P, symmetrised."""
+    S = C @ P @ C.T + R
+    K = P @ C.T @ np.linalg.inv(S)
+    out = P - K @ C @ P
+    return 0.5 * (out + out.T)
+
+
+@nb.njit(cache=True)
+def _through(P, times, start, stop, N, Apow, Spow, C, R, W):
+    """trace(W P_N) from the prior P at times[start], measuring at times[start:stop] (ascending)."""
+    for j in range(start, stop):
+        P = _measure(P, C, R)
+        nxt = times[j + 1] if j + 1 < stop else N
+        d = nxt - times[j]
+        P = Apow[d] @ P @ Apow[d].T + Spow[d]
+    return np.sum(W * P.T)
+
+
+@nb.njit(cache=True)
+def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound):
+    """The candidate times of ``level`` (before the earliest chosen time) with their bounds,
+    sorted; returns how many. ``chosen[level-1]`` is the earliest time fixed so far."""
+    upper = chosen[level - 1] if level > 0 else N
+    need = a - level - 1  # times still to place before this one
+    times = np.empty(a, dtype=np.int64)
+    for j in range(level):
+        times[a - 1 - j] = chosen[j]
+    count = 0
+    placed = 0
+    for t in range(upper):
+        if not allowed[t]:
+            continue
+        if placed >= need:  # enough allowed steps before t for the rest
+            times[a - 1 - level] = t
+            P = Pnone[t] if need == 0 else Pall[t]
+            cand[level, count] = t
+            cbound[level, count] = _through(P, times, a - 1 - level, a, N, Apow, Spow, C, R, W)
+            count += 1
+        placed += 1
+    order = np.argsort(cbound[level, :count])
+    cand[level, :count] = cand[level, :count][order]
+    cbound[level, :count] = cbound[level, :count][order]
+    return count
+
+
+@nb.njit(cache=True)
+def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, cbound, ncand, ptr, chosen, best_times,
+            f, i):
+    """Resumable depth-first search; ``f = [best, gap_lb]``, ``i = [level, nodes, started]``.
+    Returns True once the tree is exhausted (``level`` back above the root)."""
+    best, gap_lb = f[0], f[1]
+    level, nodes = i[0], i[1]
+    if i[2] == 0:
+        ncand[0] = _children(0, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound)
+        ptr[0] = 0
+        i[2] = 1
+    done = False
+    for _ in range(budget):
+        if ptr[level] >= ncand[level] or cbound[level, ptr[level]] >= best - gap:
+            if ptr[level] < ncand[level] and cbound[level, ptr[level]] < best:
+                gap_lb = min(gap_lb, cbound[level, ptr[level]])  # cut by the gap, not by the incumbent
+            if level == 0:
+                done = True
+                break
+            level -= 1
+            continue
+        k = ptr[level]
+        ptr[level] += 1
+        chosen[level] = cand[level, k]
+        nodes += 1
+        if level == a - 1:  # a complete set: the bound was its exact cost
+            if cbound[level, k] < best:
+                best = cbound[level, k]
+                best_times[:] = chosen[:a]
+            continue
+        level += 1
+        ncand[level] = _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound)
+        ptr[level] = 0
+    f[0], f[1] = best, gap_lb
+    i[0], i[1] = level, nodes
+    return done
+
+
+class ScheduleSearch:
+    """The tables of one model and measurement count, and a resumable search over them."""
+
+    def __init__(self, model, a: int, allowed: np.ndarray):
+        N, n = model.N, model.n_states
+        A = model.A
+        BQB = model.Bw @ model.Q @ model.Bw.T
+        self.Apow = np.empty((N + 1, n, n))
+        self.Spow = np.empty((N + 1, n, n))
+        self.Apow[0], self.Spow[0] = np.eye(n), np.zeros((n, n))
+        for d in range(1, N + 1):
+            self.Apow[d] = A @ self.Apow[d - 1]
+            self.Spow[d] = A @ self.Spow[d - 1] @ A.T + BQB
+        self.Pall = np.empty((N + 1, n, n))  # priors measuring at every allowed step before t
+        self.Pnone = np.empty((N + 1, n, n))  # priors with no measurement before t
+        P = Q0 = model.P0.copy()
+        for t in range(N + 1):
+            self.Pall[t] = P
+            self.Pnone[t] = self.Apow[t] @ Q0 @ self.Apow[t].T + self.Spow[t]
+            if t < N:
+                Pm = _measure(P, model.C, model.R) if allowed[t] else P
+                P = A @ Pm @ A.T + BQB
+        self.args = (
+            int(a),
+            np.ascontiguousarray(allowed, dtype=np.bool_),
+            self.Pall,
+            self.Pnone,
+            int(N),
+            self.Apow,
+            self.Spow,
+            np.ascontiguousarray(model.C, dtype=float),
+            np.ascontiguousarray(model.R, dtype=float),
+            np.ascontiguousarray(model.W, dtype=float),
+        )
+        self.a, self.N = int(a), int(N)
+
+    def start(self):
+        """A fresh search state (cand, cbound, ncand, ptr, chosen, best_times, f, i)."""
+        a, N = self.a, self.N
+        return (
+            np.zeros((a, N), dtype=np.int64),
+            np.full((a, N), np.inf),
+            np.zeros(a, dtype=np.int64),
+            np.zeros(a, dtype=np.int64),
+            np.zeros(a, dtype=np.int64),
+            np.zeros(a, dtype=np.int64),
+            np.array([np.inf, np.inf]),
+            np.zeros(3, dtype=np.int64),
+        )
+
+    def run(self, state, gap: float, budget: int) -> bool:
+        return bool(_search(*self.args, float(gap), int(budget), *state))
+
+    @staticmethod
+    def open_bound(state) -> float:
+        """The least bound of the children not yet explored on the stack of a stopped search."""
+        cand, cbound, ncand, ptr, _, _, _, i = state
+        out = np.inf
+        for level in range(int(i[0]) + 1):
+            if ptr[level] < ncand[level]:
+                out = min(out, float(cbound[level, ptr[level]]))
+        return out
