@@ -57,7 +57,23 @@ def scenario_plan(scenario: Scenario, measurements: int | None = None, *, seed: 
     kwargs = scenario.plan_kwargs()
     if kwargs["measurement_times"] is not None and len(kwargs["measurement_times"]) != a:
         kwargs["measurement_times"] = None
-    return plan(scenario.model, a, seed=seed, **kwargs)
+    p = plan(scenario.model, a, seed=seed, **kwargs)
+    _note_time_limits(scenario, p)
+    return p
+
+
+def _note_time_limits(scenario: Scenario, p: Plan) -> None:
+    """A search stopped by ``[planning] time_limit`` is said on stderr, never silent."""
+    limit = scenario.time_limit
+    if not p.open_loop.proven:
+        print(
+            f"onoff-cosim: note: {scenario.name}: the open-loop search stopped at [planning] time_limit = "
+            f"{limit:g} s; its sequence is within {p.open_loop.gap:.3g} of the optimum (asked: "
+            f"{p.open_loop.gap_limit:.3g}, [planning] open_loop_gap)",
+            file=sys.stderr,
+        )
+    if p.schedule.message.startswith("stopped"):
+        print(f"onoff-cosim: note: {scenario.name}: the measurement-time search {p.schedule.message}", file=sys.stderr)
 
 
 def run_chunk(

@@ -1,0 +1,67 @@
+"""Long horizons through the CLI: planning with certificates in the JSON, a time limit that
+is said, and Ctrl-C honoured within a second while a search runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from onoff_cosim.orchestrator.cli import main
+
+CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli import main; sys.exit(main(sys.argv[1:]))"]
+
+
+def _scenario(tmp_path, N: int, a: int, planning: str = "") -> str:
+    path = tmp_path / f"h{N}.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[task]\nN = {N}\n[sensing]\nmeasurements = {a}\n[planning]\n{planning}'
+    )
+    return str(path)
+
+
+def test_long_horizon_schedule_carries_its_certificates(tmp_path, capsys):
+    code = main(["schedule", _scenario(tmp_path, 200, 5), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    ol, ms = out["open_loop"], out["measurements"]
+    # the open loop within the default gap of 1e-9 x trace(W P_N) of the optimum, proven
+    assert ol["proven"] and ol["status"] == "within gap" and 0 <= ol["gap"] <= ol["gap_limit"]
+    assert ol["lower_bound"] == pytest.approx(ol["objective"] - ol["gap"], abs=1e-15)
+    assert ms["search"] == "branch_and_bound" and ms["gap"] == 0.0 and len(ms["searched_times"]) == 5
+    assert ms["search_message"] == "optimal over the allowed times"
+
+
+def test_paper_horizon_stays_exact(capsys):
+    code = main(["schedule", "paper-smsu", "--json"])
+    ol = json.loads(capsys.readouterr().out)["open_loop"]
+    assert code == 0 and ol["status"] == "optimal" and ol["gap"] == 0.0 and ol["proven"]
+
+
+def test_a_time_limit_is_said_and_the_gap_reported(tmp_path, capsys):
+    # N = 45 proven exactly (gap 0) takes many seconds; one second is not enough
+    t0 = time.monotonic()
+    code = main(["schedule", _scenario(tmp_path, 45, 1, "open_loop_gap = 0.0\ntime_limit = 1.0\n"), "--json"])
+    captured = capsys.readouterr()
+    ol = json.loads(captured.out)["open_loop"]
+    assert code == 0 and time.monotonic() - t0 < 20
+    assert ol["status"] == "time limit" and not ol["proven"] and ol["gap"] > 0
+    assert "the open-loop search stopped at [planning] time_limit = 1 s" in captured.err
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child process")
+def test_ctrl_c_stops_planning_within_a_second(tmp_path):
+    scenario = _scenario(tmp_path, 45, 1, "open_loop_gap = 0.0\ntime_limit = 600.0\n")
+    proc = subprocess.Popen(CLI + ["schedule", scenario, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(4.0)  # imports, compiled kernels loaded, the exact search under way
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    code = proc.wait(timeout=10)
+    assert code == 130 and time.monotonic() - t0 < 1.0
+    assert proc.stdout.read() == b""
