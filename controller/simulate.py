@@ -70,8 +70,12 @@ class OnlineController:
         time_limit: float = 10.0,
         batch: int | None = None,
         lut=None,
+        tail_gap: float | None = None,
     ):
+        """``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
+        within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`)."""
         self.model = model
+        self.tail_gap = tail_gap
         nominal = np.asarray(nominal_bits, dtype=np.int8)
         if nominal.shape != (model.N,) or not np.isin(nominal, (0, 1)).all():
             raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1, got {nominal_bits!r}")
@@ -160,7 +164,7 @@ class OnlineController:
             self._bits[..., k:] = bits
             return None, cost, 0
         if self.batch is not None:
-            res = self.solver.solve_batch(xhat, k)
+            res = self.solver.solve_batch(xhat, k, gap=self.tail_gap)
             self._bits[:, k:] = res.bits
             return None, res.costs, xhat.shape[0]
         res = self.solver.solve(xhat, k, method=self.method)
@@ -215,6 +219,7 @@ def closed_loop(
     draws: NoiseDraws,
     *,
     method: str = "exact",
+    tail_gap: float | None = None,
 ) -> ClosedLoopResult:
     """Run the closed loop on the design model itself, for all draws at once.
 
@@ -227,7 +232,9 @@ def closed_loop(
     w = np.asarray(draws.w).reshape(S, model.N, -1)
     v = np.asarray(draws.v).reshape(S, model.N, -1)
     batch = S if method == "exact" else None
-    ctrl = OnlineController(model, nominal_bits, measurement_times, update_times, method=method, batch=batch)
+    ctrl = OnlineController(
+        model, nominal_bits, measurement_times, update_times, method=method, batch=batch, tail_gap=tail_gap
+    )
     if batch is not None:
         states, estimates, applied, tails, solved = _simulate(model, ctrl, x, w, v)
     else:

@@ -279,16 +279,20 @@ class TailSolver:
                 store[n] = CplexTail(self.columns(Tu), time_limit=self.time_limit)
         return store[n]
 
-    def solve_batch(self, xhats, Tu: int) -> TailBatch:
-        """Exact tails for many estimates (S, n) at one update time, in parallel."""
+    def solve_batch(self, xhats, Tu: int, *, gap: float | None = None) -> TailBatch:
+        """Tails for many estimates (S, n) at one update time, in parallel: exact up to
+        :data:`EXACT_TAIL_LENGTH` inputs, else each within the larger of ``gap`` and
+        :meth:`tail_gap` of its optimum."""
         Tu = self._check_Tu(Tu)
         xhats = _tail_exact.checked("xhat", np.atleast_2d(xhats), ndim=2, width=self.model.n_states)
         r = self.target(xhats, Tu)
         if Tu == self.model.N:
             return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
-        gap = self.tail_gap(Tu)
-        bits, costs = self.kernel(Tu).solve_rows(r, gap=gap)
-        return TailBatch(Tu, bits, costs, proven_optimal=gap == 0.0, gap=gap)
+        used = self.tail_gap(Tu)
+        if used > 0 and gap is not None:
+            used = max(used, _tail_exact._check_gap(gap))
+        bits, costs = self.kernel(Tu).solve_rows(r, gap=used)
+        return TailBatch(Tu, bits, costs, proven_optimal=used == 0.0, gap=used)
 
 
 def tail_solver(model: DesignModel, *, time_limit: float = 10.0) -> TailSolver:

@@ -67,13 +67,21 @@ def _mean_and_stderr(values: np.ndarray) -> tuple[float, float]:
 
 
 def tail_residual(
-    model: DesignModel, bits, times, Tu: int, *, samples: int = 1000, rng: np.random.Generator | None = None
+    model: DesignModel,
+    bits,
+    times,
+    Tu: int,
+    *,
+    samples: int = 1000,
+    rng: np.random.Generator | None = None,
+    gap: float | None = None,
 ) -> TailResidual:
-    """Step 3, Case 1: draw the estimate at Tu from its distribution and solve each tail exactly."""
+    """Step 3, Case 1: draw the estimate at Tu from its distribution and solve each tail
+    (exactly, or a long one within ``gap``: see :meth:`.tails.TailSolver.solve_batch`)."""
     rng = np.random.default_rng(0) if rng is None else rng
     mean, cov = estimate_distribution(model, bits, times, Tu)
     xs = mean + gaussian(rng, cov, (samples,))
-    costs = tail_solver(model).solve_batch(xs, Tu).costs
+    costs = tail_solver(model).solve_batch(xs, Tu, gap=gap).costs
     return TailResidual(Tu, *_mean_and_stderr(costs), samples, samples)
 
 
@@ -91,7 +99,8 @@ def latest_update_time(
     residuals: dict[int, TailResidual] = {}
     latest = None
     for Tu in range(start, model.N):
-        res = tail_residual(model, bits, times, Tu, samples=samples, rng=np.random.default_rng(seed))
+        rng = np.random.default_rng(seed)
+        res = tail_residual(model, bits, times, Tu, samples=samples, rng=rng, gap=VERIFY_GAP * rel_tol * J)
         residuals[Tu] = res
         if res.mean > rel_tol * J:
             break
@@ -117,9 +126,16 @@ class UpdatePlan:
 NO_UPDATE = UpdatePlan((), 0.0, 0.0, 0.0, True, message="no measurement: open loop")
 
 
-def _mc_final_residual(model, bits, times, updates, draws) -> tuple[float, float, int]:
+#: Step 3 solves its Monte Carlo tails to within this fraction of the decision threshold
+#: (rel_tol x J): a millionth of what could change a decision. Tails up to
+#: :data:`.tails.EXACT_TAIL_LENGTH` inputs are exact anyway; longer ones would otherwise be
+#: proven to 1e-9 x trace(W P_N) each, tens of ms apiece at N = 100.
+VERIFY_GAP = 1e-6
+
+
+def _mc_final_residual(model, bits, times, updates, draws, threshold) -> tuple[float, float, int]:
     """Closed-loop Monte Carlo: the mean (and standard error) of the residual at the last update."""
-    res = closed_loop(model, bits, times, updates, draws)
+    res = closed_loop(model, bits, times, updates, draws, tail_gap=VERIFY_GAP * threshold)
     return (*_mean_and_stderr(res.tail_residual[updates[-1]]), res.ip_solved)
 
 
@@ -135,7 +151,8 @@ def single_update(
     Tu = times[-1] + delay
     _check_horizon(model, Tu)
     threshold = rel_tol * reduced_objective(model, times)
-    res = tail_residual(model, bits, times, Tu, samples=samples, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    res = tail_residual(model, bits, times, Tu, samples=samples, rng=rng, gap=VERIFY_GAP * threshold)
     holds = res.mean <= threshold
     msg = "assumption (12) holds" if holds else "assumption (12) fails at the single update"
     return UpdatePlan((Tu,), res.mean, res.stderr, threshold, holds, ((Tu,), res.mean), res.ip_solved, msg)
@@ -149,7 +166,7 @@ def all_updates(
     _check_horizon(model, ups[-1])
     threshold = rel_tol * reduced_objective(model, times)
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    mean, se, ip = _mc_final_residual(model, bits, times, ups, draws)
+    mean, se, ip = _mc_final_residual(model, bits, times, ups, draws, threshold)
     holds = mean <= threshold
     msg = "assumption (12) holds" if holds else "assumption (12) fails at the final update"
     return UpdatePlan(ups, mean, se, threshold, holds, ((ups, mean),), ip, msg)
@@ -179,7 +196,7 @@ def multiple_updates(
     updates, history, ip = [times[-1] + delay], [], 0
     while True:
         ups = tuple(sorted(updates))
-        mean, se, n_ip = _mc_final_residual(model, bits, times, ups, draws)
+        mean, se, n_ip = _mc_final_residual(model, bits, times, ups, draws, threshold)
         ip += n_ip
         history.append((ups, mean))
         if mean <= threshold:
@@ -204,7 +221,7 @@ def _latest_negligible_update(model, bits, times, updates, earlier, delay, thres
     ip = 0
     for Tu in reversed(range(earlier[0] + delay, min(updates))):  # latest first
         cand = tuple(sorted([u for u in updates if u < Tu] + [Tu]))
-        mean, _, n_ip = _mc_final_residual(model, bits, [t for t in times if t + delay <= Tu], cand, draws)
+        mean, _, n_ip = _mc_final_residual(model, bits, [t for t in times if t + delay <= Tu], cand, draws, threshold)
         ip += n_ip
         if mean <= threshold:
             return Tu, ip

@@ -36,7 +36,14 @@ __all__ = [
 ]
 
 #: The paper's case studies, addressed by name.
-BUILTIN_SCENARIOS = ("paper-full-state", "paper-smsu", "paper-tmsu", "paper-tmsu-high", "paper-tmtu-high")
+BUILTIN_SCENARIOS = (
+    "paper-full-state",
+    "paper-smsu",
+    "paper-smsu-fine",
+    "paper-tmsu",
+    "paper-tmsu-high",
+    "paper-tmtu-high",
+)
 
 # Which table and key of the file each DesignModel field comes from (for error messages).
 _MODEL_FIELDS = {

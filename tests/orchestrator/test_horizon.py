@@ -65,3 +65,13 @@ def test_ctrl_c_stops_planning_within_a_second(tmp_path):
     code = proc.wait(timeout=10)
     assert code == 130 and time.monotonic() - t0 < 1.0
     assert proc.stdout.read() == b""
+
+
+def test_fine_scenario_runs_end_to_end_on_the_fmu(tmp_path, capsys):
+    """N = 100 at Ts = 25 us on the built-in FMU: one measurement at 65 and a 35-input tail
+    (solved to the gap, with a certificate), end to end."""
+    code = main(["run", "paper-smsu-fine", "--json", "--rrd", str(tmp_path / "fine.rrd")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["plant"] == "fmu" and out["measurement_times"] == [65] and out["update_times"] == [65]
+    # one tail solved; the cost of one draw lies within ten times the expected 406.1 (its chi-square tail)
+    assert out["ip_solved"] == 1 and out["cost"] < 10 * 406.1

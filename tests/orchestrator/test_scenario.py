@@ -8,11 +8,24 @@ import pytest
 from onoff_cosim.orchestrator.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
 
 
-@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+@pytest.mark.parametrize("name", [n for n in BUILTIN_SCENARIOS if n != "paper-smsu-fine"])
 def test_builtin_scenarios_load(name):
     sc = load_scenario(name)
     assert sc.name == name and sc.model.N == 25 and sc.plant.fmu == "builtin:PiezoLeg"
     np.testing.assert_allclose(sc.model.A, [[0.984, 9.795e-5], [-270.343, 0.955]])
+
+
+def test_fine_scenario_is_the_paper_leg_sampled_four_times_finer():
+    """paper-smsu-fine's (A, B) at 25 us, stepped four times, give the paper's (A, B) at 100 us
+    (the plant's continuous model is the same), and Q keeps the disturbance intensity."""
+    fine, paper = load_scenario("paper-smsu-fine"), load_scenario("paper-smsu")
+    A, B = fine.model.A, fine.model.B[:, 0]
+    A4 = np.linalg.matrix_power(A, 4)
+    B4 = sum(np.linalg.matrix_power(A, j) @ B for j in range(4))
+    np.testing.assert_allclose(A4, paper.model.A, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(B4, paper.model.B[:, 0], rtol=1e-9)
+    assert fine.model.N * fine.model.Ts == pytest.approx(paper.model.N * paper.model.Ts)
+    assert fine.model.Q[0, 0] * fine.model.Ts == pytest.approx(paper.model.Q[0, 0] * paper.model.Ts)
 
 
 def test_paper_readings():
