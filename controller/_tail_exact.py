@@ -60,6 +60,11 @@ def checked(name: str, value, *, ndim: int, width: int | None = None) -> np.ndar
     Every compiled entry point calls this first: the kernels index tables with numbers
     computed from their inputs, so a NaN there is a crash, not a wrong answer.
     """
+    if type(value) is np.ndarray and value.ndim == 1 == ndim and value.dtype == np.float64 and value.size <= 8:
+        # the hot path (one estimate per tail): plain floats are checked faster than ufuncs
+        if (width is None or value.shape[0] == width) and value.size and value.flags.c_contiguous:
+            if all(math.isfinite(v) and abs(v) <= LIMIT for v in value.tolist()):
+                return value
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -496,7 +501,13 @@ class ExactTailKernel:
         cost = np.empty(S)
         head = np.zeros((S, self.n_head), dtype=np.int8)
         tcode = np.empty(S, dtype=np.int64)
-        _solve_many(*self._core(), r, _check_gap(gap), cost, head, tcode)
+        gap = _check_gap(gap)
+        # Long tails (solved to a gap) can take tens of ms each: chunks keep Ctrl-C (a
+        # KeyboardInterrupt between compiled calls) answered within a fraction of a second.
+        step = S if gap == 0.0 else 16
+        for lo in range(0, S, max(step, 1)):
+            hi = lo + step
+            _solve_many(*self._core(), r[lo:hi], gap, cost[lo:hi], head[lo:hi], tcode[lo:hi])
         bits = np.zeros((S, self.n), dtype=np.int8)
         bits[:, : self.n_head] = head
         bits[:, self.n_head :] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1

@@ -194,7 +194,7 @@ def open_loop_plan(
     solver = tail_solver(model)
     rho = energy_weight * switching_energy(C_act, model.levels)
     if rho == 0.0:
-        cert = solver.kernel(0).search(solver.target(model.x0, 0), gap=gap, time_limit=time_limit)
+        cert = solver.single_kernel(0).search(solver.target(model.x0, 0), gap=gap, time_limit=time_limit)
     else:
         G = _tail_exact.checked("columns", solver.columns(0), ndim=2)
         r = _tail_exact.checked("target", solver.target(model.x0, 0), ndim=1, width=G.shape[1])

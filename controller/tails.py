@@ -40,6 +40,10 @@ __all__ = [
 #: is what costs: N = 45 took 20 s exactly, 10 ms to the default gap).
 EXACT_TAIL_LENGTH = 32
 
+#: Table size (columns enumerated) of the kernels for one-off searches, see
+#: :meth:`TailSolver.single_kernel`; measured: the N = 25..200 open loops take at most 0.1 s.
+SINGLE_TABLE_COLUMNS = 16
+
 #: Backends of :func:`solve_tail`: a proven optimum ("exact", "mitm"), Bonmin
 #: through CasADi, and CPLEX (optional extra).
 METHODS = ("exact", "bonmin", "cplex", "mitm")
@@ -200,6 +204,16 @@ class TailSolver:
             self.gap = default_gap(self.model)
         return self.gap
 
+    def single_kernel(self, Tu: int) -> _tail_exact.ExactTailKernel:
+        """A kernel for one-off searches from Tu (the open loop): a table of
+        :data:`SINGLE_TABLE_COLUMNS` columns builds in ~10 ms where the shared 2^20-entry
+        table of :meth:`kernel` takes ~0.3 s, which only many solves repay."""
+        key = ("single", self.model.N - Tu)
+        if key not in self._kernels:
+            G = self.columns(Tu)
+            self._kernels[key] = _tail_exact.ExactTailKernel(G, table_columns=SINGLE_TABLE_COLUMNS)
+        return self._kernels[key]
+
     def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
         """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
         xhat = _tail_exact.checked("xhat", xhat, ndim=1, width=self.model.n_states)
@@ -235,7 +249,7 @@ class TailSolver:
     def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:
         """The compiled exact solve of a tail whose kernel and target map are prepared."""
         t0 = perf_counter()
-        bits, cost, nodes = _tail_exact.solve_prepared(args, xhat)
+        bits, cost, nodes = _tail_exact._solve_bits(*args, xhat)  # xhat was checked by solve()
         elapsed = perf_counter() - t0
         levels = self.model.levels
         return TailResult(Tu, bits, levels, cost, "exact", True, True, "optimal", "proven optimal", elapsed, nodes)
