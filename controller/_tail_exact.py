@@ -49,6 +49,11 @@ __all__ = [
 #: Largest number of columns enumerated into a sorted table.
 M_MAX = 20
 
+#: Entries per bounding box of the sorted table, and how far a scan goes before it looks
+#: at the boxes (a narrow window, the usual case, never pays for them); see :func:`_scan`.
+BLOCK = 32
+WIDE = 8 * BLOCK
+
 #: Largest magnitude of an input entry: squared distances of larger numbers overflow.
 LIMIT = 1e100
 
@@ -108,7 +113,7 @@ def zonotope_bounds(G: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.nda
 class SubsetSumTable:
     """All 2^m sums of m columns, sorted by the first coordinate."""
 
-    __slots__ = ("sums", "codes", "first", "buckets", "grid")
+    __slots__ = ("sums", "codes", "first", "buckets", "grid", "bmin", "bmax")
 
     def __init__(self, sums: np.ndarray, codes: np.ndarray):
         order = np.argsort(sums[:, 0], kind="stable")
@@ -124,6 +129,12 @@ class SubsetSumTable:
         self.buckets = np.searchsorted(self.first, edges).astype(np.int64)
         self.buckets[-1] = len(self.first)
         self.grid = np.array([f0, 1.0 / width, float(n_buckets)])
+        # Bounding boxes of consecutive blocks of BLOCK entries (the last one padded).
+        n_blocks = -(-len(self.first) // BLOCK)
+        pad = n_blocks * BLOCK - len(self.first)
+        padded = np.vstack([self.sums, np.repeat(self.sums[-1:], pad, axis=0)]).reshape(n_blocks, BLOCK, -1)
+        self.bmin = np.ascontiguousarray(padded.min(axis=1))
+        self.bmax = np.ascontiguousarray(padded.max(axis=1))
 
 
 def enumerate_sums(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,10 +153,40 @@ def build_table(G: np.ndarray) -> SubsetSumTable:
 
 
 @nb.njit(cache=True, fastmath=False)
-def _scan(first, sums, codes, buckets, grid, q, best, best_code):
-    """Exact nearest table entry to q, improving on (best, best_code)."""
+def _block_bound(bmin, bmax, blk, q):
+    """Squared distance from q to the bounding box of table block ``blk``: no entry of the
+    block is nearer."""
+    out = 0.0
+    for c in range(q.shape[0]):
+        g = bmin[blk, c] - q[c]
+        if q[c] - bmax[blk, c] > g:
+            g = q[c] - bmax[blk, c]
+        if g > 0.0:
+            out += g * g
+    return out
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _dist2(sums, j, q):
+    """Squared distance from table entry j to q."""
+    dist = 0.0
+    for c in range(q.shape[0]):
+        diff = sums[j, c] - q[c]
+        dist += diff * diff
+    return dist
+
+
+@nb.njit(cache=True, fastmath=False)
+def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
+    """Exact nearest table entry to q, improving on (best, best_code).
+
+    Outwards from q's place in the first coordinate, each direction stopping once the
+    first-coordinate gap alone reaches the best. Past :data:`WIDE` entries, a block of
+    :data:`BLOCK` consecutive entries whose bounding box is no nearer than the best is
+    skipped whole: what keeps a wide window cheap when the table is thin across the first
+    axis (long tails at a fine control period).
+    """
     n_entries = first.shape[0]
-    d = sums.shape[1]
     q0 = q[0]
     pos = (q0 - grid[0]) * grid[1]
     if pos < 0.0:
@@ -168,10 +209,10 @@ def _scan(first, sums, codes, buckets, grid, q, best, best_code):
         gap = first[j] - q0
         if gap > 0.0 and gap * gap >= best:
             break
-        dist = 0.0
-        for c in range(d):
-            diff = sums[j, c] - q[c]
-            dist += diff * diff
+        if j - lo >= WIDE and j % BLOCK == 0 and _block_bound(bmin, bmax, j // BLOCK, q) >= best:
+            j += BLOCK
+            continue
+        dist = _dist2(sums, j, q)
         if dist < best:
             best = dist
             best_code = codes[j]
@@ -181,10 +222,10 @@ def _scan(first, sums, codes, buckets, grid, q, best, best_code):
         gap = q0 - first[j]
         if gap > 0.0 and gap * gap >= best:
             break
-        dist = 0.0
-        for c in range(d):
-            diff = sums[j, c] - q[c]
-            dist += diff * diff
+        if lo - j > WIDE and j % BLOCK == BLOCK - 1 and _block_bound(bmin, bmax, j // BLOCK, q) >= best:
+            j = (j // BLOCK) * BLOCK - 1
+            continue
+        dist = _dist2(sums, j, q)
         if dist < best:
             best = dist
             best_code = codes[j]
@@ -230,7 +271,7 @@ def _start(n_head, target):
 
 
 @nb.njit(cache=True, fastmath=False)
-def _search(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, gap, budget, resid, state, order, bits,
+def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget, resid, state, order, bits,
             best_bits, f, i):
     """Resumable search: DFS over the head columns, the exact sorted scan at each leaf.
 
@@ -253,7 +294,7 @@ def _search(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, gap,
         if level == n_head:
             leaves += 1
             before = best
-            best, tcode = _scan(first, sums, codes, buckets, grid, resid[level], best, best_table)
+            best, tcode = _scan(first, sums, codes, buckets, grid, bmin, bmax, resid[level], best, best_table)
             if best < before:
                 best_table = tcode
                 best_bits[:] = bits
@@ -326,24 +367,24 @@ def _open_bound(head, dirs, lo, hi, resid, state, order, level):
 
 
 @nb.njit(cache=True, fastmath=False)
-def _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, target, gap):
+def _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, target, gap):
     """Search one target to the end: (best squared distance, head bits, table code, leaves);
     exact with ``gap = 0``, else within ``gap`` of the optimum."""
     resid, state, order, bits, best_bits, f, i = _start(head.shape[0], target)
-    _search(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, gap, np.int64(1) << 62, resid, state,
+    _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, np.int64(1) << 62, resid, state,
             order, bits, best_bits, f, i)
     return f[0], best_bits, i[1], i[2]
 
 
 @nb.njit(cache=True, fastmath=False)
-def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, n_head, m, x):
+def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, n_head, m, x):
     """Map x to the rotated target (r = Mr x + cr), solve, unpack the bits: one compiled call."""
     d = cr.shape[0]
     r = cr.copy()
     for j in range(d):
         for k in range(x.shape[0]):
             r[j] += Mr[j, k] * x[k]
-    cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, r, 0.0)
+    cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, r, 0.0)
     bits = np.zeros(n_head + m, dtype=np.int8)
     bits[:n_head] = hbits
     for p in range(m):
@@ -352,10 +393,10 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, dirs, 
 
 
 @nb.njit(cache=True, parallel=True)
-def _solve_many(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets, gap, out_cost, out_head,
+def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, out_cost, out_head,
                 out_table):
     for s in nb.prange(targets.shape[0]):
-        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, dirs, lo, hi, targets[s], gap)
+        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets[s], gap)
         out_cost[s] = c
         out_head[s, :] = h
         out_table[s] = t
@@ -440,7 +481,7 @@ class ExactTailKernel:
     def _core(self) -> tuple:
         """The arrays every compiled solve takes, in its argument order."""
         t = self.table
-        return (self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, self.dirs, self.lo, self.hi)
+        return (self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, t.bmin, t.bmax, self.dirs, self.lo, self.hi)
 
     def affine_args(self, M: np.ndarray, c: np.ndarray) -> tuple:
         """Arguments of the compiled solve for targets ``M @ x + c``; append x and call

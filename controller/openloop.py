@@ -205,8 +205,8 @@ def open_loop_plan(
     return replace(
         plan,
         proven_optimal=cert.status == "optimal",
-        lower_bound=cert.lower_bound,
-        gap=max(0.0, plan.objective - cert.lower_bound),
+        lower_bound=plan.objective - cert.gap_reached,  # the gap in the search's own arithmetic
+        gap=cert.gap_reached,
         gap_limit=gap,
         proven=cert.proven,
         status=cert.status,
