@@ -304,22 +304,16 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s,
 }
 
 #ifdef MODEL_EXCHANGE
-/* Model exchange (FMI 2.0.4 chapter 3): the importer integrates dx/dt = f(x, u, t) and
- * calls fmi2NewDiscreteStates at events (here: a changed command, counted as CS counts it
- * at the start of a step).  The models have no state or time events of their own. */
+/* Model exchange (FMI 2.0.4 chapter 3) over the shared half in instance.c. */
+#define ME_STATUS(call) ((call) == OK ? fmi2OK : fmi2Error)
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2EnterEventMode", EventMode | ContinuousTimeMode)) return fmi2Error;
-    comp->state = EventMode;
-    return fmi2OK;
+    return ME_STATUS(meEnterEventMode((ModelInstance *)c, "fmi2EnterEventMode"));
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2NewDiscreteStates", EventMode)) return fmi2Error;
     if (!eventInfo) return unsupported(c, "fmi2NewDiscreteStates with a NULL event info");
-    eventUpdate(comp);
+    if (meUpdateDiscreteStates((ModelInstance *)c, "fmi2NewDiscreteStates") != OK) return fmi2Error;
     eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
@@ -330,74 +324,41 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2EnterContinuousTimeMode", EventMode)) return fmi2Error;
-    comp->state = ContinuousTimeMode;
-    return fmi2OK;
+    return ME_STATUS(meEnterContinuousTimeMode((ModelInstance *)c, "fmi2EnterContinuousTimeMode"));
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2CompletedIntegratorStep", ContinuousTimeMode)) return fmi2Error;
     if (!enterEventMode || !terminateSimulation) return unsupported(c, "fmi2CompletedIntegratorStep with NULL outputs");
+    if (meCompletedIntegratorStep((ModelInstance *)c, "fmi2CompletedIntegratorStep") != OK) return fmi2Error;
     *enterEventMode = fmi2False;
     *terminateSimulation = fmi2False;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2SetTime", EventMode | ContinuousTimeMode)) return fmi2Error;
-    if (requireFinite(comp, "time", time) != OK) return fmi2Error;
-    comp->time = time;
-    return fmi2OK;
-}
-
-static bool checkStates(ModelInstance *comp, const char *function, const void *x, size_t nx) {
-    if (nx == NUMBER_OF_STATES && x) return true;
-    logError(comp, "%s: %zu states given, the model has %d.", function, x ? nx : 0, NUMBER_OF_STATES);
-    return false;
+    return ME_STATUS(meSetTime((ModelInstance *)c, "fmi2SetTime", time));
 }
 
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2SetContinuousStates", ContinuousTimeMode)) return fmi2Error;
-    if (!checkStates(comp, "fmi2SetContinuousStates", x, nx)) return fmi2Error;
-    for (size_t i = 0; i < nx; i++)
-        if (requireFinite(comp, "a continuous state", x[i]) != OK) return fmi2Error;
-    setContinuousStates(comp, x);
-    return fmi2OK;
+    return ME_STATUS(meSetStates((ModelInstance *)c, "fmi2SetContinuousStates", x, nx));
 }
 
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2GetDerivatives", InitializationMode | EventMode | ContinuousTimeMode | Terminated))
-        return fmi2Error;
-    if (!checkStates(comp, "fmi2GetDerivatives", derivatives, nx)) return fmi2Error;
-    return getDerivatives(comp, derivatives) == OK ? fmi2OK : fmi2Error;
+    return ME_STATUS(meGetDerivatives((ModelInstance *)c, "fmi2GetDerivatives", derivatives, nx));
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
     (void)eventIndicators;
-    if (ni == 0) return fmi2OK;
-    return unsupported(c, "fmi2GetEventIndicators (the model has no event indicators)");
+    return ni == 0 ? fmi2OK : unsupported(c, "fmi2GetEventIndicators (the model has no event indicators)");
 }
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!stateAllowed(comp, "fmi2GetContinuousStates", InitializationMode | EventMode | ContinuousTimeMode | Terminated))
-        return fmi2Error;
-    if (!checkStates(comp, "fmi2GetContinuousStates", x, nx)) return fmi2Error;
-    getContinuousStates(comp, x);
-    return fmi2OK;
+    return ME_STATUS(meGetStates((ModelInstance *)c, "fmi2GetContinuousStates", x, nx));
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)c;
-    if (!checkStates(comp, "fmi2GetNominalsOfContinuousStates", x_nominal, nx)) return fmi2Error;
-    for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
-    return fmi2OK;
+    return ME_STATUS(meGetNominals((ModelInstance *)c, "fmi2GetNominalsOfContinuousStates", x_nominal, nx));
 }
 #endif

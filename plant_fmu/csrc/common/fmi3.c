@@ -468,94 +468,57 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
 }
 
 #ifdef MODEL_EXCHANGE
-/* Model exchange (FMI 3.0 section 3): the importer integrates dx/dt and updates the
- * discrete states at events (a changed command); no state or time events of its own. */
+/* Model exchange (FMI 3.0 section 3) over the shared half in instance.c. */
+#define ME_STATUS(call) ((call) == OK ? fmi3OK : fmi3Error)
+
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3EnterEventMode", EventMode | ContinuousTimeMode)) return fmi3Error;
-    comp->state = EventMode;
-    return fmi3OK;
+    return ME_STATUS(meEnterEventMode((ModelInstance *)instance, "fmi3EnterEventMode"));
 }
 
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3UpdateDiscreteStates", EventMode)) return fmi3Error;
-    eventUpdate(comp);
-    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
-    if (terminateSimulation) *terminateSimulation = fmi3False;
-    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
-    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
-    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (meUpdateDiscreteStates((ModelInstance *)instance, "fmi3UpdateDiscreteStates") != OK) return fmi3Error;
+    fmi3Boolean *flags[] = {discreteStatesNeedUpdate, terminateSimulation, nominalsOfContinuousStatesChanged,
+                            valuesOfContinuousStatesChanged, nextEventTimeDefined};
+    for (size_t i = 0; i < sizeof(flags) / sizeof(flags[0]); i++)
+        if (flags[i]) *flags[i] = fmi3False;
     if (nextEventTime) *nextEventTime = 0.0;
     return fmi3OK;
 }
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3EnterContinuousTimeMode", EventMode)) return fmi3Error;
-    comp->state = ContinuousTimeMode;
-    return fmi3OK;
+    return ME_STATUS(meEnterContinuousTimeMode((ModelInstance *)instance, "fmi3EnterContinuousTimeMode"));
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     (void)noSetFMUStatePriorToCurrentPoint;
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3CompletedIntegratorStep", ContinuousTimeMode)) return fmi3Error;
+    if (meCompletedIntegratorStep((ModelInstance *)instance, "fmi3CompletedIntegratorStep") != OK) return fmi3Error;
     if (enterEventMode) *enterEventMode = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     return fmi3OK;
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3SetTime", EventMode | ContinuousTimeMode)) return fmi3Error;
-    if (requireFinite(comp, "time", time) != OK) return fmi3Error;
-    comp->time = time;
-    return fmi3OK;
+    return ME_STATUS(meSetTime((ModelInstance *)instance, "fmi3SetTime", time));
 }
-
-static bool checkStates(ModelInstance *comp, const char *function, const void *x, size_t nx) {
-    if (nx == NUMBER_OF_STATES && x) return true;
-    logError(comp, "%s: %zu states given, the model has %d.", function, x ? nx : 0, NUMBER_OF_STATES);
-    return false;
-}
-
-#define QUERY_STATES (InitializationMode | EventMode | ContinuousTimeMode | Terminated)
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3SetContinuousStates", ContinuousTimeMode)) return fmi3Error;
-    if (!checkStates(comp, "fmi3SetContinuousStates", x, nx)) return fmi3Error;
-    for (size_t i = 0; i < nx; i++)
-        if (requireFinite(comp, "a continuous state", x[i]) != OK) return fmi3Error;
-    setContinuousStates(comp, x);
-    return fmi3OK;
+    return ME_STATUS(meSetStates((ModelInstance *)instance, "fmi3SetContinuousStates", x, nx));
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3GetContinuousStateDerivatives", QUERY_STATES)) return fmi3Error;
-    if (!checkStates(comp, "fmi3GetContinuousStateDerivatives", derivatives, nx)) return fmi3Error;
-    return getDerivatives(comp, derivatives) == OK ? fmi3OK : fmi3Error;
+    return ME_STATUS(meGetDerivatives((ModelInstance *)instance, "fmi3GetContinuousStateDerivatives", derivatives, nx));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!stateAllowed(comp, "fmi3GetContinuousStates", QUERY_STATES)) return fmi3Error;
-    if (!checkStates(comp, "fmi3GetContinuousStates", x, nx)) return fmi3Error;
-    getContinuousStates(comp, x);
-    return fmi3OK;
+    return ME_STATUS(meGetStates((ModelInstance *)instance, "fmi3GetContinuousStates", x, nx));
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
-    ModelInstance *comp = (ModelInstance *)instance;
-    if (!checkStates(comp, "fmi3GetNominalsOfContinuousStates", nominals, nx)) return fmi3Error;
-    for (size_t i = 0; i < nx; i++) nominals[i] = 1.0;
-    return fmi3OK;
+    return ME_STATUS(meGetNominals((ModelInstance *)instance, "fmi3GetNominalsOfContinuousStates", nominals, nx));
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t ni) {

@@ -199,3 +199,70 @@ Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
     return Error;
 }
 #endif
+
+#ifdef MODEL_EXCHANGE
+/* Model exchange, for fmi2.c and fmi3.c (FMI 2.0.4 chapter 3, FMI 3.0 section 3): the
+ * models have no state or time events of their own; a changed discrete input is counted
+ * by the model's eventUpdate at the event the importer raises for it. */
+#define ME_QUERY (InitializationMode | EventMode | ContinuousTimeMode | Terminated)
+
+Status meEnterEventMode(ModelInstance *comp, const char *function) {
+    if (!stateAllowed(comp, function, EventMode | ContinuousTimeMode)) return Error;
+    comp->state = EventMode;
+    return OK;
+}
+
+Status meUpdateDiscreteStates(ModelInstance *comp, const char *function) {
+    if (!stateAllowed(comp, function, EventMode)) return Error;
+    eventUpdate(comp);
+    return OK;
+}
+
+Status meEnterContinuousTimeMode(ModelInstance *comp, const char *function) {
+    if (!stateAllowed(comp, function, EventMode)) return Error;
+    comp->state = ContinuousTimeMode;
+    return OK;
+}
+
+Status meCompletedIntegratorStep(ModelInstance *comp, const char *function) {
+    return stateAllowed(comp, function, ContinuousTimeMode) ? OK : Error;
+}
+
+Status meSetTime(ModelInstance *comp, const char *function, double time) {
+    if (!stateAllowed(comp, function, EventMode | ContinuousTimeMode)) return Error;
+    if (requireFinite(comp, "time", time) != OK) return Error;
+    comp->time = time;
+    return OK;
+}
+
+static bool stateCount(ModelInstance *comp, const char *function, const void *x, size_t nx) {
+    if (nx == NUMBER_OF_STATES && x) return true;
+    logError(comp, "%s: %zu states given, the model has %d.", function, x ? nx : 0, NUMBER_OF_STATES);
+    return false;
+}
+
+Status meSetStates(ModelInstance *comp, const char *function, const double x[], size_t nx) {
+    if (!stateAllowed(comp, function, ContinuousTimeMode) || !stateCount(comp, function, x, nx)) return Error;
+    for (size_t i = 0; i < nx; i++)
+        if (requireFinite(comp, "a continuous state", x[i]) != OK) return Error;
+    setContinuousStates(comp, x);
+    return OK;
+}
+
+Status meGetStates(ModelInstance *comp, const char *function, double x[], size_t nx) {
+    if (!stateAllowed(comp, function, ME_QUERY) || !stateCount(comp, function, x, nx)) return Error;
+    getContinuousStates(comp, x);
+    return OK;
+}
+
+Status meGetDerivatives(ModelInstance *comp, const char *function, double dx[], size_t nx) {
+    if (!stateAllowed(comp, function, ME_QUERY) || !stateCount(comp, function, dx, nx)) return Error;
+    return getDerivatives(comp, dx);
+}
+
+Status meGetNominals(ModelInstance *comp, const char *function, double x[], size_t nx) {
+    if (!stateCount(comp, function, x, nx)) return Error;
+    for (size_t i = 0; i < nx; i++) x[i] = 1.0;
+    return OK;
+}
+#endif

@@ -103,6 +103,18 @@ void getContinuousStates(ModelInstance *comp, double x[]);
 void setContinuousStates(ModelInstance *comp, const double x[]);
 Status getDerivatives(ModelInstance *comp, double dx[]);
 void eventUpdate(ModelInstance *comp);
+
+/* Provided by instance.c: the version-independent half of model exchange, each checking
+ * the state machine (``function`` names the FMI call in messages) and its arguments. */
+Status meEnterEventMode(ModelInstance *comp, const char *function);
+Status meUpdateDiscreteStates(ModelInstance *comp, const char *function);
+Status meEnterContinuousTimeMode(ModelInstance *comp, const char *function);
+Status meCompletedIntegratorStep(ModelInstance *comp, const char *function);
+Status meSetTime(ModelInstance *comp, const char *function, double time);
+Status meSetStates(ModelInstance *comp, const char *function, const double x[], size_t nx);
+Status meGetStates(ModelInstance *comp, const char *function, double x[], size_t nx);
+Status meGetDerivatives(ModelInstance *comp, const char *function, double dx[], size_t nx);
+Status meGetNominals(ModelInstance *comp, const char *function, double x[], size_t nx);
 #endif
 
 #endif
