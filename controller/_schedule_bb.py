@@ -73,9 +73,14 @@ def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, ca
 
 @nb.njit(cache=True)
 def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, cbound, ncand, ptr, chosen, best_times,
-            f, i):
+            f, i, out_sets, out_cost, out_n):
     """Resumable depth-first search; ``f = [best, gap_lb]``, ``i = [level, nodes, started]``.
-    Returns True once the tree is exhausted (``level`` back above the root)."""
+    Returns True once the tree is exhausted (``level`` back above the root).
+
+    With ``out_sets`` of at least one row the search *collects* instead: every complete set
+    whose cost is below the fixed threshold ``f[0]`` goes into ``out_sets``/``out_cost``
+    (``out_n[0]`` counts them all, also past the arrays' size) and the threshold stays."""
+    collect = out_sets.shape[0] > 0
     best, gap_lb = f[0], f[1]
     level, nodes = i[0], i[1]
     if i[2] == 0:
@@ -97,7 +102,12 @@ def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, 
         chosen[level] = cand[level, k]
         nodes += 1
         if level == a - 1:  # a complete set: the bound was its exact cost
-            if cbound[level, k] < best:
+            if collect:
+                if out_n[0] < out_sets.shape[0]:
+                    out_sets[out_n[0], :] = chosen[:a]
+                    out_cost[out_n[0]] = cbound[level, k]
+                out_n[0] += 1
+            elif cbound[level, k] < best:
                 best = cbound[level, k]
                 best_times[:] = chosen[:a]
             continue
@@ -107,6 +117,9 @@ def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, 
     f[0], f[1] = best, gap_lb
     i[0], i[1] = level, nodes
     return done
+
+
+_NO_COLLECTION = (np.zeros((0, 1), dtype=np.int64), np.zeros(0), np.zeros(1, dtype=np.int64))
 
 
 class ScheduleSearch:
@@ -160,7 +173,22 @@ class ScheduleSearch:
         )
 
     def run(self, state, gap: float, budget: int) -> bool:
-        return bool(_search(*self.args, float(gap), int(budget), *state))
+        return bool(_search(*self.args, float(gap), int(budget), *state, *_NO_COLLECTION))
+
+    def below(self, threshold: float, *, cap: int = 100_000) -> tuple[np.ndarray, np.ndarray, int]:
+        """Every allowed set whose reduced cost is below ``threshold``, sorted by that cost:
+        (sets (k, a) ascending in time, costs (k,), how many there are, which exceeds k when
+        more than ``cap`` qualify). The bound prunes the rest, so this is cheap when few do."""
+        state = self.start()
+        state[6][0] = float(threshold)
+        out_sets = np.zeros((cap, self.a), dtype=np.int64)
+        out_cost = np.zeros(cap)
+        out_n = np.zeros(1, dtype=np.int64)
+        while not _search(*self.args, 0.0, 20_000, *state, out_sets, out_cost, out_n):
+            pass
+        k = min(int(out_n[0]), cap)
+        order = np.argsort(out_cost[:k], kind="stable")
+        return np.sort(out_sets[:k][order], axis=1), out_cost[:k][order], int(out_n[0])
 
     @staticmethod
     def open_bound(state) -> float:

@@ -27,6 +27,16 @@ class _ResidualCriterion:
         z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
         return lambda m: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())
 
+    def with_draws_and_stderr(self, count: int):
+        """As :meth:`with_draws`, returning (mean, standard error)."""
+        z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
+
+        def F(m):
+            costs = self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs
+            return float(costs.mean()), float(costs.std(ddof=1) / np.sqrt(len(costs)))
+
+        return F
+
 
 def _grid_search(F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float) -> tuple[np.ndarray, float]:
     """The best mean (and its F) on a grid along the two principal axes of the estimate's spread."""
@@ -114,9 +124,9 @@ def choose_nominal_sequence(
     best_m, best_F = _grid_search(criterion.with_draws(coarse_samples), m0, axes, grid=grid, span=span)
     best_m = _refine(criterion.with_draws(samples), best_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
     bits, m_reached = _sequence_reaching(model, solver, best_m, Tu)
-    F_check = criterion.with_draws(samples)  # independent draws: an unbiased estimate
+    F_check = criterion.with_draws_and_stderr(samples)  # independent draws: an unbiased estimate
     J = reduced_objective(model, times)
-    crit, crit0 = F_check(m_reached), F_check(m0)
+    (crit, stderr), (crit0, _) = F_check(m_reached), F_check(m0)
     return {
         "bits": bits,
         "criterion": crit,
@@ -127,12 +137,17 @@ def choose_nominal_sequence(
         "Tu": Tu,
         "expected_cost": J + crit,
         "expected_cost_default": J + crit0,
+        "stderr": stderr,
     }
 
 
 @dataclass(frozen=True)
 class ClosedLoopSchedule:
-    """Measurement times, update and nominal sequence chosen for the expected closed-loop cost."""
+    """Measurement times, update and nominal sequence chosen for the expected closed-loop cost.
+
+    ``expected_cost`` = ``reduced_cost`` + ``residual`` (eq. 16 plus the expected tail
+    residual), with ``stderr`` its Monte Carlo standard error on independent draws;
+    ``scored`` sets were scored, ``search`` says how the search ended."""
 
     times: tuple[int, ...]
     Tu: int
@@ -141,6 +156,38 @@ class ClosedLoopSchedule:
     reduced_cost: float
     residual: float
     candidates: tuple = ()
+    stderr: float = 0.0
+    scored: int = 0
+    search: str = ""
+
+
+def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
+    """Every set of times scored by J + E[rho] that can beat the best: J <= J + E[rho] (the
+    residual is >= 0), so the sets are taken in increasing J (the compiled branch and bound
+    of :mod:`._schedule_bb` lists all below a threshold) and the threshold rises to the best
+    score until no set below it is unscored. Returns (scores sorted, sets scored, complete)."""
+    from ._schedule_bb import ScheduleSearch
+    from .objective import schedule_measurements
+
+    allowed = np.zeros(model.N, dtype=bool)
+    allowed[: model.N - delay] = True  # the update after the last measurement stays in the horizon
+    search = ScheduleSearch(model, a, allowed)
+    J_min = schedule_measurements(model, a, allowed=np.flatnonzero(allowed)).reduced_cost
+    threshold, best, scored = J_min * (1 + 1e-9) + 1e-12, np.inf, {}
+    while True:
+        sets, costs, total = search.below(threshold, cap=max_sets)
+        for times, J in zip(sets, costs, strict=True):
+            key = tuple(int(t) for t in times)
+            if key not in scored:
+                Tu = key[-1] + delay
+                r = tail_residual(model, bits0, key, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
+                scored[key] = (float(J) + r, key, Tu)
+                best = min(best, float(J) + r)
+        if total > max_sets:
+            return sorted(scored.values()), len(scored), False
+        if threshold >= best:
+            return sorted(scored.values()), len(scored), True
+        threshold = best
 
 
 def closed_loop_schedule(
@@ -163,36 +210,27 @@ def closed_loop_schedule(
     is exactly :math:`J(T) + E[\rho(\hat x(T_u))]` (the estimation error is
     independent of the estimate), so every set of times is scored by that sum:
     the residual from the estimate's analytic law and exact tails (``samples``
-    common draws), no closed-loop simulation. The ``top`` best sets then get their
-    nominal sequence chosen by :func:`choose_nominal_sequence`, and the lowest
-    expected cost wins.
+    common draws), no closed-loop simulation. Since :math:`J(T)` is a lower bound of
+    the score, only the sets whose J is below the best score are scored (see
+    :func:`_scored_sets`; at most ``max_sets``, else the search says it stopped). The
+    ``top`` best sets then get their nominal sequence chosen by
+    :func:`choose_nominal_sequence`, and the lowest expected cost wins; its standard
+    error comes from the same independent draws.
     """
-    from itertools import combinations
-    from math import comb
-
     a = model.check_measurement_count(a)
     if a == 0:
         raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
-    if comb(model.N, a) > max_sets:
-        raise ModelError("measurements", f"C({model.N}, {a}) sets exceed max_sets = {max_sets}")
     bits0 = open_loop_plan(model).bits
-    scored = []
-    for times in combinations(range(model.N), a):
-        Tu = times[-1] + delay
-        if Tu >= model.N:
-            continue
-        J = reduced_objective(model, times)
-        r = tail_residual(model, bits0, times, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
-        scored.append((J + r, times, Tu))
-    scored.sort()
-    best = None
-    candidates = []
+    scored, count, complete = _scored_sets(model, a, delay, bits0, samples, seed, max_sets)
+    best, candidates = None, []
     for _, times, Tu in scored[:top]:
         c = choose_nominal_sequence(model, times, Tu, samples=nominal_samples, seed=seed)
         candidates.append((times, Tu, c["expected_cost"]))
         if best is None or c["expected_cost"] < best[0]["expected_cost"]:
             best = (c, times, Tu)
     c, times, Tu = best
+    search = f"J-ordered, {count} sets scored" + ("" if complete else f", stopped at max_sets = {max_sets}")
     return ClosedLoopSchedule(
-        tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates)
+        tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates),
+        c["stderr"], count, search,
     )

@@ -239,5 +239,5 @@ def open_loop_from_bits(
         proven_optimal=method == "exact",
         lower_bound=nominal + energy_weight * per_transition * n_trans if method == "exact" else None,
         proven=method == "exact",
-        status="optimal" if method == "exact" else "given",
+        status="optimal" if method == "exact" else method,  # "given", or "closed-loop" (beyond.py)
     )

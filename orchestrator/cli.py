@@ -50,6 +50,16 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
             (("--measurements", "-a"), dict(type=int, help="number of measurements (default: the scenario's)"))
         ),
         "viewer": _viewer_parent(),
+        "objective": parent(
+            (
+                ("--objective",),
+                dict(
+                    choices=("paper", "closed-loop"),
+                    help="what Step 2 minimises: the paper's reduced objective or the predicted closed-loop "
+                    "cost (default: the scenario's [planning] objective; the paper-* scenarios pin paper)",
+                ),
+            )
+        ),
     }
 
 
@@ -73,13 +83,13 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
     p.set_defaults(func=cmd.cmd_build_fmu)
 
-    parents = [P["measurements"], P["json"]]
+    parents = [P["measurements"], P["json"], P["objective"]]
     p = sub.add_parser("schedule", parents=parents, help="plan: open-loop sequence, measurement and update times")
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--seed", type=int, default=0, help="seed of the verification Monte Carlo (default 0)")
     p.set_defaults(func=cmd.cmd_schedule)
 
-    parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"]]
+    parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"]]
     p = sub.add_parser("run", parents=parents, help="one closed-loop co-simulation, recorded to a Rerun .rrd file")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
@@ -99,7 +109,7 @@ def _add_planning_commands(sub, P) -> None:
 
 
 def _add_study_commands(sub, P) -> None:
-    parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"], P["viewer"]]
+    parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"], P["viewer"], P["objective"]]
     p = sub.add_parser("montecarlo", parents=parents, help="a Monte Carlo campaign of closed-loop runs")
     p.add_argument("--rrd", help="also write the campaign's Rerun recording to this .rrd file")
     p.add_argument("scenario", help=SCENARIO_HELP)
@@ -109,7 +119,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     p.set_defaults(func=cmd.cmd_montecarlo)
 
-    parents = [P["samples"], P["measurements"], P["seed"], P["json"]]
+    parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"]]
     p = sub.add_parser("bruteforce", parents=parents, help="every measurement and update time (Fig. 6)")
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
@@ -127,7 +137,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
     p.set_defaults(func=cmd.cmd_reproduce)
 
-    parents = [P["samples"], P["seed"], P["json"]]
+    parents = [P["samples"], P["seed"], P["json"], P["objective"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--measure", type=int, default=16, help="measurement step (default 16)")
@@ -135,7 +145,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
     p.set_defaults(func=cmd.cmd_lut)
 
-    p = sub.add_parser("energy", parents=[P["seed"], P["json"]], help="energy-aware planning (eq. 23), energy vs error")
+    p = sub.add_parser("energy", parents=[P["seed"], P["json"], P["objective"]], help="energy-aware planning (eq. 23), energy vs error")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--weights", default="0,1e5,1e6,3e6,1e7,1e8", help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=int, default=5, help="largest number of measurements (default 5)")

@@ -102,14 +102,24 @@ def schedule_json(scenario, p) -> dict:
             "threshold": p.updates.threshold,
             "message": p.updates.message,
         },
+        "objective": p.objective,
+        "predicted_cost": p.predicted_cost,
+        "predicted_cost_stderr": p.predicted_cost_stderr,
         "tail_residual": p.updates.residual,
         "tail_residual_stderr": p.updates.residual_stderr,
         "ip_solved": p.updates.ip_solved,
     }
 
 
-def cmd_schedule(args) -> int:
+def _scenario(args):
+    """The scenario of a command, with ``--objective`` (where the command has it) applied."""
     scenario = load_scenario(args.scenario)
+    objective = getattr(args, "objective", None)
+    return replace(scenario, objective=objective) if objective else scenario
+
+
+def cmd_schedule(args) -> int:
+    scenario = _scenario(args)
     p = _plan_for(scenario, args.measurements, seed=args.seed)
     out = schedule_json(scenario, p)
     if args.json:
@@ -145,7 +155,7 @@ def cmd_run(args) -> int:
     from .cosim import CoSimulation
     from .recording import send_run, wants_viewer, write_run
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     _check_outputs(args)
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
     p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
@@ -211,7 +221,7 @@ def cmd_montecarlo(args) -> int:
     from .montecarlo import run_campaign
     from .recording import wants_viewer
 
-    scenario = load_scenario(args.scenario)  # validate before starting workers
+    scenario = _scenario(args)  # validate before starting workers
     _check_outputs(args)
     if args.rrd:
         _recording_path(args.rrd)
@@ -226,6 +236,7 @@ def cmd_montecarlo(args) -> int:
         resume=args.resume,
         solver=args.solver,
         progress=not args.quiet,
+        plan_override={"objective": args.objective} if args.objective else None,
     )
     out = camp.summary()
     if args.rrd:
@@ -250,7 +261,7 @@ def cmd_montecarlo(args) -> int:
 def cmd_bruteforce(args) -> int:
     from .studies import bruteforce
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     a = args.measurements if args.measurements is not None else scenario.measurements
     if a < 1:
         raise UserError("bruteforce needs at least one measurement")
@@ -288,7 +299,7 @@ def cmd_lut(args) -> int:
     from .lutfile import write_lookup_table
     from .recording import check_writable
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     p = _plan_for(scenario)
     check_writable(Path(args.out))
     lut = build_lookup_table(
@@ -314,7 +325,7 @@ def cmd_lut(args) -> int:
 def cmd_energy(args) -> int:
     from .studies import energy_tradeoff
 
-    scenario = load_scenario(args.scenario)
+    scenario = _scenario(args)
     res = energy_tradeoff(
         scenario.model,
         weights=tuple(float(w) for w in args.weights.split(",")),

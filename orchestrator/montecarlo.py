@@ -65,7 +65,7 @@ def scenario_plan(scenario: Scenario, measurements: int | None = None, *, seed: 
 def _note_time_limits(scenario: Scenario, p: Plan) -> None:
     """A search stopped by ``[planning] time_limit`` is said on stderr, never silent."""
     limit = scenario.time_limit
-    if not p.open_loop.proven:
+    if p.open_loop.status == "time limit":
         print(
             f"onoff-cosim: note: {scenario.name}: the open-loop search stopped at [planning] time_limit = "
             f"{limit:g} s; its sequence is within {p.open_loop.gap:.3g} of the optimum (asked: "
@@ -131,7 +131,7 @@ def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dic
 
     from .cosim import CoSimulation
 
-    scenario = load_scenario(scenario_ref)
+    scenario = _with_objective(load_scenario(scenario_ref), plan_override)
     key = (
         scenario_ref,
         Path(scenario.source).stat().st_mtime_ns,
@@ -160,6 +160,13 @@ def _close_workers() -> None:
             if cosim is not None:
                 cosim.close()
     _WORKERS.clear()
+
+
+def _with_objective(scenario: Scenario, override: dict | None) -> Scenario:
+    """``--objective`` reaches the workers in the plan override: ``{"objective": ...}``."""
+    if override and "objective" in override:
+        return replace(scenario, objective=override["objective"])
+    return scenario
 
 
 def apply_override(p: Plan, scenario: Scenario, override: dict) -> Plan:
@@ -462,7 +469,7 @@ def run_campaign(
     local processes; ``dask_address`` sends the chunks to a dask.distributed
     scheduler. The per-sample seeds make the results identical either way.
     """
-    scenario = load_scenario(scenario_ref)
+    scenario = _with_objective(load_scenario(scenario_ref), plan_override)
     if samples < 1:
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:

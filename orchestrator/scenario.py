@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from onoff_cosim.controller.model import DesignModel, ModelError
-from onoff_cosim.controller.planning import POLICIES
+from onoff_cosim.controller.planning import OBJECTIVES, POLICIES
 from onoff_cosim.plant_fmu import (
     DEFAULT_MODEL,
     INTERFACES,
@@ -175,6 +175,7 @@ class Scenario:
     rel_tol: float
     open_loop_gap: float | None = None  # absolute; None: 1e-9 x trace(W P_N)
     time_limit: float = 30.0  # seconds for each planning search
+    objective: str = "closed-loop"  # "paper" (eq. 18 and the shift rule) or "closed-loop"
     text: str = field(repr=False, default="")
     data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
 
@@ -190,6 +191,7 @@ class Scenario:
             measurement_times=self.measurement_times,
             open_loop_gap=self.open_loop_gap,
             time_limit=self.time_limit,
+            objective=self.objective,
         )
 
 
@@ -450,7 +452,12 @@ def _planning(src, data: dict) -> dict:
     time_limit = planning.get("time_limit", 30.0, kind=float)
     if not time_limit > 0:
         raise planning.error("time_limit", f"must be a positive number of seconds, got {time_limit}")
-    planning.check_unknown({"samples", "rel_tol", "energy_weight", "C_act", "open_loop_gap", "time_limit"})
+    objective = planning.get("objective", "closed-loop", kind=str)
+    if objective not in OBJECTIVES:
+        raise planning.error("objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got {objective!r}")
+    planning.check_unknown(
+        {"samples", "rel_tol", "energy_weight", "C_act", "open_loop_gap", "time_limit", "objective"}
+    )
     return dict(
         samples=samples,
         rel_tol=rel_tol,
@@ -458,6 +465,7 @@ def _planning(src, data: dict) -> dict:
         C_act=C_act,
         open_loop_gap=open_loop_gap,
         time_limit=time_limit,
+        objective=objective,
     )
 
 
