@@ -173,9 +173,12 @@ def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
     allowed[: model.N - delay] = True  # the update after the last measurement stays in the horizon
     search = ScheduleSearch(model, a, allowed)
     J_min = schedule_measurements(model, a, allowed=np.flatnonzero(allowed)).reduced_cost
-    threshold, best, scored = J_min * (1 + 1e-9) + 1e-12, np.inf, {}
+    # Thresholds J_min + step, + 2 step, + 4 step, ...: each round lists the sets below it
+    # (so a cap, if reached, cuts the highest J, never an arbitrary part), up to the best score.
+    step = 1e-3 * abs(J_min) + 1e-12
+    threshold, best, scored = J_min + step, np.inf, {}
     while True:
-        sets, costs, total = search.below(threshold, cap=max_sets)
+        sets, costs, total = search.below(min(threshold, best), cap=max_sets)
         for times, J in zip(sets, costs, strict=True):
             key = tuple(int(t) for t in times)
             if key not in scored:
@@ -183,11 +186,12 @@ def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
                 r = tail_residual(model, bits0, key, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
                 scored[key] = (float(J) + r, key, Tu)
                 best = min(best, float(J) + r)
-        if total > max_sets:
+        if total > max_sets or len(scored) > max_sets:
             return sorted(scored.values()), len(scored), False
         if threshold >= best:
             return sorted(scored.values()), len(scored), True
-        threshold = best
+        step *= 2
+        threshold = J_min + step
 
 
 def closed_loop_schedule(

@@ -334,6 +334,7 @@ def cmd_energy(args) -> int:
         seed=args.seed,
         C_act=scenario.C_act,
         sensor_J=scenario.sensor_energy_J,
+        objective=args.objective or "closed-loop",  # the study compares a = 0..5 for what a run achieves
     )
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
     return 0

@@ -115,20 +115,22 @@ def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list
     return rows
 
 
-def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, policy) -> list[dict]:
-    """For a = 0, 1, ... measurements: the expected error against the energy of a motion."""
+def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, policy, objective) -> list[dict]:
+    """For a = 0, 1, ... measurements: the expected error against the energy of a motion,
+    each a planned with ``objective`` (its nominal sequence too, for the closed-loop one)."""
     per_switch = switching_energy(C_act, model.levels)
     base = open_loop_plan(model).bits
     rows = []
     for a in measurements:
-        p = plan(model, a, policy=policy, samples=min(samples, 1000)) if a else None
+        p = plan(model, a, policy=policy, samples=min(samples, 1000), objective=objective) if a else None
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
-        res = closed_loop(model, base, times, ups, draws)
+        res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws)
         actuator = float(switch_ons(res.bits).mean() * per_switch)
         rows.append(
             {
                 "measurements": a,
+                "objective": objective,
                 "times_measure": list(times),
                 "times_update": list(ups),
                 "reduced_cost": reduced_objective(model, times),
@@ -155,6 +157,7 @@ def energy_tradeoff(
     C_act: float = 1e-9,
     sensor_J: float = 5e-7,
     policy: str = "auto",
+    objective: str = "closed-loop",
 ) -> dict:
     """Two studies of energy.
 
@@ -164,14 +167,17 @@ def energy_tradeoff(
       6 switchings down to 2 for about 5 % more error).
     * Beyond the paper, which left sensor energy out of its objective: for a = 0..5
       measurements, the expected error against the total energy of a motion
-      (sensor samples plus actuator charging, 1/2 C V^2 per OFF-to-ON switch).
+      (sensor samples plus actuator charging, 1/2 C V^2 per OFF-to-ON switch), each
+      planned for ``objective`` (default the closed-loop cost, so that a measurement
+      more never costs error; the reduced objective's times did: 363.7 at a = 4 against
+      334.4 at a = 3).
     Monte Carlo on the design model with common draws.
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
     kw = dict(samples=samples, C_act=C_act, policy=policy)
     return {
         "open_loop_energy": _energy_aware_rows(model, weights, draws, **kw),
-        "sensing_energy": _sensing_rows(model, measurements, draws, sensor_J=sensor_J, **kw),
+        "sensing_energy": _sensing_rows(model, measurements, draws, sensor_J=sensor_J, objective=objective, **kw),
         "per_switch_J": switching_energy(C_act, model.levels),
         "samples": samples,
     }

@@ -75,3 +75,12 @@ def test_fine_scenario_runs_end_to_end_on_the_fmu(tmp_path, capsys):
     assert code == 0 and out["plant"] == "fmu" and out["measurement_times"] == [65] and out["update_times"] == [65]
     # one tail solved; the cost of one draw lies within ten times the expected 406.1 (its chi-square tail)
     assert out["ip_solved"] == 1 and out["cost"] < 10 * 406.1
+
+
+def test_objective_flag_overrides_the_scenario(capsys):
+    code = main(["schedule", "paper-smsu", "--objective", "closed-loop", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["objective"] == "closed-loop" and out["measurements"]["search"] == "closed-loop"
+    assert out["predicted_cost"] >= out["measurements"]["reduced_cost"] and out["predicted_cost_stderr"] > 0
+    code = main(["schedule", "paper-smsu", "--json"])
+    assert code == 0 and json.loads(capsys.readouterr().out)["objective"] == "paper"

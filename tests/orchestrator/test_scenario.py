@@ -125,6 +125,7 @@ def test_extends_cycle(tmp_path):
         ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
         ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance between 0 and 1, got 2.0"),
         ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
+        ('[planning]\nobjective = "best"', r"\[planning\] objective: must be one of 'paper', 'closed-loop', got 'best'"),
     ],
 )
 def test_values_are_typed_strictly(tmp_path, toml, message):
@@ -147,3 +148,10 @@ def test_boolean_command_takes_only_0_1(tmp_path, capsys):
     assert code == 2 and "'u' is Boolean; give [0, 1] or [false, true], got [1.0, 2.0]" in capsys.readouterr().err
     path.write_text('[scenario]\nextends = "paper-smsu"\n[plant.map]\ncommand_levels = [false, true]\n')
     assert main(["run", str(path), "--rrd", str(tmp_path / "r.rrd")]) == 0
+
+
+def test_paper_scenarios_pin_the_paper_objective_and_new_ones_default_to_closed_loop(tmp_path):
+    from onoff_cosim.orchestrator.scenario import BUILTIN_SCENARIOS
+
+    assert {load_scenario(n).objective for n in BUILTIN_SCENARIOS} == {"paper"}
+    assert load_scenario(_write(tmp_path, BASE)).objective == "closed-loop"

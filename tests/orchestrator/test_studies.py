@@ -450,3 +450,12 @@ def test_campaign_recording(tmp_path, capsys):
     assert "/summary" in rows and "/final_state/mean_cost_ellipse" in rows
     assert rows["/trajectories/theta/closed_loop/0"] == 25  # the discrete plant: one row per period
     assert sum(1 for k in rows if k.startswith("/trajectories/theta/closed_loop/")) == 50
+
+
+def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg):
+    """The energy study plans a = 0..5 for the closed-loop cost: the mean error does not rise
+    with a (within 2 standard errors of the difference; common draws, 2000 samples)."""
+    rows = energy_tradeoff(leg, weights=(0.0,), measurements=range(6), samples=2000)["sensing_energy"]
+    assert [r["objective"] for r in rows] == ["closed-loop"] * 6
+    for lo, hi in zip(rows, rows[1:]):
+        assert hi["mean_cost"] <= lo["mean_cost"] + 2 * np.hypot(hi["stderr"], lo["stderr"]), (lo, hi)
