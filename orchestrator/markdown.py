@@ -121,11 +121,19 @@ def _energy(e: dict) -> list[str]:
             f"{r['sensor_J'] * 1e9:.0f} | {r['actuator_J'] * 1e9:.0f} | {r['total_J'] * 1e9:.0f} | "
             f"{'yes' if r['pareto_optimal'] else ''} |"
         )
-    return lines + [
-        "",
-        "More measurements stop paying once the reduced objective puts the last one where too few inputs are left "
-        "to act on it (assumption (12) fails): the expected error then rises while the sensor energy keeps growing.",
-    ]
+    objective = e["sensing_energy"][-1].get("objective", "paper") if e["sensing_energy"] else "paper"
+    if objective == "closed-loop":
+        note = (
+            "Each a is planned for the closed-loop cost (times, update and nominal sequence), so a measurement more "
+            "never costs error; planned with the reduced objective instead, a fourth and fifth measurement land where "
+            "too few inputs are left to act on them (assumption (12) fails) and the error rises."
+        )
+    else:
+        note = (
+            "Planned with the reduced objective: more measurements stop paying once it puts the last one where too "
+            "few inputs are left to act on it (assumption (12) fails)."
+        )
+    return lines + ["", note]
 
 
 def _lookup_and_figures(res: dict) -> list[str]:
