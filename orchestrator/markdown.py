@@ -69,13 +69,15 @@ def _beyond(res: dict) -> list[str]:
         "that residual: the combined optimisation the paper calls for when assumption (12) fails, at the cost "
         "of a few thousand exact tails per candidate set.",
         "",
-        "| case | measure | update | ours (fresh FMU samples) | predicted | paper | beats the paper (2 se) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| case | measure | update | nominal bits | ours (fresh FMU samples) | predicted | paper | "
+        "beats the paper (2 se) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row, b in res["beyond"].items():
         pred = f"{b['predicted']:.1f}" if b["predicted"] is not None else ""
+        bits = "".join(str(int(v)) for v in b["nominal_sequence"])
         lines.append(
-            f"| {row} | {tuple(b['times_measure'])} | {tuple(b['times_update'])} | "
+            f"| {row} | {tuple(b['times_measure'])} | {tuple(b['times_update'])} | `{bits}` | "
             f"{b['ours']:.1f} ± {b['stderr']:.1f} ({b['samples']}, seed {b['seed']}) | {pred} | "
             f"{b['paper']:.1f} | {'yes' if b['beats_paper'] else 'no'} |"
         )

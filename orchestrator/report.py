@@ -155,6 +155,26 @@ def _beyond(mc_dir: Path, plans: dict, variants: dict, *, fresh_samples, seed, p
     return beyond
 
 
+def beyond_rows(beyond: dict) -> list[dict]:
+    """``beyond.json``: one row per case of the beyond-the-paper table, with what made it."""
+    return [
+        {
+            "case": name,
+            "objective": "closed-loop" if b["kind"] == "chosen times" else "paper times, nominal for the closed loop",
+            "times_measure": b["times_measure"],
+            "times_update": b["times_update"],
+            "nominal_bits": "".join(str(int(v)) for v in b["nominal_sequence"]),
+            "samples": b["samples"],
+            "seed": b["seed"],
+            "mean": b["ours"],
+            "stderr": b["stderr"],
+            "predicted": b["predicted"],
+            "paper": b["paper"],
+        }
+        for name, b in beyond.items()
+    ]
+
+
 def _make_out(out_dir) -> Path:
     out = Path(out_dir)
     try:
@@ -214,6 +234,7 @@ def reproduce(
         "wall_s": time.perf_counter() - t_start,
     }
     atomic_write(out / "table1.json", dumps(table, indent=2))
+    atomic_write(out / "beyond.json", dumps(beyond_rows(beyond), indent=2))
     write_report(out, result)
     write_report_recording(out / "report.rrd", drawn, "\n".join(table1_markdown(result)))
     for fig in drawn.values():

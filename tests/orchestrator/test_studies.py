@@ -263,6 +263,11 @@ def test_reproduce_small(tmp_path, capsys):
         }
     assert table["SMSU"]["reduced"] == pytest.approx(405.4, rel=0.01)
     assert table["TMSU-high"]["times_measure"] == [17, 23]
+    beyond = json.loads((tmp_path / "rep" / "beyond.json").read_text())
+    assert [r["case"] for r in beyond][:2] == ["TMSU-high", "TMTU-high"]
+    for r in beyond:
+        assert len(r["nominal_bits"]) == 25 and set(r["nominal_bits"]) <= {"0", "1"} and r["samples"] == 100
+        assert r["nominal_bits"] in (tmp_path / "rep" / "report.md").read_text()
     import matplotlib.image
 
     for n in range(3, 12):
