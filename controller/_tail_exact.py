@@ -412,6 +412,26 @@ def _check_gap(gap) -> float:
     return float(gap)
 
 
+def run_in_slices(run_slice, f: np.ndarray, *, time_limit: float, open_bound) -> tuple[float, str]:
+    """Drive a resumable compiled search whose ``f = [incumbent, least gap-cut bound]``.
+
+    ``run_slice()`` runs one slice and returns True once the tree is exhausted; between
+    slices Python takes Ctrl-C (a ``KeyboardInterrupt``) and the clock, and the search
+    stops at ``time_limit`` seconds once it has an incumbent. Returns (proven lower bound,
+    status): ``open_bound()`` adds the unexplored nodes of a stopped search, and the
+    status is ``"optimal"`` (exhausted with no gap cut), ``"within gap"`` or ``"time limit"``.
+    """
+    t0 = perf_counter()
+    done = False
+    while not done:
+        done = run_slice()
+        if not done and f[0] < math.inf and perf_counter() - t0 > time_limit:
+            break
+    bound = min(f[0], f[1]) if done else min(f[0], f[1], open_bound())
+    status = ("optimal" if f[1] == math.inf else "within gap") if done else "time limit"
+    return max(0.0, float(bound)), status
+
+
 @dataclass(frozen=True)
 class Certificate:
     """A search's answer with its proof: ``cost`` is achieved by ``bits``, and no binary
@@ -511,21 +531,18 @@ class ExactTailKernel:
         t0 = perf_counter()
         r = np.ascontiguousarray(checked("target", target, ndim=1, width=self.d) @ self.rotation)
         st = _start(self.n_head, r)
-        core = self._core()
-        done = False
-        while not done:
-            done = _search(*core, gap, slice_steps or SLICE_STEPS, *st)
-            if not done and perf_counter() - t0 > time_limit and st[5][0] < math.inf:  # stop once there is an incumbent
-                break
         resid, state, order, _, best_bits, f, i = st
-        bound = min(f[0], f[1])
-        if not done:
-            bound = min(bound, _open_bound(self.head, self.dirs, self.lo, self.hi, resid, state, order, int(i[0])))
+        core = self._core()
+        bound, status = run_in_slices(
+            lambda: _search(*core, gap, slice_steps or SLICE_STEPS, *st),
+            f,
+            time_limit=time_limit,
+            open_bound=lambda: _open_bound(self.head, self.dirs, self.lo, self.hi, resid, state, order, int(i[0])),
+        )
         bits = np.zeros(self.n, dtype=np.int8)
         bits[: self.n_head] = best_bits
         bits[self.n_head :] = (int(i[1]) >> np.arange(self.m, dtype=np.int64)) & 1
-        status = ("optimal" if f[1] == math.inf else "within gap") if done else "time limit"
-        return Certificate(bits, float(f[0]), max(0.0, float(bound)), int(i[2]), perf_counter() - t0, status, gap)
+        return Certificate(bits, float(f[0]), bound, int(i[2]), perf_counter() - t0, status, gap)
 
     def solve_rows(self, targets: np.ndarray, *, gap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`solve_many` for targets the caller derived from checked input.

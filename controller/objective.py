@@ -189,29 +189,26 @@ def _exhaustive(model: DesignModel, a: int, steps: tuple[int, ...]) -> ScheduleR
 def _branch_and_bound(model: DesignModel, a: int, steps, *, gap: float, time_limit: float) -> ScheduleResult:
     """The compiled search in slices (Ctrl-C between them), with its certificate."""
     from ._schedule_bb import ScheduleSearch
+    from ._tail_exact import run_in_slices
 
     t0 = perf_counter()
     allowed = np.zeros(model.N, dtype=bool)
     allowed[list(steps)] = True
     search = ScheduleSearch(model, a, allowed)
     state = search.start()
-    done = False
-    while not done:
-        done = search.run(state, gap, 20_000)
-        if not done and perf_counter() - t0 > time_limit and state[6][0] < np.inf:
-            break
     best_times, f, i = state[5], state[6], state[7]
-    bound = min(f[0], f[1]) if done else min(f[0], f[1], search.open_bound(state))
+    bound, status = run_in_slices(
+        lambda: search.run(state, gap, 20_000), f, time_limit=time_limit, open_bound=lambda: search.open_bound(state)
+    )
     times = tuple(sorted(int(t) for t in best_times))
     cost = reduced_objective(model, times)
     reached = max(0.0, float(f[0]) - bound)  # in the search's own arithmetic
     bound = cost - reached
-    if done and f[1] == np.inf:
-        message = "optimal over the allowed times"
-    elif done:
-        message = f"within the gap {gap:g} of the optimum"
-    else:
-        message = f"stopped at the time limit of {time_limit:g} s, {reached:.3g} from the proven bound"
+    message = {
+        "optimal": "optimal over the allowed times",
+        "within gap": f"within the gap {gap:g} of the optimum",
+        "time limit": f"stopped at the time limit of {time_limit:g} s, {reached:.3g} from the proven bound",
+    }[status]
     return ScheduleResult(
         times, cost, "branch_and_bound", int(i[1]), True, message, float(bound), reached, perf_counter() - t0
     )

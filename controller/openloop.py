@@ -134,17 +134,14 @@ def _penalized(G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0
     dirs = _tail_exact.directions(G.shape[1])
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
     st = _penalized_start(G.shape[0], r)
-    done = False
-    while not done:
-        done = _penalized_search(G, rho, dirs, lo, hi, gap, slice_steps or _tail_exact.SLICE_STEPS, *st)
-        if not done and perf_counter() - t0 > time_limit and st[5][0] < np.inf:  # stop once there is an incumbent
-            break
     resid, trans, state, bits, best_bits, f, i = st
-    bound = min(f[0], f[1])
-    if not done:
-        bound = min(bound, _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, int(i[0])))
-    status = ("optimal" if f[1] == np.inf else "within gap") if done else "time limit"
-    return _tail_exact.Certificate(best_bits.copy(), float(f[0]), max(0.0, float(bound)), 0, perf_counter() - t0, status, gap)
+    bound, status = _tail_exact.run_in_slices(
+        lambda: _penalized_search(G, rho, dirs, lo, hi, gap, slice_steps or _tail_exact.SLICE_STEPS, *st),
+        f,
+        time_limit=time_limit,
+        open_bound=lambda: _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, int(i[0])),
+    )
+    return _tail_exact.Certificate(best_bits.copy(), float(f[0]), bound, 0, perf_counter() - t0, status, gap)
 
 
 def nominal_trajectory(model: DesignModel, bits) -> np.ndarray:
