@@ -134,9 +134,12 @@ class ModelExchangeFMU(FMUInstance):
             time=self._time,
         )
 
-    def _handle_event(self, *, step: int | None = None) -> None:
-        """Event Mode, the event iteration, back to Continuous-Time Mode; CVode restarts."""
+    def _handle_event(self, *, step: int | None = None, action=None) -> None:
+        """Event Mode, ``action()`` there (writing a discrete input), the event iteration, back
+        to Continuous-Time Mode; CVode restarts."""
         self._call("EnterEventMode", self._fmu.enterEventMode, step=step, time=self._time)
+        if action is not None:
+            action()
         self._event_iteration(step=step)
         self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, step=step, time=self._time)
         self._restart = True
@@ -149,11 +152,7 @@ class ModelExchangeFMU(FMUInstance):
             super().set(name, value, step=step, time=time)
             self._restart = self._solver is not None
             return
-        self._call("EnterEventMode", self._fmu.enterEventMode, step=step, time=self._time)
-        super().set(name, value, step=step, time=time)
-        self._event_iteration(step=step)
-        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, step=step, time=self._time)
-        self._restart = True
+        self._handle_event(step=step, action=lambda: super(ModelExchangeFMU, self).set(name, value, step=step, time=time))
 
     def get_state(self):
         """A snapshot: the FMU state (FMI ``GetFMUstate``) and the integrator's time."""
