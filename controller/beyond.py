@@ -167,12 +167,14 @@ def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
     of :mod:`._schedule_bb` lists all below a threshold) and the threshold rises to the best
     score until no set below it is unscored. Returns (scores sorted, sets scored, complete)."""
     from ._schedule_bb import ScheduleSearch
-    from .objective import schedule_measurements
 
     allowed = np.zeros(model.N, dtype=bool)
     allowed[: model.N - delay] = True  # the update after the last measurement stays in the horizon
     search = ScheduleSearch(model, a, allowed)
-    J_min = schedule_measurements(model, a, allowed=np.flatnonzero(allowed)).reduced_cost
+    state = search.start()  # the least J first, by the same tables that list the sets below
+    while not search.run(state, 0.0, 20_000):
+        pass
+    J_min = float(state[6][0])
     # Thresholds J_min + step, + 2 step, + 4 step, ...: each round lists the sets below it
     # (so a cap, if reached, cuts the highest J, never an arbitrary part), up to the best score.
     step = 1e-3 * abs(J_min) + 1e-12
