@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.special import ndtr
 
 from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
@@ -47,7 +48,10 @@ class LookupTable:
 
     ``breakpoints`` (ascending, length m - 1) split the measured value into m
     intervals; interval j selects ``sequences[index[j]]``. ``probability[i]`` is
-    the Monte Carlo frequency with which sequence i is the optimum.
+    the Monte Carlo frequency with which sequence i is the optimum, and
+    ``interval_probability[j]`` the probability that the measurement falls in interval
+    j under its Gaussian law (the sub-range probabilities of Fig. 11a; the outer
+    intervals reach to infinity, as :meth:`select` does).
     """
 
     measure_step: int
@@ -60,6 +64,7 @@ class LookupTable:
     samples: int
     allowed: np.ndarray | None = None  # indices of the sequences a truncated table keeps
     fingerprint: str = ""  # of the design model and nominal sequence it was made for (:func:`plan_fingerprint`)
+    interval_probability: np.ndarray | None = None  # None in a table written before it was kept
 
     @property
     def n_bits(self) -> int:
@@ -110,6 +115,7 @@ class LookupTable:
             "y_range": list(self.y_range),
             "samples": self.samples,
             "allowed": None if self.allowed is None else self.allowed.tolist(),
+            "interval_probability": None if self.interval_probability is None else self.interval_probability.tolist(),
         }
 
     @classmethod
@@ -142,6 +148,11 @@ class LookupTable:
         if update < measure:
             raise _field("update_step", f"{update} precedes the measurement at {measure}")
         samples = _step(data, "samples")
+        interval_p = None
+        if data.get("interval_probability") is not None:
+            interval_p = _numbers(data, "interval_probability", ndim=1)
+            if len(interval_p) != len(index) or np.any((interval_p < 0) | (interval_p > 1)):
+                raise _field("interval_probability", f"must be {len(index)} numbers in [0, 1], one per interval")
         return cls(
             measure,
             update,
@@ -153,6 +164,7 @@ class LookupTable:
             samples,
             allowed,
             fingerprint,
+            interval_p,
         )
 
     def to_c_header(self, name: str = "onoff_lut") -> str:
@@ -272,7 +284,8 @@ def build_lookup_table(
     rng = np.random.default_rng(seed)
     prior = nominal_trajectory(model, bits)[Tl]
     var = float((model.C @ covariance_history(model, ()).prior[Tl] @ model.C.T + model.R)[0, 0])
-    ys = np.sort((model.C @ prior)[0] + np.sqrt(var) * rng.standard_normal(samples))
+    y_mean, y_std = float((model.C @ prior)[0]), float(np.sqrt(var))
+    ys = np.sort(y_mean + y_std * rng.standard_normal(samples))
     solver = tail_solver(model)
     best = solver.solve_batch(estimate_from_measurement(model, bits, Tl, Tu, ys), Tu).bits
 
@@ -308,4 +321,5 @@ def build_lookup_table(
         (float(ys[0]), float(ys[-1])),
         samples,
         fingerprint=plan_fingerprint(model, bits, Tl, Tu),
+        interval_probability=np.diff(ndtr((np.r_[-np.inf, breakpoints, np.inf] - y_mean) / y_std)),
     )

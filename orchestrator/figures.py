@@ -49,7 +49,8 @@ def close_figure(fig) -> None:
 
 def heatmap_figure(model, title: str, highlight=None):
     """The reduced objective of eq. (15) over every pair of measurement times (Figs. 7-8);
-    the image's entry [j, i] is the pair (i, j)."""
+    the image's entry [j, i] is the pair (i, j). ``highlight``: (pair, marker, label)
+    triples, drawn and named in a legend."""
     plt = _plt()
     N = model.N
     grid = np.full((N, N), np.nan)
@@ -62,8 +63,10 @@ def heatmap_figure(model, title: str, highlight=None):
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     im = ax.imshow(grid, origin="lower", cmap="viridis")
     fig.colorbar(im, ax=ax, label="reduced objective, eq. (15)")
-    for (i, j), mk in highlight or ():
-        ax.plot(i, j, mk, ms=9, mfc="none", mew=2)
+    for (i, j), mk, label in highlight or ():
+        ax.plot(i, j, mk, ms=9, mfc="none", mew=2, label=f"{label}: ({i}, {j}), {grid[j, i]:.1f}")
+    if highlight:
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=8, facecolor="0.6", framealpha=1)
     ax.set_xlabel("first measurement time $T_{l1}$")
     ax.set_ylabel("second measurement time $T_{l2}$")
     ax.set_title(title)
@@ -96,8 +99,8 @@ def single_measurement_figures(smsu, full, seed: int, samples: int) -> dict:
     sel = steps >= 8
     ax.plot(steps[sel], full_eq22[sel], "o-", label="eq. (22)")
     ax.plot(steps[sel], (full_eq22 + full_res)[sel], "s-", label="eq. (22) + Monte Carlo tail residual")
-    ax.set_xlabel("measurement time $T_l$")
-    ax.set_ylabel("expected cost")
+    ax.set_xlabel("measurement (= update) time $T_l$ [steps of Ts = %g ms]" % (smsu.Ts * 1e3))
+    ax.set_ylabel("expected cost [(rad/s)$^2$]")
     ax.legend()
     ax.set_title("Fig. 4: full state, no noise")
     figs["fig4"] = fig
@@ -135,31 +138,54 @@ def section_v_figures(scen: dict, plans: dict, bf: dict, full_model, seed: int, 
     high = plans["TMSU-high"]
     figs = single_measurement_figures(smsu, full_model, seed, samples)
     figs["fig6"] = bruteforce_figure(bf["SMSU"], smsu.N)
-    figs["fig7"] = heatmap_figure(smsu, "Fig. 7: two measurement times", [(plans["TMSU"].measurement_times, "wo")])
+    figs["fig7"] = heatmap_figure(
+        smsu, "Fig. 7: two measurement times", [(plans["TMSU"].measurement_times, "wo", "minimum, measured")]
+    )
     figs["fig8"] = heatmap_figure(
         scen["TMSU-high"].model,
         "Fig. 8: two measurements, Q = 50",
-        [(high.schedule.times, "ws"), (high.measurement_times, "ro")],
+        [
+            (high.schedule.times, "ws", "minimum of eq. (15)"),
+            (high.measurement_times, "ro", "one step earlier, measured"),
+        ],
     )
     figs.update(response_figures(scen, plans, seed, samples))
     return figs
 
 
+def _fig9_sample(opened, c1, c2, xd, seed: int, pool: int) -> tuple[int, str]:
+    """The sample Figs. 9-10 show, chosen as the paper describes its own: one of the worst
+    open-loop runs, where feedback helps and two measurements help more.
+
+    Among the worst tenth of ``pool`` open-loop runs (by cost), the worst one whose final
+    error is smaller with one measurement than open loop, and smaller again with two, in
+    both states; if none qualifies, the worst open-loop run. Returns the sample and how it
+    was chosen, for the title.
+    """
+    from .montecarlo import sample_seed
+
+    costs = np.array([opened.run(sample_seed(seed, i), log=False).cost for i in range(pool)])
+    worst_first = np.argsort(costs)[::-1][: max(1, pool // 10)]
+    for i in worst_first:
+        errors = [np.abs(c.run(sample_seed(seed, int(i)), log=False).final_state - xd) for c in (opened, c1, c2)]
+        if np.all(errors[0] > errors[1]) and np.all(errors[1] > errors[2]):
+            rank = int(np.where(worst_first == i)[0][0]) + 1
+            return int(i), f"open-loop rank {rank} of {pool}; two measurements beat one in both states"
+    return int(worst_first[0]), f"worst open loop of {pool}"
+
+
 def response_figures(scen, plans, seed: int, samples: int) -> dict:
-    """Figs. 9-10: one of the worst open-loop draws on the FMU, nominal vs open vs closed loop."""
+    """Figs. 9-10: a sample chosen as in :func:`_fig9_sample` on the FMU, nominal vs open vs closed loop."""
     from .cosim import CoSimulation
     from .montecarlo import open_loop_plan_of, sample_seed
 
     plt = _plt()
     sc, sc2 = scen["SMSU"], scen["TMSU"]
     p, p2 = plans["SMSU"], plans["TMSU"]
-    with CoSimulation(sc, open_loop_plan_of(p)) as opened:
-        costs = [opened.run(sample_seed(seed, i), log=False).cost for i in range(min(samples, 300))]
-        worst = int(np.argmax(costs))
-        o = opened.run(sample_seed(seed, worst))
+    with CoSimulation(sc, open_loop_plan_of(p)) as opened, CoSimulation(sc, p) as c1, CoSimulation(sc2, p2) as c2:
+        worst, how = _fig9_sample(opened, c1, c2, sc.model.xd, seed, min(samples, 300))
+        o, r1, r2 = (c.run(sample_seed(seed, worst)) for c in (opened, c1, c2))
         units = [opened.plant.info.variable(s).unit or "" for s in sc.plant.map.state]
-    with CoSimulation(sc, p) as c1, CoSimulation(sc2, p2) as c2:
-        r1, r2 = c1.run(sample_seed(seed, worst)), c2.run(sample_seed(seed, worst))
     figs = {}
     t = np.arange(sc.model.N + 1) * sc.model.Ts * 1e3
     for i, (name, unit) in enumerate(zip(sc.plant.map.state[:2], units, strict=False)):
@@ -177,25 +203,31 @@ def response_figures(scen, plans, seed: int, samples: int) -> dict:
         ax.axhline(sc.model.xd[i], color="gray", lw=0.8)
         ax.set_xlabel("time [ms]")
         ax.set_ylabel(f"{name} [{unit}]")
-        ax.set_title(f"Fig. {fig_no}: {name}, sample {worst} (worst open loop of {len(costs)}), FMU plant")
+        ax.set_title(f"Fig. {fig_no}: {name}, sample {worst} ({how}), FMU plant", fontsize=9)
         ax.legend(fontsize=8)
         figs[f"fig{fig_no}"] = fig
     return figs
 
 
 def lookup_table_figure(lut):
-    """Fig. 11: the partition of the measured value into stored sequences, and their coverage."""
+    """Fig. 11: (a) the partition of the measured value into stored sequences, each sub-range's
+    bar as high as the probability that the measurement falls in it (as in the paper), and
+    (b) the probability that the optimal update is stored against the number stored."""
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     edges = np.concatenate([[lut.y_range[0]], lut.breakpoints, [lut.y_range[1]]])
+    prob = lut.interval_probability
+    heights = prob if prob is not None else np.full(len(lut.index), 1.0 / len(lut.index))
     for j in range(len(lut.index)):
         seq = lut.sequences[lut.index[j]]
-        a.barh(0, edges[j + 1] - edges[j], left=edges[j], color=f"C{lut.index[j] % 10}", edgecolor="k")
-        if edges[j + 1] - edges[j] > 0.006:
-            mid = 0.5 * (edges[j] + edges[j + 1])
-            a.text(mid, 0, "".join(map(str, seq)), rotation=90, ha="center", va="center", fontsize=7)
-    a.set_yticks([])
+        width = edges[j + 1] - edges[j]
+        a.bar(edges[j], heights[j], width=width, align="edge", color=f"C{lut.index[j] % 10}", edgecolor="k", lw=0.5)
+        if heights[j] >= 0.02:
+            label = "".join(map(str, seq)) + (f"  {100 * heights[j]:.0f}%" if prob is not None else "")
+            a.text(edges[j] + width / 2, heights[j], label, rotation=90, ha="center", va="bottom", fontsize=7)
+    a.set_ylim(0, 1.3 * max(heights))
     a.set_xlabel(f"measured angle y({lut.measure_step}) [rad]")
+    a.set_ylabel("probability of the sub-range" if prob is not None else "sub-ranges (probabilities not stored)")
     a.set_title(f"Fig. 11a: partition, update at {lut.update_step} ({len(lut.sequences)} of {2**lut.n_bits} stored)")
     cov = lut.coverage()
     b.step(np.arange(1, len(cov) + 1), cov, where="post")

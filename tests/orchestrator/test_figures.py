@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from onoff_cosim.controller.lut import build_lookup_table
+from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.orchestrator.figures import (
@@ -42,6 +43,15 @@ def test_figs_3_to_5_draw_the_reduced_objective(leg):
     assert with_tail[-1] > 450  # Fig. 4: above 450 once too few inputs are left
 
 
+def _fresh_measurements(model, bits, Tl, n):
+    """y(T_l) = C x(T_l) + v simulated from the open-loop motion (x0, w and v drawn), not from its law."""
+    draws = draw_noise(model, np.random.default_rng(12), n)
+    x = draws.x0.copy()
+    for k in range(Tl):
+        x = x @ model.A.T + model.B[:, 0] * model.levels[int(bits[k])] + draws.w[:, k] @ model.Bw.T
+    return x @ model.C[0] + draws.v[:, Tl, 0]
+
+
 def test_fig11_partition_and_coverage(leg):
     lut = build_lookup_table(leg, open_loop_plan(leg).bits, 16, 19, samples=300, seed=0)
     fig = lookup_table_figure(lut)
@@ -49,6 +59,12 @@ def test_fig11_partition_and_coverage(leg):
     assert len(partition.patches) == len(lut.index)  # one bar per interval of the measured value
     widths = sum(p.get_width() for p in partition.patches)
     assert widths == pytest.approx(lut.y_range[1] - lut.y_range[0], rel=1e-12)
+    heights = np.array([p.get_height() for p in partition.patches])
+    assert heights.sum() == pytest.approx(1.0, abs=1e-12)  # the sub-ranges cover the measurement's whole law
+    # each bar is the sub-range's probability: fresh measurements from the same law fall in it that often
+    ys = _fresh_measurements(leg, open_loop_plan(leg).bits, 16, 200_000)
+    freq = np.bincount(np.searchsorted(lut.breakpoints, ys, side="right"), minlength=len(lut.index)) / len(ys)
+    np.testing.assert_allclose(heights, freq, atol=4e-3)  # 200k draws: about 1e-3 standard error at most
     ys = coverage.get_lines()[0].get_ydata()
     assert ys[-1] == pytest.approx(1.0) and np.all(np.diff(ys) >= 0)
 
