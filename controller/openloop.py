@@ -238,3 +238,84 @@ def open_loop_from_bits(
         proven=method == "exact",
         status="optimal" if method == "exact" else method,  # "given", or "closed-loop" (beyond.py)
     )
+
+
+#: Largest horizon :func:`near_optimal_peaks` enumerates (2^N sequences, a few ns each).
+CENSUS_MAX_N = 28
+
+
+@nb.njit(cache=True)
+def _peak_census(A, Bu, x0, xd, W, state, max_error, out):  # pragma: no cover - compiled
+    """Depth-first over all 2^N sequences: the peak |x_state(k)|, k = 0..N, of each whose
+    final error (x(N) - xd)' W (x(N) - xd) is at most ``max_error``, into ``out``; the count."""
+    N, n = Bu.shape[0], A.shape[0]
+    X = np.empty((N + 1, n))
+    peak = np.empty(N + 1)
+    X[0] = x0
+    peak[0] = abs(x0[state])
+    choice = np.zeros(N + 1, np.int64)
+    depth, count = 0, 0
+    while depth >= 0:
+        if depth == N:
+            err = 0.0
+            for i in range(n):
+                for j in range(n):
+                    err += (X[N, i] - xd[i]) * W[i, j] * (X[N, j] - xd[j])
+            if err <= max_error:
+                if count < out.size:
+                    out[count] = peak[N]
+                count += 1
+            depth -= 1
+            continue
+        c = choice[depth]
+        if c > 1:
+            choice[depth] = 0
+            depth -= 1
+            continue
+        choice[depth] = c + 1
+        for i in range(n):
+            acc = Bu[depth, c, i]
+            for j in range(n):
+                acc += A[i, j] * X[depth, j]
+            X[depth + 1, i] = acc
+        peak[depth + 1] = max(peak[depth], abs(X[depth + 1, state]))
+        depth += 1
+    return count
+
+
+def near_optimal_peaks(model: DesignModel, max_error: float, *, state: int = 1, keep: int = 1_000_000) -> dict:
+    """How high state ``state`` peaks on the nominal motion of each sequence near-optimal for eq. (17).
+
+    Every one of the 2^N input sequences whose nominal final error
+    :math:`\\|x(N) - x_d\\|^2_W` is at most ``max_error`` is enumerated (N at most
+    :data:`CENSUS_MAX_N`), and the peak of :math:`|x_\\mathrm{state}(k)|` over the sampling
+    instants of its disturbance-free motion is taken. The many sequences that reach the
+    target almost exactly move very differently on the way: this is the spread of, for the
+    leg, the velocity peak of Fig. 10.
+    """
+    if model.N > CENSUS_MAX_N:
+        raise ModelError("N", f"the census enumerates 2^N sequences; N = {model.N} is above {CENSUS_MAX_N}")
+    if not 0 <= state < model.n_states:
+        raise ModelError("state", f"must be in 0..{model.n_states - 1}, got {state}")
+    levels = np.asarray(model.levels, dtype=float)
+    Bu = np.ascontiguousarray(model.B[:, 0][None, None, :] * levels[None, :, None] * np.ones((model.N, 1, 1)))
+    out = np.empty(keep)
+    count = _peak_census(
+        np.ascontiguousarray(model.A, dtype=float),
+        Bu,
+        np.asarray(model.x0, float),
+        np.asarray(model.xd, float),
+        np.ascontiguousarray(model.W, dtype=float),
+        int(state),
+        float(max_error),
+        out,
+    )
+    peaks = np.sort(out[: min(count, keep)])
+    return {
+        "max_error": float(max_error),
+        "sequences": int(count),
+        "min": float(peaks[0]) if count else None,
+        "median": float(np.median(peaks)) if count else None,
+        "max": float(peaks[-1]) if count else None,
+        "quartiles": [float(q) for q in np.quantile(peaks, [0.25, 0.75])] if count else None,
+    }

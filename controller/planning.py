@@ -89,11 +89,10 @@ def plan(
         raise ModelError("update policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
     if isinstance(delay, bool) or int(delay) != delay or delay < 0:
         raise ModelError("computation delay", f"must be an integer number of steps >= 0, got {delay!r}")
-    delay = int(delay)
     if objective not in OBJECTIVES:
         raise ModelError("objective", f"must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    delay, closed = int(delay), None
     ol = open_loop_plan(model, energy_weight=energy_weight, C_act=C_act, gap=open_loop_gap, time_limit=time_limit)
-    closed = None
     if objective == "closed-loop" and a > 0 and measurement_times is None:
         closed = _closed_loop_steps(model, a, delay=delay, seed=seed, energy_weight=energy_weight, C_act=C_act)
         ol, sched = closed[0], closed[1]
@@ -111,7 +110,8 @@ def plan(
         predicted, stderr = closed[2].expected_cost, closed[2].stderr
     else:
         predicted, stderr = J + upd.residual, upd.residual_stderr
-    return Plan(ol, sched, final, shifted, J, upd, delay, policy, {}, objective, predicted, stderr)
+    extra = {"closed_loop_candidates": closed[2].candidates} if closed else {}
+    return Plan(ol, sched, final, shifted, J, upd, delay, policy, extra, objective, predicted, stderr)
 
 
 def _closed_loop_steps(model: DesignModel, a: int, *, delay: int, seed: int, energy_weight: float, C_act: float):

@@ -120,6 +120,7 @@ class UpdatePlan:
     history: tuple = ()
     ip_solved: int = 0
     message: str = ""
+    searched: tuple = ()  # Case 2's tries: (update times, mean residual, integer programs) each
 
 
 #: The plan of a motion without measurements: nothing to update.
@@ -155,7 +156,7 @@ def single_update(
     res = tail_residual(model, bits, times, Tu, samples=samples, rng=rng, gap=VERIFY_GAP * threshold)
     holds = res.mean <= threshold
     msg = "assumption (12) holds" if holds else "assumption (12) fails at the single update"
-    return UpdatePlan((Tu,), res.mean, res.stderr, threshold, holds, ((Tu,), res.mean), res.ip_solved, msg)
+    return UpdatePlan((Tu,), res.mean, res.stderr, threshold, holds, (((Tu,), res.mean),), res.ip_solved, msg)
 
 
 def all_updates(
@@ -193,7 +194,7 @@ def multiple_updates(
         raise ModelError("delay", f"the update at {times[-1]} + {delay} falls outside the horizon N = {model.N}")
     threshold = rel_tol * reduced_objective(model, times)
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    updates, history, ip = [times[-1] + delay], [], 0
+    updates, history, ip, searched = [times[-1] + delay], [], 0, []
     while True:
         ups = tuple(sorted(updates))
         mean, se, n_ip = _mc_final_residual(model, bits, times, ups, draws, threshold)
@@ -201,7 +202,7 @@ def multiple_updates(
         history.append((ups, mean))
         if mean <= threshold:
             msg = "assumption (12) holds at the final update"
-            return UpdatePlan(ups, mean, se, threshold, True, tuple(history), ip, msg)
+            return UpdatePlan(ups, mean, se, threshold, True, tuple(history), ip, msg, tuple(searched))
         earlier = [t for t in times if t + delay < min(updates)]
         if len(updates) >= len(times) or not earlier:
             msg = (
@@ -209,20 +210,22 @@ def multiple_updates(
                 "every measurement; the separation is not exact here and a combined Monte Carlo optimisation "
                 "of update times would be needed"
             )
-            return UpdatePlan(ups, mean, se, threshold, False, tuple(history), ip, msg)
-        chosen, n_ip = _latest_negligible_update(model, bits, times, updates, earlier, delay, threshold, draws)
-        ip += n_ip
+            return UpdatePlan(ups, mean, se, threshold, False, tuple(history), ip, msg, tuple(searched))
+        chosen, tried = _latest_negligible_update(model, bits, times, updates, earlier, delay, threshold, draws)
+        ip += sum(t[2] for t in tried)
+        searched += tried
         updates.append(chosen)
 
 
-def _latest_negligible_update(model, bits, times, updates, earlier, delay, threshold, draws) -> tuple[int, int]:
+def _latest_negligible_update(model, bits, times, updates, earlier, delay, threshold, draws) -> tuple[int, list]:
     """Case 2's search: the latest update before the earliest so far whose own residual is
-    negligible, or else the update right after the latest earlier measurement."""
-    ip = 0
+    negligible, or else the update right after the latest earlier measurement; and the
+    tries, (update times, mean residual, integer programs) each."""
+    tried = []
     for Tu in reversed(range(earlier[0] + delay, min(updates))):  # latest first
         cand = tuple(sorted([u for u in updates if u < Tu] + [Tu]))
         mean, _, n_ip = _mc_final_residual(model, bits, [t for t in times if t + delay <= Tu], cand, draws, threshold)
-        ip += n_ip
+        tried.append((cand, mean, n_ip))
         if mean <= threshold:
-            return Tu, ip
-    return earlier[-1] + delay, ip
+            return Tu, tried
+    return earlier[-1] + delay, tried

@@ -108,6 +108,38 @@ def _add_planning_commands(sub, P) -> None:
     p.set_defaults(func=cmd.cmd_identify)
 
 
+def _add_reproduce(sub, P) -> None:
+    parents = [P["seed"], P["workers"], P["quiet"], P["json"]]
+    p = sub.add_parser("reproduce", parents=parents, help="Table I, Figures 3-11 and the studies beyond the paper")
+    p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=10000,
+        help="Table I's Monte Carlo samples a row, paired across rows (default 10000)",
+    )
+    p.add_argument(
+        "--grid-samples",
+        type=int,
+        default=1000,
+        help="samples of the brute-force grids, the figures and the lookup table (default 1000, as the paper)",
+    )
+    p.add_argument(
+        "--check-samples",
+        type=int,
+        default=40000,
+        help="fresh paired design-model draws re-running each grid's best points (default 40000)",
+    )
+    p.add_argument(
+        "--fresh-samples",
+        type=int,
+        default=16000,
+        help="fresh samples validating the chosen nominal sequences (default 16000)",
+    )
+    p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
+    p.set_defaults(func=cmd.cmd_reproduce)
+
+
 def _add_study_commands(sub, P) -> None:
     parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"], P["viewer"], P["objective"]]
     p = sub.add_parser("montecarlo", parents=parents, help="a Monte Carlo campaign of closed-loop runs")
@@ -125,18 +157,6 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
     p.set_defaults(func=cmd.cmd_bruteforce)
 
-    parents = [P["samples"], P["seed"], P["workers"], P["quiet"], P["json"]]
-    p = sub.add_parser("reproduce", parents=parents, help="Table I, Figures 3-11 and the studies beyond the paper")
-    p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
-    p.add_argument(
-        "--fresh-samples",
-        type=int,
-        default=16000,
-        help="fresh samples validating the chosen nominal sequences (default 16000)",
-    )
-    p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
-    p.set_defaults(func=cmd.cmd_reproduce)
-
     parents = [P["samples"], P["seed"], P["json"], P["objective"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
@@ -145,7 +165,9 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
     p.set_defaults(func=cmd.cmd_lut)
 
-    p = sub.add_parser("energy", parents=[P["seed"], P["json"], P["objective"]], help="energy-aware planning (eq. 23), energy vs error")
+    p = sub.add_parser(
+        "energy", parents=[P["seed"], P["json"], P["objective"]], help="energy-aware planning (eq. 23), energy vs error"
+    )
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--weights", default="0,1e5,1e6,3e6,1e7,1e8", help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=int, default=5, help="largest number of measurements (default 5)")
@@ -164,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     P = _parents()
     _add_planning_commands(sub, P)
     _add_study_commands(sub, P)
+    _add_reproduce(sub, P)
     return parser
 
 

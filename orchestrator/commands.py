@@ -277,6 +277,9 @@ def cmd_bruteforce(args) -> int:
 def cmd_reproduce(args) -> int:
     from .report import reproduce
 
+    for name in ("samples", "grid_samples", "check_samples", "fresh_samples"):
+        if getattr(args, name) < 2:
+            raise UserError(f"--{name.replace('_', '-')} must be at least 2 (a standard error needs two samples)")
     res = reproduce(
         args.out,
         samples=args.samples,
@@ -284,6 +287,8 @@ def cmd_reproduce(args) -> int:
         workers=args.workers,
         plant=args.plant,
         fresh_samples=args.fresh_samples,
+        grid_samples=args.grid_samples,
+        check_samples=args.check_samples,
         progress=not args.quiet,
         log=render.info,
     )

@@ -84,14 +84,16 @@ def run_chunk(
     solver: str = "exact",
     plan_override: dict | None = None,
     open_loop: bool = True,
+    plan: Plan | None = None,
 ) -> dict[str, np.ndarray]:
     """Run samples ``indices`` (closed loop and open loop on the same draws); a worker's unit of work.
 
-    Everything comes from the scenario reference (built once per process), so the
-    function can run in another process or on a Dask worker; the per-sample seeds
-    make the numbers the same whichever executor ran them.
+    Everything comes from the scenario reference and ``plan`` (the campaign's, made once
+    in the parent; without it the worker plans the scenario itself), built once per
+    process, so the function can run in another process or on a Dask worker; the
+    per-sample seeds make the numbers the same whichever executor ran them.
     """
-    p, closed, opened = _worker_setup(scenario_ref, plant, solver, plan_override, open_loop)
+    p, closed, opened = _worker_setup(scenario_ref, plant, solver, plan_override, open_loop, plan)
     rows = {f: [] for f in FIELDS}
     for i in indices:
         r = closed.run(sample_seed(seed, i), log=False)
@@ -120,14 +122,16 @@ _WORKERS: dict = {}
 _ATEXIT = []
 
 
-def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dict | None, open_loop: bool):
+def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override, open_loop: bool, plan=None):
     """The plan and the loaded co-simulations of a worker process, built once and reused.
 
-    Planning (with its verification Monte Carlo) and loading the FMU happen once
-    per process and campaign setting, not per chunk; the FMU instance is reset
-    between runs, as FMPy recommends for loops.
+    The campaign's plan comes from the parent (planning once, not once per worker: the
+    closed-loop objective takes seconds); without one the worker plans the scenario.
+    Loading the FMU happens once per process and campaign setting, not per chunk; the
+    FMU instance is reset between runs, as FMPy recommends for loops.
     """
     import atexit
+    import pickle
 
     from .cosim import CoSimulation
 
@@ -139,11 +143,12 @@ def _worker_setup(scenario_ref: str, plant: str, solver: str, plan_override: dic
         solver,
         json.dumps(plan_override, sort_keys=True),
         open_loop,
+        None if plan is None else hashlib.sha256(pickle.dumps(plan)).hexdigest(),
     )
     if key not in _WORKERS:
         _close_workers()  # one campaign setting per process at a time
-        p = scenario_plan(scenario)
-        if plan_override:
+        p = plan if plan is not None else scenario_plan(scenario)
+        if plan_override and plan is None:
             p = apply_override(p, scenario, plan_override)
         closed = CoSimulation(scenario, p, plant=plant, solver=solver)
         opened = CoSimulation(scenario, open_loop_plan_of(p), plant=plant) if open_loop else None
@@ -475,12 +480,12 @@ def run_campaign(
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
-    args = (scenario_ref, seed, plant, solver, plan_override, open_loop)
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
     settings.update(plan_override=plan_override, open_loop=open_loop)
     p = scenario_plan(scenario)
     if plan_override:
         p = apply_override(p, scenario, plan_override)
+    args = (scenario_ref, seed, plant, solver, plan_override, open_loop, p)
     record = campaign_record(scenario, p, settings, _fmu_sha256(scenario) if plant == "fmu" else None)
     if dask_address:
         _dask_client(dask_address).close()  # reach the scheduler before anything is written

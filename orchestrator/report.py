@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from onoff_cosim.controller.beyond import choose_nominal_sequence, closed_loop_schedule
+import numpy as np
+
+from onoff_cosim.controller.beyond import choose_nominal_sequence
 from onoff_cosim.controller.lut import build_lookup_table
 from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.openloop import near_optimal_peaks, nominal_trajectory
+from onoff_cosim.controller.planning import plan
+from onoff_cosim.controller.verification import all_updates
 from onoff_cosim.plant_fmu import atomic_write
 
 from .errors import UserError
@@ -18,7 +24,7 @@ from .markdown import PAPER_TABLE_I, table1_markdown, write_report
 from .montecarlo import run_campaign, scenario_plan
 from .report_recording import write_report_recording
 from .scenario import load_scenario
-from .studies import bruteforce, energy_tradeoff
+from .studies import bruteforce, confirm_best, energy_tradeoff, paired_check
 
 __all__ = ["PAPER_TABLE_I", "ROWS", "reproduce"]
 
@@ -51,18 +57,44 @@ def _campaigns(mc_dir: Path, *, samples, seed, plant, workers, progress, log) ->
     return campaigns
 
 
-def _bruteforce(scen: dict, *, samples: int, seed: int) -> dict:
+def _bruteforce(scen: dict, plans: dict, *, samples: int, seed: int) -> dict:
     """The complete enumeration each row is compared against (design model)."""
-    high = scen["TMSU-high"].model
+    rows = {"SMSU": (1, False), "TMSU": (2, False), "TMSU-high": (2, False), "TMTU-high": (2, True)}
     return {
-        "SMSU": bruteforce(scen["SMSU"].model, 1, samples=samples, seed=seed),
-        "TMSU": bruteforce(scen["TMSU"].model, 2, samples=samples, seed=seed),
-        "TMSU-high": bruteforce(high, 2, samples=samples, seed=seed),
-        "TMTU-high": bruteforce(high, 2, samples=samples, seed=seed, multiple=True),
+        row: bruteforce(
+            scen[row].model, a, samples=samples, seed=seed, multiple=multiple, bits=plans[row].open_loop.bits
+        )
+        for row, (a, multiple) in rows.items()
     }
 
 
-def _table1(scen: dict, plans: dict, campaigns: dict, bf: dict) -> dict:
+def _checks(scen: dict, plans: dict, bf: dict, *, samples: int, seed: int) -> dict:
+    """Each row's best grid points and its own point again on fresh paired draws, and for
+    SMSU the cost of delaying its update (the paper: "as late as 19 with < 1 % error")."""
+    out = {}
+    for row, p in plans.items():
+        if row in bf:
+            own = (p.measurement_times, p.updates.times)
+            out[row] = confirm_best(bf[row], scen[row].model, p.open_loop.bits, own, samples=samples, seed=(seed, 1))
+    smsu = plans["SMSU"]
+    (Tl,) = smsu.measurement_times
+    delays = [((Tl,), (Tu,)) for Tu in range(Tl, min(Tl + 5, smsu.open_loop.bits.size))]
+    out["SMSU update delay"] = paired_check(
+        scen["SMSU"].model, smsu.open_loop.bits, delays, delays[0], samples=samples, seed=(seed, 1)
+    )
+    return out
+
+
+def _paired_rows(campaigns: dict) -> dict:
+    """Differences between rows sample by sample: every row draws sample i from the same seed."""
+    out = {}
+    for row, base in (("TMSU", "SMSU"), ("TMTU-high", "TMSU-high")):
+        d = np.asarray(campaigns[row].rows["cost"]) - np.asarray(campaigns[base].rows["cost"])
+        out[row] = {"minus": base, "mean": float(d.mean()), "stderr": float(d.std(ddof=1) / np.sqrt(d.size))}
+    return out
+
+
+def _table1(scen: dict, plans: dict, campaigns: dict, bf: dict, checks: dict) -> dict:
     """Our Table I: reduced objective, Monte Carlo mean and integer programs per row."""
     c = campaigns["SMSU"].summary()
     table = {
@@ -86,27 +118,39 @@ def _table1(scen: dict, plans: dict, campaigns: dict, bf: dict) -> dict:
             "ip_reduced": p.updates.ip_solved + 1,
             "times_measure": list(p.measurement_times),
             "times_update": list(p.updates.times),
-            "bruteforce_best": bf[row].to_json()["best"],
+            "bruteforce_best": {
+                **checks[row].to_json()["best"],
+                "samples": checks[row].samples,
+                "seed": checks[row].seed,
+                "grid_best": bf[row].to_json()["best"],
+                "grid_samples": bf[row].samples,
+            },
         }
+    for row, d in _paired_rows(campaigns).items():
+        table[row]["paired_difference"] = d
     return table
 
 
 def _variants(high_plan, high, seed: int):
-    """The high-disturbance rows again with the nominal sequence (and the times) chosen for the closed loop."""
+    """The high-disturbance rows again with the nominal sequence (and the times) chosen for the closed loop:
+    with the paper's times, and as ``plan(objective="closed-loop")`` plans them (what ``schedule
+    --objective closed-loop`` gives), with one update and with an update after every measurement."""
     chosen = choose_nominal_sequence(high, high_plan.measurement_times, high_plan.updates.times[-1], seed=seed)
-    sched = closed_loop_schedule(high, 2, seed=seed)
+    closed = plan(high, 2, objective="closed-loop", policy="single", seed=seed)
+    every = all_updates(high, closed.open_loop.bits, closed.measurement_times, seed=seed)
+    bits, times = closed.open_loop.bits, closed.measurement_times
     variants = {
         "TMSU-high": (ROWS["TMSU-high"], {"bits": chosen["bits"]}, chosen["expected_cost"], "paper's times"),
         "TMTU-high": (ROWS["TMTU-high"], {"bits": chosen["bits"]}, None, "paper's times"),
         "TMSU-high, times for the closed loop": (
             ROWS["TMSU-high"],
-            {"bits": sched.bits, "times": sched.times, "updates": [sched.Tu]},
-            sched.expected_cost,
+            {"bits": bits, "times": times, "updates": closed.updates.times},
+            closed.predicted_cost,
             "chosen times",
         ),
         "TMTU-high, times for the closed loop": (
             ROWS["TMTU-high"],
-            {"bits": sched.bits, "times": sched.times, "updates": list(sched.times)},
+            {"bits": bits, "times": times, "updates": every.times},
             None,
             "chosen times",
         ),
@@ -114,7 +158,8 @@ def _variants(high_plan, high, seed: int):
     notes = {
         "residual_paper_times": chosen["criterion"],
         "residual_default_nominal": chosen["criterion_default"],
-        "schedule_candidates": [[list(t), u, c] for t, u, c in sched.candidates],
+        "schedule_candidates": [[list(t), u, c] for t, u, c in closed.extra["closed_loop_candidates"]],
+        "search": closed.schedule.message,
     }
     return variants, notes
 
@@ -175,6 +220,53 @@ def beyond_rows(beyond: dict) -> list[dict]:
     ]
 
 
+#: The initial-angle standard deviation the paper prints (DESIGN.md: 0.01 reproduces Table I).
+PRINTED_ANGLE_STD = 0.1
+
+
+def _lookup_tables(model, bits, *, samples: int, seed: int):
+    """Section V-B4's table (measure at 16, update at 19), and how many sequences it would
+    need with the initial-angle std the paper prints; (the table, the counts)."""
+    lut = build_lookup_table(model, bits, 16, 19, samples=samples, seed=seed)
+    printed = replace(model, P0=np.diag([PRINTED_ANGLE_STD**2, *np.diag(model.P0)[1:]]))
+    lut_printed = build_lookup_table(printed, bits, 16, 19, samples=samples, seed=seed)
+    return lut, {
+        "stored": int(len(lut.sequences)),
+        "of": int(2**lut.n_bits),
+        "paper": "31 of 64",
+        "stored_printed_angle_std": int(len(lut_printed.sequences)),
+        "printed_angle_std": PRINTED_ANGLE_STD,
+        "angle_std": float(np.sqrt(model.P0[0, 0])),
+        "measure_step": 16,
+        "update_step": 19,
+    }
+
+
+def _velocity_peaks(model, smsu_plan, reduced_open_loop: float) -> dict:
+    """Fig. 10's velocity peak: ours, and its spread over the sequences as near-optimal as the paper's.
+
+    The paper's open-loop reduced value (695.4) less ours without the nominal error
+    (trace(W P_N)) is the nominal error its sequence had; every sequence at most that far
+    from the target is enumerated.
+    """
+    nominal_error = PAPER_TABLE_I["open-loop"][0] - (reduced_open_loop - smsu_plan.open_loop.nominal_cost)
+    census = near_optimal_peaks(model, nominal_error, state=1)
+    ours = float(np.abs(nominal_trajectory(model, smsu_plan.open_loop.bits)[:, 1]).max())
+    return {**census, "ours": ours, "paper": 126.0}
+
+
+def _update_search(p) -> dict:
+    """Where Step 3's integer programs went: each check of the final residual, and Case 2's tries."""
+    u = p.updates
+    return {
+        "checks": [{"updates": list(ups), "residual": float(m)} for ups, m in u.history],
+        "searched": [{"updates": list(ups), "residual": float(m), "ip_solved": int(n)} for ups, m, n in u.searched],
+        "ip_search": int(sum(n for _, _, n in u.searched)),
+        "ip_total": int(u.ip_solved),
+        "threshold": float(u.threshold),
+    }
+
+
 def _make_out(out_dir) -> Path:
     out = Path(out_dir)
     try:
@@ -184,18 +276,44 @@ def _make_out(out_dir) -> Path:
     return out
 
 
+def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samples: int, log):
+    """Figs. 3-11, the energy study, the lookup tables and the velocity census, figures saved."""
+    log("figures ...")
+    drawn = section_v_figures(scen, plans, bf, load_scenario("paper-full-state").model, seed, grid_samples)
+    figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
+    log("energy trade-off and lookup tables ...")
+    smsu = scen["SMSU"]
+    energy = energy_tradeoff(smsu.model, samples=max(1000, grid_samples), seed=seed, sensor_J=smsu.sensor_energy_J)
+    figs["pareto"] = save_figure(energy_figure(energy), out / "pareto.png")
+    lut, lookup = _lookup_tables(smsu.model, plans["SMSU"].open_loop.bits, samples=grid_samples, seed=seed)
+    figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")
+    write_lookup_table(lut, out / "lut_16_19.json")
+    log("the velocity peaks of the near-optimal nominal sequences (Fig. 10) ...")
+    peaks = _velocity_peaks(smsu.model, plans["SMSU"], table["open-loop"]["reduced"])
+    return drawn, figs, energy, lookup, peaks
+
+
 def reproduce(
     out_dir: str | Path,
     *,
-    samples: int = 1000,
+    samples: int = 10000,
     seed: int = 0,
     workers: int = 1,
     plant: str = "fmu",
     fresh_samples: int = 16000,
+    grid_samples: int = 1000,
+    check_samples: int = 40000,
     progress: bool = True,
     log=print,
 ) -> dict:
-    """Reproduce Table I and Figures 3-11, and go past the paper where it stopped."""
+    """Reproduce Table I and Figures 3-11, and go past the paper where it stopped.
+
+    ``samples``: Table I's Monte Carlo column, a campaign per row on ``plant``, every row
+    drawing sample i from the same seed (paired). ``grid_samples``: the brute-force grids
+    (Fig. 6), the figures' Monte Carlo and the lookup table (the paper's 1000).
+    ``check_samples``: fresh paired draws re-running each grid's best points and the row's
+    own point. ``fresh_samples``: fresh plant samples for the rows beyond the paper.
+    """
     out = _make_out(out_dir)
     t_start = time.perf_counter()
     mc_dir = out / "campaigns"
@@ -204,30 +322,24 @@ def reproduce(
     run = dict(seed=seed, plant=plant, workers=workers, progress=progress)
     campaigns = _campaigns(mc_dir, samples=samples, log=log, **run)
     log("brute force over measurement and update times (design model) ...")
-    bf = _bruteforce(scen, samples=samples, seed=seed)
-    table = _table1(scen, plans, campaigns, bf)
+    bf = _bruteforce(scen, plans, samples=grid_samples, seed=seed)
+    log(f"the grids' best points again on {check_samples} fresh paired draws ...")
+    checks = _checks(scen, plans, bf, samples=check_samples, seed=seed)
+    table = _table1(scen, plans, campaigns, bf, checks)
     log(f"choosing nominal sequences for the high-disturbance cases; validating on {fresh_samples} fresh samples ...")
     variants, beyond_notes = _variants(plans["TMSU-high"], scen["TMSU-high"].model, seed)
     beyond = _beyond(mc_dir, plans, variants, fresh_samples=fresh_samples, **run)
-    log("figures ...")
-    full = load_scenario("paper-full-state").model
-    drawn = section_v_figures(scen, plans, bf, full, seed, samples)
-    figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
-    log("energy trade-off and lookup table ...")
-    smsu = scen["SMSU"]
-    energy = energy_tradeoff(smsu.model, samples=max(1000, samples), seed=seed, sensor_J=smsu.sensor_energy_J)
-    figs["pareto"] = save_figure(energy_figure(energy), out / "pareto.png")
-    lut = build_lookup_table(smsu.model, plans["SMSU"].open_loop.bits, 16, 19, samples=samples, seed=seed)
-    figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")
-    write_lookup_table(lut, out / "lut_16_19.json")
-    lookup = {"stored": int(len(lut.sequences)), "of": int(2**lut.n_bits), "paper": "31 of 64"}
+    drawn, figs, energy, lookup, peaks = _figures_and_studies(out, scen, plans, bf, table, seed, grid_samples, log)
     result = {
         "table1": table,
         "beyond": beyond,
         "beyond_notes": beyond_notes,
         "energy": energy,
         "figures": figs,
-        "lookup_table": {**lookup, "measure_step": 16, "update_step": 19},
+        "lookup_table": lookup,
+        "checks": {row: c.to_json() for row, c in checks.items()},
+        "velocity_peaks": peaks,
+        "update_searches": {row: _update_search(plans[row]) for row in _MEASURED_ROWS},
         "samples": samples,
         "seed": seed,
         "plant": plant,

@@ -16,7 +16,7 @@ from onoff_cosim.controller.planning import plan
 from onoff_cosim.controller.simulate import closed_loop
 from onoff_cosim.controller.switching import switch_ons, switching_energy
 
-__all__ = ["BruteForce", "bruteforce", "energy_tradeoff"]
+__all__ = ["BruteForce", "PairedCheck", "bruteforce", "confirm_best", "energy_tradeoff", "paired_check"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,89 @@ def bruteforce(
             progress(j + 1, len(sets))
     key = min(grid, key=lambda k: grid[k][0])
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class PairedCheck:
+    """Closed-loop costs of a few (measurement, update) points on the same fresh draws.
+
+    ``mean[i]``/``stderr[i]`` per point, and ``difference[i]``/``difference_stderr[i]`` of
+    point i minus the ``reference`` point, sample by sample (paired: the common draws cancel
+    most of the variance, so a difference is resolved far below either standard error).
+    """
+
+    points: tuple  # ((times, updates), ...)
+    reference: tuple
+    mean: np.ndarray
+    stderr: np.ndarray
+    difference: np.ndarray
+    difference_stderr: np.ndarray
+    samples: int
+    seed: list
+
+    @property
+    def best(self) -> int:
+        return int(np.argmin(self.mean))
+
+    def significant(self, i: int, z: float = 2.0) -> bool:
+        """Whether point i is better than the reference by more than ``z`` paired standard errors."""
+        return bool(self.difference[i] + z * self.difference_stderr[i] < 0)
+
+    def row(self, i: int) -> dict:
+        times, ups = self.points[i]
+        return {
+            "times_measure": list(times),
+            "times_update": list(ups),
+            "mean_cost": float(self.mean[i]),
+            "stderr": float(self.stderr[i]),
+            "difference_to_reference": float(self.difference[i]),
+            "difference_stderr": float(self.difference_stderr[i]),
+        }
+
+    def to_json(self) -> dict:
+        b = self.best
+        return {
+            "best": {**self.row(b), "significantly_better": self.significant(b)},
+            "reference": self.row(self.points.index(self.reference)),
+            "points": [self.row(i) for i in range(len(self.points))],
+            "samples": self.samples,
+            "seed": self.seed,
+        }
+
+
+def paired_check(model: DesignModel, bits, points, reference, *, samples: int = 40000, seed=(0, 1)) -> PairedCheck:
+    """Re-run ``points`` (and ``reference``) in closed loop on ``samples`` common fresh draws.
+
+    A grid searched on a few draws picks its best partly by chance (the smallest of many
+    noisy means is biased low); fresh draws, independent of those the grid used, give the
+    chosen points an unbiased mean, and common draws give their paired differences.
+    """
+    points = tuple(dict.fromkeys([*map(_point, points), _point(reference)]))
+    draws = draw_noise(model, np.random.default_rng(list(seed)), samples)
+    costs = np.array([closed_loop(model, bits, t, u, draws).cost for t, u in points])
+    d = costs - costs[points.index(_point(reference))]
+    root = np.sqrt(samples)
+    return PairedCheck(
+        points,
+        _point(reference),
+        costs.mean(axis=1),
+        costs.std(axis=1, ddof=1) / root,
+        d.mean(axis=1),
+        d.std(axis=1, ddof=1) / root,
+        samples,
+        list(seed),
+    )
+
+
+def _point(p) -> tuple:
+    times, ups = p
+    return tuple(int(t) for t in times), tuple(int(u) for u in ups)
+
+
+def confirm_best(bf: BruteForce, model: DesignModel, bits, reference, *, top: int = 5, **kw) -> PairedCheck:
+    """The ``top`` grid points of a brute force and ``reference`` again, by :func:`paired_check`."""
+    ranked = sorted(bf.grid, key=lambda k: bf.grid[k][0])[:top]
+    return paired_check(model, bits, ranked, reference, **kw)
 
 
 def _mean_and_stderr(cost: np.ndarray) -> dict:

@@ -9,7 +9,7 @@ import pytest
 
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.openloop import open_loop_plan
+from onoff_cosim.controller.openloop import near_optimal_peaks, nominal_trajectory, open_loop_plan
 from onoff_cosim.controller.planning import plan
 from onoff_cosim.controller.simulate import closed_loop
 from onoff_cosim.controller.verification import (
@@ -120,6 +120,11 @@ def test_multiple_update_algorithm_high_disturbance(leg_high):
     single_residual = upd.history[0][1]
     # Paper: 325.8 with the update at 23 only, 138.1 with both (a factor 2.4).
     assert single_residual > 2 * upd.residual
+    # Case 2 tried 22 down to 17, latest first, none negligible; every integer program counted:
+    # 1000 (update at 23) + 6 x 1000 (the tries) + 2 x 1000 (the final check at 17 and 23)
+    assert [u[-1] for u, _, _ in upd.searched] == [22, 21, 20, 19, 18, 17]
+    assert all(m > upd.threshold for _, m, _ in upd.searched)
+    assert upd.ip_solved == 1000 + 6 * 1000 + 2 * 1000
 
 
 def test_plan_smsu_and_tmsu(leg):
@@ -154,3 +159,18 @@ def test_multiple_update_algorithm_terminates_with_many_measurements(leg, a):
     assert 1 <= len(p.updates.times) <= a
     assert p.updates.times[-1] >= p.measurement_times[-1]
     assert set(p.updates.times) <= set(range(p.measurement_times[0], leg.N))
+
+
+@pytest.mark.parametrize("max_error", [0.5, 5.0, 50.0])
+def test_velocity_peak_census_is_the_enumeration(paper_model, max_error):
+    """Fig. 10's census against numpy over all 2^12 sequences: count, extremes and median of the peaks."""
+    model = paper_model(N=12, xd=[0.05, 0.0])
+    bits = ((np.arange(2**12)[:, None] >> np.arange(12)) & 1).astype(np.int8)
+    traj = np.array([nominal_trajectory(model, b) for b in bits])
+    err = np.einsum("si,ij,sj->s", traj[:, -1] - model.xd, model.W, traj[:, -1] - model.xd)
+    peaks = np.abs(traj[err <= max_error, :, 1]).max(axis=1)
+    got = near_optimal_peaks(model, max_error)
+    assert got["sequences"] == len(peaks) > 0
+    assert got["min"] == pytest.approx(peaks.min(), rel=1e-12)
+    assert got["max"] == pytest.approx(peaks.max(), rel=1e-12)
+    assert got["median"] == pytest.approx(np.median(peaks), rel=1e-12)

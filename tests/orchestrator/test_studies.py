@@ -239,6 +239,10 @@ def test_reproduce_small(tmp_path, capsys):
             str(tmp_path / "rep"),
             "--samples",
             "60",
+            "--grid-samples",
+            "60",
+            "--check-samples",
+            "500",
             "--fresh-samples",
             "100",
             "--plant",
@@ -263,6 +267,13 @@ def test_reproduce_small(tmp_path, capsys):
         }
     assert table["SMSU"]["reduced"] == pytest.approx(405.4, rel=0.01)
     assert table["TMSU-high"]["times_measure"] == [17, 23]
+    for row in ("SMSU", "TMSU", "TMSU-high", "TMTU-high"):
+        best = table[row]["bruteforce_best"]
+        assert best["samples"] == 500 and best["grid_samples"] == 60 and best["stderr"] > 0
+        # the row's own point is among those re-run, so the best on fresh draws is at least as good
+        assert best["difference_to_reference"] <= 0
+    assert table["TMSU"]["paired_difference"]["minus"] == "SMSU"
+    assert table["TMTU-high"]["ip_reduced"] == 9001  # 1000 + 6 x 1000 (Case 2's tries) + 2000 + 1
     beyond = json.loads((tmp_path / "rep" / "beyond.json").read_text())
     assert [r["case"] for r in beyond][:2] == ["TMSU-high", "TMTU-high"]
     for r in beyond:
@@ -277,6 +288,7 @@ def test_reproduce_small(tmp_path, capsys):
     assert all(f"](fig{n}.png)" in text for n in range(3, 12)) and "](pareto.png)" in text
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "| SMSU | 406.0 | 405.4 |" in report and out["out"].endswith("report.md")
+    assert "## Reading the paper's numbers" in report and "with the 0.1 rad the paper prints" in report
     from rerun.chunk import RrdReader
 
     from onoff_cosim.orchestrator.recording import entity_row_counts
@@ -464,3 +476,21 @@ def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg
     assert [r["objective"] for r in rows] == ["closed-loop"] * 6
     for lo, hi in zip(rows, rows[1:]):
         assert hi["mean_cost"] <= lo["mean_cost"] + 2 * np.hypot(hi["stderr"], lo["stderr"]), (lo, hi)
+
+
+def test_paired_check_resolves_what_separate_draws_cannot(leg):
+    """Delaying SMSU's update from 16 to 17: the paired difference agrees with the difference of two
+    independent 20,000-sample means, with a standard error at least five times smaller."""
+    from onoff_cosim.orchestrator.studies import paired_check
+
+    bits = open_loop_plan(leg).bits
+    ref, late = ((16,), (16,)), ((16,), (17,))
+    c = paired_check(leg, bits, [late, ref, late], ref, samples=20000, seed=(4, 1))
+    assert c.points == (late, ref) and c.difference[1] == 0.0  # duplicates dropped, the reference kept once
+    a = closed_loop(leg, bits, *late, draw_noise(leg, np.random.default_rng(101), 20000)).cost
+    b = closed_loop(leg, bits, *ref, draw_noise(leg, np.random.default_rng(102), 20000)).cost
+    se = np.hypot(a.std(ddof=1), b.std(ddof=1)) / np.sqrt(20000)
+    assert abs(c.difference[0] - (a.mean() - b.mean())) < 3 * np.hypot(se, c.difference_stderr[0])
+    assert c.difference_stderr[0] < se / 5
+    assert c.difference[0] > 2 * c.difference_stderr[0]  # a delay costs, resolved (+1.5 % measured)
+    assert not c.significant(0) and c.best == 1
