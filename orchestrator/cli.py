@@ -155,6 +155,12 @@ def _add_study_commands(sub, P) -> None:
     p = sub.add_parser("bruteforce", parents=parents, help="every measurement and update time (Fig. 6)")
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
+    p.add_argument(
+        "--check-samples",
+        type=int,
+        default=40000,
+        help="fresh paired draws re-running the five best points and the plan's point (default 40000; 0: none)",
+    )
     p.set_defaults(func=cmd.cmd_bruteforce)
 
     parents = [P["samples"], P["seed"], P["json"], P["objective"]]

@@ -259,15 +259,23 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_bruteforce(args) -> int:
-    from .studies import bruteforce
+    from .studies import bruteforce, confirm_best
 
     scenario = _scenario(args)
     a = args.measurements if args.measurements is not None else scenario.measurements
     if a < 1:
         raise UserError("bruteforce needs at least one measurement")
+    if args.check_samples == 1 or args.check_samples < 0:
+        raise UserError(f"--check-samples must be 0 (no check) or at least 2, got {args.check_samples}")
     multiple = scenario.update_policy != "single" and a > 1
-    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple)
+    p = _plan_for(scenario, a, seed=args.seed)
+    bits = p.open_loop.bits
+    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple, bits=bits)
     out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
+    if args.check_samples:
+        own = (p.measurement_times, p.updates.times)
+        check = confirm_best(res, scenario.model, bits, own, samples=args.check_samples, seed=(args.seed, 1))
+        out["check"] = check.to_json()
     if not args.grid:
         out.pop("grid")
     render.emit_json(out) if args.json else render.print_bruteforce(scenario, res, out, args.samples)

@@ -68,7 +68,7 @@ def _agreement(t: dict) -> str:
     near = [row for row, v in z.items() if abs(v) <= 2]
     far = [f"{row} ({v:+.1f} se)" for row, v in z.items() if abs(v) > 2]
     text = (", ".join(near) or "No row") + " agree with the paper's Monte Carlo within two standard errors"
-    text += "; " + ", ".join(far) + " do not." if far else "."
+    text += ("; " + ", ".join(far) + (" does not." if len(far) == 1 else " do not.")) if far else "."
     if abs(z["TMSU-high"]) > 2:
         text += (
             " TMSU-high's nominal sequence is the exact optimum of eq. (17), one of very many that reach the target "
@@ -97,11 +97,14 @@ def _bruteforce(res: dict) -> list[str]:
         if not b:
             continue
         g, own = b["grid_best"], res["checks"][row]["reference"]
+        same = b["times_measure"] == own["times_measure"] and b["times_update"] == own["times_update"]
+        diff = (
+            "the row's point is best" if same else f"{b['difference_to_reference']:+.1f} ± {b['difference_stderr']:.1f}"
+        )
         lines.append(
             f"| {row} | {_pt(g)}: {g['mean_cost']:.1f} ± {g['stderr']:.1f} ({b['grid_samples']}) | "
             f"{_pt(b)}: {b['mean_cost']:.1f} ± {b['stderr']:.1f} ({b['samples']}) | "
-            f"{_pt(own)}: {own['mean_cost']:.1f} ± {own['stderr']:.1f} | "
-            f"{b['difference_to_reference']:+.1f} ± {b['difference_stderr']:.1f} | "
+            f"{_pt(own)}: {own['mean_cost']:.1f} ± {own['stderr']:.1f} | {diff} | "
             f"{'yes' if b['significantly_better'] else 'no'} |"
         )
     return lines

@@ -99,6 +99,23 @@ def print_bruteforce(scenario, res, out: dict, samples: int) -> None:
         f"{b['mean_cost']:.1f} +- {b['stderr']:.1f}"
     )
     print(f"integer programs  {res.ip_solved}  ({res.wall_s:.1f} s)")
+    if "check" in out:
+        c, own = out["check"], out["check"]["reference"]
+        best = c["best"]
+        verdict = "significantly better" if best["significantly_better"] else "not significantly better"
+        print(f"on {c['samples']} fresh paired draws:")
+        print(
+            f"  best            measure {tuple(best['times_measure'])}, update {tuple(best['times_update'])}: "
+            f"{best['mean_cost']:.1f} +- {best['stderr']:.1f}"
+        )
+        print(
+            f"  the plan's      measure {tuple(own['times_measure'])}, update {tuple(own['times_update'])}: "
+            f"{own['mean_cost']:.1f} +- {own['stderr']:.1f}"
+        )
+        print(
+            f"  difference      {best['difference_to_reference']:+.1f} +- {best['difference_stderr']:.1f} "
+            f"({verdict}, 2 paired standard errors)"
+        )
 
 
 def print_reproduce(res: dict, out: dict) -> None:

@@ -100,14 +100,19 @@ def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "montecarlo", scenario, "--samples", "100"]
     cmd += ["--workers", "2", "--out", str(tmp_path / "mc"), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    time.sleep(6.0)  # workers started, their FMUs hang at t = 1 ms
-    before = _descendants(proc.pid)
-    assert before, "the campaign should have started worker processes"
-    if how == "SIGTERM":
-        proc.send_signal(signal.SIGTERM)
-    else:  # a terminal sends SIGINT to the whole foreground process group
-        os.killpg(proc.pid, signal.SIGINT)
     try:
+        # wait until both workers run their FMU (a worker and its isolated FMU process each),
+        # whose doStep hangs at t = 1 ms; the parent plans and builds the FMU first
+        deadline = time.monotonic() + 30.0
+        while len(before := _descendants(proc.pid)) < 5 and time.monotonic() < deadline:
+            time.sleep(0.5)
+        time.sleep(1.0)
+        before = _descendants(proc.pid)
+        assert before, "the campaign should have started worker processes"
+        if how == "SIGTERM":
+            proc.send_signal(signal.SIGTERM)
+        else:  # a terminal sends SIGINT to the whole foreground process group
+            os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=10)
     finally:
         os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None

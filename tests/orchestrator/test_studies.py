@@ -125,9 +125,15 @@ def test_bruteforce_counts_and_consistency(leg):
 
 
 def test_bruteforce_cli(capsys):
-    assert main(["bruteforce", "paper-smsu", "--samples", "50", "--json"]) == 0
+    assert main(["bruteforce", "paper-smsu", "--samples", "50", "--check-samples", "20000", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["ip_solved"] == 325 * 50 + 1 and "grid" not in out
+    check = out["check"]
+    assert check["reference"]["times_measure"] == [16] and check["reference"]["times_update"] == [16]
+    # Fig. 6 on 50 draws picks its best partly by chance; on 20,000 fresh paired draws none of the
+    # grid's five best beats the paper's point (16, 16) significantly (40,000 here: 16 is best by 9-18)
+    assert not check["best"]["significantly_better"] and len(check["points"]) >= 2
+    assert main(["bruteforce", "paper-smsu", "--check-samples", "1"]) == 2
 
 
 @pytest.fixture(scope="module")
