@@ -13,7 +13,14 @@ from .openloop import open_loop_plan
 from .tails import TailSolver, nearest_subset_sum, tail_solver
 from .verification import estimate_distribution, tail_residual
 
-__all__ = ["ClosedLoopSchedule", "choose_nominal_sequence", "closed_loop_schedule"]
+__all__ = [
+    "ClosedLoopFloor",
+    "ClosedLoopSchedule",
+    "choose_nominal_sequence",
+    "closed_loop_floor",
+    "closed_loop_schedule",
+    "residual_floor",
+]
 
 
 class _ResidualCriterion:
@@ -237,6 +244,136 @@ def closed_loop_schedule(
     c, times, Tu = best
     search = f"J-ordered, {count} sets scored" + ("" if complete else f", stopped at max_sets = {max_sets}")
     return ClosedLoopSchedule(
-        tuple(times), Tu, c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates),
-        c["stderr"], count, search,
+        tuple(times),
+        Tu,
+        c["bits"],
+        c["expected_cost"],
+        c["reduced_cost"],
+        c["criterion"],
+        tuple(candidates),
+        c["stderr"],
+        count,
+        search,
     )
+
+
+#: Tails longer than this get the trivial residual floor 0 in :func:`residual_floor`
+#: (2^m reachable points; with that many the floor is negligible anyway).
+FLOOR_MAX_TAIL = 12
+
+
+def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float) -> np.ndarray:
+    r""":math:`E[\min_k (X - c_k)^2]`, :math:`X \sim N(\mu, \sigma^2)`, for each ``mu``; ``c``
+    sorted and distinct. Exact: each point owns the interval between the midpoints to its
+    neighbours, and :math:`\int_a^b (z + d)^2 \varphi(z) dz = (1 + d^2)\Delta\Phi
+    - [z \varphi(z)]_a^b - 2 d [\varphi(z)]_a^b` in standard units."""
+    from scipy.special import ndtr
+
+    edges = np.r_[-np.inf, 0.5 * (c[1:] + c[:-1]), np.inf]
+    a = (edges[None, :-1] - mu[:, None]) / sigma
+    b = (edges[None, 1:] - mu[:, None]) / sigma
+    d = (mu[:, None] - c[None, :]) / sigma
+    pdf = lambda z: np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)  # noqa: E731 - zero at +-inf
+    zpdf = lambda z: np.where(np.isfinite(z), z * pdf(np.where(np.isfinite(z), z, 0.0)), 0.0)  # noqa: E731
+    terms = (1.0 + d * d) * (ndtr(b) - ndtr(a)) - (zpdf(b) - zpdf(a)) + 2.0 * d * (pdf(a) - pdf(b))
+    return sigma**2 * terms.sum(axis=1)
+
+
+def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
+    r"""A lower bound of the expected tail residual :math:`E[\rho(\hat x(T_u))]` that holds for
+    every causal input policy measuring at ``times`` and updating last at :math:`T_u = T_{la} + T_d`.
+
+    Whatever came before, :math:`\hat x(T_{la}) = \hat x^- + K\nu` with the innovation
+    :math:`\nu \sim N(0, S)` independent of :math:`\hat x^-` (eqs. 3-5), so the weighted
+    target of the tail is :math:`r_0 + t\,\nu/\sqrt S`, with :math:`t = M A^{T_d} K \sqrt S`.
+    The residual :math:`\min_b \|G b - r\|^2` is at least its component along t, so
+    :math:`E\rho \ge \min_{\mu} E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, |t|^2)`,
+    :math:`c_b = G b \cdot t/|t|`: a Gaussian quantised by the projected reachable
+    points, at its best shift (:func:`_quantization_error`, minimised on a grid and
+    refined). Zero for tails longer than :data:`FLOOR_MAX_TAIL`.
+    """
+    from .kalman import covariance_history, gain
+
+    times = model.check_times(times)
+    if not times:
+        return 0.0
+    Tl, Tu = times[-1], times[-1] + delay
+    if Tu >= model.N or model.N - Tu > FLOOR_MAX_TAIL:
+        return 0.0
+    prior = covariance_history(model, times).prior[Tl]
+    K = gain(prior, model.C, model.R)
+    solver = tail_solver(model)
+    M, _ = solver.target_map(Tu)
+    T = M @ model.powers()[delay] @ K  # (n, p): the target moves by T nu
+    S = model.C @ prior @ model.C.T + model.R
+    vals, vecs = np.linalg.eigh(T @ S @ T.T)
+    sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovation moves the target most
+    if sigma2 <= 0:
+        return 0.0
+    sigma = np.sqrt(sigma2)
+    sums, _ = _enumerate(solver.columns(Tu))
+    c = np.unique(sums @ u)
+    grid = np.linspace(c[0] - 4 * sigma, c[-1] + 4 * sigma, 801)
+    vals = _quantization_error(grid, c, sigma)
+    k = int(np.argmin(vals))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    for _ in range(60):  # golden section inside the best grid cell's neighbourhood
+        m1, m2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
+        f1, f2 = _quantization_error(np.array([m1, m2]), c, sigma)
+        lo, hi = (lo, m2) if f1 < f2 else (m1, hi)
+    return float(min(vals[k], _quantization_error(np.array([0.5 * (lo + hi)]), c, sigma)[0]))
+
+
+def _enumerate(G: np.ndarray):
+    from ._tail_exact import enumerate_sums
+
+    return enumerate_sums(np.asarray(G, dtype=float))
+
+
+@dataclass(frozen=True)
+class ClosedLoopFloor:
+    """The least expected closed-loop cost any causal policy with ``a`` measurements can reach
+    (a lower bound), the set of times it belongs to and how many sets were bounded."""
+
+    value: float
+    times: tuple[int, ...]
+    sets: int
+    complete: bool
+
+
+def closed_loop_floor(
+    model: DesignModel, times, *, delay: int = 0, max_sets: int = 20_000, max_bounded: int = 2_000
+) -> ClosedLoopFloor:
+    r"""A lower bound of the expected cost of every causal policy with ``len(times)`` measurements.
+
+    With the last update at :math:`T_u` the expected cost is exactly :math:`J(T) +
+    E[\rho(\hat x(T_u))]` (the estimation error is independent of everything the inputs
+    depend on), and :math:`E\rho \ge` :func:`residual_floor`. Starting from the bound of
+    the given set (``times``, say a plan's), the sets whose J is below it are bounded in
+    increasing J (listed by the compiled branch and bound); J itself bounds every set not
+    reached. Past ``max_bounded`` sets, or ``max_sets`` listed, the floor falls back to the
+    least J not bounded and ``complete`` is false: still a bound, a weaker one.
+    """
+    from ._schedule_bb import ScheduleSearch
+
+    times = model.check_times(times)
+    best = reduced_objective(model, times) + residual_floor(model, times, delay=delay)
+    best_times = tuple(times)
+    allowed = np.zeros(model.N, dtype=bool)
+    allowed[: model.N - delay] = True
+    search = ScheduleSearch(model, len(times), allowed)
+    sets, costs, total = search.below(best, cap=max_sets)
+    if total > max_sets:  # the listing is cut, not in J order: only the least J bounds the rest
+        state = search.start()
+        while not search.run(state, 0.0, 20_000):
+            pass
+        return ClosedLoopFloor(min(best, float(state[6][0])), best_times, 0, False)
+    for k, (T, J) in enumerate(zip(sets, costs, strict=True)):
+        if J >= best:
+            return ClosedLoopFloor(best, best_times, k, True)  # sorted by J: no later set bounds lower
+        if k >= max_bounded:
+            return ClosedLoopFloor(min(best, float(J)), best_times, k, False)
+        value = float(J) + residual_floor(model, tuple(int(t) for t in T), delay=delay)
+        if value < best:
+            best, best_times = value, tuple(int(t) for t in T)
+    return ClosedLoopFloor(best, best_times, len(sets), True)

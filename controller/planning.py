@@ -84,6 +84,8 @@ def plan(
     update policy on that plan. ``predicted_cost`` is J plus the expected residual at the
     last update, from the closed-loop schedule's independent draws when its single update
     is kept, else from Step 3's Monte Carlo (``predicted_cost_stderr`` its standard error).
+    ``extra["closed_loop_floor"]`` (closed-loop objective) is what no causal policy with ``a``
+    measurements can beat (:func:`.beyond.closed_loop_floor`).
     """
     if policy not in POLICIES:
         raise ModelError("update policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
@@ -100,18 +102,23 @@ def plan(
     else:
         sched, final = _measurement_times(model, a, measurement_times, delay=delay, steps_to_act=steps_to_act)
     shifted = (sched.times[-1] - final[-1]) if final else 0
-    if final:
-        check = _UPDATE_POLICIES[policy]
-        upd = check(model, ol.bits, final, delay=delay, rel_tol=rel_tol, samples=samples, seed=seed)
-    else:
-        upd = NO_UPDATE
+    check = _UPDATE_POLICIES[policy]
+    upd = check(model, ol.bits, final, delay=delay, rel_tol=rel_tol, samples=samples, seed=seed) if final else NO_UPDATE
     J = reduced_objective(model, final)
     if closed is not None and upd.times == (closed[2].Tu,):
         predicted, stderr = closed[2].expected_cost, closed[2].stderr
     else:
         predicted, stderr = J + upd.residual, upd.residual_stderr
-    extra = {"closed_loop_candidates": closed[2].candidates} if closed else {}
+    extra = _closed_loop_extra(model, final, delay, closed) if closed else {}
     return Plan(ol, sched, final, shifted, J, upd, delay, policy, extra, objective, predicted, stderr)
+
+
+def _closed_loop_extra(model: DesignModel, times, delay: int, closed) -> dict:
+    """What a closed-loop plan reports beyond the plan: its candidates and the floor no policy beats."""
+    from .beyond import closed_loop_floor
+
+    floor = closed_loop_floor(model, times, delay=delay)
+    return {"closed_loop_candidates": closed[2].candidates, "closed_loop_floor": floor}
 
 
 def _closed_loop_steps(model: DesignModel, a: int, *, delay: int, seed: int, energy_weight: float, C_act: float):

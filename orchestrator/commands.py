@@ -44,6 +44,14 @@ def _plan_for(scenario, measurements=None, seed: int = 0):
         raise UserError(f"{scenario.source}: {exc}") from None
 
 
+def _floor_json(p) -> dict | None:
+    """The closed-loop objective's lower bound of any causal policy's expected cost, or None."""
+    f = p.extra.get("closed_loop_floor")
+    if f is None:
+        return None
+    return {"value": f.value, "times": list(f.times), "sets_bounded": f.sets, "complete": f.complete}
+
+
 def cmd_build_fmu(args) -> int:
     from onoff_cosim.plant_fmu import build_fmu, builtin_source_dir, inspect_fmu, is_fmu_source_dir
 
@@ -105,6 +113,7 @@ def schedule_json(scenario, p) -> dict:
         "objective": p.objective,
         "predicted_cost": p.predicted_cost,
         "predicted_cost_stderr": p.predicted_cost_stderr,
+        "closed_loop_floor": _floor_json(p),
         "tail_residual": p.updates.residual,
         "tail_residual_stderr": p.updates.residual_stderr,
         "ip_solved": p.updates.ip_solved,

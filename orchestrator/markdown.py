@@ -241,6 +241,12 @@ def _beyond(res: dict) -> list[str]:
         'independent draws (single update only): the closed-loop rows are `plan(objective="closed-loop")`, what '
         "`onoff-cosim schedule --objective closed-loop` gives. The paper's bound for both rows is 1400.",
         "",
+        f"No causal policy with two measurements can expect less than **{notes['floor']:.1f}** here (at "
+        f"{tuple(notes['floor_times'])}): the expected cost is exactly J plus the expected tail residual, and the "
+        "innovation of the last measurement leaves a residual no earlier input can remove (`closed_loop_floor`). "
+        "Every set of times with a lower J bounds higher: it measures too late for the tail to absorb the last "
+        "innovation.",
+        "",
         f"Candidate sets of the closed-loop schedule ({notes['search']}; measure, update, expected cost): "
         + "; ".join(f"{tuple(t)}, {u}: {c:.1f}" for t, u, c in notes["schedule_candidates"]),
     ]

@@ -53,6 +53,16 @@ def print_schedule(scenario, p, out: dict) -> None:
         f"  (negligible below {u['threshold']:.3g})"
     )
     print(f"  verdict         {u['message']}")
+    print(f"objective         {out['objective']}")
+    print(
+        f"predicted cost    {out['predicted_cost']:.2f} +- {out['predicted_cost_stderr']:.2g}  (J + E[tail residual])"
+    )
+    floor = out.get("closed_loop_floor")
+    if floor:
+        print(
+            f"  floor           {floor['value']:.2f}: no causal policy with {len(floor['times'])} measurements "
+            "expects less" + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
+        )
 
 
 def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:

@@ -160,6 +160,8 @@ def _variants(high_plan, high, seed: int):
         "residual_default_nominal": chosen["criterion_default"],
         "schedule_candidates": [[list(t), u, c] for t, u, c in closed.extra["closed_loop_candidates"]],
         "search": closed.schedule.message,
+        "floor": closed.extra["closed_loop_floor"].value,
+        "floor_times": list(closed.extra["closed_loop_floor"].times),
     }
     return variants, notes
 

@@ -36,3 +36,58 @@ def test_closed_loop_beats_the_paper_plan_at_high_disturbance(high):
     # the paper's times (18, 24) -> (17, 23) leave the tail too little to act on
     assert mc_closed + 3 * np.hypot(se_closed, se_paper) < mc_paper
     assert closed.predicted_cost < paper.predicted_cost
+
+
+@pytest.mark.parametrize("sigma", [0.3, 2.0, 9.0])
+def test_quantization_error_is_the_gaussian_expectation(sigma):
+    """The closed form of E[min_k (X - c_k)^2], X ~ N(mu, sigma^2), against a million draws."""
+    from onoff_cosim.controller.beyond import _quantization_error
+
+    rng = np.random.default_rng(31)
+    c = np.unique(rng.normal(0.0, 3.0, 7))
+    mu = np.array([-4.0, 0.3, 2.5])
+    got = _quantization_error(mu, c, sigma)
+    x = mu[:, None] + sigma * rng.standard_normal((3, 1_000_000))
+    err = ((x[..., None] - c) ** 2).min(axis=-1)
+    se = err.std(axis=1, ddof=1) / np.sqrt(err.shape[1])
+    np.testing.assert_array_less(np.abs(got - err.mean(axis=1)), 4 * se)
+
+
+def test_residual_floor_is_below_every_policy(high):
+    """The floor under the tail residual is at most what a Monte Carlo of the residual gives,
+    for the paper's nominal and the chosen one, on sets late and early (3 standard errors)."""
+    from onoff_cosim.controller.beyond import residual_floor
+    from onoff_cosim.controller.openloop import open_loop_plan
+    from onoff_cosim.controller.verification import tail_residual
+
+    closed = plan(high, 2, objective="closed-loop", policy="single")
+    for bits in (open_loop_plan(high).bits, closed.open_loop.bits):
+        for times in [(17, 23), (18, 24), (15, 17), (16, 24)]:
+            r = tail_residual(high, bits, times, times[-1], samples=4000, rng=np.random.default_rng(8))
+            assert residual_floor(high, times) <= r.mean + 3 * r.stderr, (times, r.mean)
+    assert residual_floor(high, (17, 23)) > 50  # two inputs left: the innovation at 23 cannot be absorbed
+
+
+def test_closed_loop_floor_is_the_enumerated_minimum(paper_model):
+    """From any starting set, the J-ordered floor equals the minimum of J + residual floor over
+    every pair of times (N = 14, all 91 pairs enumerated)."""
+    from itertools import combinations
+
+    from onoff_cosim.controller.beyond import closed_loop_floor, residual_floor
+    from onoff_cosim.controller.objective import reduced_objective
+
+    model = paper_model(N=14, xd=[0.05, 0.0], Q=50.0)
+    every = {T: reduced_objective(model, T) + residual_floor(model, T) for T in combinations(range(14), 2)}
+    want = min(every.values())
+    for start in [(0, 1), (6, 12), min(every, key=every.get)]:
+        f = closed_loop_floor(model, start)
+        assert f.complete and f.value == pytest.approx(want, rel=1e-12) and every[f.times] == pytest.approx(want)
+
+
+def test_two_measurements_cannot_reach_1420_at_high_disturbance(high):
+    """Issue 12's aim of 1420 for TMSU-high: no causal policy with two measurements expects less
+    than 1429.9 (J(15, 17) alone is 1429.9; the sets with lower J leave too few inputs)."""
+    p = plan(high, 2, objective="closed-loop", policy="single")
+    floor = p.extra["closed_loop_floor"]
+    assert floor.complete and floor.times == (15, 17)
+    assert 1420 < floor.value <= p.predicted_cost < floor.value + 15

@@ -305,7 +305,9 @@ def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances)
         return
     with CoSimulation(broken, p) as b, CoSimulation(good, p) as g:
         for seed in range(2):
-            np.testing.assert_allclose(b.run(seed, log=False).final_state, g.run(seed, log=False).final_state, rtol=1e-9)
+            np.testing.assert_allclose(
+                b.run(seed, log=False).final_state, g.run(seed, log=False).final_state, rtol=1e-9
+            )
     assert "after an FMI reset" not in capsys.readouterr().err  # no probe, no note
 
 
