@@ -274,11 +274,28 @@ def _record(open_sink, scenario: Scenario, result: RunResult, *, state_names=Non
 
 def add_viewer_args(parser) -> None:
     """Rerun's standard script arguments (``--save``, ``--connect``, ``--url``, ``--serve``,
-    ``--headless``, ``--stdout``) and ``--spawn``: where the recording goes besides ``--rrd``."""
-    import rerun as rr
+    ``--headless``, ``--stdout``) and ``--spawn``: where the recording goes besides ``--rrd``.
 
+    Written out as ``rerun.script_add_args`` of the pinned rerun-sdk defines them (a test
+    compares the two), because importing rerun to build the parser cost every command
+    0.7 s of start-up."""
     group = parser.add_argument_group("Rerun viewer (the .rrd file is written either way)")
-    rr.script_add_args(group)
+    group.add_argument("--headless", action="store_true", help="Don't show GUI")
+    group.add_argument("--connect", dest="connect", action="store_true", help="Connect to an external viewer")
+    group.add_argument(
+        "--serve",
+        dest="serve",
+        action="store_true",
+        help="Host a GRPC & web server and open a web viewer connecting to it.",
+    )
+    group.add_argument("--url", type=str, default=None, help="Connect to this Rerun URL")
+    group.add_argument("--save", type=str, default=None, help="Save data to a .rrd file at this path")
+    group.add_argument(
+        "--stdout",
+        dest="stdout",
+        action="store_true",
+        help="Log data to standard output, to be piped into a Rerun Viewer",
+    )
     group.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the recording to it")
 
 

@@ -311,3 +311,24 @@ def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piez
     _rewritten_fmu(piezoleg_fmu, tmp_path / "windows-only.fmu", rename=windows_only)
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))
     assert code == 2 and "no binary for this platform (linux64): it has binaries for win64" in err
+
+
+def test_viewer_arguments_are_rerun_script_arguments():
+    """The viewer flags are written out (importing rerun cost the parser 0.7 s); they are the
+    pinned rerun-sdk's script_add_args flags exactly, plus --spawn, and parsing needs no rerun."""
+    import argparse
+
+    import rerun as rr
+
+    from onoff_cosim.orchestrator.recording import add_viewer_args
+
+    def flags(add):
+        p = argparse.ArgumentParser(add_help=False)
+        add(p)
+        return {(a.dest, tuple(a.option_strings), type(a).__name__, a.default) for a in p._actions}
+
+    ours, theirs = flags(add_viewer_args), flags(rr.script_add_args)
+    assert ours - theirs == {("spawn", ("--spawn",), "_StoreTrueAction", False)} and theirs <= ours
+    code = "import sys; from onoff_cosim.orchestrator.cli import build_parser; build_parser(); print('rerun' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
