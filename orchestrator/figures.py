@@ -105,7 +105,7 @@ def single_measurement_figures(smsu, full, seed: int, samples: int) -> dict:
     ax.set_title("Fig. 4: full state, no noise")
     figs["fig4"] = fig
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(steps, partial, "o-")
+    ax.plot(steps, partial, "o-", label="reduced objective, eq. (14)")
     best = int(np.argmin(partial))
     ax.axvline(best, color="gray", ls=":")
     ax.set_xlabel("measurement time $T_l$")

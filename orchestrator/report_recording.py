@@ -31,6 +31,7 @@ def _slug(text: str) -> str:
 def _log_figure(rec, rr, key: str, fig) -> list:
     """One figure's lines as series on the ``step`` timeline, its images as tensors; the views."""
     import rerun.blueprint as rrb
+    from matplotlib.colors import to_rgba
 
     ax = fig.axes[0]
     title = _plain(ax.get_title()) or key
@@ -48,7 +49,8 @@ def _log_figure(rec, rr, key: str, fig) -> list:
         y = np.asarray(line.get_ydata(), dtype=float)
         label = line.get_label() if not line.get_label().startswith("_") else f"series {i}"
         entity = f"{key}/{_slug(label)}"
-        rec.log(entity, rr.SeriesLines(names=label), static=True)
+        rgba = [int(round(255 * c)) for c in to_rgba(line.get_color())]  # the PNG's colour, so they read alike
+        rec.log(entity, rr.SeriesLines(names=label, colors=[rgba]), static=True)
         rec.send_columns(
             entity, indexes=[rr.TimeColumn("step", sequence=x.astype(np.int64))], columns=rr.Scalars.columns(scalars=y)
         )

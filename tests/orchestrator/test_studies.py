@@ -301,7 +301,7 @@ def test_reproduce_small(tmp_path, capsys):
 
     rows = entity_row_counts(tmp_path / "rep" / "report.rrd")  # Table I and Figs. 3-8 as Rerun views
     assert "/table1" in rows and "/fig7/heat_map" in rows and "/fig8/heat_map" in rows
-    assert rows["/fig5/series_0"] == 25  # the reduced objective at each measurement time
+    assert rows["/fig5/reduced_objective_eq_14"] == 25  # the reduced objective at each measurement time
     table = [c for c in RrdReader(str(tmp_path / "rep" / "report.rrd")).stream() if c.entity_path == "/table1"]
     batch = table[0].to_record_batch()
     text = batch.column(next(n for n in batch.schema.names if n.endswith(":text"))).to_pylist()[0][0]
