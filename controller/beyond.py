@@ -289,8 +289,12 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     The residual :math:`\min_b \|G b - r\|^2` is at least its component along t, so
     :math:`E\rho \ge \min_{\mu} E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, |t|^2)`,
     :math:`c_b = G b \cdot t/|t|`: a Gaussian quantised by the projected reachable
-    points, at its best shift (:func:`_quantization_error`, minimised on a grid and
-    refined). Zero for tails longer than :data:`FLOOR_MAX_TAIL`.
+    points, at its best shift (:func:`_quantization_error`). The minimum over the shift is
+    bounded below, not estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so
+    :math:`\sqrt f` is 1-Lipschitz and the least grid value, less half a grid step on its
+    square root, is a bound for every shift between (outside the grid, 8 sigma past the
+    outermost points, f exceeds 40 sigma^2, against at most sigma^2 at the outermost
+    points themselves). Zero for tails longer than :data:`FLOOR_MAX_TAIL`.
     """
     from .kalman import covariance_history, gain
 
@@ -313,15 +317,9 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     sigma = np.sqrt(sigma2)
     sums, _ = _enumerate(solver.columns(Tu))
     c = np.unique(sums @ u)
-    grid = np.linspace(c[0] - 4 * sigma, c[-1] + 4 * sigma, 801)
-    vals = _quantization_error(grid, c, sigma)
-    k = int(np.argmin(vals))
-    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-    for _ in range(60):  # golden section inside the best grid cell's neighbourhood
-        m1, m2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
-        f1, f2 = _quantization_error(np.array([m1, m2]), c, sigma)
-        lo, hi = (lo, m2) if f1 < f2 else (m1, hi)
-    return float(min(vals[k], _quantization_error(np.array([0.5 * (lo + hi)]), c, sigma)[0]))
+    grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, 2001, retstep=True)
+    root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
+    return float(max(0.0, root - 0.5 * h) ** 2)  # sqrt(f) is 1-Lipschitz in mu: no shift between is lower
 
 
 def _enumerate(G: np.ndarray):
@@ -357,7 +355,7 @@ def closed_loop_floor(
     from ._schedule_bb import ScheduleSearch
 
     times = model.check_times(times)
-    best = reduced_objective(model, times) + residual_floor(model, times, delay=delay)
+    best = float(reduced_objective(model, times) + residual_floor(model, times, delay=delay))
     best_times = tuple(times)
     allowed = np.zeros(model.N, dtype=bool)
     allowed[: model.N - delay] = True
@@ -376,4 +374,4 @@ def closed_loop_floor(
         value = float(J) + residual_floor(model, tuple(int(t) for t in T), delay=delay)
         if value < best:
             best, best_times = value, tuple(int(t) for t in T)
-    return ClosedLoopFloor(best, best_times, len(sets), True)
+    return ClosedLoopFloor(float(best), best_times, len(sets), True)
