@@ -26,6 +26,7 @@ import json
 import numpy as np
 
 from onoff_cosim.controller.kalman import covariance_history, gain
+from onoff_cosim.controller.noise import gaussian
 from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.planning import plan
 from onoff_cosim.controller.tails import tail_solver
@@ -36,9 +37,7 @@ from onoff_cosim.orchestrator.scenario import load_scenario
 def _estimates_at(model, bits, T1: int, samples: int, rng) -> np.ndarray:
     """Draws of the estimate right after the measurement at T1 (no earlier update)."""
     mean, cov = estimate_distribution(model, bits, (T1,), T1)
-    vals, vecs = np.linalg.eigh(cov)
-    root = vecs * np.sqrt(np.clip(vals, 0.0, None))
-    return mean + rng.standard_normal((samples, len(mean))) @ root.T
+    return mean + gaussian(rng, cov, (samples,))
 
 
 def _residuals(model, solver, x1, inputs, T1: int, T2: int, z) -> tuple[np.ndarray, np.ndarray]:

@@ -175,6 +175,13 @@ class ScheduleSearch:
     def run(self, state, gap: float, budget: int) -> bool:
         return bool(_search(*self.args, float(gap), int(budget), *state, *_NO_COLLECTION))
 
+    def least_cost(self) -> float:
+        """The least reduced cost over the allowed sets, searched to the end (exact)."""
+        state = self.start()
+        while not self.run(state, 0.0, 20_000):
+            pass
+        return float(state[6][0])
+
     def below(self, threshold: float, *, cap: int = 100_000) -> tuple[np.ndarray, np.ndarray, int]:
         """Every allowed set whose reduced cost is below ``threshold``, sorted by that cost:
         (sets (k, a) ascending in time, costs (k,), how many there are, which exceeds k when

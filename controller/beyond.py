@@ -6,8 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._tail_exact import enumerate_sums
+from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
-from .noise import gaussian_root
+from .noise import gaussian_root, normal_cdf
 from .objective import reduced_objective
 from .openloop import open_loop_plan
 from .tails import TailSolver, nearest_subset_sum, tail_solver
@@ -168,20 +170,23 @@ class ClosedLoopSchedule:
     search: str = ""
 
 
+def _schedule_search(model: DesignModel, a: int, delay: int):
+    """The compiled measurement-time search over the steps whose update (``delay`` later)
+    stays in the horizon."""
+    from ._schedule_bb import ScheduleSearch
+
+    allowed = np.zeros(model.N, dtype=bool)
+    allowed[: model.N - delay] = True
+    return ScheduleSearch(model, a, allowed)
+
+
 def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
     """Every set of times scored by J + E[rho] that can beat the best: J <= J + E[rho] (the
     residual is >= 0), so the sets are taken in increasing J (the compiled branch and bound
     of :mod:`._schedule_bb` lists all below a threshold) and the threshold rises to the best
     score until no set below it is unscored. Returns (scores sorted, sets scored, complete)."""
-    from ._schedule_bb import ScheduleSearch
-
-    allowed = np.zeros(model.N, dtype=bool)
-    allowed[: model.N - delay] = True  # the update after the last measurement stays in the horizon
-    search = ScheduleSearch(model, a, allowed)
-    state = search.start()  # the least J first, by the same tables that list the sets below
-    while not search.run(state, 0.0, 20_000):
-        pass
-    J_min = float(state[6][0])
+    search = _schedule_search(model, a, delay)
+    J_min = search.least_cost()  # the least J first, by the same tables that list the sets below
     # Thresholds J_min + step, + 2 step, + 4 step, ...: each round lists the sets below it
     # (so a cap, if reached, cuts the highest J, never an arbitrary part), up to the best score.
     step = 1e-3 * abs(J_min) + 1e-12
@@ -267,15 +272,13 @@ def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float) -> np.ndarr
     sorted and distinct. Exact: each point owns the interval between the midpoints to its
     neighbours, and :math:`\int_a^b (z + d)^2 \varphi(z) dz = (1 + d^2)\Delta\Phi
     - [z \varphi(z)]_a^b - 2 d [\varphi(z)]_a^b` in standard units."""
-    from scipy.special import ndtr
-
     edges = np.r_[-np.inf, 0.5 * (c[1:] + c[:-1]), np.inf]
     a = (edges[None, :-1] - mu[:, None]) / sigma
     b = (edges[None, 1:] - mu[:, None]) / sigma
     d = (mu[:, None] - c[None, :]) / sigma
     pdf = lambda z: np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)  # noqa: E731 - zero at +-inf
     zpdf = lambda z: np.where(np.isfinite(z), z * pdf(np.where(np.isfinite(z), z, 0.0)), 0.0)  # noqa: E731
-    terms = (1.0 + d * d) * (ndtr(b) - ndtr(a)) - (zpdf(b) - zpdf(a)) + 2.0 * d * (pdf(a) - pdf(b))
+    terms = (1.0 + d * d) * (normal_cdf(b) - normal_cdf(a)) - (zpdf(b) - zpdf(a)) + 2.0 * d * (pdf(a) - pdf(b))
     return sigma**2 * terms.sum(axis=1)
 
 
@@ -296,8 +299,6 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     outermost points, f exceeds 40 sigma^2, against at most sigma^2 at the outermost
     points themselves). Zero for tails longer than :data:`FLOOR_MAX_TAIL`.
     """
-    from .kalman import covariance_history, gain
-
     times = model.check_times(times)
     if not times:
         return 0.0
@@ -315,17 +316,11 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     if sigma2 <= 0:
         return 0.0
     sigma = np.sqrt(sigma2)
-    sums, _ = _enumerate(solver.columns(Tu))
+    sums, _ = enumerate_sums(np.asarray(solver.columns(Tu), dtype=float))
     c = np.unique(sums @ u)
     grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, 2001, retstep=True)
     root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
     return float(max(0.0, root - 0.5 * h) ** 2)  # sqrt(f) is 1-Lipschitz in mu: no shift between is lower
-
-
-def _enumerate(G: np.ndarray):
-    from ._tail_exact import enumerate_sums
-
-    return enumerate_sums(np.asarray(G, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -352,20 +347,13 @@ def closed_loop_floor(
     reached. Past ``max_bounded`` sets, or ``max_sets`` listed, the floor falls back to the
     least J not bounded and ``complete`` is false: still a bound, a weaker one.
     """
-    from ._schedule_bb import ScheduleSearch
-
     times = model.check_times(times)
     best = float(reduced_objective(model, times) + residual_floor(model, times, delay=delay))
     best_times = tuple(times)
-    allowed = np.zeros(model.N, dtype=bool)
-    allowed[: model.N - delay] = True
-    search = ScheduleSearch(model, len(times), allowed)
+    search = _schedule_search(model, len(times), delay)
     sets, costs, total = search.below(best, cap=max_sets)
     if total > max_sets:  # the listing is cut, not in J order: only the least J bounds the rest
-        state = search.start()
-        while not search.run(state, 0.0, 20_000):
-            pass
-        return ClosedLoopFloor(min(best, float(state[6][0])), best_times, 0, False)
+        return ClosedLoopFloor(min(best, search.least_cost()), best_times, 0, False)
     for k, (T, J) in enumerate(zip(sets, costs, strict=True)):
         if J >= best:
             return ClosedLoopFloor(best, best_times, k, True)  # sorted by J: no later set bounds lower

@@ -10,13 +10,13 @@ integer programs online.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
+from .noise import normal_cdf
 from .openloop import nominal_trajectory
 from .tails import tail_solver
 
@@ -213,11 +213,6 @@ _JSON_FIELDS = (
 )
 
 
-def _normal_cdf(z: np.ndarray) -> np.ndarray:
-    """The standard normal distribution function, Phi(z) = erfc(-z / sqrt 2) / 2 (exact at +-inf)."""
-    return np.array([0.5 * math.erfc(-float(v) / math.sqrt(2.0)) for v in z])
-
-
 def _field(name: str, message: str) -> ModelError:
     return ModelError("lookup table", f"{name}: {message}")
 
@@ -326,5 +321,5 @@ def build_lookup_table(
         (float(ys[0]), float(ys[-1])),
         samples,
         fingerprint=plan_fingerprint(model, bits, Tl, Tu),
-        interval_probability=np.diff(_normal_cdf((np.r_[-np.inf, breakpoints, np.inf] - y_mean) / y_std)),
+        interval_probability=np.diff(normal_cdf((np.r_[-np.inf, breakpoints, np.inf] - y_mean) / y_std)),
     )

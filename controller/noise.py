@@ -8,7 +8,7 @@ import numpy as np
 
 from .model import DesignModel
 
-__all__ = ["NoiseDraws", "draw_noise", "gaussian", "gaussian_root"]
+__all__ = ["NoiseDraws", "draw_noise", "gaussian", "gaussian_root", "normal_cdf"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,16 @@ def gaussian(rng: np.random.Generator, cov: np.ndarray, size: tuple = ()) -> np.
     """Zero-mean draws with covariance ``cov``, shape ``size + (dim,)``."""
     root = gaussian_root(cov)
     return rng.standard_normal(tuple(size) + (root.shape[0],)) @ root.T
+
+
+def normal_cdf(z) -> np.ndarray:
+    """The standard normal distribution function Phi, elementwise (0 and 1 at -+inf).
+
+    scipy.special is imported here, on first use, not with the module: it costs every
+    command 0.3 s of start-up."""
+    from scipy.special import ndtr
+
+    return ndtr(np.asarray(z, dtype=float))
 
 
 def draw_noise(model: DesignModel, rng: np.random.Generator, samples: int | None = None) -> NoiseDraws:

@@ -245,10 +245,11 @@ CENSUS_MAX_N = 28
 
 
 @nb.njit(cache=True)
-def _peak_census(A, Bu, x0, xd, W, state, max_error, out):  # pragma: no cover - compiled
+def _peak_census(A, Bu, N, x0, xd, W, state, max_error, out):  # pragma: no cover - compiled
     """Depth-first over all 2^N sequences: the peak |x_state(k)|, k = 0..N, of each whose
-    final error (x(N) - xd)' W (x(N) - xd) is at most ``max_error``, into ``out``; the count."""
-    N, n = Bu.shape[0], A.shape[0]
+    final error (x(N) - xd)' W (x(N) - xd) is at most ``max_error``, into ``out``; the count.
+    ``Bu[c]`` is B times the input level of bit c."""
+    n = A.shape[0]
     X = np.empty((N + 1, n))
     peak = np.empty(N + 1)
     X[0] = x0
@@ -274,7 +275,7 @@ def _peak_census(A, Bu, x0, xd, W, state, max_error, out):  # pragma: no cover -
             continue
         choice[depth] = c + 1
         for i in range(n):
-            acc = Bu[depth, c, i]
+            acc = Bu[c, i]
             for j in range(n):
                 acc += A[i, j] * X[depth, j]
             X[depth + 1, i] = acc
@@ -297,12 +298,12 @@ def near_optimal_peaks(model: DesignModel, max_error: float, *, state: int = 1, 
         raise ModelError("N", f"the census enumerates 2^N sequences; N = {model.N} is above {CENSUS_MAX_N}")
     if not 0 <= state < model.n_states:
         raise ModelError("state", f"must be in 0..{model.n_states - 1}, got {state}")
-    levels = np.asarray(model.levels, dtype=float)
-    Bu = np.ascontiguousarray(model.B[:, 0][None, None, :] * levels[None, :, None] * np.ones((model.N, 1, 1)))
+    Bu = np.ascontiguousarray(np.outer(np.asarray(model.levels, dtype=float), model.B[:, 0]))
     out = np.empty(keep)
     count = _peak_census(
         np.ascontiguousarray(model.A, dtype=float),
         Bu,
+        int(model.N),
         np.asarray(model.x0, float),
         np.asarray(model.xd, float),
         np.ascontiguousarray(model.W, dtype=float),
