@@ -164,12 +164,12 @@ def _fig9_sample(opened, c1, c2, xd, seed: int, pool: int) -> tuple[int, str]:
     """
     from .montecarlo import sample_seed
 
-    costs = np.array([opened.run(sample_seed(seed, i), log=False).cost for i in range(pool)])
-    worst_first = np.argsort(costs)[::-1][: max(1, pool // 10)]
-    for i in worst_first:
-        errors = [np.abs(c.run(sample_seed(seed, int(i)), log=False).final_state - xd) for c in (opened, c1, c2)]
+    runs = [opened.run(sample_seed(seed, i), log=False) for i in range(pool)]
+    worst_first = np.argsort([r.cost for r in runs])[::-1][: max(1, pool // 10)]
+    for rank, i in enumerate(worst_first, start=1):
+        closed = [c.run(sample_seed(seed, int(i)), log=False).final_state for c in (c1, c2)]
+        errors = [np.abs(x - xd) for x in (runs[i].final_state, *closed)]
         if np.all(errors[0] > errors[1]) and np.all(errors[1] > errors[2]):
-            rank = int(np.where(worst_first == i)[0][0]) + 1
             return int(i), f"open-loop rank {rank} of {pool}; two measurements beat one in both states"
     return int(worst_first[0]), f"worst open loop of {pool}"
 
