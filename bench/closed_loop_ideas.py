@@ -28,10 +28,11 @@ import numpy as np
 from onoff_cosim.controller.kalman import covariance_history, gain
 from onoff_cosim.controller.noise import gaussian
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.planning import plan
+from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
+from onoff_cosim.controller.stats import mean_stderr
 from onoff_cosim.controller.tails import tail_solver
-from onoff_cosim.controller.verification import estimate_distribution
-from onoff_cosim.orchestrator.scenario import load_scenario
+from onoff_cosim.controller.updates import estimate_distribution
+from onoff_cosim.orchestrator.config.scenario import load_scenario
 
 
 def _estimates_at(model, bits, T1: int, samples: int, rng) -> np.ndarray:
@@ -56,7 +57,7 @@ def _residuals(model, solver, x1, inputs, T1: int, T2: int, z) -> tuple[np.ndarr
 
 def _paired(chosen: np.ndarray, base: np.ndarray) -> dict:
     d = chosen - base
-    return {"gain": float(d.mean()), "stderr": float(d.std(ddof=1) / np.sqrt(d.size))}
+    return dict(zip(("gain", "stderr"), mean_stderr(d), strict=True))
 
 
 def adaptive_second_time(model, p, solver, x1, z) -> dict:
@@ -94,12 +95,12 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=300, help="innovations per estimate (half choose, half evaluate)")
     args = ap.parse_args()
     model = load_scenario("paper-tmsu-high").model
-    p = plan(model, 2, objective="closed-loop", policy="single")
+    p = plan(model, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
     solver = tail_solver(model)
     rng = np.random.default_rng(5)
     x1 = _estimates_at(model, p.open_loop.bits, p.measurement_times[0], args.samples, rng)
     z = rng.standard_normal((args.samples, args.draws))
-    floor = p.extra["closed_loop_floor"]
+    floor = p.floor
     out = {
         "plan": {"times": list(p.measurement_times), "predicted": p.predicted_cost},
         "floor": {"value": floor.value, "times": list(floor.times)},

@@ -20,9 +20,9 @@ from pathlib import Path
 from _timing import timed
 
 from onoff_cosim.controller.planning import plan
-from onoff_cosim.orchestrator.cosim import CoSimulation
-from onoff_cosim.orchestrator.recording import write_recording
-from onoff_cosim.orchestrator.scenario import load_scenario
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.orchestrator.record.run import write_recording
+from onoff_cosim.orchestrator.sim.master import CoSimulation
 
 
 def main() -> None:
@@ -31,7 +31,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=20, help="runs per configuration (median reported)")
     args = parser.parse_args()
     base = load_scenario("paper-smsu")
-    p = plan(base.model, base.measurements, **base.plan_kwargs())
+    p = plan(base.model, base.sensing, base.planning)
     result = {}
     with tempfile.TemporaryDirectory() as tmp:
         for h in (1e-5, 1e-6):
@@ -46,7 +46,7 @@ def main() -> None:
                 for s in range(max(3, args.repeat // 4)):
                     t0 = time.perf_counter()
                     r = cosim.run(s, log=True)
-                    write_recording(Path(tmp) / f"{s}.rrd", sc, r, fmu_identity=cosim.plant.identity)
+                    write_recording(Path(tmp) / f"{s}.rrd", sc, r, fmu_identity=cosim.identity)
                     logged.append(time.perf_counter() - t0)
             key = f"h_{h:g}"
             result[key] = {

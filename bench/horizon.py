@@ -27,7 +27,7 @@ from pathlib import Path
 
 HORIZONS = (25, 50, 100, 200)
 COUNTS = (1, 3, 5)
-CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli import main; sys.exit(main(sys.argv[1:]))"]
+CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))"]
 
 
 def _scenario(folder: Path, N: int, a: int) -> Path:
@@ -62,7 +62,7 @@ def open_loop_rows(N: int, *, bonmin_limit: float, skip_bonmin: bool) -> dict:
     from onoff_cosim.controller import _tail_cplex
     from onoff_cosim.controller.openloop import open_loop_plan
     from onoff_cosim.controller.tails import tail_solver
-    from onoff_cosim.orchestrator.scenario import load_scenario
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
 
     with tempfile.TemporaryDirectory() as tmp:
         model = load_scenario(_scenario(Path(tmp), N, 1)).model

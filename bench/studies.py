@@ -17,9 +17,9 @@ from pathlib import Path
 
 from _timing import timed
 
-from onoff_cosim.orchestrator.montecarlo import run_campaign
-from onoff_cosim.orchestrator.scenario import load_scenario
-from onoff_cosim.orchestrator.studies import bruteforce
+from onoff_cosim.orchestrator.campaign.runner import run_campaign
+from onoff_cosim.orchestrator.campaign.studies import bruteforce
+from onoff_cosim.orchestrator.config.scenario import load_scenario
 
 
 def main() -> None:
@@ -43,7 +43,7 @@ def main() -> None:
         model = load_scenario("paper-smsu").model
         result["bruteforce_smsu_1000_s"] = timed(lambda: bruteforce(model, 1, samples=1000))
         if args.reproduce:
-            from onoff_cosim.orchestrator.report import reproduce
+            from onoff_cosim.orchestrator.paper.reproduce import reproduce
 
             t0 = time.perf_counter()
             reproduce(Path(tmp) / "rep", workers=args.workers, progress=False, log=lambda *_: None)

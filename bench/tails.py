@@ -24,8 +24,8 @@ from _timing import timed
 from onoff_cosim.controller._tail_cplex import available as cplex_available
 from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.controller.tails import tail_solver
-from onoff_cosim.controller.verification import estimate_distribution
-from onoff_cosim.orchestrator.scenario import load_scenario
+from onoff_cosim.controller.updates import estimate_distribution
+from onoff_cosim.orchestrator.config.scenario import load_scenario
 
 SIZES = (6, 9, 12, 16, 20, 25)
 

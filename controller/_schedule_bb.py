@@ -18,13 +18,14 @@ products, not O(N).
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from ._jit import njit
 
 __all__ = ["ScheduleSearch"]
 
 
-@nb.njit(cache=True)
+@njit()
 def _measure(P, C, R):
     """The measurement update P - P C' (C P C' + R)^-1 C P, symmetrised."""
     S = C @ P @ C.T + R
@@ -33,7 +34,7 @@ def _measure(P, C, R):
     return 0.5 * (out + out.T)
 
 
-@nb.njit(cache=True)
+@njit()
 def _through(P, times, start, stop, N, Apow, Spow, C, R, W):
     """trace(W P_N) from the prior P at times[start], measuring at times[start:stop] (ascending)."""
     for j in range(start, stop):
@@ -44,7 +45,7 @@ def _through(P, times, start, stop, N, Apow, Spow, C, R, W):
     return np.sum(W * P.T)
 
 
-@nb.njit(cache=True)
+@njit()
 def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound):
     """The candidate times of ``level`` (before the earliest chosen time) with their bounds,
     sorted; returns how many. ``chosen[level-1]`` is the earliest time fixed so far."""
@@ -71,7 +72,7 @@ def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, ca
     return count
 
 
-@nb.njit(cache=True)
+@njit()
 def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, cbound, ncand, ptr, chosen, best_times,
             f, i, out_sets, out_cost, out_n):
     """Resumable depth-first search; ``f = [best, gap_lb]``, ``i = [level, nodes, started]``.

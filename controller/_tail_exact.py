@@ -32,6 +32,7 @@ from time import perf_counter
 import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .model import ModelError
 
 __all__ = [
@@ -152,7 +153,7 @@ def build_table(G: np.ndarray) -> SubsetSumTable:
     return SubsetSumTable(*enumerate_sums(G))
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _block_bound(bmin, bmax, blk, q):
     """Squared distance from q to the bounding box of table block ``blk``: no entry of the
     block is nearer."""
@@ -166,7 +167,7 @@ def _block_bound(bmin, bmax, blk, q):
     return out
 
 
-@nb.njit(cache=True, fastmath=False, inline="always")
+@njit(fastmath=False, inline="always")
 def _dist2(sums, j, q):
     """Squared distance from table entry j to q."""
     dist = 0.0
@@ -176,7 +177,7 @@ def _dist2(sums, j, q):
     return dist
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
     """Exact nearest table entry to q, improving on (best, best_code).
 
@@ -233,7 +234,7 @@ def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
     return best, best_code
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _lower_bound_sq(q, dirs, lo, hi, level):
     bound = 0.0
     for k in range(dirs.shape[0]):
@@ -248,7 +249,7 @@ def _lower_bound_sq(q, dirs, lo, hi, level):
     return bound * bound
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _start(n_head, target):
     """A fresh search state for one target: (resid, state, order, bits, best_bits, f, i).
 
@@ -270,7 +271,7 @@ def _start(n_head, target):
     return resid, state, order, bits, best_bits, f, i
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget, resid, state, order, bits,
             best_bits, f, i):
     """Resumable search: DFS over the head columns, the exact sorted scan at each leaf.
@@ -338,7 +339,7 @@ def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, 
     return done
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _open_bound(head, dirs, lo, hi, resid, state, order, level):
     """The least bound over the nodes a stopped search has not explored yet: the untried
     children on its stack (and the leaf it stands on). With the incumbent and the gap
@@ -366,7 +367,7 @@ def _open_bound(head, dirs, lo, hi, resid, state, order, level):
     return out
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, target, gap):
     """Search one target to the end: (best squared distance, head bits, table code, leaves);
     exact with ``gap = 0``, else within ``gap`` of the optimum."""
@@ -376,7 +377,7 @@ def _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, l
     return f[0], best_bits, i[1], i[2]
 
 
-@nb.njit(cache=True, fastmath=False)
+@njit(fastmath=False)
 def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, n_head, m, x):
     """Map x to the rotated target (r = Mr x + cr), solve, unpack the bits: one compiled call."""
     d = cr.shape[0]
@@ -392,7 +393,7 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
     return bits, cost, nodes
 
 
-@nb.njit(cache=True, parallel=True)
+@njit(parallel=True)
 def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, out_cost, out_head,
                 out_table):
     for s in nb.prange(targets.shape[0]):

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from time import perf_counter
 
-import numba as nb
 import numpy as np
 
 from . import _tail_exact
+from ._jit import njit
 from .model import DesignModel, ModelError
 from .objective import open_loop_covariance
 from .switching import switch_ons, switching_energy, transitions
@@ -45,7 +45,7 @@ class OpenLoopPlan:
     solve_time: float = 0.0
 
 
-@nb.njit(cache=True)
+@njit()
 def _penalized_start(n, r):
     """A fresh state for :func:`_penalized_search`: (resid, trans, state, bits, best_bits, f, i)."""
     resid = np.empty((n + 1, r.shape[0]))
@@ -59,7 +59,7 @@ def _penalized_start(n, r):
     return resid, trans, state, bits, best_bits, f, i
 
 
-@nb.njit(cache=True)
+@njit()
 def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bits, best_bits, f, i):
     """Min ||G'b - r||^2 + rho * transitions(b) over b in {0,1}^n, u(-1) = 0, resumable.
 
@@ -107,7 +107,7 @@ def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bi
     return done
 
 
-@nb.njit(cache=True)
+@njit()
 def _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, level):
     """The least bound over the nodes a stopped :func:`_penalized_search` has not explored."""
     out = np.inf
@@ -244,7 +244,7 @@ def open_loop_from_bits(
 CENSUS_MAX_N = 28
 
 
-@nb.njit(cache=True)
+@njit()
 def _peak_census(A, Bu, N, x0, xd, W, state, max_error, out):  # pragma: no cover - compiled
     """Depth-first over all 2^N sequences: the peak |x_state(k)|, k = 0..N, of each whose
     final error (x(N) - xd)' W (x(N) - xd) is at most ``max_error``, into ``out``; the count.

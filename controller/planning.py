@@ -1,30 +1,117 @@
-"""The paper's three-step strategy (Section IV) as one call: open loop, measurement times, updates."""
+"""The paper's three-step strategy (Section IV) as one call: open loop, measurement times, updates.
+
+What a plan is made from is written once, as two frozen dataclasses whose fields are the
+keys of a scenario file's tables: :class:`Sensing` (``[sensing]``) and
+:class:`PlanningSettings` (``[planning]``). Each checks its values when it is made, with a
+:class:`.model.ModelError` naming the field; a change is ``dataclasses.replace``.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 
+from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .model import DesignModel, ModelError
 from .objective import ScheduleResult, reduced_objective, schedule_measurements, shift_earlier
 from .openloop import OpenLoopPlan, open_loop_plan
-from .verification import NO_UPDATE, UpdatePlan, all_updates, multiple_updates, single_update
+from .updates import NO_UPDATE, UpdatePlan, all_updates, multiple_updates, single_update
 
-__all__ = ["OBJECTIVES", "POLICIES", "Plan", "plan"]
+__all__ = ["OBJECTIVES", "POLICIES", "Plan", "PlanningSettings", "Sensing", "plan"]
 
 #: Update policies of Step 3: the multiple-update algorithm, one update, an update per measurement.
 POLICIES = ("auto", "single", "all")
 
 #: What Step 2 minimises: the paper's reduced objective (eq. 18, then the shift rule), or the
 #: predicted closed-loop cost J + E[tail residual] with the nominal sequence chosen for it
-#: (:func:`.beyond.closed_loop_schedule`).
+#: (:func:`.closed_loop.closed_loop_schedule`).
 OBJECTIVES = ("paper", "closed-loop")
 
 _UPDATE_POLICIES = {"auto": multiple_updates, "single": single_update, "all": all_updates}
 
 
+def _number(name: str, value, *, integer: bool = False, optional: bool = False):
+    """A finite number (an integer with ``integer``; None allowed with ``optional``), else a ModelError."""
+    if value is None and optional:
+        return None
+    kinds = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kinds):
+        raise ModelError(name, f"must be {'an integer' if integer else 'a number'}, got {value!r}")
+    if not math.isfinite(value):
+        raise ModelError(name, f"must be finite, got {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
+class Sensing:
+    """``[sensing]``: how many measurements (``times`` fixes them instead of searching), the
+    update policy of Step 3, the computation delay Td in control steps and the energy of a
+    sample [J]. The times are checked against a model's horizon by :func:`plan`."""
+
+    measurements: int = 1
+    times: tuple[int, ...] | None = None
+    update_policy: str = "auto"
+    delay: int = 0
+    energy_per_sample: float = 5e-7
+
+    def __post_init__(self):
+        if _number("measurements", self.measurements, integer=True) < 0:
+            raise ModelError("measurements", f"must be an integer >= 0, got {self.measurements!r}")
+        if self.times is not None:
+            if not isinstance(self.times, list | tuple) or any(isinstance(t, bool) for t in self.times):
+                raise ModelError("times", f"must be a list of integer steps, got {self.times!r}")
+            object.__setattr__(self, "times", tuple(_number("times", t, integer=True) for t in self.times))
+            if len(self.times) != self.measurements:
+                raise ModelError("times", f"lists {len(self.times)} times but measurements = {self.measurements}")
+        if self.update_policy not in POLICIES:
+            raise ModelError("update_policy", f"must be one of {', '.join(POLICIES)}, got {self.update_policy!r}")
+        if _number("delay", self.delay, integer=True) < 0:
+            raise ModelError("delay", f"must be >= 0 steps, got {self.delay}")
+        if _number("energy_per_sample", self.energy_per_sample) < 0:
+            raise ModelError("energy_per_sample", f"must be >= 0 J, got {self.energy_per_sample}")
+
+
+@dataclass(frozen=True)
+class PlanningSettings:
+    """``[planning]``: what Step 2 minimises (``objective``), Step 3's Monte Carlo size and
+    tolerance, the switching-energy weight and capacitance of eq. (23), and the bounds of
+    every search: the open loop's absolute gap (None: 1e-9 x trace(W P_N)) and seconds each."""
+
+    objective: str = "closed-loop"
+    samples: int = 1000
+    rel_tol: float = 0.01
+    energy_weight: float = 0.0
+    C_act: float = 1e-9
+    open_loop_gap: float | None = None
+    time_limit: float = 30.0
+
+    def __post_init__(self):
+        if self.objective not in OBJECTIVES:
+            raise ModelError("objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got {self.objective!r}")
+        if _number("samples", self.samples, integer=True) < 2:
+            raise ModelError("samples", f"must be >= 2, got {self.samples}")
+        if not 0 < _number("rel_tol", self.rel_tol) < 1:
+            raise ModelError("rel_tol", f"must be between 0 and 1, got {self.rel_tol}")
+        if _number("energy_weight", self.energy_weight) < 0:
+            raise ModelError("energy_weight", f"must be >= 0, got {self.energy_weight}")
+        if _number("C_act", self.C_act) < 0:
+            raise ModelError("C_act", f"must be >= 0 F, got {self.C_act}")
+        gap = _number("open_loop_gap", self.open_loop_gap, optional=True)
+        if gap is not None and gap < 0:
+            raise ModelError("open_loop_gap", f"must be >= 0 (0: the exact optimum), got {gap}")
+        if not _number("time_limit", self.time_limit) > 0:
+            raise ModelError("time_limit", f"must be a positive number of seconds, got {self.time_limit}")
+
+
+@dataclass(frozen=True, kw_only=True)
 class Plan:
-    """The whole offline plan: Step 1, Step 2 (with the paper's shift rule) and Step 3."""
+    """The whole offline plan: Step 1, Step 2 (with the paper's shift rule) and Step 3.
+
+    ``predicted_cost`` is J plus the expected residual at the last update (its Monte Carlo
+    standard error beside it); a closed-loop plan also carries its ``candidates`` (the best
+    sets scored: times, update, predicted cost) and the ``floor`` no causal policy with as
+    many measurements can beat (:func:`.closed_loop.closed_loop_floor`).
+    """
 
     open_loop: OpenLoopPlan
     schedule: ScheduleResult
@@ -34,101 +121,102 @@ class Plan:
     updates: UpdatePlan
     delay: int
     policy: str
-    extra: dict = field(default_factory=dict)
-    objective: str = "paper"
-    predicted_cost: float = float("nan")  # J + E[residual at the last update], see plan()
-    predicted_cost_stderr: float = float("nan")
+    objective: str
+    predicted_cost: float
+    predicted_cost_stderr: float
+    candidates: tuple = ()
+    floor: ClosedLoopFloor | None = None
 
 
-def _measurement_times(model: DesignModel, a: int, given, *, delay: int, steps_to_act: int):
+def _measurement_times(model: DesignModel, sensing: Sensing, *, steps_to_act: int):
     """Step 2: the searched (or given) times and the times used after the shift rule."""
-    if given is not None:
-        times = model.check_times(given)
-        if len(times) != a:
-            raise ModelError("measurement times", f"{len(times)} times given for {a} measurements")
+    a = sensing.measurements
+    if sensing.times is not None:
+        times = model.check_times(sensing.times)
         return ScheduleResult(times, reduced_objective(model, times), "given", 1), times
     sched = schedule_measurements(model, a)
-    final = shift_earlier(sched.times, model.N, steps_to_act=steps_to_act, delay=delay) if a else ()
+    final = shift_earlier(sched.times, model.N, steps_to_act=steps_to_act, delay=sensing.delay) if a else ()
     return sched, final
 
 
 def plan(
     model: DesignModel,
-    a: int,
+    sensing: Sensing = Sensing(),
+    settings: PlanningSettings = PlanningSettings(),
     *,
-    delay: int = 0,
-    policy: str = "auto",
-    rel_tol: float = 0.01,
-    samples: int = 1000,
     seed: int = 0,
-    energy_weight: float = 0.0,
-    C_act: float = 1e-9,
     steps_to_act: int = 2,
-    measurement_times=None,
-    open_loop_gap: float | None = None,
-    time_limit: float = 30.0,
-    objective: str = "paper",
 ) -> Plan:
-    """Plan a motion with ``a`` measurements (the three steps of Section IV).
+    """Plan a motion with ``sensing.measurements`` measurements (the three steps of Section IV).
 
-    ``policy``: ``"single"`` updates once at T_la + delay; ``"all"`` after every
-    measurement; ``"auto"`` runs the multiple-update algorithm. Measurement times
-    that leave fewer than ``steps_to_act`` inputs after the last update are moved
-    earlier (Section V-B3). ``measurement_times`` fixes the times instead of
-    searching. ``open_loop_gap`` and ``time_limit`` bound the searches (see
-    :func:`.openloop.open_loop_plan`; the gap also applies to the tails of Step 3).
+    ``sensing.update_policy``: ``"single"`` updates once at T_la + delay; ``"all"`` after
+    every measurement; ``"auto"`` runs the multiple-update algorithm. With the paper's
+    objective, measurement times that leave fewer than ``steps_to_act`` inputs after the
+    last update are moved earlier (Section V-B3); ``sensing.times`` fixes the times
+    instead of searching. ``settings.open_loop_gap`` and ``time_limit`` bound the searches
+    (see :func:`.openloop.open_loop_plan`; the gap also applies to the tails of Step 3).
 
-    ``objective="closed-loop"`` replaces Steps 1-2 by :func:`.beyond.closed_loop_schedule`:
-    measurement times, update and nominal sequence for the predicted closed-loop cost (no
-    shift rule: the score already counts what the tail can reach); Step 3 then checks the
-    update policy on that plan. ``predicted_cost`` is J plus the expected residual at the
-    last update, from the closed-loop schedule's independent draws when its single update
-    is kept, else from Step 3's Monte Carlo (``predicted_cost_stderr`` its standard error).
-    ``extra["closed_loop_floor"]`` (closed-loop objective) is what no causal policy with ``a``
-    measurements can beat (:func:`.beyond.closed_loop_floor`).
+    ``settings.objective = "closed-loop"`` replaces Steps 1-2 by
+    :func:`.closed_loop.closed_loop_schedule`: measurement times, update and nominal
+    sequence for the predicted closed-loop cost (no shift rule: the score already counts
+    what the tail can reach); Step 3 then checks the update policy on that plan. The
+    predicted cost comes from the closed-loop schedule's independent draws when its single
+    update is kept, else from Step 3's Monte Carlo (seeded by ``seed``).
     """
-    if policy not in POLICIES:
-        raise ModelError("update policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
-    if isinstance(delay, bool) or int(delay) != delay or delay < 0:
-        raise ModelError("computation delay", f"must be an integer number of steps >= 0, got {delay!r}")
-    if objective not in OBJECTIVES:
-        raise ModelError("objective", f"must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
-    delay, closed = int(delay), None
-    ol = open_loop_plan(model, energy_weight=energy_weight, C_act=C_act, gap=open_loop_gap, time_limit=time_limit)
-    if objective == "closed-loop" and a > 0 and measurement_times is None:
-        closed = _closed_loop_steps(model, a, delay=delay, seed=seed, energy_weight=energy_weight, C_act=C_act)
-        ol, sched = closed[0], closed[1]
+    a, delay, s = model.check_measurement_count(sensing.measurements), sensing.delay, settings
+    ol = open_loop_plan(model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit)
+    closed = None
+    if s.objective == "closed-loop" and a > 0 and sensing.times is None:
+        closed = _closed_loop_schedule(model, a, delay=delay, seed=seed)
+        ol, sched = _closed_loop_steps(model, closed, s)
         final = sched.times
     else:
-        sched, final = _measurement_times(model, a, measurement_times, delay=delay, steps_to_act=steps_to_act)
-    shifted = (sched.times[-1] - final[-1]) if final else 0
-    check = _UPDATE_POLICIES[policy]
-    upd = check(model, ol.bits, final, delay=delay, rel_tol=rel_tol, samples=samples, seed=seed) if final else NO_UPDATE
+        sched, final = _measurement_times(model, sensing, steps_to_act=steps_to_act)
+    check = _UPDATE_POLICIES[sensing.update_policy]
+    upd = (
+        check(model, ol.bits, final, delay=delay, rel_tol=s.rel_tol, samples=s.samples, seed=seed)
+        if final
+        else NO_UPDATE
+    )
     J = reduced_objective(model, final)
-    if closed is not None and upd.times == (closed[2].Tu,):
-        predicted, stderr = closed[2].expected_cost, closed[2].stderr
+    if closed is not None and upd.times == (closed.Tu,):
+        predicted, stderr = closed.expected_cost, closed.stderr
     else:
         predicted, stderr = J + upd.residual, upd.residual_stderr
-    extra = _closed_loop_extra(model, final, delay, closed) if closed else {}
-    return Plan(ol, sched, final, shifted, J, upd, delay, policy, extra, objective, predicted, stderr)
+    return Plan(
+        open_loop=ol,
+        schedule=sched,
+        measurement_times=final,
+        shifted_by=(sched.times[-1] - final[-1]) if final else 0,
+        reduced_cost=J,
+        updates=upd,
+        delay=delay,
+        policy=sensing.update_policy,
+        objective=s.objective,
+        predicted_cost=predicted,
+        predicted_cost_stderr=stderr,
+        candidates=closed.candidates if closed else (),
+        floor=_floor(model, final, delay) if closed else None,
+    )
 
 
-def _closed_loop_extra(model: DesignModel, times, delay: int, closed) -> dict:
-    """What a closed-loop plan reports beyond the plan: its candidates and the floor no policy beats."""
-    from .beyond import closed_loop_floor
+def _floor(model: DesignModel, times, delay: int) -> ClosedLoopFloor:
+    from .closed_loop import closed_loop_floor
 
-    floor = closed_loop_floor(model, times, delay=delay)
-    return {"closed_loop_candidates": closed[2].candidates, "closed_loop_floor": floor}
+    return closed_loop_floor(model, times, delay=delay)
 
 
-def _closed_loop_steps(model: DesignModel, a: int, *, delay: int, seed: int, energy_weight: float, C_act: float):
-    """Steps 1-2 for the closed-loop objective: (open-loop plan of the chosen nominal
-    sequence, the schedule result, the :class:`.beyond.ClosedLoopSchedule`)."""
-    from .beyond import closed_loop_schedule
+def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int) -> ClosedLoopSchedule:
+    from .closed_loop import closed_loop_schedule
+
+    return closed_loop_schedule(model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000)
+
+
+def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSettings):
+    """Steps 1-2 for the closed-loop objective: the open-loop plan of the chosen nominal
+    sequence and the schedule result."""
     from .openloop import open_loop_from_bits
 
-    cl = closed_loop_schedule(model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000)
-    ol = open_loop_from_bits(model, cl.bits, energy_weight=energy_weight, C_act=C_act, method="closed-loop")
+    ol = open_loop_from_bits(model, cl.bits, energy_weight=s.energy_weight, C_act=s.C_act, method="closed-loop")
     message = f"closed-loop objective: {cl.search}; predicted {cl.expected_cost:.6g} +- {cl.stderr:.2g}"
-    sched = ScheduleResult(cl.times, cl.reduced_cost, "closed-loop", cl.scored, True, message)
-    return ol, sched, cl
+    return ol, ScheduleResult(cl.times, cl.reduced_cost, "closed-loop", cl.scored, True, message)

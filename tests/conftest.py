@@ -37,9 +37,17 @@ def paper_model():
 
 @pytest.fixture(scope="session", autouse=True)
 def _fmu_cache(tmp_path_factory):
-    """Build FMUs into a fresh cache, so the tests exercise the build itself."""
+    """Build FMUs into a fresh cache, so the tests exercise the build itself (numba's kernels excepted)."""
+    from onoff_cosim.controller._jit import cache_folder
+
     mp = pytest.MonkeyPatch()
-    mp.setenv("ONOFF_COSIM_CACHE", str(tmp_path_factory.mktemp("fmu-cache")))
+    cache = tmp_path_factory.mktemp("fmu-cache")
+    # numba's compiled kernels stay in the user's cache (a command run by a test would
+    # otherwise compile them all again in a fresh folder)
+    shared = cache_folder()
+    shared.mkdir(parents=True, exist_ok=True)
+    (cache / "numba").symlink_to(shared, target_is_directory=True)
+    mp.setenv("ONOFF_COSIM_CACHE", str(cache))
     yield
     mp.undo()
 

@@ -16,18 +16,20 @@ PACKAGES = ("controller", "orchestrator", "plant_fmu", "models")
 
 
 def _modules(package: str):
-    return sorted((ROOT / package).glob("*.py"))
+    return sorted((ROOT / package).rglob("*.py"))
 
 
 def _imported(path: Path) -> set[str]:
-    """The onoff_cosim packages a module imports (absolute or relative)."""
+    """The onoff_cosim packages a module imports (absolute or relative, from any depth)."""
+    here = path.relative_to(ROOT).parent.parts  # the module's package, e.g. ("orchestrator", "sim")
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom):
-            if node.level >= 2 and node.module:
-                found.add(node.module.split(".")[0])
-            elif node.level == 0 and node.module and node.module.startswith("onoff_cosim."):
-                found.add(node.module.split(".")[1])
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = here[: len(here) - (node.level - 1)]
+            target = (*base, *(node.module.split(".") if node.module else ()))
+            found.add(target[0] if target else "onoff_cosim")
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("onoff_cosim."):
+            found.add(node.module.split(".")[1])
         elif isinstance(node, ast.Import):
             found.update(a.name.split(".")[1] for a in node.names if a.name.startswith("onoff_cosim."))
     return found
@@ -48,6 +50,19 @@ def test_one_namespace_in_site_packages():
     assert ours <= {"onoff_cosim", "__pycache__"}, ours
     for name in PACKAGES:
         assert importlib.util.find_spec(f"onoff_cosim.{name}") is not None
+
+
+def test_the_orchestrator_is_split_by_role():
+    """Every orchestrator module lives in a role subpackage, but the shared errors, notes and JSON."""
+    flat = {p.name for p in (ROOT / "orchestrator").glob("*.py")}
+    assert flat == {"__init__.py", "__main__.py", "errors.py", "jsonout.py", "notes.py"}
+    roles = {p.parent.name for p in (ROOT / "orchestrator").glob("*/__init__.py")}
+    assert roles == {"config", "sim", "campaign", "record", "paper", "cli"}
+
+
+def test_a_relative_import_resolves_to_its_package(tmp_path):
+    """The import rule's own reading: ``..errors`` two levels up from orchestrator/sim is orchestrator."""
+    assert _imported(ROOT / "orchestrator" / "sim" / "master.py") >= {"orchestrator", "controller", "plant_fmu"}
 
 
 @pytest.mark.parametrize(
@@ -73,5 +88,5 @@ def test_functions_fit_on_a_screen():
                 if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno + 1 > 60:
                     doc = ast.get_docstring(node) or ""
                     if "over 60 lines, on purpose" not in doc:
-                        long.append(f"{path.name}:{node.name} ({node.end_lineno - node.lineno + 1} lines)")
+                        long.append(f"{path.relative_to(ROOT)}:{node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert not long

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from onoff_cosim.controller.noise import draw_noise
-from onoff_cosim.controller.planning import plan
-from onoff_cosim.controller.simulate import closed_loop
+from onoff_cosim.controller.online import closed_loop
+from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
+
+PAPER = PlanningSettings(objective="paper")
 
 
 @pytest.fixture(scope="module")
@@ -24,14 +26,14 @@ def _fresh_mc(model, p, samples=8000, seed=987654):
 
 
 def test_predicted_cost_agrees_with_a_fresh_monte_carlo(high):
-    p = plan(high, 2, objective="closed-loop", policy="single")
+    p = plan(high, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
     mean, se = _fresh_mc(high, p)
     assert p.objective == "closed-loop" and p.updates.times == (p.measurement_times[-1],)
     assert abs(p.predicted_cost - mean) <= 3 * np.hypot(se, p.predicted_cost_stderr)
 
 
 def test_closed_loop_beats_the_paper_plan_at_high_disturbance(high):
-    closed, paper = plan(high, 2, objective="closed-loop"), plan(high, 2, objective="paper")
+    closed, paper = plan(high, Sensing(2), PlanningSettings(objective="closed-loop")), plan(high, Sensing(2), PAPER)
     (mc_closed, se_closed), (mc_paper, se_paper) = _fresh_mc(high, closed), _fresh_mc(high, paper)
     # the paper's times (18, 24) -> (17, 23) leave the tail too little to act on
     assert mc_closed + 3 * np.hypot(se_closed, se_paper) < mc_paper
@@ -41,7 +43,7 @@ def test_closed_loop_beats_the_paper_plan_at_high_disturbance(high):
 @pytest.mark.parametrize("sigma", [0.3, 2.0, 9.0])
 def test_quantization_error_is_the_gaussian_expectation(sigma):
     """The closed form of E[min_k (X - c_k)^2], X ~ N(mu, sigma^2), against a million draws."""
-    from onoff_cosim.controller.beyond import _quantization_error
+    from onoff_cosim.controller.closed_loop import _quantization_error
 
     rng = np.random.default_rng(31)
     c = np.unique(rng.normal(0.0, 3.0, 7))
@@ -56,11 +58,11 @@ def test_quantization_error_is_the_gaussian_expectation(sigma):
 def test_residual_floor_is_below_every_policy(high):
     """The floor under the tail residual is at most what a Monte Carlo of the residual gives,
     for the paper's nominal and the chosen one, on sets late and early (3 standard errors)."""
-    from onoff_cosim.controller.beyond import residual_floor
+    from onoff_cosim.controller.closed_loop import residual_floor
     from onoff_cosim.controller.openloop import open_loop_plan
-    from onoff_cosim.controller.verification import tail_residual
+    from onoff_cosim.controller.updates import tail_residual
 
-    closed = plan(high, 2, objective="closed-loop", policy="single")
+    closed = plan(high, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
     for bits in (open_loop_plan(high).bits, closed.open_loop.bits):
         for times in [(17, 23), (18, 24), (15, 17), (16, 24)]:
             r = tail_residual(high, bits, times, times[-1], samples=4000, rng=np.random.default_rng(8))
@@ -73,7 +75,7 @@ def test_closed_loop_floor_is_the_enumerated_minimum(paper_model):
     every pair of times (N = 14, all 91 pairs enumerated)."""
     from itertools import combinations
 
-    from onoff_cosim.controller.beyond import closed_loop_floor, residual_floor
+    from onoff_cosim.controller.closed_loop import closed_loop_floor, residual_floor
     from onoff_cosim.controller.objective import reduced_objective
 
     model = paper_model(N=14, xd=[0.05, 0.0], Q=50.0)
@@ -87,7 +89,7 @@ def test_closed_loop_floor_is_the_enumerated_minimum(paper_model):
 def test_two_measurements_cannot_reach_1420_at_high_disturbance(high):
     """Issue 12's aim of 1420 for TMSU-high: no causal policy with two measurements expects less
     than 1429.9 (J(15, 17) alone is 1429.9; the sets with lower J leave too few inputs)."""
-    p = plan(high, 2, objective="closed-loop", policy="single")
-    floor = p.extra["closed_loop_floor"]
+    p = plan(high, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
+    floor = p.floor
     assert floor.complete and floor.times == (15, 17)
     assert 1420 < floor.value <= p.predicted_cost < floor.value + 15

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from itertools import groupby
 
 import numpy as np
@@ -9,15 +10,17 @@ import pytest
 
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.online import closed_loop
 from onoff_cosim.controller.openloop import near_optimal_peaks, nominal_trajectory, open_loop_plan
-from onoff_cosim.controller.planning import plan
-from onoff_cosim.controller.simulate import closed_loop
-from onoff_cosim.controller.verification import (
+from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
+from onoff_cosim.controller.updates import (
     estimate_distribution,
     latest_update_time,
     multiple_updates,
     tail_residual,
 )
+
+PAPER = PlanningSettings(objective="paper")
 
 
 def _enumerate_open_loop(model, penalty=0.0):
@@ -128,14 +131,14 @@ def test_multiple_update_algorithm_high_disturbance(leg_high):
 
 
 def test_plan_smsu_and_tmsu(leg):
-    p = plan(leg, 1)
+    p = plan(leg, Sensing(1), PAPER)
     assert p.measurement_times == (16,) and p.updates.times == (16,) and p.updates.assumption_holds
-    p2 = plan(leg, 2, policy="single")
+    p2 = plan(leg, Sensing(2, update_policy="single"), PAPER)
     assert p2.measurement_times == (16, 17) and p2.updates.times == (17,)
 
 
 def test_plan_high_disturbance_moves_times_earlier(leg_high):
-    p = plan(leg_high, 2, policy="all")
+    p = plan(leg_high, Sensing(2, update_policy="all"), PAPER)
     assert p.schedule.times == (18, 24) and p.measurement_times == (17, 23) and p.shifted_by == 1
     assert p.reduced_cost == pytest.approx(1404.2, abs=0.1)
 
@@ -155,7 +158,7 @@ def test_full_state_fig4_with_tail_residual(leg):
 @pytest.mark.parametrize("a", [3, 4, 5])
 def test_multiple_update_algorithm_terminates_with_many_measurements(leg, a):
     """Every plan ends with updates that use the measurements, never more updates than measurements."""
-    p = plan(leg, a, samples=300)
+    p = plan(leg, Sensing(a), replace(PAPER, samples=300))
     assert 1 <= len(p.updates.times) <= a
     assert p.updates.times[-1] >= p.measurement_times[-1]
     assert set(p.updates.times) <= set(range(p.measurement_times[0], leg.N))

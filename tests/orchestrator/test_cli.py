@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onoff_cosim.orchestrator.cli import main
-from onoff_cosim.orchestrator.recording import entity_row_counts
-from onoff_cosim.orchestrator.scenario import builtin_scenario_dir
+from onoff_cosim.orchestrator.cli.main import main
+from onoff_cosim.orchestrator.config.scenario import builtin_scenario_dir
+from onoff_cosim.orchestrator.record.run import entity_row_counts
 
 
 def _run(capsys, *argv):
@@ -320,7 +320,7 @@ def test_viewer_arguments_are_rerun_script_arguments():
 
     import rerun as rr
 
-    from onoff_cosim.orchestrator.recording import add_viewer_args
+    from onoff_cosim.orchestrator.record.run import add_viewer_args
 
     def flags(add):
         p = argparse.ArgumentParser(add_help=False)
@@ -329,6 +329,6 @@ def test_viewer_arguments_are_rerun_script_arguments():
 
     ours, theirs = flags(add_viewer_args), flags(rr.script_add_args)
     assert ours - theirs == {("spawn", ("--spawn",), "_StoreTrueAction", False)} and theirs <= ours
-    code = "import sys; from onoff_cosim.orchestrator.cli import build_parser; build_parser(); print('rerun' in sys.modules)"
+    code = "import sys; from onoff_cosim.orchestrator.cli.main import build_parser; build_parser(); print('rerun' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from onoff_cosim.controller.planning import plan
-from onoff_cosim.orchestrator.cosim import CoSimulation
-from onoff_cosim.orchestrator.scenario import load_scenario
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.orchestrator.sim.master import CoSimulation
 
 
 @pytest.fixture(scope="module")
 def smsu():
     sc = load_scenario("paper-smsu")
-    return sc, plan(sc.model, sc.measurements, **sc.plan_kwargs())
+    return sc, plan(sc.model, sc.sensing, sc.planning)
 
 
 def test_fmu_and_discrete_plants_agree(smsu):
@@ -57,7 +57,7 @@ def test_ripple_is_resolved_at_the_fine_step(tmp_path):
         '[scenario]\nextends = "paper-smsu"\n[disturbance]\nripple_amplitude = 2.0\nripple_frequency = 25000.0\n'
     )
     sc = load_scenario(path)
-    p = plan(sc.model, 1, **sc.plan_kwargs())
+    p = plan(sc.model, sc.sensing, sc.planning)
     with CoSimulation(sc, p) as cosim:
         r = cosim.run(0)
     w = np.array(r.log.fine_w[:10])
@@ -82,7 +82,7 @@ def test_fmi3_plant_gives_the_same_run(tmp_path, smsu):
     sc3 = load_scenario(path)
     sc, p = smsu
     with CoSimulation(sc, p) as two, CoSimulation(sc3, p) as three:
-        assert three.plant.info.fmi_version == "3.0"
+        assert three.mapped.info.fmi_version == "3.0"
         for seed in (0, 1):
             a, b = two.run(seed), three.run(seed)
             assert np.array_equal(a.final_state, b.final_state) and a.switches == b.switches
@@ -93,7 +93,7 @@ def test_discrete_plant_through_the_master_is_the_design_model_loop(smsu):
     """The master on --plant discrete and controller.simulate.closed_loop run the same control
     law on the same draws: the same final states to the last bit."""
     from onoff_cosim.controller.noise import draw_noise
-    from onoff_cosim.controller.simulate import closed_loop
+    from onoff_cosim.controller.online import closed_loop
 
     sc, p = smsu
     with CoSimulation(sc, p, plant="discrete") as disc:

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onoff_cosim.orchestrator.cli import main
-from onoff_cosim.orchestrator.recording import entity_row_counts
+from onoff_cosim.orchestrator.cli.main import main
+from onoff_cosim.orchestrator.record.run import entity_row_counts
 
 FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
 
@@ -183,7 +183,7 @@ def test_a_crashed_run_leaves_no_unpack_folder(tmp_path, capsys):
 def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatch):
     import pyarrow.parquet as pq
 
-    from onoff_cosim.orchestrator import recording
+    from onoff_cosim.orchestrator.record import run as recording
 
     rrd = tmp_path / "pair.rrd"
     assert _run(capsys, "run", "--seed", "1", "--rrd", str(rrd))[0] == 0
@@ -262,9 +262,9 @@ def test_identify_refuses_a_degenerate_fit(capsys):
 def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
     """Fault 7: after an FMI reset the plant no longer moves. The probe sees it, says so once,
     and every run then uses a fresh instance: the same numbers as the built-in FMU."""
-    from onoff_cosim.orchestrator.cosim import CoSimulation
-    from onoff_cosim.orchestrator.montecarlo import scenario_plan
-    from onoff_cosim.orchestrator.scenario import load_scenario
+    from onoff_cosim.orchestrator.campaign.runner import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+    from onoff_cosim.orchestrator.sim.master import CoSimulation
 
     broken = load_scenario(_scenario(tmp_path, 7))
     good = load_scenario("paper-smsu")
@@ -272,7 +272,7 @@ def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
     cmd = [
         sys.executable,
         "-c",
-        "import sys; from onoff_cosim.orchestrator.cli import main; sys.exit(main(sys.argv[1:]))",
+        "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))",
     ]
     proc = subprocess.run(
         cmd + ["run", _scenario(tmp_path, 7), "--rrd", str(tmp_path / "r.rrd")], capture_output=True, text=True
@@ -290,10 +290,10 @@ def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances)
     """``[plant] instances`` overrides the probe: ``fresh`` gives the right numbers without
     a note; ``reset`` reuses the instance although fault 7 breaks it, so the plant no longer
     moves after the first reset, which the [model] check then reports."""
-    from onoff_cosim.orchestrator.cosim import CoSimulation
-    from onoff_cosim.orchestrator.montecarlo import scenario_plan
-    from onoff_cosim.orchestrator.plant import PlantError
-    from onoff_cosim.orchestrator.scenario import load_scenario
+    from onoff_cosim.orchestrator.campaign.runner import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+    from onoff_cosim.orchestrator.sim.master import CoSimulation
+    from onoff_cosim.orchestrator.sim.plant import PlantError
 
     path = Path(_scenario(tmp_path, 7))
     path.write_text(path.read_text().replace("[plant]\n", f'[plant]\ninstances = "{instances}"\n'))
@@ -347,9 +347,9 @@ def test_a_state_local_with_a_start_value_sets_x0(tmp_path):
     """Tool exports expose their states as locals with initial='exact' (e.g. Dymola's
     damper.phi_rel): mapped as initial_state they set x(0), and the runs match the
     parameter-started ones."""
-    from onoff_cosim.orchestrator.cosim import CoSimulation
-    from onoff_cosim.orchestrator.montecarlo import scenario_plan
-    from onoff_cosim.orchestrator.scenario import load_scenario
+    from onoff_cosim.orchestrator.campaign.runner import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+    from onoff_cosim.orchestrator.sim.master import CoSimulation
 
     path = tmp_path / "locals.toml"
     path.write_text(

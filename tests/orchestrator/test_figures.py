@@ -9,7 +9,7 @@ from onoff_cosim.controller.lut import build_lookup_table
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.openloop import open_loop_plan
-from onoff_cosim.orchestrator.figures import (
+from onoff_cosim.orchestrator.paper.figures import (
     energy_figure,
     heatmap_figure,
     lookup_table_figure,

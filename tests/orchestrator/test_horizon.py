@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.cli.main import main
 
-CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli import main; sys.exit(main(sys.argv[1:]))"]
+CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))"]
 
 
 def _scenario(tmp_path, N: int, a: int, planning: str = "") -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onoff_cosim.orchestrator.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
+from onoff_cosim.orchestrator.config.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
 
 
 @pytest.mark.parametrize("name", [n for n in BUILTIN_SCENARIOS if n != "paper-smsu-fine"])
@@ -62,7 +62,7 @@ def _write(tmp_path, text, name="s.toml"):
 def test_extends_a_builtin(tmp_path):
     path = _write(tmp_path, '[scenario]\nextends = "paper-smsu"\n[sensing]\nmeasurements = 3\n')
     sc = load_scenario(path)
-    assert sc.measurements == 3 and sc.model.Q[0, 0] == 10.0 and sc.name == "s"
+    assert sc.sensing.measurements == 3 and sc.model.Q[0, 0] == 10.0 and sc.name == "s"
 
 
 @pytest.mark.parametrize(
@@ -121,7 +121,7 @@ def test_extends_cycle(tmp_path):
         ('[plant.map]\ncommand_levels = [0, "1"]', r"\[plant.map\] command_levels: must be two finite numbers"),
         ("[plant.parameters]\nC_act = nan", r"\[plant\] parameters: must be a table of finite"),
         ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
-        ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be 'auto', 'reset' or 'fresh', got 'sometimes'"),
+        ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be one of 'auto', 'reset', 'fresh', got 'sometimes'"),
         ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
         ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance between 0 and 1, got 2.0"),
         ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
@@ -140,7 +140,7 @@ def test_values_are_typed_strictly(tmp_path, toml, message):
 
 
 def test_boolean_command_takes_only_0_1(tmp_path, capsys):
-    from onoff_cosim.orchestrator.cli import main
+    from onoff_cosim.orchestrator.cli.main import main
 
     path = tmp_path / "b.toml"
     path.write_text('[scenario]\nextends = "paper-smsu"\n[plant.map]\ncommand_levels = [1.0, 2.0]\n')
@@ -151,7 +151,7 @@ def test_boolean_command_takes_only_0_1(tmp_path, capsys):
 
 
 def test_paper_scenarios_pin_the_paper_objective_and_new_ones_default_to_closed_loop(tmp_path):
-    from onoff_cosim.orchestrator.scenario import BUILTIN_SCENARIOS
+    from onoff_cosim.orchestrator.config.scenario import BUILTIN_SCENARIOS
 
-    assert {load_scenario(n).objective for n in BUILTIN_SCENARIOS} == {"paper"}
-    assert load_scenario(_write(tmp_path, BASE)).objective == "closed-loop"
+    assert {load_scenario(n).planning.objective for n in BUILTIN_SCENARIOS} == {"paper"}
+    assert load_scenario(_write(tmp_path, BASE)).planning.objective == "closed-loop"

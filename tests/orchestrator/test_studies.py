@@ -9,17 +9,17 @@ import subprocess
 import numpy as np
 import pytest
 
-from onoff_cosim.controller.beyond import choose_nominal_sequence, closed_loop_schedule
+from onoff_cosim.controller.closed_loop import choose_nominal_sequence, closed_loop_schedule
 from onoff_cosim.controller.lut import LookupTable, build_lookup_table, estimate_from_measurement
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.online import closed_loop
 from onoff_cosim.controller.openloop import open_loop_from_bits, open_loop_plan
-from onoff_cosim.controller.simulate import closed_loop
 from onoff_cosim.controller.tails import solve_tails
-from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.campaign.runner import run_campaign
+from onoff_cosim.orchestrator.campaign.studies import bruteforce, energy_tradeoff
+from onoff_cosim.orchestrator.cli.main import main
 from onoff_cosim.orchestrator.errors import UserError
-from onoff_cosim.orchestrator.montecarlo import run_campaign
-from onoff_cosim.orchestrator.studies import bruteforce, energy_tradeoff
 
 
 def _same(a, b):
@@ -297,7 +297,7 @@ def test_reproduce_small(tmp_path, capsys):
     assert "## Reading the paper's numbers" in report and "with the 0.1 rad the paper prints" in report
     from rerun.chunk import RrdReader
 
-    from onoff_cosim.orchestrator.recording import entity_row_counts
+    from onoff_cosim.orchestrator.record.run import entity_row_counts
 
     rows = entity_row_counts(tmp_path / "rep" / "report.rrd")  # Table I and Figs. 3-8 as Rerun views
     assert "/table1" in rows and "/fig7/heat_map" in rows and "/fig8/heat_map" in rows
@@ -454,7 +454,7 @@ def test_campaign_recording(tmp_path, capsys):
     the running mean on the sample timeline, the first trajectories, the summary inside."""
     from rerun.chunk import RrdReader
 
-    from onoff_cosim.orchestrator.recording import entity_row_counts
+    from onoff_cosim.orchestrator.record.run import entity_row_counts
 
     rrd = tmp_path / "camp.rrd"
     argv = ["montecarlo", "paper-smsu", "--samples", "60", "--plant", "discrete", "--out", str(tmp_path / "mc")]
@@ -487,7 +487,7 @@ def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg
 def test_paired_check_resolves_what_separate_draws_cannot(leg):
     """Delaying SMSU's update from 16 to 17: the paired difference agrees with the difference of two
     independent 20,000-sample means, with a standard error at least five times smaller."""
-    from onoff_cosim.orchestrator.studies import paired_check
+    from onoff_cosim.orchestrator.campaign.studies import paired_check
 
     bits = open_loop_plan(leg).bits
     ref, late = ((16,), (16,)), ((16,), (17,))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from onoff_cosim.orchestrator.cli import main
+from onoff_cosim.orchestrator.cli.main import main
 
 TYPED = Path(__file__).resolve().parents[1] / "fmus" / "Typed"
 

@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from onoff_cosim.controller.simulate import ControlStep
+from onoff_cosim.controller.online import ControlStep
 from onoff_cosim.controller.switching import switch_ons, switching_energy
 
 from .plant import Period
 
-__all__ = ["NullObserver", "RunLog", "RunObserver"]
+__all__ = ["RunLog", "RunObserver", "TailUpdate"]
 
 
 class RunObserver:
@@ -36,7 +37,14 @@ class RunObserver:
         pass
 
 
-NullObserver = RunObserver
+class TailUpdate(NamedTuple):
+    """A tail re-solved at control step ``k``: its predicted final error, the seconds the
+    solve took and whether its optimality was proven."""
+
+    k: int
+    cost: float
+    solve_s: float
+    proven: bool
 
 
 @dataclass
@@ -62,7 +70,7 @@ class RunLog(RunObserver):
     true_state: list = field(default_factory=list)  # plant state at k
     sample_step: list = field(default_factory=list)  # steps at which the sensor was read
     sample_value: list = field(default_factory=list)  # noisy measurements
-    updates: list = field(default_factory=list)  # (k, predicted tail cost, solve seconds, proven)
+    updates: list[TailUpdate] = field(default_factory=list)
     sensor_energy: list = field(default_factory=list)  # cumulative J at the end of each period
     actuator_energy: list = field(default_factory=list)  # cumulative J at the end of each period
     Ts: float = 1e-4
@@ -75,7 +83,7 @@ class RunLog(RunObserver):
         self.true_state.append(np.array(state()))
         if act.updated:
             t = act.tail
-            entry = (k, t.cost, t.solve_time, t.proven_optimal) if t else (k, float(act.tail_cost), 0.0, True)
+            entry = TailUpdate(k, t.cost, t.solve_time, t.proven_optimal) if t else TailUpdate(k, float(act.tail_cost), 0.0, True)
             self.updates.append(entry)
         self.step.append(k)
         self.step_time.append(k * self.Ts)

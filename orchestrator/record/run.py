@@ -11,11 +11,11 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import atomic_path, atomic_paths
 
-from .cosim import RunResult
-from .errors import UserError
-from .jsonout import dumps
-from .scenario import Scenario
-from .views import COLORS, run_blueprint
+from ..config.scenario import Scenario
+from ..errors import UserError
+from ..jsonout import dumps
+from ..sim.master import RunResult
+from .blueprints import COLORS, run_blueprint
 
 __all__ = [
     "add_viewer_args",
@@ -26,7 +26,6 @@ __all__ = [
     "package_versions",
     "write_recording",
     "write_run",
-    "write_timeseries",
 ]
 
 
@@ -191,9 +190,9 @@ def _log_steps(series: _Series, result: RunResult, model, names, measured_names)
     series.send("energy/sensor_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) * 1e9)
     series.send("energy/actuator_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) * 1e9)
     if log.updates:
-        ku = np.array([u[0] for u in log.updates], dtype=np.int64)
-        series.send("solver/tail_solve_time_us", ku * Ts, ku, [u[2] * 1e6 for u in log.updates])
-        series.send("solver/tail_cost", ku * Ts, ku, [u[1] for u in log.updates])
+        ku = np.array([u.k for u in log.updates], dtype=np.int64)
+        series.send("solver/tail_solve_time_us", ku * Ts, ku, [u.solve_s * 1e6 for u in log.updates])
+        series.send("solver/tail_cost", ku * Ts, ku, [u.cost for u in log.updates])
 
 
 def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
@@ -209,7 +208,7 @@ def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
 
 
 def write_recording(
-    path: str | Path, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity: dict | None = None
+    path: str | Path, scenario: Scenario, result: RunResult, *, fmu_identity: dict | None = None
 ) -> Path:
     """Write the run to ``path`` as a Rerun recording, atomically (temporary file, then rename).
 
@@ -224,7 +223,7 @@ def write_recording(
     path = Path(path)
     check_writable(path)
     with atomic_path(path) as tmp:
-        _record_to(tmp, scenario, result, state_names=state_names, fmu_identity=fmu_identity)
+        _record_to(tmp, scenario, result, fmu_identity=fmu_identity)
     return path
 
 
@@ -244,23 +243,22 @@ def write_run(path: str | Path, scenario: Scenario, result: RunResult, *, fmu_id
     return rrd, parquet
 
 
-def _record_to(path: Path, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity=None, run_id=None):
+def _record_to(path: Path, scenario: Scenario, result: RunResult, *, fmu_identity=None, run_id=None):
     """The run's recording into the file *path*."""
     _record(
         lambda rec, bp: rec.save(str(path), default_blueprint=bp),
         scenario,
         result,
-        state_names=state_names,
         fmu_identity=fmu_identity,
         run_id=run_id,
     )
 
 
-def _record(open_sink, scenario: Scenario, result: RunResult, *, state_names=None, fmu_identity=None, run_id=None):
+def _record(open_sink, scenario: Scenario, result: RunResult, *, fmu_identity=None, run_id=None):
     """Log the run into a new recording whose sink ``open_sink(rec, blueprint)`` opens."""
     import rerun as rr
 
-    names = tuple(state_names or scenario.plant.map.state)
+    names = tuple(scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
     open_sink(rec, run_blueprint(names, result.units))
     series = _Series(rec)
@@ -332,15 +330,6 @@ def send_run(args, scenario: Scenario, result: RunResult, *, fmu_identity: dict 
     _record(viewer_sink(args), scenario, result, fmu_identity=fmu_identity)
 
 
-def write_timeseries(path: str | Path, scenario: Scenario, result: RunResult) -> Path:
-    """Write the control-step series (Parquet) beside the recording, atomically."""
-    path = Path(path)
-    check_writable(path)
-    with atomic_path(path) as tmp:
-        _series_to(tmp, scenario, result)
-    return path
-
-
 def _series_to(path: Path, scenario: Scenario, result: RunResult, *, run_id: str | None = None) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -358,9 +347,9 @@ def _series_to(path: Path, scenario: Scenario, result: RunResult, *, run_id: str
     sampled = dict(zip(log.sample_step, log.sample_value, strict=True))
     for j, s in enumerate(scenario.plant.map.measured):
         cols[f"sensor_{s}"] = [float(sampled[k][j]) if k in sampled else None for k in log.step]
-    updates = {u[0]: u for u in log.updates}
+    updates = {u.k: u for u in log.updates}
     cols["tail_update"] = [k in updates for k in log.step]
-    cols["tail_cost"] = [float(updates[k][1]) if k in updates else None for k in log.step]
+    cols["tail_cost"] = [float(updates[k].cost) if k in updates else None for k in log.step]
     missing = [None] * (n - len(log.sensor_energy))  # a period the plant failed in
     cols["sensor_energy_J"] = list(log.sensor_energy) + missing
     cols["actuator_energy_J"] = list(log.actuator_energy) + missing

@@ -1,17 +1,15 @@
 """Native plant code in a child process: a crash or a hang costs the run, not the tool.
 
-A :class:`Child` hosts one object built in a forked child process (an :class:`FMUPlant`,
-or a whole co-simulation with its FMU) and answers method calls through a pipe. The
-child bumps a shared counter after every communication step. The parent waits for each
-answer in slices of 0.2 s, so Ctrl-C is seen at once. A call that sees no step finish for
+A :class:`Child` hosts one object built in a forked child process and answers method
+calls through a pipe: the host of a whole closed loop (:mod:`.master`, one round trip
+per run, its events streamed back as they happen) or an :class:`FMUPlant`
+(:class:`IsolatedPlant`, one round trip per control period, for ``identify``). The child
+bumps a shared counter after every communication step. The parent waits for each answer
+in slices of 0.2 s, so Ctrl-C is seen at once. A call that sees no step finish for
 ``step_timeout`` seconds ends the child, and so does a child that dies (a segfault, an
 abort). Either way the parent gets a :class:`ChildFailure` that says why and how many
 steps were done. The child ignores Ctrl-C (the parent handles it) and dies with its
 parent (Linux ``PR_SET_PDEATHSIG``), so no process is left behind.
-
-:class:`IsolatedPlant` is the :class:`~.plant.Plant` of ``identify``: one round trip
-per control period (about 0.25 ms here). :class:`~.cosim.CoSimulation` runs its whole
-closed loop in a child instead: one round trip per run.
 """
 
 from __future__ import annotations
@@ -27,10 +25,11 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import FMUError, FMUStepError, unpack_fmu
 
-from .errors import UserError
-from .plant import Counters, FMUPlant, Period, PlantError
+from ..errors import UserError
+from .fmuplant import FMUPlant, MappedFMU
+from .plant import Counters, Period, PlantError
 
-__all__ = ["Child", "ChildFailure", "IsolatedPlant"]
+__all__ = ["Child", "ChildFailure", "IsolatedPlant", "die_with_parent", "step_error"]
 
 _SLICE = 0.2  # seconds between checks of the child while waiting for an answer
 
@@ -43,7 +42,7 @@ class ChildFailure(Exception):
         self.why, self.steps = why, steps
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Ask Linux to kill this process when its parent dies (no orphans under PID 1)."""
     if sys.platform.startswith("linux"):
         import ctypes
@@ -66,7 +65,7 @@ def _serve(conn, factory, progress) -> None:
     """The child: build the object (``factory(heartbeat, send_event)``) and answer calls until closed."""
     import faulthandler
 
-    _die_with_parent()
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     faulthandler.disable()  # a native crash here is reported by the parent, with its signal
@@ -210,38 +209,36 @@ class IsolatedPlant:
 
     kind = "fmu"
 
-    def __init__(self, spec, model=None, *, Ts=None, levels=None, C_act=None, step_timeout: float | None = None):
-        contract = FMUPlant(spec, model, Ts=Ts, levels=levels, C_act=C_act, instantiate=False)
-        self.spec, self.info, self.identity = contract.spec, contract.info, contract.identity
-        self.levels, self.Ts, self.substeps, self.h = contract.levels, contract.Ts, contract.substeps, contract.h
+    def __init__(self, mapped: MappedFMU, *, step_timeout: float | None = None):
+        self.mapped, self.spec, self.info, self.identity = mapped, mapped.spec, mapped.info, mapped.identity
         self.messages: list[str] = []
         self._state = self._measured = None
+        self._child = None
         self._unzipdir = unpack_fmu(self.info)
-        kwargs = dict(Ts=Ts, levels=levels, C_act=C_act, unzipdir=self._unzipdir, checked=True)
+        unzipdir = self._unzipdir
 
         def factory(heartbeat, _send_event):
-            plant = _ReadingPlant(spec, model, **kwargs)
+            plant = _ReadingPlant(mapped, unzipdir=unzipdir)
             plant.heartbeat = heartbeat
-            FMUPlant.check_reset(plant, np.zeros(len(spec.map.state)))
+            FMUPlant.check_reset(plant, np.zeros(len(mapped.spec.map.state)))
             return plant
 
-        timeout = step_timeout if step_timeout is not None else spec.step_timeout
+        timeout = step_timeout if step_timeout is not None else mapped.spec.step_timeout
         try:
-            self._child = Child(factory, step_timeout=timeout, name=self.info.path.name)
+            self._child = Child(factory, step_timeout=timeout, name=mapped.name)
         except ChildFailure as failure:
             self.close()
-            raise step_error(self.info.path.name, failure, k=None, steps_before=0, substeps=1, h=0.0) from None
+            raise step_error(mapped.name, failure, k=None, steps_before=0, substeps=1, h=0.0) from None
         except BaseException:
             self.close()
             raise
 
     def _call(self, op: str, *args, k: int, **kwargs):
+        m = self.mapped
         try:
             return self._child.call(op, *args, **kwargs)
         except ChildFailure as failure:
-            raise step_error(
-                self.info.path.name, failure, k=k, steps_before=k * self.substeps, substeps=self.substeps, h=self.h
-            ) from None
+            raise step_error(m.name, failure, k=k, steps_before=k * m.substeps, substeps=m.substeps, h=m.h) from None
 
     def start(self, x0) -> None:
         self._state, self._measured = self._call("start", list(map(float, x0)), k=0)
@@ -266,10 +263,10 @@ class IsolatedPlant:
 
     def close(self) -> None:
         """End the child and remove the unpacked FMU (also after a crash)."""
-        child = getattr(self, "_child", None)
-        if child is not None:
-            child.close()
-        if getattr(self, "_unzipdir", None):
+        if self._child is not None:
+            self._child.close()
+            self._child = None
+        if self._unzipdir:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None
 

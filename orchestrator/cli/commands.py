@@ -7,13 +7,12 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
+from onoff_cosim.controller.kalman import standard_deviations
 from onoff_cosim.controller.model import ModelError
 
+from ..config.scenario import load_scenario
+from ..errors import UserError
 from . import render
-from .errors import UserError
-from .scenario import load_scenario
 
 __all__ = [
     "EXIT_RUN_FAILED",
@@ -36,7 +35,7 @@ EXIT_RUN_FAILED = 3
 
 def _plan_for(scenario, measurements=None, seed: int = 0):
     """The scenario's plan, with a model error reported as the user's (file named)."""
-    from .montecarlo import scenario_plan
+    from ..config.plans import scenario_plan
 
     try:
         return scenario_plan(scenario, measurements, seed=seed)
@@ -46,7 +45,7 @@ def _plan_for(scenario, measurements=None, seed: int = 0):
 
 def _floor_json(p) -> dict | None:
     """The closed-loop objective's lower bound of any causal policy's expected cost, or None."""
-    f = p.extra.get("closed_loop_floor")
+    f = p.floor
     if f is None:
         return None
     return {"value": f.value, "times": list(f.times), "sets_bounded": f.sets, "complete": f.complete}
@@ -124,7 +123,7 @@ def _scenario(args):
     """The scenario of a command, with ``--objective`` (where the command has it) applied."""
     scenario = load_scenario(args.scenario)
     objective = getattr(args, "objective", None)
-    return replace(scenario, objective=objective) if objective else scenario
+    return scenario.with_planning(objective=objective) if objective else scenario
 
 
 def cmd_schedule(args) -> int:
@@ -142,7 +141,7 @@ def _with_lut(path: str, scenario, p):
     """Load a lookup table and make the plan's single update the table's."""
     from onoff_cosim.controller.lut import plan_fingerprint
 
-    from .lutfile import read_lookup_table
+    from ..config.lutfile import read_lookup_table
 
     lut = read_lookup_table(path)
     if lut.measure_step not in p.measurement_times:
@@ -161,8 +160,8 @@ def _with_lut(path: str, scenario, p):
 
 
 def cmd_run(args) -> int:
-    from .cosim import CoSimulation
-    from .recording import send_run, wants_viewer, write_run
+    from ..record.run import send_run, wants_viewer, write_run
+    from ..sim.master import CoSimulation
 
     scenario = _scenario(args)
     _check_outputs(args)
@@ -172,7 +171,7 @@ def cmd_run(args) -> int:
     render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
     with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:
         result = cosim.run(args.seed)
-        identity = cosim.plant.identity
+        identity = cosim.identity
     rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
     if wants_viewer(args):
         send_run(args, scenario, result, fmu_identity=identity)
@@ -195,7 +194,7 @@ def cmd_run(args) -> int:
 
 def _recording_path(path) -> Path:
     """A --rrd path that ends in .rrd and can be written."""
-    from .recording import check_writable
+    from ..record.run import check_writable
 
     path = Path(path)
     if path.suffix != ".rrd":
@@ -227,8 +226,8 @@ def _serve_until_interrupted() -> None:
 
 
 def cmd_montecarlo(args) -> int:
-    from .montecarlo import run_campaign
-    from .recording import wants_viewer
+    from ..campaign.runner import run_campaign
+    from ..record.run import wants_viewer
 
     scenario = _scenario(args)  # validate before starting workers
     _check_outputs(args)
@@ -245,16 +244,16 @@ def cmd_montecarlo(args) -> int:
         resume=args.resume,
         solver=args.solver,
         progress=not args.quiet,
-        plan_override={"objective": args.objective} if args.objective else None,
+        objective=args.objective,
     )
     out = camp.summary()
     if args.rrd:
-        from .campaign_recording import write_campaign_recording
+        from ..record.campaign import write_campaign_recording
 
         out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
     if wants_viewer(args):
-        from .campaign_recording import record_campaign
-        from .recording import viewer_sink
+        from ..record.campaign import record_campaign
+        from ..record.run import viewer_sink
 
         record_campaign(viewer_sink(args), scenario, camp, plant=args.plant)
     if args.json:
@@ -268,15 +267,15 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_bruteforce(args) -> int:
-    from .studies import bruteforce, confirm_best
+    from ..campaign.studies import bruteforce, confirm_best
 
     scenario = _scenario(args)
-    a = args.measurements if args.measurements is not None else scenario.measurements
+    a = args.measurements if args.measurements is not None else scenario.sensing.measurements
     if a < 1:
         raise UserError("bruteforce needs at least one measurement")
     if args.check_samples == 1 or args.check_samples < 0:
         raise UserError(f"--check-samples must be 0 (no check) or at least 2, got {args.check_samples}")
-    multiple = scenario.update_policy != "single" and a > 1
+    multiple = scenario.sensing.update_policy != "single" and a > 1
     p = _plan_for(scenario, a, seed=args.seed)
     bits = p.open_loop.bits
     res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple, bits=bits)
@@ -292,7 +291,7 @@ def cmd_bruteforce(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .report import reproduce
+    from ..paper.reproduce import reproduce
 
     for name in ("samples", "grid_samples", "check_samples", "fresh_samples"):
         if getattr(args, name) < 2:
@@ -318,8 +317,8 @@ def cmd_reproduce(args) -> int:
 def cmd_lut(args) -> int:
     from onoff_cosim.controller.lut import build_lookup_table
 
-    from .lutfile import write_lookup_table
-    from .recording import check_writable
+    from ..config.lutfile import write_lookup_table
+    from ..record.run import check_writable
 
     scenario = _scenario(args)
     p = _plan_for(scenario)
@@ -345,7 +344,7 @@ def cmd_lut(args) -> int:
 
 
 def cmd_energy(args) -> int:
-    from .studies import energy_tradeoff
+    from ..campaign.studies import energy_tradeoff
 
     scenario = _scenario(args)
     res = energy_tradeoff(
@@ -354,8 +353,8 @@ def cmd_energy(args) -> int:
         measurements=range(args.max_measurements + 1),
         samples=args.samples,
         seed=args.seed,
-        C_act=scenario.C_act,
-        sensor_J=scenario.sensor_energy_J,
+        C_act=scenario.planning.C_act,
+        sensor_J=scenario.sensing.energy_per_sample,
         objective=args.objective or "closed-loop",  # the study compares a = 0..5 for what a run achieves
     )
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
@@ -364,8 +363,9 @@ def cmd_energy(args) -> int:
 
 def _identify_plant(args):
     """The plant to identify and its state scale: a scenario's [plant], or a bare FMU or model folder."""
-    from .identify import bare_fmu_plant
-    from .isolation import IsolatedPlant
+    from ..sim.fmuplant import map_fmu
+    from ..sim.identify import bare_fmu_plant
+    from ..sim.isolation import IsolatedPlant
 
     target = args.target
     if target.endswith(".fmu") or Path(target).is_dir():
@@ -380,13 +380,13 @@ def _identify_plant(args):
         )
         return plant, Path(target).name, None
     scenario = load_scenario(target)
-    plant = IsolatedPlant(scenario.plant, scenario.model, C_act=scenario.C_act)
+    plant = IsolatedPlant(map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act))
     P0 = scenario.model.P0
-    return plant, scenario.name, (np.sqrt(np.clip(np.diag(P0), 0, None)) if P0.any() else None)
+    return plant, scenario.name, (standard_deviations(P0) if P0.any() else None)
 
 
 def cmd_identify(args) -> int:
-    from .identify import identify
+    from ..sim.identify import identify
 
     plant, name, scale = _identify_plant(args)
     try:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,10 +9,11 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
-from .errors import UserError
+from ..config.scenario import PlantMap, PlantSpec
+from ..errors import UserError
+from ..notes import warn
+from .fmuplant import FMUPlant, map_fmu
 from .isolation import IsolatedPlant
-from .plant import FMUPlant
-from .scenario import PlantMap, PlantSpec
 
 __all__ = ["Identification", "bare_fmu_plant", "identify"]
 
@@ -44,23 +44,23 @@ class Identification:
         }
 
 
-def identify(plant: FMUPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None) -> Identification:
+def identify(plant: FMUPlant | IsolatedPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period (and, where the
     map has initial-state parameters, random initial states), sample the mapped state
     outputs at every period, and fit (A, B) by least squares. The disturbance input
     (if mapped) is held at zero. B is per unit of the input levels (volts)."""
     rng = np.random.default_rng(seed)
-    levels = plant.levels
-    default = plant.info.default_step
-    if default is not None and not np.isclose(default, plant.h, rtol=1e-9, atol=0.0):
-        print(
-            f"onoff-cosim: warning: {plant.info.path.name}'s default experiment steps by {default:g} s; "
-            f"identifying with a communication step of {plant.h:g} s (set --step or [plant] step to change it)",
-            file=sys.stderr,
+    mapped = plant.mapped
+    levels = mapped.levels
+    default = mapped.info.default_step
+    if default is not None and not np.isclose(default, mapped.h, rtol=1e-9, atol=0.0):
+        warn(
+            f"{mapped.name}'s default experiment steps by {default:g} s; identifying with a communication "
+            f"step of {mapped.h:g} s (set --step or [plant] step to change it)"
         )
     X, U, Xn = [], [], []
     n = len(plant.spec.map.state)
-    quiet = np.zeros(plant.substeps)  # the disturbance input (if mapped) held at zero
+    quiet = np.zeros(mapped.substeps)  # the disturbance input (if mapped) held at zero
     # Without a given scale, later runs start from random states the size of half the
     # response that the first run (from rest) reached.
     scale = None if state_scale is None else np.asarray(state_scale, dtype=float)
@@ -108,7 +108,7 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant) -> Identification:
     effect = np.abs(AB[:, n:] * (U.max() - U.min())).max(initial=0.0)
     if effect <= 1e-9 * max(np.abs(Xn).max(initial=0.0), 1e-300):
         raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
-    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.Ts, fit_error=fit, samples=len(X), condition=condition)
+    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition)
 
 
 def bare_fmu_plant(
@@ -141,4 +141,4 @@ def bare_fmu_plant(
         map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
         data=data,
     )
-    return IsolatedPlant(spec, None, Ts=Ts, levels=levels)
+    return IsolatedPlant(map_fmu(spec, None, Ts=Ts, levels=levels))

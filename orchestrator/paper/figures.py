@@ -8,7 +8,7 @@ import numpy as np
 
 from onoff_cosim.controller.objective import full_state_objective, reduced_objective, reduced_objective_batch
 from onoff_cosim.controller.openloop import open_loop_plan
-from onoff_cosim.controller.verification import tail_residual
+from onoff_cosim.controller.updates import tail_residual
 from onoff_cosim.plant_fmu import atomic_path
 
 __all__ = [
@@ -162,7 +162,7 @@ def _fig9_sample(opened, c1, c2, xd, seed: int, pool: int) -> tuple[int, str]:
     both states; if none qualifies, the worst open-loop run. Returns the sample and how it
     was chosen, for the title.
     """
-    from .montecarlo import sample_seed
+    from ..campaign.runner import sample_seed
 
     runs = [opened.run(sample_seed(seed, i), log=False) for i in range(pool)]
     worst_first = np.argsort([r.cost for r in runs])[::-1][: max(1, pool // 10)]
@@ -176,8 +176,9 @@ def _fig9_sample(opened, c1, c2, xd, seed: int, pool: int) -> tuple[int, str]:
 
 def response_figures(scen, plans, seed: int, samples: int) -> dict:
     """Figs. 9-10: a sample chosen as in :func:`_fig9_sample` on the FMU, nominal vs open vs closed loop."""
-    from .cosim import CoSimulation
-    from .montecarlo import open_loop_plan_of, sample_seed
+    from ..campaign.runner import sample_seed
+    from ..config.plans import open_loop_plan_of
+    from ..sim.master import CoSimulation
 
     plt = _plt()
     sc, sc2 = scen["SMSU"], scen["TMSU"]
@@ -185,7 +186,7 @@ def response_figures(scen, plans, seed: int, samples: int) -> dict:
     with CoSimulation(sc, open_loop_plan_of(p)) as opened, CoSimulation(sc, p) as c1, CoSimulation(sc2, p2) as c2:
         worst, how = _fig9_sample(opened, c1, c2, sc.model.xd, seed, min(samples, 300))
         o, r1, r2 = (c.run(sample_seed(seed, worst)) for c in (opened, c1, c2))
-        units = [opened.plant.info.variable(s).unit or "" for s in sc.plant.map.state]
+        units = [opened.mapped.info.variable(s).unit or "" for s in sc.plant.map.state]
     figs = {}
     t = np.arange(sc.model.N + 1) * sc.model.Ts * 1e3
     for i, (name, unit) in enumerate(zip(sc.plant.map.state[:2], units, strict=False)):

@@ -13,7 +13,7 @@ from .noise import gaussian_root, normal_cdf
 from .objective import reduced_objective
 from .openloop import open_loop_plan
 from .tails import TailSolver, nearest_subset_sum, tail_solver
-from .verification import estimate_distribution, tail_residual
+from .updates import estimate_distribution, tail_residual
 
 __all__ = [
     "ClosedLoopFloor",

@@ -314,7 +314,7 @@ def _lookup_and_figures(res: dict) -> list[str]:
 
 
 def write_report(out: Path, res: dict) -> Path:
-    """Write ``out/report.md`` from the result of :func:`onoff_cosim.orchestrator.report.reproduce`."""
+    """Write ``out/report.md`` from the result of :func:`onoff_cosim.orchestrator.paper.reproduce.reproduce`."""
     lines = table1_markdown(res) + _bruteforce(res) + _readings(res) + _beyond(res)
     lines += _energy(res["energy"]) + _lookup_and_figures(res)
     return atomic_write(Path(out) / "report.md", "\n".join(lines) + "\n")

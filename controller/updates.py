@@ -10,8 +10,8 @@ from .kalman import covariance_history
 from .model import DesignModel, ModelError
 from .noise import draw_noise, gaussian
 from .objective import reduced_objective
+from .online import closed_loop
 from .openloop import nominal_trajectory
-from .simulate import closed_loop
 from .tails import tail_solver
 
 __all__ = [

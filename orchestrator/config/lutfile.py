@@ -9,8 +9,8 @@ from onoff_cosim.controller.lut import LookupTable
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import atomic_write
 
-from .errors import UserError
-from .jsonout import dumps
+from ..errors import UserError
+from ..jsonout import dumps
 
 __all__ = ["read_lookup_table", "write_lookup_table"]
 

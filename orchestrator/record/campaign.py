@@ -8,11 +8,12 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import atomic_path
 
-from .jsonout import dumps
-from .montecarlo import Campaign, open_loop_plan_of, sample_seed, scenario_plan
-from .recording import package_versions
-from .scenario import Scenario
-from .views import COLORS, campaign_blueprint
+from ..campaign.runner import Campaign, sample_seed
+from ..config.plans import open_loop_plan_of, scenario_plan
+from ..config.scenario import Scenario
+from ..jsonout import dumps
+from .blueprints import COLORS, campaign_blueprint
+from .run import package_versions
 
 __all__ = ["TRAJECTORIES", "record_campaign", "write_campaign_recording"]
 
@@ -90,11 +91,11 @@ def _log_costs(rec, rr, camp: Campaign) -> np.ndarray:
 
 def _log_trajectories(rec, rr, scenario: Scenario, camp: Campaign, plant: str) -> None:
     """The first samples again (the same seeds give the same runs), their states on ``sim_time``."""
-    from .cosim import CoSimulation
+    from ..sim.master import CoSimulation
 
     names = scenario.plant.map.state
     count = min(TRAJECTORIES, camp.samples)
-    p = scenario_plan(scenario)
+    p = camp.plan if camp.plan is not None else scenario_plan(scenario)
     for key, plan in (("closed_loop", p), ("open_loop", open_loop_plan_of(p))):
         with CoSimulation(scenario, plan, plant=plant) as cosim:
             for i in range(count):

@@ -8,23 +8,25 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller.beyond import choose_nominal_sequence
+from onoff_cosim.controller.closed_loop import choose_nominal_sequence
 from onoff_cosim.controller.lut import build_lookup_table
 from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.openloop import near_optimal_peaks, nominal_trajectory
-from onoff_cosim.controller.planning import plan
-from onoff_cosim.controller.verification import all_updates
+from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
+from onoff_cosim.controller.stats import mean_stderr
+from onoff_cosim.controller.updates import all_updates
 from onoff_cosim.plant_fmu import atomic_write
 
-from .errors import UserError
+from ..campaign.runner import run_campaign
+from ..campaign.studies import bruteforce, confirm_best, energy_tradeoff, paired_check
+from ..config.lutfile import write_lookup_table
+from ..config.plans import PlanChange, scenario_plan
+from ..config.scenario import load_scenario
+from ..errors import UserError
+from ..jsonout import dumps
+from ..record.report import write_report_recording
 from .figures import close_figure, energy_figure, lookup_table_figure, save_figure, section_v_figures
-from .jsonout import dumps
-from .lutfile import write_lookup_table
-from .markdown import PAPER_TABLE_I, table1_markdown, write_report
-from .montecarlo import run_campaign, scenario_plan
-from .report_recording import write_report_recording
-from .scenario import load_scenario
-from .studies import bruteforce, confirm_best, energy_tradeoff, paired_check
+from .report import PAPER_TABLE_I, table1_markdown, write_report
 
 __all__ = ["PAPER_TABLE_I", "ROWS", "reproduce"]
 
@@ -90,7 +92,8 @@ def _paired_rows(campaigns: dict) -> dict:
     out = {}
     for row, base in (("TMSU", "SMSU"), ("TMTU-high", "TMSU-high")):
         d = np.asarray(campaigns[row].rows["cost"]) - np.asarray(campaigns[base].rows["cost"])
-        out[row] = {"minus": base, "mean": float(d.mean()), "stderr": float(d.std(ddof=1) / np.sqrt(d.size))}
+        mean, stderr = mean_stderr(d)
+        out[row] = {"minus": base, "mean": mean, "stderr": stderr}
     return out
 
 
@@ -136,21 +139,21 @@ def _variants(high_plan, high, seed: int):
     with the paper's times, and as ``plan(objective="closed-loop")`` plans them (what ``schedule
     --objective closed-loop`` gives), with one update and with an update after every measurement."""
     chosen = choose_nominal_sequence(high, high_plan.measurement_times, high_plan.updates.times[-1], seed=seed)
-    closed = plan(high, 2, objective="closed-loop", policy="single", seed=seed)
+    closed = plan(high, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"), seed=seed)
     every = all_updates(high, closed.open_loop.bits, closed.measurement_times, seed=seed)
     bits, times = closed.open_loop.bits, closed.measurement_times
     variants = {
-        "TMSU-high": (ROWS["TMSU-high"], {"bits": chosen["bits"]}, chosen["expected_cost"], "paper's times"),
-        "TMTU-high": (ROWS["TMTU-high"], {"bits": chosen["bits"]}, None, "paper's times"),
+        "TMSU-high": (ROWS["TMSU-high"], PlanChange(bits=chosen["bits"]), chosen["expected_cost"], "paper's times"),
+        "TMTU-high": (ROWS["TMTU-high"], PlanChange(bits=chosen["bits"]), None, "paper's times"),
         "TMSU-high, times for the closed loop": (
             ROWS["TMSU-high"],
-            {"bits": bits, "times": times, "updates": closed.updates.times},
+            PlanChange(bits=bits, times=times, updates=closed.updates.times),
             closed.predicted_cost,
             "chosen times",
         ),
         "TMTU-high, times for the closed loop": (
             ROWS["TMTU-high"],
-            {"bits": bits, "times": times, "updates": every.times},
+            PlanChange(bits=bits, times=times, updates=every.times),
             None,
             "chosen times",
         ),
@@ -158,10 +161,10 @@ def _variants(high_plan, high, seed: int):
     notes = {
         "residual_paper_times": chosen["criterion"],
         "residual_default_nominal": chosen["criterion_default"],
-        "schedule_candidates": [[list(t), u, c] for t, u, c in closed.extra["closed_loop_candidates"]],
+        "schedule_candidates": [[list(t), u, c] for t, u, c in closed.candidates],
         "search": closed.schedule.message,
-        "floor": closed.extra["closed_loop_floor"].value,
-        "floor_times": list(closed.extra["closed_loop_floor"].times),
+        "floor": closed.floor.value,
+        "floor_times": list(closed.floor.times),
     }
     return variants, notes
 
@@ -169,8 +172,8 @@ def _variants(high_plan, high, seed: int):
 def _beyond(mc_dir: Path, plans: dict, variants: dict, *, fresh_samples, seed, plant, workers, progress) -> dict:
     """Each variant validated on fresh samples of the plant, against the paper's row."""
     beyond = {}
-    for name, (ref, override, predicted, kind) in variants.items():
-        override = {k: [int(v) for v in vals] for k, vals in override.items()}
+    for name, (ref, change, predicted, kind) in variants.items():
+        override = change.to_json()
         slug = name.replace(", ", "-").replace(" ", "_")
         s = run_campaign(
             ref,
@@ -181,7 +184,7 @@ def _beyond(mc_dir: Path, plans: dict, variants: dict, *, fresh_samples, seed, p
             out_dir=mc_dir / f"{slug}-{plant}-{seed + 1000}-{fresh_samples}",
             resume=True,
             progress=progress,
-            plan_override=override,
+            change=change,
             open_loop=False,
         ).summary()
         paper_row = "TMTU-high" if name.startswith("TMTU") else "TMSU-high"
@@ -285,7 +288,7 @@ def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samp
     figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
     log("energy trade-off and lookup tables ...")
     smsu = scen["SMSU"]
-    energy = energy_tradeoff(smsu.model, samples=max(1000, grid_samples), seed=seed, sensor_J=smsu.sensor_energy_J)
+    energy = energy_tradeoff(smsu.model, samples=max(1000, grid_samples), seed=seed, sensor_J=smsu.sensing.energy_per_sample)
     figs["pareto"] = save_figure(energy_figure(energy), out / "pareto.png")
     lut, lookup = _lookup_tables(smsu.model, plans["SMSU"].open_loop.bits, samples=grid_samples, seed=seed)
     figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")

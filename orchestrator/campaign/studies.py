@@ -11,9 +11,10 @@ import numpy as np
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.online import closed_loop
 from onoff_cosim.controller.openloop import open_loop_plan
-from onoff_cosim.controller.planning import plan
-from onoff_cosim.controller.simulate import closed_loop
+from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
+from onoff_cosim.controller.stats import mean_stderr
 from onoff_cosim.controller.switching import switch_ons, switching_energy
 
 __all__ = ["BruteForce", "PairedCheck", "bruteforce", "confirm_best", "energy_tradeoff", "paired_check"]
@@ -79,7 +80,7 @@ def bruteforce(
     for j, times in enumerate(sets):
         for ups in _update_choices(times, model.N, multiple):
             res = closed_loop(model, bits, times, ups, draws)
-            grid[(times, ups)] = (float(res.cost.mean()), float(res.cost.std(ddof=1) / np.sqrt(samples)))
+            grid[(times, ups)] = mean_stderr(res.cost)
             ip += res.ip_solved
         if progress:
             progress(j + 1, len(sets))
@@ -146,14 +147,11 @@ def paired_check(model: DesignModel, bits, points, reference, *, samples: int = 
     draws = draw_noise(model, np.random.default_rng(list(seed)), samples)
     costs = np.array([closed_loop(model, bits, t, u, draws).cost for t, u in points])
     d = costs - costs[points.index(_point(reference))]
-    root = np.sqrt(samples)
     return PairedCheck(
         points,
         _point(reference),
-        costs.mean(axis=1),
-        costs.std(axis=1, ddof=1) / root,
-        d.mean(axis=1),
-        d.std(axis=1, ddof=1) / root,
+        *mean_stderr(costs, axis=1),
+        *mean_stderr(d, axis=1),
         samples,
         list(seed),
     )
@@ -170,8 +168,9 @@ def confirm_best(bf: BruteForce, model: DesignModel, bits, reference, *, top: in
     return paired_check(model, bits, ranked, reference, **kw)
 
 
-def _mean_and_stderr(cost: np.ndarray) -> dict:
-    return {"mean_cost": float(cost.mean()), "stderr": float(cost.std(ddof=1) / np.sqrt(len(cost)))}
+def _mean_cost(cost: np.ndarray) -> dict:
+    mean, stderr = mean_stderr(cost)
+    return {"mean_cost": mean, "stderr": stderr}
 
 
 def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list[dict]:
@@ -181,7 +180,8 @@ def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list
     rows = []
     for lam in weights:
         ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
-        p = plan(model, 1, energy_weight=lam, C_act=C_act, policy=policy, samples=min(samples, 1000))
+        settings = PlanningSettings(objective="paper", energy_weight=lam, C_act=C_act, samples=min(samples, 1000))
+        p = plan(model, Sensing(1, update_policy=policy), settings)
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
         ons = switch_ons(res.bits)
         rows.append(
@@ -190,7 +190,7 @@ def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list
                 "open_loop_switches": ol.switches,
                 "open_loop_transitions": ol.transitions,
                 "nominal_cost": ol.nominal_cost,
-                **_mean_and_stderr(res.cost),
+                **_mean_cost(res.cost),
                 "mean_switches": float(ons.mean()),
                 "mean_actuator_J": float(ons.mean() * per_switch),
             }
@@ -205,7 +205,8 @@ def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, polic
     base = open_loop_plan(model).bits
     rows = []
     for a in measurements:
-        p = plan(model, a, policy=policy, samples=min(samples, 1000), objective=objective) if a else None
+        settings = PlanningSettings(objective=objective, samples=min(samples, 1000))
+        p = plan(model, Sensing(a, update_policy=policy), settings) if a else None
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws)
@@ -217,7 +218,7 @@ def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, polic
                 "times_measure": list(times),
                 "times_update": list(ups),
                 "reduced_cost": reduced_objective(model, times),
-                **_mean_and_stderr(res.cost),
+                **_mean_cost(res.cost),
                 "sensor_J": a * sensor_J,
                 "actuator_J": actuator,
                 "total_J": a * sensor_J + actuator,

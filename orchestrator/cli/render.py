@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import sys
 
-from .jsonout import dumps
+from ..jsonout import dumps
+from ..notes import info  # noqa: F401 (the commands print their progress through render.info)
 
 __all__ = [
     "emit_json",
-    "info",
     "print_bruteforce",
     "print_campaign",
     "print_energy",
@@ -24,11 +24,6 @@ def emit_json(obj: dict) -> None:
     """Print exactly one JSON object on stdout (strict JSON: NaN and infinity as null)."""
     sys.stdout.write(dumps(obj) + "\n")
     sys.stdout.flush()
-
-
-def info(message: str) -> None:
-    """Progress and logs go to stderr, so that stdout holds only results."""
-    print(message, file=sys.stderr, flush=True)
 
 
 def print_schedule(scenario, p, out: dict) -> None:

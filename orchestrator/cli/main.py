@@ -9,9 +9,11 @@ import sys
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builtin_models
 
+from ..config.scenario import BUILTIN_SCENARIOS, ScenarioError
+from ..config.tables import FieldError
+from ..errors import RunFailed, UserError
+from ..notes import error, info
 from . import commands as cmd
-from .errors import RunFailed, UserError
-from .scenario import BUILTIN_SCENARIOS, ScenarioError
 
 __all__ = ["build_parser", "main"]
 
@@ -64,7 +66,7 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
 
 
 def _viewer_parent() -> argparse.ArgumentParser:
-    from .recording import add_viewer_args
+    from ..record.run import add_viewer_args
 
     p = argparse.ArgumentParser(add_help=False)
     add_viewer_args(p)
@@ -216,13 +218,13 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except RunFailed as exc:
-        print(f"onoff-cosim: error: the plant failed: {exc}", file=sys.stderr)
+        error(f"the plant failed: {exc}")
         return cmd.EXIT_RUN_FAILED
-    except (UserError, ScenarioError, ModelError, FMUError, FMUBuildError) as exc:
-        print(f"onoff-cosim: error: {exc}", file=sys.stderr)
+    except (UserError, ScenarioError, FieldError, ModelError, FMUError, FMUBuildError) as exc:
+        error(str(exc))
         return cmd.EXIT_USER_ERROR
     except KeyboardInterrupt:
-        print("onoff-cosim: interrupted", file=sys.stderr)
+        info("onoff-cosim: interrupted")
         return 130
     finally:
         if previous is not None:

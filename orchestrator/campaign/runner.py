@@ -1,0 +1,275 @@
+"""Monte Carlo campaigns of closed-loop runs: per-sample seeds, chunks on workers or Dask, resume."""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.planning import Plan
+from onoff_cosim.plant_fmu import sweep_unpacked
+
+from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario_plan
+from ..config.scenario import Scenario, load_scenario
+from ..errors import RunFailed, UserError
+from . import store
+from .store import CHUNK, FIELDS, Campaign
+
+__all__ = ["Campaign", "ChunkTask", "run_campaign", "run_chunk", "sample_seed"]
+
+
+def sample_seed(seed: int, index: int) -> list[int]:
+    """The seed of sample ``index`` of a campaign: independent of the executor and chunking."""
+    return [int(seed), int(index)]
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """A worker's unit of work: samples ``indices`` of the campaign ``seed``, run on ``plant``
+    with the campaign's ``plan`` (made once, in the parent), closed loop and (with
+    ``open_loop``) the open loop on the same draws. Everything else comes from the scenario
+    file ``scenario_ref``, so a task can run in another process or on a Dask worker."""
+
+    scenario_ref: str
+    indices: tuple[int, ...]
+    seed: int
+    plant: str
+    solver: str
+    open_loop: bool
+    plan: Plan
+
+
+def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
+    """Run one chunk; the per-sample seeds make its numbers the same whichever executor ran it."""
+    closed, opened = _worker_cosims(task)
+    rows = {f: [] for f in FIELDS}
+    for i in task.indices:
+        r = closed.run(sample_seed(task.seed, i), log=False)
+        o = opened.run(sample_seed(task.seed, i), log=False) if opened is not None else None
+        failed = r if r.error else o if o is not None and o.error else None
+        if failed is not None:
+            at = f" at step {failed.error_step}" if failed.error_step is not None else ""
+            at += f" (t = {failed.error_time:.6g} s)" if failed.error_time is not None else ""
+            loop = "" if failed is r else " (open loop)"
+            raise RunFailed(f"sample {i}{loop} (seed {sample_seed(task.seed, i)}){at}: {failed.error}")
+        updates = task.plan.updates.times
+        residual = r.tail_costs.get(updates[-1], np.nan) if updates else 0.0
+        rows["index"].append(i)
+        rows["cost"].append(r.cost)
+        rows["open_loop_cost"].append(o.cost if o is not None else np.nan)
+        rows["tail_residual"].append(float(residual))
+        rows["switches"].append(r.switches)
+        rows["sensor_J"].append(r.sensor_J)
+        rows["actuator_J"].append(r.actuator_J)
+        rows["ip_solved"].append(r.ip_solved)
+        rows["final_state"].append(np.asarray(r.final_state, dtype=float))
+        rows["open_loop_final_state"].append(o.final_state if o is not None else np.full(len(r.final_state), np.nan))
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+_WORKER: dict = {}  # the one campaign setting a worker process holds: key -> (closed, open) co-simulations
+
+
+def _worker_cosims(task: ChunkTask):
+    """The loaded co-simulations of a worker process, built once per campaign setting and reused:
+    the FMU is loaded once per process, not per chunk, and reset between runs."""
+    import atexit
+
+    from ..sim.master import CoSimulation
+
+    scenario = load_scenario(task.scenario_ref)
+    key = (
+        task.scenario_ref,
+        Path(scenario.source).stat().st_mtime_ns,
+        task.plant,
+        task.solver,
+        task.open_loop,
+        hashlib.sha256(pickle.dumps(task.plan)).hexdigest(),
+    )
+    if key not in _WORKER:
+        if not _WORKER:
+            atexit.register(_close_worker)
+        _close_worker()
+        closed = CoSimulation(scenario, task.plan, plant=task.plant, solver=task.solver)
+        try:
+            opened = CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant) if task.open_loop else None
+        except BaseException:
+            closed.close()
+            raise
+        _WORKER[key] = (closed, opened)
+    return _WORKER[key]
+
+
+def _close_worker() -> None:
+    for cosims in _WORKER.values():
+        for cosim in cosims:
+            if cosim is not None:
+                cosim.close()
+    _WORKER.clear()
+
+
+class Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, label: str, *, enabled: bool = True):
+        self.total, self.label, self.done = total, label, 0
+        self.t0 = time.perf_counter()
+        self.enabled = enabled and total > 0
+
+    def advance(self, n: int) -> None:
+        self.done += n
+        if not self.enabled:
+            return
+        frac = self.done / self.total
+        bar = "#" * int(30 * frac)
+        elapsed = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total}  {elapsed:6.1f} s")
+        if self.done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _dask_client(address: str):
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UserError("--dask needs dask.distributed: pip install 'onoff-cosim[dask]'") from None
+    try:
+        return Client(address, timeout="10s")
+    except OSError as exc:
+        raise UserError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+
+
+def _worker_init() -> None:
+    """A local worker ignores Ctrl-C (the campaign decides) and dies with the campaign."""
+    import signal
+
+    from ..sim.isolation import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()
+
+
+def _execute_local(tasks: list[ChunkTask], *, workers: int, finished) -> None:
+    """Chunks on local worker processes. On Ctrl-C, SIGTERM, a failed chunk or a dead worker
+    the pool is stopped at once (workers killed, pending chunks dropped): what completed is kept."""
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    try:
+        futures = {pool.submit(run_chunk, task): task for task in tasks}
+        for fut in as_completed(futures):
+            try:
+                rows = fut.result()
+            except BrokenProcessPool:
+                raise RunFailed("a worker process died (killed from outside, or out of memory)") from None
+            finished(rows)
+    finally:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        sweep_unpacked()  # the FMU folders of workers killed mid-chunk
+
+
+def _execute(tasks: list[ChunkTask], *, workers: int, dask_address: str | None, finished) -> None:
+    """Run the chunks serially, on local worker processes or on a Dask cluster; ``finished(rows)``
+    is called as each completes."""
+    if dask_address:
+        from distributed import as_completed as dask_completed
+
+        with _dask_client(dask_address) as client:
+            futures = [client.submit(run_chunk, task, pure=False) for task in tasks]
+            for fut in dask_completed(futures):
+                finished(fut.result())
+    elif workers > 1 and len(tasks) > 1:
+        _execute_local(tasks, workers=workers, finished=finished)
+    else:
+        for task in tasks:
+            finished(run_chunk(task))
+
+
+def run_campaign(
+    scenario_ref: str,
+    *,
+    samples: int,
+    seed: int,
+    plant: str = "fmu",
+    workers: int = 1,
+    dask_address: str | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    solver: str = "exact",
+    progress: bool = True,
+    objective: str | None = None,
+    change: PlanChange | None = None,
+    open_loop: bool = True,
+) -> Campaign:
+    """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
+
+    The plan is made once, here (``objective`` overrides the scenario's ``[planning]
+    objective``; ``change`` then replaces parts of it). Samples run in chunks of
+    :data:`.store.CHUNK`, each saved atomically under ``out_dir/chunks`` as it completes;
+    with ``resume`` the completed chunks of an interrupted campaign are kept and only the
+    rest is run. ``workers`` > 1 uses local processes; ``dask_address`` sends the chunks to
+    a dask.distributed scheduler. The per-sample seeds make the results identical either way.
+    """
+    if samples < 1:
+        raise UserError(f"--samples must be >= 1, got {samples}")
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    scenario, p = _planned(scenario_ref, objective, change)
+    out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
+    override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
+    settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
+    settings.update(plan_override=override or None, open_loop=open_loop)
+    record = store.campaign_record(scenario, p, settings, _fmu_sha256(scenario) if plant == "fmu" else None)
+    if dask_address:
+        _dask_client(dask_address).close()  # reach the scheduler before anything is written
+    with store.exclusive(out):
+        results = store.prepare_out(out, record, resume)
+        bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
+        bar.advance(sum(len(v["index"]) for v in results.values()))
+        tasks = [
+            ChunkTask(scenario_ref, tuple(range(s, min(s + CHUNK, samples))), seed, plant, solver, open_loop, p)
+            for s in range(0, samples, CHUNK)
+            if s not in results
+        ]
+
+        def finished(rows: dict) -> None:
+            start = int(rows["index"][0])
+            results[start] = rows
+            store.save_chunk(out, start, rows)
+            bar.advance(len(rows["index"]))
+
+        t0 = time.perf_counter()
+        _execute(tasks, workers=workers, dask_address=dask_address, finished=finished)
+        wall = time.perf_counter() - t0
+        rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
+        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p)
+        store.write_results(out, camp)
+    return camp
+
+
+def _planned(scenario_ref: str, objective: str | None, change: PlanChange | None) -> tuple[Scenario, Plan]:
+    """The campaign's scenario (with ``objective``) and its plan (with ``change``), made once."""
+    scenario = load_scenario(scenario_ref)
+    if objective is not None:
+        scenario = scenario.with_planning(objective=objective)
+    p = scenario_plan(scenario)
+    return scenario, (apply_change(p, scenario, change) if change is not None else p)
+
+
+def _fmu_sha256(scenario: Scenario) -> str:
+    """The sha256 of the plant FMU the scenario names (built first if it is a source folder)."""
+    from onoff_cosim.plant_fmu import inspect_fmu
+
+    from ..sim.fmuplant import resolve_fmu
+
+    return inspect_fmu(resolve_fmu(scenario.plant)).sha256

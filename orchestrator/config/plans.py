@@ -1,0 +1,76 @@
+"""A scenario's offline plan, and the changes to it that the studies beyond the paper make."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from onoff_cosim.controller.objective import reduced_objective
+from onoff_cosim.controller.openloop import open_loop_from_bits
+from onoff_cosim.controller.planning import Plan, plan
+from onoff_cosim.controller.updates import NO_UPDATE
+
+from ..notes import note
+from .scenario import Scenario
+
+__all__ = ["PlanChange", "apply_change", "open_loop_plan_of", "scenario_plan"]
+
+
+def scenario_plan(scenario: Scenario, measurements: int | None = None, *, seed: int = 0) -> Plan:
+    """The offline plan of a scenario; its verification Monte Carlo uses ``seed`` (0 for runs
+    and campaigns, so the plan does not change with their seeds). Fixed measurement times in
+    the scenario give way when ``measurements`` asks for another count."""
+    sensing = scenario.sensing
+    if measurements is not None and measurements != sensing.measurements:
+        sensing = replace(sensing, measurements=measurements, times=None)
+    p = plan(scenario.model, sensing, scenario.planning, seed=seed)
+    _note_time_limits(scenario, p)
+    return p
+
+
+def _note_time_limits(scenario: Scenario, p: Plan) -> None:
+    """A search stopped by ``[planning] time_limit`` is said on stderr, never silent."""
+    if p.open_loop.status == "time limit":
+        note(
+            f"{scenario.name}: the open-loop search stopped at [planning] time_limit = "
+            f"{scenario.planning.time_limit:g} s; its sequence is within {p.open_loop.gap:.3g} of the optimum "
+            f"(asked: {p.open_loop.gap_limit:.3g}, [planning] open_loop_gap)"
+        )
+    if p.schedule.message.startswith("stopped"):
+        note(f"{scenario.name}: the measurement-time search {p.schedule.message}")
+
+
+def open_loop_plan_of(p: Plan) -> Plan:
+    """The same nominal sequence with no measurement and no update (the open-loop column)."""
+    return replace(p, measurement_times=(), updates=NO_UPDATE)
+
+
+@dataclass(frozen=True)
+class PlanChange:
+    """Parts of a plan a study replaces (the studies beyond the paper): the nominal
+    sequence ``bits``, the measurement ``times`` and the ``updates``; None keeps the plan's."""
+
+    bits: tuple[int, ...] | None = None
+    times: tuple[int, ...] | None = None
+    updates: tuple[int, ...] | None = None
+
+    def __post_init__(self):
+        for key, value in vars(self).items():
+            if value is not None:
+                object.__setattr__(self, key, tuple(int(v) for v in value))
+
+    def to_json(self) -> dict:
+        """The parts set, as lists (a campaign's identity records them)."""
+        return {k: [int(v) for v in vals] for k, vals in vars(self).items() if vals is not None}
+
+
+def apply_change(p: Plan, scenario: Scenario, change: PlanChange) -> Plan:
+    """``p`` with the parts ``change`` sets replaced."""
+    model = scenario.model
+    if change.bits is not None:
+        p = replace(p, open_loop=open_loop_from_bits(model, change.bits, C_act=scenario.planning.C_act))
+    if change.times is not None:
+        times = model.check_times(change.times)
+        p = replace(p, measurement_times=times, reduced_cost=reduced_objective(model, times))
+    if change.updates is not None:
+        p = replace(p, updates=replace(p.updates, times=tuple(int(t) for t in change.updates)))
+    return p

@@ -1,0 +1,1 @@
+"""Rerun recordings of runs, campaigns and the report, with their blueprints."""

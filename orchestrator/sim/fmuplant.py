@@ -1,0 +1,375 @@
+"""A mapped FMU as a plant: checked once against the scenario (:func:`map_fmu`), run by :class:`FMUPlant`.
+
+The check and the run are two objects. A :class:`MappedFMU` is what the check found:
+the FMU's description, the parameters and command levels the run writes, the fine-step
+grid, the identity a recording names. It loads no native code, so the parent process
+makes it and a child process (:mod:`.isolation`) runs the :class:`FMUPlant` built from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.kalman import standard_deviations
+from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.plant_fmu import (
+    FMUBuildError,
+    FMUError,
+    FMUInfo,
+    FMUStepError,
+    VariableRole,
+    builtin_fmu,
+    check_variables,
+    ensure_built,
+    inspect_fmu,
+    is_fmu_source_dir,
+    open_fmu,
+    validation_problems,
+)
+
+from ..config.scenario import PlantSpec
+from ..notes import note, warn
+from .plant import Counters, Period, PlantError
+
+__all__ = ["FMUPlant", "MappedFMU", "check_design_model", "map_fmu", "resolve_fmu"]
+
+
+def resolve_fmu(spec: PlantSpec) -> Path:
+    """The .fmu file a ``[plant] fmu`` entry names, building it from C sources if needed.
+
+    ``builtin:NAME`` is a model shipped in ``plant_fmu``; a path (relative to the
+    scenario file) is either a ``.fmu`` or a model source folder shaped like the
+    built-in ones, which is built into the cache on first use.
+    """
+    try:
+        if spec.builtin is not None:
+            return builtin_fmu(spec.builtin, fmi_version=spec.fmi_version)
+        path = Path(spec.fmu).expanduser()
+        if not path.is_absolute():
+            path = spec.base_dir / path
+        if is_fmu_source_dir(path):
+            return ensure_built(path, fmi_version=spec.fmi_version)
+        if not path.exists():
+            raise PlantError(f"[plant] fmu: {path} does not exist")
+        return path
+    except FMUBuildError as exc:
+        raise PlantError(f"[plant] fmu: {exc}") from None
+
+
+@dataclass(frozen=True)
+class MappedFMU:
+    """An FMU checked against a scenario's ``[plant]`` table: everything a run of it needs
+    but its native code. ``levels`` are the design model's input levels, ``Ts`` the
+    control period, ``substeps`` fine steps of ``h`` seconds each; ``parameters`` and
+    ``command_levels`` are written to the FMU; ``w_offset`` is added to the disturbance."""
+
+    spec: PlantSpec
+    info: FMUInfo
+    levels: tuple
+    Ts: float
+    substeps: int
+    h: float
+    parameters: dict
+    command_levels: tuple
+    w_offset: float
+    identity: dict
+
+    @property
+    def name(self) -> str:
+        return self.info.path.name
+
+    def units(self) -> dict:
+        """The state outputs' units, as the FMU declares them."""
+        return {s: self.info.variables[s].unit for s in self.spec.map.state if s in self.info.variables}
+
+
+def map_fmu(
+    spec: PlantSpec, model: DesignModel | None = None, *, Ts=None, levels=None, C_act: float | None = None
+) -> MappedFMU:
+    """Check the FMU a ``[plant]`` table names (FMI version, interface, each mapped variable's
+    presence, causality and type, FMPy's validation; every problem in one error) and work
+    out what a run writes to it. ``model`` is the scenario's design model; without one
+    (identifying a bare FMU), ``Ts`` and ``levels`` give the control period and the levels.
+    Parameters named in the model folder's ``plant.toml`` ``[design]`` follow from ``model``."""
+    levels = tuple(levels) if levels is not None else model.levels
+    Ts = float(Ts) if Ts is not None else model.Ts
+    substeps = max(1, round(Ts / spec.step))
+    path = resolve_fmu(spec)
+    try:
+        info = inspect_fmu(path)
+    except FMUError as exc:
+        raise PlantError(f"[plant] fmu: {exc}") from None
+    _check(spec, info)
+    identity = {
+        "path": str(info.path),
+        "sha256": info.sha256,
+        "fmi_version": info.fmi_version,
+        "model_name": info.model_name,
+        "interface": info.interface(spec.interface),
+    }
+    return MappedFMU(
+        spec=spec,
+        info=info,
+        levels=levels,
+        Ts=Ts,
+        substeps=substeps,
+        h=Ts / substeps,
+        parameters=_parameters(spec, model, C_act),
+        command_levels=_command_levels(spec, info, levels),
+        w_offset=levels[0] if spec.data.design.off_level_via_disturbance else 0.0,
+        identity=identity,
+    )
+
+
+def _roles(spec: PlantSpec) -> list[VariableRole]:
+    """Each mapped variable with the causalities and types its role allows."""
+    m = spec.map
+    inputs = ("input",)
+    outputs = ("output", "local")
+    roles = [VariableRole("[plant.map] command", m.command, inputs)] if m.command else []
+    if m.disturbance:
+        roles.append(VariableRole("[plant.map] disturbance", m.disturbance, inputs, ("real",)))
+    roles += [VariableRole("[plant.map] measured", name, outputs, ("real",)) for name in m.measured]
+    roles += [VariableRole("[plant.map] state", name, outputs, ("real",)) for name in m.state]
+    for name in m.initial_state or ():
+        roles.append(VariableRole("[plant.map] initial_state", name, ("parameter",), ("real",), start_settable=True))
+    for key in ("switches", "energy", "voltage"):
+        name = getattr(m, key)
+        if name:
+            roles.append(VariableRole(f"[plant.map] {key}", name, outputs, ("real", "integer")))
+    for name in spec.parameters:
+        roles.append(VariableRole("[plant.parameters]", name, ("parameter",), ("real", "integer")))
+    return roles
+
+
+def _unmapped(spec: PlantSpec) -> list[str]:
+    """The map entries every plant needs that neither the scenario nor the model folder gives."""
+    need = {"command": spec.map.command, "measured": spec.map.measured, "state": spec.map.state}
+    return [f"[plant.map] {key}: not mapped (the FMU carries no defaults; name it)" for key, v in need.items() if not v]
+
+
+def _check(spec: PlantSpec, info: FMUInfo) -> None:
+    """Every problem with the map and FMPy's validation in one error; with ``[plant]
+    validation = "warn"``, validation problems are printed instead and the run goes on."""
+    problems = _unmapped(spec) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
+    for name, value in spec.parameters.items():
+        var = info.variables.get(name)
+        problem = var.value_problem(value) if var is not None else None
+        if problem:
+            problems.append(f"[plant.parameters] {name} = {value!r}: {name!r} {problem}")
+    found = validation_problems(info)
+    if spec.validation == "warn":
+        for problem in found:
+            warn(f"{info.path.name}: FMPy validation: {problem}")
+    else:
+        hint = ' ([plant] validation = "warn" runs it anyway)'
+        problems += [f"validation: {p}{hint}" for p in found]
+    if problems:
+        raise PlantError(f"{info.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems))
+
+
+def _command_levels(spec: PlantSpec, info: FMUInfo, design_levels: tuple) -> tuple:
+    """Values written to the command input for OFF and ON, checked against its type."""
+    name, levels = spec.map.command, spec.map.command_levels
+    var = info.variable(name)
+    kind, default = var.kind, levels is None
+    if default:
+        levels = (0, 1) if kind in ("boolean", "integer") else design_levels
+    if kind == "integer":  # in the type's range and, for an Enumeration, among its items
+        for value in levels:
+            problem = var.value_problem(value)
+            if problem:
+                given = "command_levels (default [0, 1])" if default else "command_levels"
+                raise PlantError(f"[plant.map] {given}: the command input {name!r} {problem}")
+        return tuple(int(v) for v in levels)
+    if kind == "boolean" and tuple(levels) != (0, 1):  # (False, True) == (0, 1) too
+        raise PlantError(
+            f"[plant.map] command_levels: the command input {name!r} is Boolean; give [0, 1] or "
+            f"[false, true], got {list(levels)}"
+        )
+    if kind == "real" and any(isinstance(v, bool) for v in levels):
+        raise PlantError(f"[plant.map] command_levels: the command input {name!r} is Real; give two numbers")
+    return tuple(levels)
+
+
+def _parameters(spec: PlantSpec, model: DesignModel | None, C_act: float | None) -> dict[str, float]:
+    """The ``[design]`` parameters from the design model, then the scenario's overrides."""
+    params: dict[str, float] = {}
+    if model is not None:
+        try:
+            params.update(spec.data.design.values(model.A, model.B, model.Bw, model.Ts, model.levels, C_act))
+        except ValueError as exc:
+            raise PlantError(f"[model] {exc}") from None
+    params.update({k: float(v) for k, v in spec.parameters.items()})
+    return params
+
+
+class FMUPlant:
+    """A mapped FMU stepped at the fine step: instantiated once, reset between runs
+    (or instantiated afresh for each, see :meth:`check_reset`)."""
+
+    kind = "fmu"
+
+    def __init__(self, mapped: MappedFMU, *, unzipdir=None):
+        """``unzipdir``: the FMU already unpacked there (by the parent of an isolated run)."""
+        self.mapped = mapped
+        self.spec, self.info, self.identity = mapped.spec, mapped.info, mapped.identity
+        #: Called after every communication step (the isolated plant's progress counter).
+        self.heartbeat = None
+        #: Instantiate afresh for every run instead of FMI reset (``[plant] instances``; with
+        #: ``auto``, :meth:`check_reset` decides).
+        self.fresh_each_run = mapped.spec.instances == "fresh"
+        self._unzipdir = unzipdir
+        self._instantiate()
+
+    def _instantiate(self) -> None:
+        spec = self.spec
+        try:
+            self.fmu = open_fmu(self.info, interface=spec.interface, tolerance=spec.tolerance, unzipdir=self._unzipdir)
+        except FMUError as exc:
+            raise PlantError(str(exc)) from None
+        self._read_state = self.fmu.getter(list(spec.map.state))
+        self._read_measured = self.fmu.getter(list(spec.map.measured))
+        self._read_voltage = self._reader(spec.map.voltage)
+        self._read_energy = self._reader(spec.map.energy)
+
+    def _reader(self, name: str | None):
+        """A reader of one optional output as a float (the fast path for Real outputs), or None."""
+        if not name:
+            return None
+        if self.info.variable(name).kind == "real":
+            read = self.fmu.getter([name])
+            return lambda: read()[0]
+        return lambda: self.fmu.get(name)
+
+    def check_reset(self, x0) -> bool:
+        """Run one probe period twice with an FMI reset between; if the FMU does not repeat
+        itself bit for bit (a broken reset: corrupted or frozen state), instantiate it afresh
+        for every run from now on, and say so once on stderr. Returns whether reset is used.
+        Only with ``[plant] instances = "auto"``; ``reset`` and ``fresh`` are taken as given."""
+        if self.spec.instances != "auto":
+            return not self.fresh_each_run
+        outputs = []
+        for _ in range(2):
+            self.start(x0)
+            self.hold(0, 1, 0.0)
+            outputs.append(self.state())
+        if np.array_equal(outputs[0], outputs[1]):
+            return True
+        self.fresh_each_run = True
+        note(
+            f"{self.info.path.name} does not return to its start values after an FMI reset "
+            "(a probe run differed); it is instantiated afresh for every run"
+        )
+        return False
+
+    def start(self, x0: np.ndarray) -> None:
+        if self.fresh_each_run and self.fmu.initialized:
+            self.fmu.close()
+            self._instantiate()
+        params = dict(self.mapped.parameters)
+        initial = self.spec.map.initial_state
+        if initial:
+            params.update(zip(initial, map(float, x0), strict=True))
+        try:
+            self.fmu.start(params)
+        except FMUError as exc:
+            raise PlantError(str(exc)) from None
+        if initial:
+            self._check_start(np.asarray(x0, dtype=float))
+
+    def _check_start(self, x0: np.ndarray) -> None:
+        """After initialisation the mapped state must read back as the x(0) that was set."""
+        got = self.state()
+        if np.allclose(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
+            return
+        m = self.spec.map
+        set_ = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.initial_state, x0, strict=True))
+        read = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.state, got, strict=True))
+        raise PlantError(
+            f"{self.info.path.name}: the FMU did not start where it was told: set {set_} ([plant.map] "
+            f"initial_state), read {read} ([plant.map] state) after initialisation"
+        )
+
+    def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
+        """The command set once, then ``DoStep`` per fine step (a true step, no interpolation);
+        a disturbance held over the period is written once, one that varies every fine step."""
+        mapped, pm = self.mapped, self.spec.map
+        n, h = mapped.substeps, mapped.h
+        self.fmu.set(pm.command, mapped.command_levels[int(bit)], step=k, time=k * mapped.Ts)
+        constant = np.ndim(w) == 0
+        w = np.full(n, float(w)) if constant else np.asarray(w, dtype=float)
+        rows: list[tuple] = []
+        try:
+            for j in range(n):
+                t = (k * n + j) * h
+                if pm.disturbance and (j == 0 or not constant):
+                    self.fmu.set(pm.disturbance, w[j] + mapped.w_offset, step=k, time=t)
+                self.fmu.step(t, h, step=k)
+                if self.heartbeat is not None:
+                    self.heartbeat()
+                if trace:
+                    volts = self._read_voltage() if self._read_voltage else mapped.levels[int(bit)] + w[j]
+                    rows.append((t + h, self._read_state(), w[j], volts))
+        except FMUStepError as exc:
+            exc.partial = self._period(rows, energy=False)
+            raise
+        return self._period(rows) if trace else None
+
+    def _period(self, rows: list[tuple], *, energy: bool = True) -> Period:
+        n = len(self.spec.map.state)
+        t, x, w, v = (list(col) for col in zip(*rows, strict=True)) if rows else ([], [], [], [])
+        e = float(self._read_energy()) if energy and self._read_energy else None
+        return Period(np.array(t), np.array(x, dtype=float).reshape(len(t), n), np.array(w), np.array(v), e)
+
+    def state(self) -> np.ndarray:
+        return np.array(self._read_state())
+
+    def measured(self) -> np.ndarray:
+        return np.array(self._read_measured())
+
+    def counters(self) -> Counters:
+        """The FMU's switch and energy counters, where the map names them and they can be read."""
+        pm = self.spec.map
+        values = {}
+        for key, name, conv in (("switches", pm.switches, lambda v: int(round(v))), ("energy_J", pm.energy, float)):
+            try:
+                values[key] = conv(self.fmu.get(name)) if name else None
+            except FMUStepError:
+                values[key] = None
+        return Counters(**values)
+
+    @property
+    def messages(self) -> list[str]:
+        return self.fmu.messages
+
+    def close(self) -> None:
+        self.fmu.close()
+
+
+def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
+    """Compare the plant with ``[model]`` over one probe period each: ON from the mean x(0),
+    and OFF from x(0) one standard deviation away (if the map sets x(0)). A relative
+    mismatch (W-norm of the difference over that of the response) above ``[plant]
+    model_tolerance`` is an error: the controller would plan for another plant."""
+    spec = plant.spec
+    starts = [(model.x0, 1)]
+    if spec.map.initial_state:
+        starts.append((model.x0 + standard_deviations(model.P0), 0))
+    worst = 0.0
+    for x0, bit in starts:
+        plant.start(x0)
+        plant.hold(0, bit, 0.0)
+        got = plant.state()
+        want = model.A @ x0 + model.B[:, 0] * model.levels[bit]
+        scale = np.sqrt(model.weighted_cost(want - x0)) + np.sqrt(model.weighted_cost(want)) * 1e-12
+        worst = max(worst, float(np.sqrt(model.weighted_cost(got - want)) / max(scale, 1e-300)))
+    if worst > spec.model_tolerance:
+        raise PlantError(
+            f"[model] does not fit the plant: over one probe period the FMU and A, B differ by {worst:.3g} "
+            f"relative (W-norm), more than [plant] model_tolerance = {spec.model_tolerance:g}. Identify the "
+            "model from the FMU (onoff-cosim identify SCENARIO) or check [plant.map] state."
+        )

@@ -1,0 +1,302 @@
+"""The co-simulation master: closed-loop runs of one scenario and plan against one plant.
+
+One loop (:func:`.loop.run_closed_loop`) runs every run. An FMU plant runs it in a child
+process (:mod:`.isolation`): the parent checks the FMU (:func:`.fmuplant.map_fmu`) and
+runs no native code; the child builds the :class:`~.fmuplant.FMUPlant` from that check,
+runs the loop and streams its events into the parent's one :class:`~.observers.RunLog`,
+which therefore holds what ran however the child ends. The design model runs it here.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from onoff_cosim.controller.noise import NoiseDraws, draw_noise
+from onoff_cosim.controller.online import ControlStep, OnlineController
+from onoff_cosim.controller.openloop import nominal_trajectory
+from onoff_cosim.controller.planning import Plan
+from onoff_cosim.controller.switching import switch_ons, switching_energy
+from onoff_cosim.plant_fmu import unpack_fmu
+
+from ..config.scenario import Scenario
+from ..errors import UserError
+from .fmuplant import FMUPlant, MappedFMU, check_design_model, map_fmu
+from .isolation import Child, ChildFailure, step_error
+from .loop import LoopOutcome, run_closed_loop
+from .observers import RunLog, RunObserver
+from .plant import Counters, DiscretePlant, PlantError
+
+__all__ = ["CoSimulation", "RunLog", "RunResult"]
+
+
+@dataclass
+class RunResult:
+    """One closed-loop run; ``error`` is set when the plant failed mid-run (the log holds what ran)."""
+
+    scenario: str
+    seed: int | list
+    plant: str
+    final_state: np.ndarray | None
+    cost: float | None
+    measurement_times: tuple[int, ...]
+    update_times: tuple[int, ...]
+    switches: int
+    sensor_J: float
+    actuator_J: float
+    ip_solved: int
+    tail_proven: bool
+    log: RunLog | None
+    nominal: np.ndarray
+    tail_costs: dict
+    error: str | None = None
+    error_step: int | None = None
+    error_time: float | None = None
+    reduced_cost: float | None = None  # the plan's reduced objective (eq. 16), for the recording
+    units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
+
+    def summary(self) -> dict:
+        """The ``run --json`` fields (without ``rrd``)."""
+        return {
+            "scenario": self.scenario,
+            "seed": self.seed,
+            "plant": self.plant,
+            "final_state": None if self.final_state is None else [float(v) for v in self.final_state],
+            "cost": self.cost,
+            "measurement_times": list(self.measurement_times),
+            "update_times": list(self.update_times),
+            "switches": self.switches,
+            "energy": {"sensor_J": self.sensor_J, "actuator_J": self.actuator_J},
+            "ip_solved": self.ip_solved,
+            "tail_proven_optimal": self.tail_proven,
+            "error": self.error,
+        }
+
+
+class CoSimulation:
+    """Closed-loop runs of one scenario and plan against one plant instance.
+
+    Configure once (the FMU is checked and, in its child process, instantiated and probed
+    here), then call :meth:`run` for each seed; the FMU is reset between runs. ``plant``
+    is ``"fmu"`` or ``"discrete"`` (the design model itself); ``solver`` the tail backend.
+    A crash of the FMU or a step longer than ``[plant] step_timeout`` ends the run with an
+    error and what ran, not the tool.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plan: Plan,
+        *,
+        plant: str = "fmu",
+        solver: str = "exact",
+        lut=None,
+        time_limit: float = 10.0,
+        isolate: bool = True,
+    ):
+        """``isolate=False`` runs an FMU plant in this process (to measure what isolation costs)."""
+        self.scenario, self.plan, self.model = scenario, plan, scenario.model
+        if plant not in ("fmu", "discrete"):
+            raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
+        if plant == "fmu" and self.model.Q.shape[0] != 1:
+            raise UserError("[noise] Q: an FMU plant takes one disturbance input; Q must be a scalar")
+        self.kind = plant
+        self.controller = OnlineController(
+            self.model,
+            plan.open_loop.bits,
+            plan.measurement_times,
+            plan.updates.times,
+            method=solver,
+            time_limit=time_limit,
+            lut=lut,
+        )
+        self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
+        ripple = self._ripple()
+        if plant == "fmu":
+            self.mapped: MappedFMU | None = map_fmu(scenario.plant, self.model, C_act=scenario.planning.C_act)
+            self.identity = self.mapped.identity
+            if isolate:
+                self._loop = _IsolatedLoop(self.mapped, self.controller, ripple, self.model)
+            else:
+                self._loop = _LocalLoop(_probed(self.mapped, self.model), self.controller, ripple)
+        else:
+            self.mapped, self.identity = None, DiscretePlant.identity
+            self._loop = _LocalLoop(DiscretePlant(self.model), self.controller, ripple)
+
+    def _ripple(self) -> np.ndarray | None:
+        """The supply ripple at the start of every fine step (``[plant] step``) of every period,
+        volts (None when off); the design model takes its mean over each period."""
+        dist, model = self.scenario.disturbance, self.model
+        if not dist.ripple:
+            return None
+        n = round(model.Ts / self.scenario.plant.step)
+        h = model.Ts / n
+        return np.array([[dist.ripple_at((k * n + j) * h) for j in range(n)] for k in range(model.N)])
+
+    def close(self) -> None:
+        self._loop.close()
+
+    def __enter__(self) -> CoSimulation:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def run(self, seed, *, log: bool = True) -> RunResult:
+        """One closed-loop run; ``seed`` (an int, or a list such as [campaign seed, sample])
+        fixes every draw (x(0), w, v). With ``log`` the result carries the :class:`RunLog`."""
+        draws = draw_noise(self.model, np.random.default_rng(seed))
+        sc = self.scenario
+        runlog = RunLog(sc.sensing.energy_per_sample, sc.planning.C_act, self.model.levels, Ts=self.model.Ts) if log else None
+        return self._result(seed, self._loop.run(draws, runlog or RunObserver()), runlog)
+
+    def _result(self, seed, outcome: LoopOutcome, log: RunLog | None) -> RunResult:
+        model, sc, steps = self.model, self.scenario, outcome.steps
+        applied = self.controller.nominal.copy()
+        applied[: len(steps)] = [s.bit for s in steps]
+        counters, failure = outcome.counters, outcome.failure
+        switches = counters.switches if counters.switches is not None else switch_ons(applied)
+        charged = switching_energy(sc.planning.C_act, model.levels, float(switch_ons(applied)))
+        final = outcome.final_state
+        return RunResult(
+            scenario=sc.name,
+            seed=seed,
+            plant=self.kind,
+            final_state=final,
+            cost=None if final is None else float(model.weighted_cost(final - model.xd)),
+            measurement_times=tuple(self.plan.measurement_times),
+            update_times=tuple(self.plan.updates.times),
+            switches=switches,
+            sensor_J=sum(1 for s in steps if s.measured) * sc.sensing.energy_per_sample,
+            actuator_J=counters.energy_J if counters.energy_J is not None else charged,
+            ip_solved=sum(s.solved for s in steps),
+            tail_proven=all(s.tail.proven_optimal for s in steps if s.tail is not None),
+            log=log,
+            nominal=self.nominal,
+            tail_costs={s.k: s.tail_cost for s in steps if s.updated},
+            error=None if failure is None else str(failure),
+            error_step=outcome.failure_step,
+            error_time=None if failure is None else failure.time,
+            reduced_cost=self.plan.reduced_cost,
+            units=self.mapped.units() if self.mapped is not None else {},
+        )
+
+
+def _probed(mapped: MappedFMU, model, unzipdir=None, heartbeat=None) -> FMUPlant:
+    """The FMU instantiated, its reset checked and its fit to ``[model]`` probed."""
+    plant = FMUPlant(mapped, unzipdir=unzipdir)
+    plant.heartbeat = heartbeat
+    try:
+        plant.check_reset(model.x0)
+        check_design_model(plant, model)
+    except BaseException:
+        plant.close()
+        raise
+    return plant
+
+
+class _LocalLoop:
+    """The loop in this process (the design model as the plant)."""
+
+    def __init__(self, plant, controller: OnlineController, ripple):
+        self.plant, self.controller, self.ripple = plant, controller, ripple
+
+    def run(self, draws: NoiseDraws, observer: RunObserver) -> LoopOutcome:
+        return run_closed_loop(self.plant, self.controller, draws, observer, ripple=self.ripple)
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+class _LoopHost:
+    """In the child: the FMU plant and the controller, running the loop on request. With
+    ``stream`` the observer sends each event to the parent as it happens (and the steps
+    travel only that way); without, the outcome carries the steps."""
+
+    def __init__(self, plant: FMUPlant, controller: OnlineController, ripple, send_event):
+        self.plant, self.controller, self.ripple, self._send = plant, controller, ripple, send_event
+
+    def run(self, draws: NoiseDraws, stream: bool) -> LoopOutcome:
+        observer = _Sender(self._send) if stream else RunObserver()
+        return run_closed_loop(self.plant, self.controller, draws, observer, ripple=self.ripple, keep_steps=not stream)
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+class _Sender(RunObserver):
+    """In the child: each event of the loop sent to the parent's observer, with the fine trace."""
+
+    fine = True
+
+    def __init__(self, send):
+        self._send = send
+
+    def control(self, k, state, y, act) -> None:
+        self._send(("control", k, state(), y, act))
+
+    def period(self, k, period) -> None:
+        self._send(("period", k, period))
+
+    def failed(self, k, partial) -> None:
+        self._send(("failed", k, partial))
+
+
+class _IsolatedLoop:
+    """The loop in a child process with the FMU (see :mod:`.isolation`): one round trip per run."""
+
+    def __init__(self, mapped: MappedFMU, controller: OnlineController, ripple, model):
+        self.mapped = mapped
+        self._child = None
+        self._unzipdir = unpack_fmu(mapped.info)
+        unzipdir = self._unzipdir
+
+        def factory(heartbeat, send_event):
+            return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), controller, ripple, send_event)
+
+        try:
+            self._child = Child(factory, step_timeout=mapped.spec.step_timeout, name=mapped.name)
+        except ChildFailure as failure:
+            self.close()
+            raise PlantError(str(self._error(failure))) from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _error(self, failure: ChildFailure):
+        return step_error(self.mapped.name, failure, k=None, steps_before=0, substeps=self.mapped.substeps, h=self.mapped.h)
+
+    def run(self, draws: NoiseDraws, observer: RunObserver) -> LoopOutcome:
+        """The run in the child; if the child dies or hangs, the outcome of what it reported."""
+        stream = observer.fine
+        steps: list[ControlStep] = []
+
+        def on_event(event) -> None:
+            kind, k, *rest = event
+            if kind == "control":
+                x, y, act = rest
+                steps.append(act)
+                observer.control(k, lambda: x, y, act)
+            else:
+                getattr(observer, kind)(k, rest[0])
+
+        try:
+            outcome = self._child.call("run", draws, stream, on_event=on_event if stream else None)
+        except ChildFailure as failure:
+            exc = self._error(failure)
+            return LoopOutcome(steps, None, exc, exc.step, Counters())
+        return outcome if outcome.steps is not None else LoopOutcome(steps, *_rest(outcome))
+
+    def close(self) -> None:
+        if self._child is not None:
+            self._child.close()
+            self._child = None
+        if self._unzipdir is not None:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            self._unzipdir = None
+
+
+def _rest(outcome: LoopOutcome) -> tuple:
+    return outcome.final_state, outcome.failure, outcome.failure_step, outcome.counters
