@@ -46,7 +46,7 @@ def main() -> None:
                 plant.set("u", bool(u[k]))
                 plant.set("w", w[k])
                 for j in range(10):
-                    plant.step((10 * k + j) * h, h)
+                    plant.do_step((10 * k + j) * h, h)
                 get_state()
             run_times.append(time.perf_counter() - t0)
 

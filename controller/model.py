@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from math import comb
 
 import numpy as np
 
@@ -169,6 +168,13 @@ class DesignModel:
         """A copy with some fields changed (validated again)."""
         return replace(self, _cache={}, **changes)
 
+    def derived(self, key, compute):
+        """A value that depends only on the model, computed once: ``compute()`` on the first
+        call for ``key``, the same object after (the model is frozen, so it stays true)."""
+        if key not in self._cache:
+            self._cache[key] = compute()
+        return self._cache[key]
+
     def powers(self) -> np.ndarray:
         """``A^0 .. A^N`` stacked, shape (N + 1, n, n)."""
         if "powers" not in self._cache:
@@ -247,6 +253,3 @@ class DesignModel:
         if a > self.N:
             raise ModelError("measurements", f"{a} measurements do not fit in a horizon of N = {self.N} steps")
         return int(a)
-
-    def n_schedules(self, a: int) -> int:
-        return comb(self.N, a)

@@ -164,7 +164,9 @@ def plan(
     update is kept, else from Step 3's Monte Carlo (seeded by ``seed``).
     """
     a, delay, s = model.check_measurement_count(sensing.measurements), sensing.delay, settings
-    ol = open_loop_plan(model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit)
+    ol = open_loop_plan(
+        model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit
+    )
     closed = None
     if s.objective == "closed-loop" and a > 0 and sensing.times is None:
         closed = _closed_loop_schedule(model, a, delay=delay, seed=seed)
@@ -172,12 +174,7 @@ def plan(
         final = sched.times
     else:
         sched, final = _measurement_times(model, sensing, steps_to_act=steps_to_act)
-    check = _UPDATE_POLICIES[sensing.update_policy]
-    upd = (
-        check(model, ol.bits, final, delay=delay, rel_tol=s.rel_tol, samples=s.samples, seed=seed)
-        if final
-        else NO_UPDATE
-    )
+    upd = _updates(model, ol.bits, final, sensing, s, seed) if final else NO_UPDATE
     J = reduced_objective(model, final)
     if closed is not None and upd.times == (closed.Tu,):
         predicted, stderr = closed.expected_cost, closed.stderr
@@ -198,6 +195,12 @@ def plan(
         candidates=closed.candidates if closed else (),
         floor=_floor(model, final, delay) if closed else None,
     )
+
+
+def _updates(model: DesignModel, bits, times, sensing: Sensing, s: PlanningSettings, seed: int) -> UpdatePlan:
+    """Step 3 by the update policy: its update times and the expected residual after them."""
+    check = _UPDATE_POLICIES[sensing.update_policy]
+    return check(model, bits, times, delay=sensing.delay, rel_tol=s.rel_tol, samples=s.samples, seed=seed)
 
 
 def _floor(model: DesignModel, times, delay: int) -> ClosedLoopFloor:

@@ -155,21 +155,22 @@ class TailSolver:
 
     def columns(self, Tu: int) -> np.ndarray:
         """Weighted columns ``L g_i`` of the inputs Tu..N-1, shape (N - Tu, n)."""
-        if "weighted_columns" not in self.model._cache:
-            G = self.model.input_columns() @ self.model.weight_factor().T
-            G.setflags(write=False)
-            self.model._cache["weighted_columns"] = G
-        return self.model._cache["weighted_columns"][Tu:]
+        return self.model.derived("weighted_columns", self._weighted_columns)[Tu:]
+
+    def _weighted_columns(self) -> np.ndarray:
+        G = self.model.input_columns() @ self.model.weight_factor().T
+        G.setflags(write=False)
+        return G
 
     def target_map(self, Tu: int) -> tuple[np.ndarray, np.ndarray]:
         """``(M, c)`` with target ``r = M @ xhat + c``: M = -L A^{N-Tu}, c = L (x_d - offset)."""
-        key = ("target_map", Tu)
-        if key not in self.model._cache:
-            L = self.model.weight_factor()
-            M = -L @ self.model.powers()[self.model.N - Tu]
-            c = L @ (self.model.xd - self.model.free_response(np.zeros(self.model.n_states), Tu))
-            self.model._cache[key] = (M, c)
-        return self.model._cache[key]
+        m = self.model
+
+        def compute():
+            L = m.weight_factor()
+            return -L @ m.powers()[m.N - Tu], L @ (m.xd - m.free_response(np.zeros(m.n_states), Tu))
+
+        return m.derived(("target_map", Tu), compute)
 
     def target(self, xhat, Tu: int) -> np.ndarray:
         """Weighted target ``L (x_d - A^{N-Tu} xhat - offset)`` for one or many estimates."""
@@ -311,11 +312,7 @@ class TailSolver:
 
 def tail_solver(model: DesignModel, *, time_limit: float = 10.0) -> TailSolver:
     """The model's shared :class:`TailSolver` (kept in the model's cache)."""
-    key = ("tail_solver", float(time_limit))
-    solver = model._cache.get(key)
-    if solver is None:
-        solver = model._cache[key] = TailSolver(model, time_limit=time_limit)
-    return solver
+    return model.derived(("tail_solver", float(time_limit)), lambda: TailSolver(model, time_limit=time_limit))
 
 
 def solve_tail(model: DesignModel, xhat, Tu: int, *, method: str = "exact", time_limit: float = 10.0) -> TailResult:

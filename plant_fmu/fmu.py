@@ -63,7 +63,7 @@ class FMUError(RuntimeError):
 
 
 class FMUStepError(FMUError):
-    """An FMI call failed during a run; ``step`` and ``time`` say where."""
+    """An FMI call failed during a run; ``step`` (the control step) and ``time`` [s] say where."""
 
     def __init__(self, message: str, *, step: int | None = None, time: float | None = None):
         super().__init__(message)
@@ -378,11 +378,11 @@ def unpack_fmu(info: FMUInfo) -> str:
 class FMUInstance:
     """One instance of an FMU, instantiated once and reset between runs: what co-simulation
     (:class:`CoSimulationFMU`) and model exchange (:class:`.modelexchange.ModelExchangeFMU`)
-    share. A subclass names its FMPy class and how it advances time (:meth:`step`).
+    share. A subclass names its FMPy class and how it advances time (:meth:`do_step`).
 
     The life cycle follows FMPy's ``efficient_loops`` example: the archive is
     extracted and the library loaded once; :meth:`start` sets parameters and
-    initialises; :meth:`step` advances one communication step with the inputs
+    initialises; :meth:`do_step` advances one communication step with the inputs
     held (a true step, no interpolation); :meth:`reset` returns the instance to
     its start values for the next run; :meth:`close` frees it.
 
@@ -463,14 +463,14 @@ class FMUInstance:
     def _log_tail(self) -> str:
         return ("\nFMU log:\n  " + "\n  ".join(self.messages[-5:])) if self.messages else ""
 
-    def _call(self, what: str, fn, *args, step: int | None = None, time: float | None = None):
+    def _call(self, what: str, fn, *args, k: int | None = None, time: float | None = None):
         try:
             return fn(*args)
         except Exception as exc:
-            where = f" at step {step}" if step is not None else ""
+            where = f" at step {k}" if k is not None else ""
             where += f" (t = {time:.6g} s)" if time is not None else ""
             raise FMUStepError(
-                f"{self.info.path.name}: {what} failed{where}: {exc}{self._log_tail()}", step=step, time=time
+                f"{self.info.path.name}: {what} failed{where}: {exc}{self._log_tail()}", step=k, time=time
             ) from exc
 
     def start(self, parameters: Mapping[str, float] | None = None, *, start_time: float = 0.0) -> None:
@@ -554,14 +554,14 @@ class FMUInstance:
             cached = self._setters[name] = (self._typed(var, "set"), [var.value_reference], conv, var)
         return cached
 
-    def set(self, name: str, value: float, *, step: int | None = None, time: float | None = None) -> None:
+    def set(self, name: str, value: float, *, k: int | None = None, time: float | None = None) -> None:
         """Write one variable by name (type taken from the model description)."""
         fn, vr, conv, var = self._setter(name)
         if conv is not float:  # ctypes would wrap an out-of-range integer without a word
             problem = var.value_problem(value)
             if problem:
                 raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
-        self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], step=step, time=time)
+        self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], k=k, time=time)
 
     def getter(self, names: Sequence[str]):
         """A fast reader of Real variables *names*: call it to get a list of floats.
@@ -632,7 +632,7 @@ class FMUInstance:
         """Release a snapshot (FMI ``FreeFMUstate``)."""
         self._call("FreeFMUstate", self._fmu.freeFMUState, state)
 
-    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+    def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
         """Advance from *t* by *h* with the inputs held."""
         raise NotImplementedError
 
@@ -648,6 +648,6 @@ class CoSimulationFMU(FMUInstance):
 
         return FMU3Slave if self._fmi3 else FMU2Slave
 
-    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+    def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``)."""
-        self._call("DoStep", self._fmu.doStep, t, h, step=step, time=t)
+        self._call("DoStep", self._fmu.doStep, t, h, k=k, time=t)

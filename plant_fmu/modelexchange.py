@@ -111,17 +111,17 @@ class ModelExchangeFMU(FMUInstance):
             relativeTolerance=self.tolerance,
         )
 
-    def _event_iteration(self, *, step: int | None = None) -> None:
+    def _event_iteration(self, *, k: int | None = None) -> None:
         """Update the discrete states until the FMU needs no more (in Event Mode)."""
         update = self._fmu.updateDiscreteStates if self._fmi3 else self._fmu.newDiscreteStates
         for _ in range(1000):
             needed, terminate, _, _, defined, next_time = self._call(
-                "the event iteration", update, step=step, time=self._time
+                "the event iteration", update, k=k, time=self._time
             )
             if terminate:
                 raise FMUStepError(
                     f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",
-                    step=step,
+                    step=k,
                     time=self._time,
                 )
             if not needed:
@@ -130,29 +130,29 @@ class ModelExchangeFMU(FMUInstance):
         raise FMUStepError(
             f"{self.info.path.name}: the event iteration at t = {self._time:.6g} s did not converge "
             f"in 1000 updates{self._log_tail()}",
-            step=step,
+            step=k,
             time=self._time,
         )
 
-    def _handle_event(self, *, step: int | None = None, action=None) -> None:
+    def _handle_event(self, *, k: int | None = None, action=None) -> None:
         """Event Mode, ``action()`` there (writing a discrete input), the event iteration, back
         to Continuous-Time Mode; CVode restarts."""
-        self._call("EnterEventMode", self._fmu.enterEventMode, step=step, time=self._time)
+        self._call("EnterEventMode", self._fmu.enterEventMode, k=k, time=self._time)
         if action is not None:
             action()
-        self._event_iteration(step=step)
-        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, step=step, time=self._time)
+        self._event_iteration(k=k)
+        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, k=k, time=self._time)
         self._restart = True
 
     # -- values -----------------------------------------------------------------
 
-    def set(self, name: str, value: float, *, step: int | None = None, time: float | None = None) -> None:
+    def set(self, name: str, value: float, *, k: int | None = None, time: float | None = None) -> None:
         """Write one input; a discrete one at an event (FMI: only in Event Mode)."""
         if self._solver is None or name not in self._discrete:
-            super().set(name, value, step=step, time=time)
+            super().set(name, value, k=k, time=time)
             self._restart = self._solver is not None
             return
-        self._handle_event(step=step, action=lambda: super(ModelExchangeFMU, self).set(name, value, step=step, time=time))
+        self._handle_event(k=k, action=lambda: super(ModelExchangeFMU, self).set(name, value, k=k, time=time))
 
     def get_state(self):
         """A snapshot: the FMU state (FMI ``GetFMUstate``) and the integrator's time."""
@@ -168,43 +168,43 @@ class ModelExchangeFMU(FMUInstance):
 
     # -- time -------------------------------------------------------------------
 
-    def step(self, t: float, h: float, *, step: int | None = None) -> None:
+    def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
         """Integrate from *t* to *t + h* with the inputs held, stopping at every event."""
         if self._solver is None:
-            raise FMUStepError(f"{self.info.path.name}: step before start", step=step, time=t)
+            raise FMUStepError(f"{self.info.path.name}: step before start", step=k, time=t)
         if not math.isclose(t, self._time, rel_tol=1e-12, abs_tol=1e-12):
             raise FMUStepError(
                 f"{self.info.path.name}: step from t = {t!r} s, but the integration is at {self._time!r} s",
-                step=step,
+                step=k,
                 time=t,
             )
         end = t + h
         while not math.isclose(self._time, end, rel_tol=1e-12, abs_tol=1e-15) and self._time < end:
-            self._advance(end, step)
+            self._advance(end, k)
         self._time = end
 
-    def _advance(self, end: float, step: int | None) -> None:
+    def _advance(self, end: float, k: int | None) -> None:
         """One stretch of CVode: to *end*, or to the next time event, or to a state event."""
         fmu, solver = self._fmu, self._solver
         if self._restart:
-            self._call("restarting CVode", solver.reset, self._time, step=step, time=self._time)
+            self._call("restarting CVode", solver.reset, self._time, k=k, time=self._time)
             self._restart = False
         target = end
         time_event = self._next_event is not None and self._next_event < end
         if time_event:
             target = max(self._next_event, self._time)
-        state_event, _, reached = self._call("CVode", solver.step, self._time, target, step=step, time=self._time)
+        state_event, _, reached = self._call("CVode", solver.step, self._time, target, k=k, time=self._time)
         self._time = float(reached)
-        self._call("SetTime", fmu.setTime, self._time, step=step, time=self._time)
+        self._call("SetTime", fmu.setTime, self._time, k=k, time=self._time)
         step_event = False
         if self._needs_completed_step:
-            step_event, terminate = self._call("CompletedIntegratorStep", fmu.completedIntegratorStep, step=step)
+            step_event, terminate = self._call("CompletedIntegratorStep", fmu.completedIntegratorStep, k=k)
             if terminate:
                 raise FMUStepError(
                     f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",
-                    step=step,
+                    step=k,
                     time=self._time,
                 )
         at_time_event = time_event and math.isclose(self._time, target, rel_tol=1e-12, abs_tol=1e-15)
         if state_event or step_event or at_time_event:
-            self._handle_event(step=step)
+            self._handle_event(k=k)

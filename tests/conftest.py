@@ -19,7 +19,7 @@ def paper():
 
 
 def _paper_model(**changes):
-    """The Section V leg joint with the readings of shared/DESIGN.md (case SMSU)."""
+    """The Section V leg joint with the readings of docs/paper-readings.md (case SMSU)."""
     from onoff_cosim.controller.model import DesignModel
 
     keys = ("A", "B", "C", "Q", "R", "P0", "N", "xd", "W", "levels", "Ts")

@@ -60,7 +60,7 @@ def _setup_commands() -> list[str]:
 
 def test_the_readme_has_two_setup_commands():
     commands = _setup_commands()
-    assert commands == ['pip install . && onoff-cosim run', 'pip install -e ".[test]" && python -m pytest']
+    assert commands == ["pip install . && onoff-cosim run", 'pip install -e ".[test]" && python -m pytest']
 
 
 @pytest.mark.slow

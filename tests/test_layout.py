@@ -1,4 +1,4 @@
-"""The layout DESIGN.md fixes: one namespace, imports that point one way, functions that fit on a screen."""
+"""The layout the README describes: one namespace, imports that point one way, functions that fit on a screen."""
 
 from __future__ import annotations
 
@@ -90,3 +90,15 @@ def test_functions_fit_on_a_screen():
                     if "over 60 lines, on purpose" not in doc:
                         long.append(f"{path.relative_to(ROOT)}:{node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert not long
+
+
+def test_nothing_cites_a_file_outside_the_repository():
+    """Docstrings, reports and scenario files cite what ships: docs/paper-readings.md, not ../shared."""
+    cited = []
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*"):
+            if path.suffix in (".py", ".toml", ".md", ".json") and (
+                "shared/" in path.read_text() or "DESIGN.md" in path.read_text()
+            ):
+                cited.append(str(path.relative_to(ROOT)))
+    assert not cited

@@ -26,7 +26,7 @@ def table1_markdown(res: dict) -> list[str]:
         "",
         f"Monte Carlo on the **{res['plant']}** plant, {res['samples']} samples a row, seed {res['seed']}, paired "
         "across rows (sample i draws the same random numbers in every row); "
-        f"wall time {res['wall_s']:.0f} s. Numbers read as in shared/DESIGN.md (Q a variance, "
+        f"wall time {res['wall_s']:.0f} s. Numbers read as in docs/paper-readings.md (Q a variance, "
         "initial angle std 0.01 rad).",
         "",
         "## Table I",
@@ -146,7 +146,7 @@ def _reading_lookup(res: dict) -> str:
     return (
         f"**The lookup table's {lt['stored']} of {lt['of']} against the paper's {lt['paper']}.** How many "
         "sequences a table needs depends on how widely the measurement spreads. With the initial-angle standard "
-        f"deviation that reproduces Table I ({lt['angle_std']:g} rad, DESIGN.md) the measured angles need "
+        f"deviation that reproduces Table I ({lt['angle_std']:g} rad, docs/paper-readings.md) the measured angles need "
         f"{lt['stored']}; with the {lt['printed_angle_std']:g} rad the paper prints they need "
         f"{lt['stored_printed_angle_std']} (the paper: {paper}). "
         + (

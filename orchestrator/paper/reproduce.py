@@ -225,7 +225,7 @@ def beyond_rows(beyond: dict) -> list[dict]:
     ]
 
 
-#: The initial-angle standard deviation the paper prints (DESIGN.md: 0.01 reproduces Table I).
+#: The initial-angle standard deviation the paper prints (docs/paper-readings.md: 0.01 reproduces Table I).
 PRINTED_ANGLE_STD = 0.1
 
 
@@ -288,7 +288,8 @@ def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samp
     figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
     log("energy trade-off and lookup tables ...")
     smsu = scen["SMSU"]
-    energy = energy_tradeoff(smsu.model, samples=max(1000, grid_samples), seed=seed, sensor_J=smsu.sensing.energy_per_sample)
+    sensor_J = smsu.sensing.energy_per_sample
+    energy = energy_tradeoff(smsu.model, samples=max(1000, grid_samples), seed=seed, sensor_J=sensor_J)
     figs["pareto"] = save_figure(energy_figure(energy), out / "pareto.png")
     lut, lookup = _lookup_tables(smsu.model, plans["SMSU"].open_loop.bits, samples=grid_samples, seed=seed)
     figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")

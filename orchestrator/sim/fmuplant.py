@@ -299,7 +299,7 @@ class FMUPlant:
         a disturbance held over the period is written once, one that varies every fine step."""
         mapped, pm = self.mapped, self.spec.map
         n, h = mapped.substeps, mapped.h
-        self.fmu.set(pm.command, mapped.command_levels[int(bit)], step=k, time=k * mapped.Ts)
+        self.fmu.set(pm.command, mapped.command_levels[int(bit)], k=k, time=k * mapped.Ts)
         constant = np.ndim(w) == 0
         w = np.full(n, float(w)) if constant else np.asarray(w, dtype=float)
         rows: list[tuple] = []
@@ -307,8 +307,8 @@ class FMUPlant:
             for j in range(n):
                 t = (k * n + j) * h
                 if pm.disturbance and (j == 0 or not constant):
-                    self.fmu.set(pm.disturbance, w[j] + mapped.w_offset, step=k, time=t)
-                self.fmu.step(t, h, step=k)
+                    self.fmu.set(pm.disturbance, w[j] + mapped.w_offset, k=k, time=t)
+                self.fmu.do_step(t, h, k=k)
                 if self.heartbeat is not None:
                     self.heartbeat()
                 if trace:

@@ -44,7 +44,9 @@ class Identification:
         }
 
 
-def identify(plant: FMUPlant | IsolatedPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None) -> Identification:
+def identify(
+    plant: FMUPlant | IsolatedPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None
+) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period (and, where the
     map has initial-state parameters, random initial states), sample the mapped state
     outputs at every period, and fit (A, B) by least squares. The disturbance input
@@ -108,7 +110,9 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant) -> Identification:
     effect = np.abs(AB[:, n:] * (U.max() - U.min())).max(initial=0.0)
     if effect <= 1e-9 * max(np.abs(Xn).max(initial=0.0), 1e-300):
         raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
-    return Identification(A=AB[:, :n], B=AB[:, n:], Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition)
+    return Identification(
+        A=AB[:, :n], B=AB[:, n:], Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition
+    )
 
 
 def bare_fmu_plant(

@@ -149,7 +149,11 @@ class CoSimulation:
         fixes every draw (x(0), w, v). With ``log`` the result carries the :class:`RunLog`."""
         draws = draw_noise(self.model, np.random.default_rng(seed))
         sc = self.scenario
-        runlog = RunLog(sc.sensing.energy_per_sample, sc.planning.C_act, self.model.levels, Ts=self.model.Ts) if log else None
+        runlog = (
+            RunLog(sc.sensing.energy_per_sample, sc.planning.C_act, self.model.levels, Ts=self.model.Ts)
+            if log
+            else None
+        )
         return self._result(seed, self._loop.run(draws, runlog or RunObserver()), runlog)
 
     def _result(self, seed, outcome: LoopOutcome, log: RunLog | None) -> RunResult:
@@ -266,7 +270,9 @@ class _IsolatedLoop:
             raise
 
     def _error(self, failure: ChildFailure):
-        return step_error(self.mapped.name, failure, k=None, steps_before=0, substeps=self.mapped.substeps, h=self.mapped.h)
+        return step_error(
+            self.mapped.name, failure, k=None, steps_before=0, substeps=self.mapped.substeps, h=self.mapped.h
+        )
 
     def run(self, draws: NoiseDraws, observer: RunObserver) -> LoopOutcome:
         """The run in the child; if the child dies or hangs, the outcome of what it reported."""

@@ -83,7 +83,11 @@ class RunLog(RunObserver):
         self.true_state.append(np.array(state()))
         if act.updated:
             t = act.tail
-            entry = TailUpdate(k, t.cost, t.solve_time, t.proven_optimal) if t else TailUpdate(k, float(act.tail_cost), 0.0, True)
+            entry = (
+                TailUpdate(k, t.cost, t.solve_time, t.proven_optimal)
+                if t
+                else TailUpdate(k, float(act.tail_cost), 0.0, True)
+            )
             self.updates.append(entry)
         self.step.append(k)
         self.step_time.append(k * self.Ts)

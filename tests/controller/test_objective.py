@@ -1,4 +1,4 @@
-"""The reduced objective against Table I (through shared/DESIGN.md) and against its own derivation."""
+"""The reduced objective against Table I (through docs/paper-readings.md) and against its own derivation."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from onoff_cosim.controller.objective import (
 
 
 def test_no_measurement_matches_table_I(leg):
-    # DESIGN.md: 694.7; Table I prints 695.4 including the paper's nominal error of ~0.7.
+    # docs/paper-readings.md: 694.7; Table I prints 695.4 including the paper's nominal error of ~0.7.
     assert reduced_objective(leg, ()) == pytest.approx(694.7, abs=0.05)
     assert reduced_objective(leg, ()) == pytest.approx(695.4, rel=5e-3)
 

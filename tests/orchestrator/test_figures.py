@@ -19,7 +19,7 @@ from onoff_cosim.orchestrator.paper.figures import (
 
 
 def test_fig7_heatmap_has_its_minimum_at_16_17(leg):
-    """Fig. 7: the reduced objective over pairs; DESIGN.md: best (16, 17) at 351.0 (paper 349.5)."""
+    """Fig. 7: the reduced objective over pairs; docs/paper-readings.md: best (16, 17) at 351.0 (paper 349.5)."""
     fig = heatmap_figure(leg, "Fig. 7")
     grid = np.ma.filled(fig.axes[0].images[0].get_array(), np.nan).astype(float)
     assert np.isnan(grid[np.triu_indices(leg.N)]).all()  # only pairs T1 < T2 are drawn (row T2, column T1)
@@ -34,7 +34,7 @@ def test_figs_3_to_5_draw_the_reduced_objective(leg):
     figs = single_measurement_figures(leg, full, seed=0, samples=300)
     (line,) = figs["fig5"].axes[0].get_lines()[:1]
     assert np.array_equal(line.get_xdata(), np.arange(25))
-    assert line.get_ydata()[16] == pytest.approx(406.0, abs=0.05)  # DESIGN.md: one measurement best at 16
+    assert line.get_ydata()[16] == pytest.approx(406.0, abs=0.05)  # docs/paper-readings.md: one measurement best at 16
     assert int(np.argmin(line.get_ydata())) == 16 and "minimum at 16" in figs["fig5"].axes[0].get_title()
     eq22 = figs["fig4"].axes[0].get_lines()[0].get_ydata()
     assert np.all(np.diff(eq22) < 0)  # eq. (22) falls towards N - 1

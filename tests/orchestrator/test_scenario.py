@@ -31,7 +31,7 @@ def test_fine_scenario_is_the_paper_leg_sampled_four_times_finer():
 def test_paper_readings():
     smsu, high, full = load_scenario("paper-smsu"), load_scenario("paper-tmtu-high"), load_scenario("paper-full-state")
     assert smsu.model.Q[0, 0] == 10.0 and high.model.Q[0, 0] == 50.0
-    np.testing.assert_allclose(np.diag(smsu.model.P0), [1e-4, 100.0])  # std 0.01 rad, as DESIGN.md reads it
+    np.testing.assert_allclose(np.diag(smsu.model.P0), [1e-4, 100.0])  # std 0.01 rad (docs/paper-readings.md)
     assert full.model.C.shape == (2, 2) and not full.model.R.any()
     assert smsu.plant.step == pytest.approx(1e-5)
 

@@ -232,7 +232,7 @@ def test_choose_nominal_lowers_the_expected_closed_loop_cost(leg_high):
     J = reduced_objective(leg_high, (17, 23))
     assert abs(new.cost.mean() - (J + new.tail_residual[23].mean())) < 3.5 * se
     assert open_loop_from_bits(leg_high, c["bits"]).nominal_cost < 50
-    assert c["reduced_cost"] == pytest.approx(1404.2, abs=0.1)  # DESIGN.md: (17, 23) at Q = 50 (paper 1400)
+    assert c["reduced_cost"] == pytest.approx(1404.2, abs=0.1)  # (17, 23) at Q = 50 (paper 1400)
     assert abs(new.cost.mean() - c["expected_cost"]) < 3.5 * se  # the identity, on fresh closed-loop draws
 
 

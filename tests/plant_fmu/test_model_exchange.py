@@ -29,7 +29,7 @@ def _drive(fmu, periods=25, h=1e-5):
         fmu.set("u", k % 3 == 0)
         for j in range(10):
             fmu.set("w", 0.5 * k + 0.1 * j)
-            fmu.step((10 * k + j) * h, h)
+            fmu.do_step((10 * k + j) * h, h)
             rows.append(read())
     return np.array(rows)
 
@@ -78,14 +78,14 @@ def test_snapshots_restore_the_integration(leg_fmu):
         fmu.start()
         fmu.set("u", True)
         for j in range(5):
-            fmu.step(j * 1e-5, 1e-5)
+            fmu.do_step(j * 1e-5, 1e-5)
         snap = fmu.get_state()
         read = fmu.getter(["theta", "omega"])
         snap_values = read()
-        fmu.step(5e-5, 1e-4)
+        fmu.do_step(5e-5, 1e-4)
         after = read()
         fmu.set_state(snap)
-        fmu.step(5e-5, 1e-4)  # CVode restarts at the snapshot, so equal to its tolerance, not bit for bit
+        fmu.do_step(5e-5, 1e-4)  # CVode restarts at the snapshot, so equal to its tolerance, not bit for bit
         assert read() == pytest.approx(after, rel=1e-7)
         assert read() != pytest.approx(snap_values, rel=1e-3)
         fmu.free_state(snap)
@@ -95,7 +95,7 @@ def test_stepping_from_the_wrong_time_is_an_error(leg_fmu):
     with ModelExchangeFMU(leg_fmu) as fmu:
         fmu.start()
         with pytest.raises(FMUStepError, match="step from t = 0.001 s, but the integration is at 0.0 s"):
-            fmu.step(1e-3, 1e-5)
+            fmu.do_step(1e-3, 1e-5)
 
 
 def test_an_fmu_without_the_interface_is_refused(_fmu_cache):

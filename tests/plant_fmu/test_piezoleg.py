@@ -64,7 +64,7 @@ def _sample(plant, x0, u, w, h, Ts):
     plant.set("w", w)
     n = round(Ts / h)
     for j in range(n):
-        plant.step(j * h, h)
+        plant.do_step(j * h, h)
     return np.array([plant.get("theta"), plant.get("omega")])
 
 
@@ -89,7 +89,7 @@ def test_matches_discrete_model_over_25_periods(plant, paper, seed):
         plant.set("u", bool(u[k]))
         plant.set("w", w[k])
         for j in range(10):
-            plant.step((10 * k + j) * h, h)
+            plant.do_step((10 * k + j) * h, h)
         x = paper.A @ x + paper.B[:, 0] * (20.0 * u[k] + w[k])
         fmu_traj.append([plant.get("theta"), plant.get("omega")])
         model_traj.append(x)
@@ -109,7 +109,7 @@ def test_step_splitting_invariance(leg_fmu, h, k):
             plant.set("u", True)
             plant.set("w", 1.7)
             for j in range(n_steps):
-                plant.step(j * (h / n_steps), h / n_steps)
+                plant.do_step(j * (h / n_steps), h / n_steps)
             results.append(np.array([plant.get("theta"), plant.get("omega")]))
     assert_allclose(results[1], results[0], rtol=1e-12, atol=1e-12 * np.abs(results[0]).max())
 
@@ -119,7 +119,7 @@ def test_switch_and_energy_counters(plant):
     plant.start({"C_act": 2e-9, "V_on": 15.0})
     for k, uk in enumerate(u):
         plant.set("u", uk)
-        plant.step(k * 1e-4, 1e-4)
+        plant.do_step(k * 1e-4, 1e-4)
         assert plant.get("V") == pytest.approx(15.0 * uk)
     transitions = 4  # OFF-to-ON at indices 1, 4, 7, 11
     assert plant.get("switches") == transitions
@@ -129,7 +129,7 @@ def test_switch_and_energy_counters(plant):
 def test_reset_returns_to_start_values(plant):
     plant.start({"theta0": 0.05, "C_act": 5e-9})
     plant.set("u", True)
-    plant.step(0.0, 1e-4)
+    plant.do_step(0.0, 1e-4)
     plant.reset()
     plant.start()
     assert plant.get("theta") == 0.0 and plant.get("omega") == 0.0
@@ -143,8 +143,8 @@ def test_two_instances_are_independent(leg_fmu):
         b.start({"theta0": -0.01})
         a.set("u", True)
         for j in range(10):
-            a.step(j * 1e-5, 1e-5)
-        b.step(0.0, 1e-5)
+            a.do_step(j * 1e-5, 1e-5)
+        b.do_step(0.0, 1e-5)
         assert a.get("switches") == 1 and b.get("switches") == 0
         assert a.get("theta") != b.get("theta")
         assert b.get("time") == pytest.approx(1e-5) and a.get("time") == pytest.approx(1e-4)
@@ -155,10 +155,10 @@ def test_two_instances_are_independent(leg_fmu):
     [
         (lambda p: p.set("w", math.nan), "w must be finite"),
         (lambda p: p.set("w", math.inf), "w must be finite"),
-        (lambda p: p.step(0.0, -1e-5), "communicationStepSize must be finite and > 0"),
-        (lambda p: p.step(0.0, 0.0), "communicationStepSize must be finite and > 0"),
-        (lambda p: p.step(0.0, math.nan), "communicationStepSize must be finite and > 0"),
-        (lambda p: p.step(0.5, 1e-5), "does not match the FMU's time"),
+        (lambda p: p.do_step(0.0, -1e-5), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.do_step(0.0, 0.0), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.do_step(0.0, math.nan), "communicationStepSize must be finite and > 0"),
+        (lambda p: p.do_step(0.5, 1e-5), "does not match the FMU's time"),
         (lambda p: p.set("theta0", 0.1), "parameter theta0 is fixed after initialization"),
     ],
 )
@@ -167,7 +167,7 @@ def test_bad_calls_return_error_and_log(plant, action, message):
     with pytest.raises(FMUStepError, match=message):
         action(plant)
     # The instance is still usable: the host did not crash and state is intact.
-    plant.step(0.0, 1e-5)
+    plant.do_step(0.0, 1e-5)
     assert plant.get("time") == pytest.approx(1e-5)
 
 
@@ -178,7 +178,7 @@ def test_non_finite_parameter_is_rejected(plant):
 
 def test_do_step_before_initialization_is_rejected(plant):
     with pytest.raises(FMUStepError, match="fmi[23]DoStep must not be called in the current state"):
-        plant.step(0.0, 1e-5)
+        plant.do_step(0.0, 1e-5)
 
 
 def test_fmi2_and_fmi3_builds_agree_exactly(_fmu_cache):
@@ -193,7 +193,7 @@ def test_fmi2_and_fmi3_builds_agree_exactly(_fmu_cache):
                 plant.set("u", k % 3 == 0)
                 plant.set("w", 0.5 * k)
                 for j in range(10):
-                    plant.step((10 * k + j) * 1e-5, 1e-5)
+                    plant.do_step((10 * k + j) * 1e-5, 1e-5)
             out.append([plant.get(n) for n in ("theta", "omega", "switches", "E_act")])
     assert out[0] == out[1]
 
@@ -204,7 +204,7 @@ def _periods(plant, k0, commands, w, h=1e-5):
         plant.set("u", bool(u))
         plant.set("w", w)
         for j in range(10):
-            plant.step((10 * (k0 + i) + j) * h, h)
+            plant.do_step((10 * (k0 + i) + j) * h, h)
     return np.array([plant.get(n) for n in ("theta", "omega", "switches", "E_act", "time")])
 
 

@@ -27,7 +27,7 @@ def _drive(fmu, periods=25, h=1e-5):
         fmu.set("u", int(k % 3 == 0))
         fmu.set("w", 0.5 * k)
         for j in range(10):
-            fmu.step((10 * k + j) * h, h)
+            fmu.do_step((10 * k + j) * h, h)
     return fmu.getter(["theta", "omega"])(), fmu.get("switches")
 
 
@@ -55,11 +55,11 @@ def test_int8_parameter_and_enumeration_input(typed3):
         fmu.start({"polarity": -1})
         assert fmu.get("polarity") == -1
         fmu.set("u", 1)
-        fmu.step(0.0, 1e-4)
+        fmu.do_step(0.0, 1e-4)
         theta_neg = fmu.get("theta")
         fmu.start({"polarity": 1})
         fmu.set("u", 1)
-        fmu.step(0.0, 1e-4)
+        fmu.do_step(0.0, 1e-4)
         assert theta_neg == -fmu.get("theta") and theta_neg != 0.0
 
 

@@ -158,46 +158,22 @@ NO_ACCESSOR(getUInt64, unsigned long long *, "a UInt8, UInt16, UInt32 or UInt64 
 NO_ACCESSOR(setUInt64, unsigned long long, "a UInt8, UInt16, UInt32 or UInt64 input or parameter")
 #endif
 #ifndef GET_REAL
-Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
-    (void)value;
-    logError(comp, "getReal: value reference %u is not a Real variable of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(getReal, double *, "a Real variable")
 #endif
 #ifndef SET_REAL
-Status setReal(ModelInstance *comp, ValueRef vr, double value) {
-    (void)value;
-    logError(comp, "setReal: value reference %u is not a Real input or parameter of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(setReal, double, "a Real input or parameter")
 #endif
 #ifndef GET_INTEGER
-Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
-    (void)value;
-    logError(comp, "getInteger: value reference %u is not an Integer variable of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(getInteger, int *, "an Integer variable")
 #endif
 #ifndef SET_INTEGER
-Status setInteger(ModelInstance *comp, ValueRef vr, int value) {
-    (void)value;
-    logError(comp, "setInteger: value reference %u is not an Integer input of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(setInteger, int, "an Integer input")
 #endif
 #ifndef GET_BOOLEAN
-Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
-    (void)value;
-    logError(comp, "getBoolean: value reference %u is not a Boolean variable of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(getBoolean, bool *, "a Boolean variable")
 #endif
 #ifndef SET_BOOLEAN
-Status setBoolean(ModelInstance *comp, ValueRef vr, bool value) {
-    (void)value;
-    logError(comp, "setBoolean: value reference %u is not a Boolean input of this model.", vr);
-    return Error;
-}
+NO_ACCESSOR(setBoolean, bool, "a Boolean input")
 #endif
 
 #ifdef MODEL_EXCHANGE
