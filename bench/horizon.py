@@ -39,7 +39,8 @@ def _scenario(folder: Path, N: int, a: int) -> Path:
 def schedule_row(folder: Path, N: int, a: int) -> dict:
     """One `schedule --json` in a fresh process, timed from the outside."""
     t0 = time.perf_counter()
-    proc = subprocess.run(CLI + ["schedule", str(_scenario(folder, N, a)), "--json"], capture_output=True, text=True)
+    command = CLI + ["schedule", str(_scenario(folder, N, a)), "--json", "--replan"]  # plan, never the cache
+    proc = subprocess.run(command, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {"N": N, "a": a, "wall_s": wall, "error": proc.stderr.strip()[-400:]}

@@ -12,6 +12,7 @@ from .model import DesignModel, ModelError
 from .noise import gaussian_root, normal_cdf
 from .objective import reduced_objective
 from .openloop import open_loop_plan
+from .stats import mean_stderr
 from .tails import TailSolver, nearest_subset_sum, tail_solver
 from .updates import estimate_distribution, tail_residual
 
@@ -41,8 +42,7 @@ class _ResidualCriterion:
         z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
 
         def F(m):
-            costs = self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs
-            return float(costs.mean()), float(costs.std(ddof=1) / np.sqrt(len(costs)))
+            return mean_stderr(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs)
 
         return F
 

@@ -12,6 +12,7 @@ from .noise import draw_noise, gaussian
 from .objective import reduced_objective
 from .online import closed_loop
 from .openloop import nominal_trajectory
+from .stats import mean_stderr
 from .tails import tail_solver
 
 __all__ = [
@@ -61,11 +62,6 @@ class TailResidual:
     ip_solved: int
 
 
-def _mean_and_stderr(values: np.ndarray) -> tuple[float, float]:
-    n = len(values)
-    return float(values.mean()), float(values.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
-
-
 def tail_residual(
     model: DesignModel,
     bits,
@@ -82,7 +78,7 @@ def tail_residual(
     mean, cov = estimate_distribution(model, bits, times, Tu)
     xs = mean + gaussian(rng, cov, (samples,))
     costs = tail_solver(model).solve_batch(xs, Tu, gap=gap).costs
-    return TailResidual(Tu, *_mean_and_stderr(costs), samples, samples)
+    return TailResidual(Tu, *mean_stderr(costs), samples, samples)
 
 
 def latest_update_time(
@@ -137,7 +133,7 @@ VERIFY_GAP = 1e-6
 def _mc_final_residual(model, bits, times, updates, draws, threshold) -> tuple[float, float, int]:
     """Closed-loop Monte Carlo: the mean (and standard error) of the residual at the last update."""
     res = closed_loop(model, bits, times, updates, draws, tail_gap=VERIFY_GAP * threshold)
-    return (*_mean_and_stderr(res.tail_residual[updates[-1]]), res.ip_solved)
+    return (*mean_stderr(res.tail_residual[updates[-1]]), res.ip_solved)
 
 
 def _check_horizon(model: DesignModel, Tu: int) -> None:

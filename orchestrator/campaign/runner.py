@@ -16,8 +16,9 @@ from onoff_cosim.controller.planning import Plan
 from onoff_cosim.plant_fmu import sweep_unpacked
 
 from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario_plan
-from ..config.scenario import Scenario, load_scenario
+from ..config.scenario import load_scenario
 from ..errors import RunFailed, UserError
+from ..sim.fmuplant import map_fmu
 from . import store
 from .store import CHUNK, FIELDS, Campaign
 
@@ -210,26 +211,26 @@ def run_campaign(
     objective: str | None = None,
     change: PlanChange | None = None,
     open_loop: bool = True,
+    plan_file: str | Path | None = None,
+    plan_cache: bool = True,
 ) -> Campaign:
     """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
 
-    The plan is made once, here (``objective`` overrides the scenario's ``[planning]
-    objective``; ``change`` then replaces parts of it). Samples run in chunks of
-    :data:`.store.CHUNK`, each saved atomically under ``out_dir/chunks`` as it completes;
-    with ``resume`` the completed chunks of an interrupted campaign are kept and only the
-    rest is run. ``workers`` > 1 uses local processes; ``dask_address`` sends the chunks to
-    a dask.distributed scheduler. The per-sample seeds make the results identical either way.
+    The plan is made once, here (see :func:`_planned`). Chunks of :data:`.store.CHUNK`
+    samples are saved under ``out_dir/chunks`` as they complete; ``resume`` keeps those of an
+    interrupted campaign. ``workers`` > 1 uses local processes, ``dask_address`` a Dask
+    scheduler; the per-sample seeds make the results identical either way.
     """
     if samples < 1:
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
-    scenario, p = _planned(scenario_ref, objective, change)
+    scenario, p, sha256 = _planned(scenario_ref, plant, objective, change, plan_file, plan_cache)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
     settings.update(plan_override=override or None, open_loop=open_loop)
-    record = store.campaign_record(scenario, p, settings, _fmu_sha256(scenario) if plant == "fmu" else None)
+    record = store.campaign_record(scenario, p, settings, sha256)
     if dask_address:
         _dask_client(dask_address).close()  # reach the scheduler before anything is written
     with store.exclusive(out):
@@ -257,19 +258,15 @@ def run_campaign(
     return camp
 
 
-def _planned(scenario_ref: str, objective: str | None, change: PlanChange | None) -> tuple[Scenario, Plan]:
-    """The campaign's scenario (with ``objective``) and its plan (with ``change``), made once."""
+def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_cache):
+    """The campaign's scenario (``objective`` overrides its ``[planning] objective``), its plant
+    FMU's sha256 (the FMU checked first: a wrong map fails before the planning) and its plan,
+    from ``plan_file``, the cache or made (:func:`..config.plans.scenario_plan`), with ``change``."""
     scenario = load_scenario(scenario_ref)
     if objective is not None:
         scenario = scenario.with_planning(objective=objective)
-    p = scenario_plan(scenario)
-    return scenario, (apply_change(p, scenario, change) if change is not None else p)
-
-
-def _fmu_sha256(scenario: Scenario) -> str:
-    """The sha256 of the plant FMU the scenario names (built first if it is a source folder)."""
-    from onoff_cosim.plant_fmu import inspect_fmu
-
-    from ..sim.fmuplant import resolve_fmu
-
-    return inspect_fmu(resolve_fmu(scenario.plant)).sha256
+    sha256 = None
+    if plant == "fmu":
+        sha256 = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act).info.sha256
+    p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache)
+    return scenario, (apply_change(p, scenario, change) if change is not None else p), sha256

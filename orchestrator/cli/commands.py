@@ -33,12 +33,16 @@ EXIT_USER_ERROR = 2
 EXIT_RUN_FAILED = 3
 
 
-def _plan_for(scenario, measurements=None, seed: int = 0):
-    """The scenario's plan, with a model error reported as the user's (file named)."""
+def _plan_for(args, scenario, measurements=None, seed: int = 0):
+    """The scenario's plan: the ``--plan`` file's, the cached one (unless ``--replan``) or a new
+    one; a model error is reported as the user's (file named)."""
     from ..config.plans import scenario_plan
 
+    plan_file = getattr(args, "plan", None)
     try:
-        return scenario_plan(scenario, measurements, seed=seed)
+        return scenario_plan(
+            scenario, measurements, seed=seed, plan_file=plan_file, cache=not getattr(args, "replan", False)
+        )
     except ModelError as exc:
         raise UserError(f"{scenario.source}: {exc}") from None
 
@@ -127,9 +131,15 @@ def _scenario(args):
 
 
 def cmd_schedule(args) -> int:
+    from ..config.planfile import plan_basis, write_plan
+
     scenario = _scenario(args)
-    p = _plan_for(scenario, args.measurements, seed=args.seed)
+    if args.out:
+        _check_plan_out(Path(args.out))
+    p = _plan_for(args, scenario, args.measurements, seed=args.seed)
     out = schedule_json(scenario, p)
+    if args.out:
+        out["plan_file"] = str(write_plan(args.out, scenario, p, plan_basis(scenario, args.measurements, args.seed)))
     if args.json:
         render.emit_json(out)
     else:
@@ -137,13 +147,19 @@ def cmd_schedule(args) -> int:
     return 0
 
 
-def _with_lut(path: str, scenario, p):
-    """Load a lookup table and make the plan's single update the table's."""
+def _check_plan_out(path: Path) -> None:
+    """A ``--out`` plan file that can be written, checked before the planning."""
+    from ..record.run import check_writable
+
+    if path.is_dir():
+        raise UserError(f"--out {path}: a folder; give the plan file's name (e.g. plan.json)")
+    check_writable(path)
+
+
+def _with_lut(lut, path: str, scenario, p):
+    """The plan with its single update the lookup table's, if the table fits the plan."""
     from onoff_cosim.controller.lut import plan_fingerprint
 
-    from ..config.lutfile import read_lookup_table
-
-    lut = read_lookup_table(path)
     if lut.measure_step not in p.measurement_times:
         raise UserError(
             f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
@@ -156,20 +172,26 @@ def _with_lut(path: str, scenario, p):
             f"--lut {path}: the table was made for another scenario or plan than {scenario.name} "
             "(its fingerprint does not match); build one with onoff-cosim lut for this scenario"
         )
-    return lut, replace(p, updates=replace(p.updates, times=(lut.update_step,)))
+    return replace(p, updates=replace(p.updates, times=(lut.update_step,)))
 
 
 def cmd_run(args) -> int:
+    from ..config.lutfile import read_lookup_table
     from ..record.run import send_run, wants_viewer, write_run
+    from ..sim.fmuplant import map_fmu
     from ..sim.master import CoSimulation
 
     scenario = _scenario(args)
+    # everything the plan does not decide is checked before the planning: outputs, table, FMU
     _check_outputs(args)
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
-    p = _plan_for(scenario)  # the offline plan does not depend on the run's seed
-    lut, p = _with_lut(args.lut, scenario, p) if args.lut else (None, p)
+    lut = read_lookup_table(args.lut) if args.lut else None
+    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
+    p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
+    if lut is not None:
+        p = _with_lut(lut, args.lut, scenario, p)
     render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
-    with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut) as cosim:
+    with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut, mapped=mapped) as cosim:
         result = cosim.run(args.seed)
         identity = cosim.identity
     rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
@@ -245,6 +267,8 @@ def cmd_montecarlo(args) -> int:
         solver=args.solver,
         progress=not args.quiet,
         objective=args.objective,
+        plan_file=args.plan,
+        plan_cache=not args.replan,
     )
     out = camp.summary()
     if args.rrd:
@@ -276,7 +300,7 @@ def cmd_bruteforce(args) -> int:
     if args.check_samples == 1 or args.check_samples < 0:
         raise UserError(f"--check-samples must be 0 (no check) or at least 2, got {args.check_samples}")
     multiple = scenario.sensing.update_policy != "single" and a > 1
-    p = _plan_for(scenario, a, seed=args.seed)
+    p = _plan_for(args, scenario, a, seed=args.seed)
     bits = p.open_loop.bits
     res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple, bits=bits)
     out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
@@ -321,8 +345,8 @@ def cmd_lut(args) -> int:
     from ..record.run import check_writable
 
     scenario = _scenario(args)
-    p = _plan_for(scenario)
     check_writable(Path(args.out))
+    p = _plan_for(args, scenario)
     lut = build_lookup_table(
         scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
     )

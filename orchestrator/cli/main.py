@@ -52,6 +52,20 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
             (("--measurements", "-a"), dict(type=int, help="number of measurements (default: the scenario's)"))
         ),
         "viewer": _viewer_parent(),
+        "plan": parent(
+            (
+                ("--plan",),
+                dict(
+                    metavar="FILE",
+                    help="use this plan (written by `schedule --out`) instead of planning; refused if it was "
+                    "made for another scenario, number of measurements or code",
+                ),
+            ),
+            (
+                ("--replan",),
+                dict(action="store_true", help="plan again even if the plan cache holds this scenario's plan"),
+            ),
+        ),
         "objective": parent(
             (
                 ("--objective",),
@@ -88,10 +102,12 @@ def _add_planning_commands(sub, P) -> None:
     parents = [P["measurements"], P["json"], P["objective"]]
     p = sub.add_parser("schedule", parents=parents, help="plan: open-loop sequence, measurement and update times")
     p.add_argument("scenario", help=SCENARIO_HELP)
+    p.add_argument("--out", metavar="FILE", help="also write the plan to FILE, for --plan on the other commands")
+    p.add_argument("--replan", action="store_true", help="plan again even if the plan cache holds this plan")
     p.add_argument("--seed", type=int, default=0, help="seed of the verification Monte Carlo (default 0)")
     p.set_defaults(func=cmd.cmd_schedule)
 
-    parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"]]
+    parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"], P["plan"]]
     p = sub.add_parser("run", parents=parents, help="one closed-loop co-simulation, recorded to a Rerun .rrd file")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
@@ -144,6 +160,7 @@ def _add_reproduce(sub, P) -> None:
 
 def _add_study_commands(sub, P) -> None:
     parents = [P["samples"], P["plant"], P["solver"], P["workers"], P["quiet"], P["json"], P["viewer"], P["objective"]]
+    parents.append(P["plan"])
     p = sub.add_parser("montecarlo", parents=parents, help="a Monte Carlo campaign of closed-loop runs")
     p.add_argument("--rrd", help="also write the campaign's Rerun recording to this .rrd file")
     p.add_argument("scenario", help=SCENARIO_HELP)
@@ -153,7 +170,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     p.set_defaults(func=cmd.cmd_montecarlo)
 
-    parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"]]
+    parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("bruteforce", parents=parents, help="every measurement and update time (Fig. 6)")
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
@@ -165,7 +182,7 @@ def _add_study_commands(sub, P) -> None:
     )
     p.set_defaults(func=cmd.cmd_bruteforce)
 
-    parents = [P["samples"], P["seed"], P["json"], P["objective"]]
+    parents = [P["samples"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--measure", type=int, default=16, help="measurement step (default 16)")

@@ -3,28 +3,51 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from onoff_cosim.controller.objective import reduced_objective
 from onoff_cosim.controller.openloop import open_loop_from_bits
 from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.updates import NO_UPDATE
 
-from ..notes import note
+from ..notes import info, note
+from .planfile import cached_plan, effective_sensing, plan_basis, read_plan
 from .scenario import Scenario
 
 __all__ = ["PlanChange", "apply_change", "open_loop_plan_of", "scenario_plan"]
 
 
-def scenario_plan(scenario: Scenario, measurements: int | None = None, *, seed: int = 0) -> Plan:
+def scenario_plan(
+    scenario: Scenario,
+    measurements: int | None = None,
+    *,
+    seed: int = 0,
+    plan_file: str | Path | None = None,
+    cache: bool = True,
+) -> Plan:
     """The offline plan of a scenario; its verification Monte Carlo uses ``seed`` (0 for runs
     and campaigns, so the plan does not change with their seeds). Fixed measurement times in
-    the scenario give way when ``measurements`` asks for another count."""
-    sensing = scenario.sensing
-    if measurements is not None and measurements != sensing.measurements:
-        sensing = replace(sensing, measurements=measurements, times=None)
-    p = plan(scenario.model, sensing, scenario.planning, seed=seed)
+    the scenario give way when ``measurements`` asks for another count.
+
+    With ``plan_file`` the plan is that file's (:func:`.planfile.read_plan` refuses one made
+    for anything else); else it comes from the plan cache when the cache holds it (unless
+    ``cache`` is off), and is made and cached when not."""
+    basis = plan_basis(scenario, measurements, seed)
+    if plan_file is not None:
+        p = read_plan(plan_file, basis)
+        info(f"{scenario.name}: plan from {plan_file}")
+    elif cache:
+        p, hit = cached_plan(basis, lambda: _make(scenario, measurements, seed))
+        if hit:
+            info(f"{scenario.name}: plan from cache")
+    else:
+        p = _make(scenario, measurements, seed)
     _note_time_limits(scenario, p)
     return p
+
+
+def _make(scenario: Scenario, measurements: int | None, seed: int) -> Plan:
+    return plan(scenario.model, effective_sensing(scenario, measurements), scenario.planning, seed=seed)
 
 
 def _note_time_limits(scenario: Scenario, p: Plan) -> None:

@@ -95,8 +95,10 @@ class CoSimulation:
         lut=None,
         time_limit: float = 10.0,
         isolate: bool = True,
+        mapped: MappedFMU | None = None,
     ):
-        """``isolate=False`` runs an FMU plant in this process (to measure what isolation costs)."""
+        """``mapped``: the FMU already checked against the scenario (:func:`.fmuplant.map_fmu`);
+        ``isolate=False`` runs an FMU plant in this process (to measure what isolation costs)."""
         self.scenario, self.plan, self.model = scenario, plan, scenario.model
         if plant not in ("fmu", "discrete"):
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
@@ -115,7 +117,7 @@ class CoSimulation:
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
         ripple = self._ripple()
         if plant == "fmu":
-            self.mapped: MappedFMU | None = map_fmu(scenario.plant, self.model, C_act=scenario.planning.C_act)
+            self.mapped: MappedFMU | None = mapped or map_fmu(scenario.plant, self.model, C_act=scenario.planning.C_act)
             self.identity = self.mapped.identity
             if isolate:
                 self._loop = _IsolatedLoop(self.mapped, self.controller, ripple, self.model)

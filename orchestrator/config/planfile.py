@@ -1,0 +1,199 @@
+"""A plan as a file: written once by ``schedule --out``, read by every command with ``--plan``,
+and kept in a cache keyed by what the plan depends on, so an unchanged scenario is planned once.
+
+A plan depends on the design model (``[model]``, ``[input]``, ``[noise]``, ``[task]``),
+``[sensing]``, ``[planning]``, the number of measurements asked for, the planning seed
+and the controller's code; not on ``[plant]`` or ``[disturbance]``, which only the run
+uses. Those values, as the scenario resolved them, are the plan's *basis*; its
+``identity`` is their SHA-256. A plan file of another basis is refused, naming every
+value that differs; a damaged cache entry is ignored and replaced.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata
+import json
+import math
+import types
+import typing
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.planning import Plan, Sensing
+from onoff_cosim.plant_fmu import atomic_write
+from onoff_cosim.plant_fmu.build import cache_dir
+
+from ..errors import UserError
+from .scenario import Scenario
+
+__all__ = ["FORMAT", "PlanFileError", "cached_plan", "code_version", "plan_basis", "read_plan", "write_plan"]
+
+#: The plan file's format; a file of another format is refused.
+FORMAT = 1
+_KIND = "onoff-cosim plan"
+
+
+class PlanFileError(UserError):
+    """A plan file is unreadable, damaged, or made for another scenario or code (exit status 2)."""
+
+
+def code_version() -> dict:
+    """The package version and a hash of the controller's sources (what computes a plan)."""
+    import onoff_cosim.controller as controller
+
+    digest = hashlib.sha256()
+    for path in sorted(Path(controller.__file__).parent.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    try:
+        version = importlib.metadata.version("onoff-cosim")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - run from a bare checkout
+        version = "unknown"
+    return {"version": version, "controller_sha256": digest.hexdigest()}
+
+
+def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 0) -> dict:
+    """Everything the scenario's plan depends on, as plain JSON values."""
+    m = scenario.model
+    model = {name: _encode(getattr(m, name)) for name in ("A", "B", "Bw", "C", "Ts", "levels", "Q", "R", "P0", "x0")}
+    model.update(N=m.N, xd=_encode(m.xd), W=_encode(m.W))
+    return {
+        "model": model,
+        "sensing": _encode(effective_sensing(scenario, measurements)),
+        "planning": _encode(scenario.planning),
+        "seed": int(seed),
+        "code": code_version(),
+    }
+
+
+def effective_sensing(scenario: Scenario, measurements: int | None = None) -> Sensing:
+    """``[sensing]`` with another number of measurements where one is asked for (its fixed
+    times then give way)."""
+    sensing = scenario.sensing
+    if measurements is not None and measurements != sensing.measurements:
+        sensing = dataclasses.replace(sensing, measurements=int(measurements), times=None)
+    return sensing
+
+
+def _identity(basis: dict) -> str:
+    return hashlib.sha256(json.dumps(basis, sort_keys=True).encode()).hexdigest()
+
+
+def write_plan(path: str | Path, scenario: Scenario, p: Plan, basis: dict) -> Path:
+    """The plan file of ``p``, atomically: the basis and its identity, then the plan itself."""
+    doc = {
+        "format": FORMAT,
+        "kind": _KIND,
+        "scenario": scenario.name,
+        "identity": _identity(basis),
+        "basis": basis,
+        "plan": _encode(p),
+    }
+    try:
+        return atomic_write(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    except OSError as exc:
+        raise UserError(f"cannot write the plan {path}: {exc.strerror or exc}") from None
+
+
+def read_plan(path: str | Path, basis: dict) -> Plan:
+    """The plan in the file ``path``, if it was made for ``basis``; else :class:`PlanFileError`
+    naming the file and every value that differs."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise PlanFileError(f"--plan {path}: cannot read it as a plan file ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("kind") != _KIND:
+        raise PlanFileError(f"--plan {path}: not an onoff-cosim plan file (write one with: onoff-cosim schedule --out)")
+    if doc.get("format") != FORMAT:
+        raise PlanFileError(f"--plan {path}: plan format {doc.get('format')!r}, this onoff-cosim reads {FORMAT}")
+    saved = doc.get("basis")
+    if not isinstance(saved, dict) or doc.get("identity") != _identity(saved):
+        raise PlanFileError(f"--plan {path}: the file is damaged (its identity does not match its contents)")
+    if saved != basis:
+        differ = "\n- ".join(_differences(saved, basis))
+        raise PlanFileError(
+            f"--plan {path}: the plan was made for another scenario or code than this one:\n- {differ}\n"
+            "plan again with onoff-cosim schedule SCENARIO --out FILE"
+        )
+    try:
+        return _decode(Plan, doc["plan"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PlanFileError(f"--plan {path}: the file is damaged ({type(exc).__name__}: {exc})") from None
+
+
+def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
+    """The plan of ``basis`` from the cache (``$ONOFF_COSIM_CACHE/plans``), or ``make()``'s, then
+    cached; and whether it came from the cache. An entry that cannot be read is replaced."""
+    path = cache_dir() / "plans" / f"{_identity(basis)}.json"
+    if path.is_file():
+        try:
+            return read_plan(path, basis), True
+        except PlanFileError:
+            pass  # damaged or stale: plan again and replace it
+    p = make()
+    try:
+        doc = {"format": FORMAT, "kind": _KIND, "identity": _identity(basis), "basis": basis, "plan": _encode(p)}
+        atomic_write(path, json.dumps(doc, allow_nan=False))
+    except OSError:
+        pass  # an unwritable cache costs a second planning next time, nothing else
+    return p, False
+
+
+def _differences(saved: dict, now: dict, prefix: str = "") -> list[str]:
+    """Each value that differs between two bases, with its place ("sensing.measurements")."""
+    out = []
+    for key in sorted(set(saved) | set(now)):
+        a, b, where = saved.get(key, "unset"), now.get(key, "unset"), f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict) and "array" not in a:
+            out += _differences(a, b, where + ".")
+        elif a != b:
+            out.append(f"{where}: {_short(a)} in the plan, {_short(b)} now")
+    return out
+
+
+def _short(value) -> str:
+    if isinstance(value, dict) and set(value) == {"array", "dtype"}:
+        value = value["array"]
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _encode(value):
+    """Plain JSON of a plan's values: dataclasses as objects, arrays with their dtype,
+    non-finite floats as strings; exact (floats round-trip through their repr)."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _encode(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, np.ndarray):
+        return {"array": _encode(value.tolist()), "dtype": str(value.dtype)}
+    if isinstance(value, np.generic):
+        return _encode(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return {"float": repr(value)}
+    if isinstance(value, list | tuple):
+        return [_encode(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _encode(v) for k, v in value.items()}
+    return value
+
+
+def _decode(hint, data):
+    """The value of type ``hint`` that :func:`_encode` wrote as ``data``."""
+    if isinstance(data, dict) and set(data) == {"float"}:
+        return float(data["float"])
+    if isinstance(data, dict) and set(data) == {"array", "dtype"}:
+        return np.array(_decode(None, data["array"]), dtype=np.dtype(data["dtype"]))
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        hints = typing.get_type_hints(hint)
+        known = {f.name for f in dataclasses.fields(hint)}
+        if not isinstance(data, dict) or set(data) - known:
+            raise ValueError(f"{hint.__name__}: unexpected fields {sorted(set(data) - known)}")
+        return hint(**{k: _decode(hints[k], v) for k, v in data.items()})
+    options = [a for a in typing.get_args(hint) if a is not type(None)] if isinstance(hint, types.UnionType) else []
+    if data is not None and len(options) == 1:
+        return _decode(options[0], data)
+    if isinstance(data, list):
+        return tuple(_decode(None, v) for v in data)
+    return data
