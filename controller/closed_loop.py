@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from time import perf_counter
 
 import numpy as np
 
@@ -45,6 +46,20 @@ class _ResidualCriterion:
             return mean_stderr(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs)
 
         return F
+
+
+def _counted(F, progress, what: str):
+    """F, telling ``progress`` how many times it was evaluated (``what``: the stage)."""
+    if progress is None:
+        return F
+    count = [0]
+
+    def counted(m):
+        count[0] += 1
+        progress(f"{what}, {count[0]} evaluations")
+        return F(m)
+
+    return counted
 
 
 def _grid_search(F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float) -> tuple[np.ndarray, float]:
@@ -105,6 +120,7 @@ def choose_nominal_sequence(
     grid: int = 21,
     span: float = 3.0,
     coarse_samples: int = 4000,
+    progress=None,
 ) -> dict:
     r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
 
@@ -121,7 +137,8 @@ def choose_nominal_sequence(
     The prefix u(0..Tu-1) whose nominal state is nearest to the best mean (in the
     metric that maps it to the final error) comes from the exact subset-sum
     solver, and the nominal tail after Tu is that mean's optimal tail. The
-    returned ``criterion`` is re-estimated on independent draws.
+    returned ``criterion`` is re-estimated on independent draws. ``progress(text)``, if
+    given, hears each evaluation of the criterion.
     """
     times = model.check_times(times)
     bits0 = open_loop_plan(model).bits
@@ -130,8 +147,12 @@ def choose_nominal_sequence(
     solver = tail_solver(model)
     criterion = _ResidualCriterion(solver, Tu, root, np.random.default_rng(seed))
     axes = root[:, ::-1]
-    best_m, best_F = _grid_search(criterion.with_draws(coarse_samples), m0, axes, grid=grid, span=span)
-    best_m = _refine(criterion.with_draws(samples), best_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
+    coarse, fine = (
+        _counted(criterion.with_draws(n), progress, what)
+        for n, what in ((coarse_samples, "grid"), (samples, "refinement"))
+    )
+    best_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span)
+    best_m = _refine(fine, best_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
     bits, m_reached = _sequence_reaching(model, solver, best_m, Tu)
     F_check = criterion.with_draws_and_stderr(samples)  # independent draws: an unbiased estimate
     J = reduced_objective(model, times)
@@ -168,6 +189,8 @@ class ClosedLoopSchedule:
     stderr: float = 0.0
     scored: int = 0
     search: str = ""
+    search_s: float = 0.0  # seconds scoring sets of times
+    nominal_s: float = 0.0  # seconds choosing the candidates' nominal sequences
 
 
 def _schedule_search(model: DesignModel, a: int, delay: int):
@@ -180,7 +203,11 @@ def _schedule_search(model: DesignModel, a: int, delay: int):
     return ScheduleSearch(model, a, allowed)
 
 
-def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
+def _quiet(_text: str) -> None:
+    pass
+
+
+def _scored_sets(model, a, delay, bits0, samples, seed, max_sets, progress=_quiet):
     """Every set of times scored by J + E[rho] that can beat the best: J <= J + E[rho] (the
     residual is >= 0), so the sets are taken in increasing J (the compiled branch and bound
     of :mod:`._schedule_bb` lists all below a threshold) and the threshold rises to the best
@@ -200,6 +227,7 @@ def _scored_sets(model, a, delay, bits0, samples, seed, max_sets):
                 r = tail_residual(model, bits0, key, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
                 scored[key] = (float(J) + r, key, Tu)
                 best = min(best, float(J) + r)
+                progress(f"{len(scored)} sets scored, best {best:.6g}, all with J < {threshold:.6g} listed")
         if total > max_sets or len(scored) > max_sets:
             return sorted(scored.values()), len(scored), False
         if threshold >= best:
@@ -218,6 +246,7 @@ def closed_loop_schedule(
     top: int = 5,
     max_sets: int = 20_000,
     nominal_samples: int = 100_000,
+    progress=None,
 ) -> ClosedLoopSchedule:
     r"""Step 2 with the input constraint inside: the times that minimise the expected closed-loop cost.
 
@@ -233,33 +262,30 @@ def closed_loop_schedule(
     :func:`_scored_sets`; at most ``max_sets``, else the search says it stopped). The
     ``top`` best sets then get their nominal sequence chosen by
     :func:`choose_nominal_sequence`, and the lowest expected cost wins; its standard
-    error comes from the same independent draws.
+    error comes from the same independent draws. ``progress(text)``, if given, hears how
+    the search goes (sets scored, best score, the J every listed set is below).
     """
+    say = progress or _quiet
     a = model.check_measurement_count(a)
     if a == 0:
         raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
     bits0 = open_loop_plan(model).bits
-    scored, count, complete = _scored_sets(model, a, delay, bits0, samples, seed, max_sets)
-    best, candidates = None, []
-    for _, times, Tu in scored[:top]:
-        c = choose_nominal_sequence(model, times, Tu, samples=nominal_samples, seed=seed)
+    t0 = perf_counter()
+    scored, count, complete = _scored_sets(model, a, delay, bits0, samples, seed, max_sets, say)
+    search_s, best, candidates = perf_counter() - t0, None, []
+    for i, (_, times, Tu) in enumerate(scored[:top]):
+        step = f"{count} sets scored; nominal sequence {i + 1}/{min(top, len(scored))} {times}"
+        c = choose_nominal_sequence(
+            model, times, Tu, samples=nominal_samples, seed=seed, progress=lambda t, step=step: say(f"{step}, {t}")
+        )
         candidates.append((times, Tu, c["expected_cost"]))
         if best is None or c["expected_cost"] < best[0]["expected_cost"]:
             best = (c, times, Tu)
     c, times, Tu = best
     search = f"J-ordered, {count} sets scored" + ("" if complete else f", stopped at max_sets = {max_sets}")
-    return ClosedLoopSchedule(
-        tuple(times),
-        Tu,
-        c["bits"],
-        c["expected_cost"],
-        c["reduced_cost"],
-        c["criterion"],
-        tuple(candidates),
-        c["stderr"],
-        count,
-        search,
-    )
+    nominal_s = perf_counter() - t0 - search_s
+    parts = (c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates), c["stderr"])
+    return ClosedLoopSchedule(tuple(times), Tu, *parts, count, search, search_s, nominal_s)
 
 
 #: Tails longer than this get the trivial residual floor 0 in :func:`residual_floor`

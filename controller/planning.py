@@ -9,7 +9,7 @@ keys of a scenario file's tables: :class:`Sensing` (``[sensing]``) and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .model import DesignModel, ModelError
@@ -146,6 +146,7 @@ def plan(
     *,
     seed: int = 0,
     steps_to_act: int = 2,
+    progress=None,
 ) -> Plan:
     """Plan a motion with ``sensing.measurements`` measurements (the three steps of Section IV).
 
@@ -161,20 +162,21 @@ def plan(
     sequence for the predicted closed-loop cost (no shift rule: the score already counts
     what the tail can reach); Step 3 then checks the update policy on that plan. The
     predicted cost comes from the closed-loop schedule's independent draws when its single
-    update is kept, else from Step 3's Monte Carlo (seeded by ``seed``).
+    update is kept, else from Step 3's Monte Carlo (seeded by ``seed``). ``progress(text)``,
+    if given, hears which step runs and how a long search goes.
     """
+    say = progress or (lambda _text: None)
     a, delay, s = model.check_measurement_count(sensing.measurements), sensing.delay, settings
-    ol = open_loop_plan(
-        model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit
-    )
-    closed = None
+    say("Step 1, the open-loop sequence")
+    ol, closed = _open_loop(model, s), None
     if s.objective == "closed-loop" and a > 0 and sensing.times is None:
-        closed = _closed_loop_schedule(model, a, delay=delay, seed=seed)
+        closed = _closed_loop_schedule(model, a, delay=delay, seed=seed, progress=lambda t: say(f"Step 2, {t}"))
         ol, sched = _closed_loop_steps(model, closed, s)
         final = sched.times
     else:
+        say("Step 2, the measurement times")
         sched, final = _measurement_times(model, sensing, steps_to_act=steps_to_act)
-    upd = _updates(model, ol.bits, final, sensing, s, seed) if final else NO_UPDATE
+    upd = _updates(model, ol.bits, final, sensing, s, seed, say) if final else NO_UPDATE
     J = reduced_objective(model, final)
     if closed is not None and upd.times == (closed.Tu,):
         predicted, stderr = closed.expected_cost, closed.stderr
@@ -197,8 +199,16 @@ def plan(
     )
 
 
-def _updates(model: DesignModel, bits, times, sensing: Sensing, s: PlanningSettings, seed: int) -> UpdatePlan:
+def _open_loop(model: DesignModel, s: PlanningSettings) -> OpenLoopPlan:
+    """Step 1 with the settings' energy weight (eq. 23) and search bounds."""
+    return open_loop_plan(
+        model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit
+    )
+
+
+def _updates(model: DesignModel, bits, times, sensing: Sensing, s: PlanningSettings, seed: int, say) -> UpdatePlan:
     """Step 3 by the update policy: its update times and the expected residual after them."""
+    say(f"Step 3, the update times ({s.samples} Monte Carlo samples)")
     check = _UPDATE_POLICIES[sensing.update_policy]
     return check(model, bits, times, delay=sensing.delay, rel_tol=s.rel_tol, samples=s.samples, seed=seed)
 
@@ -209,10 +219,12 @@ def _floor(model: DesignModel, times, delay: int) -> ClosedLoopFloor:
     return closed_loop_floor(model, times, delay=delay)
 
 
-def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int) -> ClosedLoopSchedule:
+def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int, progress) -> ClosedLoopSchedule:
     from .closed_loop import closed_loop_schedule
 
-    return closed_loop_schedule(model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000)
+    return closed_loop_schedule(
+        model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000, progress=progress
+    )
 
 
 def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSettings):
@@ -221,5 +233,8 @@ def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSe
     from .openloop import open_loop_from_bits
 
     ol = open_loop_from_bits(model, cl.bits, energy_weight=s.energy_weight, C_act=s.C_act, method="closed-loop")
+    ol = replace(ol, solve_time=cl.nominal_s)  # the time choosing it, for the closed-loop cost
     message = f"closed-loop objective: {cl.search}; predicted {cl.expected_cost:.6g} +- {cl.stderr:.2g}"
-    return ol, ScheduleResult(cl.times, cl.reduced_cost, "closed-loop", cl.scored, True, message)
+    return ol, ScheduleResult(
+        cl.times, cl.reduced_cost, "closed-loop", cl.scored, True, message, solve_time=cl.search_s
+    )

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import sys
+import time
 
-__all__ = ["error", "info", "note", "warn"]
+__all__ = ["StatusLine", "error", "info", "note", "warn"]
 
 
 def info(message: str) -> None:
@@ -25,3 +26,38 @@ def warn(message: str) -> None:
 def error(message: str) -> None:
     """Why a command stops (its exit status says what kind)."""
     info(f"onoff-cosim: error: {message}")
+
+
+class StatusLine:
+    """One line on stderr that a long computation keeps rewriting: silent for its first
+    second (a quick step shows nothing), then at most five times a second, and ended by
+    :meth:`close` (the last text kept, with the time taken). Called with the text."""
+
+    def __init__(self, label: str, *, enabled: bool = True, after: float = 1.0):
+        self.label, self.enabled, self.after = label, enabled, after
+        self.t0 = time.perf_counter()
+        self._shown, self._last, self._width, self._text = False, 0.0, 0, ""
+
+    def __call__(self, text: str) -> None:
+        self._text = text
+        now = time.perf_counter()
+        if not self.enabled or now - self.t0 < self.after or now - self._last < 0.2:
+            return
+        self._last, self._shown = now, True
+        self._write(f"{self.label}: {text} ({now - self.t0:.0f} s)")
+
+    def _write(self, line: str) -> None:
+        import shutil
+
+        width = shutil.get_terminal_size((100, 20)).columns - 1  # a wrapped line cannot be rewritten
+        line = line if len(line) <= width else line[: width - 3] + "..."
+        sys.stderr.write("\r" + line.ljust(self._width))
+        sys.stderr.flush()
+        self._width = len(line)
+
+    def close(self) -> None:
+        if self._shown:
+            self._write(f"{self.label}: {self._text} ({time.perf_counter() - self.t0:.1f} s)")
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self._shown = False

@@ -225,7 +225,7 @@ def run_campaign(
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
-    scenario, p, sha256 = _planned(scenario_ref, plant, objective, change, plan_file, plan_cache)
+    scenario, p, sha256 = _planned(scenario_ref, plant, objective, change, plan_file, plan_cache, progress)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
@@ -258,7 +258,7 @@ def run_campaign(
     return camp
 
 
-def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_cache):
+def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_cache, progress: bool):
     """The campaign's scenario (``objective`` overrides its ``[planning] objective``), its plant
     FMU's sha256 (the FMU checked first: a wrong map fails before the planning) and its plan,
     from ``plan_file``, the cache or made (:func:`..config.plans.scenario_plan`), with ``change``."""
@@ -268,5 +268,5 @@ def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_c
     sha256 = None
     if plant == "fmu":
         sha256 = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act).info.sha256
-    p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache)
+    p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache, progress=progress)
     return scenario, (apply_change(p, scenario, change) if change is not None else p), sha256

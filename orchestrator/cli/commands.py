@@ -41,7 +41,12 @@ def _plan_for(args, scenario, measurements=None, seed: int = 0):
     plan_file = getattr(args, "plan", None)
     try:
         return scenario_plan(
-            scenario, measurements, seed=seed, plan_file=plan_file, cache=not getattr(args, "replan", False)
+            scenario,
+            measurements,
+            seed=seed,
+            plan_file=plan_file,
+            cache=not getattr(args, "replan", False),
+            progress=not (getattr(args, "json", False) or getattr(args, "quiet", False)),
         )
     except ModelError as exc:
         raise UserError(f"{scenario.source}: {exc}") from None

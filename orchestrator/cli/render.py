@@ -41,6 +41,7 @@ def print_schedule(scenario, p, out: dict) -> None:
     )
     print(f"  times           {tuple(m['times'])}{shifted}")
     print(f"  reduced cost    {m['reduced_cost']:.2f}")
+    print(f"  search          {m['search_message']} ({m['search_s']:.2g} s)")
     print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
     print(f"  times           {tuple(u['times'])}")
     print(

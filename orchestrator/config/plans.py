@@ -10,7 +10,7 @@ from onoff_cosim.controller.openloop import open_loop_from_bits
 from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.updates import NO_UPDATE
 
-from ..notes import info, note
+from ..notes import StatusLine, info, note
 from .planfile import cached_plan, effective_sensing, plan_basis, read_plan
 from .scenario import Scenario
 
@@ -24,6 +24,7 @@ def scenario_plan(
     seed: int = 0,
     plan_file: str | Path | None = None,
     cache: bool = True,
+    progress: bool = False,
 ) -> Plan:
     """The offline plan of a scenario; its verification Monte Carlo uses ``seed`` (0 for runs
     and campaigns, so the plan does not change with their seeds). Fixed measurement times in
@@ -31,23 +32,30 @@ def scenario_plan(
 
     With ``plan_file`` the plan is that file's (:func:`.planfile.read_plan` refuses one made
     for anything else); else it comes from the plan cache when the cache holds it (unless
-    ``cache`` is off), and is made and cached when not."""
+    ``cache`` is off), and is made and cached when not. With ``progress``, planning that
+    takes over a second says on stderr what it is doing."""
     basis = plan_basis(scenario, measurements, seed)
     if plan_file is not None:
         p = read_plan(plan_file, basis)
         info(f"{scenario.name}: plan from {plan_file}")
     elif cache:
-        p, hit = cached_plan(basis, lambda: _make(scenario, measurements, seed))
+        p, hit = cached_plan(basis, lambda: _make(scenario, measurements, seed, progress))
         if hit:
             info(f"{scenario.name}: plan from cache")
     else:
-        p = _make(scenario, measurements, seed)
+        p = _make(scenario, measurements, seed, progress)
     _note_time_limits(scenario, p)
     return p
 
 
-def _make(scenario: Scenario, measurements: int | None, seed: int) -> Plan:
-    return plan(scenario.model, effective_sensing(scenario, measurements), scenario.planning, seed=seed)
+def _make(scenario: Scenario, measurements: int | None, seed: int, progress: bool) -> Plan:
+    line = StatusLine(f"planning {scenario.name}", enabled=progress)
+    try:
+        return plan(
+            scenario.model, effective_sensing(scenario, measurements), scenario.planning, seed=seed, progress=line
+        )
+    finally:
+        line.close()
 
 
 def _note_time_limits(scenario: Scenario, p: Plan) -> None:

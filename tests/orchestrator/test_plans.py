@@ -141,3 +141,31 @@ def test_the_plan_basis_leaves_out_what_only_the_run_uses(tmp_path):
     assert plan_basis(a) == plan_basis(b) != plan_basis(c)
     assert plan_basis(a, 2) != plan_basis(a) and plan_basis(a, seed=1) != plan_basis(a)
     assert Path(a.source).parent == tmp_path
+
+
+def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys):
+    """Planning longer than a second shows its steps on stderr; the times it reports are real."""
+    plan_path = tmp_path / "plan.json"
+    argv = ("schedule", "paper-tmsu-high", "--objective", "closed-loop", "--replan", "--out", str(plan_path))
+    code, out, err = _run(capsys, *argv)
+    assert code == 0 and "planning paper-tmsu-high: Step 2, " in err and "sets scored" in err
+    assert "planning" not in out
+    saved = json.loads(plan_path.read_text())["plan"]
+    assert saved["schedule"]["solve_time"] > 0.01 and saved["open_loop"]["solve_time"] > 0.1
+
+
+def test_the_status_line_is_silent_when_quick_or_disabled(capsys):
+    from onoff_cosim.orchestrator.notes import StatusLine
+
+    quick = StatusLine("quick")
+    quick("step one")
+    quick.close()
+    off = StatusLine("off", enabled=False, after=0.0)
+    off("step one")
+    off.close()
+    assert capsys.readouterr().err == ""
+    slow = StatusLine("slow", after=0.0)
+    slow("step two")
+    slow.close()
+    err = capsys.readouterr().err
+    assert err.startswith("\rslow: step two (") and err.endswith(" s)\n")
