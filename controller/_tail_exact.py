@@ -413,6 +413,11 @@ def _check_gap(gap) -> float:
     return float(gap)
 
 
+#: Seconds each planning search may take by default (``[planning] time_limit``): the open
+#: loop, the measurement times and long tails stop there with their incumbent and bound.
+SEARCH_TIME_LIMIT = 30.0
+
+
 def run_in_slices(run_slice, f: np.ndarray, *, time_limit: float, open_bound) -> tuple[float, str]:
     """Drive a resumable compiled search whose ``f = [incumbent, least gap-cut bound]``.
 

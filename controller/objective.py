@@ -8,6 +8,7 @@ from time import perf_counter
 
 import numpy as np
 
+from ._tail_exact import SEARCH_TIME_LIMIT
 from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
 
@@ -134,7 +135,7 @@ def schedule_measurements(
     allowed=None,
     max_exhaustive: int = 2_000,
     gap: float = 0.0,
-    time_limit: float = 30.0,
+    time_limit: float = SEARCH_TIME_LIMIT,
 ) -> ScheduleResult:
     """Best ``a`` measurement times minimising the reduced objective, eq. (18).
 

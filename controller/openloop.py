@@ -9,6 +9,7 @@ import numpy as np
 
 from . import _tail_exact
 from ._jit import njit
+from ._tail_exact import SEARCH_TIME_LIMIT
 from .model import DesignModel, ModelError
 from .objective import open_loop_covariance
 from .switching import switch_ons, switching_energy, transitions
@@ -166,7 +167,7 @@ def open_loop_plan(
     energy_weight: float = 0.0,
     C_act: float = 1e-9,
     gap: float | None = None,
-    time_limit: float = 30.0,
+    time_limit: float = SEARCH_TIME_LIMIT,
 ) -> OpenLoopPlan:
     r"""Step 1: the optimal open-loop sequence from the mean initial state, with a certificate.
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from ._tail_exact import SEARCH_TIME_LIMIT
 from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .model import DesignModel, ModelError
 from .objective import ScheduleResult, reduced_objective, schedule_measurements, shift_earlier
@@ -83,7 +84,7 @@ class PlanningSettings:
     energy_weight: float = 0.0
     C_act: float = 1e-9
     open_loop_gap: float | None = None
-    time_limit: float = 30.0
+    time_limit: float = SEARCH_TIME_LIMIT
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:

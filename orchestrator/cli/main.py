@@ -7,6 +7,7 @@ import signal
 import sys
 
 from onoff_cosim.controller.model import ModelError
+from onoff_cosim.controller.planning import OBJECTIVES
 from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builtin_models
 
 from ..config.scenario import BUILTIN_SCENARIOS, ScenarioError
@@ -70,7 +71,7 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
             (
                 ("--objective",),
                 dict(
-                    choices=("paper", "closed-loop"),
+                    choices=OBJECTIVES,
                     help="what Step 2 minimises: the paper's reduced objective or the predicted closed-loop "
                     "cost (default: the scenario's [planning] objective; the paper-* scenarios pin paper)",
                 ),

@@ -136,7 +136,7 @@ def _table1(scen: dict, plans: dict, campaigns: dict, bf: dict, checks: dict) ->
 
 def _variants(high_plan, high, seed: int):
     """The high-disturbance rows again with the nominal sequence (and the times) chosen for the closed loop:
-    with the paper's times, and as ``plan(objective="closed-loop")`` plans them (what ``schedule
+    with the paper's times, and as ``plan()` with `objective = "closed-loop"`` plans them (what ``schedule
     --objective closed-loop`` gives), with one update and with an update after every measurement."""
     chosen = choose_nominal_sequence(high, high_plan.measurement_times, high_plan.updates.times[-1], seed=seed)
     closed = plan(high, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"), seed=seed)
