@@ -11,7 +11,7 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import atomic_path, atomic_paths, atomic_write
+from .files import atomic_path, atomic_paths, atomic_write, open_lock
 from .fmu import (
     INTERFACES,
     CoSimulationFMU,
@@ -50,6 +50,7 @@ __all__ = [
     "atomic_path",
     "atomic_paths",
     "atomic_write",
+    "open_lock",
     "build_description",
     "build_fmu",
     "builtin_fmu",

@@ -7,22 +7,38 @@ the orchestrator's recordings, tables, reports and campaign chunks use the same 
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_paths", "atomic_write", "partial_name", "pid_alive", "sweep_partials"]
+__all__ = ["atomic_path", "atomic_paths", "atomic_write", "open_lock", "partial_name", "pid_alive", "sweep_partials"]
 
 
 def partial_name(path: Path) -> Path:
-    """The temporary sibling of *path*: hidden, tagged with the process id, same suffix.
+    """A new temporary sibling of *path*, to be renamed over it: ``NAME`` inside a private
+    folder ``.NAME.PID.RANDOM.partial`` (mode 0700) beside *path*.
 
-    ``.NAME.PID.partial.SUFFIX``: hidden, so globs for finished files skip it; with the
-    suffix kept, so writers that infer the format from it (matplotlib, ``numpy.savez``)
-    write the right thing.
+    The folder's name cannot be guessed and it is made with ``mkdir`` (which fails on
+    anything already there), and nobody else may create entries inside it, so no link
+    planted in the output folder is ever followed by a writer; the file keeps its name,
+    so writers that infer the format from the suffix (matplotlib, ``numpy.savez``) write
+    the right thing. :func:`_discard` removes the folder.
     """
-    return path.with_name(f".{path.name}.{os.getpid()}.partial{path.suffix}")
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".partial", dir=path.parent)
+    return Path(folder) / path.name
+
+
+def _discard(tmp: Path) -> None:
+    """Remove a temporary of :func:`partial_name` (its private folder too); never follows a link."""
+    tmp.unlink(missing_ok=True)
+    try:
+        tmp.parent.rmdir()
+    except OSError:
+        pass
 
 
 def pid_alive(pid: int) -> bool:
@@ -37,11 +53,36 @@ def pid_alive(pid: int) -> bool:
 
 
 def sweep_partials(path: Path) -> None:
-    """Remove temporary siblings of *path* left by processes that died mid-write (kill -9)."""
+    """Remove temporary siblings of *path* left by processes that died mid-write (kill -9):
+    a private folder with what it holds, or a file or link (removed, never followed)."""
+    import shutil
+
     for stale in path.parent.glob(f".{path.name}.*.partial*"):
         pid = stale.name[len(path.name) + 2 :].split(".", 1)[0]
-        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+        if not (pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid))):
+            continue
+        if stale.is_dir() and not stale.is_symlink():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
             stale.unlink(missing_ok=True)
+
+
+def _check_replaceable(path: Path) -> None:
+    """A target a rename can replace: absent, a file or a link (a folder cannot be), checked
+    before any file of a set is replaced."""
+    if path.is_dir() and not path.is_symlink():
+        raise IsADirectoryError(21, f"{path} is a folder, not a file it can replace", str(path))
+
+
+def open_lock(path: Path) -> int:
+    """A lock file's descriptor, opened read-write without following a link at *path*
+    (``O_NOFOLLOW``: a planted link fails with ELOOP instead of being written through)."""
+    try:
+        return os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OSError(exc.errno, "a symbolic link where a lock file belongs; remove it", str(path)) from None
+        raise
 
 
 @contextmanager
@@ -58,19 +99,23 @@ def atomic_paths(*paths: str | os.PathLike) -> Iterator[list[Path]]:
     for path in paths:
         path.parent.mkdir(parents=True, exist_ok=True)
         sweep_partials(path)
-    tmps = [partial_name(p) for p in paths]
+        _check_replaceable(path)
+    tmps: list[Path] = []
     try:
+        tmps.extend(partial_name(p) for p in paths)
         yield tmps
-        lock = os.open(paths[0].with_name(f".{paths[0].name}.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+        lock = open_lock(paths[0].with_name(f".{paths[0].name}.lock"))
         try:
             fcntl.flock(lock, fcntl.LOCK_EX)
+            for path in paths:
+                _check_replaceable(path)
             for tmp, path in zip(tmps, paths, strict=True):
                 os.replace(tmp, path)
         finally:
             os.close(lock)
     finally:
         for tmp in tmps:
-            tmp.unlink(missing_ok=True)
+            _discard(tmp)
 
 
 @contextmanager
@@ -84,12 +129,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sweep_partials(path)
+    _check_replaceable(path)
     tmp = partial_name(path)
     try:
         yield tmp
-        os.replace(tmp, path)
+        os.replace(tmp, path)  # a link at *path* is replaced, not followed
     finally:
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
 
 
 def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import pickle
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,8 +16,9 @@ import numpy as np
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.plant_fmu import sweep_unpacked
 
+from ..config.limits import check_memory
 from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario_plan
-from ..config.scenario import load_scenario
+from ..config.scenario import Scenario, load_scenario
 from ..errors import RunFailed, UserError
 from ..sim.fmuplant import map_fmu
 from . import store
@@ -157,21 +159,26 @@ def _worker_init() -> None:
     die_with_parent()
 
 
-def _execute_local(tasks: list[ChunkTask], *, workers: int, finished) -> None:
-    """Chunks on local worker processes. On Ctrl-C, SIGTERM, a failed chunk or a dead worker
-    the pool is stopped at once (workers killed, pending chunks dropped): what completed is kept."""
+def _execute_local(tasks, *, workers: int, finished) -> None:
+    """Chunks on local worker processes, at most two a worker submitted at a time (the task
+    list is never built whole). On Ctrl-C, SIGTERM, a failed chunk or a dead worker the pool
+    is stopped at once (workers killed, pending chunks dropped): what completed is kept."""
     import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
     try:
-        futures = {pool.submit(run_chunk, task): task for task in tasks}
-        for fut in as_completed(futures):
-            try:
-                rows = fut.result()
-            except BrokenProcessPool:
-                raise RunFailed("a worker process died (killed from outside, or out of memory)") from None
-            finished(rows)
+        pending = {pool.submit(run_chunk, task) for task in itertools.islice(tasks, 2 * workers)}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                try:
+                    rows = fut.result()
+                except BrokenProcessPool:
+                    raise RunFailed("a worker process died (killed from outside, or out of memory)") from None
+                finished(rows)
+                pending.update(pool.submit(run_chunk, task) for task in itertools.islice(tasks, 1))
     finally:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.kill()
@@ -179,17 +186,25 @@ def _execute_local(tasks: list[ChunkTask], *, workers: int, finished) -> None:
         sweep_unpacked()  # the FMU folders of workers killed mid-chunk
 
 
-def _execute(tasks: list[ChunkTask], *, workers: int, dask_address: str | None, finished) -> None:
-    """Run the chunks serially, on local worker processes or on a Dask cluster; ``finished(rows)``
-    is called as each completes."""
+#: Chunks a Dask scheduler holds at a time (the rest are submitted as these complete).
+DASK_WINDOW = 64
+
+
+def _execute(tasks, *, chunks: int, workers: int, dask_address: str | None, finished) -> None:
+    """Run ``chunks`` chunks (``tasks``, an iterator) serially, on local worker processes or
+    on a Dask cluster; ``finished(rows)`` is called as each completes."""
+    tasks = iter(tasks)
     if dask_address:
         from distributed import as_completed as dask_completed
 
         with _dask_client(dask_address) as client:
-            futures = [client.submit(run_chunk, task, pure=False) for task in tasks]
-            for fut in dask_completed(futures):
+            submit = lambda task: client.submit(run_chunk, task, pure=False)  # noqa: E731
+            running = dask_completed([submit(task) for task in itertools.islice(tasks, DASK_WINDOW)])
+            for fut in running:
                 finished(fut.result())
-    elif workers > 1 and len(tasks) > 1:
+                for task in itertools.islice(tasks, 1):
+                    running.add(submit(task))
+    elif workers > 1 and chunks > 1:
         _execute_local(tasks, workers=workers, finished=finished)
     else:
         for task in tasks:
@@ -225,7 +240,7 @@ def run_campaign(
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
-    scenario, p, sha256 = _planned(scenario_ref, plant, objective, change, plan_file, plan_cache, progress)
+    scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
@@ -237,11 +252,11 @@ def run_campaign(
         results = store.prepare_out(out, record, resume)
         bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
         bar.advance(sum(len(v["index"]) for v in results.values()))
-        tasks = [
+        starts = [s for s in range(0, samples, CHUNK) if s not in results] if results else range(0, samples, CHUNK)
+        tasks = (
             ChunkTask(scenario_ref, tuple(range(s, min(s + CHUNK, samples))), seed, plant, solver, open_loop, p)
-            for s in range(0, samples, CHUNK)
-            if s not in results
-        ]
+            for s in starts
+        )
 
         def finished(rows: dict) -> None:
             start = int(rows["index"][0])
@@ -250,7 +265,7 @@ def run_campaign(
             bar.advance(len(rows["index"]))
 
         t0 = time.perf_counter()
-        _execute(tasks, workers=workers, dask_address=dask_address, finished=finished)
+        _execute(tasks, chunks=len(starts), workers=workers, dask_address=dask_address, finished=finished)
         wall = time.perf_counter() - t0
         rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
         camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p)
@@ -258,11 +273,12 @@ def run_campaign(
     return camp
 
 
-def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_cache, progress: bool):
+def _planned(scenario_ref: str, samples: int, plant: str, objective, change, plan_file, plan_cache, progress: bool):
     """The campaign's scenario (``objective`` overrides its ``[planning] objective``), its plant
     FMU's sha256 (the FMU checked first: a wrong map fails before the planning) and its plan,
     from ``plan_file``, the cache or made (:func:`..config.plans.scenario_plan`), with ``change``."""
     scenario = load_scenario(scenario_ref)
+    _check_size(scenario, samples)
     if objective is not None:
         scenario = scenario.with_planning(objective=objective)
     sha256 = None
@@ -270,3 +286,11 @@ def _planned(scenario_ref: str, plant: str, objective, change, plan_file, plan_c
         sha256 = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act).info.sha256
     p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache, progress=progress)
     return scenario, (apply_change(p, scenario, change) if change is not None else p), sha256
+
+
+def _check_size(scenario: Scenario, samples: int) -> None:
+    """The per-sample results (held until the campaign ends, then copied into the Parquet
+    table: about three times their size) must fit in memory."""
+    n = scenario.model.n_states
+    per_sample = 8 * (len(FIELDS) - 2 + 2 * n)
+    check_memory(3 * samples * per_sample, f"--samples {samples}", "run fewer samples, or several campaigns")

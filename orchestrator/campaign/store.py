@@ -15,7 +15,7 @@ import numpy as np
 
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.controller.stats import mean_stderr
-from onoff_cosim.plant_fmu import atomic_path, atomic_write
+from onoff_cosim.plant_fmu import atomic_path, atomic_write, open_lock
 
 from ..config.scenario import Scenario
 from ..errors import UserError
@@ -208,13 +208,19 @@ def prepare_out(out: Path, record: dict, resume: bool) -> dict[int, dict]:
 @contextmanager
 def exclusive(out: Path):
     """Hold ``out/.lock`` (an flock, released when the process ends, however it ends): one
-    campaign at a time writes a folder."""
+    campaign at a time writes a folder. The lock is never truncated and a link planted in
+    its place is refused, not written through (:func:`~onoff_cosim.plant_fmu.open_lock`)."""
+    import errno
     import fcntl
 
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+        fd = open_lock(out / ".lock")
     except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UserError(
+                f"{out / '.lock'} is a symbolic link; remove it (a campaign lock is a plain file)"
+            ) from None
         raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
     try:
         try:
@@ -222,8 +228,7 @@ def exclusive(out: Path):
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
             raise UserError(f"{out}: another campaign (pid {holder}) is writing to this folder") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        os.pwrite(fd, f"{os.getpid():<20}".encode(), 0)  # a fixed width: no truncation needed
         yield
     finally:
         os.close(fd)

@@ -244,6 +244,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         info("onoff-cosim: interrupted")
         return 130
+    except OSError as exc:  # the environment: a full disk, a read-only folder, a planted link
+        where = f"{exc.filename}: " if exc.filename else ""
+        error(f"{where}{exc.strerror or exc}")
+        return cmd.EXIT_USER_ERROR
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -29,6 +29,7 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
+from .limits import check_memory
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -262,13 +263,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     meta = Table(src, data, "scenario", required=False)
     meta.check_unknown({"description", "extends"})
     model = _design_model(src, data)
+    planning = read_table(Table(src, data, "planning", required=False), PlanningSettings)
+    _check_sizes(src, model, planning)
     return Scenario(
         name=name,
         source=str(path),
         description=meta.get("description", "", kind=str),
         model=model,
         sensing=_sensing(src, data, model),
-        planning=read_table(Table(src, data, "planning", required=False), PlanningSettings),
+        planning=planning,
         disturbance=read_table(Table(src, data, "disturbance", required=False), Disturbance),
         plant=_plant_spec(src, data, model, path.parent),
         text=text,
@@ -295,6 +298,16 @@ def _design_model(src, data: dict) -> DesignModel:
         return DesignModel(**values)
     except ModelError as exc:
         raise where.get(exc.field, where["A"]).error(exc.field, message_of(exc)) from None
+
+
+def _check_sizes(src, model: DesignModel, planning: PlanningSettings) -> None:
+    """The horizon's tables (A^0..A^N and the covariances, a few n x n matrices a step) and
+    Step 3's Monte Carlo (draws and trajectories, a few numbers a sample, state and step) must
+    fit in memory; refused before anything is allocated, naming the key."""
+    n, m, p = model.n_states, model.Bw.shape[1], model.n_outputs
+    check_memory(8 * 8 * (model.N + 1) * n * n, f"{src}: [task] N = {model.N}", "choose a shorter horizon")
+    need = 8 * 4 * planning.samples * (model.N * (m + p + 2 * n) + n)
+    check_memory(need, f"{src}: [planning] samples = {planning.samples}", "ask for fewer samples")
 
 
 def _sensing(src, data: dict, model: DesignModel) -> Sensing:

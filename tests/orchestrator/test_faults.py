@@ -193,8 +193,8 @@ def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatc
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(recording, "_series_to", broken)
-    with pytest.raises(OSError):
-        main(["run", "--seed", "2", "--rrd", str(rrd)])
+    code, _, err = _run(capsys, "run", "--seed", "2", "--rrd", str(rrd))
+    assert code == 2 and "No space left on device" in err  # an environment error, no traceback
     monkeypatch.undo()
     assert (rrd.read_bytes(), rrd.with_suffix(".parquet").read_bytes()) == first  # neither was replaced
     assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
@@ -361,3 +361,74 @@ def test_a_state_local_with_a_start_value_sets_x0(tmp_path):
     with CoSimulation(by_locals, p) as a, CoSimulation(by_params, p) as b:
         for seed in range(3):
             assert np.array_equal(a.run(seed, log=False).final_state, b.run(seed, log=False).final_state)
+
+
+def test_no_write_follows_a_planted_link(tmp_path, capsys):
+    """Links planted at the recording, at every name a temporary could take, and at the lock:
+    the recording replaces its link, nothing is written through any of them (issue 19, item 1)."""
+    victim = tmp_path / "victim"
+    victim.write_bytes(b"precious")
+    out = tmp_path / "out"
+    out.mkdir()
+    for pid in range(os.getpid(), os.getpid() + 50):  # the old predictable names, for the next pids
+        (out / f".x.rrd.{pid}.partial.rrd").symlink_to(victim)
+        (out / f".x.parquet.{pid}.partial.parquet").symlink_to(victim)
+    (out / "x.rrd").symlink_to(victim)
+    (out / "x.parquet").symlink_to(victim)
+    assert _run(capsys, "run", "--plant", "discrete", "--rrd", str(out / "x.rrd"))[0] == 0
+    assert victim.read_bytes() == b"precious"
+    for name in ("x.rrd", "x.parquet"):
+        assert not (out / name).is_symlink() and (out / name).stat().st_size > 100
+    (out / ".y.rrd.lock").symlink_to(victim)
+    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", str(out / "y.rrd"))
+    assert code == 2 and ".y.rrd.lock" in err and "symbolic link" in err
+    assert victim.read_bytes() == b"precious" and not (out / "y.rrd").exists()
+
+
+def test_a_planted_campaign_lock_link_is_refused_and_not_truncated(tmp_path, capsys):
+    victim = tmp_path / "victim"
+    victim.write_bytes(b"precious")
+    out = tmp_path / "mc"
+    out.mkdir()
+    (out / ".lock").symlink_to(victim)
+    code, _, err = _run(capsys, "montecarlo", "paper-smsu", "--plant", "discrete", "--samples", "5", "--out", str(out))
+    assert code == 2 and "symbolic link" in err
+    assert victim.read_bytes() == b"precious"
+
+
+def test_a_recording_pair_whose_series_is_a_folder_replaces_neither(tmp_path, capsys):
+    rrd = tmp_path / "x.rrd"
+    rrd.write_bytes(b"the previous recording")
+    (tmp_path / "x.parquet").mkdir()
+    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", str(rrd))
+    assert code == 2 and "x.parquet" in err and "is a folder" in err
+    assert rrd.read_bytes() == b"the previous recording"
+
+
+@pytest.mark.parametrize(
+    ("argv", "body", "message"),
+    [
+        (
+            ("montecarlo", "paper-smsu", "--samples", str(10**12), "--plant", "discrete"),
+            None,
+            "--samples 1000000000000",
+        ),
+        (("schedule",), "[planning]\nsamples = 100000000000\n", "[planning] samples = 100000000000"),
+        (("schedule",), "[task]\nN = 1000000000\n", "[task] N = 1000000000"),
+    ],
+)
+def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, capsys, argv, body, message):
+    """Refused at once with the memory it would need (issue 19, item 4); nothing written."""
+    import resource
+
+    if body is not None:
+        path = tmp_path / "big.toml"
+        path.write_text('[scenario]\nextends = "paper-smsu"\n' + body)
+        argv = (*argv, str(path))
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    code, out, err = (
+        _run(capsys, *argv, "--out", str(tmp_path / "out")) if argv[0] == "montecarlo" else _run(capsys, *argv)
+    )
+    assert code == 2 and message in err and "of memory, more than half of this machine's" in err
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB: nothing large was allocated
+    assert not (tmp_path / "out").exists()
