@@ -417,11 +417,20 @@ def _identify_plant(args):
 def cmd_identify(args) -> int:
     from ..sim.identify import identify
 
+    if not args.max_fit_error > 0:
+        raise UserError(f"--max-fit-error must be a positive relative error, got {args.max_fit_error}")
     plant, name, scale = _identify_plant(args)
     try:
         result = identify(plant, seed=args.seed, state_scale=scale)
     finally:
         plant.close()
+    if result.fit_error > args.max_fit_error:
+        raise UserError(
+            f"identify {name}: the best linear (A, B) still leaves a relative error of {result.fit_error:.3g} "
+            f"(more than --max-fit-error {args.max_fit_error:g}), so run would refuse it too. The plant is not "
+            f"x+ = A x + B u in the mapped state ({', '.join(plant.spec.map.state)}) around x = 0: map every "
+            "state that matters, or check for an offset, an unmapped input or saturation"
+        )
     out = {**result.to_json(), "source": name, "state": list(plant.spec.map.state)}
     render.emit_json(out) if args.json else render.print_identification(result, out, name)
     return 0

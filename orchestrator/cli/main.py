@@ -124,6 +124,12 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation (default 0)")
+    p.add_argument(
+        "--max-fit-error",
+        type=float,
+        default=0.01,
+        help="refuse a fit whose relative error is larger (default 0.01, as [plant] model_tolerance)",
+    )
     p.set_defaults(func=cmd.cmd_identify)
 
 

@@ -301,7 +301,11 @@ def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
 
 def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
-    assert code == 2 and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act, der(theta), der(omega))" in err
+    assert (
+        code == 2
+        and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act, der(theta), der(omega))"
+        in err
+    )
 
 
 def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):
@@ -332,3 +336,16 @@ def test_viewer_arguments_are_rerun_script_arguments():
     code = "import sys; from onoff_cosim.orchestrator.cli.main import build_parser; build_parser(); print('rerun' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
+    """A one-state fit of the two-state leg leaves 9 % of the response unexplained: exit 2
+    with the error and what to check, not a model that `run` then refuses (issue 18)."""
+    from onoff_cosim.plant_fmu import builtin_source_dir
+
+    leg = str(builtin_source_dir("PiezoLeg"))
+    code, out, err = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json")
+    assert code == 2 and out == ""
+    assert "relative error of 0.09" in err and "--max-fit-error 0.01" in err and "(theta)" in err
+    code, out, _ = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", "0.2")
+    assert code == 0 and 0.05 < json.loads(out)["fit_error"] < 0.2
