@@ -19,15 +19,15 @@ from onoff_cosim.controller.online import ControlStep, OnlineController
 from onoff_cosim.controller.openloop import nominal_trajectory
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.controller.switching import switch_ons, switching_energy
-from onoff_cosim.plant_fmu import unpack_fmu
+from onoff_cosim.plant_fmu import FMUStepError, unpack_fmu
 
 from ..config.scenario import Scenario
-from ..errors import UserError
+from ..errors import RunFailed, UserError
 from .fmuplant import FMUPlant, MappedFMU, check_design_model, map_fmu
 from .isolation import Child, ChildFailure, step_error
 from .loop import LoopOutcome, run_closed_loop
 from .observers import RunLog, RunObserver
-from .plant import Counters, DiscretePlant, PlantError
+from .plant import Counters, DiscretePlant
 
 __all__ = ["CoSimulation", "RunLog", "RunResult"]
 
@@ -264,9 +264,13 @@ class _IsolatedLoop:
 
         try:
             self._child = Child(factory, step_timeout=mapped.spec.step_timeout, name=mapped.name)
-        except ChildFailure as failure:
+        except (ChildFailure, FMUStepError) as exc:  # a plant failure (exit 3), not the user's mistake
             self.close()
-            raise PlantError(str(self._error(failure))) from None
+            why = exc.why if isinstance(exc, ChildFailure) else str(exc)
+            raise RunFailed(
+                f"{mapped.name} failed before the run, while it was loaded and probed (a reset check and one "
+                f"control period from x(0)): {why}"
+            ) from None
         except BaseException:
             self.close()
             raise

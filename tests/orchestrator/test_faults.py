@@ -432,3 +432,11 @@ def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, cap
     assert code == 2 and message in err and "of memory, more than half of this machine's" in err
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB: nothing large was allocated
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("fault", "why"), [(4, "died with signal SIGSEGV"), (5, "the model reports a fault")])
+def test_a_plant_failing_in_its_pre_run_probe_exits_3(tmp_path, capsys, fault, why):
+    """A crash or an FMI error while the FMU is probed is the plant's failure (exit 3), not the
+    user's (it was exit 2, issue 18)."""
+    code, out, err = _run(capsys, "run", _scenario(tmp_path, fault, at=0.0), "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 3 and "failed before the run, while it was loaded and probed" in err and why in err
