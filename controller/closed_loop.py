@@ -104,10 +104,23 @@ def _sequence_reaching(model: DesignModel, solver: TailSolver, m: np.ndarray, Tu
     B = model.B[:, 0]
     cols = np.stack([P[Tu - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(Tu)])
     free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ B * model.levels[0] for i in range(Tu)], axis=0)
-    prefix, _ = nearest_subset_sum(cols @ Mfin.T, Mfin @ (m - free))
+    prefix = _nearest_prefix(model, cols @ Mfin.T, Mfin @ (m - free))
     reached = free + cols.T @ prefix
     tail = solver.solve(reached, Tu).bits
     return np.concatenate([prefix, tail]).astype(np.int8), reached
+
+
+def _nearest_prefix(model: DesignModel, G: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The prefix bits nearest ``target``: exact up to :data:`.tails.EXACT_TAIL_LENGTH` inputs,
+    beyond within the default gap (:func:`.openloop.default_gap`) by the certified search in
+    slices (a prefix of 90 inputs has no exact answer in reasonable time, and Ctrl-C must be heard)."""
+    from ._tail_exact import SEARCH_TIME_LIMIT, ExactTailKernel
+    from .openloop import default_gap
+    from .tails import EXACT_TAIL_LENGTH
+
+    if G.shape[0] <= EXACT_TAIL_LENGTH:
+        return nearest_subset_sum(G, target)[0]
+    return ExactTailKernel(G).search(target, gap=default_gap(model), time_limit=SEARCH_TIME_LIMIT).bits
 
 
 def choose_nominal_sequence(

@@ -14,7 +14,11 @@ import pytest
 
 from onoff_cosim.orchestrator.cli.main import main
 
-CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))"]
+CLI = [
+    sys.executable,
+    "-c",
+    "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))",
+]
 
 
 def _scenario(tmp_path, N: int, a: int, planning: str = "") -> str:
@@ -65,6 +69,27 @@ def test_ctrl_c_stops_planning_within_a_second(tmp_path):
     code = proc.wait(timeout=10)
     assert code == 130 and time.monotonic() - t0 < 1.0
     assert proc.stdout.read() == b""
+
+
+@pytest.mark.parametrize("step", ["Step 2, ", "nominal sequence 1/3"])
+def test_ctrl_c_stops_a_long_closed_loop_planning_within_a_second(tmp_path, step):
+    """N = 100 with three measurements planned for the closed loop: long tails and a 90-input
+    prefix, each searched in slices, so Ctrl-C is heard at any point (it once waited for
+    minutes, issue 17). The signal is sent once the status line shows ``step``."""
+    scenario = _scenario(tmp_path, 100, 3, 'objective = "closed-loop"\n')
+    proc = subprocess.Popen(CLI + ["schedule", scenario, "--replan"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen = b""
+    try:
+        while step.encode() not in seen:
+            chunk = proc.stderr.read1(4096)
+            assert chunk, seen[-500:]
+            seen += chunk
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=30)
+        assert code == 130 and time.monotonic() - t0 < 1.5
+    finally:
+        proc.kill()
 
 
 def test_fine_scenario_runs_end_to_end_on_the_fmu(tmp_path, capsys):
