@@ -99,9 +99,13 @@ def _worker_cosims(task: ChunkTask):
         if not _WORKER:
             atexit.register(_close_worker)
         _close_worker()
-        closed = CoSimulation(scenario, task.plan, plant=task.plant, solver=task.solver)
+        closed = CoSimulation(scenario, task.plan, plant=task.plant, solver=task.solver, notes=False)
         try:
-            opened = CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant) if task.open_loop else None
+            opened = (
+                CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant, notes=False)
+                if task.open_loop
+                else None
+            )
         except BaseException:
             closed.close()
             raise

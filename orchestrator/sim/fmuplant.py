@@ -87,13 +87,21 @@ class MappedFMU:
 
 
 def map_fmu(
-    spec: PlantSpec, model: DesignModel | None = None, *, Ts=None, levels=None, C_act: float | None = None
+    spec: PlantSpec,
+    model: DesignModel | None = None,
+    *,
+    Ts=None,
+    levels=None,
+    C_act: float | None = None,
+    notes: bool = True,
 ) -> MappedFMU:
     """Check the FMU a ``[plant]`` table names (FMI version, interface, each mapped variable's
     presence, causality and type, FMPy's validation; every problem in one error) and work
     out what a run writes to it. ``model`` is the scenario's design model; without one
     (identifying a bare FMU), ``Ts`` and ``levels`` give the control period and the levels.
-    Parameters named in the model folder's ``plant.toml`` ``[design]`` follow from ``model``."""
+    Parameters named in the model folder's ``plant.toml`` ``[design]`` follow from ``model``.
+    With ``notes``, what the map leaves out of the scenario's noise is said on stderr
+    (:func:`_dropped_noise`), and FMPy's validation problems under ``validation = "warn"``."""
     levels = tuple(levels) if levels is not None else model.levels
     Ts = float(Ts) if Ts is not None else model.Ts
     substeps = max(1, round(Ts / spec.step))
@@ -102,7 +110,10 @@ def map_fmu(
         info = inspect_fmu(path)
     except FMUError as exc:
         raise PlantError(f"[plant] fmu: {exc}") from None
-    _check(spec, info)
+    _check(spec, info, notes=notes)
+    if notes and model is not None:
+        for message in _dropped_noise(spec, model):
+            warn(message)
     identity = {
         "path": str(info.path),
         "sha256": info.sha256,
@@ -151,7 +162,27 @@ def _unmapped(spec: PlantSpec) -> list[str]:
     return [f"[plant.map] {key}: not mapped (the FMU carries no defaults; name it)" for key, v in need.items() if not v]
 
 
-def _check(spec: PlantSpec, info: FMUInfo) -> None:
+def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
+    """The scenario's random draws the plant never receives because the map has no place for
+    them: the disturbance w(k) ~ N(0, Q) without ``disturbance``, x(0) ~ N(x0, P0) without
+    ``initial_state``. The run then is less noisy than the plan assumes, and says so."""
+    out = []
+    if model.Q.any() and not spec.map.disturbance:
+        out.append(
+            f"[plant.map] names no disturbance input, so the disturbance draws ([noise] Q = "
+            f"{np.array2string(model.Q.ravel(), precision=4)}) never reach the plant: costs will look better "
+            "than the plan predicts; map the input the disturbance enters by, or set [noise] Q = 0"
+        )
+    if (model.P0.any() or model.x0.any()) and not spec.map.initial_state:
+        out.append(
+            "[plant.map] names no initial_state, so the plant starts where its FMU starts, not at the drawn "
+            "x(0) ([noise] P0, x0): map the parameters (or start values) that set the state, or set [noise] "
+            "P0 = 0 and x0 to the FMU's start"
+        )
+    return out
+
+
+def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
     """Every problem with the map and FMPy's validation in one error; with ``[plant]
     validation = "warn"``, validation problems are printed instead and the run goes on."""
     problems = _unmapped(spec) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
@@ -162,7 +193,7 @@ def _check(spec: PlantSpec, info: FMUInfo) -> None:
             problems.append(f"[plant.parameters] {name} = {value!r}: {name!r} {problem}")
     found = validation_problems(info)
     if spec.validation == "warn":
-        for problem in found:
+        for problem in found if notes else ():
             warn(f"{info.path.name}: FMPy validation: {problem}")
     else:
         hint = ' ([plant] validation = "warn" runs it anyway)'

@@ -96,9 +96,12 @@ class CoSimulation:
         time_limit: float = 10.0,
         isolate: bool = True,
         mapped: MappedFMU | None = None,
+        notes: bool = True,
     ):
         """``mapped``: the FMU already checked against the scenario (:func:`.fmuplant.map_fmu`);
-        ``isolate=False`` runs an FMU plant in this process (to measure what isolation costs)."""
+        ``isolate=False`` runs an FMU plant in this process (to measure what isolation costs);
+        ``notes=False`` keeps the check's warnings to itself (a campaign's workers, whose parent
+        said them once)."""
         self.scenario, self.plan, self.model = scenario, plan, scenario.model
         if plant not in ("fmu", "discrete"):
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
@@ -117,7 +120,9 @@ class CoSimulation:
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
         ripple = self._ripple()
         if plant == "fmu":
-            self.mapped: MappedFMU | None = mapped or map_fmu(scenario.plant, self.model, C_act=scenario.planning.C_act)
+            self.mapped: MappedFMU | None = mapped or map_fmu(
+                scenario.plant, self.model, C_act=scenario.planning.C_act, notes=notes
+            )
             self.identity = self.mapped.identity
             if isolate:
                 self._loop = _IsolatedLoop(self.mapped, self.controller, ripple, self.model)

@@ -349,3 +349,25 @@ def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
     assert "relative error of 0.09" in err and "--max-fit-error 0.01" in err and "(theta)" in err
     code, out, _ = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", "0.2")
     assert code == 0 and 0.05 < json.loads(out)["fit_error"] < 0.2
+
+
+def test_noise_the_map_cannot_carry_is_said_not_dropped_in_silence(tmp_path, capsys):
+    """A bare FMU mapped without a disturbance input or initial-state parameters never sees
+    the Q draws or the x(0) draws: each is said once on stderr, by run and by a campaign
+    (issue 18; a Dymola campaign had reported 0.0043 against 4.65 without a word)."""
+    from onoff_cosim.plant_fmu import builtin_fmu
+
+    path = tmp_path / "bare.toml"
+    path.write_text(
+        '[scenario]\nextends = "paper-smsu"\n'
+        f'[plant]\nfmu = "{builtin_fmu("PiezoLeg")}"\n'
+        '[plant.map]\ncommand = "u"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 0
+    assert err.count("names no disturbance input, so the disturbance draws ([noise] Q = [10.])") == 1
+    assert err.count("names no initial_state, so the plant starts where its FMU starts") == 1
+    code, _, err = _run(capsys, "montecarlo", str(path), "--samples", "4", "--quiet", "--out", str(tmp_path / "mc"))
+    assert code == 0 and err.count("names no disturbance input") == 1 and err.count("names no initial_state") == 1
+    code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
+    assert code == 0 and "names no" not in err
