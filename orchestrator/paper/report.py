@@ -239,7 +239,8 @@ def _beyond(res: dict) -> list[str]:
         f"{notes['residual_paper_times']:.1f} against {notes['residual_default_nominal']:.1f} for the exact "
         "open-loop optimum. 'Predicted' is J plus the expected residual at the update, from the planner's own "
         "independent draws (single update only): the closed-loop rows are planned with "
-        '`objective = "closed-loop"`, what `onoff-cosim schedule --objective closed-loop` gives. The paper's bound for both rows is 1400.",
+        '`objective = "closed-loop"`, what `onoff-cosim schedule --objective closed-loop` gives. '
+        "The paper's bound for both rows is 1400.",
         "",
         f"No causal policy with two measurements can expect less than **{notes['floor']:.1f}** here (at "
         f"{tuple(notes['floor_times'])}): the expected cost is exactly J plus the expected tail residual, and the "
