@@ -102,3 +102,16 @@ def test_nothing_cites_a_file_outside_the_repository():
             ):
                 cited.append(str(path.relative_to(ROOT)))
     assert not cited
+
+
+def test_every_module_imports():
+    """Each module compiles and imports, including those only the slow tests reach."""
+    import importlib
+
+    for package in ("controller", "orchestrator", "plant_fmu"):
+        for path in _modules(package):
+            if path.name == "__main__.py":
+                continue
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(("onoff_cosim", *(parts[:-1] if parts[-1] == "__init__" else parts)))
+            importlib.import_module(name)
