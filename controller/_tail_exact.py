@@ -272,29 +272,8 @@ def _start(n_head, target):
 
 
 @njit(fastmath=False)
-def _search(
-    head,
-    centers,
-    first,
-    sums,
-    codes,
-    buckets,
-    grid,
-    bmin,
-    bmax,
-    dirs,
-    lo,
-    hi,
-    gap,
-    budget,
-    resid,
-    state,
-    order,
-    bits,
-    best_bits,
-    f,
-    i,
-):
+def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget, resid, state, order, bits,
+            best_bits, f, i):
     """Resumable search: DFS over the head columns, the exact sorted scan at each leaf.
 
     Runs at most ``budget`` node steps from the state of :func:`_start` (updated in
@@ -393,29 +372,8 @@ def _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, l
     """Search one target to the end: (best squared distance, head bits, table code, leaves);
     exact with ``gap = 0``, else within ``gap`` of the optimum."""
     resid, state, order, bits, best_bits, f, i = _start(head.shape[0], target)
-    _search(
-        head,
-        centers,
-        first,
-        sums,
-        codes,
-        buckets,
-        grid,
-        bmin,
-        bmax,
-        dirs,
-        lo,
-        hi,
-        gap,
-        np.int64(1) << 62,
-        resid,
-        state,
-        order,
-        bits,
-        best_bits,
-        f,
-        i,
-    )
+    _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, np.int64(1) << 62, resid, state,
+            order, bits, best_bits, f, i)
     return f[0], best_bits, i[1], i[2]
 
 
@@ -427,9 +385,7 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
     for j in range(d):
         for k in range(x.shape[0]):
             r[j] += Mr[j, k] * x[k]
-    cost, hbits, tcode, nodes = _solve(
-        head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, r, 0.0
-    )
+    cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, r, 0.0)
     bits = np.zeros(n_head + m, dtype=np.int8)
     bits[:n_head] = hbits
     for p in range(m):
@@ -438,86 +394,17 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
 
 
 @njit(parallel=True)
-def _solve_many(
-    head,
-    centers,
-    first,
-    sums,
-    codes,
-    buckets,
-    grid,
-    bmin,
-    bmax,
-    dirs,
-    lo,
-    hi,
-    targets,
-    gap,
-    out_cost,
-    out_head,
-    out_table,
-):
-    """Each target's search to the end, in parallel (for tails short enough to take microseconds)."""
-    for s in nb.prange(targets.shape[0]):
-        c, h, t, _ = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets[s], gap)
-        out_cost[s] = c
-        out_head[s, :] = h
-        out_table[s] = t
-
-
-@njit(parallel=True)
-def _solve_many_budget(
-    head,
-    centers,
-    first,
-    sums,
-    codes,
-    buckets,
-    grid,
-    bmin,
-    bmax,
-    dirs,
-    lo,
-    hi,
-    targets,
-    gap,
-    budget,
-    out_cost,
-    out_head,
-    out_table,
-    out_done,
-):
+def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, budget,
+                out_cost, out_head, out_table, out_done):
     """Each target's search in parallel, for at most ``budget`` node steps; ``out_done[s]``
-    says whether target s finished (the others are searched again, in slices)."""
+    says whether target s finished (a caller searches the others again, in slices)."""
     for s in nb.prange(targets.shape[0]):
         resid, state, order, bits, best_bits, f, i = _start(head.shape[0], targets[s])
-        done = _search(
-            head,
-            centers,
-            first,
-            sums,
-            codes,
-            buckets,
-            grid,
-            bmin,
-            bmax,
-            dirs,
-            lo,
-            hi,
-            gap,
-            budget,
-            resid,
-            state,
-            order,
-            bits,
-            best_bits,
-            f,
-            i,
-        )
+        out_done[s] = _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget,
+                              resid, state, order, bits, best_bits, f, i)
         out_cost[s] = f[0]
         out_head[s, :] = best_bits
         out_table[s] = i[1]
-        out_done[s] = done
 
 
 #: Tails up to this many inputs are solved in one parallel call (microseconds a target).
@@ -631,20 +518,7 @@ class ExactTailKernel:
     def _core(self) -> tuple:
         """The arrays every compiled solve takes, in its argument order."""
         t = self.table
-        return (
-            self.head,
-            self.centers,
-            t.first,
-            t.sums,
-            t.codes,
-            t.buckets,
-            t.grid,
-            t.bmin,
-            t.bmax,
-            self.dirs,
-            self.lo,
-            self.hi,
-        )
+        return (self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, t.bmin, t.bmax, self.dirs, self.lo, self.hi)
 
     def affine_args(self, M: np.ndarray, c: np.ndarray) -> tuple:
         """Arguments of the compiled solve for targets ``M @ x + c``; append x and call
@@ -693,19 +567,17 @@ class ExactTailKernel:
         run_in_slices(lambda: _search(*core, gap, SLICE_STEPS, *st), st[5], time_limit=math.inf, open_bound=lambda: 0.0)
         return float(st[5][0]), st[4], int(st[6][1])
 
-    def _solve_in_calls(self, core, r, gap, cost, head, tcode) -> None:
+    def _solve_in_calls(self, core, r, gap, cost, head, tcode, done) -> None:
         """Long tails in compiled calls of about BATCH_SECONDS each (the count adapts to how
         long a target takes), so that Ctrl-C (a KeyboardInterrupt between calls) is answered;
         a target that needs more than BATCH_BUDGET node steps is searched again alone, in
         slices of SLICE_STEPS (a long tail near the edge of its reachable set can take
         seconds), to the same gap."""
-        S = r.shape[0]
-        done = np.zeros(S, dtype=np.bool_)
-        lo, count = 0, 8
+        S, lo, count = r.shape[0], 0, 8
         while lo < S:
             hi = min(S, lo + count)
             t0 = perf_counter()
-            _solve_many_budget(*core, r[lo:hi], gap, BATCH_BUDGET, cost[lo:hi], head[lo:hi], tcode[lo:hi], done[lo:hi])
+            _solve_many(*core, r[lo:hi], gap, BATCH_BUDGET, cost[lo:hi], head[lo:hi], tcode[lo:hi], done[lo:hi])
             count = max(1, int((hi - lo) * BATCH_SECONDS / max(perf_counter() - t0, 1e-9)))
             lo = hi
         for s in np.flatnonzero(~done):
@@ -727,11 +599,12 @@ class ExactTailKernel:
         head = np.zeros((S, self.n_head), dtype=np.int8)
         tcode = np.empty(S, dtype=np.int64)
         gap = _check_gap(gap)
+        done = np.zeros(S, dtype=np.bool_)
         core = self._core()
-        if gap == 0.0 and self.n <= QUICK_TAIL_LENGTH:  # microseconds a target: one parallel call
-            _solve_many(*core, r, gap, cost, head, tcode)
+        if gap == 0.0 and self.n <= QUICK_TAIL_LENGTH:  # microseconds a target: one parallel call, no budget
+            _solve_many(*core, r, gap, np.int64(1) << 62, cost, head, tcode, done)
         else:
-            self._solve_in_calls(core, r, gap, cost, head, tcode)
+            self._solve_in_calls(core, r, gap, cost, head, tcode, done)
         bits = np.zeros((S, self.n), dtype=np.int8)
         bits[:, : self.n_head] = head
         bits[:, self.n_head :] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1

@@ -12,6 +12,7 @@ value that differs; a damaged cache entry is ignored and replaced.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import importlib.metadata
 import json
@@ -40,6 +41,7 @@ class PlanFileError(UserError):
     """A plan file is unreadable, damaged, or made for another scenario or code (exit status 2)."""
 
 
+@functools.cache
 def code_version() -> dict:
     """The package version and a hash of the controller's sources (what computes a plan)."""
     import onoff_cosim.controller as controller
@@ -83,16 +85,8 @@ def _identity(basis: dict) -> str:
 
 def write_plan(path: str | Path, scenario: Scenario, p: Plan, basis: dict) -> Path:
     """The plan file of ``p``, atomically: the basis and its identity, then the plan itself."""
-    doc = {
-        "format": FORMAT,
-        "kind": _KIND,
-        "scenario": scenario.name,
-        "identity": _identity(basis),
-        "basis": basis,
-        "plan": _encode(p),
-    }
     try:
-        return atomic_write(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        return atomic_write(path, json.dumps(_document(p, basis, scenario.name), indent=1, allow_nan=False) + "\n")
     except OSError as exc:
         raise UserError(f"cannot write the plan {path}: {exc.strerror or exc}") from None
 
@@ -135,11 +129,16 @@ def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
             pass  # damaged or stale: plan again and replace it
     p = make()
     try:
-        doc = {"format": FORMAT, "kind": _KIND, "identity": _identity(basis), "basis": basis, "plan": _encode(p)}
-        atomic_write(path, json.dumps(doc, allow_nan=False))
+        atomic_write(path, json.dumps(_document(p, basis), allow_nan=False))
     except OSError:
         pass  # an unwritable cache costs a second planning next time, nothing else
     return p, False
+
+
+def _document(p: Plan, basis: dict, scenario: str | None = None) -> dict:
+    """What a plan file holds: its format, the basis and its identity, then the plan."""
+    head = {"format": FORMAT, "kind": _KIND} | ({"scenario": scenario} if scenario else {})
+    return head | {"identity": _identity(basis), "basis": basis, "plan": _encode(p)}
 
 
 def _differences(saved: dict, now: dict, prefix: str = "") -> list[str]:

@@ -10,7 +10,7 @@ which therefore holds what ran however the child ends. The design model runs it 
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -304,7 +304,7 @@ class _IsolatedLoop:
         except ChildFailure as failure:
             exc = self._error(failure)
             return LoopOutcome(steps, None, exc, exc.step, Counters())
-        return outcome if outcome.steps is not None else LoopOutcome(steps, *_rest(outcome))
+        return outcome if outcome.steps is not None else replace(outcome, steps=steps)
 
     def close(self) -> None:
         if self._child is not None:
@@ -314,6 +314,3 @@ class _IsolatedLoop:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None
 
-
-def _rest(outcome: LoopOutcome) -> tuple:
-    return outcome.final_state, outcome.failure, outcome.failure_step, outcome.counters
