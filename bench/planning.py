@@ -7,7 +7,7 @@ plan cache never answers), timed from the outside with a timeout: paper-smsu (th
 reference, the paper objective), paper-tmsu-high with the closed-loop objective, the
 leg at N = 100 with a = 3 planned for the closed loop, and the DC-motor stage of
 bench/scenarios/dc-motor.toml (N = 40, a = 2, a slow pole). For each: wall time, its
-ratio to the reference, sets scored, predicted cost, the closed-loop floor and the gap
+ratio to the reference, sets bounded and scored, predicted cost, the closed-loop floor and the gap
 (predicted - floor) / predicted.
 
 Targets (issue 17, this 2-core machine): the DC motor at most 6x the reference,
@@ -65,6 +65,7 @@ def _row(name: str, argv: list[str], timeout: float) -> dict:
         "wall_s": wall,
         "status": "ok",
         "times": out["measurements"]["times"],
+        "sets_bounded": _bounded(out["measurements"]["search_message"]),
         "sets_scored": _scored(out["measurements"]["search_message"]),
         "predicted": predicted,
         "floor": floor,
@@ -73,8 +74,14 @@ def _row(name: str, argv: list[str], timeout: float) -> dict:
 
 
 def _scored(message: str) -> int | None:
-    words = message.replace(",", " ").split()
-    return int(words[words.index("sets") - 1]) if "sets" in words else None
+    """Sets scored exactly, from the search message ("J-ordered, 759 sets bounded, 13 scored")."""
+    words = message.replace(",", " ").replace(";", " ").split()
+    return int(words[words.index("scored") - 1]) if "scored" in words else None
+
+
+def _bounded(message: str) -> int | None:
+    words = message.replace(",", " ").replace(";", " ").split()
+    return int(words[words.index("bounded") - 2]) if "bounded" in words else None
 
 
 def main() -> None:
@@ -83,7 +90,8 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds a case may take (default 600)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run(CLI + ["schedule", "paper-smsu", "--json", "--replan"], capture_output=True)  # warm kernels
+        for warm in (["paper-smsu"], ["paper-tmsu-high", "--objective", "closed-loop"]):  # compile once
+            subprocess.run(CLI + ["schedule", *warm, "--json", "--replan"], capture_output=True)
         rows = [_row(name, argv, args.timeout) for name, argv in _cases(Path(tmp)).items()]
     ref = rows[0]["wall_s"]
     for row in rows:
@@ -91,10 +99,14 @@ def main() -> None:
     if args.json:
         print(json.dumps({"rows": rows}))
         return
-    print(f"{'case':38} {'wall':>8} {'x ref':>6} {'sets':>6} {'predicted':>10} {'floor':>10} {'gap':>7}  status")
+    head = (
+        f"{'case':38} {'wall':>8} {'x ref':>6} {'bounded':>7} {'scored':>6} {'predicted':>10} {'floor':>10} {'gap':>7}"
+    )
+    print(head + "  status")
     for r in rows:
         fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
-        cells = [fmt(r["wall_s"], "8.2f"), fmt(r.get("ratio"), "6.1f"), fmt(r.get("sets_scored"), "6d")]
+        cells = [fmt(r["wall_s"], "8.2f"), fmt(r.get("ratio"), "6.1f"), fmt(r.get("sets_bounded"), "7d")]
+        cells += [fmt(r.get("sets_scored"), "6d")]
         cells += [fmt(r.get("predicted"), "10.4g"), fmt(r.get("floor"), "10.4g"), fmt(r.get("gap"), "7.2%")]
         print(f"{r['case']:38} {' '.join(cells)}  {r['status']}")
 

@@ -19,6 +19,8 @@ Why the answer is a proven optimum
    distance to Z is bounded below by its distance to any enclosing slab: for a
    unit direction d, Z lies in [lo_d, hi_d] with lo_d = sum min(0, d.g_i) and
    hi_d = sum max(0, d.g_i), so dist(q, Z) >= max(0, d.q - hi_d, lo_d - d.q).
+   In 2-D the directions include every column's normal, which makes the slabs
+   cut out Z itself (:func:`bound_directions`).
    Every binary completion lies in Z, so pruning never discards the optimum.
 Leaves run the exact scan of 2., so the search as a whole is exact.
 """
@@ -37,9 +39,11 @@ from .model import ModelError
 
 __all__ = [
     "Certificate",
+    "Relaxation",
     "SubsetSumTable",
     "build_table",
     "checked",
+    "bound_directions",
     "directions",
     "enumerate_sums",
     "solve_batch",
@@ -54,6 +58,10 @@ M_MAX = 20
 #: at the boxes (a narrow window, the usual case, never pays for them); see :func:`_scan`.
 BLOCK = 32
 WIDE = 8 * BLOCK
+#: Blocks per super-block: the table's boxes come in two levels, so that a window that is wide
+#: in the first coordinate but far from q across it (a target outside a thin zonotope) is
+#: crossed SUPER blocks at a time.
+SUPER = 32
 
 #: Largest magnitude of an input entry: squared distances of larger numbers overflow.
 LIMIT = 1e100
@@ -100,6 +108,26 @@ def directions(d: int, count: int = 24) -> np.ndarray:
     return np.vstack([np.eye(d), extra / np.linalg.norm(extra, axis=1, keepdims=True)])
 
 
+def bound_directions(G: np.ndarray, count: int = 24) -> np.ndarray:
+    """The directions of the slab bound for the zonotope of the rows of G (n x d).
+
+    In 2-D the zonotope of any subset of the rows is the polygon cut out by the slabs
+    normal to its own generators, so with each row's normal among the directions the slab
+    bound of every level of the search is the exact distance to that level's polygon along
+    its edges (24 fixed directions alone leave a thin zonotope, a slow pole's, loose by far
+    more than the integrality gap). Normals closer than 1e-12 rad to one another count once.
+    Other dimensions take :func:`directions`.
+    """
+    fixed = directions(G.shape[1], count)
+    if G.shape[1] != 2 or G.shape[0] == 0:
+        return fixed
+    norms = np.hypot(G[:, 0], G[:, 1])
+    rows = G[norms > 0]
+    angle = np.mod(np.arctan2(rows[:, 0], -rows[:, 1]), np.pi)  # each row's normal, on the half circle
+    angle = np.unique(np.round(angle, 12))
+    return np.vstack([fixed, np.column_stack([np.cos(angle), np.sin(angle)])])
+
+
 def zonotope_bounds(G: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """lo[l, k], hi[l, k]: support of the zonotope of columns l.. along dirs[k]."""
     proj = G @ dirs.T  # (n, K)
@@ -130,12 +158,20 @@ class SubsetSumTable:
         self.buckets = np.searchsorted(self.first, edges).astype(np.int64)
         self.buckets[-1] = len(self.first)
         self.grid = np.array([f0, 1.0 / width, float(n_buckets)])
-        # Bounding boxes of consecutive blocks of BLOCK entries (the last one padded).
-        n_blocks = -(-len(self.first) // BLOCK)
-        pad = n_blocks * BLOCK - len(self.first)
-        padded = np.vstack([self.sums, np.repeat(self.sums[-1:], pad, axis=0)]).reshape(n_blocks, BLOCK, -1)
-        self.bmin = np.ascontiguousarray(padded.min(axis=1))
-        self.bmax = np.ascontiguousarray(padded.max(axis=1))
+        # Bounding boxes of consecutive blocks of BLOCK entries (the last one padded), then
+        # those of super-blocks of SUPER blocks, in the same arrays (see _super_index).
+        bmin, bmax = _boxes(self.sums, BLOCK)
+        smin, smax = _boxes(self.sums, BLOCK * SUPER)
+        self.bmin = np.ascontiguousarray(np.vstack([bmin, smin]))
+        self.bmax = np.ascontiguousarray(np.vstack([bmax, smax]))
+
+
+def _boxes(sums: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding boxes of consecutive runs of ``size`` entries (the last one padded)."""
+    n_runs = -(-len(sums) // size)
+    pad = n_runs * size - len(sums)
+    padded = np.vstack([sums, np.repeat(sums[-1:], pad, axis=0)]).reshape(n_runs, size, -1)
+    return padded.min(axis=1), padded.max(axis=1)
 
 
 def enumerate_sums(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,18 +213,10 @@ def _dist2(sums, j, q):
     return dist
 
 
-@njit(fastmath=False)
-def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
-    """Exact nearest table entry to q, improving on (best, best_code).
-
-    Outwards from q's place in the first coordinate, each direction stopping once the
-    first-coordinate gap alone reaches the best. Past :data:`WIDE` entries, a block of
-    :data:`BLOCK` consecutive entries whose bounding box is no nearer than the best is
-    skipped whole: what keeps a wide window cheap when the table is thin across the first
-    axis (long tails at a fine control period).
-    """
+@njit(fastmath=False, inline="always")
+def _first_at_least(first, buckets, grid, q0):
+    """The first table index whose first coordinate is >= q0 (bucket lookup, then bisection)."""
     n_entries = first.shape[0]
-    q0 = q[0]
     pos = (q0 - grid[0]) * grid[1]
     if pos < 0.0:
         lo, hi = 0, 0
@@ -203,6 +231,24 @@ def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
             lo = mid + 1
         else:
             hi = mid
+    return lo
+
+
+@njit(fastmath=False)
+def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
+    """Exact nearest table entry to q, improving on (best, best_code).
+
+    Outwards from q's place in the first coordinate, each direction stopping once the
+    first-coordinate gap alone reaches the best. Past :data:`WIDE` entries, a super-block
+    of :data:`SUPER` blocks, or a block of :data:`BLOCK` consecutive entries, whose
+    bounding box is no nearer than the best is skipped whole: what keeps a wide window cheap when the table is thin across the first
+    axis (long tails at a fine control period).
+    """
+    n_entries = first.shape[0]
+    span = BLOCK * SUPER
+    supers = (n_entries + BLOCK - 1) // BLOCK  # where the super-block boxes start in bmin/bmax
+    q0 = q[0]
+    lo = _first_at_least(first, buckets, grid, q0)
     # Stop a direction only once the gap has the right sign, so the scan stays
     # exact even if rounding put the start an entry or two off.
     j = lo
@@ -210,6 +256,9 @@ def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
         gap = first[j] - q0
         if gap > 0.0 and gap * gap >= best:
             break
+        if j - lo >= WIDE and j % span == 0 and _block_bound(bmin, bmax, supers + j // span, q) >= best:
+            j += span
+            continue
         if j - lo >= WIDE and j % BLOCK == 0 and _block_bound(bmin, bmax, j // BLOCK, q) >= best:
             j += BLOCK
             continue
@@ -223,6 +272,9 @@ def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
         gap = q0 - first[j]
         if gap > 0.0 and gap * gap >= best:
             break
+        if lo - j > WIDE and j % span == span - 1 and _block_bound(bmin, bmax, supers + j // span, q) >= best:
+            j = (j // span) * span - 1
+            continue
         if lo - j > WIDE and j % BLOCK == BLOCK - 1 and _block_bound(bmin, bmax, j // BLOCK, q) >= best:
             j = (j // BLOCK) * BLOCK - 1
             continue
@@ -305,7 +357,8 @@ def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, 
             level -= 1
             continue
         if state[level] == 0:
-            # prefer the child whose residual is nearer the remaining zonotope's centre
+            # prefer the child with the lower bound (then the one whose residual is nearer
+            # the remaining zonotope's centre): outside a thin zonotope the centre says little
             s0 = 0.0
             s1 = 0.0
             for c in range(d):
@@ -313,7 +366,11 @@ def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, 
                 b = a - head[level, c]
                 s0 += a * a
                 s1 += b * b
-            order[level] = 1 if s1 < s0 else 0
+            for c in range(d):
+                resid[level + 1, c] = resid[level, c] - head[level, c]
+            b1 = _lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1)
+            b0 = _lower_bound_sq(resid[level], dirs, lo, hi, level + 1)
+            order[level] = 1 if (b1 < b0 or (b1 == b0 and s1 < s0)) else 0
         if state[level] >= 2:
             state[level] = 0
             if level == 0:
@@ -407,6 +464,13 @@ def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, di
         out_table[s] = i[1]
 
 
+@njit(parallel=True)
+def _relaxed_many(dirs, lo, hi, targets, out):
+    """The slab bound of each (rotated) target at the root: no binary tail is nearer."""
+    for s in nb.prange(targets.shape[0]):
+        out[s] = _lower_bound_sq(targets[s], dirs, lo, hi, 0)
+
+
 #: Tails up to this many inputs are solved in one parallel call (microseconds a target).
 QUICK_TAIL_LENGTH = 24
 #: Seconds one compiled call of :meth:`ExactTailKernel.solve_rows` aims at for longer tails.
@@ -474,6 +538,26 @@ class Certificate:
         return self.status != "time limit" or self.gap_reached <= self.gap
 
 
+class Relaxation:
+    r"""The slab bound of the zonotope of the rows of G (n x d), alone: for each target r a
+    lower bound :math:`\max_d \operatorname{dist}(r, \text{slab}_d)^2 \le \operatorname{dist}(r, Z)^2
+    \le \min_b \|G^T b - r\|^2` (in 2-D the distance to the polygon Z along its edges, see
+    :func:`bound_directions`), microseconds a target, with no table to build."""
+
+    def __init__(self, G: np.ndarray):
+        G = checked("columns", G, ndim=2)
+        self.dirs = np.ascontiguousarray(bound_directions(G))
+        lo, hi = zonotope_bounds(G, self.dirs)
+        self.lo, self.hi = np.ascontiguousarray(lo[:1]), np.ascontiguousarray(hi[:1])
+
+    def rows(self, targets: np.ndarray) -> np.ndarray:
+        """The bound of each row of ``targets`` (S, d), in parallel."""
+        r = np.ascontiguousarray(targets, dtype=np.float64)
+        out = np.empty(r.shape[0])
+        _relaxed_many(self.dirs, self.lo, self.hi, r, out)
+        return out
+
+
 class ExactTailKernel:
     """The tables and bounds for one set of columns (one tail length of one model).
 
@@ -502,7 +586,7 @@ class ExactTailKernel:
         Gr = G @ self.rotation
         self.head = np.ascontiguousarray(Gr[: self.n_head])
         self.table = table if table is not None else build_table(Gr[self.n_head :])
-        self.dirs = np.ascontiguousarray(directions(self.d))
+        self.dirs = np.ascontiguousarray(bound_directions(Gr))
         lo, hi = zonotope_bounds(Gr, self.dirs)
         self.lo, self.hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
         half = 0.5 * Gr

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 from time import perf_counter
 
 import numpy as np
 
-from ._tail_exact import enumerate_sums
+from ._tail_exact import QUICK_TAIL_LENGTH, enumerate_sums
 from .kalman import covariance_history, gain
 from .model import DesignModel, ModelError
 from .noise import gaussian_root, normal_cdf
@@ -15,7 +16,7 @@ from .objective import reduced_objective
 from .openloop import open_loop_plan
 from .stats import mean_stderr
 from .tails import TailSolver, nearest_subset_sum, tail_solver
-from .updates import estimate_distribution, tail_residual
+from .updates import estimate_distribution, estimate_draws
 
 __all__ = [
     "ClosedLoopFloor",
@@ -27,25 +28,72 @@ __all__ = [
 ]
 
 
+#: Tails longer than this are scored with control variates (:func:`_residual_estimate`):
+#: up to it an exact tail costs microseconds, beyond it up to a millisecond near the edge.
+CHEAP_TAIL_LENGTH = QUICK_TAIL_LENGTH
+
+
+#: The relaxed criterion's refinement draws, in multiples of the grid's (a smooth function).
+RELAXED_FINE_SHARE = 5
+
+#: A long tail's set score solves one draw in this many exactly (:func:`_residual_estimate`).
+SCORE_EXACT_SHARE = 8
+
+
+def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> tuple[float, float, float]:
+    r"""The expected tail residual :math:`E[\rho(\hat x(T_u))]` from the draws ``xs``: (estimate,
+    standard error, lower bound of the estimate).
+
+    A tail of at most :data:`CHEAP_TAIL_LENGTH` inputs is solved exactly for every draw (the
+    bound is then the mean relaxed bound of the same draws). A longer one uses the relaxed
+    bound :math:`\ell \le \rho` (:meth:`.tails.TailSolver.bound_batch`) as a control variate:
+    :math:`\bar\ell_A + \overline{(\rho - \ell)}_B` over disjoint parts of the draws, B the
+    first ``exact`` of them, unbiased, and at least :math:`\bar\ell_A` (its bound) since
+    :math:`\rho \ge \ell` draw by draw. Where the tail's reachable points are dense (long
+    tails) :math:`\rho - \ell` is the small integrality gap, and a few exact tails carry it.
+    """
+    if _all_exact(solver, xs, Tu, exact):
+        rho = solver.solve_batch(xs, Tu).costs
+        return (*mean_stderr(rho), _residual_bound(solver, xs, Tu, exact))
+    head, rest = xs[:exact], xs[exact:]
+    ell = solver.bound_batch(rest, Tu)
+    diff = solver.solve_batch(head, Tu).costs - solver.bound_batch(head, Tu)
+    (m1, e1), (m2, e2) = mean_stderr(ell), mean_stderr(diff)
+    return m1 + m2, float(np.hypot(e1, e2)), m1
+
+
+def _all_exact(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> bool:
+    return solver.model.N - Tu <= CHEAP_TAIL_LENGTH or exact >= len(xs)
+
+
+def _residual_bound(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> float:
+    """The lower bound :func:`_residual_estimate` gives for these draws, without its exact tails."""
+    part = xs if _all_exact(solver, xs, Tu, exact) else xs[exact:]
+    return float(solver.bound_batch(part, Tu).mean())
+
+
 class _ResidualCriterion:
     r"""F(m) = E_z[rho(m + z)]: the expected exact tail residual at Tu for estimates m + z,
-    z ~ N(0, cov) drawn from one generator (common draws within one criterion)."""
+    z ~ N(0, cov) drawn from one generator (common draws within one criterion); ``relaxed``
+    replaces rho by its relaxed bound (convex in m: the distance to a zonotope)."""
 
     def __init__(self, solver: TailSolver, Tu: int, root: np.ndarray, rng: np.random.Generator):
         self.solver, self.Tu, self.root, self.rng = solver, Tu, root, rng
 
-    def with_draws(self, count: int):
-        z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
+    def _draws(self, count: int) -> np.ndarray:
+        return self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
+
+    def with_draws(self, count: int, *, relaxed: bool = False):
+        z = self._draws(count)
+        if relaxed:
+            return lambda m: float(self.solver.bound_batch(np.asarray(m) + z, self.Tu).mean())
         return lambda m: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())
 
-    def with_draws_and_stderr(self, count: int):
-        """As :meth:`with_draws`, returning (mean, standard error)."""
-        z = self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
-
-        def F(m):
-            return mean_stderr(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs)
-
-        return F
+    def with_draws_and_stderr(self, count: int, exact: int):
+        """(estimate, standard error) of F on ``count`` fresh draws, ``exact`` of them solved
+        exactly for a long tail (:func:`_residual_estimate`)."""
+        z = self._draws(count)
+        return lambda m: _residual_estimate(self.solver, np.asarray(m) + z, self.Tu, exact)[:2]
 
 
 def _counted(F, progress, what: str):
@@ -62,17 +110,25 @@ def _counted(F, progress, what: str):
     return counted
 
 
-def _grid_search(F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float) -> tuple[np.ndarray, float]:
-    """The best mean (and its F) on a grid along the two principal axes of the estimate's spread."""
+def _grid_search(
+    F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float, zoom: int = 1
+) -> tuple[np.ndarray, float]:
+    """The best mean (and its F) on a grid along the two principal axes of the estimate's
+    spread, offsets -span..span in ``grid`` points, then ``zoom`` times again on a grid as
+    fine across one step of the last around its best (a 9-point grid zoomed once resolves
+    span / 16 with 162 evaluations, where a 21-point grid resolves span / 10 with 441)."""
     best_m, best_F = m0, F(m0)
-    offsets = np.linspace(-span, span, grid)
-    second = offsets if axes.shape[1] >= 2 else [0.0]
-    for a in offsets:
-        for b in second:
-            m = m0 + axes[:, 0] * a + (axes[:, 1] * b if axes.shape[1] >= 2 else 0.0)
-            f = F(m)
-            if f < best_F:
-                best_m, best_F = m, f
+    centre, width = m0, span
+    for _ in range(zoom + 1):
+        offsets = np.linspace(-width, width, grid)
+        second = offsets if axes.shape[1] >= 2 else [0.0]
+        for a in offsets:
+            for b in second:
+                m = centre + axes[:, 0] * a + (axes[:, 1] * b if axes.shape[1] >= 2 else 0.0)
+                f = F(m)
+                if f < best_F:
+                    best_m, best_F = m, f
+        centre, width = best_m, 2.0 * width / (grid - 1)
     return best_m, best_F
 
 
@@ -86,7 +142,7 @@ def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
         np.zeros(n),
         method="Nelder-Mead",
         options={
-            "xatol": 1e-3,
+            "xatol": 1e-2,
             "fatol": fatol,
             "maxfev": 200,
             "initial_simplex": np.vstack([np.zeros(n), 0.25 * np.eye(n)]),
@@ -130,9 +186,11 @@ def choose_nominal_sequence(
     *,
     samples: int = 100_000,
     seed: int = 0,
-    grid: int = 21,
+    grid: int = 9,
     span: float = 3.0,
+    zoom: int = 1,
     coarse_samples: int = 4000,
+    exact_samples: int = 2000,
     progress=None,
 ) -> dict:
     r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
@@ -144,44 +202,43 @@ def choose_nominal_sequence(
     through the mean :math:`m` of :math:`\hat x(T_u)` (its covariance is fixed,
     eqs. 19-21). The criterion :math:`F(m) = E_z[\rho(m + z)]` needs no
     closed-loop simulation: exact tails for Gaussian draws z. It is minimised
-    first on a grid along the principal axes of the estimate's spread
-    (``coarse_samples`` common draws), then by Nelder-Mead with ``samples`` common
-    draws, which keeps the optimiser from fitting the noise of a small sample.
-    The prefix u(0..Tu-1) whose nominal state is nearest to the best mean (in the
-    metric that maps it to the final error) comes from the exact subset-sum
-    solver, and the nominal tail after Tu is that mean's optimal tail. The
-    returned ``criterion`` is re-estimated on independent draws. ``progress(text)``, if
-    given, hears each evaluation of the criterion.
+    first on a grid along the principal axes of the estimate's spread, zoomed in ``zoom``
+    times (``coarse_samples`` common draws, :func:`_grid_search`), then by Nelder-Mead
+    with ``samples`` common draws, which keeps the optimiser from fitting the noise of a
+    small sample. A tail longer than :data:`CHEAP_TAIL_LENGTH` inputs is searched on its
+    relaxed bound instead (the distance to the zonotope of the tail, convex in m,
+    microseconds a draw where an exact tail near the edge takes up to a millisecond), the
+    refinement on :data:`RELAXED_FINE_SHARE` times ``coarse_samples`` draws; its reachable
+    points are dense, so the two criteria differ by a small integrality gap.
+    The prefix u(0..Tu-1) whose nominal state is nearest the best mean (in the metric that
+    maps it to the final error, exact subset sum), with that mean's optimal tail, competes
+    on the fine draws with the one nearest the grid's best and the default sequence (the
+    optimiser knows nothing of which means a prefix can reach). The returned ``criterion``
+    is re-estimated on ``samples`` independent draws (for a long tail ``exact_samples`` of
+    them exact, :func:`_residual_estimate`). ``progress(text)`` hears each evaluation.
     """
     times = model.check_times(times)
     bits0 = open_loop_plan(model).bits
     m0, cov = estimate_distribution(model, bits0, times, Tu)
-    root = gaussian_root(cov)
-    solver = tail_solver(model)
+    root, solver = gaussian_root(cov), tail_solver(model)
     criterion = _ResidualCriterion(solver, Tu, root, np.random.default_rng(seed))
+    relaxed = model.N - Tu > CHEAP_TAIL_LENGTH
     axes = root[:, ::-1]
+    fine_samples = min(samples, RELAXED_FINE_SHARE * coarse_samples) if relaxed else samples
     coarse, fine = (
-        _counted(criterion.with_draws(n), progress, what)
-        for n, what in ((coarse_samples, "grid"), (samples, "refinement"))
+        _counted(criterion.with_draws(n, relaxed=relaxed), progress, what)
+        for n, what in ((coarse_samples, "grid"), (fine_samples, "refinement"))
     )
-    best_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span)
-    best_m = _refine(fine, best_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
-    bits, m_reached = _sequence_reaching(model, solver, best_m, Tu)
-    F_check = criterion.with_draws_and_stderr(samples)  # independent draws: an unbiased estimate
+    grid_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span, zoom=zoom)
+    best_m = _refine(fine, grid_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
+    options = [_sequence_reaching(model, solver, m, Tu) for m in (best_m, grid_m)] + [(bits0, m0)]
+    bits, m_reached = min(options, key=lambda option: fine(option[1]))
+    F_check = criterion.with_draws_and_stderr(samples, exact_samples)  # independent draws: unbiased
     J = reduced_objective(model, times)
     (crit, stderr), (crit0, _) = F_check(m_reached), F_check(m0)
-    return {
-        "bits": bits,
-        "criterion": crit,
-        "criterion_default": crit0,
-        "mean": m_reached,
-        "default_bits": bits0,
-        "reduced_cost": J,
-        "Tu": Tu,
-        "expected_cost": J + crit,
-        "expected_cost_default": J + crit0,
-        "stderr": stderr,
-    }
+    chosen = {"bits": bits, "criterion": crit, "mean": m_reached, "expected_cost": J + crit, "stderr": stderr}
+    default = {"criterion_default": crit0, "default_bits": bits0, "expected_cost_default": J + crit0}
+    return {**chosen, **default, "reduced_cost": J, "Tu": Tu, "relaxed": relaxed}
 
 
 @dataclass(frozen=True)
@@ -220,31 +277,62 @@ def _quiet(_text: str) -> None:
     pass
 
 
-def _scored_sets(model, a, delay, bits0, samples, seed, max_sets, progress=_quiet):
-    """Every set of times scored by J + E[rho] that can beat the best: J <= J + E[rho] (the
-    residual is >= 0), so the sets are taken in increasing J (the compiled branch and bound
-    of :mod:`._schedule_bb` lists all below a threshold) and the threshold rises to the best
-    score until no set below it is unscored. Returns (scores sorted, sets scored, complete)."""
+def _scored_sets(model, a, delay, bits0, samples, seed, max_sets, *, top=1, progress=_quiet):
+    r"""The sets of times with J below the best score J + E[rho] (``samples`` common draws of the
+    estimate, exact tails; a tail longer than :data:`CHEAP_TAIL_LENGTH` with control variates,
+    one draw in :data:`SCORE_EXACT_SHARE` exact, see :func:`_residual_estimate`), the ``top``
+    best of them scored, found without scoring most of them.
+
+    Two lower bounds of a set's score, each cheaper than the score: J itself (the residual is
+    >= 0, so no set with J above the best score can win), and J + the bound of
+    :func:`_residual_estimate` on the same draws (each tail's distance to the zonotope of its
+    inputs, microseconds a draw, :meth:`.tails.TailSolver.bound_batch`). The sets are listed
+    in increasing J below a rising threshold, up to the best score (the compiled branch and
+    bound of :mod:`._schedule_bb`; a cap, if reached, cuts the highest J, never an arbitrary
+    part); each listed set is bounded, and scored in increasing bound while its bound is
+    below the ``top``-th best score, which only falls. Since bound <= score on the same
+    draws, no set left unscored could have been among the ``top`` best of those listed:
+    the result is the one scoring them all would give. Returns (scores sorted, sets scored,
+    sets bounded, complete)."""
     search = _schedule_search(model, a, delay)
+    solver = tail_solver(model)
     J_min = search.least_cost()  # the least J first, by the same tables that list the sets below
-    # Thresholds J_min + step, + 2 step, + 4 step, ...: each round lists the sets below it
-    # (so a cap, if reached, cuts the highest J, never an arbitrary part), up to the best score.
-    step = 1e-3 * abs(J_min) + 1e-12
-    threshold, best, scored = J_min + step, np.inf, {}
+    step = 1e-3 * abs(J_min) + 1e-12  # thresholds J_min + step, + 2 step, + 4 step, ...
+    threshold, scored, bounded, pending = J_min + step, {}, set(), []
+    exact = max(1, samples // SCORE_EXACT_SHARE)
+
+    def cut() -> float:  # the top-th best score so far: what a set must beat to be a candidate
+        return sorted(v[0] for v in scored.values())[top - 1] if len(scored) >= top else np.inf
+
+    def best() -> float:  # the best score so far: what a set's J must beat to be listed
+        return min((v[0] for v in scored.values()), default=np.inf)
+
+    def draws(key):
+        return estimate_draws(model, bits0, key, key[-1] + delay, samples=samples, rng=np.random.default_rng(seed))
+
+    def score_below(limit: float) -> None:
+        while pending and pending[0][0] < min(cut(), limit):
+            _, key, J = heapq.heappop(pending)
+            Tu = key[-1] + delay
+            scored[key] = (J + _residual_estimate(solver, draws(key), Tu, exact)[0], key, Tu)
+            progress(
+                f"{len(bounded)} sets bounded, {len(scored)} scored, best {best():.6g}, all with J < {limit:.6g} listed"
+            )
+
     while True:
-        sets, costs, total = search.below(min(threshold, best), cap=max_sets)
+        sets, costs, total = search.below(min(threshold, best()), cap=max_sets)
         for times, J in zip(sets, costs, strict=True):
             key = tuple(int(t) for t in times)
-            if key not in scored:
-                Tu = key[-1] + delay
-                r = tail_residual(model, bits0, key, Tu, samples=samples, rng=np.random.default_rng(seed)).mean
-                scored[key] = (float(J) + r, key, Tu)
-                best = min(best, float(J) + r)
-                progress(f"{len(scored)} sets scored, best {best:.6g}, all with J < {threshold:.6g} listed")
-        if total > max_sets or len(scored) > max_sets:
-            return sorted(scored.values()), len(scored), False
-        if threshold >= best:
-            return sorted(scored.values()), len(scored), True
+            if key not in bounded:
+                bounded.add(key)
+                bound = float(J) + _residual_bound(solver, draws(key), key[-1] + delay, exact)
+                heapq.heappush(pending, (bound, key, float(J)))
+        score_below(threshold)  # a set not listed yet has bound >= J >= threshold
+        if total > max_sets or len(bounded) > max_sets:
+            return sorted(scored.values()), len(scored), len(bounded), False
+        if threshold >= best():
+            score_below(np.inf)  # every set with J below the best is listed
+            return sorted(scored.values()), len(scored), len(bounded), True
         step *= 2
         threshold = J_min + step
 
@@ -274,7 +362,8 @@ def closed_loop_schedule(
     the score, only the sets whose J is below the best score are scored (see
     :func:`_scored_sets`; at most ``max_sets``, else the search says it stopped). The
     ``top`` best sets then get their nominal sequence chosen by
-    :func:`choose_nominal_sequence`, and the lowest expected cost wins; its standard
+    :func:`choose_nominal_sequence` (those whose J cannot beat the best found are
+    skipped, :func:`_best_candidate`), and the lowest expected cost wins; its standard
     error comes from the same independent draws. ``progress(text)``, if given, hears how
     the search goes (sets scored, best score, the J every listed set is below).
     """
@@ -284,25 +373,45 @@ def closed_loop_schedule(
         raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
     bits0 = open_loop_plan(model).bits
     t0 = perf_counter()
-    scored, count, complete = _scored_sets(model, a, delay, bits0, samples, seed, max_sets, say)
-    search_s, best, candidates = perf_counter() - t0, None, []
-    for i, (_, times, Tu) in enumerate(scored[:top]):
-        step = f"{count} sets scored; nominal sequence {i + 1}/{min(top, len(scored))} {times}"
-        c = choose_nominal_sequence(
-            model, times, Tu, samples=nominal_samples, seed=seed, progress=lambda t, step=step: say(f"{step}, {t}")
-        )
-        candidates.append((times, Tu, c["expected_cost"]))
-        if best is None or c["expected_cost"] < best[0]["expected_cost"]:
-            best = (c, times, Tu)
-    c, times, Tu = best
-    search = f"J-ordered, {count} sets scored" + ("" if complete else f", stopped at max_sets = {max_sets}")
+    scored, count, bounded, complete = _scored_sets(
+        model, a, delay, bits0, samples, seed, max_sets, top=top, progress=say
+    )
+    search_s = perf_counter() - t0
+    c, times, Tu, candidates, skipped = _best_candidate(
+        model, scored[:top], samples=nominal_samples, seed=seed, say=say, scored=count
+    )
+    search = f"J-ordered, {bounded} sets bounded, {count} scored"
+    search += f", {skipped} of {len(scored[:top])} candidates skipped by their J" if skipped else ""
+    search += "" if complete else f", stopped at max_sets = {max_sets}"
     nominal_s = perf_counter() - t0 - search_s
     parts = (c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates), c["stderr"])
     return ClosedLoopSchedule(tuple(times), Tu, *parts, count, search, search_s, nominal_s)
 
 
-#: Tails longer than this get the trivial residual floor 0 in :func:`residual_floor`
-#: (2^m reachable points; with that many the floor is negligible anyway).
+def _best_candidate(model, top_sets, *, samples, seed, say, scored):
+    """The candidate sets' nominal sequences (:func:`choose_nominal_sequence`), the lowest
+    expected cost winning. They are taken in increasing J (eq. 18: with the residual >= 0, a
+    bound of every causal policy with those times, and the cheap one: :func:`residual_floor`
+    adds little for the tails the candidates have), and one whose J is no lower than the
+    best expected cost found cannot win and is skipped. Returns (choice, times, Tu,
+    ((times, Tu, expected cost) of those chosen), skipped)."""
+    floors = sorted((reduced_objective(model, t), t, Tu) for _, t, Tu in top_sets)
+    best, candidates = None, []
+    for i, (floor, times, Tu) in enumerate(floors):
+        if best is not None and floor >= best[0]["expected_cost"]:
+            continue
+        step = f"{scored} sets scored; nominal sequence {i + 1}/{len(floors)} {times}"
+        c = choose_nominal_sequence(
+            model, times, Tu, samples=samples, seed=seed, progress=lambda t, step=step: say(f"{step}, {t}")
+        )
+        candidates.append((times, Tu, c["expected_cost"]))
+        if best is None or c["expected_cost"] < best[0]["expected_cost"]:
+            best = (c, times, Tu)
+    return (*best, tuple(candidates), len(floors) - len(candidates))
+
+
+#: Tails longer than this get only the zonotope's bound in :func:`residual_floor`, not
+#: the quantisation of their 2^m reachable points (with that many it adds little).
 FLOOR_MAX_TAIL = 12
 
 
@@ -321,28 +430,61 @@ def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float) -> np.ndarr
     return sigma**2 * terms.sum(axis=1)
 
 
+def _slab_floor(cov_r: np.ndarray, G: np.ndarray) -> float:
+    r"""A lower bound of :math:`E[\operatorname{dist}(r_0 + \xi, Z)^2]` over every shift
+    :math:`r_0`, for :math:`\xi \sim N(0, \Sigma_r)` and Z the zonotope of the rows of G
+    (the tail's inputs relaxed to [0, 1], so every binary tail lies in it).
+
+    Along a unit direction u, Z projects into an interval of width :math:`w_u = \sum_i |u
+    \cdot g_i|` and :math:`u \cdot \xi \sim N(0, \sigma_u^2)`, :math:`\sigma_u^2 = u^T
+    \Sigma_r u`; the distance is at least the distance of the projections, and the expected
+    squared distance of a Gaussian to an interval is least when the two are centred (convex
+    and even in the shift), where it is :math:`2\sigma_u^2[(1 + a^2)(1 - \Phi(a)) - a\varphi(a)]`
+    with :math:`a = w_u / 2\sigma_u`: exact, no grid. The bound is the largest over the
+    slab directions of :func:`._tail_exact.bound_directions` (in 2-D every generator's
+    normal, where a thin zonotope is thinnest) and the principal axes of :math:`\Sigma_r`.
+    """
+    from ._tail_exact import bound_directions
+
+    dirs = np.vstack([bound_directions(G), np.linalg.eigh(cov_r)[1].T])
+    sig2 = np.einsum("ki,ij,kj->k", dirs, cov_r, dirs)
+    keep = sig2 > 0
+    if not keep.any():
+        return 0.0
+    sigma = np.sqrt(sig2[keep])
+    a = np.abs(G @ dirs[keep].T).sum(axis=0) / (2.0 * sigma)
+    pdf = np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
+    terms = 2.0 * sigma**2 * ((1.0 + a * a) * normal_cdf(-a) - a * pdf)
+    return float(max(0.0, terms.max()))
+
+
 def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     r"""A lower bound of the expected tail residual :math:`E[\rho(\hat x(T_u))]` that holds for
     every causal input policy measuring at ``times`` and updating last at :math:`T_u = T_{la} + T_d`.
 
     Whatever came before, :math:`\hat x(T_{la}) = \hat x^- + K\nu` with the innovation
     :math:`\nu \sim N(0, S)` independent of :math:`\hat x^-` (eqs. 3-5), so the weighted
-    target of the tail is :math:`r_0 + t\,\nu/\sqrt S`, with :math:`t = M A^{T_d} K \sqrt S`.
-    The residual :math:`\min_b \|G b - r\|^2` is at least its component along t, so
-    :math:`E\rho \ge \min_{\mu} E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, |t|^2)`,
-    :math:`c_b = G b \cdot t/|t|`: a Gaussian quantised by the projected reachable
-    points, at its best shift (:func:`_quantization_error`). The minimum over the shift is
-    bounded below, not estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so
-    :math:`\sqrt f` is 1-Lipschitz and the least grid value, less half a grid step on its
-    square root, is a bound for every shift between (outside the grid, 8 sigma past the
-    outermost points, f exceeds 40 sigma^2, against at most sigma^2 at the outermost
-    points themselves). Zero for tails longer than :data:`FLOOR_MAX_TAIL`.
+    target of the tail is :math:`r_0 + T\nu`, :math:`T = M A^{T_d} K`, whatever :math:`r_0`
+    the policy made. Two bounds of :math:`\min_b \|G b - r\|^2`, the larger returned:
+
+    - any tail: its distance to the zonotope of the tail's inputs, projected on the
+      directions where the innovation's spread most exceeds the zonotope's width
+      (:func:`_slab_floor`; what bounds a long tail near the edge of its reach);
+    - a tail of at most :data:`FLOOR_MAX_TAIL` inputs: its component along the direction u
+      the innovation moves the target most, so :math:`E\rho \ge \min_{\mu} E[\min_b (X -
+      c_b)^2]`, :math:`X \sim N(\mu, \sigma^2)`, :math:`c_b = G b \cdot u`: a Gaussian
+      quantised by the projected reachable points, at its best shift
+      (:func:`_quantization_error`). The minimum over the shift is bounded below, not
+      estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so :math:`\sqrt f` is
+      1-Lipschitz and the least grid value, less half a grid step on its square root, is a
+      bound for every shift between (outside the grid, 8 sigma past the outermost points, f
+      exceeds 40 sigma^2, against at most sigma^2 at the outermost points themselves).
     """
     times = model.check_times(times)
     if not times:
         return 0.0
     Tl, Tu = times[-1], times[-1] + delay
-    if Tu >= model.N or model.N - Tu > FLOOR_MAX_TAIL:
+    if Tu >= model.N:
         return 0.0
     prior = covariance_history(model, times).prior[Tl]
     K = gain(prior, model.C, model.R)
@@ -350,16 +492,18 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
     M, _ = solver.target_map(Tu)
     T = M @ model.powers()[delay] @ K  # (n, p): the target moves by T nu
     S = model.C @ prior @ model.C.T + model.R
-    vals, vecs = np.linalg.eigh(T @ S @ T.T)
+    cov_r = T @ S @ T.T
+    G = np.asarray(solver.columns(Tu), dtype=float)
+    slab = _slab_floor(0.5 * (cov_r + cov_r.T), G)
+    vals, vecs = np.linalg.eigh(cov_r)
     sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovation moves the target most
-    if sigma2 <= 0:
-        return 0.0
+    if sigma2 <= 0 or model.N - Tu > FLOOR_MAX_TAIL:
+        return slab
     sigma = np.sqrt(sigma2)
-    sums, _ = enumerate_sums(np.asarray(solver.columns(Tu), dtype=float))
-    c = np.unique(sums @ u)
+    c = np.unique(enumerate_sums(G)[0] @ u)
     grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, 2001, retstep=True)
     root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
-    return float(max(0.0, root - 0.5 * h) ** 2)  # sqrt(f) is 1-Lipschitz in mu: no shift between is lower
+    return max(slab, float(max(0.0, root - 0.5 * h) ** 2))  # sqrt(f) is 1-Lipschitz in mu
 
 
 @dataclass(frozen=True)

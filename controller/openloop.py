@@ -132,7 +132,7 @@ def _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, level
 def _penalized(G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0) -> _tail_exact.Certificate:
     """Eq. (23)'s search in compiled slices (Ctrl-C between them), with its certificate."""
     t0 = perf_counter()
-    dirs = _tail_exact.directions(G.shape[1])
+    dirs = _tail_exact.bound_directions(G)
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
     st = _penalized_start(G.shape[0], r)
     resid, trans, state, bits, best_bits, f, i = st

@@ -243,8 +243,18 @@ class TailSolver:
         else:
             message = f"stopped at the time limit of {self.time_limit:g} s, {cert.gap_reached:.3g} from the bound"
         return TailResult(
-            Tu, cert.bits, self.model.levels, cert.cost, "exact", True, exact, cert.status, message,
-            cert.elapsed, cert.leaves, cert.lower_bound,
+            Tu,
+            cert.bits,
+            self.model.levels,
+            cert.cost,
+            "exact",
+            True,
+            exact,
+            cert.status,
+            message,
+            cert.elapsed,
+            cert.leaves,
+            cert.lower_bound,
         )
 
     def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:
@@ -308,6 +318,20 @@ class TailSolver:
             used = max(used, _tail_exact._check_gap(gap))
         bits, costs = self.kernel(Tu).solve_rows(r, gap=used)
         return TailBatch(Tu, bits, costs, proven_optimal=used == 0.0, gap=used)
+
+    def bound_batch(self, xhats, Tu: int) -> np.ndarray:
+        """A lower bound of each estimate's optimal tail cost (S,): the distance to the
+        zonotope of the tail's inputs relaxed to [0, 1] (see
+        :meth:`._tail_exact.ExactTailKernel.relaxed_rows`); exact for an empty tail."""
+        Tu = self._check_Tu(Tu)
+        xhats = _tail_exact.checked("xhat", np.atleast_2d(xhats), ndim=2, width=self.model.n_states)
+        r = self.target(xhats, Tu)
+        if Tu == self.model.N:
+            return np.sum(r**2, axis=1)
+        key = ("relaxation", Tu)
+        if key not in self._kernels:  # the slabs alone: no table to build for a bound
+            self._kernels[key] = _tail_exact.Relaxation(self.columns(Tu))
+        return self._kernels[key].rows(r)
 
 
 def tail_solver(model: DesignModel, *, time_limit: float = 10.0) -> TailSolver:

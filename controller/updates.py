@@ -20,6 +20,7 @@ __all__ = [
     "UpdatePlan",
     "all_updates",
     "estimate_distribution",
+    "estimate_draws",
     "latest_update_time",
     "multiple_updates",
     "single_update",
@@ -50,6 +51,16 @@ def estimate_distribution(model: DesignModel, bits, times, Tu: int) -> tuple[np.
     return mean, 0.5 * (cov + cov.T)
 
 
+def estimate_draws(
+    model: DesignModel, bits, times, Tu: int, *, samples: int, rng: np.random.Generator | None = None
+) -> np.ndarray:
+    """``samples`` draws (S, n) of the estimate at Tu from :func:`estimate_distribution`
+    (``rng`` default: seed 0); the draws :func:`tail_residual` solves."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    mean, cov = estimate_distribution(model, bits, times, Tu)
+    return mean + gaussian(rng, cov, (samples,))
+
+
 @dataclass(frozen=True)
 class TailResidual:
     r"""Monte Carlo estimate of the tail residual
@@ -74,9 +85,7 @@ def tail_residual(
 ) -> TailResidual:
     """Step 3, Case 1: draw the estimate at Tu from its distribution and solve each tail
     (exactly, or a long one within ``gap``: see :meth:`.tails.TailSolver.solve_batch`)."""
-    rng = np.random.default_rng(0) if rng is None else rng
-    mean, cov = estimate_distribution(model, bits, times, Tu)
-    xs = mean + gaussian(rng, cov, (samples,))
+    xs = estimate_draws(model, bits, times, Tu, samples=samples, rng=rng)
     costs = tail_solver(model).solve_batch(xs, Tu, gap=gap).costs
     return TailResidual(Tu, *mean_stderr(costs), samples, samples)
 
