@@ -1,6 +1,6 @@
 """Benchmark: the closed-loop planner against `schedule paper-smsu` (issue 17).
 
-    python bench/planning.py [--json] [--timeout 600]
+    python bench/planning.py [--json] [--timeout 600] [--repeat 3]
 
 Each case is `onoff-cosim schedule SCENARIO --json --replan` in a fresh process (so the
 plan cache never answers), timed from the outside with a timeout: paper-smsu (the
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,6 +74,16 @@ def _row(name: str, argv: list[str], timeout: float) -> dict:
     }
 
 
+def _median_row(runs: list[dict]) -> dict:
+    """One case over the rounds (interleaved, so that a noisy spell hits every case): the
+    median wall time, the rest from the last run (planning is deterministic)."""
+    walls = [r["wall_s"] for r in runs if r["wall_s"] is not None and r["status"] == "ok"]
+    row = dict(runs[-1])
+    row["wall_s"] = statistics.median(walls) if len(walls) == len(runs) else row["wall_s"]
+    row["walls_s"] = [r["wall_s"] for r in runs]
+    return row
+
+
 def _scored(message: str) -> int | None:
     """Sets scored exactly, from the search message ("J-ordered, 759 sets bounded, 13 scored")."""
     words = message.replace(",", " ").replace(";", " ").split()
@@ -88,11 +99,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds a case may take (default 600)")
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="rounds over all cases; each wall time is the median (default 3)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for warm in (["paper-smsu"], ["paper-tmsu-high", "--objective", "closed-loop"]):  # compile once
             subprocess.run(CLI + ["schedule", *warm, "--json", "--replan"], capture_output=True)
-        rows = [_row(name, argv, args.timeout) for name, argv in _cases(Path(tmp)).items()]
+        cases = _cases(Path(tmp))
+        rounds = [[_row(name, argv, args.timeout) for name, argv in cases.items()] for _ in range(max(1, args.repeat))]
+    rows = [_median_row(list(runs)) for runs in zip(*rounds, strict=True)]
     ref = rows[0]["wall_s"]
     for row in rows:
         row["ratio"] = None if row["wall_s"] is None or not ref else row["wall_s"] / ref

@@ -189,7 +189,7 @@ def choose_nominal_sequence(
     grid: int = 9,
     span: float = 3.0,
     zoom: int = 1,
-    coarse_samples: int = 4000,
+    coarse_samples: int = 2000,
     exact_samples: int = 2000,
     progress=None,
 ) -> dict:
@@ -421,12 +421,13 @@ def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float) -> np.ndarr
     neighbours, and :math:`\int_a^b (z + d)^2 \varphi(z) dz = (1 + d^2)\Delta\Phi
     - [z \varphi(z)]_a^b - 2 d [\varphi(z)]_a^b` in standard units."""
     edges = np.r_[-np.inf, 0.5 * (c[1:] + c[:-1]), np.inf]
-    a = (edges[None, :-1] - mu[:, None]) / sigma
-    b = (edges[None, 1:] - mu[:, None]) / sigma
+    z = (edges[None, :] - mu[:, None]) / sigma  # each edge once: interval k is [z_k, z_k+1]
+    finite = np.isfinite(z)
+    pdf = np.where(finite, np.exp(-0.5 * np.where(finite, z, 0.0) ** 2), 0.0) / np.sqrt(2.0 * np.pi)
+    zpdf = np.where(finite, z, 0.0) * pdf
+    cdf = normal_cdf(z)
     d = (mu[:, None] - c[None, :]) / sigma
-    pdf = lambda z: np.exp(-0.5 * z * z) / np.sqrt(2.0 * np.pi)  # noqa: E731 - zero at +-inf
-    zpdf = lambda z: np.where(np.isfinite(z), z * pdf(np.where(np.isfinite(z), z, 0.0)), 0.0)  # noqa: E731
-    terms = (1.0 + d * d) * (normal_cdf(b) - normal_cdf(a)) - (zpdf(b) - zpdf(a)) + 2.0 * d * (pdf(a) - pdf(b))
+    terms = (1.0 + d * d) * np.diff(cdf, axis=1) - np.diff(zpdf, axis=1) - 2.0 * d * np.diff(pdf, axis=1)
     return sigma**2 * terms.sum(axis=1)
 
 
@@ -501,9 +502,16 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
         return slab
     sigma = np.sqrt(sigma2)
     c = np.unique(enumerate_sums(G)[0] @ u)
-    grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, 2001, retstep=True)
+    return max(slab, _least_quantization_error(c, sigma))
+
+
+def _least_quantization_error(c: np.ndarray, sigma: float, *, points: int = 2001) -> float:
+    """A lower bound of min over the shift of :func:`_quantization_error` (see
+    :func:`residual_floor`): the least value on a grid of ``points`` shifts, less half a
+    grid step on its square root (sqrt f is 1-Lipschitz: no shift between is lower)."""
+    grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, points, retstep=True)
     root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
-    return max(slab, float(max(0.0, root - 0.5 * h) ** 2))  # sqrt(f) is 1-Lipschitz in mu
+    return float(max(0.0, root - 0.5 * h) ** 2)
 
 
 @dataclass(frozen=True)

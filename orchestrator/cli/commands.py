@@ -53,11 +53,13 @@ def _plan_for(args, scenario, measurements=None, seed: int = 0):
 
 
 def _floor_json(p) -> dict | None:
-    """The closed-loop objective's lower bound of any causal policy's expected cost, or None."""
+    """The closed-loop objective's lower bound of any causal policy's expected cost, or None;
+    ``gap`` = (predicted - floor) / predicted, how far the plan can be from the best policy."""
     f = p.floor
     if f is None:
         return None
-    return {"value": f.value, "times": list(f.times), "sets_bounded": f.sets, "complete": f.complete}
+    gap = (p.predicted_cost - f.value) / p.predicted_cost if p.predicted_cost > 0 else 0.0
+    return {"value": f.value, "gap": gap, "times": list(f.times), "sets_bounded": f.sets, "complete": f.complete}
 
 
 def cmd_build_fmu(args) -> int:

@@ -56,8 +56,9 @@ def print_schedule(scenario, p, out: dict) -> None:
     floor = out.get("closed_loop_floor")
     if floor:
         print(
-            f"  floor           {floor['value']:.2f}: no causal policy with {len(floor['times'])} measurements "
-            "expects less" + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
+            f"  floor           {floor['value']:.6g}: no causal policy with {len(floor['times'])} measurements "
+            f"expects less (gap {100 * floor['gap']:.2f} %)"
+            + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
         )
 
 

@@ -93,3 +93,48 @@ def test_two_measurements_cannot_reach_1420_at_high_disturbance(high):
     floor = p.floor
     assert floor.complete and floor.times == (15, 17)
     assert 1420 < floor.value <= p.predicted_cost < floor.value + 15
+
+
+def test_slab_floor_is_the_least_expected_distance_to_an_interval():
+    """In one dimension the slab floor is exact: E[dist(X, [lo, hi])^2] for X ~ N(mu, s^2) is
+    least at the interval's centre, and there equals the closed form (a million draws, 4 se;
+    off centre it is larger)."""
+    from onoff_cosim.controller.closed_loop import _slab_floor
+
+    rng = np.random.default_rng(5)
+    G = np.array([[0.7], [0.4], [-0.2]])  # the interval [-0.2, 1.1]
+    lo, hi = -0.2, 1.1
+    for s in (0.1, 0.6, 3.0):
+        floor = _slab_floor(np.array([[s * s]]), G)
+        for mu, at_least in ((0.45, False), (0.9, True), (-1.0, True)):
+            x = mu + s * rng.standard_normal(1_000_000)
+            d2 = np.maximum(0.0, np.maximum(lo - x, x - hi)) ** 2
+            mean, se = d2.mean(), d2.std(ddof=1) / 1000.0
+            assert floor <= mean + 4 * se + 1e-12
+            if not at_least:
+                assert abs(floor - mean) <= 4 * se + 1e-12
+
+
+def test_scored_sets_are_those_scoring_every_set_gives(paper_model):
+    """The bounded search scores few sets, and its top sets are the top of every pair with J
+    below the best score, each scored on its own draws (N = 14, all 91 pairs enumerated)."""
+    from itertools import combinations
+
+    from onoff_cosim.controller.closed_loop import _residual_estimate, _scored_sets
+    from onoff_cosim.controller.objective import reduced_objective
+    from onoff_cosim.controller.openloop import open_loop_plan
+    from onoff_cosim.controller.tails import tail_solver
+    from onoff_cosim.controller.updates import estimate_draws
+
+    model = paper_model(N=14, xd=[0.05, 0.0], Q=50.0)
+    bits0, solver = open_loop_plan(model).bits, tail_solver(model)
+    every = {}
+    for T in combinations(range(14), 2):
+        xs = estimate_draws(model, bits0, T, T[-1], samples=500, rng=np.random.default_rng(3))
+        every[T] = reduced_objective(model, T) + _residual_estimate(solver, xs, T[-1], 500 // 8)[0]
+    best = min(every.values())
+    eligible = sorted((v, T) for T, v in every.items() if reduced_objective(model, T) < best)
+    scored, count, bounded, complete = _scored_sets(model, 2, 0, bits0, 500, 3, 20_000, top=3)
+    assert complete and count < len(every)
+    assert [s[1] for s in scored[:3]] == [T for _, T in eligible[:3]]
+    assert [s[0] for s in scored[:3]] == pytest.approx([v for v, _ in eligible[:3]], rel=1e-12)

@@ -99,3 +99,62 @@ def test_cplex_agrees_with_exact(leg, rng):
             e = solve_tail(leg, x, leg.N - n)
             assert c.proven_optimal
             assert c.cost == pytest.approx(e.cost, rel=1e-6, abs=1e-6)
+
+
+def _thin_columns(n: int) -> np.ndarray:
+    """A slow pole's tail: columns nearly collinear (a thin zonotope, the DC-motor case)."""
+    a = 0.98 ** np.arange(n)[::-1]
+    return np.column_stack([10.0 * (1.0 - a) + 0.05, 0.1 * a])
+
+
+@pytest.mark.parametrize("table_columns", [4, 8])
+def test_a_thin_zonotope_outside_its_edge_is_solved_exactly(table_columns):
+    """Targets beyond the thin side of a slow pole's zonotope, where the optimum is a knapsack
+    of near ties: the search with a head of 12 - table_columns levels equals enumeration of
+    all 2^12 tails (the bound directions include each column's normal)."""
+    from onoff_cosim.controller._tail_exact import ExactTailKernel
+
+    G = _thin_columns(12)
+    kernel = ExactTailKernel(G, table_columns=table_columns)
+    codes = np.arange(2**12)
+    every = ((codes[:, None] >> np.arange(12)) & 1).astype(float) @ G
+    for target in ([30.0, 1.2], [45.0, 0.9], [10.0, -0.4], [60.0, 0.3]):
+        bits, cost, _ = kernel.solve(np.array(target))
+        best = ((every - target) ** 2).sum(axis=1).min()
+        assert cost == pytest.approx(best, rel=1e-12, abs=1e-14)
+        assert cost == pytest.approx(((G.T @ bits - target) ** 2).sum(), rel=1e-12)
+
+
+def _polygon_distance2(G: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Squared distance of each row of r to the 2-D zonotope of the rows of G, from its
+    vertices (generators sorted by angle) and each edge as a segment: an independent answer."""
+    g = np.where((np.arctan2(G[:, 1], G[:, 0]) < 0)[:, None], -G, G)
+    g = g[np.argsort(np.arctan2(g[:, 1], g[:, 0]))]
+    start = 0.5 * G.sum(axis=0) - 0.5 * g.sum(axis=0)
+    steps = np.vstack([np.zeros(2), g, -g])
+    vertices = start + np.cumsum(steps, axis=0)[:-1]
+    best, inside = np.full(len(r), np.inf), np.ones(len(r), dtype=bool)
+    for a, b in zip(vertices, np.roll(vertices, -1, axis=0), strict=True):
+        e, w = b - a, r - a
+        inside &= e[0] * w[:, 1] - e[1] * w[:, 0] >= -1e-12
+        t = np.clip(w @ e / (e @ e), 0.0, 1.0)
+        best = np.minimum(best, ((w - t[:, None] * e) ** 2).sum(axis=1))
+    return np.where(inside, 0.0, best)
+
+
+def test_relaxed_bound_is_the_distance_to_the_polygon_and_below_every_tail(rng):
+    """In 2-D the relaxed bound equals the distance to the tail's polygon along its edges
+    (the polygon's own vertices aside, where it may be lower), and never exceeds the exact tail."""
+    from onoff_cosim.controller._tail_exact import Relaxation
+
+    for G in (_thin_columns(14), rng.normal(size=(9, 2))):
+        r = G.sum(axis=0) * 0.5 + rng.normal(size=(400, 2)) * np.abs(G).sum(axis=0)
+        bound = Relaxation(G).rows(r)
+        exact = _enumerated_rows(G, r)
+        assert np.all(bound <= exact + 1e-9)
+        assert np.all(bound <= _polygon_distance2(G, r) + 1e-9)
+        assert np.median(bound / np.maximum(_polygon_distance2(G, r), 1e-300)) > 0.999
+
+
+def _enumerated_rows(G, r):
+    return np.array([nearest_subset_sum(G, t, method="enumerate")[1] for t in r])

@@ -150,6 +150,10 @@ def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys
     code, out, err = _run(capsys, *argv)
     assert code == 0 and "planning paper-tmsu-high: Step 2, " in err and "sets scored" in err
     assert "planning" not in out
+    floor_line = next(line for line in out.splitlines() if line.strip().startswith("floor"))
+    predicted = float(next(line for line in out.splitlines() if line.startswith("predicted cost")).split()[2])
+    floor, gap = float(floor_line.split()[1].rstrip(":")), float(floor_line.split("(gap ")[1].split()[0])
+    assert gap == pytest.approx(100 * (predicted - floor) / predicted, abs=0.01) and 0 < gap < 1
     saved = json.loads(plan_path.read_text())["plan"]
     assert saved["schedule"]["solve_time"] > 0.01 and saved["open_loop"]["solve_time"] > 0.1
 
