@@ -159,7 +159,7 @@ def _sequence_reaching(model: DesignModel, solver: TailSolver, m: np.ndarray, Tu
     Mfin = L @ P[model.N - Tu]
     B = model.B[:, 0]
     cols = np.stack([P[Tu - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(Tu)])
-    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ B * model.levels[0] for i in range(Tu)], axis=0)
+    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ model.drift(0) for i in range(Tu)], axis=0)
     prefix = _nearest_prefix(model, cols @ Mfin.T, Mfin @ (m - free))
     reached = free + cols.T @ prefix
     tail = solver.solve(reached, Tu).bits

@@ -98,7 +98,7 @@ class IntermittentKalmanFilter:
         """Time update with the applied input u (volts, scalar or one per run)."""
         m = self.model
         u = np.asarray(u, dtype=float)
-        self.x = self.x @ m.A.T + np.multiply.outer(u, m.B[:, 0])
+        self.x = m.step(self.x, u)
         self.P = m.A @ self.P @ m.A.T + self._BQB
         self.k += 1
 

@@ -38,7 +38,7 @@ def estimate_from_measurement(model: DesignModel, bits, Tl: int, Tu: int, y) -> 
     u = model.inputs(bits)
     x = post
     for k in range(Tl, Tu):
-        x = x @ model.A.T + model.B[:, 0] * u[k]
+        x = model.step(x, u[k])
     return x
 
 
@@ -258,7 +258,9 @@ def plan_fingerprint(model: DesignModel, bits, Tl: int, Tu: int) -> str:
     import hashlib
 
     h = hashlib.sha256()
-    for arr in (model.A, model.B, model.Bw, model.C, model.Q, model.R, model.P0, model.W, model.xd, model.x0):
+    for arr in (model.A, model.B, model.Bw, model.C, model.Q, model.R, model.P0, model.W, model.xd, model.x0) + (
+        () if not model.offset.any() else (model.offset,)  # an eq. (1) model keeps its fingerprint
+    ):
         h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
     h.update(np.asarray(model.levels + (model.Ts,), dtype=float).tobytes())
     h.update(np.asarray([model.N, Tl, Tu], dtype=np.int64).tobytes())

@@ -51,7 +51,7 @@ class DesignModel:
     r"""Discrete LTI plant, noise and end-point task of the paper, eqs. (1)-(2).
 
     .. math::
-        x(k+1) = A x(k) + B u(k) + B_w w(k), \quad y(k) = C x(k) + v(k)
+        x(k+1) = A x(k) + B u(k) + d + B_w w(k), \quad y(k) = C x(k) + v(k)
 
     with :math:`w \sim N(0, Q)`, :math:`v \sim N(0, R)`,
     :math:`x(0) \sim N(x_0, P_0)`, and the binary input
@@ -77,6 +77,10 @@ class DesignModel:
         Disturbance input matrix; defaults to ``B``.
     x0 : array_like, optional
         Mean of the initial state; defaults to zero.
+    offset : array_like, optional
+        The constant d of an affine plant linearised at an operating point (gravity, a
+        heater's ambient, a sensor's bias in the state); defaults to zero, eq. (1) itself.
+        It shifts the free response only: covariances, gains and J do not see it.
     Ts : float, optional
         Sample time in seconds (for reporting and the plant's fine step).
     """
@@ -94,6 +98,7 @@ class DesignModel:
     Bw: np.ndarray | None = None
     x0: np.ndarray | None = None
     Ts: float = 1e-4
+    offset: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -105,6 +110,9 @@ class DesignModel:
         x0 = np.zeros(n) if self.x0 is None else _matrix("x0", self.x0, ndim=1)
         if x0.shape != (n,):
             raise ModelError("x0", f"must have {n} entries, got {x0.shape[0]}")
+        offset = np.zeros(n) if self.offset is None else _matrix("offset", self.offset, ndim=1)
+        if offset.shape != (n,):
+            raise ModelError("offset", f"must have {n} entries (one per state), got {offset.shape[0]}")
         if isinstance(self.N, bool) or int(self.N) != self.N or int(self.N) < 1:
             raise ModelError("N", f"must be an integer >= 1, got {self.N!r}")
         try:
@@ -117,7 +125,7 @@ class DesignModel:
             raise ModelError("levels", f"OFF and ON must differ, both are {levels[0]}")
         if not (np.isfinite(self.Ts) and self.Ts > 0):
             raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
-        for name, value in {**arrays, "xd": xd, "x0": x0}.items():
+        for name, value in {**arrays, "xd": xd, "x0": x0, "offset": offset}.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "N", int(self.N))
@@ -213,14 +221,23 @@ class DesignModel:
         err = np.asarray(err, dtype=float)
         return np.einsum("...i,ij,...j->...", err, self.W, err)
 
+    def drift(self, level: int = 0) -> np.ndarray:
+        """What one step adds to :math:`A x` with input ``level`` held (0 OFF, 1 ON):
+        :math:`B u + d`, eq. (1) with the offset d and no disturbance."""
+        return self.B[:, 0] * self.levels[level] + self.offset
+
+    def step(self, x: np.ndarray, u) -> np.ndarray:
+        """:math:`A x + B u + d` for x of shape (n,) or (S, n) and u a number or (S,)."""
+        return np.asarray(x) @ self.A.T + np.multiply.outer(u, self.B[:, 0]) + self.offset
+
     def free_response(self, x: np.ndarray, k: int) -> np.ndarray:
         r"""Final state from :math:`x(k)` with all remaining inputs OFF:
-        :math:`A^{N-k} x + \sum_{i=k}^{N-1} A^{N-1-i} B u_\mathrm{off}`, for x of shape (n,) or (S, n)."""
+        :math:`A^{N-k} x + \sum_{i=k}^{N-1} A^{N-1-i} (B u_\mathrm{off} + d)`, for x of shape (n,) or (S, n)."""
         if "off" not in self._cache:
             P = self.powers()
             off = np.zeros((self.N + 1, self.n_states))
             for i in range(self.N - 1, -1, -1):
-                off[i] = off[i + 1] + P[self.N - 1 - i] @ self.B[:, 0] * self.levels[0]
+                off[i] = off[i + 1] + P[self.N - 1 - i] @ self.drift(0)
             off.setflags(write=False)
             self._cache["off"] = off
         return np.asarray(x) @ self.powers()[self.N - k].T + self._cache["off"][k]

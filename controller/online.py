@@ -203,7 +203,7 @@ def _simulate(model: DesignModel, ctrl: OnlineController, x0, w, v):
         y = x @ model.C.T + v[..., k, :] if ctrl.measures(k) else None
         act = ctrl.step(k, y)
         applied[..., k] = act.bit
-        x = x @ model.A.T + np.multiply.outer(model.inputs(act.bit), model.B[:, 0]) + w[..., k, :] @ model.Bw.T
+        x = model.step(x, model.inputs(act.bit)) + w[..., k, :] @ model.Bw.T
         if act.updated:
             tails[k] = act.tail_cost
         solved += act.solved

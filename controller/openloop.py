@@ -151,7 +151,7 @@ def nominal_trajectory(model: DesignModel, bits) -> np.ndarray:
     x = np.empty((model.N + 1, model.n_states))
     x[0] = model.x0
     for k in range(model.N):
-        x[k + 1] = model.A @ x[k] + model.B[:, 0] * u[k]
+        x[k + 1] = model.step(x[k], u[k])
     return x
 
 
@@ -299,7 +299,7 @@ def near_optimal_peaks(model: DesignModel, max_error: float, *, state: int = 1, 
         raise ModelError("N", f"the census enumerates 2^N sequences; N = {model.N} is above {CENSUS_MAX_N}")
     if not 0 <= state < model.n_states:
         raise ModelError("state", f"must be in 0..{model.n_states - 1}, got {state}")
-    Bu = np.ascontiguousarray(np.outer(np.asarray(model.levels, dtype=float), model.B[:, 0]))
+    Bu = np.ascontiguousarray(np.stack([model.drift(0), model.drift(1)]))  # B u + d at each level
     out = np.empty(keep)
     count = _peak_census(
         np.ascontiguousarray(model.A, dtype=float),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -409,11 +410,24 @@ def _identify_plant(args):
             state=tuple(args.state.split(",")) if args.state else None,
             initial_state=tuple(args.initial_state.split(",")) if args.initial_state else None,
         )
-        return plant, Path(target).name, None
+        return plant, Path(target).name, None, None
     scenario = load_scenario(target)
     plant = IsolatedPlant(map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act))
     P0 = scenario.model.P0
-    return plant, scenario.name, (standard_deviations(P0) if P0.any() else None)
+    return plant, scenario.name, (standard_deviations(P0) if P0.any() else None), scenario.model.x0
+
+
+def _around(text: str | None, default, n: int):
+    """``--around x1,x2,...``: the operating point identify excites the plant about."""
+    if text is None:
+        return default
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UserError(f"--around: needs {n} comma-separated numbers (one per state), got {text!r}") from None
+    if len(values) != n or not all(map(math.isfinite, values)):
+        raise UserError(f"--around: needs {n} finite numbers (one per state), got {text!r}")
+    return values
 
 
 def cmd_identify(args) -> int:
@@ -421,18 +435,24 @@ def cmd_identify(args) -> int:
 
     if not args.max_fit_error > 0:
         raise UserError(f"--max-fit-error must be a positive relative error, got {args.max_fit_error}")
-    plant, name, scale = _identify_plant(args)
+    plant, name, scale, x0 = _identify_plant(args)
     try:
-        result = identify(plant, seed=args.seed, state_scale=scale)
+        around = _around(args.around, x0, len(plant.spec.map.state))
+        result = identify(plant, seed=args.seed, state_scale=scale, around=around)
     finally:
         plant.close()
+    point = ", ".join(f"{v:g}" for v in result.around)
     if result.fit_error > args.max_fit_error:
         raise UserError(
-            f"identify {name}: the best linear (A, B) still leaves a relative error of {result.fit_error:.3g} "
-            f"(more than --max-fit-error {args.max_fit_error:g}), so run would refuse it too. The plant is not "
-            f"x+ = A x + B u in the mapped state ({', '.join(plant.spec.map.state)}) around x = 0: map every "
-            "state that matters, or check for an offset, an unmapped input or saturation"
+            f"identify {name}: the best affine (A, B, offset) still leaves a relative error of "
+            f"{result.fit_error:.3g} (more than --max-fit-error {args.max_fit_error:g}), so run would refuse it "
+            f"too. The plant is not x+ = A x + B u + d in the mapped state ({', '.join(plant.spec.map.state)}) "
+            f"around ({point}): map every state that matters, try another --Ts or operating point (--around), "
+            "or look for an unmapped input or saturation"
         )
     out = {**result.to_json(), "source": name, "state": list(plant.spec.map.state)}
-    render.emit_json(out) if args.json else render.print_identification(result, out, name)
+    if args.toml:
+        print(render.model_toml(result, out, name, plant.spec.map))
+    else:
+        render.emit_json(out) if args.json else render.print_identification(result, out, name)
     return 0

@@ -115,7 +115,7 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.set_defaults(func=cmd.cmd_run)
 
-    p = sub.add_parser("identify", parents=[P["json"]], help="identify the discrete (A, B) at Ts from an FMU")
+    p = sub.add_parser("identify", parents=[P["json"]], help="identify the discrete (A, B, offset) at Ts from an FMU")
     p.add_argument("target", metavar="SCENARIO_OR_FMU", help="a scenario (its [plant]), a .fmu or a model folder")
     p.add_argument("--Ts", type=float, default=1e-4, help="sample time for a bare FMU (default 1e-4 s)")
     p.add_argument("--step", type=float, help="communication step for a bare FMU (default Ts/10)")
@@ -124,6 +124,12 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation (default 0)")
+    p.add_argument(
+        "--around",
+        metavar="X1,X2,...",
+        help="operating point to excite the plant about, one value per state (default: the scenario's x0, else 0)",
+    )
+    p.add_argument("--toml", action="store_true", help="print a [model] table to paste into a scenario")
     p.add_argument(
         "--max-fit-error",
         type=float,

@@ -70,7 +70,7 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
         es = ", ".join(f"{n} {v:+.4g}" for n, v in zip(names, err, strict=True))
         print(f"final state       {fs}")
         print(f"final error       {es}")
-        print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {reduced_cost:.1f})")
+        print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {reduced_cost:.4g})")
     print(f"measurements      {tuple(result.measurement_times)}")
     proven = "" if result.tail_proven else "  (a tail was NOT proven optimal)"
     print(f"updates           {tuple(result.update_times)}{proven}")
@@ -162,6 +162,37 @@ def print_energy(res: dict) -> None:
         print(f"  {r['measurements']}  {r['total_J'] * 1e9:8.0f}  {r['mean_cost']:8.1f} +- {r['stderr']:.1f}{mark}")
 
 
+def model_toml(result, out: dict, name: str, plant_map) -> str:
+    """A ``[model]`` table of an identification, to paste into a scenario: Ts, A, B, the offset
+    where there is one, and C picking the measured outputs among the states where they are
+    states (else a comment to fill it in); the fit in a comment above."""
+    states = list(plant_map.state)
+    lines = [
+        f"# identified from {name} at Ts = {result.Ts:g} s: {result.samples} samples, states {', '.join(states)},",
+        f"# fit error {result.fit_error:.3g} (relative), condition number {result.condition:.3g}",
+        "[model]",
+        f"Ts = {result.Ts!r}",
+        f"A = {_toml_matrix(result.A)}",
+        f"B = {_toml_vector(result.B[:, 0])}",
+    ]
+    if result.offset.any():
+        lines.append(f"offset = {_toml_vector(result.offset)}")
+    if all(m in states for m in plant_map.measured):
+        rows = [[1.0 if s == m else 0.0 for s in states] for m in plant_map.measured]
+        lines.append(f"C = {_toml_matrix(rows)}")
+    else:
+        lines.append(f"# C = ...: the measured outputs ({', '.join(plant_map.measured)}) are not among the states")
+    return "\n".join(lines)
+
+
+def _toml_vector(values) -> str:
+    return "[" + ", ".join(repr(float(v)) for v in values) + "]"
+
+
+def _toml_matrix(rows) -> str:
+    return "[" + ", ".join(_toml_vector(r) for r in rows) + "]"
+
+
 def print_identification(result, out: dict, name: str) -> None:
     import numpy as np
 
@@ -170,4 +201,6 @@ def print_identification(result, out: dict, name: str) -> None:
     )
     print("A =\n" + np.array2string(result.A, precision=6))
     print("B =\n" + np.array2string(result.B, precision=6))
+    print(f"offset = {np.array2string(result.offset, precision=6)}  (about {np.array2string(result.around)})")
+    print(f"condition number of the regressors = {result.condition:.3g}")
     print(f"fit error (relative) = {result.fit_error:.3g}")

@@ -61,6 +61,8 @@ def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 
     m = scenario.model
     model = {name: _encode(getattr(m, name)) for name in ("A", "B", "Bw", "C", "Ts", "levels", "Q", "R", "P0", "x0")}
     model.update(N=m.N, xd=_encode(m.xd), W=_encode(m.W))
+    if m.offset.any():  # an eq. (1) model keeps the identity it had before offsets existed
+        model["offset"] = _encode(m.offset)
     return {
         "model": model,
         "sensing": _encode(effective_sensing(scenario, measurements)),

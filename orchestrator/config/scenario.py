@@ -58,12 +58,12 @@ TABLES = ("scenario", "model", "input", "noise", "task", "sensing", "disturbance
 
 # Which table and key of the file each DesignModel field comes from.
 _MODEL_KEYS = {
-    "model": ("A", "B", "Bw", "C", "Ts"),
+    "model": ("A", "B", "Bw", "C", "Ts", "offset"),
     "input": ("levels",),
     "noise": ("Q", "R", "P0", "x0"),
     "task": ("N", "xd", "W"),
 }
-_OPTIONAL = {"Bw": None, "x0": None, "levels": [0.0, 20.0]}
+_OPTIONAL = {"Bw": None, "x0": None, "offset": None, "levels": [0.0, 20.0]}
 
 
 def builtin_scenario_dir() -> Path:

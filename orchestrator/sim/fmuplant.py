@@ -395,7 +395,7 @@ def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
         plant.start(x0)
         plant.hold(0, bit, 0.0)
         got = plant.state()
-        want = model.A @ x0 + model.B[:, 0] * model.levels[bit]
+        want = model.A @ x0 + model.drift(bit)
         scale = np.sqrt(model.weighted_cost(want - x0)) + np.sqrt(model.weighted_cost(want)) * 1e-12
         worst = max(worst, float(np.sqrt(model.weighted_cost(got - want)) / max(scale, 1e-300)))
     if worst > spec.model_tolerance:

@@ -1,4 +1,4 @@
-"""Identify the discrete design model (A, B) at Ts from an FMU's own responses."""
+"""Identify the discrete design model (A, B, offset) at Ts from an FMU's own responses."""
 
 from __future__ import annotations
 
@@ -20,10 +20,13 @@ __all__ = ["Identification", "bare_fmu_plant", "identify"]
 
 @dataclass(frozen=True)
 class Identification:
-    r"""Least-squares fit of :math:`x(k+1) = A x(k) + B u(k)` to sampled FMU responses.
+    r"""Least-squares fit of the affine :math:`x(k+1) = A x(k) + B u(k) + d` to sampled FMU
+    responses around the operating point ``around``.
 
-    ``fit_error`` is :math:`\|X_+ - [A\,B][X; U]\|_F / \|X_+\|_F` over all samples:
-    zero (to rounding) for a linear plant whose mapped outputs are its full state.
+    ``fit_error`` is :math:`\|X_+ - [A\,B\,d][X; U; 1]\|_F / \|X_+ - x_\mathrm{op}\|_F` over
+    all samples: the residual against the motion about the operating point (zero to rounding
+    for an affine plant whose mapped outputs are its full state; around 0 the relative error
+    of the response itself). ``offset`` is d: zero to rounding for a linear plant.
     """
 
     A: np.ndarray
@@ -31,12 +34,19 @@ class Identification:
     Ts: float
     fit_error: float
     samples: int
-    condition: float = float("nan")  # of the scaled regressors [X U]; large means barely determined
+    condition: float = float("nan")  # of the scaled regressors [X U 1]; large means barely determined
+    offset: np.ndarray | None = None
+    around: np.ndarray | None = None
 
     def to_json(self) -> dict:
+        n = self.A.shape[0]
+        offset = np.zeros(n) if self.offset is None else self.offset
+        around = np.zeros(n) if self.around is None else self.around
         return {
             "A": self.A.tolist(),
             "B": self.B.tolist(),
+            "offset": offset.tolist(),
+            "around": around.tolist(),
             "Ts": self.Ts,
             "fit_error": self.fit_error,
             "samples": self.samples,
@@ -45,12 +55,19 @@ class Identification:
 
 
 def identify(
-    plant: FMUPlant | IsolatedPlant, *, periods: int = 60, runs: int = 6, seed: int = 0, state_scale=None
+    plant: FMUPlant | IsolatedPlant,
+    *,
+    periods: int = 60,
+    runs: int = 6,
+    seed: int = 0,
+    state_scale=None,
+    around=None,
 ) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period (and, where the
-    map has initial-state parameters, random initial states), sample the mapped state
-    outputs at every period, and fit (A, B) by least squares. The disturbance input
-    (if mapped) is held at zero. B is per unit of the input levels (volts)."""
+    map has initial-state parameters, initial states at ``around``, the operating point,
+    then random ones about it), sample the mapped state outputs at every period, and fit
+    (A, B, offset) by least squares. The disturbance input (if mapped) is held at zero.
+    B is per unit of the input levels (volts)."""
     rng = np.random.default_rng(seed)
     mapped = plant.mapped
     levels = mapped.levels
@@ -62,14 +79,15 @@ def identify(
         )
     X, U, Xn = [], [], []
     n = len(plant.spec.map.state)
+    centre = np.zeros(n) if around is None else np.asarray(around, dtype=float)
     quiet = np.zeros(mapped.substeps)  # the disturbance input (if mapped) held at zero
     # Without a given scale, later runs start from random states the size of half the
-    # response that the first run (from rest) reached.
+    # response (about the operating point) that the first run reached.
     scale = None if state_scale is None else np.asarray(state_scale, dtype=float)
     for run in range(runs):
         if run == 1 and scale is None:
-            scale = 0.5 * np.abs(np.array(Xn)).max(axis=0)
-        x0 = rng.normal(size=n) * scale if (plant.spec.map.initial_state and run) else np.zeros(n)
+            scale = 0.5 * np.abs(np.array(Xn) - centre).max(axis=0)
+        x0 = centre + (rng.normal(size=n) * scale if (plant.spec.map.initial_state and run) else 0.0)
         plant.start(x0)
         x = plant.state()
         for k in range(periods):
@@ -80,18 +98,20 @@ def identify(
             U.append([levels[bit]])
             Xn.append(xn)
             x = xn
-    return _fit(np.array(X), np.array(U), np.array(Xn), plant)
+    return _fit(np.array(X), np.array(U), np.array(Xn), plant, centre)
 
 
 #: Above this condition number of the scaled regressors the fit is refused as degenerate.
 MAX_CONDITION = 1e8
 
 
-def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant) -> Identification:
-    """Least squares for [A B], refused when the data cannot determine it: collinear or
-    constant states, or a command with no visible effect (B at the level of rounding)."""
+def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray) -> Identification:
+    """Least squares for [A B d], refused when the data cannot determine it: collinear or
+    constant states, or a command with no visible effect (B at the level of rounding). The
+    regressors are taken about the operating point (x - x_op), which keeps them well scaled
+    far from 0; d is then recovered for x itself."""
     n = X.shape[1]
-    Z = np.hstack([X, U])
+    Z = np.hstack([X - around, U, np.ones((len(X), 1))])
     # Scale columns so that states of very different size (rad vs rad/s) fit equally well.
     col = np.abs(Z).max(axis=0)
     col[col == 0] = 1.0
@@ -104,14 +124,17 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant) -> Identification:
             "states, or let the map set x(0) so that the runs start apart"
         )
     theta, *_ = np.linalg.lstsq(Z / col, Xn, rcond=None)
-    AB = (theta / col[:, None]).T
-    resid = Xn - Z @ AB.T
-    fit = float(np.linalg.norm(resid) / max(np.linalg.norm(Xn), 1e-300))
-    effect = np.abs(AB[:, n:] * (U.max() - U.min())).max(initial=0.0)
-    if effect <= 1e-9 * max(np.abs(Xn).max(initial=0.0), 1e-300):
+    ABc = (theta / col[:, None]).T  # x+ = A (x - x_op) + B u + c
+    resid = Xn - Z @ ABc.T
+    fit = float(np.linalg.norm(resid) / max(np.linalg.norm(Xn - around), 1e-300))
+    A, B, c = ABc[:, :n], ABc[:, n : n + 1], ABc[:, n + 1]
+    effect = np.abs(B * (U.max() - U.min())).max(initial=0.0)
+    if effect <= 1e-9 * max(np.abs(Xn - around).max(initial=0.0), 1e-300):
         raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
+    offset = c - A @ around
+    offset[np.abs(offset) <= 1e-12 * max(np.abs(Xn).max(initial=0.0), 1e-300)] = 0.0  # rounding, not an offset
     return Identification(
-        A=AB[:, :n], B=AB[:, n:], Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition
+        A=A, B=B, Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition, offset=offset, around=around
     )
 
 

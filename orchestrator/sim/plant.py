@@ -86,7 +86,7 @@ class DiscretePlant:
     def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
         m = self.model
         w_mean = np.mean(w)
-        self.x = m.A @ self.x + m.B[:, 0] * m.levels[int(bit)] + m.Bw[:, 0] * w_mean
+        self.x = m.A @ self.x + m.drift(int(bit)) + m.Bw[:, 0] * w_mean
         if not trace:
             return None
         volts = m.levels[int(bit)] + w_mean
