@@ -272,9 +272,14 @@ def run_campaign(
         _execute(tasks, chunks=len(starts), workers=workers, dask_address=dask_address, finished=finished)
         wall = time.perf_counter() - t0
         rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
-        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p)
+        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p, _fed(scenario, plant))
         store.write_results(out, camp)
     return camp
+
+
+def _fed(scenario, plant: str) -> dict | None:
+    """What of the noise the campaign's FMU plant is fed (:meth:`PlantSpec.plant_noise`)."""
+    return scenario.plant.plant_noise() if plant == "fmu" else None
 
 
 def _planned(scenario_ref: str, samples: int, plant: str, objective, change, plan_file, plan_cache, progress: bool):

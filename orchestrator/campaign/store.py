@@ -64,6 +64,7 @@ class Campaign:
     wall_s: float
     out_dir: Path
     plan: Plan | None = None  # the plan every sample ran (None: not kept)
+    plant_noise: dict | None = None  # what of the noise an FMU plant takes ([plant] disturbance, initial_state)
 
     def summary(self) -> dict:
         c, o = self.rows["cost"], self.rows["open_loop_cost"]
@@ -87,6 +88,7 @@ class Campaign:
             "mean_sensor_J": float(np.mean(self.rows["sensor_J"])),
             "wall_s": self.wall_s,
             "results": str(self.out_dir / "samples.parquet"),
+            **({"plant_noise": self.plant_noise} if self.plant_noise else {}),
         }
 
 

@@ -111,6 +111,11 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         f"| switches | {result.switches} |",
         f"| energy | sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ |",
     ]
+    noise = fmu.get("plant_noise") or {}
+    if noise.get("disturbance") == "none":
+        lines.append("| disturbance | none: the plant takes no [noise] Q draws (`[plant] disturbance = \"none\"`) |")
+    if noise.get("initial_state") == "fixed":
+        lines.append("| initial state | fixed: the plant starts where its FMU starts, not at the drawn x(0) |")
     if result.error:
         lines += ["", f"**The plant failed at step {result.error_step}:** {result.error}"]
     return "\n".join(lines)

@@ -111,8 +111,8 @@ def map_fmu(
     except FMUError as exc:
         raise PlantError(f"[plant] fmu: {exc}") from None
     _check(spec, info, notes=notes)
-    if notes and model is not None:
-        for message in _dropped_noise(spec, model):
+    for message in _dropped_noise(spec, model) if model is not None else ():
+        if notes:
             warn(message)
     identity = {
         "path": str(info.path),
@@ -120,6 +120,7 @@ def map_fmu(
         "fmi_version": info.fmi_version,
         "model_name": info.model_name,
         "interface": info.interface(spec.interface),
+        "plant_noise": spec.plant_noise(),
     }
     return MappedFMU(
         spec=spec,
@@ -163,23 +164,38 @@ def _unmapped(spec: PlantSpec) -> list[str]:
 
 
 def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
-    """The scenario's random draws the plant never receives because the map has no place for
-    them: the disturbance w(k) ~ N(0, Q) without ``disturbance``, x(0) ~ N(x0, P0) without
-    ``initial_state``. The run then is less noisy than the plan assumes, and says so."""
-    out = []
+    """The scenario's random draws the plant cannot receive, refused unless the scenario says
+    so: the disturbance w(k) ~ N(0, Q) without ``[plant.map] disturbance``, x(0) ~ N(x0, P0)
+    without ``initial_state``. A run would be less noisy than the plan assumes (a Dymola
+    campaign reported 0.0043 against 4.65). ``[plant] disturbance = "none"`` or
+    ``initial_state = "fixed"`` accepts it: then the notes returned say it, once."""
+    problems, notes = [], []
+    if spec.disturbance == "none" and spec.map.disturbance:
+        problems.append(f'[plant] disturbance = "none" but [plant.map] disturbance = "{spec.map.disturbance}": say one')
+    if spec.initial_state == "fixed" and spec.map.initial_state:
+        problems.append('[plant] initial_state = "fixed" but [plant.map] names initial_state: say one')
+    q = np.array2string(model.Q.ravel(), precision=4)
     if model.Q.any() and not spec.map.disturbance:
-        out.append(
-            f"[plant.map] names no disturbance input, so the disturbance draws ([noise] Q = "
-            f"{np.array2string(model.Q.ravel(), precision=4)}) never reach the plant: costs will look better "
-            "than the plan predicts; map the input the disturbance enters by, or set [noise] Q = 0"
-        )
+        what = f"the disturbance draws ([noise] Q = {q}) never reach the plant"
+        if spec.disturbance == "none":
+            notes.append(f'[plant] disturbance = "none": {what}, so costs will look better than the plan predicts')
+        else:
+            problems.append(
+                f"[plant.map] names no disturbance input, so {what}. Map the input the disturbance enters by "
+                '([plant.map] disturbance), or say the plant takes none ([plant] disturbance = "none")'
+            )
     if (model.P0.any() or model.x0.any()) and not spec.map.initial_state:
-        out.append(
-            "[plant.map] names no initial_state, so the plant starts where its FMU starts, not at the drawn "
-            "x(0) ([noise] P0, x0): map the parameters (or start values) that set the state, or set [noise] "
-            "P0 = 0 and x0 to the FMU's start"
-        )
-    return out
+        what = "the plant starts where its FMU starts, not at the drawn x(0) ([noise] P0, x0)"
+        if spec.initial_state == "fixed":
+            notes.append(f'[plant] initial_state = "fixed": {what}')
+        else:
+            problems.append(
+                f"[plant.map] names no initial_state, so {what}. Map the parameters (or start values) that "
+                'set the state ([plant.map] initial_state), or say it is fixed ([plant] initial_state = "fixed")'
+            )
+    if problems:
+        raise PlantError("the plant cannot take the scenario's noise:\n  " + "\n  ".join(problems))
+    return notes
 
 
 def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:

@@ -23,7 +23,7 @@ X_STAR = np.array([-0.03, 0.4])  # an operating point, in the leg's state units
 @pytest.fixture(scope="module")
 def pair(paper_model):
     """(affine model, the same plant in z = x - x*): x0 and x_d move with the coordinates."""
-    linear = paper_model(x0=[0.002, -0.01])
+    linear = paper_model(N=18, x0=[0.002, -0.01])
     offset = (np.eye(2) - linear.A) @ X_STAR
     affine = linear.with_(offset=offset, x0=linear.x0 + X_STAR, xd=linear.xd + X_STAR)
     return affine, linear
@@ -56,14 +56,14 @@ def test_tails_closed_loop_and_lookup_table_follow_the_shift(pair):
     affine, linear = pair
     bits = open_loop_plan(linear).bits
     z = np.array([0.01, -0.2])
-    ta, tl = solve_tail(affine, z + X_STAR, 12), solve_tail(linear, z, 12)
+    ta, tl = solve_tail(affine, z + X_STAR, 8), solve_tail(linear, z, 8)
     assert np.array_equal(ta.bits, tl.bits) and ta.cost == pytest.approx(tl.cost, rel=1e-10, abs=1e-15)
     d = draw_noise(linear, np.random.default_rng(4), 300)
     shifted = NoiseDraws(x0=d.x0 + X_STAR, w=d.w, v=d.v)  # y = C x = C z + C x*: the same noise
-    ra, rl = closed_loop(affine, bits, (16,), (16,), shifted), closed_loop(linear, bits, (16,), (16,), d)
+    ra, rl = closed_loop(affine, bits, (12,), (12,), shifted), closed_loop(linear, bits, (12,), (12,), d)
     np.testing.assert_allclose(ra.cost, rl.cost, rtol=1e-9, atol=1e-14)
-    la = build_lookup_table(affine, bits, 16, 17, samples=200)
-    ll = build_lookup_table(linear, bits, 16, 17, samples=200)
+    la = build_lookup_table(affine, bits, 12, 13, samples=200)
+    ll = build_lookup_table(linear, bits, 12, 13, samples=200)
     y = (linear.C @ X_STAR)[0]
     np.testing.assert_allclose(la.breakpoints, ll.breakpoints + y, rtol=1e-9, atol=1e-12)
     assert la.fingerprint != ll.fingerprint

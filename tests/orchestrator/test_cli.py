@@ -351,23 +351,33 @@ def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
     assert code == 0 and 0.05 < json.loads(out)["fit_error"] < 0.2
 
 
-def test_noise_the_map_cannot_carry_is_said_not_dropped_in_silence(tmp_path, capsys):
-    """A bare FMU mapped without a disturbance input or initial-state parameters never sees
-    the Q draws or the x(0) draws: each is said once on stderr, by run and by a campaign
-    (issue 18; a Dymola campaign had reported 0.0043 against 4.65 without a word)."""
+def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_path, capsys):
+    """A bare FMU mapped without a disturbance input or initial-state parameters would never see
+    the Q draws or the x(0) draws (issue 18; a Dymola campaign had reported 0.0043 against 4.65
+    without a word): exit 2 naming both ways out, before any planning. With [plant]
+    disturbance = "none" and initial_state = "fixed" it runs, says so once on stderr, and the
+    run's JSON, its recording's summary and the campaign's summary state it."""
     from onoff_cosim.plant_fmu import builtin_fmu
 
-    path = tmp_path / "bare.toml"
-    path.write_text(
+    bare = (
         '[scenario]\nextends = "paper-smsu"\n'
         f'[plant]\nfmu = "{builtin_fmu("PiezoLeg")}"\n'
         '[plant.map]\ncommand = "u"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
-    assert code == 0
-    assert err.count("names no disturbance input, so the disturbance draws ([noise] Q = [10.])") == 1
-    assert err.count("names no initial_state, so the plant starts where its FMU starts") == 1
+    path = tmp_path / "bare.toml"
+    path.write_text(bare)
+    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 2 and out == "" and not (tmp_path / "r.rrd").exists() and "planning" not in err
+    assert "names no disturbance input, so the disturbance draws ([noise] Q = [10.]) never reach" in err
+    assert '[plant] disturbance = "none"' in err and '[plant] initial_state = "fixed"' in err
+    path.write_text(bare.replace("[plant.map]", 'disturbance = "none"\ninitial_state = "fixed"\n[plant.map]'))
+    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"), "--json")
+    assert code == 0 and err.count('[plant] disturbance = "none": the disturbance draws') == 1
+    assert err.count('[plant] initial_state = "fixed": the plant starts where its FMU starts') == 1
+    assert json.loads(out)["plant_fmu"]["plant_noise"] == {"disturbance": "none", "initial_state": "fixed"}
     code, _, err = _run(capsys, "montecarlo", str(path), "--samples", "4", "--quiet", "--out", str(tmp_path / "mc"))
-    assert code == 0 and err.count("names no disturbance input") == 1 and err.count("names no initial_state") == 1
+    summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
+    assert code == 0 and err.count('disturbance = "none"') == 1 and err.count('initial_state = "fixed"') == 1
+    assert summary["plant_noise"] == {"disturbance": "none", "initial_state": "fixed"}
     code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
-    assert code == 0 and "names no" not in err
+    assert code == 0 and "names no" not in err and "none" not in err
