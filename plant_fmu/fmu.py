@@ -86,12 +86,17 @@ class FMUVariable:
     initial: str | None = None  # "exact", "approx" or "calculated" (FMI), None where not given
     dimensions: tuple = ()  # FMI 3.0 <Dimension> elements: an array variable when not empty
     items: tuple = ()  # an Enumeration's item values
+    min: float | None = None  # the declared bounds (the variable's own, else its declared type's)
+    max: float | None = None
 
     def value_problem(self, value) -> str | None:
         """Why *value* cannot be written to this variable (None when it can): an integer
-        type takes integral values in its range, an Enumeration one of its item values."""
+        type takes integral values in its range, an Enumeration one of its item values, and
+        a number must lie within the declared min and max."""
         if self.kind == "real":
-            return None if isinstance(value, (int, float)) and not isinstance(value, bool) else "needs a number"
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                return "needs a number"
+            return self._bounds_problem(value)
         if self.kind == "boolean":
             return None if value in (0, 1) else "is Boolean: needs 0 or 1 (false or true)"
         if not float(value).is_integer():
@@ -101,6 +106,13 @@ class FMUVariable:
         lo, hi = _INTEGER_RANGES.get(self.type, _INTEGER_RANGES["Integer"])
         if not lo <= int(value) <= hi:
             return f"is {self.type}: needs a value in [{lo}, {hi}], got {int(value)}"
+        return self._bounds_problem(value)
+
+    def _bounds_problem(self, value) -> str | None:
+        if self.min is not None and value < self.min or self.max is not None and value > self.max:
+            lo = "-inf" if self.min is None else f"{self.min:g}"
+            hi = "inf" if self.max is None else f"{self.max:g}"
+            return f"declares min/max [{lo}, {hi}]: got {value:g}"
         return None
 
     @property
@@ -209,6 +221,8 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
             initial=getattr(v, "initial", None),
             dimensions=tuple(getattr(v, "dimensions", None) or ()),
             items=_item_values(v),
+            min=_declared_bound(v, "min"),
+            max=_declared_bound(v, "max"),
         )
         for v in md.modelVariables
     }
@@ -231,6 +245,21 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         default_tolerance=float(de.tolerance) if de is not None and de.tolerance is not None else None,
         _model_description=md,
     )
+
+
+def _declared_bound(variable, which: str) -> float | None:
+    """A variable's declared ``min`` or ``max`` (its own attribute, else its declared type's),
+    as a number; None where none is declared or it is not a finite number."""
+    for owner in (variable, getattr(variable, "declaredType", None)):
+        value = getattr(owner, which, None) if owner is not None else None
+        if value is None or value == "":
+            continue
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            return None
+        return number if math.isfinite(number) else None
+    return None
 
 
 def _item_values(variable) -> tuple:

@@ -409,12 +409,35 @@ def _identify_plant(args):
             command=args.command,
             state=tuple(args.state.split(",")) if args.state else None,
             initial_state=tuple(args.initial_state.split(",")) if args.initial_state else None,
+            parameters=_assignments("--param", args.param),
+            inputs=_assignments("--input", args.input),
+            validation=args.validation,
+            interface=args.interface,
         )
         return plant, Path(target).name, None, None
+    given = [flag for flag, used in (("--param", args.param), ("--input", args.input)) if used]
+    if given:
+        raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)
     plant = IsolatedPlant(map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act))
     P0 = scenario.model.P0
     return plant, scenario.name, (standard_deviations(P0) if P0.any() else None), scenario.model.x0
+
+
+def _assignments(flag: str, items: list[str]) -> dict:
+    """``NAME=VALUE`` arguments as a dict (a number, or true/false)."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        words = {"true": True, "false": False}
+        try:
+            value = words[text.strip().lower()] if text.strip().lower() in words else float(text)
+        except ValueError:
+            value = None
+        if not sep or not name.strip() or value is None or not math.isfinite(value):
+            raise UserError(f"{flag} {item!r}: needs NAME=VALUE with a finite number (or true/false)")
+        out[name.strip()] = value
+    return out
 
 
 def _around(text: str | None, default, n: int):

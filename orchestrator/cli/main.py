@@ -115,6 +115,10 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.set_defaults(func=cmd.cmd_run)
 
+    _add_identify(sub, P)
+
+
+def _add_identify(sub, P) -> None:
     p = sub.add_parser("identify", parents=[P["json"]], help="identify the discrete (A, B, offset) at Ts from an FMU")
     p.add_argument("target", metavar="SCENARIO_OR_FMU", help="a scenario (its [plant]), a .fmu or a model folder")
     p.add_argument("--Ts", type=float, default=1e-4, help="sample time for a bare FMU (default 1e-4 s)")
@@ -123,6 +127,20 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--levels", default="0,20", help="OFF,ON input levels in volts for a bare FMU (default 0,20)")
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="a bare FMU's parameter (repeatable)"
+    )
+    p.add_argument(
+        "--input",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a bare FMU's input held at VALUE, as [plant.inputs] (repeatable; true/false for a Boolean)",
+    )
+    p.add_argument("--validation", choices=("error", "warn"), default="error", help="as [plant] validation")
+    p.add_argument(
+        "--interface", choices=("auto", "co-simulation", "model-exchange"), default="auto", help="as [plant] interface"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation (default 0)")
     p.add_argument(
         "--around",

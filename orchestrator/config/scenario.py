@@ -132,6 +132,7 @@ class PlantSpec:
     step: float | None = None  # the communication step [s]; None: Ts / 10 (set by the loader)
     map: PlantMap = PlantMap()
     parameters: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)  # inputs held at these values for the whole run
     fmi_version: int = 2  # for built-in models and source folders; a .fmu file says its own
     step_timeout: float = 10.0  # seconds of wall time one communication step may take
     validation: str = "error"  # FMPy's validation problems: "error" stops, "warn" prints them and goes on
@@ -159,6 +160,10 @@ class PlantSpec:
             for v in self.parameters.values()
         ):
             raise FieldError("parameters", "must be a table of finite numeric parameter values")
+        if not isinstance(self.inputs, dict) or not all(
+            isinstance(v, int | float) and math.isfinite(v) for v in self.inputs.values()
+        ):
+            raise FieldError("inputs", "must be a table of finite input values (numbers, or true/false)")
         if not self.step_timeout > 0:
             raise FieldError("step_timeout", f"must be a positive number of seconds, got {self.step_timeout}")
         if not self.model_tolerance > 0:
@@ -346,7 +351,8 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     except (FMUBuildError, PlantDataError) as exc:
         raise table.error("fmu", str(exc)) from None
     pmap = _plant_map(src, data, model, folder_data.map)
-    return replace(spec, step=step, map=pmap, parameters=dict(spec.parameters), data=folder_data)
+    held = {"parameters": dict(spec.parameters), "inputs": dict(spec.inputs)}
+    return replace(spec, step=step, map=pmap, data=folder_data, **held)
 
 
 def _plant_map(src, data: dict, model: DesignModel, defaults: dict) -> PlantMap:

@@ -63,8 +63,9 @@ def resolve_fmu(spec: PlantSpec) -> Path:
 class MappedFMU:
     """An FMU checked against a scenario's ``[plant]`` table: everything a run of it needs
     but its native code. ``levels`` are the design model's input levels, ``Ts`` the
-    control period, ``substeps`` fine steps of ``h`` seconds each; ``parameters`` and
-    ``command_levels`` are written to the FMU; ``w_offset`` is added to the disturbance."""
+    control period, ``substeps`` fine steps of ``h`` seconds each; ``parameters``, the held
+    ``inputs`` and ``command_levels`` are written to the FMU; ``w_offset`` is added to the
+    disturbance."""
 
     spec: PlantSpec
     info: FMUInfo
@@ -73,6 +74,7 @@ class MappedFMU:
     substeps: int
     h: float
     parameters: dict
+    inputs: dict  # [plant.inputs]: held at these values, written with the parameters before initialisation
     command_levels: tuple
     w_offset: float
     identity: dict
@@ -130,6 +132,7 @@ def map_fmu(
         substeps=substeps,
         h=Ts / substeps,
         parameters=_parameters(spec, model, C_act),
+        inputs={k: (bool(v) if isinstance(v, bool) else v) for k, v in spec.inputs.items()},
         command_levels=_command_levels(spec, info, levels),
         w_offset=levels[0] if spec.data.design.off_level_via_disturbance else 0.0,
         identity=identity,
@@ -154,6 +157,8 @@ def _roles(spec: PlantSpec) -> list[VariableRole]:
             roles.append(VariableRole(f"[plant.map] {key}", name, outputs, ("real", "integer")))
     for name in spec.parameters:
         roles.append(VariableRole("[plant.parameters]", name, ("parameter",), ("real", "integer")))
+    for name in spec.inputs:
+        roles.append(VariableRole("[plant.inputs]", name, inputs, ("real", "integer", "boolean")))
     return roles
 
 
@@ -202,11 +207,15 @@ def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
     """Every problem with the map and FMPy's validation in one error; with ``[plant]
     validation = "warn"``, validation problems are printed instead and the run goes on."""
     problems = _unmapped(spec) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
-    for name, value in spec.parameters.items():
-        var = info.variables.get(name)
-        problem = var.value_problem(value) if var is not None else None
-        if problem:
-            problems.append(f"[plant.parameters] {name} = {value!r}: {name!r} {problem}")
+    for table, values in (("[plant.parameters]", spec.parameters), ("[plant.inputs]", spec.inputs)):
+        for name, value in values.items():
+            var = info.variables.get(name)
+            problem = var.value_problem(value) if var is not None else None
+            if problem:
+                problems.append(f"{table} {name} = {value!r}: {name!r} {problem}")
+    for role, name in (("command", spec.map.command), ("disturbance", spec.map.disturbance)):
+        if name and name in spec.inputs:
+            problems.append(f"[plant.inputs] {name}: it is the [plant.map] {role}, which the run writes; hold another")
     found = validation_problems(info)
     if spec.validation == "warn":
         for problem in found if notes else ():
@@ -239,6 +248,11 @@ def _command_levels(spec: PlantSpec, info: FMUInfo, design_levels: tuple) -> tup
         )
     if kind == "real" and any(isinstance(v, bool) for v in levels):
         raise PlantError(f"[plant.map] command_levels: the command input {name!r} is Real; give two numbers")
+    for value in levels:  # within the input's declared min/max
+        problem = var.value_problem(value)
+        if problem:
+            given = "command_levels" if not default else "[input] levels (the command_levels by default)"
+            raise PlantError(f"{given}: the command input {name!r} {problem}")
     return tuple(levels)
 
 
@@ -317,7 +331,7 @@ class FMUPlant:
         if self.fresh_each_run and self.fmu.initialized:
             self.fmu.close()
             self._instantiate()
-        params = dict(self.mapped.parameters)
+        params = {**self.mapped.parameters, **self.mapped.inputs}
         initial = self.spec.map.initial_state
         if initial:
             params.update(zip(initial, map(float, x0), strict=True))

@@ -10,10 +10,12 @@ import numpy as np
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
 from ..config.scenario import PlantMap, PlantSpec
+from ..config.tables import FieldError, message_of
 from ..errors import UserError
 from ..notes import warn
 from .fmuplant import FMUPlant, map_fmu
 from .isolation import IsolatedPlant
+from .plant import PlantError
 
 __all__ = ["Identification", "bare_fmu_plant", "identify"]
 
@@ -147,11 +149,17 @@ def bare_fmu_plant(
     command: str | None = None,
     state: tuple[str, ...] | None = None,
     initial_state: tuple[str, ...] | None = None,
+    parameters: dict | None = None,
+    inputs: dict | None = None,
+    validation: str = "error",
+    interface: str = "auto",
 ) -> IsolatedPlant:
     """An FMU (or model folder) without a scenario, mapped for identification.
 
     Names not given come from a model folder's ``plant.toml``; a bare .fmu needs the
-    command input and the state outputs named.
+    command input and the state outputs named. ``parameters`` and held ``inputs`` are
+    written before initialisation, as ``[plant.parameters]`` and ``[plant.inputs]``;
+    ``validation`` and ``interface`` are those of ``[plant]``.
     """
     path = Path(target).resolve()
     data = PlantData.read(path) if is_fmu_source_dir(path) else PlantData()
@@ -162,10 +170,39 @@ def bare_fmu_plant(
     if not command or not state:
         raise UserError(f"identify {target}: name the command input (--command) and the state outputs (--state)")
     state = (state,) if isinstance(state, str) else tuple(state)
-    spec = PlantSpec(
-        fmu=str(path),
-        step=step or Ts / 10,
-        map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
-        data=data,
-    )
-    return IsolatedPlant(map_fmu(spec, None, Ts=Ts, levels=levels))
+    try:
+        spec = PlantSpec(
+            fmu=str(path),
+            step=step or Ts / 10,
+            map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
+            parameters=dict(parameters or {}),
+            inputs=dict(inputs or {}),
+            validation=validation,
+            interface=interface,
+            data=data,
+        )
+    except FieldError as exc:
+        flag = {"parameters": "param", "inputs": "input"}.get(exc.field, exc.field)
+        raise UserError(f"identify {target}: --{flag}: {message_of(exc)}") from None
+    try:
+        return IsolatedPlant(map_fmu(spec, None, Ts=Ts, levels=levels))
+    except PlantError as exc:  # there is no scenario: name identify's own options
+        raise PlantError(_in_options(str(exc))) from None
+
+
+#: How the check's messages name a scenario's keys, and the identify options they come from.
+_OPTIONS = {
+    "the scenario's [plant] table": "identify's options",
+    "[plant.parameters]": "--param",
+    "[plant.inputs]": "--input",
+    "[plant.map] initial_state": "--initial-state",
+    "[plant.map] command": "--command",
+    "[plant.map] state": "--state",
+    '[plant] validation = "warn"': "--validation warn",
+}
+
+
+def _in_options(message: str) -> str:
+    for key, option in _OPTIONS.items():
+        message = message.replace(key, option)
+    return message

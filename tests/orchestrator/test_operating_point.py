@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy.linalg import expm
 
 from onoff_cosim.orchestrator.cli.main import main
@@ -64,10 +65,10 @@ def _room_scenario(tmp_path, model_table: str, *, name: str = "room") -> str:
     return str(path)
 
 
-def _model_table(offset: bool) -> str:
+def _model_table(offset: bool, T_out: float = 16.0) -> str:
     Phi, Gamma = _zoh()
     rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in Phi)
-    B, d = (", ".join(repr(float(v)) for v in col) for col in (Gamma[:, 0], 16.0 * Gamma[:, 1]))
+    B, d = (", ".join(repr(float(v)) for v in col) for col in (Gamma[:, 0], T_out * Gamma[:, 1]))
     table = f"[model]\nTs = 60.0\nA = [{rows}]\nB = [{B}]\nC = [[1.0, 0.0]]\n"
     return table + (f"offset = [{d}]\n" if offset else "")
 
@@ -88,3 +89,59 @@ def test_without_the_offset_the_model_probe_refuses_the_room(capsys, tmp_path):
     path = _room_scenario(tmp_path, _model_table(False), name="room-linear")
     code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "[model] does not fit the plant" in err
+
+
+def test_a_held_input_moves_the_operating_point(capsys, tmp_path):
+    """[plant.inputs] T_out = 10 holds the outside temperature for the whole run, the probe and
+    identify: identify --input gives d = 10 Gamma_out; the room identified at 16 C is refused
+    by the probe there, the one identified at 10 C steers it from 10 C to 15 C."""
+    _, Gamma = _zoh()
+    code, out, err = _run(
+        capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--input", "T_out=10", "--json"
+    )
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(out)["offset"], 10.0 * Gamma[:, 1], rtol=1e-9)
+    warm = _room_scenario(tmp_path, _model_table(True), name="warm-model") + ""
+    Path(warm).write_text(Path(warm).read_text() + "[plant.inputs]\nT_out = 10.0\n")
+    code, _, err = _run(capsys, "run", warm, "--rrd", str(tmp_path / "w.rrd"))
+    assert code == 2 and "[model] does not fit the plant" in err
+    cold = _room_scenario(tmp_path, _model_table(True, T_out=10.0), name="cold")
+    text = Path(cold).read_text().replace("x0 = [16.0, 16.0]", "x0 = [10.0, 10.0]").replace("[21.0, 17.5]", "[15.0, 11.5]")
+    Path(cold).write_text(text + "[plant.inputs]\nT_out = 10.0\n")
+    code, out, err = _run(capsys, "run", cold, "--rrd", str(tmp_path / "c.rrd"), "--json")
+    assert code == 0, err
+    assert abs(json.loads(out)["final_state"][0] - 15.0) < 0.2
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (
+            "[plant.inputs]\nT_outside = 10.0\n",
+            "[plant.inputs]: no variable named 'T_outside' (its input variables: heater, draft, T_out)",
+        ),
+        ("[plant.inputs]\nT_air0 = 10.0\n", "[plant.inputs]: 'T_air0' has causality 'parameter', needs 'input'"),
+        (
+            "[plant.inputs]\nheater = 1.0\n",
+            "[plant.inputs] heater: it is the [plant.map] command, which the run writes",
+        ),
+        ('[plant.inputs]\nT_out = "x"\n', "[plant] inputs: must be a table of finite input values"),
+        (
+            "[plant.map]\ncommand_levels = [0.0, 3.0]\n",
+            "command_levels: the command input 'heater' declares min/max [0, 2]: got 3",
+        ),
+    ],
+    ids=["missing", "a-parameter", "the-command", "not-a-number", "beyond-max"],
+)
+def test_held_inputs_and_levels_are_checked_like_parameters(capsys, tmp_path, extra, message):
+    path = _room_scenario(tmp_path, _model_table(True))
+    Path(path).write_text(Path(path).read_text() + extra)
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 2 and message in err and "planning" not in err and not (tmp_path / "r.rrd").exists()
+
+
+def test_bare_identify_names_its_own_options(capsys):
+    code, _, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--param", "T_out=3")
+    assert code == 2 and "does not fit identify's options" in err and "--param: 'T_out' has causality 'input'" in err
+    code, _, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--input", "T_out")
+    assert code == 2 and "--input 'T_out': needs NAME=VALUE" in err
