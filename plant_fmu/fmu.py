@@ -157,6 +157,7 @@ class FMUInfo:
     can_get_and_set_state: bool = False
     model_exchange_identifier: str | None = None
     default_tolerance: float | None = None  # the DefaultExperiment's tolerance
+    schema_problems: tuple = ()  # what FMPy's check of modelDescription.xml refused, read anyway (schema="warn")
     _model_description: object = field(default=None, repr=False, compare=False)
 
     def identifier(self, interface: str) -> str | None:
@@ -195,19 +196,18 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
-    """Read an FMU's model description, with an :class:`FMUError` naming the file on failure."""
-    from fmpy import read_model_description
+def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
+    """Read an FMU's model description, with an :class:`FMUError` naming the file on failure.
 
+    FMPy checks the description against the FMI schema and its own rules as it reads it;
+    with ``schema="warn"`` a description it refuses is read again unchecked (as FMPy's own
+    ``simulate_fmu(validate=False)`` does) and what it found is kept in ``schema_problems``."""
     path = Path(path)
     if not path.is_file():
         raise FMUError(f"{path}: no such FMU file")
     if not zipfile.is_zipfile(path):
         raise FMUError(f"{path}: not an FMU (not a ZIP archive)")
-    try:
-        md = read_model_description(str(path), validate=True)
-    except Exception as exc:  # FMPy raises plain Exception for schema problems
-        raise FMUError(f"{path}: cannot read modelDescription.xml: {exc}") from exc
+    md, problems = _read_description(path, schema)
     variables = {
         v.name: FMUVariable(
             name=v.name,
@@ -243,8 +243,27 @@ def inspect_fmu(path: str | os.PathLike) -> FMUInfo:
         can_get_and_set_state=bool(cs is not None and cs.canGetAndSetFMUstate),
         model_exchange_identifier=me.modelIdentifier if me is not None else None,
         default_tolerance=float(de.tolerance) if de is not None and de.tolerance is not None else None,
+        schema_problems=problems,
         _model_description=md,
     )
+
+
+def _read_description(path: Path, schema: str):
+    """FMPy's model description of the FMU at ``path``, checked; with ``schema="warn"`` one it
+    refuses is read unchecked. Returns (description, what the check refused)."""
+    from fmpy import read_model_description
+
+    try:
+        return read_model_description(str(path), validate=True), ()
+    except Exception as exc:  # FMPy raises plain Exception for schema problems
+        if schema != "warn":
+            raise FMUError(f"{path}: cannot read modelDescription.xml: {exc}") from exc
+        lines = (line.strip("- ").strip() for line in str(exc).splitlines())
+        problems = tuple(line for line in lines if line and not line.endswith(":"))  # not FMPy's heading
+    try:
+        return read_model_description(str(path), validate=False), problems
+    except Exception as again:
+        raise FMUError(f"{path}: cannot read modelDescription.xml: {again}") from again
 
 
 def _declared_bound(variable, which: str) -> float | None:

@@ -109,9 +109,11 @@ def map_fmu(
     substeps = max(1, round(Ts / spec.step))
     path = resolve_fmu(spec)
     try:
-        info = inspect_fmu(path)
+        info = inspect_fmu(path, schema=spec.validation)
     except FMUError as exc:
-        raise PlantError(f"[plant] fmu: {exc}") from None
+        refused = "Failed to validate" in str(exc)
+        hint = '\n([plant] validation = "warn" reads it unchecked, as FMPy can)' if refused else ""
+        raise PlantError(f"[plant] fmu: {exc}{hint}") from None
     _check(spec, info, notes=notes)
     for message in _dropped_noise(spec, model) if model is not None else ():
         if notes:
@@ -216,7 +218,7 @@ def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
     for role, name in (("command", spec.map.command), ("disturbance", spec.map.disturbance)):
         if name and name in spec.inputs:
             problems.append(f"[plant.inputs] {name}: it is the [plant.map] {role}, which the run writes; hold another")
-    found = validation_problems(info)
+    found = list(dict.fromkeys([*info.schema_problems, *validation_problems(info)]))  # each problem once
     if spec.validation == "warn":
         for problem in found if notes else ():
             warn(f"{info.path.name}: FMPy validation: {problem}")

@@ -106,7 +106,9 @@ def test_a_held_input_moves_the_operating_point(capsys, tmp_path):
     code, _, err = _run(capsys, "run", warm, "--rrd", str(tmp_path / "w.rrd"))
     assert code == 2 and "[model] does not fit the plant" in err
     cold = _room_scenario(tmp_path, _model_table(True, T_out=10.0), name="cold")
-    text = Path(cold).read_text().replace("x0 = [16.0, 16.0]", "x0 = [10.0, 10.0]").replace("[21.0, 17.5]", "[15.0, 11.5]")
+    text = (
+        Path(cold).read_text().replace("x0 = [16.0, 16.0]", "x0 = [10.0, 10.0]").replace("[21.0, 17.5]", "[15.0, 11.5]")
+    )
     Path(cold).write_text(text + "[plant.inputs]\nT_out = 10.0\n")
     code, out, err = _run(capsys, "run", cold, "--rrd", str(tmp_path / "c.rrd"), "--json")
     assert code == 0, err
@@ -145,3 +147,40 @@ def test_bare_identify_names_its_own_options(capsys):
     assert code == 2 and "does not fit identify's options" in err and "--param: 'T_out' has causality 'input'" in err
     code, _, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--input", "T_out")
     assert code == 2 and "--input 'T_out': needs NAME=VALUE" in err
+
+
+def _unchecked_room(tmp_path) -> Path:
+    """The room as an FMU whose modelDescription.xml FMPy's check refuses (units no
+    <UnitDefinitions> declares, as a Simulink export's Enumeration input was) but whose
+    simulation FMPy runs unchecked."""
+    import zipfile
+
+    from onoff_cosim.plant_fmu import ensure_built
+
+    built, out = ensure_built(ROOM), tmp_path / "RoomUnchecked.fmu"
+    with zipfile.ZipFile(built) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(
+                    b'<Real start="0" min="0" max="2"/>', b'<Real start="0" min="0" max="2" unit="kW"/>'
+                )
+            dst.writestr(item, data)
+    return out
+
+
+def test_validation_warn_reaches_the_model_description_check(capsys, tmp_path):
+    fmu = _unchecked_room(tmp_path)
+    path = _room_scenario(tmp_path, _model_table(True))
+    bare_map = (
+        '[plant.map]\ncommand = "heater"\ndisturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
+    )
+    bare_map += 'initial_state = ["T_air0", "T_wall0"]\n'
+    Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
+    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 2 and 'The unit "kW" of variable "heater"' in err and 'validation = "warn"' in err
+    Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\nvalidation = "warn"\n'))
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json")
+    assert code == 0, err
+    assert err.count('The unit "kW" of variable "heater"') == 1
+    assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
