@@ -413,11 +413,34 @@ class FMUPlant:
         self.fmu.close()
 
 
+def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> None:
+    """The measured outputs must read C times the state the map reads: a sign, a scale or a
+    wrong variable would turn every measurement update the wrong way (a Dymola export whose
+    output was minus the state took a cost from 0.033 to 1.55 without a word)."""
+    y, want = plant.measured(), model.C @ x
+    tol = plant.spec.model_tolerance
+    for name, got, should in zip(plant.spec.map.measured, y, want, strict=True):
+        size = max(abs(got), abs(should), 1e-12 * float(np.abs(x).max(initial=0.0)), 1e-300)
+        if abs(got - should) <= tol * size:
+            continue
+        if should != 0 and abs(got + should) <= tol * size:
+            why = "the sign is flipped"
+        elif should != 0 and got / should > 0:
+            why = f"it is {got / should:.4g} times C x"
+        else:
+            why = "it is another quantity"
+        raise PlantError(
+            f"[plant.map] measured: {name!r} reads {got:.6g} where [model] C times the state ([plant.map] "
+            f"state) gives {should:.6g}: {why}. Map the output that is C x, or change [model] C"
+        )
+
+
 def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
     """Compare the plant with ``[model]`` over one probe period each: ON from the mean x(0),
     and OFF from x(0) one standard deviation away (if the map sets x(0)). A relative
     mismatch (W-norm of the difference over that of the response) above ``[plant]
-    model_tolerance`` is an error: the controller would plan for another plant."""
+    model_tolerance`` is an error: the controller would plan for another plant. So is a
+    measured output that does not read C x (:func:`_check_measured_map`)."""
     spec = plant.spec
     starts = [(model.x0, 1)]
     if spec.map.initial_state:
@@ -430,6 +453,7 @@ def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
         want = model.A @ x0 + model.drift(bit)
         scale = np.sqrt(model.weighted_cost(want - x0)) + np.sqrt(model.weighted_cost(want)) * 1e-12
         worst = max(worst, float(np.sqrt(model.weighted_cost(got - want)) / max(scale, 1e-300)))
+        _check_measured_map(plant, model, got)
     if worst > spec.model_tolerance:
         raise PlantError(
             f"[model] does not fit the plant: over one probe period the FMU and A, B differ by {worst:.3g} "

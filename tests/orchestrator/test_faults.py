@@ -440,3 +440,19 @@ def test_a_plant_failing_in_its_pre_run_probe_exits_3(tmp_path, capsys, fault, w
     user's (it was exit 2, issue 18)."""
     code, out, err = _run(capsys, "run", _scenario(tmp_path, fault, at=0.0), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 3 and "failed before the run, while it was loaded and probed" in err and why in err
+
+
+def test_a_measured_output_that_is_not_c_x_is_refused(tmp_path, capsys):
+    """The state mapped right but the sensor mapped to minus the angle (issue 18: a Dymola
+    export whose phiA was minus the state flipped every update, cost 0.033 -> 1.55): the probe
+    refuses it, naming the output and the sign, before the run."""
+    path = tmp_path / "neg-y.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{FAULTY}"\n[plant.map]\nmeasured = "theta_neg"\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    assert code == 2 and "[plant.map] measured: 'theta_neg' reads -" in err and "the sign is flipped" in err
+    assert not (tmp_path / "n.rrd").exists()
+    path.write_text(path.read_text().replace("[plant.map]", "[model]\nC = [[-1.0, 0.0]]\n[plant.map]"))
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    assert code == 0, err  # C = -1 says what the output is: then it is C x
