@@ -360,11 +360,15 @@ def binary_problems(info: FMUInfo, interface: str = "co-simulation") -> list[str
     ours = [parts for parts in binaries if parts[1] == platform and parts[-1].startswith(identifier + ".")]
     if ours:
         return []
-    others = sorted({parts[1] for parts in binaries if parts[1]})
+    files = [parts for parts in binaries if parts[1] and parts[-1]]  # an empty folder entry ends in "/"
+    others = sorted({parts[1] for parts in files})
     has = f"it has binaries for {', '.join(others)}" if others else "it has no binaries at all"
+    if platform in others:
+        here = sorted({parts[-1] for parts in files if parts[1] == platform})
+        has += f" (its {platform} folder holds {', '.join(here)}, not {identifier}.*)"
     sources = (
         " (it ships sources: build it for this platform, or name its source folder)"
-        if any(n.startswith("sources/") for n in names)
+        if any(n.startswith("sources/") and not n.endswith("/") for n in names)
         else ""
     )
     return [f"no binary for this platform ({platform}): {has}{sources}"]

@@ -184,3 +184,50 @@ def test_validation_warn_reaches_the_model_description_check(capsys, tmp_path):
     assert code == 0, err
     assert err.count('The unit "kW" of variable "heater"') == 1
     assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
+
+
+def _room_without_our_binary(tmp_path, extra: dict) -> Path:
+    """The room's FMU with this platform's binary taken out and ``extra`` entries put in
+    (a name ending in "/" is an empty folder entry, as some exporters write)."""
+    import zipfile
+
+    from onoff_cosim.plant_fmu import ensure_built
+
+    out = tmp_path / "RoomElsewhere.fmu"
+    with zipfile.ZipFile(ensure_built(ROOM)) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            if not (item.filename.startswith("binaries/") or item.filename.startswith("sources/")):
+                dst.writestr(item, src.read(item.filename))
+        for name, data in extra.items():
+            dst.writestr(name, data)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("extra", "says", "not_said"),
+    [
+        ({"binaries/linux64/": b"", "sources/": b""}, "it has no binaries at all", ["it ships sources", "linux64:"]),
+        ({"binaries/win64/Room.dll": b"MZ"}, "it has binaries for win64", ["it ships sources"]),
+        (
+            {"binaries/linux64/other.so": b"x", "sources/model.c": b"int x;"},
+            "its linux64 folder holds other.so, not Room.*",
+            [],
+        ),
+    ],
+    ids=["empty-folders", "another-platform", "misnamed"],
+)
+def test_a_missing_binary_is_named_as_the_archive_has_it(capsys, tmp_path, extra, says, not_said):
+    import fmpy
+
+    fmu = _room_without_our_binary(tmp_path, extra)
+    path = _room_scenario(tmp_path, _model_table(True))
+    bare_map = (
+        '[plant.map]\ncommand = "heater"\ndisturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
+    )
+    bare_map += 'initial_state = ["T_air0", "T_wall0"]\n'
+    Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
+    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 2 and f"no binary for this platform ({fmpy.platform})" in err and says in err
+    assert not any(phrase in err for phrase in not_said)
+    if "sources/model.c" in extra:
+        assert "it ships sources" in err
