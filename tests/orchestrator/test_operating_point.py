@@ -149,6 +149,13 @@ def test_bare_identify_names_its_own_options(capsys):
     assert code == 2 and "--input 'T_out': needs NAME=VALUE" in err
 
 
+def _as_bare_fmu(path: str, fmu: Path) -> None:
+    """The scenario at ``path`` on ``fmu``, a bare .fmu: no plant.toml, so the map is given."""
+    bare_map = '[plant.map]\ncommand = "heater"\ndisturbance = "draft"\nmeasured = "T_air"\n'
+    bare_map += 'state = ["T_air", "T_wall"]\ninitial_state = ["T_air0", "T_wall0"]\n'
+    Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
+
+
 def _unchecked_room(tmp_path) -> Path:
     """The room as an FMU whose modelDescription.xml FMPy's check refuses (units no
     <UnitDefinitions> declares, as a Simulink export's Enumeration input was) but whose
@@ -172,11 +179,7 @@ def _unchecked_room(tmp_path) -> Path:
 def test_validation_warn_reaches_the_model_description_check(capsys, tmp_path):
     fmu = _unchecked_room(tmp_path)
     path = _room_scenario(tmp_path, _model_table(True))
-    bare_map = (
-        '[plant.map]\ncommand = "heater"\ndisturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
-    )
-    bare_map += 'initial_state = ["T_air0", "T_wall0"]\n'
-    Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
+    _as_bare_fmu(path, fmu)
     code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and 'The unit "kW" of variable "heater"' in err and 'validation = "warn"' in err
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\nvalidation = "warn"\n'))
@@ -206,7 +209,11 @@ def _room_without_our_binary(tmp_path, extra: dict) -> Path:
 @pytest.mark.parametrize(
     ("extra", "says", "not_said"),
     [
-        ({"binaries/linux64/": b"", "sources/": b""}, "it has no binaries at all", ["it ships sources", "linux64:"]),
+        (
+            {"binaries/linux64/": b"", "sources/": b""},
+            "it has no binaries at all",
+            ["it ships sources", "binaries for"],
+        ),
         ({"binaries/win64/Room.dll": b"MZ"}, "it has binaries for win64", ["it ships sources"]),
         (
             {"binaries/linux64/other.so": b"x", "sources/model.c": b"int x;"},
@@ -221,11 +228,7 @@ def test_a_missing_binary_is_named_as_the_archive_has_it(capsys, tmp_path, extra
 
     fmu = _room_without_our_binary(tmp_path, extra)
     path = _room_scenario(tmp_path, _model_table(True))
-    bare_map = (
-        '[plant.map]\ncommand = "heater"\ndisturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
-    )
-    bare_map += 'initial_state = ["T_air0", "T_wall0"]\n'
-    Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
+    _as_bare_fmu(path, fmu)
     code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and f"no binary for this platform ({fmpy.platform})" in err and says in err
     assert not any(phrase in err for phrase in not_said)
