@@ -4,6 +4,7 @@ the lock that lets one campaign at a time write it, and the results (``samples.p
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -205,6 +206,26 @@ def prepare_out(out: Path, record: dict, resume: bool) -> dict[int, dict]:
     except OSError as exc:
         raise UserError(f"cannot write to {out}: {exc.strerror or exc}") from None
     return load_done(out) if resume else {}
+
+
+@contextmanager
+def undone_if_refused(out: Path):
+    """A campaign that stops before its first chunk is saved (a plant the model probe refuses,
+    Ctrl-C during the first chunk) leaves nothing behind in a folder it found empty: its
+    ``campaign.json``, ``chunks/`` and ``.lock`` go, and the folder if it is then empty. A
+    folder that held anything else, or a chunk, keeps everything (for --resume)."""
+    found = {p.name for p in out.iterdir()} - {".lock"} if out.is_dir() else set()
+    try:
+        yield
+    except BaseException:
+        chunks = out / "chunks"
+        if not found and not any(chunks.glob("samples-*.npz")):
+            for path in (out / "campaign.json", chunks, out / ".lock"):
+                with contextlib.suppress(OSError):
+                    path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
 
 
 @contextmanager

@@ -333,7 +333,7 @@ class FMUPlant:
         if self.fresh_each_run and self.fmu.initialized:
             self.fmu.close()
             self._instantiate()
-        params = {**self.mapped.parameters, **self.mapped.inputs}
+        params = {**self.mapped.parameters, **self.mapped.inputs, **self._inputs_at_start()}
         initial = self.spec.map.initial_state
         if initial:
             params.update(zip(initial, map(float, x0), strict=True))
@@ -343,6 +343,16 @@ class FMUPlant:
             raise PlantError(str(exc)) from None
         if initial:
             self._check_start(np.asarray(x0, dtype=float))
+
+    def _inputs_at_start(self) -> dict:
+        """The command (OFF) and the disturbance (0) as the run starts, written before
+        initialisation as FMPy's simulate_fmu writes its inputs, so that an FMU whose
+        initial equations read its inputs starts where it will be driven from."""
+        pm, mapped = self.spec.map, self.mapped
+        out = {pm.command: mapped.command_levels[0]}
+        if pm.disturbance:
+            out[pm.disturbance] = mapped.w_offset
+        return out
 
     def _check_start(self, x0: np.ndarray) -> None:
         """After initialisation the mapped state must read back as the x(0) that was set."""

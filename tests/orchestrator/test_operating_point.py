@@ -234,3 +234,34 @@ def test_a_missing_binary_is_named_as_the_archive_has_it(capsys, tmp_path, extra
     assert not any(phrase in err for phrase in not_said)
     if "sources/model.c" in extra:
         assert "it ships sources" in err
+
+
+def test_a_refused_campaign_leaves_no_files(capsys, tmp_path):
+    """montecarlo on the room without its offset: the model probe refuses it in the first chunk
+    (exit 2), and the results folder it created is gone: no campaign.json, .lock or chunks/
+    that a later --resume would mistake for a campaign. A folder that held a file keeps it."""
+    path = _room_scenario(tmp_path, _model_table(False), name="room-linear")
+    out = tmp_path / "mc"
+    code, _, err = _run(capsys, "montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
+    assert code == 2 and "[model] does not fit the plant" in err and not out.exists()
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    code, _, _ = _run(capsys, "montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
+    assert code == 2 and (out / "notes.txt").read_text() == "mine"
+
+
+def test_the_inputs_are_written_before_initialisation(tmp_path):
+    """The command's OFF level (here 0.5 kW) reaches the FMU before initialisation, as FMPy's
+    simulate_fmu writes inputs: the room's initial equations see it (heater_at_start)."""
+    from onoff_cosim.orchestrator.config import load_scenario
+    from onoff_cosim.orchestrator.sim.fmuplant import FMUPlant, map_fmu
+
+    path = _room_scenario(tmp_path, _model_table(True))
+    Path(path).write_text(Path(path).read_text() + "[plant.map]\ncommand_levels = [0.5, 1.0]\n")
+    scenario = load_scenario(path)
+    plant = FMUPlant(map_fmu(scenario.plant, scenario.model))
+    try:
+        plant.start(scenario.model.x0)
+        assert plant.fmu.get("heater_at_start") == 0.5 and plant.fmu.get("heater") == 0.5
+    finally:
+        plant.close()

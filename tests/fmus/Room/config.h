@@ -24,11 +24,12 @@ typedef enum {
     vr_T_air = 4,
     vr_T_wall = 5,
     vr_T_air0 = 6,
-    vr_T_wall0 = 7
+    vr_T_wall0 = 7,
+    vr_heater_at_start = 8 /* the heater input as initialisation saw it */
 } ValueReference;
 
 typedef struct {
-    double heater, draft, T_out, T_air0, T_wall0;
+    double heater, draft, T_out, T_air0, T_wall0, heater_at_start;
     double x[2];
     LtiCache cache;
 } ModelData;

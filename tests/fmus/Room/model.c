@@ -17,6 +17,7 @@ Status exitInitialization(ModelInstance *comp) {
     ModelData *d = &comp->data;
     d->x[0] = d->T_air0;
     d->x[1] = d->T_wall0;
+    d->heater_at_start = d->heater;
     ltiInvalidate(&d->cache);
     return OK;
 }
@@ -32,6 +33,7 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_T_wall: *value = d->x[1]; return OK;
     case vr_T_air0: *value = d->T_air0; return OK;
     case vr_T_wall0: *value = d->T_wall0; return OK;
+    case vr_heater_at_start: *value = d->heater_at_start; return OK;
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }

@@ -18,15 +18,18 @@
     <ScalarVariable name="T_wall" valueReference="5" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
     <ScalarVariable name="T_air0" valueReference="6" causality="parameter" variability="fixed" initial="exact"><Real start="16"/></ScalarVariable>
     <ScalarVariable name="T_wall0" valueReference="7" causality="parameter" variability="fixed" initial="exact"><Real start="16"/></ScalarVariable>
+    <ScalarVariable name="heater_at_start" valueReference="8" causality="output" variability="discrete" initial="calculated" description="the heater input as initialisation saw it"><Real/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="5"/>
       <Unknown index="6"/>
+      <Unknown index="9"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="5"/>
       <Unknown index="6"/>
+      <Unknown index="9"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
