@@ -164,10 +164,15 @@ def _roles(spec: PlantSpec) -> list[VariableRole]:
     return roles
 
 
-def _unmapped(spec: PlantSpec) -> list[str]:
-    """The map entries every plant needs that neither the scenario nor the model folder gives."""
+def _unmapped(spec: PlantSpec, info: FMUInfo) -> list[str]:
+    """The map entries every plant needs that neither the scenario nor the model folder gives;
+    an FMU with no input variable at all is told so (nothing could take the command)."""
     need = {"command": spec.map.command, "measured": spec.map.measured, "state": spec.map.state}
-    return [f"[plant.map] {key}: not mapped (the FMU carries no defaults; name it)" for key, v in need.items() if not v]
+    out = [f"[plant.map] {key}: not mapped (the FMU carries no defaults; name it)" for key, v in need.items() if not v]
+    if not any(v.causality == "input" for v in info.variables.values()):
+        out = [p for p in out if not p.startswith("[plant.map] command:")]
+        out.insert(0, "the FMU has no input variable, so nothing can take the ON/OFF command ([plant.map] command)")
+    return out
 
 
 def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
@@ -208,7 +213,7 @@ def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
 def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
     """Every problem with the map and FMPy's validation in one error; with ``[plant]
     validation = "warn"``, validation problems are printed instead and the run goes on."""
-    problems = _unmapped(spec) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
+    problems = _unmapped(spec, info) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
     for table, values in (("[plant.parameters]", spec.parameters), ("[plant.inputs]", spec.inputs)):
         for name, value in values.items():
             var = info.variables.get(name)

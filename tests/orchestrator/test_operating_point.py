@@ -265,3 +265,35 @@ def test_the_inputs_are_written_before_initialisation(tmp_path):
         assert plant.fmu.get("heater_at_start") == 0.5 and plant.fmu.get("heater") == 0.5
     finally:
         plant.close()
+
+
+def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
+    """A bare FMU with no input variable (the room's inputs taken out of its description):
+    'has no input variable', not 'command: not mapped'."""
+    import re
+    import zipfile
+
+    from onoff_cosim.plant_fmu import ensure_built
+
+    fmu = tmp_path / "RoomNoInputs.fmu"
+    with zipfile.ZipFile(ensure_built(ROOM)) as src, zipfile.ZipFile(fmu, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                text = re.sub(
+                    r'\s*<ScalarVariable name="[^"]+" valueReference="\d" causality="input".*?</ScalarVariable>',
+                    "",
+                    data.decode(),
+                )
+                for old, new in (("5", "2"), ("6", "3"), ("9", "6")):
+                    text = text.replace(f'<Unknown index="{old}"/>', f'<Unknown index="x{new}"/>')
+                data = text.replace('index="x', 'index="').encode()
+            dst.writestr(item, data)
+    path = tmp_path / "no-inputs.toml"
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{fmu}"\n[plant.map]\nmeasured = "T_air"\n'
+        'state = ["T_air", "T_wall"]\ninitial_state = ["T_air0", "T_wall0"]\n'
+    )
+    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
+    assert code == 2 and "the FMU has no input variable, so nothing can take the ON/OFF command" in err
+    assert "command: not mapped" not in err
