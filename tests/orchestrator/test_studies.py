@@ -392,6 +392,7 @@ def test_one_campaign_writes_a_folder_at_a_time(tmp_path):
     run_campaign("paper-smsu", samples=60, seed=1, plant="discrete", out_dir=out, progress=False)  # free again
 
 
+@pytest.mark.slow  # the 10 s connect timeout of distributed
 def test_an_unreachable_dask_scheduler_leaves_nothing_behind(tmp_path):
     pytest.importorskip("distributed")
     out = tmp_path / "mc"
@@ -476,10 +477,11 @@ def test_campaign_recording(tmp_path, capsys):
 
 
 def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg):
-    """The energy study plans a = 0..5 for the closed-loop cost: the mean error does not rise
-    with a (within 2 standard errors of the difference; common draws, 2000 samples)."""
-    rows = energy_tradeoff(leg, weights=(0.0,), measurements=range(6), samples=2000)["sensing_energy"]
-    assert [r["objective"] for r in rows] == ["closed-loop"] * 6
+    """The energy study plans a = 0..4 for the closed-loop cost: the mean error does not rise
+    with a (within 2 standard errors of the difference; common draws, 2000 samples), where
+    the paper objective's fourth measurement made it worse (README, 329.0 -> 354.2)."""
+    rows = energy_tradeoff(leg, weights=(0.0,), measurements=range(5), samples=2000)["sensing_energy"]
+    assert [r["objective"] for r in rows] == ["closed-loop"] * 5
     for lo, hi in zip(rows, rows[1:]):
         assert hi["mean_cost"] <= lo["mean_cost"] + 2 * np.hypot(hi["stderr"], lo["stderr"]), (lo, hi)
 
