@@ -280,7 +280,8 @@ def build_lookup_table(
     sample needed (a narrow interval between two sampled ones) is not stored: the
     table covers what the Monte Carlo measurements need, as in the paper.
     """
-    model.check_times((Tl, Tu))
+    for name, step in (("measurement step", Tl), ("update step", Tu)):  # an update at the measurement is allowed
+        model.check_times((step,), name=name)
     if Tu < Tl:
         raise ModelError("update time", f"{Tu} precedes the measurement at {Tl}")
     rng = np.random.default_rng(seed)

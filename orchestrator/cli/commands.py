@@ -164,10 +164,24 @@ def _check_plan_out(path: Path) -> None:
     check_writable(path)
 
 
+def _one_measurement(p, scenario, what: str) -> None:
+    """A lookup table stores the tails after one measurement, from the nominal prior (Section
+    V-B4); a plan that measures more than once would lose what the earlier measurements said
+    (a DC-motor table for the measurement at 24 ignored the one at 13: cost 6.1 against 2.33)."""
+    if len(p.measurement_times) != 1:
+        raise UserError(
+            f"{what}: a lookup table is for a plan with one measurement, and {scenario.name} measures at "
+            f"{list(p.measurement_times)}; its tails also depend on the earlier measurements, which the table "
+            "does not store. Plan one measurement ([sensing] measurements = 1), or run "
+            "without a table (the online solves are exact)"
+        )
+
+
 def _with_lut(lut, path: str, scenario, p):
     """The plan with its single update the lookup table's, if the table fits the plan."""
     from onoff_cosim.controller.lut import plan_fingerprint
 
+    _one_measurement(p, scenario, f"--lut {path}")
     if lut.measure_step not in p.measurement_times:
         raise UserError(
             f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
@@ -355,6 +369,12 @@ def cmd_lut(args) -> int:
     scenario = _scenario(args)
     check_writable(Path(args.out))
     p = _plan_for(args, scenario)
+    _one_measurement(p, scenario, "lut")
+    if args.measure not in p.measurement_times:
+        raise UserError(
+            f"lut --measure {args.measure}: {scenario.name}'s plan measures at {list(p.measurement_times)}; "
+            "a table for another step would not fit it (give --measure with the plan's step)"
+        )
     lut = build_lookup_table(
         scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
     )

@@ -206,7 +206,31 @@ def test_run_with_lookup_table(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["update_times"] == [19] and out["ip_solved"] == 0  # no online integer program
     assert main(["run", "paper-tmsu-high", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "x.rrd")]) == 2
-    assert "the table is for a measurement at step 16" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "a lookup table is for a plan with one measurement, and paper-tmsu-high measures at" in err
+
+
+def test_a_plan_with_two_measurements_gets_no_lookup_table(tmp_path, capsys):
+    """A table stores the tails after one measurement from the nominal prior; for a plan that
+    measures twice it would drop what the first measurement said (issue 22: a DC-motor table
+    for 24 ignored 13, cost 6.1 against 2.33), so lut refuses it and writes nothing."""
+    code = main(["lut", "paper-tmsu", "--measure", "18", "--update", "24", "--out", str(tmp_path / "t.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and "a lookup table is for a plan with one measurement" in err
+    assert not (tmp_path / "t.json").exists() and not (tmp_path / "t.h").exists()
+
+
+def test_a_lookup_table_may_update_at_its_measurement(tmp_path, capsys):
+    """paper-smsu's own plan measures and updates at 16: a table for (16, 16) is built, and run
+    with it updates at 16 with no online integer program."""
+    table = str(tmp_path / "t.json")
+    assert main(["lut", "--measure", "16", "--update", "16", "--out", table, "--samples", "200"]) == 0
+    capsys.readouterr()
+    assert main(["run", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "r.rrd"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["update_times"] == [16] and out["ip_solved"] == 0
+    code = main(["lut", "--measure", "15", "--out", str(tmp_path / "u.json")])
+    assert code == 2 and "paper-smsu's plan measures at [16]" in capsys.readouterr().err
 
 
 def test_energy_weight_trades_switches_for_error(leg):
