@@ -94,11 +94,15 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     """The run at a glance, for the viewer's text panel."""
     fmu = fmu_identity or {}
     cost = "failed" if result.cost is None else f"{result.cost:.4g}"
-    reduced = "" if result.reduced_cost is None else f"{result.reduced_cost:.1f}"
+    reduced = "" if result.reduced_cost is None else f"{result.reduced_cost:.4g}"
+    ran = f"measured at {list(result.measurement_times)}, updated at {list(result.update_times)}"
+    objective = f", planned for the {result.objective} objective" if result.objective else ""
     lines = [
         f"## {scenario.name}, seed {result.seed}",
         "",
-        scenario.description,
+        f"This run {ran}{objective}.",
+        "",
+        f"The scenario's description: {scenario.description}" if scenario.description else "",
         "",
         "| | |",
         "| --- | --- |",
@@ -106,6 +110,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         f"| FMU sha256 | `{(fmu.get('sha256') or '-')[:16]}` |",
         f"| cost | {cost} (W-weighted final error) |",
         f"| reduced objective | {reduced} |",
+        f"| objective | {result.objective or '-'} |",
         f"| measurements | {list(result.measurement_times)} |",
         f"| updates | {list(result.update_times)} |",
         f"| switches | {result.switches} |",

@@ -56,6 +56,7 @@ class RunResult:
     error_time: float | None = None
     reduced_cost: float | None = None  # the plan's reduced objective (eq. 16), for the recording
     units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
+    objective: str | None = None  # what Step 2 minimised for the plan that ran ("paper" or "closed-loop")
 
     def summary(self) -> dict:
         """The ``run --json`` fields (without ``rrd``)."""
@@ -67,6 +68,7 @@ class RunResult:
             "cost": self.cost,
             "measurement_times": list(self.measurement_times),
             "update_times": list(self.update_times),
+            "objective": self.objective,
             "switches": self.switches,
             "energy": {"sensor_J": self.sensor_J, "actuator_J": self.actuator_J},
             "ip_solved": self.ip_solved,
@@ -191,6 +193,7 @@ class CoSimulation:
             error_step=outcome.failure_step,
             error_time=None if failure is None else failure.time,
             reduced_cost=self.plan.reduced_cost,
+            objective=self.plan.objective,
             units=self.mapped.units() if self.mapped is not None else {},
         )
 

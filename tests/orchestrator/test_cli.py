@@ -381,3 +381,43 @@ def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_p
     assert summary["plant_noise"] == {"disturbance": "none", "initial_state": "fixed"}
     code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
     assert code == 0 and "names no" not in err and "none" not in err
+
+
+def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, capsys):
+    """--objective closed-loop moves paper-tmsu-high's plan away from the times its description
+    names: the JSON and the recording's summary state the objective and the times that ran,
+    the description is marked as the scenario's (issue 22)."""
+    from onoff_cosim.orchestrator.config import load_scenario
+    from onoff_cosim.orchestrator.record.run import _summary_markdown
+
+    out = _json(
+        capsys,
+        "run",
+        "paper-tmsu-high",
+        "--objective",
+        "closed-loop",
+        "--plant",
+        "discrete",
+        "--rrd",
+        str(tmp_path / "r.rrd"),
+    )
+    assert out["objective"] == "closed-loop" and out["measurement_times"] == [15, 17]
+    from onoff_cosim.orchestrator.sim.master import RunResult
+
+    fields = {k: out[k] for k in ("scenario", "seed", "plant", "cost", "switches", "objective")}
+    result = RunResult(
+        **fields,
+        final_state=None,
+        measurement_times=(15, 17),
+        update_times=(17,),
+        sensor_J=0.0,
+        actuator_J=0.0,
+        ip_solved=0,
+        tail_proven=True,
+        log=None,
+        nominal=np.zeros(25),
+        tail_costs={},
+    )
+    text = _summary_markdown(load_scenario("paper-tmsu-high"), result, None)
+    assert "This run measured at [15, 17], updated at [17], planned for the closed-loop objective." in text
+    assert "The scenario's description: " in text and "| objective | closed-loop |" in text
