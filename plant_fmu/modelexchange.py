@@ -16,7 +16,8 @@ communication steps the orchestrator asks for and with the inputs *held*:
   restart CVode, as in ``simulateME``.
 
 The relative tolerance is ``[plant] tolerance`` (default: the FMU's default experiment,
-else 1e-8); the absolute tolerance is that times the FMU's state nominals.
+else 1e-8); the absolute tolerance is that times the FMU's state nominals (a nominal that is
+not > 0 taken as 1, the FMI default).
 """
 
 from __future__ import annotations
@@ -65,6 +66,9 @@ class ModelExchangeFMU(FMUInstance):
         self._time = 0.0
         self._restart = False
         self._next_event: float | None = None
+        #: Called with a message where the FMU's data needed a repair (zero state nominals).
+        self.on_note = None
+        self._nominals_said = False
 
     def _fmpy_class(self) -> type:
         from fmpy.fmi2 import FMU2Model
@@ -104,12 +108,31 @@ class ModelExchangeFMU(FMUInstance):
             set_x=fmu.setContinuousStates,
             get_dx=fmu.getContinuousStateDerivatives if self._fmi3 else fmu.getDerivatives,
             get_z=fmu.getEventIndicators,
-            get_nominals=fmu.getNominalsOfContinuousStates,
+            get_nominals=self._nominals,
             set_time=fmu.setTime,
             input=_HeldInputs(),
             startTime=t,
             relativeTolerance=self.tolerance,
         )
+
+    def _nominals(self, buffer, n: int) -> None:
+        """The FMU's state nominals into CVode's absolute-tolerance buffer, with any that is
+        not a positive finite number (FMI requires nominal > 0) replaced by 1, the FMI
+        default: a nominal of 0 gives CVode an absolute tolerance of 0 ("Initial ewt has
+        component(s) equal to zero"). Said once per instance to ``on_note``, if set."""
+        import numpy as np
+
+        self._fmu.getNominalsOfContinuousStates(buffer, n)
+        values = np.ctypeslib.as_array(buffer, (n,))
+        bad = ~(np.isfinite(values) & (values > 0))
+        if bad.any():
+            if self.on_note is not None and not self._nominals_said:
+                self._nominals_said = True
+                self.on_note(
+                    f"{self.info.path.name}: state nominals {values[bad].tolist()} (not > 0, as FMI requires) "
+                    "are taken as 1 for CVode's absolute tolerance"
+                )
+            values[bad] = 1.0
 
     def _event_iteration(self, *, k: int | None = None) -> None:
         """Update the discrete states until the FMU needs no more (in Event Mode)."""

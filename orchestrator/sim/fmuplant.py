@@ -299,6 +299,8 @@ class FMUPlant:
             self.fmu = open_fmu(self.info, interface=spec.interface, tolerance=spec.tolerance, unzipdir=self._unzipdir)
         except FMUError as exc:
             raise PlantError(str(exc)) from None
+        if hasattr(self.fmu, "on_note"):
+            self.fmu.on_note = note
         self._read_state = self.fmu.getter(list(spec.map.state))
         self._read_measured = self.fmu.getter(list(spec.map.measured))
         self._read_voltage = self._reader(spec.map.voltage)

@@ -5,6 +5,8 @@ hold; run steers the room to its target with that model, and refuses the model w
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -297,3 +299,21 @@ def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
     code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "the FMU has no input variable, so nothing can take the ON/OFF command" in err
     assert "command: not mapped" not in err
+
+
+def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
+    """The room through model exchange: its state nominals are 0 (as a Dymola export's were),
+    which made CVode fail ("Initial ewt has component(s) equal to zero"); taken as 1 (said
+    once), the run ends where co-simulation's exact step ends, to CVode's tolerance."""
+    path = _room_scenario(tmp_path, _model_table(True))
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "cs.rrd"), "--json")
+    assert code == 0, err
+    exact = np.array(json.loads(out)["final_state"])
+    Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\ninterface = "model-exchange"\n'))
+    cli = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
+    proc = subprocess.run(  # the plant's child process writes to the real stderr
+        [*cli, "run", path, "--rrd", str(tmp_path / "me.rrd"), "--json"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("state nominals [0.0, 0.0] (not > 0, as FMI requires) are taken as 1") == 1
+    np.testing.assert_allclose(json.loads(proc.stdout)["final_state"], exact, rtol=1e-6)

@@ -238,7 +238,11 @@ Status meGetDerivatives(ModelInstance *comp, const char *function, double dx[], 
 
 Status meGetNominals(ModelInstance *comp, const char *function, double x[], size_t nx) {
     if (!stateCount(comp, function, x, nx)) return Error;
+#ifdef STATE_NOMINAL /* a model's own nominals (the tests' Room reports 0, as some exports do) */
+    for (size_t i = 0; i < nx; i++) x[i] = STATE_NOMINAL;
+#else
     for (size_t i = 0; i < nx; i++) x[i] = 1.0;
+#endif
     return OK;
 }
 #endif

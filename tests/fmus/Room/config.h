@@ -15,6 +15,11 @@
 
 #define GET_REAL
 #define SET_REAL
+#define MODEL_EXCHANGE
+#define NUMBER_OF_STATES 2
+/* Its state nominals are 0 (fmi2GetNominalsOfContinuousStates), as a Dymola export's were:
+ * CVode's absolute tolerance is the relative one times them. */
+#define STATE_NOMINAL 0.0
 
 typedef enum {
     vr_time = 0,
@@ -25,7 +30,9 @@ typedef enum {
     vr_T_wall = 5,
     vr_T_air0 = 6,
     vr_T_wall0 = 7,
-    vr_heater_at_start = 8 /* the heater input as initialisation saw it */
+    vr_heater_at_start = 8, /* the heater input as initialisation saw it */
+    vr_der_T_air = 9,
+    vr_der_T_wall = 10
 } ValueReference;
 
 typedef struct {

@@ -34,6 +34,13 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_T_air0: *value = d->T_air0; return OK;
     case vr_T_wall0: *value = d->T_wall0; return OK;
     case vr_heater_at_start: *value = d->heater_at_start; return OK;
+    case vr_der_T_air:
+    case vr_der_T_wall: {
+        double dx[2];
+        if (getDerivatives(comp, dx) != OK) return Error;
+        *value = dx[vr == vr_der_T_air ? 0 : 1];
+        return OK;
+    }
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }
@@ -56,3 +63,23 @@ Status doStepModel(ModelInstance *comp, double h) {
     if (!ltiStep(&d->cache, 2, 2, &Ac[0][0], &Bc[0][0], h, d->x, v)) return Error;
     return OK;
 }
+
+/* Model exchange: the same ODE, integrated by the importer. */
+void getContinuousStates(ModelInstance *comp, double x[]) {
+    x[0] = comp->data.x[0];
+    x[1] = comp->data.x[1];
+}
+
+void setContinuousStates(ModelInstance *comp, const double x[]) {
+    comp->data.x[0] = x[0];
+    comp->data.x[1] = x[1];
+}
+
+Status getDerivatives(ModelInstance *comp, double dx[]) {
+    const ModelData *d = &comp->data;
+    double v[2] = {d->heater + d->draft, d->T_out};
+    for (int i = 0; i < 2; i++) dx[i] = Ac[i][0] * d->x[0] + Ac[i][1] * d->x[1] + Bc[i][0] * v[0] + Bc[i][1] * v[1];
+    return OK;
+}
+
+void eventUpdate(ModelInstance *comp) { (void)comp; }

@@ -8,6 +8,7 @@
   variableNamingConvention="flat"
   numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="Room" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true"/>
+  <ModelExchange modelIdentifier="Room" completedIntegratorStepNotNeeded="true" canGetAndSetFMUstate="true"/>
   <DefaultExperiment startTime="0" stopTime="2400" stepSize="6"/>
   <ModelVariables>
     <ScalarVariable name="time" valueReference="0" causality="independent" variability="continuous"><Real/></ScalarVariable>
@@ -19,6 +20,8 @@
     <ScalarVariable name="T_air0" valueReference="6" causality="parameter" variability="fixed" initial="exact"><Real start="16"/></ScalarVariable>
     <ScalarVariable name="T_wall0" valueReference="7" causality="parameter" variability="fixed" initial="exact"><Real start="16"/></ScalarVariable>
     <ScalarVariable name="heater_at_start" valueReference="8" causality="output" variability="discrete" initial="calculated" description="the heater input as initialisation saw it"><Real/></ScalarVariable>
+    <ScalarVariable name="der(T_air)" valueReference="9" causality="local" variability="continuous" initial="calculated"><Real derivative="5"/></ScalarVariable>
+    <ScalarVariable name="der(T_wall)" valueReference="10" causality="local" variability="continuous" initial="calculated"><Real derivative="6"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
@@ -26,10 +29,16 @@
       <Unknown index="6"/>
       <Unknown index="9"/>
     </Outputs>
+    <Derivatives>
+      <Unknown index="10"/>
+      <Unknown index="11"/>
+    </Derivatives>
     <InitialUnknowns>
       <Unknown index="5"/>
       <Unknown index="6"/>
       <Unknown index="9"/>
+      <Unknown index="10"/>
+      <Unknown index="11"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>
