@@ -21,6 +21,7 @@ from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario
 from ..config.scenario import Scenario, load_scenario
 from ..errors import RunFailed, UserError
 from ..sim.fmuplant import map_fmu
+from ..sim.start import read_start
 from . import store
 from .store import CHUNK, FIELDS, Campaign
 
@@ -86,7 +87,7 @@ def _worker_cosims(task: ChunkTask):
 
     from ..sim.master import CoSimulation
 
-    scenario = load_scenario(task.scenario_ref)
+    scenario = read_start(load_scenario(task.scenario_ref), say=False)
     key = (
         task.scenario_ref,
         Path(scenario.source).stat().st_mtime_ns,
@@ -286,7 +287,7 @@ def _planned(scenario_ref: str, samples: int, plant: str, objective, change, pla
     """The campaign's scenario (``objective`` overrides its ``[planning] objective``), its plant
     FMU's sha256 (the FMU checked first: a wrong map fails before the planning) and its plan,
     from ``plan_file``, the cache or made (:func:`..config.plans.scenario_plan`), with ``change``."""
-    scenario = load_scenario(scenario_ref)
+    scenario = read_start(load_scenario(scenario_ref))
     _check_size(scenario, samples)
     if objective is not None:
         scenario = scenario.with_planning(objective=objective)

@@ -132,8 +132,11 @@ def schedule_json(scenario, p) -> dict:
 
 
 def _scenario(args):
-    """The scenario of a command, with ``--objective`` (where the command has it) applied."""
-    scenario = load_scenario(args.scenario)
+    """The scenario of a command, with ``--objective`` (where the command has it) applied and,
+    where ``[plant] start = "read"``, x(0) as its FMU starts (:func:`..sim.start.read_start`)."""
+    from ..sim.start import read_start
+
+    scenario = read_start(load_scenario(args.scenario))
     objective = getattr(args, "objective", None)
     return scenario.with_planning(objective=objective) if objective else scenario
 

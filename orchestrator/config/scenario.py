@@ -142,13 +142,14 @@ class PlantSpec:
     tolerance: float | None = None  # CVode's relative tolerance for model exchange (None: the FMU's, else 1e-8)
     disturbance: str = "map"  # "none": the plant takes no disturbance, so [noise] Q never reaches it (said)
     initial_state: str = "map"  # "fixed": the plant starts where its FMU starts, not at the drawn x(0) (said)
+    start: str = "set"  # "read": x(0)'s mean is the state the FMU reads after initialisation (said)
     base_dir: Path = _not_toml(Path("."))
     data: PlantData = _not_toml(PlantData())
 
     def plant_noise(self) -> dict:
         """What of the scenario's noise the plant takes: ``disturbance`` "map" or "none",
         ``initial_state`` "map" or "fixed" (stated by the recording, --json and a campaign)."""
-        return {"disturbance": self.disturbance, "initial_state": self.initial_state}
+        return {"disturbance": self.disturbance, "initial_state": self.initial_state, "start": self.start}
 
     def __post_init__(self):
         if self.step is not None and not (self.step > 0 and math.isfinite(self.step)):
@@ -173,6 +174,7 @@ class PlantSpec:
         _one_of("interface", self.interface, INTERFACES)
         _one_of("disturbance", self.disturbance, ("map", "none"))
         _one_of("initial_state", self.initial_state, ("map", "fixed"))
+        _one_of("start", self.start, ("set", "read"))
         if self.tolerance is not None and not 0 < self.tolerance < 1:
             raise FieldError("tolerance", f"must be a relative tolerance between 0 and 1, got {self.tolerance}")
 

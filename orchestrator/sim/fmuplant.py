@@ -186,6 +186,8 @@ def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
         problems.append(f'[plant] disturbance = "none" but [plant.map] disturbance = "{spec.map.disturbance}": say one')
     if spec.initial_state == "fixed" and spec.map.initial_state:
         problems.append('[plant] initial_state = "fixed" but [plant.map] names initial_state: say one')
+    if spec.start == "read" and spec.map.initial_state:
+        problems.append('[plant] start = "read" but [plant.map] names initial_state, which sets the start: say one')
     q = np.array2string(model.Q.ravel(), precision=4)
     if model.Q.any() and not spec.map.disturbance:
         what = f"the disturbance draws ([noise] Q = {q}) never reach the plant"
@@ -196,14 +198,21 @@ def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
                 f"[plant.map] names no disturbance input, so {what}. Map the input the disturbance enters by "
                 '([plant.map] disturbance), or say the plant takes none ([plant] disturbance = "none")'
             )
-    if (model.P0.any() or model.x0.any()) and not spec.map.initial_state:
+    if spec.start == "read":
+        if model.P0.any():
+            notes.append(
+                '[plant] start = "read": the plant starts where its FMU starts; the x(0) draws ([noise] P0) '
+                "do not reach it"
+            )
+    elif (model.P0.any() or model.x0.any()) and not spec.map.initial_state:
         what = "the plant starts where its FMU starts, not at the drawn x(0) ([noise] P0, x0)"
         if spec.initial_state == "fixed":
             notes.append(f'[plant] initial_state = "fixed": {what}')
         else:
             problems.append(
                 f"[plant.map] names no initial_state, so {what}. Map the parameters (or start values) that "
-                'set the state ([plant.map] initial_state), or say it is fixed ([plant] initial_state = "fixed")'
+                'set the state ([plant.map] initial_state), say it is fixed ([plant] initial_state = "fixed"), or '
+                'take x(0) from the FMU ([plant] start = "read")'
             )
     if problems:
         raise PlantError("the plant cannot take the scenario's noise:\n  " + "\n  ".join(problems))

@@ -374,11 +374,12 @@ def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_p
     code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 0 and err.count('[plant] disturbance = "none": the disturbance draws') == 1
     assert err.count('[plant] initial_state = "fixed": the plant starts where its FMU starts') == 1
-    assert json.loads(out)["plant_fmu"]["plant_noise"] == {"disturbance": "none", "initial_state": "fixed"}
+    said = {"disturbance": "none", "initial_state": "fixed", "start": "set"}
+    assert json.loads(out)["plant_fmu"]["plant_noise"] == said
     code, _, err = _run(capsys, "montecarlo", str(path), "--samples", "4", "--quiet", "--out", str(tmp_path / "mc"))
     summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
     assert code == 0 and err.count('disturbance = "none"') == 1 and err.count('initial_state = "fixed"') == 1
-    assert summary["plant_noise"] == {"disturbance": "none", "initial_state": "fixed"}
+    assert summary["plant_noise"] == said
     code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
     assert code == 0 and "names no" not in err and "none" not in err
 

@@ -317,3 +317,28 @@ def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("state nominals [0.0, 0.0] (not > 0, as FMI requires) are taken as 1") == 1
     np.testing.assert_allclose(json.loads(proc.stdout)["final_state"], exact, rtol=1e-6)
+
+
+def test_start_read_takes_x0_from_the_fmu(tmp_path):
+    """A room that starts where its own parameters put it (18 C air, 17 C wall), mapped with no
+    initial state, in a scenario whose [noise] x0 is 0: refused as it stands (the x(0) draws
+    cannot reach it, and the way out is named); with [plant] start = "read" x(0) is read from
+    the FMU (said once), the plan starts there and the run reaches 21 C."""
+    from onoff_cosim.plant_fmu import ensure_built
+
+    path = Path(_room_scenario(tmp_path, _model_table(True)))
+    text = path.read_text().replace("x0 = [16.0, 16.0]", "x0 = [0.0, 0.0]")
+    text = text.replace(str(ROOM), str(ensure_built(ROOM)))  # a bare .fmu: its map names no initial state
+    text += '[plant.parameters]\nT_air0 = 18.0\nT_wall0 = 17.0\n[plant.map]\ncommand = "heater"\n'
+    text += 'disturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
+    path.write_text(text)
+    cli = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
+    proc = subprocess.run([*cli, "run", str(path), "--rrd", str(tmp_path / "a.rrd")], capture_output=True, text=True)
+    assert proc.returncode == 2 and '[plant] start = "read"' in proc.stderr
+    path.write_text(text.replace("[plant]\n", '[plant]\nstart = "read"\n'))
+    proc = subprocess.run(
+        [*cli, "run", str(path), "--rrd", str(tmp_path / "b.rrd"), "--json"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count('[plant] start = "read": x(0) is T_air = 18, T_wall = 17') == 1
+    assert abs(json.loads(proc.stdout)["final_state"][0] - 21.0) < 0.2
