@@ -615,11 +615,12 @@ class FMUInstance:
                 raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
         self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], k=k, time=time)
 
-    def getter(self, names: Sequence[str]):
+    def getter(self, names: Sequence[str], *, limit: float = math.inf):
         """A fast reader of Real variables *names*: call it to get a list of floats.
 
-        A failed read, or a value that is NaN or infinite, raises :class:`FMUStepError`
-        naming the variable: a non-finite output is the FMU's error, not a number.
+        A failed read, or a value that is NaN, infinite or larger in magnitude than *limit*,
+        raises :class:`FMUStepError` naming the variable: such an output is the FMU's error,
+        not a number (1e308 squared in a cost is infinite).
         """
         names = list(names)
         groups: dict[str, tuple] = {}  # one call per FMI type: (function, value refs, positions)
@@ -641,17 +642,21 @@ class FMUInstance:
                 for fn, vrs, where in calls:
                     for i, v in zip(where, self._call(what, fn, vrs), strict=True):
                         values[i] = float(v)
-            if not all(math.isfinite(v) for v in values):
-                self._not_finite(names, values)
+            if not all(abs(v) <= limit for v in values):  # False for NaN too
+                self._not_finite(names, values, limit)
             return values
 
         return read
 
-    def _not_finite(self, names, values) -> None:
-        bad = ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True) if not math.isfinite(v))
+    def _not_finite(self, names, values, limit: float = math.inf) -> None:
+        bad = ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True) if not abs(v) <= limit)
         time = self._fmu_time()
         where = f" at t = {time:.6g} s" if time is not None else ""
-        raise FMUStepError(f"{self.info.path.name}: the FMU returned a non-finite output{where}: {bad}", time=time)
+        if all(math.isfinite(v) for v in values):
+            what = f"an output beyond [plant] output_limit = {limit:g}"
+        else:
+            what = "a non-finite output"
+        raise FMUStepError(f"{self.info.path.name}: the FMU returned {what}{where}: {bad}", time=time)
 
     def _fmu_time(self) -> float | None:
         """The FMU's own time if it exposes the independent variable, else None (for messages)."""

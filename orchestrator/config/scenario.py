@@ -143,6 +143,7 @@ class PlantSpec:
     disturbance: str = "map"  # "none": the plant takes no disturbance, so [noise] Q never reaches it (said)
     initial_state: str = "map"  # "fixed": the plant starts where its FMU starts, not at the drawn x(0) (said)
     start: str = "set"  # "read": x(0)'s mean is the state the FMU reads after initialisation (said)
+    output_limit: float = 1e100  # a state or measured output larger in magnitude is a plant failure
     base_dir: Path = _not_toml(Path("."))
     data: PlantData = _not_toml(PlantData())
 
@@ -167,6 +168,8 @@ class PlantSpec:
             raise FieldError("inputs", "must be a table of finite input values (numbers, or true/false)")
         if not self.step_timeout > 0:
             raise FieldError("step_timeout", f"must be a positive number of seconds, got {self.step_timeout}")
+        if not (self.output_limit > 0 and math.isfinite(self.output_limit)):
+            raise FieldError("output_limit", f"must be a positive finite magnitude, got {self.output_limit}")
         if not self.model_tolerance > 0:
             raise FieldError("model_tolerance", f"must be a positive relative error, got {self.model_tolerance}")
         _one_of("validation", self.validation, ("error", "warn"))

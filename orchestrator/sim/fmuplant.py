@@ -310,8 +310,8 @@ class FMUPlant:
             raise PlantError(str(exc)) from None
         if hasattr(self.fmu, "on_note"):
             self.fmu.on_note = note
-        self._read_state = self.fmu.getter(list(spec.map.state))
-        self._read_measured = self.fmu.getter(list(spec.map.measured))
+        self._read_state = self.fmu.getter(list(spec.map.state), limit=spec.output_limit)
+        self._read_measured = self.fmu.getter(list(spec.map.measured), limit=spec.output_limit)
         self._read_voltage = self._reader(spec.map.voltage)
         self._read_energy = self._reader(spec.map.energy)
 

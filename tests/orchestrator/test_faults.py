@@ -42,12 +42,14 @@ def _run(capsys, *argv):
     [
         # the angle read at the end of period 9 (t = 1 ms) is NaN: nine of its ten fine rows are kept
         (1, "non-finite output at t = 0.001 s: theta = nan", 9, 99),
+        # finite but absurd (issue 19: 1e308 ended as a user error, 1e200 as exit 0 with no cost)
+        (9, "an output beyond [plant] output_limit = 1e+100 at t = 0.001 s: theta = 1e+200", 9, 99),
         (3, "died with signal SIGABRT", 10, 100),
         (4, "died with signal SIGSEGV", 10, 100),
         (5, "the model reports a fault at t = 0.001 s", 10, 100),
         (8, "setting w = ", 10, 100),  # a failing set, with the FMU's own log line
     ],
-    ids=["nan", "abort", "segfault", "error-status", "failing-set"],
+    ids=["nan", "absurd", "abort", "segfault", "error-status", "failing-set"],
 )
 def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, message, step, fine_rows):
     rrd = tmp_path / "r.rrd"

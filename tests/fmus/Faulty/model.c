@@ -41,7 +41,7 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     switch (vr) {
     case vr_time: *value = comp->time; return OK;
     case vr_w: *value = d->w; return OK;
-    case vr_theta: *value = faulty(comp, 1) ? NAN : d->x[0]; return OK;
+    case vr_theta: *value = faulty(comp, 1) ? NAN : faulty(comp, 9) ? 1e200 : d->x[0]; return OK;
     case vr_omega: *value = d->x[1]; return OK;
     case vr_theta0: *value = d->theta0; return OK;
     case vr_omega0: *value = d->omega0; return OK;
