@@ -706,5 +706,17 @@ class CoSimulationFMU(FMUInstance):
         return FMU3Slave if self._fmi3 else FMU2Slave
 
     def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
-        """Advance from communication point *t* by *h* (FMI ``DoStep``)."""
-        self._call("DoStep", self._fmu.doStep, t, h, k=k, time=t)
+        """Advance from communication point *t* by *h* (FMI ``DoStep``). FMPy raises for a
+        status above Warning; one that FMI 2.0 does not define (0..5) is an error too, not a
+        success with a plant that did not move."""
+        if self._fmi3:  # FMPy's fmi3DoStep keeps its status to itself
+            self._call("DoStep", self._fmu.doStep, t, h, k=k, time=t)
+            return
+        status = self._call("DoStep", self._fmu.fmi2DoStep, self._fmu.component, t, h, 1, k=k, time=t)
+        if status not in range(6):
+            raise FMUStepError(
+                f"{self.info.path.name}: fmi2DoStep returned the status {status}, which FMI 2.0 does not define "
+                f"(at step {k}, t = {t:.6g} s){self._log_tail()}",
+                step=k,
+                time=t,
+            )

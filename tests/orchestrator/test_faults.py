@@ -47,9 +47,10 @@ def _run(capsys, *argv):
         (3, "died with signal SIGABRT", 10, 100),
         (4, "died with signal SIGSEGV", 10, 100),
         (5, "the model reports a fault at t = 0.001 s", 10, 100),
+        (10, "fmi2DoStep returned the status -1, which FMI 2.0 does not define", 10, 100),  # passed as OK before
         (8, "setting w = ", 10, 100),  # a failing set, with the FMU's own log line
     ],
-    ids=["nan", "absurd", "abort", "segfault", "error-status", "failing-set"],
+    ids=["nan", "absurd", "abort", "segfault", "error-status", "illegal-status", "failing-set"],
 )
 def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, message, step, fine_rows):
     rrd = tmp_path / "r.rrd"

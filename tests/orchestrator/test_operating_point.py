@@ -287,9 +287,10 @@ def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
                     "",
                     data.decode(),
                 )
-                for old, new in (("5", "2"), ("6", "3"), ("9", "6")):
+                for old, new in (("5", "2"), ("6", "3"), ("9", "6"), ("10", "7"), ("11", "8")):  # 3 fewer before
                     text = text.replace(f'<Unknown index="{old}"/>', f'<Unknown index="x{new}"/>')
-                data = text.replace('index="x', 'index="').encode()
+                    text = text.replace(f'derivative="{old}"', f'derivative="x{new}"')
+                data = text.replace('index="x', 'index="').replace('derivative="x', 'derivative="').encode()
             dst.writestr(item, data)
     path = tmp_path / "no-inputs.toml"
     path.write_text(

@@ -259,8 +259,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     (void)noSetFMUStatePriorToCurrentPoint;
     ModelInstance *comp = (ModelInstance *)c;
     if (!stateAllowed(comp, "fmi2DoStep", StepComplete)) return fmi2Error;
-    return stepInstance(comp, "fmi2DoStep", currentCommunicationPoint, communicationStepSize) == OK ? fmi2OK
-                                                                                                  : fmi2Error;
+    Status status = stepInstance(comp, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
+    return status == OK ? fmi2OK : (int)status < 0 ? (fmi2Status)status : fmi2Error;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

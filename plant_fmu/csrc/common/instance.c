@@ -101,7 +101,9 @@ Status stepInstance(ModelInstance *comp, const char *function, double t, double 
                  comp->time);
         return Error;
     }
-    if (doStepModel(comp, h) != OK) return Error;
+    Status status = doStepModel(comp, h);
+    if ((int)status < 0) return status; /* a model's illegal status, passed on as it is (the tests' Faulty) */
+    if (status != OK) return Error;
     comp->time = t + h;
     return OK;
 }

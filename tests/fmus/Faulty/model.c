@@ -120,6 +120,7 @@ Status doStepModel(ModelInstance *comp, double h) {
         printf("*** Faulty FMU, licensed to nobody ***\n");
         fflush(stdout);
     }
+    if (faulty(comp, 10)) return (Status)-1; /* a status FMI does not define: the plant does not move */
     if (faulty(comp, 5)) {
         logError(comp, "doStep: the model reports a fault at t = %g s.", comp->time);
         return Error;
