@@ -154,6 +154,8 @@ class SubsetSumTable:
         n_buckets = max(1, len(self.first) // 16)
         f0, f1 = float(self.first[0]), float(self.first[-1])
         width = (f1 - f0) / n_buckets if f1 > f0 else 1.0
+        if not np.isfinite(1.0 / width):  # a subnormal width: its inverse overflows
+            width = 1.0
         edges = f0 + width * np.arange(n_buckets + 1)
         self.buckets = np.searchsorted(self.first, edges).astype(np.int64)
         self.buckets[-1] = len(self.first)
@@ -222,9 +224,11 @@ def _first_at_least(first, buckets, grid, q0):
         lo, hi = 0, 0
     elif pos >= grid[2]:
         lo, hi = n_entries, n_entries
-    else:
+    elif pos >= 0.0:
         b = int(pos)
         lo, hi = buckets[b], buckets[b + 1]
+    else:  # NaN (0 times an infinite bucket scale): no bucket to start from, bisect it all
+        lo, hi = 0, n_entries
     while lo < hi:
         mid = (lo + hi) >> 1
         if first[mid] < q0:

@@ -27,6 +27,9 @@ def _outcome(call):
 
 @settings(max_examples=150, deadline=None)
 @given(x=hnp.arrays(np.float64, st.integers(0, 4), elements=floats), Tu=st.integers(0, 24))
+# An estimate in range whose target passes LIMIT (found by CI): the exact solve accepts it,
+# and meet in the middle, which checks its target, is no reference there.
+@example(x=np.array([4.97605197e97, 4.97605197e97]), Tu=5)
 def test_solve_refuses_non_finite_and_out_of_range_estimates(leg, x, Tu):
     solver = tail_solver(leg)
     res = _outcome(lambda: solver.solve(x, Tu))
@@ -34,7 +37,8 @@ def test_solve_refuses_non_finite_and_out_of_range_estimates(leg, x, Tu):
     assert (res is not None) == ok
     if res is not None:
         assert np.isfinite(res.cost) and res.bits.shape == (leg.N - Tu,)
-        ref = solver.solve(x, Tu, method="mitm") if leg.N - Tu <= 20 else res
+        in_range = np.abs(solver.target(x, Tu)).max(initial=0.0) <= _tail_exact.LIMIT
+        ref = solver.solve(x, Tu, method="mitm") if leg.N - Tu <= 20 and in_range else res
         assert res.cost == pytest.approx(ref.cost, rel=1e-8, abs=1e-10)
 
 
@@ -87,3 +91,22 @@ def test_a_nan_estimate_from_the_filter_is_refused_not_a_segfault(leg):
             solver.solve(x, 16)
     with pytest.raises(ModelError, match="targets: must be finite"):
         _tail_exact.ExactTailKernel(solver.columns(16)).solve_many(np.array([[np.nan, 0.0]]))
+
+
+@pytest.mark.parametrize(
+    ("G", "t"),
+    [
+        ([[1e-320, 1e-320]], [0.0, 0.0]),
+        ([[5e-324, 0.0]], [0.0, 0.2]),
+        ([[1e-320, 1e-320], [1e-320, 0.0]], [1e-320, 0.0]),
+        ([[1e-320, 0.0]], [1e100, 0.0]),
+    ],
+)
+def test_sums_spread_by_a_subnormal_amount(G, t):
+    """The table's bucket scale is 1 / width: for sums that differ by a subnormal amount it
+    overflowed, and a target at the first sum gave 0 x inf = NaN as a bucket index, read
+    out of bounds (a segfault CI found). Now the answer is enumeration's."""
+    G = np.array(G)
+    _, cost = nearest_subset_sum(G, np.array(t))
+    _, best = nearest_subset_sum(G, np.array(t), method="enumerate")
+    assert cost == best
