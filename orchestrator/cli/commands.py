@@ -11,8 +11,9 @@ from pathlib import Path
 from onoff_cosim.controller.kalman import standard_deviations
 from onoff_cosim.controller.model import ModelError
 
-from ..config.scenario import load_scenario
+from ..config.scenario import PlantSpec, load_scenario
 from ..errors import UserError
+from ..notes import warn
 from . import render
 
 __all__ = [
@@ -437,14 +438,18 @@ def _identify_plant(args):
             validation=args.validation,
             interface=args.interface,
         )
-        return plant, Path(target).name, None, None
+        return plant, Path(target).name, None, None, None
     given = [flag for flag, used in (("--param", args.param), ("--input", args.input)) if used]
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)
-    plant = IsolatedPlant(map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act))
+    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
+    # identify fits to the state read back after each start, so an FMU that does not start
+    # exactly where it is told can still be identified
+    plant = IsolatedPlant(replace(mapped, check_start=False))
     P0 = scenario.model.P0
-    return plant, scenario.name, (standard_deviations(P0) if P0.any() else None), scenario.model.x0
+    scale = standard_deviations(P0) if P0.any() else None
+    return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance
 
 
 def _assignments(flag: str, items: list[str]) -> dict:
@@ -479,23 +484,29 @@ def _around(text: str | None, default, n: int):
 def cmd_identify(args) -> int:
     from ..sim.identify import identify
 
-    if not args.max_fit_error > 0:
+    if args.max_fit_error is not None and not args.max_fit_error > 0:
         raise UserError(f"--max-fit-error must be a positive relative error, got {args.max_fit_error}")
-    plant, name, scale, x0 = _identify_plant(args)
+    plant, name, scale, x0, tolerance = _identify_plant(args)
+    limit = args.max_fit_error or tolerance or PlantSpec.model_tolerance
     try:
         around = _around(args.around, x0, len(plant.spec.map.state))
         result = identify(plant, seed=args.seed, state_scale=scale, around=around)
     finally:
         plant.close()
     point = ", ".join(f"{v:g}" for v in result.around)
-    if result.fit_error > args.max_fit_error:
-        raise UserError(
+    if result.fit_error > limit:
+        by_scenario = tolerance and not args.max_fit_error
+        given = f"[plant] model_tolerance = {limit:g}" if by_scenario else f"--max-fit-error {limit:g}"
+        message = (
             f"identify {name}: the best affine (A, B, offset) still leaves a relative error of "
-            f"{result.fit_error:.3g} (more than --max-fit-error {args.max_fit_error:g}), so run would refuse it "
-            f"too. The plant is not x+ = A x + B u + d in the mapped state ({', '.join(plant.spec.map.state)}) "
-            f"around ({point}): map every state that matters, try another --Ts or operating point (--around), "
-            "or look for an unmapped input or saturation"
+            f"{result.fit_error:.3g} (more than {given}), so run would refuse it too. The plant is not "
+            f"x+ = A x + B u + d in the mapped state ({', '.join(plant.spec.map.state)}) around ({point}): "
+            "map every state that matters, try another Ts, another operating point (--around) or the other "
+            "inputs held ([plant.inputs], --input), or look for saturation"
         )
+        if not args.accept_poor_fit:
+            raise UserError(message + "; --accept-poor-fit prints it anyway")
+        warn(message.split(". The plant", 1)[0] + " (--accept-poor-fit)")
     out = {**result.to_json(), "source": name, "state": list(plant.spec.map.state)}
     if args.toml:
         print(render.model_toml(result, out, name, plant.spec.map))

@@ -151,9 +151,9 @@ def _add_identify(sub, P) -> None:
     p.add_argument(
         "--max-fit-error",
         type=float,
-        default=0.01,
-        help="refuse a fit whose relative error is larger (default 0.01, as [plant] model_tolerance)",
+        help="refuse a fit whose relative error is larger (default: the scenario's [plant] model_tolerance; 0.01)",
     )
+    p.add_argument("--accept-poor-fit", action="store_true", help="print a fit above the limit anyway (a warning)")
     p.set_defaults(func=cmd.cmd_identify)
 
 

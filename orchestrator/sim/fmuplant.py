@@ -78,6 +78,7 @@ class MappedFMU:
     command_levels: tuple
     w_offset: float
     identity: dict
+    check_start: bool = True  # read the state back after initialisation and hold it to x(0) (identify does not)
 
     @property
     def name(self) -> str:
@@ -357,7 +358,7 @@ class FMUPlant:
             self.fmu.start(params)
         except FMUError as exc:
             raise PlantError(str(exc)) from None
-        if initial:
+        if initial and self.mapped.check_start:
             self._check_start(np.asarray(x0, dtype=float))
 
     def _inputs_at_start(self) -> dict:

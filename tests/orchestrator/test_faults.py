@@ -337,6 +337,10 @@ def test_a_negated_state_output_is_caught_at_the_start(tmp_path, capsys):
     code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
     assert code == 2 and "the FMU did not start where it was told: set theta0 = 0.02, omega0 = 0" in err
     assert "read theta_neg = -0.02, omega = 0" in err
+    # identify fits to the state read back after every start, so it works on such an FMU
+    code, out, err = _run(capsys, "identify", str(path), "--json")
+    assert code == 0, err
+    assert json.loads(out)["A"][0][0] == pytest.approx(0.984, abs=1e-3)  # the leg's own A, in -theta
 
 
 def test_identify_warns_when_the_fmu_steps_otherwise(capsys):

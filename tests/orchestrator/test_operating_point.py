@@ -343,3 +343,30 @@ def test_start_read_takes_x0_from_the_fmu(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count('[plant] start = "read": x(0) is T_air = 18, T_wall = 17') == 1
     assert abs(json.loads(proc.stdout)["final_state"][0] - 21.0) < 0.2
+
+
+def test_identify_holds_a_scenario_fit_to_its_model_tolerance(capsys, tmp_path):
+    """A scenario's fit is held to its [plant] model_tolerance (here 1e-20, below the room's
+    exact fit of ~1e-15), a bare FMU's to --max-fit-error: exit 2 with what to try, or printed
+    with a warning under --accept-poor-fit (the room's air alone, the wall unseen)."""
+    path = _room_scenario(tmp_path, _model_table(True))
+    Path(path).write_text(Path(path).read_text().replace("[plant]\n", "[plant]\nmodel_tolerance = 1e-20\n"))
+    code, _, err = _run(capsys, "identify", path, "--json")
+    assert code == 2 and "(more than [plant] model_tolerance = 1e-20)" in err and "[plant.inputs], --input" in err
+    bare = [
+        "identify",
+        str(ROOM),
+        "--Ts",
+        "60",
+        "--levels",
+        "0,1",
+        "--state",
+        "T_air",
+        "--json",
+        "--max-fit-error",
+        "1e-6",
+    ]
+    code, _, err = _run(capsys, *bare)
+    assert code == 2 and "(more than --max-fit-error 1e-06)" in err and "--accept-poor-fit prints it anyway" in err
+    code, out, err = _run(capsys, *bare, "--accept-poor-fit")
+    assert code == 0 and "(--accept-poor-fit)" in err and json.loads(out)["fit_error"] > 1e-6
