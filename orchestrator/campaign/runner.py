@@ -245,6 +245,7 @@ def run_campaign(
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
+    started = time.perf_counter()  # the wall time counts the planning too
     scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
@@ -269,9 +270,8 @@ def run_campaign(
             store.save_chunk(out, start, rows)
             bar.advance(len(rows["index"]))
 
-        t0 = time.perf_counter()
         _execute(tasks, chunks=len(starts), workers=workers, dask_address=dask_address, finished=finished)
-        wall = time.perf_counter() - t0
+        wall = time.perf_counter() - started
         rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
         camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p, _fed(scenario, plant))
         store.write_results(out, camp)

@@ -67,7 +67,9 @@ def _log_costs(rec, rr, camp: Campaign) -> np.ndarray:
     for key, values in (("closed_loop", closed), ("open_loop", opened[np.isfinite(opened)])):
         if len(values):
             counts, _ = np.histogram(np.clip(values, 0, edges[-1]), bins=edges)
-            rec.log(f"cost/histogram/{key}", rr.BarChart(counts, color=COLORS[key]), static=True)
+            width = np.diff(edges)  # the x axis in cost units: each bar at its bin's centre
+            chart = rr.BarChart(counts, color=COLORS[key], abscissa=edges[:-1] + 0.5 * width, widths=width)
+            rec.log(f"cost/histogram/{key}", chart, static=True)
     n = np.arange(1, len(closed) + 1)
     for key, values in (("closed_loop", closed), ("open_loop", opened)):
         if not np.all(np.isfinite(values)):

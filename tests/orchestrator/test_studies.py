@@ -493,6 +493,16 @@ def test_campaign_recording(tmp_path, capsys):
             column = next(n for n in batch.schema.names if "positions" in n)
             points[chunk.entity_path] = len(batch.column(column)[0])
     assert points == {"/final_state/closed_loop": 60, "/final_state/open_loop": 60}
+    # the histograms' x axis is in cost units: 40 bars at the bin centres, 0 to the 99th
+    # percentile of all costs (issue 22: it was the bin numbers)
+    bars = next(c for c in RrdReader(str(rrd)).stream() if c.entity_path == "/cost/histogram/closed_loop")
+    centres = np.asarray(bars.to_record_batch().column("BarChart:abscissa").to_pylist()[0][0]["buffer"])
+    import pyarrow.parquet as pq
+
+    res = pq.read_table(tmp_path / "mc" / "samples.parquet")
+    costs = np.concatenate([res.column(c).to_numpy() for c in ("cost", "open_loop_cost")])
+    top = np.percentile(costs, 99)
+    np.testing.assert_allclose(centres, (np.arange(40) + 0.5) * top / 40, rtol=1e-9)
     rows = entity_row_counts(rrd)
     assert rows["/cost/running_mean/closed_loop/mean"] == 60 and "/cost/histogram/open_loop" in rows
     assert "/summary" in rows and "/final_state/mean_cost_ellipse" in rows
