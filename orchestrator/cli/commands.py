@@ -513,3 +513,26 @@ def cmd_identify(args) -> int:
     else:
         render.emit_json(out) if args.json else render.print_identification(result, out, name)
     return 0
+
+
+def cmd_inspect(args) -> int:
+    """A recording's entities and summary on the terminal, without the viewer."""
+    from ..record.run import recording_contents
+
+    path = Path(args.rrd)
+    if not path.is_file():
+        raise UserError(f"{path}: no such recording file")
+    try:
+        contents = recording_contents(path)
+    except Exception as exc:  # Rerun's reader raises its own errors for a file it cannot read
+        raise UserError(f"{path}: not a Rerun recording this version can read ({exc})") from None
+    if args.json:
+        render.emit_json({"rrd": str(path), **contents})
+        return 0
+    if contents["summary"]:
+        print(contents["summary"].rstrip() + "\n")
+    width = max((len(e) for e in contents["entities"]), default=0)
+    for entity, n in contents["entities"].items():
+        rows = f"{n['rows']} rows" + (f" (+{n['static']} static)" if n["static"] else "")
+        print(f"{entity:<{width}}  {rows}")
+    return 0

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import sys
 
@@ -230,6 +232,12 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples (default 2000)")
     p.set_defaults(func=cmd.cmd_energy)
 
+    p = sub.add_parser(
+        "inspect", parents=[P["json"]], help="a recording's summary and entities, without the viewer"
+    )
+    p.add_argument("rrd", metavar="FILE.rrd", help="a recording written by run or montecarlo --rrd")
+    p.set_defaults(func=cmd.cmd_inspect)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -274,6 +282,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         info("onoff-cosim: interrupted")
         return 130
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours, and nothing left to say
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
     except OSError as exc:  # the environment: a full disk, a read-only folder, a planted link
         where = f"{exc.filename}: " if exc.filename else ""
         error(f"{where}{exc.strerror or exc}")

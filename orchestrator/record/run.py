@@ -369,6 +369,24 @@ def _series_to(path: Path, scenario: Scenario, result: RunResult, *, run_id: str
     pq.write_table(pa.table(cols).replace_schema_metadata(meta), path)
 
 
+def recording_contents(path: str | Path) -> dict:
+    """What a recording holds, read with Rerun's own reader, for a look without the viewer:
+    each entity's rows (static ones counted apart) and the summary's text."""
+    from rerun.chunk import RrdReader
+
+    entities: dict[str, dict] = {}
+    summary = None
+    for chunk in RrdReader(str(path)).stream():
+        entry = entities.setdefault(chunk.entity_path, {"rows": 0, "static": 0})
+        entry["static" if chunk.is_static else "rows"] += chunk.num_rows
+        if chunk.entity_path == "/summary" and summary is None:
+            batch = chunk.to_record_batch()
+            if "TextDocument:text" in batch.schema.names:
+                texts = batch.column("TextDocument:text").to_pylist()[0]
+                summary = texts[0] if texts else None
+    return {"entities": dict(sorted(entities.items())), "summary": summary}
+
+
 def entity_row_counts(path: str | Path) -> dict[str, int]:
     """Rows per entity path in an .rrd, read back with Rerun's own reader (static rows excluded)."""
     from rerun.chunk import RrdReader

@@ -422,3 +422,19 @@ def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, c
     text = _summary_markdown(load_scenario("paper-tmsu-high"), result, None)
     assert "This run measured at [15, 17], updated at [17], planned for the closed-loop objective." in text
     assert "The scenario's description: " in text and "| objective | closed-loop |" in text
+
+
+def test_inspect_shows_a_recording_without_the_viewer(tmp_path, capsys):
+    """inspect reads a run's recording with Rerun's reader: its summary text and every entity
+    with its rows (25 periods of the command, 250 fine steps of the state); a file that is not
+    a recording is exit 2 naming it."""
+    rrd = tmp_path / "r.rrd"
+    _json(capsys, "run", "--rrd", str(rrd))
+    got = _json(capsys, "inspect", str(rrd))
+    assert got["summary"].startswith("## paper-smsu, seed 0")
+    assert got["entities"]["/input/command"]["rows"] == 25 and got["entities"]["/plant/state/theta"]["rows"] == 250
+    code, out, _ = _run(capsys, "inspect", str(rrd))
+    assert code == 0 and "/plant/state/theta" in out and "250 rows" in out and "This run measured at [16]" in out
+    (tmp_path / "x.rrd").write_text("not a recording")
+    code, _, err = _run(capsys, "inspect", str(tmp_path / "x.rrd"))
+    assert code == 2 and "x.rrd: not a Rerun recording" in err
