@@ -23,6 +23,7 @@ def _cache_files(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if p.suffix in (".nbi", ".nbc")]
 
 
+@pytest.mark.slow  # a fresh interpreter compiles the kernels into an empty cache (10 s)
 def test_compiled_kernels_are_cached_in_the_user_cache_not_the_install_tree(tmp_path):
     """A command compiles (or loads) the kernels in the cache folder it is given, and the
     package it runs from holds no numba cache file afterwards."""

@@ -510,6 +510,7 @@ def test_campaign_recording(tmp_path, capsys):
     assert sum(1 for k in rows if k.startswith("/trajectories/theta/closed_loop/")) == 50
 
 
+@pytest.mark.slow  # five closed-loop plans (10 s)
 def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg):
     """The energy study plans a = 0..4 for the closed-loop cost: the mean error does not rise
     with a (within 2 standard errors of the difference; common draws, 2000 samples), where
