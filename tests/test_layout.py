@@ -115,3 +115,26 @@ def test_every_module_imports():
             parts = path.relative_to(ROOT).with_suffix("").parts
             name = ".".join(("onoff_cosim", *(parts[:-1] if parts[-1] == "__init__" else parts)))
             importlib.import_module(name)
+
+
+def test_every_flag_the_readme_names_exists():
+    """Every ``--flag`` in the README is an option of some onoff-cosim command (or of the
+    benchmark script it names): a renamed or dropped option cannot stay documented."""
+    import argparse
+    import re
+
+    from onoff_cosim.orchestrator.cli.main import build_parser
+
+    options: set[str] = set()
+
+    def walk(parser: argparse.ArgumentParser) -> None:
+        for action in parser._actions:
+            options.update(action.option_strings)
+            if isinstance(action, argparse._SubParsersAction):
+                for sub in action.choices.values():
+                    walk(sub)
+
+    walk(build_parser())
+    bench = re.findall(r'add_argument\(\s*"(--[a-z][a-z0-9-]*)"', (ROOT / "bench" / "planning.py").read_text())
+    named = set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", (ROOT / "README.md").read_text()))
+    assert len(named) > 30 and not named - options - set(bench), sorted(named - options - set(bench))
