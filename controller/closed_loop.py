@@ -40,26 +40,24 @@ RELAXED_FINE_SHARE = 5
 SCORE_EXACT_SHARE = 8
 
 
-def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> tuple[float, float, float]:
+def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> tuple[float, float]:
     r"""The expected tail residual :math:`E[\rho(\hat x(T_u))]` from the draws ``xs``: (estimate,
-    standard error, lower bound of the estimate).
+    standard error), never below :func:`_residual_bound` of the same draws.
 
-    A tail of at most :data:`CHEAP_TAIL_LENGTH` inputs is solved exactly for every draw (the
-    bound is then the mean relaxed bound of the same draws). A longer one uses the relaxed
-    bound :math:`\ell \le \rho` (:meth:`.tails.TailSolver.bound_batch`) as a control variate:
-    :math:`\bar\ell_A + \overline{(\rho - \ell)}_B` over disjoint parts of the draws, B the
-    first ``exact`` of them, unbiased, and at least :math:`\bar\ell_A` (its bound) since
+    A tail of at most :data:`CHEAP_TAIL_LENGTH` inputs is solved exactly for every draw. A
+    longer one uses the relaxed bound :math:`\ell \le \rho` (:meth:`.tails.TailSolver.bound_batch`)
+    as a control variate: :math:`\bar\ell_A + \overline{(\rho - \ell)}_B` over disjoint parts of
+    the draws, B the first ``exact`` of them, unbiased, and at least :math:`\bar\ell_A` since
     :math:`\rho \ge \ell` draw by draw. Where the tail's reachable points are dense (long
     tails) :math:`\rho - \ell` is the small integrality gap, and a few exact tails carry it.
     """
     if _all_exact(solver, xs, Tu, exact):
-        rho = solver.solve_batch(xs, Tu).costs
-        return (*mean_stderr(rho), _residual_bound(solver, xs, Tu, exact))
+        return mean_stderr(solver.solve_batch(xs, Tu).costs)
     head, rest = xs[:exact], xs[exact:]
     ell = solver.bound_batch(rest, Tu)
     diff = solver.solve_batch(head, Tu).costs - solver.bound_batch(head, Tu)
     (m1, e1), (m2, e2) = mean_stderr(ell), mean_stderr(diff)
-    return m1 + m2, float(np.hypot(e1, e2)), m1
+    return m1 + m2, float(np.hypot(e1, e2))
 
 
 def _all_exact(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> bool:
@@ -67,7 +65,8 @@ def _all_exact(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> bool:
 
 
 def _residual_bound(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> float:
-    """The lower bound :func:`_residual_estimate` gives for these draws, without its exact tails."""
+    """A lower bound of :func:`_residual_estimate` on these draws, without its exact tails: the
+    mean relaxed bound of the draws it solves exactly, or of those it does not."""
     part = xs if _all_exact(solver, xs, Tu, exact) else xs[exact:]
     return float(solver.bound_batch(part, Tu).mean())
 
@@ -93,7 +92,7 @@ class _ResidualCriterion:
         """(estimate, standard error) of F on ``count`` fresh draws, ``exact`` of them solved
         exactly for a long tail (:func:`_residual_estimate`)."""
         z = self._draws(count)
-        return lambda m: _residual_estimate(self.solver, np.asarray(m) + z, self.Tu, exact)[:2]
+        return lambda m: _residual_estimate(self.solver, np.asarray(m) + z, self.Tu, exact)
 
 
 def _counted(F, progress, what: str):

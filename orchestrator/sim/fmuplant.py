@@ -135,7 +135,7 @@ def map_fmu(
         substeps=substeps,
         h=Ts / substeps,
         parameters=_parameters(spec, model, C_act),
-        inputs={k: (bool(v) if isinstance(v, bool) else v) for k, v in spec.inputs.items()},
+        inputs=dict(spec.inputs),
         command_levels=_command_levels(spec, info, levels),
         w_offset=levels[0] if spec.data.design.off_level_via_disturbance else 0.0,
         identity=identity,
