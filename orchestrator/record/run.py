@@ -389,12 +389,4 @@ def recording_contents(path: str | Path) -> dict:
 
 def entity_row_counts(path: str | Path) -> dict[str, int]:
     """Rows per entity path in an .rrd, read back with Rerun's own reader (static rows excluded)."""
-    from rerun.chunk import RrdReader
-
-    counts: dict[str, int] = {}
-    for chunk in RrdReader(str(path)).stream():
-        if chunk.is_static:
-            counts.setdefault(chunk.entity_path, 0)
-            continue
-        counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + chunk.num_rows
-    return counts
+    return {entity: n["rows"] for entity, n in recording_contents(path)["entities"].items()}
