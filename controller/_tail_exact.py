@@ -161,7 +161,7 @@ class SubsetSumTable:
         self.buckets[-1] = len(self.first)
         self.grid = np.array([f0, 1.0 / width, float(n_buckets)])
         # Bounding boxes of consecutive blocks of BLOCK entries (the last one padded), then
-        # those of super-blocks of SUPER blocks, in the same arrays (see _super_index).
+        # those of super-blocks of SUPER blocks, in the same arrays (see _scan).
         bmin, bmax = _boxes(self.sums, BLOCK)
         smin, smax = _boxes(self.sums, BLOCK * SUPER)
         self.bmin = np.ascontiguousarray(np.vstack([bmin, smin]))
@@ -245,8 +245,10 @@ def _scan(first, sums, codes, buckets, grid, bmin, bmax, q, best, best_code):
     Outwards from q's place in the first coordinate, each direction stopping once the
     first-coordinate gap alone reaches the best. Past :data:`WIDE` entries, a super-block
     of :data:`SUPER` blocks, or a block of :data:`BLOCK` consecutive entries, whose
-    bounding box is no nearer than the best is skipped whole: what keeps a wide window cheap when the table is thin across the first
-    axis (long tails at a fine control period).
+    bounding box is no nearer than the best is skipped whole: what keeps a wide window
+    cheap when the table is thin across the first axis (long tails at a fine control
+    period, or a target outside a thin zonotope). The super-block boxes follow the block
+    boxes in ``bmin``/``bmax``.
     """
     n_entries = first.shape[0]
     span = BLOCK * SUPER

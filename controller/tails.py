@@ -243,18 +243,8 @@ class TailSolver:
         else:
             message = f"stopped at the time limit of {self.time_limit:g} s, {cert.gap_reached:.3g} from the bound"
         return TailResult(
-            Tu,
-            cert.bits,
-            self.model.levels,
-            cert.cost,
-            "exact",
-            True,
-            exact,
-            cert.status,
-            message,
-            cert.elapsed,
-            cert.leaves,
-            cert.lower_bound,
+            Tu, cert.bits, self.model.levels, cert.cost, "exact", True, exact, cert.status, message,
+            cert.elapsed, cert.leaves, cert.lower_bound,
         )
 
     def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:
@@ -322,7 +312,7 @@ class TailSolver:
     def bound_batch(self, xhats, Tu: int) -> np.ndarray:
         """A lower bound of each estimate's optimal tail cost (S,): the distance to the
         zonotope of the tail's inputs relaxed to [0, 1] (see
-        :meth:`._tail_exact.ExactTailKernel.relaxed_rows`); exact for an empty tail."""
+        :class:`._tail_exact.Relaxation`); exact for an empty tail."""
         Tu = self._check_Tu(Tu)
         xhats = _tail_exact.checked("xhat", np.atleast_2d(xhats), ndim=2, width=self.model.n_states)
         r = self.target(xhats, Tu)

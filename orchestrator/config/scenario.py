@@ -149,7 +149,8 @@ class PlantSpec:
 
     def plant_noise(self) -> dict:
         """What of the scenario's noise the plant takes: ``disturbance`` "map" or "none",
-        ``initial_state`` "map" or "fixed" (stated by the recording, --json and a campaign)."""
+        ``initial_state`` "map" or "fixed", ``start`` "set" or "read" (stated by the
+        recording, --json and a campaign)."""
         return {"disturbance": self.disturbance, "initial_state": self.initial_state, "start": self.start}
 
     def __post_init__(self):
