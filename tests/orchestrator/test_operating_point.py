@@ -20,6 +20,8 @@ ROOM = Path(__file__).resolve().parents[1] / "fmus" / "Room"
 AC = np.array([[-1 / 600, 1 / 600], [1 / 1800, -1 / 1800 - 1 / 3600]])
 BC = np.array([[0.01, 0.0], [0.0, 1 / 3600]])
 TS = 60.0
+# the command in a fresh process, where a check needs what the plant's child process prints
+CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
 
 
 def _zoh():
@@ -311,9 +313,8 @@ def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
     assert code == 0, err
     exact = np.array(json.loads(out)["final_state"])
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\ninterface = "model-exchange"\n'))
-    cli = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
     proc = subprocess.run(  # the plant's child process writes to the real stderr
-        [*cli, "run", path, "--rrd", str(tmp_path / "me.rrd"), "--json"], capture_output=True, text=True
+        [*CLI, "run", path, "--rrd", str(tmp_path / "me.rrd"), "--json"], capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("state nominals [0.0, 0.0] (not > 0, as FMI requires) are taken as 1") == 1
@@ -333,12 +334,11 @@ def test_start_read_takes_x0_from_the_fmu(tmp_path):
     text += '[plant.parameters]\nT_air0 = 18.0\nT_wall0 = 17.0\n[plant.map]\ncommand = "heater"\n'
     text += 'disturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
     path.write_text(text)
-    cli = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
-    proc = subprocess.run([*cli, "run", str(path), "--rrd", str(tmp_path / "a.rrd")], capture_output=True, text=True)
+    proc = subprocess.run([*CLI, "run", str(path), "--rrd", str(tmp_path / "a.rrd")], capture_output=True, text=True)
     assert proc.returncode == 2 and '[plant] start = "read"' in proc.stderr
     path.write_text(text.replace("[plant]\n", '[plant]\nstart = "read"\n'))
     proc = subprocess.run(
-        [*cli, "run", str(path), "--rrd", str(tmp_path / "b.rrd"), "--json"], capture_output=True, text=True
+        [*CLI, "run", str(path), "--rrd", str(tmp_path / "b.rrd"), "--json"], capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count('[plant] start = "read": x(0) is T_air = 18, T_wall = 17') == 1
