@@ -33,14 +33,14 @@ def print_schedule(scenario, p, out: dict) -> None:
     print("Step 1  open loop (eq. 17" + (", 23)" if p.open_loop.energy_weight else ")"))
     print(f"  sequence        {''.join(map(str, ol['sequence']))}")
     print(f"  nominal cost    {ol['nominal_cost']:.4g}")
-    print(f"  expected cost   {ol['expected_cost']:.2f}  (no measurement)")
+    print(f"  expected cost   {_cost(ol['expected_cost'])}  (no measurement)")
     print(f"  switches        {ol['switches']} OFF-to-ON ({ol['transitions']} transitions)")
     print("Step 2  measurement times (eq. 18)")
     shifted = (
         f"  (searched best {tuple(m['searched_times'])}, moved {m['shifted_by']} earlier)" if m["shifted_by"] else ""
     )
     print(f"  times           {tuple(m['times'])}{shifted}")
-    print(f"  reduced cost    {m['reduced_cost']:.2f}")
+    print(f"  reduced cost    {_cost(m['reduced_cost'])}")
     print(f"  search          {m['search_message']} ({m['search_s']:.2g} s)")
     print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
     print(f"  times           {tuple(u['times'])}")
@@ -51,12 +51,13 @@ def print_schedule(scenario, p, out: dict) -> None:
     print(f"  verdict         {u['message']}")
     print(f"objective         {out['objective']}")
     print(
-        f"predicted cost    {out['predicted_cost']:.2f} +- {out['predicted_cost_stderr']:.2g}  (J + E[tail residual])"
+        f"predicted cost    {_cost(out['predicted_cost'])} +- {out['predicted_cost_stderr']:.2g}"
+        "  (J + E[tail residual])"
     )
     floor = out.get("closed_loop_floor")
     if floor:
         print(
-            f"  floor           {floor['value']:.6g}: no causal policy with {len(floor['times'])} measurements "
+            f"  floor           {_cost(floor['value'])}: no causal policy with {len(floor['times'])} measurements "
             f"expects less (gap {100 * floor['gap']:.2f} %)"
             + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
         )
@@ -70,7 +71,7 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
         es = ", ".join(f"{n} {v:+.4g}" for n, v in zip(names, err, strict=True))
         print(f"final state       {fs}")
         print(f"final error       {es}")
-        print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {reduced_cost:.4g})")
+        print(f"cost              {result.cost:.4g}  (||x(N) - xd||^2_W; reduced objective {_cost(reduced_cost)})")
     print(f"measurements      {tuple(result.measurement_times)}")
     proven = "" if result.tail_proven else "  (a tail was NOT proven optimal)"
     print(f"updates           {tuple(result.update_times)}{proven}")
@@ -80,7 +81,13 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     print(f"time series       {table}")
 
 
-def _num(value, spec: str = ".1f") -> str:
+def _cost(value: float) -> str:
+    """A cost for the terminal, to six significant digits: a room's 0.0044 is not 0.00, a
+    leg's 1439.1 keeps its decimal."""
+    return format(value, ".6g")
+
+
+def _num(value, spec: str) -> str:
     """A number for the terminal; ``n/a`` where there is none (one sample has no standard error)."""
     return "n/a" if value is None else format(value, spec)
 
@@ -88,11 +95,12 @@ def _num(value, spec: str = ".1f") -> str:
 def print_campaign(out: dict) -> None:
     where = f"{out['scenario']} on the {out['plant']} plant"
     print(f"scenario          {where}, {out['samples']} samples (seed {out['seed']})")
-    print(f"closed loop       {_num(out['mean_cost'])} +- {_num(out['stderr'])}  (mean cost, standard error)")
-    open_loop = f"{_num(out['open_loop_mean_cost'])} +- {_num(out['open_loop_stderr'])}"
+    closed_loop = f"{_num(out['mean_cost'], '.6g')} +- {_num(out['stderr'], '.3g')}"
+    print(f"closed loop       {closed_loop}  (mean cost, standard error)")
+    open_loop = f"{_num(out['open_loop_mean_cost'], '.6g')} +- {_num(out['open_loop_stderr'], '.3g')}"
     print(f"open loop         {open_loop}  (same draws)")
-    print(f"reduced objective {_num(out['reduced_cost'])}")
-    print(f"tail residual     {_num(out['tail_residual_mean'], '.2f')}  (mean, at the final update)")
+    print(f"reduced objective {_num(out['reduced_cost'], '.6g')}")
+    print(f"tail residual     {_num(out['tail_residual_mean'], '.4g')}  (mean, at the final update)")
     print(f"integer programs  {out['ip_solved']}")
     print(f"wall time         {out['wall_s']:.1f} s")
     print(f"results           {out['results']}")
