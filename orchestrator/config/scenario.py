@@ -356,7 +356,10 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
         folder_data = PlantData.read(folder) if folder is not None else PlantData()
     except (FMUBuildError, PlantDataError) as exc:
         raise table.error("fmu", str(exc)) from None
-    pmap = _plant_map(src, data, model, folder_data.map)
+    defaults = dict(folder_data.map)
+    if spec.start == "read":  # the FMU starts as it does: a folder's initial-state parameters are not used
+        defaults.pop("initial_state", None)
+    pmap = _plant_map(src, data, model, defaults)
     held = {"parameters": dict(spec.parameters), "inputs": dict(spec.inputs)}
     return replace(spec, step=step, map=pmap, data=folder_data, **held)
 

@@ -321,6 +321,9 @@ def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
     np.testing.assert_allclose(json.loads(proc.stdout)["final_state"], exact, rtol=1e-6)
 
 
+_HELD_START = "[plant.parameters]\nT_air0 = 18.0\nT_wall0 = 17.0\n"  # where the room's own parameters start it
+
+
 def test_start_read_takes_x0_from_the_fmu(tmp_path):
     """A room that starts where its own parameters put it (18 C air, 17 C wall), mapped with no
     initial state, in a scenario whose [noise] x0 is 0: refused as it stands (the x(0) draws
@@ -331,7 +334,7 @@ def test_start_read_takes_x0_from_the_fmu(tmp_path):
     path = Path(_room_scenario(tmp_path, _model_table(True)))
     text = path.read_text().replace("x0 = [16.0, 16.0]", "x0 = [0.0, 0.0]")
     text = text.replace(str(ROOM), str(ensure_built(ROOM)))  # a bare .fmu: its map names no initial state
-    text += '[plant.parameters]\nT_air0 = 18.0\nT_wall0 = 17.0\n[plant.map]\ncommand = "heater"\n'
+    text += _HELD_START + '[plant.map]\ncommand = "heater"\n'
     text += 'disturbance = "draft"\nmeasured = "T_air"\nstate = ["T_air", "T_wall"]\n'
     path.write_text(text)
     proc = subprocess.run([*CLI, "run", str(path), "--rrd", str(tmp_path / "a.rrd")], capture_output=True, text=True)
@@ -343,6 +346,18 @@ def test_start_read_takes_x0_from_the_fmu(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count('[plant] start = "read": x(0) is T_air = 18, T_wall = 17') == 1
     assert abs(json.loads(proc.stdout)["final_state"][0] - 21.0) < 0.2
+    # the model folder itself: its plant.toml maps the initial state, which start = "read" leaves out
+    folder = _room_scenario(tmp_path, _model_table(True), name="folder")
+    text = Path(folder).read_text().replace("x0 = [16.0, 16.0]", "x0 = [0.0, 0.0]")
+    Path(folder).write_text(text.replace("[plant]\n", '[plant]\nstart = "read"\n') + _HELD_START)
+    proc = subprocess.run(
+        [*CLI, "run", folder, "--rrd", str(tmp_path / "c.rrd"), "--json"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert abs(json.loads(proc.stdout)["final_state"][0] - 21.0) < 0.2
+    Path(folder).write_text(Path(folder).read_text() + '[plant.map]\ninitial_state = ["T_air0", "T_wall0"]\n')
+    proc = subprocess.run([*CLI, "run", folder, "--rrd", str(tmp_path / "d.rrd")], capture_output=True, text=True)
+    assert proc.returncode == 2 and '[plant] start = "read" but [plant.map] names initial_state' in proc.stderr
 
 
 def test_identify_holds_a_scenario_fit_to_its_model_tolerance(capsys, tmp_path):
