@@ -123,6 +123,9 @@ class DesignModel:
             raise ModelError("levels", f"must be two finite numbers (OFF, ON), got {self.levels!r}")
         if levels[0] == levels[1]:
             raise ModelError("levels", f"OFF and ON must differ, both are {levels[0]}")
+        if max(map(abs, levels)) > 1e100:
+            why = "energies go as their squares"
+            raise ModelError("levels", f"must be at most 1e100 in magnitude ({why}), got {levels}")
         if not (np.isfinite(self.Ts) and self.Ts > 0):
             raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
         for name, value in {**arrays, "xd": xd, "x0": x0, "offset": offset}.items():

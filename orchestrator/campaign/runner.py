@@ -254,7 +254,7 @@ def run_campaign(
     record = store.campaign_record(scenario, p, settings, sha256)
     if dask_address:
         _dask_client(dask_address).close()  # reach the scheduler before anything is written
-    with store.exclusive(out), store.undone_if_refused(out):
+    with store.undone_if_refused(out), store.exclusive(out):
         results = store.prepare_out(out, record, resume)
         bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
         bar.advance(sum(len(v["index"]) for v in results.values()))

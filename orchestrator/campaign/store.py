@@ -113,6 +113,8 @@ def load_done(out_dir: Path) -> dict[int, dict]:
     warning, so that its samples run again (the per-sample seeds give the same numbers)."""
     done = {}
     for path in sorted((out_dir / "chunks").glob("samples-*.npz")):
+        if not path.is_file() or path.is_symlink():  # a folder, a FIFO (np.load would block), a link
+            raise UserError(f"{path} is not a plain file, so it is not a result chunk of this tool; remove it")
         try:
             start = int(path.stem.split("-")[1])
             with np.load(path) as data:
@@ -193,6 +195,12 @@ def prepare_out(out: Path, record: dict, resume: bool) -> dict[int, dict]:
     the chunks already done."""
     meta_path = out / "campaign.json"
     has_results = (out / "samples.parquet").exists() or any((out / "chunks").glob("samples-*.npz"))
+    held = sorted(p.name for p in out.iterdir() if p.name not in (".lock", "chunks")) if out.is_dir() else []
+    if held and not has_results:  # another tool's files (its summary.json, campaign.json) are not replaced
+        if not meta_path.is_file():
+            shown = ", ".join(held[:5]) + (f", ... ({len(held)} in all)" if len(held) > 5 else "")
+            raise UserError(f"{out} holds files ({shown}) but no campaign.json; choose a new or empty --out")
+        _read_record(meta_path, out)
     if has_results:
         if not resume:
             raise UserError(f"{out} already holds a campaign; pass --resume to continue it or choose another --out")
@@ -213,12 +221,17 @@ def undone_if_refused(out: Path):
     """A campaign that stops before its first chunk is saved (a plant the model probe refuses,
     Ctrl-C during the first chunk) leaves nothing behind in a folder it found empty: its
     ``campaign.json``, ``chunks/`` and ``.lock`` go, and the folder if it is then empty. A
-    folder that held anything else, or a chunk, keeps everything (for --resume)."""
+    folder that held anything else, or a chunk, keeps everything (for --resume) but the lock
+    made here. Entered before :func:`exclusive`, so that the lock is released first."""
     found = {p.name for p in out.iterdir()} - {".lock"} if out.is_dir() else set()
+    fresh_lock = not os.path.lexists(out / ".lock")
     try:
         yield
     except BaseException:
         chunks = out / "chunks"
+        if found and fresh_lock:  # a folder refused for what it holds keeps only that
+            with contextlib.suppress(OSError):
+                (out / ".lock").unlink()
         if not found and not any(chunks.glob("samples-*.npz")):
             for path in (out / "campaign.json", chunks, out / ".lock"):
                 with contextlib.suppress(OSError):

@@ -221,15 +221,15 @@ def cmd_run(args) -> int:
         result = cosim.run(args.seed)
         identity = cosim.identity
     rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
-    if wants_viewer(args):
-        send_run(args, scenario, result, fmu_identity=identity)
     if args.json:
         render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
     else:
         with _text_out(args):
             render.print_run(scenario, result, p.reduced_cost, rrd, table)
+    if wants_viewer(args):
+        _to_viewer(lambda: send_run(args, scenario, result, fmu_identity=identity), rrd)
     if args.serve:
-        _serve_until_interrupted()
+        _serve_until_interrupted(args, rrd)
     if result.error:
         at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
         render.info(
@@ -261,16 +261,35 @@ def _text_out(args):
     return contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext()
 
 
-def _serve_until_interrupted() -> None:
-    """With ``--serve``, keep the web viewer's server up until Ctrl-C."""
-    import time
-
-    render.info("serving the recording to the web viewer; Ctrl-C to stop")
+def _to_viewer(send, rrd: Path | None) -> None:
+    """Stream to the viewer the flags name; a viewer that cannot be reached is exit 2, saying
+    where the recording is (the results are printed before)."""
     try:
-        while True:
-            time.sleep(1)
+        send()
+    except (RuntimeError, OSError) as exc:
+        kept = f"; the recording is in {rrd}" if rrd else ""
+        raise UserError(f"the Rerun viewer could not be reached ({exc}){kept}") from None
+
+
+def _serve_until_interrupted(args, rrd: Path) -> None:
+    """With ``--serve``, serve the recording to Rerun's web viewer, on ``--bind`` only, until Ctrl-C."""
+    from ..record.run import serve_recording
+
+    try:
+        proc, url = serve_recording(rrd, bind=args.bind, open_browser=not args.headless)
+    except OSError as exc:
+        raise UserError(f"--serve: {exc}; the recording is in {rrd}") from None
+    render.info(f"serving {rrd} to the web viewer at {url} (listening on {args.bind}); Ctrl-C to stop")
+    try:
+        proc.wait()
     except KeyboardInterrupt:
         pass
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(2.0)
+        except Exception:
+            proc.kill()
 
 
 def cmd_montecarlo(args) -> int:
@@ -279,6 +298,8 @@ def cmd_montecarlo(args) -> int:
 
     scenario = _scenario(args)  # validate before starting workers
     _check_outputs(args)
+    if args.serve and not args.rrd:
+        raise UserError("montecarlo --serve serves the campaign's recording: name it with --rrd FILE.rrd")
     if args.rrd:
         _recording_path(args.rrd)
     camp = run_campaign(
@@ -301,18 +322,18 @@ def cmd_montecarlo(args) -> int:
         from ..record.campaign import write_campaign_recording
 
         out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
-    if wants_viewer(args):
-        from ..record.campaign import record_campaign
-        from ..record.run import viewer_sink
-
-        record_campaign(viewer_sink(args), scenario, camp, plant=args.plant)
     if args.json:
         render.emit_json(out)
     else:
         with _text_out(args):
             render.print_campaign(out)
+    if wants_viewer(args):
+        from ..record.campaign import record_campaign
+        from ..record.run import viewer_sink
+
+        _to_viewer(lambda: record_campaign(viewer_sink(args), scenario, camp, plant=args.plant), args.rrd)
     if args.serve:
-        _serve_until_interrupted()
+        _serve_until_interrupted(args, Path(out["rrd"]))
     return 0
 
 
@@ -405,7 +426,7 @@ def cmd_energy(args) -> int:
     scenario = _scenario(args)
     res = energy_tradeoff(
         scenario.model,
-        weights=tuple(float(w) for w in args.weights.split(",")),
+        weights=tuple(args.weights),
         measurements=range(args.max_measurements + 1),
         samples=args.samples,
         seed=args.seed,
@@ -415,6 +436,12 @@ def cmd_energy(args) -> int:
     )
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
     return 0
+
+
+_BARE_FMU_FLAGS = (
+    "--Ts", "--step", "--command", "--levels", "--state", "--initial-state", "--param", "--input", "--validation",
+    "--interface",
+)
 
 
 def _identify_plant(args):
@@ -427,19 +454,19 @@ def _identify_plant(args):
     if target.endswith(".fmu") or Path(target).is_dir():
         plant = bare_fmu_plant(
             target,
-            Ts=args.Ts,
-            levels=tuple(float(v) for v in args.levels.split(",")),
+            Ts=args.Ts or 1e-4,
+            levels=args.levels or (0.0, 20.0),
             step=args.step,
             command=args.command,
             state=tuple(args.state.split(",")) if args.state else None,
             initial_state=tuple(args.initial_state.split(",")) if args.initial_state else None,
             parameters=_assignments("--param", args.param),
             inputs=_assignments("--input", args.input),
-            validation=args.validation,
-            interface=args.interface,
+            validation=args.validation or "error",
+            interface=args.interface or "auto",
         )
         return plant, Path(target).name, None, None, None
-    given = [flag for flag, used in (("--param", args.param), ("--input", args.input)) if used]
+    given = [flag for flag in _BARE_FMU_FLAGS if getattr(args, flag[2:].replace("-", "_")) not in (None, [])]
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)

@@ -23,6 +23,54 @@ __all__ = ["build_parser", "main"]
 SCENARIO_HELP = "built-in scenario name or path to a .toml file"
 
 
+def _whole(minimum: int):
+    """An argparse type: a whole number at least ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is less than {minimum}")
+        return value
+
+    parse.__name__ = "whole number"
+    return parse
+
+
+def _positive_float(text: str) -> float:
+    """An argparse type: a finite number above zero."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number above 0")
+    return value
+
+
+def _numbers(count: int | None = None):
+    """An argparse type: comma-separated finite numbers (``count`` of them, if given)."""
+
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+        if not all(abs(v) < float("inf") for v in values):
+            raise argparse.ArgumentTypeError(f"{text!r}: every number must be finite")
+        if count is not None and len(values) != count:
+            raise argparse.ArgumentTypeError(f"{text!r}: needs {count} numbers, got {len(values)}")
+        return values
+
+    parse.__name__ = "list of numbers"
+    return parse
+
+
+SEED = _whole(0)
+
+
 def _parents() -> dict[str, argparse.ArgumentParser]:
     """Options shared by several commands, each defined once."""
 
@@ -34,7 +82,7 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
 
     return {
         "json": parent((("--json",), dict(action="store_true", help="print one JSON object on stdout"))),
-        "seed": parent((("--seed",), dict(type=int, default=0, help="seed of every random draw (default 0)"))),
+        "seed": parent((("--seed",), dict(type=SEED, default=0, help="seed of every random draw (default 0)"))),
         "plant": parent(
             (
                 ("--plant",),
@@ -48,11 +96,13 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
         "solver": parent(
             (("--solver",), dict(choices=("exact", "bonmin", "cplex"), default="exact", help="tail solver"))
         ),
-        "samples": parent((("--samples",), dict(type=int, default=1000, help="Monte Carlo samples (default 1000)"))),
-        "workers": parent((("--workers",), dict(type=int, default=1, help="local worker processes (default 1)"))),
+        "samples": parent(
+            (("--samples",), dict(type=_whole(1), default=1000, help="Monte Carlo samples (default 1000)"))
+        ),
+        "workers": parent((("--workers",), dict(type=_whole(1), default=1, help="local worker processes (default 1)"))),
         "quiet": parent((("--quiet",), dict(action="store_true", help="no progress bar"))),
         "measurements": parent(
-            (("--measurements", "-a"), dict(type=int, help="number of measurements (default: the scenario's)"))
+            (("--measurements", "-a"), dict(type=_whole(0), help="number of measurements (default: the scenario's)"))
         ),
         "viewer": _viewer_parent(),
         "plan": parent(
@@ -107,7 +157,7 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--out", metavar="FILE", help="also write the plan to FILE, for --plan on the other commands")
     p.add_argument("--replan", action="store_true", help="plan again even if the plan cache holds this plan")
-    p.add_argument("--seed", type=int, default=0, help="seed of the verification Monte Carlo (default 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the verification Monte Carlo (default 0)")
     p.set_defaults(func=cmd.cmd_schedule)
 
     parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"], P["plan"]]
@@ -123,10 +173,10 @@ def _add_planning_commands(sub, P) -> None:
 def _add_identify(sub, P) -> None:
     p = sub.add_parser("identify", parents=[P["json"]], help="identify the discrete (A, B, offset) at Ts from an FMU")
     p.add_argument("target", metavar="SCENARIO_OR_FMU", help="a scenario (its [plant]), a .fmu or a model folder")
-    p.add_argument("--Ts", type=float, default=1e-4, help="sample time for a bare FMU (default 1e-4 s)")
-    p.add_argument("--step", type=float, help="communication step for a bare FMU (default Ts/10)")
+    p.add_argument("--Ts", type=_positive_float, help="sample time for a bare FMU (default 1e-4 s)")
+    p.add_argument("--step", type=_positive_float, help="communication step for a bare FMU (default Ts/10)")
     p.add_argument("--command", help="command input of a bare FMU (default: the model folder's plant.toml)")
-    p.add_argument("--levels", default="0,20", help="OFF,ON input levels in volts for a bare FMU (default 0,20)")
+    p.add_argument("--levels", type=_numbers(2), help="OFF,ON input levels in volts for a bare FMU (default 0,20)")
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument(
@@ -139,11 +189,11 @@ def _add_identify(sub, P) -> None:
         metavar="NAME=VALUE",
         help="a bare FMU's input held at VALUE, as [plant.inputs] (repeatable; true/false for a Boolean)",
     )
-    p.add_argument("--validation", choices=("error", "warn"), default="error", help="as [plant] validation")
+    p.add_argument("--validation", choices=("error", "warn"), help="as [plant] validation (default error)")
     p.add_argument(
-        "--interface", choices=("auto", "co-simulation", "model-exchange"), default="auto", help="as [plant] interface"
+        "--interface", choices=("auto", "co-simulation", "model-exchange"), help="as [plant] interface (default auto)"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the excitation (default 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the excitation (default 0)")
     p.add_argument(
         "--around",
         metavar="X1,X2,...",
@@ -152,7 +202,7 @@ def _add_identify(sub, P) -> None:
     p.add_argument("--toml", action="store_true", help="print a [model] table to paste into a scenario")
     p.add_argument(
         "--max-fit-error",
-        type=float,
+        type=_positive_float,
         help="refuse a fit whose relative error is larger (default: the scenario's [plant] model_tolerance; 0.01)",
     )
     p.add_argument("--accept-poor-fit", action="store_true", help="print a fit above the limit anyway (a warning)")
@@ -165,25 +215,25 @@ def _add_reproduce(sub, P) -> None:
     p.add_argument("--out", required=True, help="output folder (report.md, table1.json, figures)")
     p.add_argument(
         "--samples",
-        type=int,
+        type=_whole(1),
         default=10000,
         help="Table I's Monte Carlo samples a row, paired across rows (default 10000)",
     )
     p.add_argument(
         "--grid-samples",
-        type=int,
+        type=_whole(1),
         default=1000,
         help="samples of the brute-force grids, the figures and the lookup table (default 1000, as the paper)",
     )
     p.add_argument(
         "--check-samples",
-        type=int,
+        type=_whole(1),
         default=40000,
         help="fresh paired design-model draws re-running each grid's best points (default 40000)",
     )
     p.add_argument(
         "--fresh-samples",
-        type=int,
+        type=_whole(1),
         default=16000,
         help="fresh samples validating the chosen nominal sequences (default 16000)",
     )
@@ -197,7 +247,7 @@ def _add_study_commands(sub, P) -> None:
     p = sub.add_parser("montecarlo", parents=parents, help="a Monte Carlo campaign of closed-loop runs")
     p.add_argument("--rrd", help="also write the campaign's Rerun recording to this .rrd file")
     p.add_argument("scenario", help=SCENARIO_HELP)
-    p.add_argument("--seed", type=int, default=0, help="campaign seed; sample i uses [seed, i] (default 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="campaign seed; sample i uses [seed, i] (default 0)")
     p.add_argument("--dask", metavar="ADDRESS", help="send the work to a dask.distributed scheduler")
     p.add_argument("--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
@@ -209,7 +259,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
     p.add_argument(
         "--check-samples",
-        type=int,
+        type=_whole(0),
         default=40000,
         help="fresh paired draws re-running the five best points and the plan's point (default 40000; 0: none)",
     )
@@ -218,8 +268,8 @@ def _add_study_commands(sub, P) -> None:
     parents = [P["samples"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
-    p.add_argument("--measure", type=int, default=16, help="measurement step (default 16)")
-    p.add_argument("--update", type=int, default=19, help="update step (default 19)")
+    p.add_argument("--measure", type=_whole(0), default=16, help="measurement step (default 16)")
+    p.add_argument("--update", type=_whole(0), default=19, help="update step (default 19)")
     p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
     p.set_defaults(func=cmd.cmd_lut)
 
@@ -227,9 +277,10 @@ def _add_study_commands(sub, P) -> None:
         "energy", parents=[P["seed"], P["json"], P["objective"]], help="energy-aware planning (eq. 23), energy vs error"
     )
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
-    p.add_argument("--weights", default="0,1e5,1e6,3e6,1e7,1e8", help="energy weights in cost per joule")
-    p.add_argument("--max-measurements", type=int, default=5, help="largest number of measurements (default 5)")
-    p.add_argument("--samples", type=int, default=2000, help="Monte Carlo samples (default 2000)")
+    weights = (0, 1e5, 1e6, 3e6, 1e7, 1e8)
+    p.add_argument("--weights", type=_numbers(), default=weights, help="energy weights in cost per joule")
+    p.add_argument("--max-measurements", type=_whole(1), default=5, help="largest number of measurements (default 5)")
+    p.add_argument("--samples", type=_whole(1), default=2000, help="Monte Carlo samples (default 2000)")
     p.set_defaults(func=cmd.cmd_energy)
 
     p = sub.add_parser(

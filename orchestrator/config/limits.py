@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import os
+import stat
+from pathlib import Path
 
 from ..errors import UserError
 
-__all__ = ["check_memory", "format_bytes", "physical_memory"]
+__all__ = ["MAX_TEXT_BYTES", "check_memory", "format_bytes", "physical_memory", "read_bounded"]
+
+#: The largest scenario, plan or lookup-table file read (a table of 2^20 sequences is ~ 60 MiB).
+MAX_TEXT_BYTES = 256 << 20
 
 #: The share of this machine's memory one request may plan to hold.
 SHARE = 0.5
@@ -37,3 +42,25 @@ def check_memory(nbytes: float, what: str, hint: str) -> None:
             f"{what}: needs about {format_bytes(nbytes)} of memory, more than half of this machine's "
             f"{format_bytes(physical_memory())}; {hint}"
         )
+
+
+def read_bounded(path: str | Path, what: str, limit: int = MAX_TEXT_BYTES) -> str:
+    """The UTF-8 text of the regular file ``path``, refused (naming ``what``, an option or
+    the file's role) when it is not a regular file (a folder, a FIFO that would block, a
+    device such as /dev/zero) or is larger than ``limit`` bytes. ``OSError`` and
+    ``UnicodeDecodeError`` pass to the caller, which names the file its own way."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+        raise UserError(f"{what} {path}: {kind}; name a file")
+    with os.fdopen(fd, "rb") as f:
+        if info.st_size > limit:
+            raise UserError(
+                f"{what} {path}: {format_bytes(info.st_size)}, more than the {format_bytes(limit)} such a file can be"
+            )
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise UserError(f"{what} {path}: more than the {format_bytes(limit)} such a file can be")
+    return data.decode("utf-8")

@@ -11,6 +11,7 @@ from onoff_cosim.plant_fmu import atomic_write
 
 from ..errors import UserError
 from ..jsonout import dumps
+from .limits import read_bounded
 
 __all__ = ["read_lookup_table", "write_lookup_table"]
 
@@ -27,11 +28,16 @@ def write_lookup_table(lut: LookupTable, path: str | Path) -> tuple[Path, Path]:
 def read_lookup_table(path: str | Path) -> LookupTable:
     """A table written by :func:`write_lookup_table`; errors name the file (``--lut``)."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(read_bounded(path, "--lut"))
     except OSError as exc:
         raise UserError(f"--lut {path}: cannot read the file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        why = f"{exc.reason} at byte {exc.start}"
+        raise UserError(f"--lut {path}: not UTF-8 text, as a table file is ({why})") from None
     except json.JSONDecodeError as exc:
         raise UserError(f"--lut {path}: not JSON ({exc})") from None
+    except RecursionError:
+        raise UserError(f"--lut {path}: not a lookup table (arrays nested too deeply to read)") from None
     try:
         return LookupTable.from_json(data)
     except ModelError as exc:

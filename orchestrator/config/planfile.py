@@ -28,6 +28,7 @@ from onoff_cosim.plant_fmu import atomic_write
 from onoff_cosim.plant_fmu.build import cache_dir
 
 from ..errors import UserError
+from .limits import read_bounded
 from .scenario import Scenario
 
 __all__ = ["FORMAT", "PlanFileError", "cached_plan", "code_version", "plan_basis", "read_plan", "write_plan"]
@@ -98,8 +99,12 @@ def read_plan(path: str | Path, basis: dict) -> Plan:
     naming the file and every value that differs."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        doc = json.loads(read_bounded(path, "--plan"))
+    except PlanFileError:
+        raise
+    except UserError as exc:  # a folder, a FIFO or a device where the file belongs
+        raise PlanFileError(str(exc)) from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise PlanFileError(f"--plan {path}: cannot read it as a plan file ({exc})") from None
     if not isinstance(doc, dict) or doc.get("kind") != _KIND:
         raise PlanFileError(f"--plan {path}: not an onoff-cosim plan file (write one with: onoff-cosim schedule --out)")

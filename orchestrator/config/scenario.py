@@ -29,7 +29,7 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
-from .limits import check_memory
+from .limits import check_memory, read_bounded
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -249,12 +249,19 @@ def _merge(base: dict, over: dict) -> dict:
 
 def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_bounded(path, "scenario")
         data = tomllib.loads(text)
     except OSError as exc:
         raise ScenarioError(path, f"cannot read the file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(path, f"not UTF-8 text, as TOML must be ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(path, "arrays or tables nested too deeply to read") from None
+    for key, value in data.items():
+        if key in TABLES and not isinstance(value, dict):
+            raise ScenarioError(path, f"{key} = {value!r} is not a table: write it as [{key}] with its keys below")
     parent = data.get("scenario", {}).get("extends")
     if parent is None:
         return data, text

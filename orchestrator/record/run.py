@@ -305,22 +305,27 @@ def add_viewer_args(parser) -> None:
         help="Log data to standard output, to be piped into a Rerun Viewer",
     )
     group.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the recording to it")
+    group.add_argument(
+        "--bind",
+        metavar="ADDRESS",
+        default="127.0.0.1",
+        help="with --serve: the address the web viewer listens on (default 127.0.0.1, this machine only; "
+        "0.0.0.0 or :: for every interface)",
+    )
 
 
 def wants_viewer(args) -> bool:
-    return bool(args.spawn or args.connect or args.serve or args.save or args.stdout)
+    """Whether the recording is streamed to a viewer or another file (``--serve`` serves the
+    written file instead: :func:`serve_recording`)."""
+    return bool(args.spawn or args.connect or args.save or args.stdout)
 
 
 def viewer_sink(args):
     """``open_sink(rec, blueprint)`` for the viewer the arguments ask for (see :func:`add_viewer_args`)."""
-    import rerun as rr
 
     def open_sink(rec, blueprint) -> None:
         if args.stdout:
             rec.stdout(default_blueprint=blueprint)
-        elif args.serve:
-            url = rec.serve_grpc(default_blueprint=blueprint)
-            rr.serve_web_viewer(open_browser=not args.headless, connect_to=url)
         elif args.connect:
             rec.connect_grpc(args.url, default_blueprint=blueprint)
         elif args.save:
@@ -329,6 +334,52 @@ def viewer_sink(args):
             rec.spawn(default_blueprint=blueprint)
 
     return open_sink
+
+
+#: Rerun's own default ports: the web viewer's (HTTP) and its gRPC server's.
+WEB_VIEWER_PORT, GRPC_PORT = 9090, 9876
+
+
+def serve_recording(path: Path, *, bind: str, open_browser: bool):
+    """Serve the recording file ``path`` to Rerun's web viewer, listening on ``bind`` only
+    (Rerun's own ``--bind``: the SDK's ``serve_web_viewer`` listens on every interface and
+    takes no address), with the pinned rerun-sdk's own viewer binary. Returns the server
+    process (the caller ends it) and the viewer's URL; a server that does not start is an
+    :class:`OSError` with its last words."""
+    import socket
+    import subprocess
+    import tempfile
+    import time
+    from urllib.parse import quote
+
+    import rerun_cli
+
+    mode = "--web-viewer" if open_browser else "--serve-web"
+    binary = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")  # as `python -m rerun_cli` finds it
+    command = [binary, mode, "--bind", bind, "--web-viewer-port", str(WEB_VIEWER_PORT), "--port", str(GRPC_PORT)]
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen(
+        [*command, str(path)], stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    local = "127.0.0.1" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
+    host = f"[{local}]" if ":" in local else local
+    deadline = time.monotonic() + 15.0
+    while True:
+        time.sleep(0.1)
+        if proc.poll() is not None:
+            log.seek(0)
+            lines = log.read().decode(errors="replace").strip().splitlines()
+            why = lines[-1] if lines else f"status {proc.returncode}"
+            raise OSError(f"Rerun's web viewer did not start on {bind} (ports {WEB_VIEWER_PORT}, {GRPC_PORT}): {why}")
+        try:
+            socket.create_connection((local, WEB_VIEWER_PORT), timeout=0.5).close()
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                proc.kill()
+                raise OSError(f"Rerun's web viewer did not start on {bind} within 15 s") from None
+    grpc = quote(f"rerun+http://{host}:{GRPC_PORT}/proxy", safe="")
+    return proc, f"http://{host}:{WEB_VIEWER_PORT}/?url={grpc}"
 
 
 def send_run(args, scenario: Scenario, result: RunResult, *, fmu_identity: dict | None = None) -> None:

@@ -1,0 +1,144 @@
+"""Issue 19: careless and hostile input. Every case is exit 2 (the user's or the
+environment's error) naming the file, key or flag, never a traceback (exit 1), and
+nothing finished is lost."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from onoff_cosim.orchestrator.cli.main import main
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _files(tmp_path):
+    """The malformed inputs, written once per test."""
+    (tmp_path / "five.toml").write_text("scenario = 5\n")
+    (tmp_path / "latin1.toml").write_bytes(b"[scenario]\ndescription = '\xe9t\xe9'\n")
+    (tmp_path / "deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    (tmp_path / "levels.toml").write_text('[scenario]\nextends = "paper-smsu"\n[input]\nlevels = [0, 1e308]\n')
+    (tmp_path / "latin1.json").write_bytes(b'{"k": "\xe9"}')
+    (tmp_path / "deep.json").write_text("[" * 100000 + "]" * 100000)
+    (tmp_path / "folder.json").mkdir()
+    os.mkfifo(tmp_path / "fifo.json")
+
+
+CASES = [
+    (["schedule", "five.toml"], "scenario = 5 is not a table"),
+    (["schedule", "latin1.toml"], "latin1.toml: not UTF-8 text"),
+    (["schedule", "deep.toml"], "deep.toml: arrays or tables nested too deeply"),
+    (["schedule", "levels.toml"], "[input] levels: must be at most 1e100 in magnitude"),
+    (["run", "--plant", "discrete", "--seed", "-1"], "argument --seed: -1 is less than 0"),
+    (["identify", "paper-smsu", "--levels", "a,b"], "argument --levels: 'a,b' is not a comma-separated list"),
+    (["identify", "paper-smsu", "--levels", "0,20"], "--levels are for a bare FMU"),
+    (["identify", "leg.fmu", "--Ts", "0"], "argument --Ts: 0 must be a finite number above 0"),
+    (["identify", "leg.fmu", "--Ts", "nan"], "argument --Ts: nan must be a finite number above 0"),
+    (["energy", "--weights", "abc"], "argument --weights: 'abc' is not a comma-separated list"),
+    (["bruteforce", "paper-smsu", "--samples", "0"], "argument --samples: 0 is less than 1"),
+    (["lut", "--samples", "0"], "argument --samples: 0 is less than 1"),
+    (["run", "--plant", "discrete", "--lut", "latin1.json"], "--lut latin1.json: not UTF-8 text"),
+    (["run", "--plant", "discrete", "--lut", "deep.json"], "--lut deep.json: not a lookup table (arrays nested"),
+    (["run", "--plant", "discrete", "--lut", "folder.json"], "--lut folder.json: a folder"),
+    (["run", "--plant", "discrete", "--lut", "fifo.json"], "--lut fifo.json: not a regular file"),  # blocked before
+    (["run", "--plant", "discrete", "--lut", "/dev/zero"], "--lut /dev/zero: not a regular file"),
+    (["run", "--plant", "discrete", "--plan", "deep.json"], "--plan deep.json: cannot read it as a plan file"),
+    (["run", "--plant", "discrete", "--plan", "fifo.json"], "--plan fifo.json: not a regular file"),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_bad_input_is_exit_2_with_what_is_wrong(tmp_path, capsys, monkeypatch, argv, message):
+    _files(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own exit, with our type's message
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err, err
+
+
+def test_a_viewer_that_cannot_be_reached_keeps_the_run(tmp_path, capsys):
+    """--connect to nothing was a traceback after the run (exit 1, results not printed): now
+    the results and the recording come first, then exit 2 naming the viewer and the file."""
+    rrd = tmp_path / "r.rrd"
+    code, out, err = _run(
+        capsys, "run", "--plant", "discrete", "--rrd", rrd, "--json", "--connect", "--url", "rerun+http://127.0.0.1:1/proxy"
+    )
+    assert code == 2 and "the Rerun viewer could not be reached" in err and f"the recording is in {rrd}" in err
+    assert json.loads(out)["cost"] > 0 and rrd.stat().st_size > 0
+
+
+def _listening(port: int) -> set[str]:
+    """The IPv4 addresses listening on ``port`` (from /proc/net/tcp; state 0A is LISTEN)."""
+    found = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        address, hexport = local.split(":")
+        if state == "0A" and int(hexport, 16) == port:
+            found.add(".".join(str(int(address[i : i + 2], 16)) for i in (6, 4, 2, 0)))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's /proc/net/tcp")
+def test_serve_listens_on_loopback_only(tmp_path):
+    """`run --serve` bound the web viewer to 0.0.0.0:9090 (anyone who could reach the machine
+    opened the recording); now 127.0.0.1 unless --bind says otherwise, the URL on stderr."""
+    from onoff_cosim.orchestrator.record.run import GRPC_PORT, WEB_VIEWER_PORT
+
+    if _listening(WEB_VIEWER_PORT) or _listening(GRPC_PORT):
+        pytest.skip("the viewer's ports are taken on this machine")
+    argv = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", "--plant", "discrete"]
+    argv += ["--rrd", str(tmp_path / "r.rrd")]
+    proc = subprocess.Popen([*argv, "--serve", "--headless"], stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if line.startswith("serving "):
+                break
+        assert "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy" in line
+        assert _listening(WEB_VIEWER_PORT) == {"127.0.0.1"} and _listening(GRPC_PORT) == {"127.0.0.1"}
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+    finally:
+        proc.kill()
+    deadline = time.monotonic() + 5
+    while _listening(WEB_VIEWER_PORT) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _listening(WEB_VIEWER_PORT)  # the server ended with the command
+
+
+def test_a_folder_holding_someone_elses_files_is_not_a_campaign_folder(tmp_path, capsys):
+    """`montecarlo --out` into a folder with another tool's summary.json overwrote it."""
+    out = tmp_path / "theirs"
+    out.mkdir()
+    (out / "summary.json").write_text('{"theirs": true}')
+    argv = ["montecarlo", "paper-smsu", "--plant", "discrete", "--samples", 4, "--out", out, "--quiet"]
+    code, _, err = _run(capsys, *argv)
+    assert code == 2 and "holds files (summary.json) but no campaign.json" in err, err
+    assert json.loads((out / "summary.json").read_text()) == {"theirs": True}
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # no lock, no chunks left behind
+
+
+@pytest.mark.parametrize("kind", ["folder", "fifo"])
+def test_a_chunk_that_is_not_a_file_stops_a_resume(tmp_path, capsys, kind):
+    """A folder where a chunk belongs was a traceback on --resume; a FIFO blocked for ever."""
+    out = tmp_path / "camp"
+    argv = ["montecarlo", "paper-smsu", "--plant", "discrete", "--samples", 4, "--out", out, "--quiet"]
+    assert _run(capsys, *argv)[0] == 0
+    chunk = next((out / "chunks").glob("samples-*.npz"))
+    chunk.unlink()
+    chunk.mkdir() if kind == "folder" else os.mkfifo(chunk)
+    code, _, err = _run(capsys, *argv, "--resume")
+    assert code == 2 and f"{chunk} is not a plain file" in err, err
