@@ -28,7 +28,11 @@ def partial_name(path: Path) -> Path:
     """
     import tempfile
 
-    folder = tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".partial", dir=path.parent)
+    try:
+        folder = tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".partial", dir=path.parent)
+    except OSError as exc:  # named by the file the user asked for, not by the temporary
+        why = f"cannot write in {path.parent} ({exc.strerror or exc})"
+        raise OSError(exc.errno, why, str(path)) from None
     return Path(folder) / path.name
 
 

@@ -71,6 +71,9 @@ def cmd_build_fmu(args) -> int:
     if not is_fmu_source_dir(source):
         raise UserError(f"{source}: not an FMU source folder (needs config.h, model.c, modelDescription.xml)")
     out = Path(args.out) if args.out else Path.cwd() / f"{source.name}.fmu"
+    from ..record.run import check_writable
+
+    check_writable(out)  # before the compiler runs
     render.info(f"building {source.name} from {source} ...")
     path = build_fmu(source, out, fmi_version=args.fmi)
     fmu = inspect_fmu(path)

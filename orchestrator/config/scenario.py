@@ -179,8 +179,12 @@ class PlantSpec:
         _one_of("disturbance", self.disturbance, ("map", "none"))
         _one_of("initial_state", self.initial_state, ("map", "fixed"))
         _one_of("start", self.start, ("set", "read"))
-        if self.tolerance is not None and not 0 < self.tolerance < 1:
-            raise FieldError("tolerance", f"must be a relative tolerance between 0 and 1, got {self.tolerance}")
+        if self.tolerance is not None and not 1e-14 <= self.tolerance < 1:
+            raise FieldError(
+                "tolerance",
+                f"must be a relative tolerance from 1e-14 (near the double precision CVode computes in) "
+                f"up to 1, got {self.tolerance}",
+            )
 
     @property
     def builtin(self) -> str | None:

@@ -33,6 +33,9 @@ def _files(tmp_path):
     (tmp_path / "deep.json").write_text("[" * 100000 + "]" * 100000)
     (tmp_path / "folder.json").mkdir()
     os.mkfifo(tmp_path / "fifo.json")
+    (tmp_path / "tolerance.toml").write_text(
+        '[scenario]\nextends = "paper-smsu"\n[plant]\ninterface = "model-exchange"\ntolerance = 1e-300\n'
+    )
 
 
 CASES = [
@@ -40,6 +43,8 @@ CASES = [
     (["schedule", "latin1.toml"], "latin1.toml: not UTF-8 text"),
     (["schedule", "deep.toml"], "deep.toml: arrays or tables nested too deeply"),
     (["schedule", "levels.toml"], "[input] levels: must be at most 1e100 in magnitude"),
+    (["run", "tolerance.toml"], "[plant] tolerance: must be a relative tolerance from 1e-14"),  # was exit 3
+    (["build-fmu", "--out", "/proc/x.fmu"], "/proc/x.fmu: cannot write in /proc"),  # named the temporary
     (["run", "--plant", "discrete", "--seed", "-1"], "argument --seed: -1 is less than 0"),
     (["identify", "paper-smsu", "--levels", "a,b"], "argument --levels: 'a,b' is not a comma-separated list"),
     (["identify", "paper-smsu", "--levels", "0,20"], "--levels are for a bare FMU"),
