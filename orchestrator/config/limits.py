@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import UserError
 
-__all__ = ["MAX_TEXT_BYTES", "check_memory", "format_bytes", "physical_memory", "read_bounded"]
+__all__ = ["MAX_TEXT_BYTES", "check_memory", "format_bytes", "parse_bytes", "physical_memory", "read_bounded"]
 
 #: The largest scenario, plan or lookup-table file read (a table of 2^20 sequences is ~ 60 MiB).
 MAX_TEXT_BYTES = 256 << 20
@@ -64,3 +64,27 @@ def read_bounded(path: str | Path, what: str, limit: int = MAX_TEXT_BYTES) -> st
     if len(data) > limit:
         raise UserError(f"{what} {path}: more than the {format_bytes(limit)} such a file can be")
     return data.decode("utf-8")
+
+
+_UNITS = {"B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12}
+_UNITS.update({"KIB": 1 << 10, "MIB": 1 << 20, "GIB": 1 << 30, "TIB": 1 << 40})
+
+
+def parse_bytes(value) -> int:
+    """A size as a scenario writes it: a whole number of bytes, a number with a unit
+    ("512 MiB", "2 GB"), or a share of this machine's memory ("50%"). A ``ValueError`` says
+    what is accepted."""
+    if isinstance(value, int) and not isinstance(value, bool) and value > 0:
+        return value
+    text = value.strip().upper() if isinstance(value, str) else ""
+    try:
+        if text.endswith("%") and 0 < float(text[:-1]) <= 100:
+            return int(float(text[:-1]) / 100 * physical_memory())
+        number = text.rstrip("KMGTIB ")
+        unit = text[len(number) :].strip() or "B"
+        size = float(number) * _UNITS[unit]
+        if size >= 1 and size < float("inf"):
+            return int(size)
+    except (ValueError, KeyError):
+        pass
+    raise ValueError(f'must be a size: bytes, "512 MiB", "2 GB" or "50%" of this machine\'s memory, got {value!r}')

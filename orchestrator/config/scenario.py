@@ -29,7 +29,7 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
-from .limits import check_memory, read_bounded
+from .limits import check_memory, parse_bytes, read_bounded
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -144,6 +144,8 @@ class PlantSpec:
     initial_state: str = "map"  # "fixed": the plant starts where its FMU starts, not at the drawn x(0) (said)
     start: str = "set"  # "read": x(0)'s mean is the state the FMU reads after initialisation (said)
     output_limit: float = 1e100  # a state or measured output larger in magnitude is a plant failure
+    memory_limit: object = "50%"  # what the plant's process may map beyond its start (RLIMIT_AS)
+    max_unpacked: object = "1 GiB"  # the largest the FMU archive may unpack to
     base_dir: Path = _not_toml(Path("."))
     data: PlantData = _not_toml(PlantData())
 
@@ -173,6 +175,11 @@ class PlantSpec:
             raise FieldError("output_limit", f"must be a positive finite magnitude, got {self.output_limit}")
         if not self.model_tolerance > 0:
             raise FieldError("model_tolerance", f"must be a positive relative error, got {self.model_tolerance}")
+        for key in ("memory_limit", "max_unpacked"):
+            try:
+                parse_bytes(getattr(self, key))
+            except ValueError as exc:
+                raise FieldError(key, str(exc)) from None
         _one_of("validation", self.validation, ("error", "warn"))
         _one_of("instances", self.instances, ("auto", "reset", "fresh"))
         _one_of("interface", self.interface, INTERFACES)
@@ -185,6 +192,16 @@ class PlantSpec:
                 f"must be a relative tolerance from 1e-14 (near the double precision CVode computes in) "
                 f"up to 1, got {self.tolerance}",
             )
+
+    @property
+    def memory_limit_bytes(self) -> int:
+        """``memory_limit`` in bytes."""
+        return parse_bytes(self.memory_limit)
+
+    @property
+    def max_unpacked_bytes(self) -> int:
+        """``max_unpacked`` in bytes."""
+        return parse_bytes(self.max_unpacked)
 
     @property
     def builtin(self) -> str | None:

@@ -14,17 +14,20 @@ parent (Linux ``PR_SET_PDEATHSIG``), so no process is left behind.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import shutil
 import signal
 import sys
 import time
+from multiprocessing import sharedctypes
 
 import numpy as np
 
 from onoff_cosim.plant_fmu import FMUError, FMUStepError, unpack_fmu
 
+from ..config.limits import format_bytes
 from ..errors import UserError
 from .fmuplant import FMUPlant, MappedFMU
 from .plant import Counters, Period, PlantError
@@ -61,7 +64,19 @@ def _reply_for(exc: BaseException) -> tuple:
     return ("step", (f"{type(exc).__name__}: {exc}", None, None, None))  # a bug: the run stops with its text
 
 
-def _serve(conn, factory, progress) -> None:
+def _limit_memory(limit: int | None) -> None:
+    """In the child: let it map at most ``limit`` bytes beyond what it holds now (RLIMIT_AS,
+    so that an FMU that allocates without bound gets NULL from malloc, not the machine)."""
+    if not limit:
+        return
+    import resource
+
+    with open("/proc/self/statm") as f:
+        mapped = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    resource.setrlimit(resource.RLIMIT_AS, (mapped + int(limit), mapped + int(limit)))
+
+
+def _serve(conn, factory, progress, memory_limit: int | None) -> None:
     """The child: build the object (``factory(heartbeat, send_event)``) and answer calls until closed."""
     import faulthandler
 
@@ -73,6 +88,7 @@ def _serve(conn, factory, progress) -> None:
     # carry --json or a --stdout recording: file descriptor 1 becomes stderr here.
     sys.stdout.flush()
     os.dup2(2, 1)
+    _limit_memory(memory_limit)
 
     def heartbeat() -> None:
         progress.value += 1
@@ -99,16 +115,44 @@ def _serve(conn, factory, progress) -> None:
             break
 
 
+def _fork(target, *args) -> int:
+    """Run ``target(*args)`` in a forked child in a process group of its own; its pid.
+
+    ``os.fork`` rather than ``multiprocessing``: a ``dask worker`` is a daemonic process,
+    and multiprocessing refuses children to those. The group is set on both sides of the
+    fork (no window in which a kill of the group misses the child), so that whatever the
+    FMU forks in turn is ended with it."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child, measured by the tests through the parent
+        code = 0
+        try:
+            os.setpgid(0, 0)
+            target(*args)
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    try:
+        os.setpgid(pid, pid)
+    except OSError:  # the child got there first (or has already exited)
+        pass
+    return pid
+
+
 class Child:
     """An object living in a forked child process, called through a pipe (see the module)."""
 
-    def __init__(self, factory, *, step_timeout: float, name: str):
-        self.step_timeout, self.name = float(step_timeout), name
-        ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        self._progress = ctx.RawValue("q", 0)
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, factory, self._progress), daemon=True)
-        self._proc.start()
+    def __init__(self, factory, *, step_timeout: float, name: str, memory_limit: int | None = None):
+        self.step_timeout, self.name, self.memory_limit = float(step_timeout), name, memory_limit
+        self._progress = sharedctypes.RawValue("q", 0)
+        self._conn, child = mp.Pipe()
+        self._status = None  # the wait status, once the child has ended and been reaped
+        self._busy = False  # a request is out and its answer not yet in
+        def serve() -> None:  # in the child: its copy of the parent's end closed, so a dead parent reads as EOF
+            self._conn.close()
+            _serve(child, factory, self._progress, memory_limit)
+
+        self._pid = _fork(serve)
         child.close()
         try:
             self._wait(None)
@@ -116,9 +160,19 @@ class Child:
             self.close()
             raise
 
+    def _ended(self) -> bool:
+        """Whether the child has ended; it is left unreaped (a zombie keeps its pid and group
+        reserved until :meth:`_reap`, so that no other process is ever signalled)."""
+        if self._status is not None:
+            return True
+        try:
+            return os.waitid(os.P_PID, self._pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+        except ChildProcessError:
+            return True
+
     @property
     def alive(self) -> bool:
-        return self._proc is not None and self._proc.is_alive()
+        return self._pid is not None and not self._ended()
 
     def call(self, op: str, *args, on_event=None, **kwargs):
         """``obj.op(*args, **kwargs)`` in the child; its events go to ``on_event`` as they come.
@@ -129,6 +183,7 @@ class Child:
         if not self.alive:
             raise ChildFailure("the FMU process is no longer running", 0)
         start = self._progress.value  # before the request: the child may step before we look again
+        self._busy = True
         self._conn.send((op, args, kwargs))
         return self._wait(on_event, start)
 
@@ -138,7 +193,7 @@ class Child:
         since = time.monotonic()
         while True:
             while not self._conn.poll(_SLICE):
-                if not self._proc.is_alive():
+                if self._ended():
                     raise ChildFailure(self._died(), self._progress.value - start)
                 now = self._progress.value
                 if now != last:
@@ -150,48 +205,81 @@ class Child:
             try:
                 status, payload = self._conn.recv()
             except (EOFError, OSError):
-                self._proc.join(1.0)
+                self._settle(1.0)
                 raise ChildFailure(self._died(), self._progress.value - start) from None
             if status != "event":
                 break
             if on_event is not None:
                 on_event(payload)
+        self._busy = False
         if status == "ok":
             return payload
         if status == "user":
             raise PlantError(payload)
         message, step, t, partial = payload
-        exc = FMUStepError(message, step=step, time=t)
+        exc = FMUStepError(message + self.memory_note(message), step=step, time=t)
         exc.partial = partial
         raise exc
 
+    def memory_note(self, text: str) -> str:
+        """Why a failure may be the memory limit (its MemoryError, or the FMU's own words)."""
+        if self.memory_limit and ("MemoryError" in text or "out of memory" in text.lower()):
+            return f" (the plant exceeded [plant] memory_limit = {format_bytes(self.memory_limit)})"
+        return ""
+
     def _died(self) -> str:
-        code = self._proc.exitcode
+        self._settle(1.0)
+        status, usage = self._reap()
+        code = os.waitstatus_to_exitcode(status) if status is not None else None
+        why = f"the FMU process exited unexpectedly (status {code})"
         if code is not None and code < 0:
-            return f"the FMU process died with signal {signal.Signals(-code).name}"
-        return f"the FMU process exited unexpectedly (status {code})"
+            why = f"the FMU process died with signal {signal.Signals(-code).name}"
+        peak = usage.ru_maxrss * 1024 if usage is not None else 0
+        if self.memory_limit and peak >= 0.8 * self.memory_limit:
+            why += f": the plant exceeded [plant] memory_limit = {format_bytes(self.memory_limit)}"
+        return why
+
+    def _settle(self, seconds: float) -> None:
+        """Wait up to ``seconds`` for the child to end (unreaped)."""
+        deadline = time.monotonic() + seconds
+        while not self._ended() and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    def _reap(self):
+        """Kill what is left of the child's process group (what the FMU forked), then reap the
+        child: its wait status and resource usage (None, None if it was reaped already)."""
+        if self._status is not None or self._pid is None:
+            return self._status, None
+        with contextlib.suppress(OSError):
+            os.killpg(self._pid, signal.SIGKILL)
+        try:
+            _, self._status, usage = os.wait4(self._pid, 0)
+        except ChildProcessError:
+            self._status, usage = 0, None
+        return self._status, usage
 
     def _kill(self) -> None:
-        if self._proc is not None and self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(2.0)
+        if self._pid is not None and not self._ended():
+            with contextlib.suppress(OSError):
+                os.killpg(self._pid, signal.SIGKILL)
+            self._settle(2.0)
 
     def close(self) -> None:
-        """End the child: politely if it still answers, else by SIGKILL."""
-        proc, self._proc = self._proc, None
-        if proc is None:
+        """End the child: politely if it is idle and still answers, at once by SIGKILL if it
+        is in the middle of a call (Ctrl-C during a hung step); its process group with it."""
+        if self._pid is None:
             return
-        if proc.is_alive():
+        if not self._busy and not self._ended():
             try:
                 self._conn.send(("close", (), {}))
                 if self._conn.poll(2.0):
                     self._conn.recv()
             except (OSError, EOFError):
                 pass
-            proc.join(2.0)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(2.0)
+            self._settle(2.0)
+        self._kill()
+        self._reap()
+        self._pid = None
         self._conn.close()
 
 
@@ -225,7 +313,8 @@ class IsolatedPlant:
 
         timeout = step_timeout if step_timeout is not None else mapped.spec.step_timeout
         try:
-            self._child = Child(factory, step_timeout=timeout, name=mapped.name)
+            limit = mapped.spec.memory_limit_bytes
+            self._child = Child(factory, step_timeout=timeout, name=mapped.name, memory_limit=limit)
         except ChildFailure as failure:
             self.close()
             raise step_error(mapped.name, failure, k=None, steps_before=0, substeps=1, h=0.0) from None

@@ -271,7 +271,9 @@ class _IsolatedLoop:
             return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), controller, ripple, send_event)
 
         try:
-            self._child = Child(factory, step_timeout=mapped.spec.step_timeout, name=mapped.name)
+            spec = mapped.spec
+            limit = spec.memory_limit_bytes
+            self._child = Child(factory, step_timeout=spec.step_timeout, name=mapped.name, memory_limit=limit)
         except (ChildFailure, FMUStepError) as exc:  # a plant failure (exit 3), not the user's mistake
             self.close()
             why = exc.why if isinstance(exc, ChildFailure) else str(exc)
@@ -307,6 +309,10 @@ class _IsolatedLoop:
         except ChildFailure as failure:
             exc = self._error(failure)
             return LoopOutcome(steps, None, exc, exc.step, Counters())
+        if outcome.failure is not None and (note := self._child.memory_note(str(outcome.failure))):
+            failure = FMUStepError(f"{outcome.failure}{note}", step=outcome.failure.step, time=outcome.failure.time)
+            failure.partial = getattr(outcome.failure, "partial", None)
+            outcome = replace(outcome, failure=failure)
         return outcome if outcome.steps is not None else replace(outcome, steps=steps)
 
     def close(self) -> None:

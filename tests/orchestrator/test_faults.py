@@ -21,12 +21,12 @@ from onoff_cosim.orchestrator.record.run import entity_row_counts
 FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
 
 
-def _scenario(tmp_path, fault: int, *, at: float = 1e-3, above: float | None = None, timeout: float = 10.0):
+def _scenario(tmp_path, fault: int, *, at: float = 1e-3, above: float | None = None, timeout: float = 10.0, plant=""):
     params = f"fault = {fault}\nfault_time = {at}\n" + (f"fault_above = {above}\n" if above is not None else "")
     path = tmp_path / f"faulty-{fault}.toml"
     path.write_text(
         '[scenario]\nextends = "paper-smsu"\n'
-        f'[plant]\nfmu = "{FAULTY}"\nstep_timeout = {timeout}\n[plant.parameters]\n{params}'
+        f'[plant]\nfmu = "{FAULTY}"\nstep_timeout = {timeout}\n{plant}[plant.parameters]\n{params}'
     )
     return str(path)
 
@@ -124,6 +124,46 @@ def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     assert not [p for p in before if _alive(p)], "orphaned processes left behind"
     left = [d for pid in [proc.pid, *before] for d in Path(tempfile.gettempdir()).glob(f"onoff-fmu-{pid}-*")]
     assert not left, f"unpack folders left behind: {left}"
+
+
+def test_what_the_fmu_forks_ends_with_the_run(tmp_path):
+    """An FMU that forks a helper left it running, holding the output pipes, so that
+    `run ... | cat` waited until it exited; the plant's process group now ends with the run."""
+    cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", _scenario(tmp_path, 11), "--json"]
+    proc = subprocess.Popen([*cmd, "--rrd", str(tmp_path / "r.rrd")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        out, err = proc.communicate(timeout=60)  # EOF on both pipes: nobody holds them any more
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and json.loads(out)["cost"] > 0, err
+
+
+def test_a_hung_step_is_left_within_a_second_of_ctrl_c(tmp_path):
+    """Ctrl-C during a hung doStep took 4.6 s (a polite close to a child that cannot answer)."""
+    cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", _scenario(tmp_path, 2, timeout=60.0)]
+    proc = subprocess.Popen([*cmd, "--rrd", str(tmp_path / "r.rrd")], stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(_descendants(proc.pid)) < 1 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)  # planned (from the cache), the child started and hung at t = 1 ms
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=10)
+        waited = time.monotonic() - t0
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None
+    assert proc.returncode == 130 and waited < 1.0, waited
+
+
+@pytest.mark.parametrize("fault", [12, 13], ids=["malloc-fails", "crashes-on-null"])
+def test_a_plant_that_allocates_without_bound_meets_memory_limit(tmp_path, capsys, fault):
+    """64 MiB more a step: caught only by step_timeout before (or by the machine)."""
+    scenario = _scenario(tmp_path, fault, plant='memory_limit = "512 MiB"\n')
+    code, out, err = _run(capsys, "run", scenario, "--rrd", str(tmp_path / "r.rrd"), "--json")
+    assert code == 3, err
+    assert "the plant exceeded [plant] memory_limit = 512 MiB" in json.loads(out)["error"], err
+    assert "the plant failed at step 1" in err  # t = 1 ms on: 64 MiB a fine step, 512 MiB within 1.1 ms
 
 
 def _descendants(pid: int) -> list[int]:

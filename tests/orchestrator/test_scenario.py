@@ -123,7 +123,7 @@ def test_extends_cycle(tmp_path):
         ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
         ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be one of 'auto', 'reset', 'fresh', got 'sometimes'"),
         ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
-        ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance between 0 and 1, got 2.0"),
+        ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance from 1e-14 .* up to 1, got 2.0"),
         ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
         ('[planning]\nobjective = "best"', r"\[planning\] objective: must be one of 'paper', 'closed-loop', got 'best'"),
     ],

@@ -42,6 +42,7 @@ typedef struct {
     int fault;
     bool phi_set, dphi_set; /* a start value was set for the state locals */
     int starts; /* setStartValues calls since instantiation (calloc'd to 0, kept by reset) */
+    bool forked; /* fault 11 has forked its helper (once an instance) */
     double x[2];
     LtiCache cache;
 } ModelData;

@@ -121,6 +121,20 @@ Status doStepModel(ModelInstance *comp, double h) {
         fflush(stdout);
     }
     if (faulty(comp, 10)) return (Status)-1; /* a status FMI does not define: the plant does not move */
+    if (faulty(comp, 11) && !d->forked) { /* a helper process that outlives the step, holding stdout/stderr */
+        d->forked = true;
+        if (fork() == 0)
+            for (;;) pause();
+    }
+    if (faulty(comp, 12) || faulty(comp, 13)) { /* 64 MiB more a step, used (a leak) */
+        size_t size = (size_t)64 << 20;
+        char *block = malloc(size);
+        if (block == NULL && d->fault == 12) {
+            logError(comp, "doStep: out of memory at t = %g s.", comp->time);
+            return Error;
+        }
+        for (size_t i = 0; i < size; i += 4096) block[i] = 1; /* fault 13: no check, a crash on NULL */
+    }
     if (faulty(comp, 5)) {
         logError(comp, "doStep: the model reports a fault at t = %g s.", comp->time);
         return Error;
