@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
+import os
 import pickle
 import sys
 import time
@@ -18,8 +20,10 @@ from onoff_cosim.plant_fmu import sweep_unpacked
 
 from ..config.limits import check_memory
 from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario_plan
-from ..config.scenario import Scenario, load_scenario
+from ..config.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from ..errors import RunFailed, UserError
+from ..jsonout import dumps
+from ..notes import note
 from ..sim.fmuplant import map_fmu
 from ..sim.start import read_start
 from . import store
@@ -47,6 +51,19 @@ class ChunkTask:
     solver: str
     open_loop: bool
     plan: Plan
+    scenario_digest: str = ""  # what the worker must read at scenario_ref (:func:`scenario_digest`)
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """A hash of the fully resolved scenario: a worker that reads another file at the same path
+    (another machine, an edit since) refuses the chunk rather than run something else."""
+    return hashlib.sha256(json.dumps(json.loads(dumps(scenario.data)), sort_keys=True).encode()).hexdigest()
+
+
+def _campaign_ref(scenario_ref: str, scenario: Scenario) -> str:
+    """How workers find the scenario: a built-in by name (each reads its own install), a file
+    by its absolute path (a Dask worker's working folder is its own)."""
+    return scenario_ref if str(scenario_ref) in BUILTIN_SCENARIOS else str(Path(scenario.source).resolve())
 
 
 def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
@@ -88,6 +105,11 @@ def _worker_cosims(task: ChunkTask):
     from ..sim.master import CoSimulation
 
     scenario = read_start(load_scenario(task.scenario_ref), say=False)
+    if task.scenario_digest and scenario_digest(scenario) != task.scenario_digest:
+        raise UserError(
+            f"{task.scenario_ref}: this worker reads another scenario at that path than the campaign planned "
+            "with (give workers the same files: a shared folder, or the same copy at the same path)"
+        )
     key = (
         task.scenario_ref,
         Path(scenario.source).stat().st_mtime_ns,
@@ -245,6 +267,11 @@ def run_campaign(
         raise UserError(f"--samples must be >= 1, got {samples}")
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
+    cores = os.cpu_count() or 1
+    if workers > cores and not dask_address:
+        note(f"--workers {workers}: this machine has {cores} cores, so {cores} workers run (more would only "
+             "make each step slower, and step_timeout would fail healthy plants)")
+        workers = cores
     started = time.perf_counter()  # the wall time counts the planning too
     scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
@@ -259,8 +286,9 @@ def run_campaign(
         bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
         bar.advance(sum(len(v["index"]) for v in results.values()))
         starts = [s for s in range(0, samples, CHUNK) if s not in results] if results else range(0, samples, CHUNK)
+        ref, digest = _campaign_ref(scenario_ref, scenario), scenario_digest(scenario)
         tasks = (
-            ChunkTask(scenario_ref, tuple(range(s, min(s + CHUNK, samples))), seed, plant, solver, open_loop, p)
+            ChunkTask(ref, tuple(range(s, min(s + CHUNK, samples))), seed, plant, solver, open_loop, p, digest)
             for s in starts
         )
 

@@ -4,6 +4,7 @@ nothing finished is lost."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -147,3 +148,81 @@ def test_a_chunk_that_is_not_a_file_stops_a_resume(tmp_path, capsys, kind):
     chunk.mkdir() if kind == "folder" else os.mkfifo(chunk)
     code, _, err = _run(capsys, *argv, "--resume")
     assert code == 2 and f"{chunk} is not a plain file" in err, err
+
+
+def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
+    """A Dask process in its own session (killed as a group: the worker with its nanny)."""
+    log = (cwd / f"{argv[1]}-{time.monotonic_ns()}.log").open("w")
+    return subprocess.Popen(argv, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.mark.dask
+@pytest.mark.slow
+def test_fmu_campaign_on_standard_dask_workers_with_one_killed(tmp_path, monkeypatch):
+    """`dask worker` processes are daemonic: the plant's isolation child could not start there
+    (exit 1, a traceback). A real scheduler and two workers, started in their own folder so
+    that the scenario's relative path means nothing to them; one worker (with its nanny) is
+    killed as soon as the first chunk is saved. The campaign equals the local one."""
+    pytest.importorskip("distributed")
+    import threading
+
+    import numpy as np
+
+    from onoff_cosim.orchestrator.campaign.runner import run_campaign
+
+    bin_dir = Path(sys.executable).parent
+    elsewhere = tmp_path / "workers"
+    elsewhere.mkdir()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.toml").write_text('[scenario]\nextends = "paper-smsu"\n')
+    port = 8700 + os.getpid() % 200
+    address = f"tcp://127.0.0.1:{port}"
+    dask = str(bin_dir / "dask")
+    procs = [_start([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], tmp_path)]
+    try:
+        time.sleep(3)
+        for _ in range(2):
+            procs.append(_start([dask, "worker", address, "--nthreads", "1", "--no-dashboard"], elsewhere))
+        local = run_campaign("mine.toml", samples=200, seed=4, out_dir=tmp_path / "local", progress=False)
+        saved_at_kill = []
+
+        def kill_one() -> None:
+            chunks = tmp_path / "dask" / "chunks"
+            deadline = time.monotonic() + 120
+            while not any(chunks.glob("samples-*.npz")) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            os.killpg(procs[1].pid, signal.SIGKILL)
+            saved_at_kill.append(len(list(chunks.glob("samples-*.npz"))))
+
+        killer = threading.Thread(target=kill_one)
+        killer.start()
+        remote = run_campaign(
+            "mine.toml", samples=200, seed=4, out_dir=tmp_path / "dask", dask_address=address, progress=False
+        )
+        killer.join()
+        assert procs[1].poll() is not None and saved_at_kill[0] < 4  # killed with chunks still to run
+    finally:
+        for proc in procs:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+    for key in ("cost", "open_loop_cost", "switches", "final_state"):
+        np.testing.assert_array_equal(remote.rows[key], local.rows[key])
+    assert remote.rows["index"].tolist() == list(range(200))
+
+
+def test_a_worker_that_reads_another_scenario_refuses_the_chunk(tmp_path):
+    """Workers find a scenario file by its absolute path; one whose file there differs from the
+    one planned with (another machine, an edit since) refuses instead of running it."""
+    from onoff_cosim.orchestrator.campaign.runner import ChunkTask, run_chunk, scenario_digest
+    from onoff_cosim.orchestrator.config.plans import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+    from onoff_cosim.orchestrator.errors import UserError
+
+    path = tmp_path / "mine.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n')
+    scenario = load_scenario(path)
+    task = ChunkTask(str(path), (0,), 0, "discrete", "exact", False, scenario_plan(scenario), scenario_digest(scenario))
+    assert run_chunk(task)["index"].tolist() == [0]
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[noise]\nR = 2e-4\n')
+    with pytest.raises(UserError, match="this worker reads another scenario at that path"):
+        run_chunk(task)
