@@ -11,15 +11,17 @@ import tempfile
 import weakref
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-
-from .files import pid_alive
 
 __all__ = [
     "CoSimulationFMU",
     "FMUInstance",
     "INTERFACES",
+    "MAX_UNPACKED",
+    "check_unpacked_size",
+    "clear_unpacked",
+    "release_unpacked",
     "sweep_unpacked",
     "unpack_fmu",
     "validation_problems",
@@ -158,6 +160,7 @@ class FMUInfo:
     model_exchange_identifier: str | None = None
     default_tolerance: float | None = None  # the DefaultExperiment's tolerance
     schema_problems: tuple = ()  # what FMPy's check of modelDescription.xml refused, read anyway (schema="warn")
+    unpacked_bytes: int = 0  # what the archive unpacks to, as its directory declares
     _model_description: object = field(default=None, repr=False, compare=False)
 
     def identifier(self, interface: str) -> str | None:
@@ -244,8 +247,24 @@ def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
         model_exchange_identifier=me.modelIdentifier if me is not None else None,
         default_tolerance=float(de.tolerance) if de is not None and de.tolerance is not None else None,
         schema_problems=problems,
+        unpacked_bytes=_declared_size(path),
         _model_description=md,
     )
+
+
+def _declared_size(path: Path) -> int:
+    with zipfile.ZipFile(path) as zf:
+        return sum(m.file_size for m in zf.infolist())
+
+
+def check_unpacked_size(info: FMUInfo, max_bytes: int) -> None:
+    """An :class:`FMUError` if the FMU would unpack to more than ``max_bytes`` (``[plant]
+    max_unpacked``): checked before anything is unpacked, or planned."""
+    if info.unpacked_bytes > max_bytes:
+        raise FMUError(
+            f"{info.path}: unpacks to {_gib(info.unpacked_bytes)}, more than the {_gib(max_bytes)} allowed "
+            f"([plant] max_unpacked); raise it if this FMU is really that large"
+        )
 
 
 def _read_description(path: Path, schema: str):
@@ -398,33 +417,139 @@ _INSTANCES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
 _INSTANCE_NUMBERS = itertools.count(1)
 _UNPACK_PREFIX = "onoff-fmu-"
 
+#: The largest an FMU archive may unpack to, unless the caller says (``[plant] max_unpacked``).
+MAX_UNPACKED = 1 << 30
+
+#: Unpacked FMUs no run uses that a process keeps for the next one (the probe's for the run).
+_IDLE_KEPT = 2
+
+
+@dataclass
+class _Unpacked:
+    """One FMU unpacked by this process: its folder, the open folder whose flock marks it in
+    use (inherited by forked children, so held while any of them lives), and its users."""
+
+    folder: str
+    fd: int
+    pid: int
+    users: int = 0
+    idle_since: float = 0.0
+
+
+_UNPACKED: dict[tuple, _Unpacked] = {}
+
+
+def _lock_folder(path: str, *, wait: bool) -> int | None:
+    """An open descriptor of the folder holding its flock, or None if another process holds it."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
 
 def sweep_unpacked() -> int:
-    """Remove the unpack folders of processes that died without cleaning up (kill -9, a crash);
-    returns how many were removed. Folders are named ``onoff-fmu-<pid>-*`` in the temp dir."""
+    """Remove the unpack folders nobody uses any more (their process died without cleaning
+    up: kill -9, a crash); returns how many were removed.
+
+    A folder is in use while its flock is held (by the process that unpacked it, or any
+    child it forked), so the test works across PID namespaces (containers sharing /tmp),
+    where a pid says nothing. Folders are named ``onoff-fmu-<pid>-*`` in the temp dir."""
     removed = 0
     for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
-        pid = path.name[len(_UNPACK_PREFIX) :].split("-", 1)[0]
-        if path.is_dir() and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+        if path.is_symlink() or not path.is_dir():
+            continue
+        try:
+            fd = _lock_folder(str(path), wait=False)
+        except OSError:
+            continue
+        if fd is None:
+            continue
+        try:
             shutil.rmtree(path, ignore_errors=True)
             removed += 1
+        finally:
+            os.close(fd)
     return removed
 
 
-def unpack_fmu(info: FMUInfo) -> str:
-    """Unpack the FMU into a fresh temporary folder ``onoff-fmu-<pid>-*``; the caller removes it.
+def _extract(info: FMUInfo, folder: str, max_bytes: int) -> None:
+    """Unpack the archive into ``folder``, refused whole if it would unpack to more than
+    ``max_bytes`` (the sizes its directory declares; zipfile never writes more than them)."""
+    with zipfile.ZipFile(info.path) as zf:
+        members = zf.infolist()
+        check_unpacked_size(replace(info, unpacked_bytes=sum(m.file_size for m in members)), max_bytes)
+        zf.extractall(folder, members)
 
-    Stale folders of dead processes are swept first, so none accumulate.
+
+def _gib(n: int) -> str:
+    return f"{n / (1 << 30):.3g} GiB" if n >= 1 << 30 else f"{n / (1 << 20):.3g} MiB"
+
+
+def unpack_fmu(info: FMUInfo, *, max_bytes: int | None = None) -> str:
+    """The FMU unpacked in a temporary folder ``onoff-fmu-<pid>-*``, once per process: the
+    probe, the closed and the open loop of one FMU share it. Hand it back with
+    :func:`release_unpacked`; this process removes it when unused ones pile up, at exit,
+    or (if it dies) the next :func:`sweep_unpacked` of any process.
+
+    The folder is made under another name, locked, then renamed, so that no sweep ever
+    sees it unlocked. ``max_bytes``: the limit on the unpacked size (:data:`MAX_UNPACKED`).
     """
     sweep_unpacked()
-    folder = tempfile.mkdtemp(prefix=f"{_UNPACK_PREFIX}{os.getpid()}-")
+    key = (str(info.path.resolve()), info.sha256)
+    entry = _UNPACKED.get(key)
+    if entry is not None and entry.pid == os.getpid() and os.path.isdir(entry.folder):
+        entry.users += 1
+        return entry.folder
+    staging = tempfile.mkdtemp(prefix=f".{_UNPACK_PREFIX}new-{os.getpid()}-")
+    fd = _lock_folder(staging, wait=True)
+    folder = os.path.join(os.path.dirname(staging), _UNPACK_PREFIX + os.path.basename(staging).split("new-", 1)[1])
     try:
-        with zipfile.ZipFile(info.path) as zf:
-            zf.extractall(folder)
+        os.rename(staging, folder)
+        _extract(info, folder, MAX_UNPACKED if max_bytes is None else max_bytes)
     except Exception as exc:
         shutil.rmtree(folder, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)
+        os.close(fd)
+        if isinstance(exc, FMUError):
+            raise
         raise FMUError(f"{info.path}: cannot unpack the FMU: {exc}") from exc
+    if not _UNPACKED:
+        import atexit
+
+        atexit.register(clear_unpacked)
+    _UNPACKED[key] = _Unpacked(folder, fd, os.getpid(), users=1)
     return folder
+
+
+def release_unpacked(folder: str | None) -> None:
+    """A user of :func:`unpack_fmu`'s folder is done with it; beyond :data:`_IDLE_KEPT`
+    unused folders, the longest unused is removed."""
+    import time
+
+    for entry in _UNPACKED.values():
+        if entry.folder == folder and entry.users > 0:
+            entry.users -= 1
+            entry.idle_since = time.monotonic()
+    idle = sorted((e.idle_since, k) for k, e in _UNPACKED.items() if e.users == 0 and e.pid == os.getpid())
+    for _, key in idle[: max(0, len(idle) - _IDLE_KEPT)]:
+        _remove(_UNPACKED.pop(key))
+
+
+def _remove(entry: _Unpacked) -> None:
+    shutil.rmtree(entry.folder, ignore_errors=True)
+    os.close(entry.fd)
+
+
+def clear_unpacked() -> None:
+    """Remove every folder this process unpacked (at exit; a forked child leaves its parent's)."""
+    for key, entry in list(_UNPACKED.items()):
+        if entry.pid == os.getpid():
+            _remove(_UNPACKED.pop(key))
 
 
 class FMUInstance:
@@ -573,7 +698,7 @@ class FMUInstance:
 
     def _cleanup_dir(self) -> None:
         if getattr(self, "_unzipdir", None) and self._owns_dir:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            release_unpacked(self._unzipdir)
         self._unzipdir = None
 
     def __enter__(self):

@@ -263,15 +263,7 @@ def run_campaign(
     interrupted campaign. ``workers`` > 1 uses local processes, ``dask_address`` a Dask
     scheduler; the per-sample seeds make the results identical either way.
     """
-    if samples < 1:
-        raise UserError(f"--samples must be >= 1, got {samples}")
-    if workers < 1:
-        raise UserError(f"--workers must be >= 1, got {workers}")
-    cores = os.cpu_count() or 1
-    if workers > cores and not dask_address:
-        note(f"--workers {workers}: this machine has {cores} cores, so {cores} workers run (more would only "
-             "make each step slower, and step_timeout would fail healthy plants)")
-        workers = cores
+    workers = _checked_counts(samples, workers, dask_address)
     started = time.perf_counter()  # the wall time counts the planning too
     scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
     out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
@@ -304,6 +296,20 @@ def run_campaign(
         camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p, _fed(scenario, plant))
         store.write_results(out, camp)
     return camp
+
+
+def _checked_counts(samples: int, workers: int, dask_address: str | None) -> int:
+    """The local workers to start: at most one a core (said), more would only make each step
+    slower and fail healthy plants on their step_timeout."""
+    if samples < 1:
+        raise UserError(f"--samples must be >= 1, got {samples}")
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    cores = os.cpu_count() or 1
+    if workers > cores and not dask_address:
+        note(f"--workers {workers}: this machine has {cores} cores, so {cores} workers run")
+        return cores
+    return workers
 
 
 def _fed(scenario, plant: str) -> dict | None:

@@ -22,11 +22,14 @@ from onoff_cosim.plant_fmu import (
     FMUStepError,
     VariableRole,
     builtin_fmu,
+    check_unpacked_size,
     check_variables,
     ensure_built,
     inspect_fmu,
     is_fmu_source_dir,
     open_fmu,
+    release_unpacked,
+    unpack_fmu,
     validation_problems,
 )
 
@@ -115,6 +118,10 @@ def map_fmu(
         refused = "Failed to validate" in str(exc)
         hint = '\n([plant] validation = "warn" reads it unchecked, as FMPy can)' if refused else ""
         raise PlantError(f"[plant] fmu: {exc}{hint}") from None
+    try:
+        check_unpacked_size(info, spec.max_unpacked_bytes)
+    except FMUError as exc:
+        raise PlantError(str(exc)) from None
     _check(spec, info, notes=notes)
     for message in _dropped_noise(spec, model) if model is not None else ():
         if notes:
@@ -300,8 +307,18 @@ class FMUPlant:
         #: Instantiate afresh for every run instead of FMI reset (``[plant] instances``; with
         #: ``auto``, :meth:`check_reset` decides).
         self.fresh_each_run = mapped.spec.instances == "fresh"
-        self._unzipdir = unzipdir
-        self._instantiate()
+        self._own_unpack = unzipdir is None
+        self._unzipdir = unpack_fmu(self.info, max_bytes=self.spec.max_unpacked_bytes) if unzipdir is None else unzipdir
+        try:
+            self._instantiate()
+        except BaseException:
+            self._release()
+            raise
+
+    def _release(self) -> None:
+        if self._own_unpack:
+            release_unpacked(self._unzipdir)
+            self._own_unpack = False
 
     def _instantiate(self) -> None:
         spec = self.spec
@@ -438,6 +455,7 @@ class FMUPlant:
 
     def close(self) -> None:
         self.fmu.close()
+        self._release()
 
 
 def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> None:

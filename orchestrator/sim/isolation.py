@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
-import shutil
 import signal
 import sys
 import time
@@ -25,7 +24,7 @@ from multiprocessing import sharedctypes
 
 import numpy as np
 
-from onoff_cosim.plant_fmu import FMUError, FMUStepError, unpack_fmu
+from onoff_cosim.plant_fmu import FMUError, FMUStepError, release_unpacked, unpack_fmu
 
 from ..config.limits import format_bytes
 from ..errors import UserError
@@ -302,7 +301,7 @@ class IsolatedPlant:
         self.messages: list[str] = []
         self._state = self._measured = None
         self._child = None
-        self._unzipdir = unpack_fmu(self.info)
+        self._unzipdir = unpack_fmu(self.info, max_bytes=mapped.spec.max_unpacked_bytes)
         unzipdir = self._unzipdir
 
         def factory(heartbeat, _send_event):
@@ -356,7 +355,7 @@ class IsolatedPlant:
             self._child.close()
             self._child = None
         if self._unzipdir:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            release_unpacked(self._unzipdir)
             self._unzipdir = None
 
     def __del__(self) -> None:  # pragma: no cover - best effort

@@ -9,7 +9,6 @@ which therefore holds what ran however the child ends. The design model runs it 
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -19,7 +18,7 @@ from onoff_cosim.controller.online import ControlStep, OnlineController
 from onoff_cosim.controller.openloop import nominal_trajectory
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.controller.switching import switch_ons, switching_energy
-from onoff_cosim.plant_fmu import FMUStepError, unpack_fmu
+from onoff_cosim.plant_fmu import FMUStepError, release_unpacked, unpack_fmu
 
 from ..config.scenario import Scenario
 from ..errors import RunFailed, UserError
@@ -264,7 +263,7 @@ class _IsolatedLoop:
     def __init__(self, mapped: MappedFMU, controller: OnlineController, ripple, model):
         self.mapped = mapped
         self._child = None
-        self._unzipdir = unpack_fmu(mapped.info)
+        self._unzipdir = unpack_fmu(mapped.info, max_bytes=mapped.spec.max_unpacked_bytes)
         unzipdir = self._unzipdir
 
         def factory(heartbeat, send_event):
@@ -320,6 +319,6 @@ class _IsolatedLoop:
             self._child.close()
             self._child = None
         if self._unzipdir is not None:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            release_unpacked(self._unzipdir)
             self._unzipdir = None
 

@@ -199,6 +199,8 @@ def _dead_pid() -> int:
 def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, piezoleg_fmu):
     from onoff_cosim.plant_fmu import atomic_write, inspect_fmu, unpack_fmu
 
+    from onoff_cosim.plant_fmu import release_unpacked
+
     pid = _dead_pid()
     stale_dir = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{pid}-"))
     folder = unpack_fmu(inspect_fmu(piezoleg_fmu))
@@ -206,9 +208,7 @@ def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, 
         assert not stale_dir.exists() and Path(folder).is_dir()
         assert Path(folder).name.startswith(f"onoff-fmu-{os.getpid()}-")
     finally:
-        import shutil
-
-        shutil.rmtree(folder, ignore_errors=True)
+        release_unpacked(folder)
     stale = tmp_path / f".x.rrd.{pid}.partial.rrd"
     stale.write_bytes(b"half a recording")
     mine = tmp_path / f".x.rrd.{os.getpid() + 10**7}.partial.rrd"  # a pid that cannot exist: swept too
@@ -217,10 +217,14 @@ def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, 
 
 
 def test_a_crashed_run_leaves_no_unpack_folder(tmp_path, capsys):
-    before = set(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*"))
+    """What this process unpacked it keeps for its next run (the probe's for the run, the
+    closed loop's for the open loop) and removes at exit: a crash leaves nothing more."""
+    from onoff_cosim.plant_fmu import clear_unpacked
+
     code, _, _ = _run(capsys, "run", _scenario(tmp_path, 4), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 3
-    assert set(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*")) == before
+    clear_unpacked()  # what atexit does
+    assert not list(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*"))
 
 
 def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatch):

@@ -226,3 +226,81 @@ def test_a_worker_that_reads_another_scenario_refuses_the_chunk(tmp_path):
     path.write_text('[scenario]\nextends = "paper-smsu"\n[noise]\nR = 2e-4\n')
     with pytest.raises(UserError, match="this worker reads another scenario at that path"):
         run_chunk(task)
+
+
+def test_the_sweep_spares_a_folder_in_use_in_another_pid_namespace(piezoleg_fmu):
+    """The sweep took any onoff-fmu-<pid>-* folder whose pid it could not see for stale: a
+    campaign in another PID namespace (a container sharing /tmp) lost its unpacked FMU. Its
+    owner's flock now says it is in use, whatever the pid in its name."""
+    import tempfile
+
+    from onoff_cosim.plant_fmu import inspect_fmu, release_unpacked, sweep_unpacked, unpack_fmu
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    folder = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{dead.pid}-"))  # a pid we cannot see
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import fcntl, os, sys; fd = os.open({str(folder)!r}, os.O_RDONLY); "
+         "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout.readline() == "held\n"
+        mine = unpack_fmu(inspect_fmu(piezoleg_fmu))  # sweeps first
+        sweep_unpacked()
+        assert folder.is_dir() and Path(mine).is_dir()  # neither the other's nor our own
+    finally:
+        holder.communicate("")
+    sweep_unpacked()
+    assert not folder.exists()  # its owner gone, it is stale
+    release_unpacked(mine)
+
+
+def _padded_fmu(src: Path, dst: Path, pad: int, *, declared: int | None = None) -> Path:
+    """``src`` with a file of ``pad`` zero bytes added (declared as ``declared`` bytes, a lie)."""
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            zout.writestr(item, zin.read(item))
+        zout.writestr("resources/padding.bin", bytes(pad))
+    if declared is not None:  # rewrite the size in the central directory (4 bytes at offset 24)
+        data = bytearray(dst.read_bytes())
+        at = data.rfind(b"PK\x01\x02")
+        data[at + 24 : at + 28] = declared.to_bytes(4, "little")
+        dst.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("pad", "declared", "limit", "message"),
+    [
+        (5 << 20, None, 'max_unpacked = "4 MiB"\n', "more than the 4 MiB allowed ([plant] max_unpacked)"),
+        (1024, 0xFFFFFF00, "", "unpacks to 4 GiB, more than the 1 GiB allowed ([plant] max_unpacked)"),
+    ],
+    ids=["over-the-scenario-limit", "a-bomb-over-the-default"],
+)
+def test_an_fmu_that_unpacks_too_large_is_refused(tmp_path, capsys, piezoleg_fmu, pad, declared, limit, message):
+    """No limit on unpacking before: a 1 MB FMU became 4.1 GB in /tmp with --workers 2."""
+    fmu = _padded_fmu(Path(piezoleg_fmu), tmp_path / "padded.fmu", pad, declared=declared)
+    scenario = tmp_path / "s.toml"
+    bare_map = '[plant.map]\ncommand = "u"\ndisturbance = "w"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
+    bare_map += 'initial_state = ["theta0", "omega0"]\n'
+    scenario.write_text(f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{fmu}"\n{limit}{bare_map}')
+    code, _, err = _run(capsys, "run", scenario, "--rrd", tmp_path / "r.rrd")
+    assert code == 2 and message in err and "Traceback" not in err, err
+    assert not (tmp_path / "r.rrd").exists()
+
+
+def test_one_unpack_per_process_for_the_probe_and_both_loops(tmp_path, monkeypatch):
+    """Each co-simulation unpacked its own copy: two a worker (closed and open loop), and one
+    more for each probe."""
+    from onoff_cosim.orchestrator.campaign.runner import run_campaign
+    from onoff_cosim.plant_fmu import fmu as fmu_module
+
+    calls = []
+    extract = fmu_module._extract
+    monkeypatch.setattr(fmu_module, "_extract", lambda *a: (calls.append(a[1]), extract(*a))[1])
+    fmu_module.clear_unpacked()
+    camp = run_campaign("paper-smsu", samples=3, seed=0, out_dir=tmp_path / "mc", progress=False, plan_cache=True)
+    assert camp.rows["index"].tolist() == [0, 1, 2] and len(calls) == 1, calls
