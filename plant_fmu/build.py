@@ -10,7 +10,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .files import atomic_path
+from .files import atomic_path, atomic_write
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -266,12 +266,38 @@ def ensure_built(source_dir: str | os.PathLike, *, fmi_version: int = 2) -> Path
     """Return the cached FMU built from *source_dir*, building it on first use.
 
     The cache key is a hash of the model's and the shared glue's sources, so an
-    edit to the C code rebuilds instead of reusing a stale binary.
+    edit to the C code rebuilds instead of reusing a stale binary; a cached file that
+    does not match the sha256 its build recorded (``NAME.fmu.sha256``) is rebuilt too.
     """
     source_dir = Path(source_dir).resolve()
     if not is_fmu_source_dir(source_dir):
         raise FMUBuildError(f"{source_dir}: not an FMU source folder")
     target = cache_dir() / f"{source_dir.name}-fmi{fmi_version}-{_source_hash(source_dir, fmi_version)}.fmu"
-    if not target.is_file():
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FMUBuildError(
+            f"cannot create the FMU cache folder {target.parent} ({exc.strerror or exc}); "
+            "set ONOFF_COSIM_CACHE to a folder you can write"
+        ) from None
+    if not _intact(target):
         build_fmu(source_dir, target, fmi_version=fmi_version)
+        atomic_write(_digest_path(target), _file_sha256(target))
     return target
+
+
+def _digest_path(fmu: Path) -> Path:
+    return fmu.with_name(fmu.name + ".sha256")
+
+
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _intact(fmu: Path) -> bool:
+    """Whether the cached FMU is the file its build recorded beside it (its sha256): one that
+    was truncated, damaged or replaced since, or has no record, is built again."""
+    try:
+        return fmu.is_file() and _digest_path(fmu).read_text().strip() == _file_sha256(fmu)
+    except OSError:
+        return False

@@ -452,29 +452,46 @@ def _lock_folder(path: str, *, wait: bool) -> int | None:
     return fd
 
 
-def sweep_unpacked() -> int:
+def sweep_unpacked(wait_for: Iterable[int] = (), timeout: float = 2.0) -> int:
     """Remove the unpack folders nobody uses any more (their process died without cleaning
     up: kill -9, a crash); returns how many were removed.
 
     A folder is in use while its flock is held (by the process that unpacked it, or any
     child it forked), so the test works across PID namespaces (containers sharing /tmp),
-    where a pid says nothing. Folders are named ``onoff-fmu-<pid>-*`` in the temp dir."""
-    removed = 0
-    for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
-        if path.is_symlink() or not path.is_dir():
-            continue
-        try:
-            fd = _lock_folder(str(path), wait=False)
-        except OSError:
-            continue
-        if fd is None:
-            continue
-        try:
-            shutil.rmtree(path, ignore_errors=True)
-            removed += 1
-        finally:
-            os.close(fd)
-    return removed
+    where a pid says nothing. Folders are named ``onoff-fmu-<pid>-*`` in the temp dir; those
+    of the pids in ``wait_for`` (workers just killed, whose plant processes are still dying)
+    are waited for up to ``timeout`` seconds."""
+    import time
+
+    waiting, removed = {str(p) for p in wait_for}, 0
+    deadline = time.monotonic() + timeout
+    while True:
+        busy = 0
+        for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
+            gone = _remove_if_unused(path)
+            removed += gone is True
+            busy += gone is False and path.name[len(_UNPACK_PREFIX) :].split("-", 1)[0] in waiting
+        if not busy or time.monotonic() > deadline:
+            return removed
+        time.sleep(0.02)
+
+
+def _remove_if_unused(path: Path) -> bool | None:
+    """Remove an unpack folder whose lock is free: True if removed, False if in use, None if
+    it is not one (a link, a file) or cannot be opened."""
+    if path.is_symlink() or not path.is_dir():
+        return None
+    try:
+        fd = _lock_folder(str(path), wait=False)
+    except OSError:
+        return None
+    if fd is None:
+        return False
+    try:
+        shutil.rmtree(path, ignore_errors=True)
+    finally:
+        os.close(fd)
+    return True
 
 
 def _extract(info: FMUInfo, folder: str, max_bytes: int) -> None:
@@ -832,16 +849,30 @@ class CoSimulationFMU(FMUInstance):
 
     def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``). FMPy raises for a
-        status above Warning; one that FMI 2.0 does not define (0..5) is an error too, not a
-        success with a plant that did not move."""
-        if self._fmi3:  # FMPy's fmi3DoStep keeps its status to itself
-            self._call("DoStep", self._fmu.doStep, t, h, k=k, time=t)
-            return
-        status = self._call("DoStep", self._fmu.fmi2DoStep, self._fmu.component, t, h, 1, k=k, time=t)
-        if status not in range(6):
+        status above Warning; one the standard does not define (FMI 2.0: 0..5, FMI 3.0: 0..4)
+        is an error too, not a success with a plant that did not move. FMI 3.0 is called
+        directly, as FMPy's ``doStep`` keeps the status to itself."""
+        if self._fmi3:
+            status = self._call("DoStep", self._fmi3_do_step, t, h, k=k, time=t)
+            defined, call = range(5), "fmi3DoStep"
+        else:
+            status = self._call("DoStep", self._fmu.fmi2DoStep, self._fmu.component, t, h, 1, k=k, time=t)
+            defined, call = range(6), "fmi2DoStep"
+        if status not in defined:
             raise FMUStepError(
-                f"{self.info.path.name}: fmi2DoStep returned the status {status}, which FMI 2.0 does not define "
-                f"(at step {k}, t = {t:.6g} s){self._log_tail()}",
+                f"{self.info.path.name}: {call} returned the status {status}, which FMI {self.info.fmi_version} "
+                f"does not define (at step {k}, t = {t:.6g} s){self._log_tail()}",
                 step=k,
                 time=t,
             )
+
+    def _fmi3_do_step(self, t: float, h: float) -> int:
+        from ctypes import byref
+
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+        fmu = self._fmu
+        return fmu.fmi3DoStep(
+            fmu.component, t, h, fmi3Boolean(True), byref(event), byref(terminate), byref(early), byref(last)
+        )

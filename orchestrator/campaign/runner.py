@@ -207,10 +207,11 @@ def _execute_local(tasks, *, workers: int, finished) -> None:
                 finished(rows)
                 pending.update(pool.submit(run_chunk, task) for task in itertools.islice(tasks, 1))
     finally:
-        for proc in list(getattr(pool, "_processes", {}).values()):
+        killed = list(getattr(pool, "_processes", {}).values())
+        for proc in killed:
             proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
-        sweep_unpacked()  # the FMU folders of workers killed mid-chunk
+        sweep_unpacked(wait_for=[p.pid for p in killed])  # the FMU folders of workers killed mid-chunk
 
 
 #: Chunks a Dask scheduler holds at a time (the rest are submitted as these complete).

@@ -223,12 +223,12 @@ def cmd_run(args) -> int:
     with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut, mapped=mapped) as cosim:
         result = cosim.run(args.seed)
         identity = cosim.identity
-    rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
-    if args.json:
-        render.emit_json({**result.summary(), "rrd": str(rrd), "timeseries": str(table), "plant_fmu": identity})
-    else:
-        with _text_out(args):
-            render.print_run(scenario, result, p.reduced_cost, rrd, table)
+    try:
+        rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
+    except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
+        _print_run(args, scenario, result, p, None, None, identity)
+        raise UserError(f"the run finished but its recording could not be written ({exc}); its results are above") from None
+    _print_run(args, scenario, result, p, rrd, table, identity)
     if wants_viewer(args):
         _to_viewer(lambda: send_run(args, scenario, result, fmu_identity=identity), rrd)
     if args.serve:
@@ -241,6 +241,15 @@ def cmd_run(args) -> int:
         )
         return EXIT_RUN_FAILED
     return 0
+
+
+def _print_run(args, scenario, result, p, rrd, table, identity) -> None:
+    if args.json:
+        files = {"rrd": None if rrd is None else str(rrd), "timeseries": None if table is None else str(table)}
+        render.emit_json({**result.summary(), **files, "plant_fmu": identity})
+    else:
+        with _text_out(args):
+            render.print_run(scenario, result, p.reduced_cost, rrd, table)
 
 
 def _recording_path(path) -> Path:

@@ -77,8 +77,9 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     print(f"updates           {tuple(result.update_times)}{proven}")
     print(f"switches          {result.switches}")
     print(f"energy            sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ")
-    print(f"recording         {rrd}  (open with: rerun {rrd})")
-    print(f"time series       {table}")
+    if rrd is not None:
+        print(f"recording         {rrd}  (open with: rerun {rrd})")
+        print(f"time series       {table}")
 
 
 def _cost(value: float) -> str:

@@ -9,6 +9,7 @@ which therefore holds what ran however the child ends. The design model runs it 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -171,13 +172,25 @@ class CoSimulation:
         counters, failure = outcome.counters, outcome.failure
         switches = counters.switches if counters.switches is not None else switch_ons(applied)
         charged = switching_energy(sc.planning.C_act, model.levels, float(switch_ons(applied)))
-        final = outcome.final_state
+        final, cost = outcome.final_state, None
+        if final is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                cost = float(model.weighted_cost(final - model.xd))
+            if not math.isfinite(cost) and failure is None:  # finite outputs, a cost that overflows
+                failure = FMUStepError(
+                    f"the cost (x - xd)' W (x - xd) of the final state {list(map(float, final))} is {cost}, not a "
+                    "finite number: [task] W or [plant] output_limit is too large for it",
+                    step=model.N,
+                    time=model.N * model.Ts,
+                )
+                outcome = replace(outcome, failure_step=model.N)
+                cost = None
         return RunResult(
             scenario=sc.name,
             seed=seed,
             plant=self.kind,
             final_state=final,
-            cost=None if final is None else float(model.weighted_cost(final - model.xd)),
+            cost=cost,
             measurement_times=tuple(self.plan.measurement_times),
             update_times=tuple(self.plan.updates.times),
             switches=switches,

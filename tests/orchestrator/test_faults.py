@@ -66,6 +66,27 @@ def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, 
     assert rrd.with_suffix(".parquet").is_file()
 
 
+def test_an_fmi3_status_the_standard_does_not_define_is_a_failure(tmp_path, capsys):
+    """FMPy checks only status > Warning, and its fmi3DoStep wrapper returns no status."""
+    scenario = Path(_scenario(tmp_path, 10))
+    scenario.write_text(scenario.read_text().replace("[plant]\n", "[plant]\nfmi_version = 3\n"))
+    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(tmp_path / "r.rrd"), "--json")
+    assert code == 3, err
+    assert "fmi3DoStep returned the status -1, which FMI 3.0 does not define" in json.loads(out)["error"]
+
+
+def test_a_cost_that_overflows_is_never_exit_0(tmp_path, capsys):
+    """Outputs below a raised output_limit (1e200 < 1e300) whose weighted cost overflows: it
+    ended as exit 0 with "cost": null; now a failure at the end of the horizon, recording kept."""
+    scenario = Path(_scenario(tmp_path, 9, at=2.4e-3))
+    scenario.write_text(scenario.read_text().replace("[plant]\n", "[plant]\noutput_limit = 1e300\n"))
+    rrd = tmp_path / "r.rrd"
+    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(rrd), "--json")
+    result = json.loads(out)
+    assert code == 3 and result["cost"] is None and "is inf, not a finite number" in result["error"], err
+    assert result["final_state"][0] == 1e200 and rrd.is_file()
+
+
 def test_a_step_that_never_returns_times_out(tmp_path, capsys):
     rrd = tmp_path / "hang.rrd"
     t0 = time.monotonic()
@@ -106,8 +127,8 @@ def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     try:
         # wait until both workers run their FMU (a worker and its isolated FMU process each),
         # whose doStep hangs at t = 1 ms; the parent plans and builds the FMU first
-        deadline = time.monotonic() + 30.0
-        while len(before := _descendants(proc.pid)) < 5 and time.monotonic() < deadline:
+        deadline = time.monotonic() + 60.0  # the compiler's processes (a build of the FMU) do not count
+        while len(before := _descendants(proc.pid, "python")) < 5 and time.monotonic() < deadline:
             time.sleep(0.5)
         time.sleep(1.0)
         before = _descendants(proc.pid)
@@ -166,15 +187,16 @@ def test_a_plant_that_allocates_without_bound_meets_memory_limit(tmp_path, capsy
     assert "the plant failed at step 1" in err  # t = 1 ms on: 64 MiB a fine step, 512 MiB within 1.1 ms
 
 
-def _descendants(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-e", "-o", "pid=,ppid="], capture_output=True, text=True).stdout.split()
-    pairs = list(zip(map(int, out[::2]), map(int, out[1::2]), strict=True))
+def _descendants(pid: int, command: str | None = None) -> list[int]:
+    """The processes below ``pid`` (those whose command starts with ``command``, if given)."""
+    out = subprocess.run(["ps", "-e", "-o", "pid=,ppid=,comm="], capture_output=True, text=True).stdout.split("\n")
+    rows = [(int(a), int(b), c) for a, b, c in (line.split(None, 2) for line in out if line.strip())]
     found, frontier = [], [pid]
     while frontier:
         parent = frontier.pop()
-        kids = [p for p, pp in pairs if pp == parent]
-        found += kids
-        frontier += kids
+        kids = [(p, c) for p, pp, c in rows if pp == parent]
+        found += [p for p, c in kids if command is None or c.startswith(command)]
+        frontier += [p for p, _ in kids]
     return found
 
 
@@ -197,9 +219,7 @@ def _dead_pid() -> int:
 
 
 def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, piezoleg_fmu):
-    from onoff_cosim.plant_fmu import atomic_write, inspect_fmu, unpack_fmu
-
-    from onoff_cosim.plant_fmu import release_unpacked
+    from onoff_cosim.plant_fmu import atomic_write, inspect_fmu, release_unpacked, unpack_fmu
 
     pid = _dead_pid()
     stale_dir = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{pid}-"))
@@ -240,8 +260,9 @@ def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatc
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(recording, "_series_to", broken)
-    code, _, err = _run(capsys, "run", "--seed", "2", "--rrd", str(rrd))
+    code, out, err = _run(capsys, "run", "--seed", "2", "--rrd", str(rrd))
     assert code == 2 and "No space left on device" in err  # an environment error, no traceback
+    assert "its results are above" in err and "cost" in out  # the finished run's numbers are not lost
     monkeypatch.undo()
     assert (rrd.read_bytes(), rrd.with_suffix(".parquet").read_bytes()) == first  # neither was replaced
     assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]

@@ -76,6 +76,13 @@ def test_bad_input_is_exit_2_with_what_is_wrong(tmp_path, capsys, monkeypatch, a
     assert code == 2 and message in err and "Traceback" not in err, err
 
 
+def test_an_unwritable_cache_says_what_to_set(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("ONOFF_COSIM_CACHE", "/proc/no-cache-here")
+    code, _, err = _run(capsys, "run", "--rrd", tmp_path / "x.rrd")
+    assert code == 2 and "cannot create the FMU cache folder /proc/no-cache-here" in err
+    assert "set ONOFF_COSIM_CACHE to a folder you can write" in err
+
+
 def test_a_viewer_that_cannot_be_reached_keeps_the_run(tmp_path, capsys):
     """--connect to nothing was a traceback after the run (exit 1, results not printed): now
     the results and the recording come first, then exit 2 naming the viewer and the file."""
@@ -304,3 +311,24 @@ def test_one_unpack_per_process_for_the_probe_and_both_loops(tmp_path, monkeypat
     fmu_module.clear_unpacked()
     camp = run_campaign("paper-smsu", samples=3, seed=0, out_dir=tmp_path / "mc", progress=False, plan_cache=True)
     assert camp.rows["index"].tolist() == [0, 1, 2] and len(calls) == 1, calls
+
+
+def test_a_damaged_fmu_in_the_build_cache_is_rebuilt(tmp_path, monkeypatch):
+    """The cache was keyed by the sources alone: a truncated or replaced file was used as is."""
+    from onoff_cosim.plant_fmu import builtin_source_dir, ensure_built, inspect_fmu
+
+    monkeypatch.setenv("ONOFF_COSIM_CACHE", str(tmp_path / "cache"))
+    built = ensure_built(builtin_source_dir("PiezoLeg"))
+    good = built.read_bytes()
+    built.write_bytes(good[: len(good) // 2])  # a build killed mid-copy, a full disk
+    again = ensure_built(builtin_source_dir("PiezoLeg"))
+    assert again == built and inspect_fmu(again).model_name == "PiezoLeg" and len(again.read_bytes()) > len(good) // 2
+    assert ensure_built(builtin_source_dir("PiezoLeg")).stat().st_mtime_ns == again.stat().st_mtime_ns  # kept now
+
+
+def test_workers_beyond_the_cores_are_capped_with_a_note(capsys):
+    from onoff_cosim.orchestrator.campaign.runner import _checked_counts
+
+    assert _checked_counts(10, 1000, None) == (os.cpu_count() or 1)
+    assert f"--workers 1000: this machine has {os.cpu_count()} cores" in capsys.readouterr().err
+    assert _checked_counts(10, 1000, "tcp://somewhere:8786") == 1000  # a Dask cluster has its own

@@ -325,7 +325,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (earlyReturn) *earlyReturn = false;
     Status status = stepInstance(comp, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
     if (lastSuccessfulTime) *lastSuccessfulTime = comp->time;
-    return status == OK ? fmi3OK : fmi3Error;
+    /* a negative status (only the tests' Faulty model returns one) is passed on as it is */
+    return status == OK ? fmi3OK : (int)status < 0 ? (fmi3Status)status : fmi3Error;
 }
 
 /* The rest of the FMI 3.0 API: interfaces and features these models do not offer. */
