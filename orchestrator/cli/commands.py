@@ -227,7 +227,8 @@ def cmd_run(args) -> int:
         rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
     except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
         _print_run(args, scenario, result, p, None, None, identity)
-        raise UserError(f"the run finished but its recording could not be written ({exc}); its results are above") from None
+        why = f"the run finished but its recording could not be written ({exc}); its results are above"
+        raise UserError(why) from None
     _print_run(args, scenario, result, p, rrd, table, identity)
     if wants_viewer(args):
         _to_viewer(lambda: send_run(args, scenario, result, fmu_identity=identity), rrd)
