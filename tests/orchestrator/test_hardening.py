@@ -83,6 +83,7 @@ def test_an_unwritable_cache_says_what_to_set(tmp_path, capsys, monkeypatch):
     assert "set ONOFF_COSIM_CACHE to a folder you can write" in err
 
 
+@pytest.mark.slow  # Rerun's SDK tries to connect for 11 s
 def test_a_viewer_that_cannot_be_reached_keeps_the_run(tmp_path, capsys):
     """--connect to nothing was a traceback after the run (exit 1, results not printed): now
     the results and the recording come first, then exit 2 naming the viewer and the file."""
