@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 #: The paper's case studies, addressed by name.
+#: The scenarios shipped in ``models/scenarios``, by name: the paper's and the second plant's.
 BUILTIN_SCENARIOS = (
     "paper-full-state",
     "paper-smsu",
@@ -51,6 +52,7 @@ BUILTIN_SCENARIOS = (
     "paper-tmsu",
     "paper-tmsu-high",
     "paper-tmtu-high",
+    "rc-leg",
 )
 
 #: The tables of a scenario file.
@@ -292,9 +294,19 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
     if base_path.resolve() in seen:
         raise ScenarioError(path, f"extends {parent!r} in a cycle", table="scenario", key="extends")
     base, _ = _read(base_path, seen + (path.resolve(),))
+    _anchor_paths(base, base_path.parent)
     base.get("scenario", {}).pop("extends", None)
     base.get("scenario", {}).pop("description", None)
     return _merge(base, data), text
+
+
+def _anchor_paths(data: dict, folder: Path) -> None:
+    """A parent's relative ``[plant] fmu`` is relative to the parent's own folder, not to the
+    file that extends it: made absolute before the two are merged."""
+    plant = data.get("plant")
+    fmu = plant.get("fmu") if isinstance(plant, dict) else None
+    if isinstance(fmu, str) and not fmu.startswith("builtin:") and not Path(fmu).expanduser().is_absolute():
+        plant["fmu"] = str((folder / fmu).resolve())
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -5,10 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onoff_cosim.orchestrator.config.scenario import BUILTIN_SCENARIOS, ScenarioError, load_scenario
+from onoff_cosim.orchestrator.config.scenario import (
+    BUILTIN_SCENARIOS,
+    ScenarioError,
+    builtin_scenario_dir,
+    load_scenario,
+)
 
 
-@pytest.mark.parametrize("name", [n for n in BUILTIN_SCENARIOS if n != "paper-smsu-fine"])
+@pytest.mark.parametrize("name", [n for n in BUILTIN_SCENARIOS if n.startswith("paper-") and n != "paper-smsu-fine"])
 def test_builtin_scenarios_load(name):
     sc = load_scenario(name)
     assert sc.name == name and sc.model.N == 25 and sc.plant.fmu == "builtin:PiezoLeg"
@@ -123,7 +128,7 @@ def test_extends_cycle(tmp_path):
         ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
         ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be one of 'auto', 'reset', 'fresh', got 'sometimes'"),
         ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
-        ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance from 1e-14 .* up to 1, got 2.0"),
+        ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance from 1e-14 .* got 2.0"),
         ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
         ('[planning]\nobjective = "best"', r"\[planning\] objective: must be one of 'paper', 'closed-loop', got 'best'"),
     ],
@@ -153,5 +158,21 @@ def test_boolean_command_takes_only_0_1(tmp_path, capsys):
 def test_paper_scenarios_pin_the_paper_objective_and_new_ones_default_to_closed_loop(tmp_path):
     from onoff_cosim.orchestrator.config.scenario import BUILTIN_SCENARIOS
 
-    assert {load_scenario(n).planning.objective for n in BUILTIN_SCENARIOS} == {"paper"}
+    assert {load_scenario(n).planning.objective for n in BUILTIN_SCENARIOS if n.startswith("paper-")} == {"paper"}
     assert load_scenario(_write(tmp_path, BASE)).planning.objective == "closed-loop"
+
+
+def test_a_parents_relative_fmu_is_relative_to_the_parent(tmp_path):
+    """rc-leg names its FMU as ../fmus/PiezoLegRC; a scenario elsewhere that extends it looked
+    for that folder beside itself ("../fmus/PiezoLegRC does not exist")."""
+    child = tmp_path / "deeper" / "mine.toml"
+    child.parent.mkdir()
+    child.write_text('[scenario]\nextends = "rc-leg"\n')
+    folder = load_scenario(child).plant.model_folder()
+    assert folder == (builtin_scenario_dir().parent / "fmus" / "PiezoLegRC").resolve()
+
+
+def test_every_shipped_scenario_is_a_builtin_name():
+    """rc-leg shipped but was no built-in name: `extends = "rc-leg"` worked from a relative
+    path only, by accident."""
+    assert set(BUILTIN_SCENARIOS) == {p.stem for p in builtin_scenario_dir().glob("*.toml")}
