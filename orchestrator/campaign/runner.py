@@ -10,7 +10,7 @@ import pickle
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -276,25 +276,27 @@ def run_campaign(
         _dask_client(dask_address).close()  # reach the scheduler before anything is written
     with store.undone_if_refused(out), store.exclusive(out):
         results = store.prepare_out(out, record, resume)
+        before = store.previous_wall(out) if results else 0.0  # what earlier runs of it spent
         bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
         bar.advance(sum(len(v["index"]) for v in results.values()))
         starts = [s for s in range(0, samples, CHUNK) if s not in results] if results else range(0, samples, CHUNK)
-        ref, digest = _campaign_ref(scenario_ref, scenario), scenario_digest(scenario)
-        tasks = (
-            ChunkTask(ref, tuple(range(s, min(s + CHUNK, samples))), seed, plant, solver, open_loop, p, digest)
-            for s in starts
-        )
+        task = ChunkTask(_campaign_ref(scenario_ref, scenario), (), seed, plant, solver, open_loop, p)
+        task = replace(task, scenario_digest=scenario_digest(scenario))
+        tasks = (replace(task, indices=tuple(range(s, min(s + CHUNK, samples)))) for s in starts)
 
         def finished(rows: dict) -> None:
             start = int(rows["index"][0])
             results[start] = rows
             store.save_chunk(out, start, rows)
+            store.save_wall(out, before + time.perf_counter() - started)
             bar.advance(len(rows["index"]))
 
         _execute(tasks, chunks=len(starts), workers=workers, dask_address=dask_address, finished=finished)
         wall = time.perf_counter() - started
         rows = {k: np.concatenate([results[s][k] for s in sorted(results)]) for k in FIELDS}
-        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, wall, out, p, _fed(scenario, plant))
+        camp = Campaign(scenario.name, samples, seed, plant, rows, p.reduced_cost, before + wall, out, p)
+        camp.plant_noise, camp.wall_s_this_run = _fed(scenario, plant), wall
+        store.save_wall(out, camp.wall_s)
         store.write_results(out, camp)
     return camp
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -31,6 +32,8 @@ __all__ = [
     "exclusive",
     "load_done",
     "prepare_out",
+    "previous_wall",
+    "save_wall",
     "save_chunk",
     "write_results",
 ]
@@ -62,10 +65,11 @@ class Campaign:
     plant: str
     rows: dict
     reduced_cost: float
-    wall_s: float
+    wall_s: float  # across every run of the campaign (--resume adds to it), planning included
     out_dir: Path
     plan: Plan | None = None  # the plan every sample ran (None: not kept)
     plant_noise: dict | None = None  # what of the noise an FMU plant takes ([plant] disturbance, initial_state)
+    wall_s_this_run: float | None = None  # of this run alone (None: the same as wall_s)
 
     def summary(self) -> dict:
         c, o = self.rows["cost"], self.rows["open_loop_cost"]
@@ -88,9 +92,25 @@ class Campaign:
             "mean_actuator_J": float(np.mean(self.rows["actuator_J"])),
             "mean_sensor_J": float(np.mean(self.rows["sensor_J"])),
             "wall_s": self.wall_s,
+            "wall_s_this_run": self.wall_s if self.wall_s_this_run is None else self.wall_s_this_run,
             "results": str(self.out_dir / "samples.parquet"),
             **({"plant_noise": self.plant_noise} if self.plant_noise else {}),
         }
+
+
+def previous_wall(out_dir: Path) -> float:
+    """The wall time the campaign in ``out_dir`` had spent when its last chunk was saved (0 if
+    none): what a resumed campaign adds its own to."""
+    try:
+        value = json.loads((out_dir / "wall.json").read_text())["wall_s"]
+        return float(value) if isinstance(value, int | float) and math.isfinite(value) and value >= 0 else 0.0
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
+
+
+def save_wall(out_dir: Path, wall_s: float) -> None:
+    """Record the campaign's wall time so far (beside its chunks, for a later ``--resume``)."""
+    atomic_write(out_dir / "wall.json", dumps({"wall_s": wall_s}))
 
 
 def _finite_mean(values: np.ndarray) -> float | None:
@@ -233,7 +253,7 @@ def undone_if_refused(out: Path):
             with contextlib.suppress(OSError):
                 (out / ".lock").unlink()
         if not found and not any(chunks.glob("samples-*.npz")):
-            for path in (out / "campaign.json", chunks, out / ".lock"):
+            for path in (out / "campaign.json", out / "wall.json", chunks, out / ".lock"):
                 with contextlib.suppress(OSError):
                     path.rmdir() if path.is_dir() and not path.is_symlink() else path.unlink()
             with contextlib.suppress(OSError):

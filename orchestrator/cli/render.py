@@ -103,7 +103,9 @@ def print_campaign(out: dict) -> None:
     print(f"reduced objective {_num(out['reduced_cost'], '.6g')}")
     print(f"tail residual     {_num(out['tail_residual_mean'], '.4g')}  (mean, at the final update)")
     print(f"integer programs  {out['ip_solved']}")
-    print(f"wall time         {out['wall_s']:.1f} s")
+    resumed = out.get("wall_s_this_run") is not None and out["wall_s_this_run"] < out["wall_s"]
+    this_run = f"  ({out['wall_s_this_run']:.1f} s in this run, resumed)" if resumed else ""
+    print(f"wall time         {out['wall_s']:.1f} s{this_run}")
     print(f"results           {out['results']}")
 
 

@@ -537,3 +537,18 @@ def test_paired_check_resolves_what_separate_draws_cannot(leg):
     assert c.difference_stderr[0] < se / 5
     assert c.difference[0] > 2 * c.difference_stderr[0]  # a delay costs, resolved (+1.5 % measured)
     assert not c.significant(0) and c.best == 1
+
+
+def test_the_wall_time_of_a_resumed_campaign_is_the_total(tmp_path):
+    """After --resume the wall time counted only the resumed part; now it adds what the
+    interrupted run had spent when it saved its last chunk (wall.json), planning included."""
+    out = tmp_path / "mc"
+    first = run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=out, progress=False)
+    assert json.loads((out / "wall.json").read_text())["wall_s"] == pytest.approx(first.wall_s)
+    sorted((out / "chunks").glob("*.npz"))[-1].unlink()  # as if stopped before the last chunk
+    (out / "samples.parquet").unlink()
+    (out / "wall.json").write_text('{"wall_s": 100.0}')  # the interrupted run had spent 100 s
+    again = run_campaign("paper-smsu", samples=130, seed=8, plant="discrete", out_dir=out, progress=False, resume=True)
+    summary = again.summary()
+    assert summary["wall_s"] == pytest.approx(100.0 + summary["wall_s_this_run"]) and summary["wall_s_this_run"] < 100
+    assert json.loads((out / "summary.json").read_text())["wall_s"] == summary["wall_s"]
