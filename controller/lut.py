@@ -20,7 +20,16 @@ from .noise import normal_cdf
 from .openloop import nominal_trajectory
 from .tails import tail_solver
 
-__all__ = ["LookupTable", "build_lookup_table", "estimate_from_measurement", "plan_fingerprint"]
+__all__ = [
+    "LookupTable",
+    "PlanLookupTable",
+    "UpdateTable",
+    "build_lookup_table",
+    "build_plan_table",
+    "estimate_from_measurement",
+    "plan_fingerprint",
+    "schedule_fingerprint",
+]
 
 
 def estimate_from_measurement(model: DesignModel, bits, Tl: int, Tu: int, y) -> np.ndarray:
@@ -186,7 +195,7 @@ class LookupTable:
             f"#define {name.upper()}_INTERVALS {n_int}",
             f"#define {name.upper()}_SEQUENCES {len(packed)}",
             f"static const float {name}_breakpoints[{max(1, n_int - 1)}] = {{"
-            + ", ".join(f"{v:.9g}f" for v in (self.breakpoints if n_int > 1 else [0.0]))
+            + ", ".join(map(_c_float, self.breakpoints if n_int > 1 else [0.0]))
             + "};",
             f"static const uint8_t {name}_interval_sequence[{n_int}] = {{"
             + ", ".join(str(int(i)) for i in self.index)
@@ -326,3 +335,192 @@ def build_lookup_table(
         fingerprint=plan_fingerprint(model, bits, Tl, Tu),
         interval_probability=np.diff(normal_cdf((np.r_[-np.inf, breakpoints, np.inf] - y_mean) / y_std)),
     )
+
+
+# -- plans with several measurements: one table per update ------------------------------------------
+
+
+@dataclass(frozen=True)
+class UpdateTable:
+    """The stored tails of one update of a plan, keyed by the measurements before it.
+
+    With more than one measurement (or an earlier update) the estimate at the update is no
+    longer a function of one scalar, so the table keeps the tails that were optimal in a
+    Monte Carlo of the plan's closed loop (the sequences a device stores), and an update
+    takes the stored tail of least predicted cost for its estimate, eq. (7) over the stored
+    set. That is the exact optimum whenever the optimum is stored: ``coverage`` is the share
+    of updates in fresh draws (not the ones the table was built from) for which it was.
+    """
+
+    update_step: int
+    measured_before: tuple[int, ...]
+    sequences: np.ndarray  # (m, N - update_step) bits
+    probability: np.ndarray  # (m,) how often each was the optimum in the building draws
+    coverage: float
+
+    def choose(self, solver, xhat) -> tuple[np.ndarray, float]:
+        """The stored tail of least predicted cost ||G' b - r||^2 for the estimate, and that cost."""
+        G, r = solver.columns(self.update_step), solver.target(np.asarray(xhat, dtype=float), self.update_step)
+        costs = np.sum((self.sequences @ G - r) ** 2, axis=1)
+        best = int(np.argmin(costs))
+        return self.sequences[best], float(costs[best])
+
+    def stores(self, bits) -> np.ndarray:
+        """Whether each of the tails ``bits`` (S, N - update_step) is among the stored ones."""
+        stored = {seq.tobytes() for seq in np.asarray(self.sequences, dtype=np.int8)}
+        return np.array([row.tobytes() in stored for row in np.asarray(bits, dtype=np.int8)])
+
+
+def schedule_fingerprint(model: DesignModel, bits, measurement_times, update_times) -> str:
+    """A short hash of what a plan table is valid for: the design model, the nominal sequence,
+    the measurement times and the update times (a table of one plan never fits another)."""
+    import hashlib
+
+    h = hashlib.sha256(plan_fingerprint(model, bits, 0, 0).encode())
+    h.update(np.asarray([len(measurement_times), *measurement_times, *update_times], dtype=np.int64).tobytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class PlanLookupTable:
+    """The lookup tables of a whole plan: one :class:`UpdateTable` per update time."""
+
+    measurement_times: tuple[int, ...]
+    update_times: tuple[int, ...]
+    tables: tuple[UpdateTable, ...]
+    samples: int
+    fingerprint: str
+
+    def lookup(self, model: DesignModel, xhat, k: int, y: float | None = None):
+        """Bits and predicted cost for the update at step k (the :class:`OnlineController` hook)."""
+        for table in self.tables:
+            if table.update_step == k:
+                return table.choose(tail_solver(model), xhat)
+        raise ModelError("lookup table", f"stores updates at {list(self.update_times)}, not at {k}")
+
+    def to_json(self) -> dict:
+        return {
+            "kind": "plan",
+            "fingerprint": self.fingerprint,
+            "measurement_times": list(self.measurement_times),
+            "update_times": list(self.update_times),
+            "samples": self.samples,
+            "tables": [
+                {
+                    "update_step": t.update_step,
+                    "measured_before": list(t.measured_before),
+                    "sequences": t.sequences.tolist(),
+                    "probability": t.probability.tolist(),
+                    "coverage": t.coverage,
+                }
+                for t in self.tables
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> PlanLookupTable:
+        """A table from :meth:`to_json`, every field checked; a :class:`ModelError` names the field."""
+        fingerprint = data.get("fingerprint")
+        if not isinstance(fingerprint, str) or not fingerprint:
+            raise _field("fingerprint", "must be the text written by onoff-cosim lut")
+        times = tuple(_integers(data, "measurement_times", ndim=1, low=0, high=1 << 30).tolist())
+        updates = tuple(_integers(data, "update_times", ndim=1, low=0, high=1 << 30).tolist())
+        entries = data.get("tables")
+        if not isinstance(entries, list) or len(entries) != len(updates):
+            raise _field("tables", f"must be one table per update time ({len(updates)})")
+        tables = []
+        for i, entry in enumerate(entries):
+            if not isinstance(entry, dict):
+                raise _field(f"tables[{i}]", "must be a JSON object")
+            seqs = _integers(entry, "sequences", ndim=2, low=0, high=1)
+            probability = _numbers(entry, "probability", ndim=1)
+            coverage = _numbers({"coverage": [entry.get("coverage")]}, "coverage", ndim=1)[0]
+            if len(probability) != len(seqs) or not 0 <= coverage <= 1 or _step(entry, "update_step") != updates[i]:
+                raise _field(f"tables[{i}]", "sequences, probability, coverage or update_step do not fit")
+            before = tuple(_integers(entry, "measured_before", ndim=1, low=0, high=1 << 30).tolist())
+            tables.append(UpdateTable(updates[i], before, seqs.astype(np.int8), probability, float(coverage)))
+        return cls(times, updates, tuple(tables), _step(data, "samples"), fingerprint)
+
+    def to_c_header(self, model: DesignModel, name: str = "onoff_lut") -> str:
+        """A C header: per update, the stored tails packed in bits, the weighted input columns
+        G (one row per tail input) and the target map r = M xhat + c, so that a device picks
+        the stored tail b of least ||G' b - r||^2 for its estimate (what :meth:`lookup` does)."""
+        N = name.upper()
+        lines = [
+            "/* Lookup tables of stored ON-OFF update sequences for a whole plan (onoff-cosim lut).",
+            f" * Measurements at {list(self.measurement_times)}, updates at {list(self.update_times)}. At update j,",
+            " * compute r = M_j xhat + c_j, then apply the stored tail b (bit i: the input at the update",
+            " * step + i) of least sum_k (sum_i b_i G_j[i][k] - r_k)^2. */",
+            f"#ifndef {N}_H",
+            f"#define {N}_H",
+            "#include <stdint.h>",
+            f"#define {N}_STATES {model.n_states}",
+            f"#define {N}_UPDATES {len(self.tables)}",
+        ]
+        solver = tail_solver(model)
+        for j, t in enumerate(self.tables):
+            lines += _c_update_table(f"{name}_{j}", t, solver)
+        return "\n".join(lines + ["#endif", ""])
+
+
+def _c_float(value: float) -> str:
+    """A C float constant (``5`` is an int in C: ``5.0f``, not ``5f``)."""
+    text = f"{float(value):.9g}"
+    return text + ("f" if any(c in text for c in ".e") else ".0f")
+
+
+def _c_floats(name: str, values) -> str:
+    """A C array of floats, braces nested as its shape (1-D or 2-D)."""
+    arr = np.asarray(values, dtype=float)
+    shape = "".join(f"[{d}]" for d in arr.shape)
+    rows = [arr] if arr.ndim == 1 else list(arr)
+    inner = ["{" + ", ".join(map(_c_float, row)) + "}" for row in rows]
+    return f"static const float {name}{shape} = " + (inner[0] if arr.ndim == 1 else "{" + ", ".join(inner) + "}") + ";"
+
+
+def _c_update_table(prefix: str, table: UpdateTable, solver) -> list[str]:
+    """One update's arrays in C: its step, packed tails, G, M and c."""
+    m, n_bits = table.sequences.shape
+    M, c = solver.target_map(table.update_step)
+    if n_bits <= 64:  # bit i of sequence s: (sequences[s] >> i) & 1
+        packed = [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in table.sequences]
+        sequences = f"static const uint64_t {prefix}_sequences[{m}] = {{" + ", ".join(f"0x{p:x}ull" for p in packed)
+    else:  # longer tails: one byte a bit, sequences[s][i]
+        rows = ", ".join("{" + ", ".join(map(str, seq)) + "}" for seq in table.sequences)
+        sequences = f"static const uint8_t {prefix}_sequences[{m}][{n_bits}] = {{{rows}"
+    return [
+        f"#define {prefix.upper()}_STEP {table.update_step}",
+        f"#define {prefix.upper()}_BITS {n_bits}",
+        f"#define {prefix.upper()}_SEQUENCES {m}",
+        sequences + "};",
+        _c_floats(f"{prefix}_G", solver.columns(table.update_step)),
+        _c_floats(f"{prefix}_M", M),
+        _c_floats(f"{prefix}_c", c),
+    ]
+
+
+def build_plan_table(
+    model: DesignModel, bits, measurement_times, update_times, *, samples: int = 1000, seed: int = 0
+) -> PlanLookupTable:
+    """The tables of a plan with any number of measurements and updates.
+
+    The plan's closed loop runs on the design model for ``samples`` draws (exact tails); the
+    tails solved at each update are stored with their frequencies. The coverage of each
+    table is measured on as many fresh draws (seed ``seed + 1``): the share of updates whose
+    optimum the table stores.
+    """
+    from .noise import draw_noise
+    from .online import closed_loop
+
+    times, updates = tuple(measurement_times), tuple(update_times)
+    built = closed_loop(model, bits, times, updates, draw_noise(model, np.random.default_rng(seed), samples))
+    check = closed_loop(model, bits, times, updates, draw_noise(model, np.random.default_rng(seed + 1), samples))
+    tables = []
+    for Tu in updates:
+        codes, counts = np.unique(built.tail_bits[Tu], axis=0, return_counts=True)
+        order = np.argsort(-counts, kind="stable")
+        table = UpdateTable(
+            Tu, tuple(t for t in times if t <= Tu), codes[order].astype(np.int8), counts[order] / samples, 0.0
+        )
+        tables.append(replace(table, coverage=float(np.mean(table.stores(check.tail_bits[Tu])))))
+    return PlanLookupTable(times, updates, tuple(tables), samples, schedule_fingerprint(model, bits, times, updates))

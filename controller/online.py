@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .kalman import IntermittentKalmanFilter, standard_deviations
-from .lut import plan_fingerprint
+from .lut import PlanLookupTable, plan_fingerprint, schedule_fingerprint
 from .model import DesignModel, ModelError
 from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
@@ -102,6 +102,17 @@ class OnlineController:
     def _check_lut(self, lut) -> None:
         if self.batch is not None:
             raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
+        if isinstance(lut, PlanLookupTable):
+            plan = (tuple(sorted(self.times)), tuple(self.updates))
+            if (lut.measurement_times, lut.update_times) != plan or lut.fingerprint != schedule_fingerprint(
+                self.model, self.nominal, *plan
+            ):
+                raise ModelError(
+                    "lookup table",
+                    f"was made for another plan (measurements {list(lut.measurement_times)}, updates "
+                    f"{list(lut.update_times)}, or another model or nominal sequence); build one for this plan",
+                )
+            return
         if lut.measure_step not in self.times or lut.update_step not in self._update_set:
             raise ModelError(
                 "lookup table",
@@ -125,6 +136,7 @@ class OnlineController:
         shape = (self.model.N,) if self.batch is None else (self.batch, self.model.N)
         self._bits = np.broadcast_to(self.nominal, shape).copy()
         self._last_y = None
+        self.tail_bits: dict[int, np.ndarray] = {}  # batch runs: update step -> the tails solved there
 
     def measures(self, k: int) -> bool:
         """Whether the sensor is read at step k."""
@@ -165,7 +177,7 @@ class OnlineController:
             return None, cost, 0
         if self.batch is not None:
             res = self.solver.solve_batch(xhat, k, gap=self.tail_gap)
-            self._bits[:, k:] = res.bits
+            self._bits[:, k:] = self.tail_bits[k] = res.bits
             return None, res.costs, xhat.shape[0]
         res = self.solver.solve(xhat, k, method=self.method)
         if not res.success:
@@ -186,6 +198,7 @@ class ClosedLoopResult:
     states: np.ndarray  # (S, N + 1, n)
     estimates: np.ndarray  # (S, N + 1, n) filter estimate before each step's measurement
     ip_solved: int
+    tail_bits: dict = field(default_factory=dict)  # Tu -> (S, N - Tu) tails solved at Tu (exact batch runs)
 
 
 def _simulate(model: DesignModel, ctrl: OnlineController, x0, w, v):
@@ -243,4 +256,5 @@ def closed_loop(
         tails = {Tu: np.array([r[3][Tu] for r in runs]) for Tu in (runs[0][3] if runs else {})}
         solved = sum(r[4] for r in runs)
     final = states[:, model.N]
-    return ClosedLoopResult(final, model.weighted_cost(final - model.xd), tails, applied, states, estimates, solved)
+    cost = model.weighted_cost(final - model.xd)
+    return ClosedLoopResult(final, cost, tails, applied, states, estimates, solved, dict(ctrl.tail_bits))

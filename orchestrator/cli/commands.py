@@ -171,24 +171,29 @@ def _check_plan_out(path: Path) -> None:
     check_writable(path)
 
 
-def _one_measurement(p, scenario, what: str) -> None:
-    """A lookup table stores the tails after one measurement, from the nominal prior (Section
-    V-B4); a plan that measures more than once would lose what the earlier measurements said
-    (a DC-motor table for the measurement at 24 ignored the one at 13: cost 6.1 against 2.33)."""
+def _with_lut(lut, path: str, scenario, p):
+    """The plan with its updates the lookup table's, if the table fits the plan: a plan's
+    tables (any measurements) must match its times exactly; the paper's one-measurement
+    table (Section V-B4) sets the single update."""
+    from onoff_cosim.controller.lut import PlanLookupTable, plan_fingerprint, schedule_fingerprint
+
+    bits = p.open_loop.bits
+    if isinstance(lut, PlanLookupTable):
+        plan = (tuple(p.measurement_times), tuple(p.updates.times))
+        if (lut.measurement_times, lut.update_times) != plan or lut.fingerprint != schedule_fingerprint(
+            scenario.model, bits, *plan
+        ):
+            raise UserError(
+                f"--lut {path}: the tables are for measurements at {list(lut.measurement_times)} and updates at "
+                f"{list(lut.update_times)}; {scenario.name}'s plan measures at {list(plan[0])} and updates at "
+                f"{list(plan[1])} (or another model or nominal sequence): build them with onoff-cosim lut"
+            )
+        return p
     if len(p.measurement_times) != 1:
         raise UserError(
-            f"{what}: a lookup table is for a plan with one measurement, and {scenario.name} measures at "
-            f"{list(p.measurement_times)}; its tails also depend on the earlier measurements, which the table "
-            "does not store. Plan one measurement ([sensing] measurements = 1), or run "
-            "without a table (the online solves are exact)"
+            f"--lut {path}: a one-measurement table, and {scenario.name} measures at {list(p.measurement_times)}; "
+            "its later tails depend on the earlier measurements: onoff-cosim lut builds a table per update"
         )
-
-
-def _with_lut(lut, path: str, scenario, p):
-    """The plan with its single update the lookup table's, if the table fits the plan."""
-    from onoff_cosim.controller.lut import plan_fingerprint
-
-    _one_measurement(p, scenario, f"--lut {path}")
     if lut.measure_step not in p.measurement_times:
         raise UserError(
             f"--lut {path}: the table is for a measurement at step {lut.measure_step}, but "
@@ -196,7 +201,7 @@ def _with_lut(lut, path: str, scenario, p):
         )
     if lut.update_step >= scenario.model.N or lut.update_step < max(p.measurement_times):
         raise UserError(f"--lut {path}: its update at step {lut.update_step} does not fit the plan")
-    if lut.fingerprint != plan_fingerprint(scenario.model, p.open_loop.bits, lut.measure_step, lut.update_step):
+    if lut.fingerprint != plan_fingerprint(scenario.model, bits, lut.measure_step, lut.update_step):
         raise UserError(
             f"--lut {path}: the table was made for another scenario or plan than {scenario.name} "
             "(its fingerprint does not match); build one with onoff-cosim lut for this scenario"
@@ -399,29 +404,61 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_lut(args) -> int:
-    from onoff_cosim.controller.lut import build_lookup_table
-
     from ..config.lutfile import write_lookup_table
     from ..record.run import check_writable
 
     scenario = _scenario(args)
     check_writable(Path(args.out))
     p = _plan_for(args, scenario)
-    _one_measurement(p, scenario, "lut")
-    if args.measure not in p.measurement_times:
+    if len(p.measurement_times) == 1:
+        return _paper_lut(args, scenario, p)
+    from onoff_cosim.controller.lut import build_plan_table
+
+    if args.measure is not None or args.update is not None:
         raise UserError(
-            f"lut --measure {args.measure}: {scenario.name}'s plan measures at {list(p.measurement_times)}; "
+            f"lut: {scenario.name}'s plan measures at {list(p.measurement_times)} and updates at "
+            f"{list(p.updates.times)}; its tables follow those times (one per update): leave out --measure and --update"
+        )
+    model, bits = scenario.model, p.open_loop.bits
+    lut = build_plan_table(model, bits, p.measurement_times, p.updates.times, samples=args.samples, seed=args.seed)
+    out_json, header = write_lookup_table(lut, args.out, model)
+    tables = [
+        {
+            "update_step": t.update_step,
+            "measured_before": list(t.measured_before),
+            "stored": int(len(t.sequences)),
+            "possible": int(2 ** t.sequences.shape[1]),
+            "coverage": t.coverage,
+        }
+        for t in lut.tables
+    ]
+    out = {"scenario": scenario.name, "measurement_times": list(p.measurement_times), "tables": tables}
+    out.update(update_times=list(p.updates.times), json=str(out_json), header=str(header))
+    render.emit_json(out) if args.json else render.print_plan_lut(out)
+    return 0
+
+
+def _paper_lut(args, scenario, p) -> int:
+    """The paper's table (Section V-B4): one measurement, the tail at one update as a partition
+    of the measured value."""
+    from onoff_cosim.controller.lut import build_lookup_table
+
+    from ..config.lutfile import write_lookup_table
+
+    measure = p.measurement_times[0] if args.measure is None else args.measure
+    if measure not in p.measurement_times:
+        raise UserError(
+            f"lut --measure {measure}: {scenario.name}'s plan measures at {list(p.measurement_times)}; "
             "a table for another step would not fit it (give --measure with the plan's step)"
         )
-    lut = build_lookup_table(
-        scenario.model, p.open_loop.bits, args.measure, args.update, samples=args.samples, seed=args.seed
-    )
+    update = args.update if args.update is not None else (p.updates.times or (measure,))[-1]
+    lut = build_lookup_table(scenario.model, p.open_loop.bits, measure, update, samples=args.samples, seed=args.seed)
     out_json, header = write_lookup_table(lut, args.out)
     cov = lut.coverage()
     out = {
         "scenario": scenario.name,
-        "measure_step": args.measure,
-        "update_step": args.update,
+        "measure_step": measure,
+        "update_step": update,
         "stored": int(len(lut.sequences)),
         "possible": int(2**lut.n_bits),
         "intervals": int(len(lut.index)),

@@ -268,8 +268,12 @@ def _add_study_commands(sub, P) -> None:
     parents = [P["samples"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
-    p.add_argument("--measure", type=_whole(0), default=16, help="measurement step (default 16)")
-    p.add_argument("--update", type=_whole(0), default=19, help="update step (default 19)")
+    p.add_argument(
+        "--measure", type=_whole(0), help="measurement step of a one-measurement plan (default: the plan's)"
+    )
+    p.add_argument(
+        "--update", type=_whole(0), help="update step of a one-measurement plan (default: the plan's last update)"
+    )
     p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
     p.set_defaults(func=cmd.cmd_lut)
 

@@ -158,6 +158,17 @@ def print_lut(out: dict, cov, samples: int) -> None:
     print(f"table             {out['json']}  (C header {out['header']})")
 
 
+def print_plan_lut(out: dict) -> None:
+    print(f"one table per update of the plan (measurements at {out['measurement_times']}):")
+    for t in out["tables"]:
+        print(
+            f"  update at {t['update_step']:>3} (after the measurements at {t['measured_before']}): "
+            f"{t['stored']} tails stored; the optimum is stored for {100 * t['coverage']:.1f} % of fresh draws"
+        )
+    print("  (where it is not, the stored tail of least predicted cost is applied)")
+    print(f"table             {out['json']}  (C header {out['header']})")
+
+
 def print_energy(res: dict) -> None:
     print("energy-aware open loop (eq. 23), one measurement:")
     print("  weight    switches  nominal    mean cost        closed-loop switches")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from onoff_cosim.controller.lut import LookupTable
+from onoff_cosim.controller.lut import LookupTable, PlanLookupTable
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import atomic_write
 
@@ -16,12 +16,14 @@ from .limits import read_bounded
 __all__ = ["read_lookup_table", "write_lookup_table"]
 
 
-def write_lookup_table(lut: LookupTable, path: str | Path) -> tuple[Path, Path]:
-    """Write the table to *path* (JSON) and its C header beside it (``.h``), each atomically."""
+def write_lookup_table(lut: LookupTable | PlanLookupTable, path: str | Path, model=None) -> tuple[Path, Path]:
+    """Write the table to *path* (JSON) and its C header beside it (``.h``), each atomically
+    (a plan's tables carry the design model's arrays in the header: ``model``)."""
     path = Path(path)
     header = path.with_suffix(".h")
+    text = lut.to_c_header(model) if isinstance(lut, PlanLookupTable) else lut.to_c_header()
     atomic_write(path, dumps(lut.to_json(), indent=1))
-    atomic_write(header, lut.to_c_header())
+    atomic_write(header, text)
     return path, header
 
 
@@ -39,6 +41,8 @@ def read_lookup_table(path: str | Path) -> LookupTable:
     except RecursionError:
         raise UserError(f"--lut {path}: not a lookup table (arrays nested too deeply to read)") from None
     try:
+        if isinstance(data, dict) and data.get("kind") == "plan":
+            return PlanLookupTable.from_json(data)
         return LookupTable.from_json(data)
     except ModelError as exc:
         raise UserError(f"--lut {path}: {exc}") from None

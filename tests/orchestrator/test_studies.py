@@ -199,7 +199,8 @@ def test_c_header_compiles_and_agrees(lut_16_19, tmp_path):
 
 
 def test_run_with_lookup_table(tmp_path, capsys):
-    assert main(["lut", "--out", str(tmp_path / "t.json"), "--samples", "300", "--json"]) == 0
+    table = str(tmp_path / "t.json")
+    assert main(["lut", "--measure", "16", "--update", "19", "--out", table, "--samples", "300", "--json"]) == 0
     capsys.readouterr()
     assert (tmp_path / "t.h").is_file()
     assert main(["run", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "r.rrd"), "--json"]) == 0
@@ -207,17 +208,114 @@ def test_run_with_lookup_table(tmp_path, capsys):
     assert out["update_times"] == [19] and out["ip_solved"] == 0  # no online integer program
     assert main(["run", "paper-tmsu-high", "--lut", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "x.rrd")]) == 2
     err = capsys.readouterr().err
-    assert "a lookup table is for a plan with one measurement, and paper-tmsu-high measures at" in err
+    assert "a one-measurement table, and paper-tmsu-high measures at [17, 23]" in err
 
 
-def test_a_plan_with_two_measurements_gets_no_lookup_table(tmp_path, capsys):
-    """A table stores the tails after one measurement from the nominal prior; for a plan that
-    measures twice it would drop what the first measurement said (issue 22: a DC-motor table
-    for 24 ignored 13, cost 6.1 against 2.33), so lut refuses it and writes nothing."""
-    code = main(["lut", "paper-tmsu", "--measure", "18", "--update", "24", "--out", str(tmp_path / "t.json")])
-    err = capsys.readouterr().err
-    assert code == 2 and "a lookup table is for a plan with one measurement" in err
-    assert not (tmp_path / "t.json").exists() and not (tmp_path / "t.h").exists()
+def test_a_plan_with_two_measurements_gets_a_table_per_update(tmp_path, capsys):
+    """A one-measurement table dropped what the first of two measurements said (issue 22: a
+    DC-motor table for 24 ignored 13, cost 6.1 against 2.33). Now each update of the plan has
+    its own table of stored tails, keyed by the measurements before it; run --lut refuses
+    tables of another plan; --measure/--update, which do not apply, are refused."""
+    table = tmp_path / "t.json"
+    assert main(["lut", "paper-tmtu-high", "--samples", "300", "--out", str(table), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["measurement_times"] == [17, 23] and [t["update_step"] for t in out["tables"]] == [17, 23]
+    assert [t["measured_before"] for t in out["tables"]] == [[17], [17, 23]]
+    assert all(0.9 < t["coverage"] <= 1.0 for t in out["tables"]) and (tmp_path / "t.h").is_file()
+    assert main(["run", "paper-tmtu-high", "--plant", "discrete", "--lut", str(table), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["ip_solved"] == 0
+    assert main(["run", "paper-tmsu-high", "--lut", str(table), "--rrd", str(tmp_path / "x.rrd")]) == 2
+    assert "the tables are for measurements at [17, 23] and updates at [17, 23]" in capsys.readouterr().err
+    code = main(["lut", "paper-tmsu", "--measure", "18", "--update", "24", "--out", str(tmp_path / "u.json")])
+    assert code == 2 and "leave out --measure and --update" in capsys.readouterr().err
+    assert not (tmp_path / "u.json").exists()
+
+
+def test_a_plans_tables_make_the_online_decisions_wherever_they_store_the_optimum():
+    """On paper-tmtu-high (measure at 17 and 23, update at both), 200 runs of the design
+    model: wherever every update's exact optimum is among the stored tails, the table's run
+    applies the same bits as the online solves; how often that holds is what `lut` reports
+    as coverage (within Monte Carlo error)."""
+    from onoff_cosim.controller.lut import build_plan_table
+    from onoff_cosim.controller.online import OnlineController
+    from onoff_cosim.orchestrator.config.plans import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+
+    scenario = load_scenario("paper-tmtu-high")
+    model, p = scenario.model, scenario_plan(scenario)
+    times, updates = p.measurement_times, p.updates.times
+    lut = build_plan_table(model, p.open_loop.bits, times, updates, samples=1000, seed=3)
+    exact = OnlineController(model, p.open_loop.bits, times, updates)
+    stored = OnlineController(model, p.open_loop.bits, times, updates, lut=lut)
+    covered = 0
+    for seed in range(200):
+        d = draw_noise(model, np.random.default_rng([seed, 99]))
+        online, tails = _design_run(model, exact, d)
+        table_bits, _ = _design_run(model, stored, d)
+        hit = all(t.stores(tails[t.update_step][None, :])[0] for t in lut.tables)
+        covered += hit
+        if hit:
+            assert np.array_equal(online, table_bits), seed
+    coverage = float(np.prod([t.coverage for t in lut.tables]))
+    assert covered >= 180 and abs(covered / 200 - coverage) < 0.05, (covered, coverage)
+
+
+def test_a_plans_c_header_compiles_and_chooses_as_python(tmp_path):
+    """The header of a plan's tables, compiled with gcc, picks the same stored tail as Python
+    for the same (float-rounded) arrays, at both updates of paper-tmtu-high."""
+    from onoff_cosim.controller.lut import build_plan_table
+    from onoff_cosim.controller.tails import tail_solver
+    from onoff_cosim.orchestrator.config.plans import scenario_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+
+    scenario = load_scenario("paper-tmtu-high")
+    model, p = scenario.model, scenario_plan(scenario)
+    lut = build_plan_table(model, p.open_loop.bits, p.measurement_times, p.updates.times, samples=300)
+    (tmp_path / "onoff_lut.h").write_text(lut.to_c_header(model))
+    body = "".join(
+        f"  if (j == {j}) {{ n = ONOFF_LUT_{j}_SEQUENCES; bits = ONOFF_LUT_{j}_BITS; seq = onoff_lut_{j}_sequences;"
+        f" G = &onoff_lut_{j}_G[0][0]; M = &onoff_lut_{j}_M[0][0]; c = onoff_lut_{j}_c; }}\n"
+        for j in range(len(lut.tables))
+    )
+    (tmp_path / "main.c").write_text(
+        '#include <stdio.h>\n#include <stdlib.h>\n#include "onoff_lut.h"\n#define S ONOFF_LUT_STATES\n'
+        "int main(int argc, char **argv) {\n  int j = atoi(argv[1]), n = 0, bits = 0; const uint64_t *seq = 0;\n"
+        "  const float *G = 0, *M = 0, *c = 0; double x[S], r[S];\n"
+        + body
+        + "  for (int i = 0; i < S; i++) x[i] = strtod(argv[2 + i], NULL);\n"
+        "  for (int k = 0; k < S; k++) { r[k] = c[k]; for (int i = 0; i < S; i++) r[k] += M[k * S + i] * x[i]; }\n"
+        "  int best = 0; double least = 1e300;\n"
+        "  for (int s = 0; s < n; s++) { double cost = 0;\n"
+        "    for (int k = 0; k < S; k++) { double e = -r[k];\n"
+        "      for (int i = 0; i < bits; i++) if ((seq[s] >> i) & 1) e += G[i * S + k];\n"
+        "      cost += e * e; }\n"
+        "    if (cost < least) { least = cost; best = s; } }\n"
+        '  printf("%d\\n", best);\n  return 0;\n}\n'
+    )
+    exe = tmp_path / "choose"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-o", str(exe), str(tmp_path / "main.c")], check=True)
+    solver, rng = tail_solver(model), np.random.default_rng(5)
+    for j, table in enumerate(lut.tables):
+        M, c = (np.float32(a).astype(float) for a in solver.target_map(table.update_step))
+        G = np.float32(solver.columns(table.update_step)).astype(float)
+        for x in model.x0 + rng.normal(scale=[0.02, 30.0], size=(20, model.n_states)):
+            want = int(np.argmin(np.sum((table.sequences @ G - (M @ x + c)) ** 2, axis=1)))
+            got = subprocess.run([str(exe), str(j), *[f"{v:.17g}" for v in x]], capture_output=True, text=True)
+            assert int(got.stdout) == want, (j, x)
+
+
+def _design_run(model, ctrl, d):
+    """One closed loop on the design model: the applied bits and the tails solved at updates."""
+    x, bits, tails = np.array(d.x0, dtype=float), [], {}
+    w, v = d.w.reshape(model.N, -1), d.v.reshape(model.N, -1)
+    ctrl.reset()
+    for k in range(model.N):
+        act = ctrl.step(k, x @ model.C.T + v[k] if ctrl.measures(k) else None)
+        if act.tail is not None:
+            tails[k] = np.asarray(act.tail.bits, dtype=np.int8)
+        bits.append(act.bit)
+        x = model.step(x, model.levels[act.bit]) + w[k] @ model.Bw.T
+    return np.array(bits), tails
 
 
 def test_a_lookup_table_may_update_at_its_measurement(tmp_path, capsys):
