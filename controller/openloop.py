@@ -12,7 +12,7 @@ from ._jit import njit
 from ._tail_exact import SEARCH_TIME_LIMIT
 from .model import DesignModel, ModelError
 from .objective import open_loop_covariance
-from .switching import switch_ons, switching_energy, transitions
+from .switching import Actuation, switch_ons, transitions
 from .tails import tail_solver
 
 __all__ = ["OpenLoopPlan", "default_gap", "nominal_trajectory", "open_loop_from_bits", "open_loop_plan"]
@@ -61,8 +61,9 @@ def _penalized_start(n, r):
 
 
 @njit()
-def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bits, best_bits, f, i):
-    """Min ||G'b - r||^2 + rho * transitions(b) over b in {0,1}^n, u(-1) = 0, resumable.
+def _penalized_search(G, rho, on_mode, dirs, lo, hi, gap, budget, resid, trans, state, bits, best_bits, f, i):
+    """Min ||G'b - r||^2 + rho * transitions(b) over b in {0,1}^n, u(-1) = 0, resumable
+    (with ``on_mode``, rho * the ON inputs instead: an actuator that draws a power while ON).
 
     Depth-first over all inputs in time order; a node is pruned when its
     transitions so far times rho plus the squared distance from its residual to
@@ -95,7 +96,7 @@ def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bi
         state[level] += 1
         for c in range(d):
             resid[level + 1, c] = resid[level, c] - bit * G[level, c]
-        trans[level + 1] = trans[level] + (1 if bit != prev else 0)
+        trans[level + 1] = trans[level] + (bit if on_mode else (1 if bit != prev else 0))
         bound = _tail_exact._lower_bound_sq(resid[level + 1], dirs, lo, hi, level + 1) + rho * trans[level + 1]
         if bound >= best:
             continue
@@ -109,7 +110,7 @@ def _penalized_search(G, rho, dirs, lo, hi, gap, budget, resid, trans, state, bi
 
 
 @njit()
-def _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, level):
+def _penalized_open_bound(G, rho, on_mode, dirs, lo, hi, resid, trans, state, bits, level):
     """The least bound over the nodes a stopped :func:`_penalized_search` has not explored."""
     out = np.inf
     q = np.empty(resid.shape[1])
@@ -122,14 +123,17 @@ def _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, level
             bit = 1 - prev
             for c in range(q.shape[0]):
                 q[c] = resid[lvl, c] - bit * G[lvl, c]
-            b = _tail_exact._lower_bound_sq(q, dirs, lo, hi, lvl + 1) + rho * (trans[lvl] + 1)
+            step = bit if on_mode else 1
+            b = _tail_exact._lower_bound_sq(q, dirs, lo, hi, lvl + 1) + rho * (trans[lvl] + step)
             out = min(out, b)
         elif state[lvl] == 0:
             out = min(out, _tail_exact._lower_bound_sq(resid[lvl], dirs, lo, hi, lvl) + rho * trans[lvl])
     return out
 
 
-def _penalized(G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0) -> _tail_exact.Certificate:
+def _penalized(
+    G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0, on_mode: bool = False
+) -> _tail_exact.Certificate:
     """Eq. (23)'s search in compiled slices (Ctrl-C between them), with its certificate."""
     t0 = perf_counter()
     dirs = _tail_exact.bound_directions(G)
@@ -137,10 +141,10 @@ def _penalized(G, r, rho, *, gap: float, time_limit: float, slice_steps: int = 0
     st = _penalized_start(G.shape[0], r)
     resid, trans, state, bits, best_bits, f, i = st
     bound, status = _tail_exact.run_in_slices(
-        lambda: _penalized_search(G, rho, dirs, lo, hi, gap, slice_steps or _tail_exact.SLICE_STEPS, *st),
+        lambda: _penalized_search(G, rho, on_mode, dirs, lo, hi, gap, slice_steps or _tail_exact.SLICE_STEPS, *st),
         f,
         time_limit=time_limit,
-        open_bound=lambda: _penalized_open_bound(G, rho, dirs, lo, hi, resid, trans, state, bits, int(i[0])),
+        open_bound=lambda: _penalized_open_bound(G, rho, on_mode, dirs, lo, hi, resid, trans, state, bits, int(i[0])),
     )
     return _tail_exact.Certificate(best_bits.copy(), float(f[0]), bound, 0, perf_counter() - t0, status, gap)
 
@@ -168,13 +172,15 @@ def open_loop_plan(
     C_act: float = 1e-9,
     gap: float | None = None,
     time_limit: float = SEARCH_TIME_LIMIT,
+    actuation: Actuation | None = None,
 ) -> OpenLoopPlan:
     r"""Step 1: the optimal open-loop sequence from the mean initial state, with a certificate.
 
     Eq. (17): :math:`\min_u \|\sum_i A^{N-1-i} B u(i) - x_d\|^2_W` (from x(0) = x0,
     the mean). With ``energy_weight`` :math:`\lambda > 0`, eq. (23) is added:
     :math:`\lambda J_C`, :math:`J_C = \frac12 C_\mathrm{act} u_\max^2
-    \sum_k (u(k) - u(k-1))^2`, in cost units per joule.
+    \sum_k (u(k) - u(k-1))^2`, in cost units per joule. An ``actuation`` that draws
+    a power while ON (:class:`.switching.Actuation`) weights its ON-time energy instead.
 
     The search (:mod:`._tail_exact`, branch and bound) stops once the best sequence is
     proven within ``gap`` of the optimum (absolute, default :func:`default_gap`; 0 asks
@@ -190,7 +196,8 @@ def open_loop_plan(
         raise ModelError("time_limit", f"must be a positive number of seconds, got {time_limit!r}")
     gap = default_gap(model) if gap is None else _tail_exact._check_gap(gap)
     solver = tail_solver(model)
-    rho = energy_weight * switching_energy(C_act, model.levels)
+    act = actuation or Actuation("capacitive", C_act, levels=model.levels, Ts=model.Ts)
+    rho = energy_weight * act.unit_J
     if rho == 0.0:
         cert = solver.single_kernel(0).search(solver.target(model.x0, 0), gap=gap, time_limit=time_limit)
     else:
@@ -198,8 +205,8 @@ def open_loop_plan(
         r = _tail_exact.checked("target", solver.target(model.x0, 0), ndim=1, width=G.shape[1])
         if not (np.isfinite(rho) and rho <= _tail_exact.LIMIT):
             raise ModelError("energy_weight", f"energy_weight x switching energy = {rho:g} is out of range")
-        cert = _penalized(G, r, rho, gap=gap, time_limit=time_limit)
-    plan = open_loop_from_bits(model, cert.bits, energy_weight=energy_weight, C_act=C_act, method="exact")
+        cert = _penalized(G, r, rho, gap=gap, time_limit=time_limit, on_mode=act.kind == "power")
+    plan = open_loop_from_bits(model, cert.bits, energy_weight=energy_weight, actuation=act, method="exact")
     return replace(
         plan,
         proven_optimal=cert.status == "optimal",
@@ -213,7 +220,13 @@ def open_loop_plan(
 
 
 def open_loop_from_bits(
-    model: DesignModel, bits, *, energy_weight: float = 0.0, C_act: float = 1e-9, method: str = "given"
+    model: DesignModel,
+    bits,
+    *,
+    energy_weight: float = 0.0,
+    C_act: float = 1e-9,
+    method: str = "given",
+    actuation: Actuation | None = None,
 ) -> OpenLoopPlan:
     """An :class:`OpenLoopPlan` for a given sequence (the optimum of eq. 17 when ``method="exact"``)."""
     bits = np.asarray(bits, dtype=np.int8)
@@ -221,7 +234,8 @@ def open_loop_from_bits(
         raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1")
     xN = model.free_response(model.x0, 0) + model.input_columns().T @ bits
     nominal = float(model.weighted_cost(xN - model.xd))
-    per_transition = switching_energy(C_act, model.levels)
+    act = actuation or Actuation("capacitive", C_act, levels=model.levels, Ts=model.Ts)
+    energy_J = act.unit_J * act.penalty_units(bits)  # eq. (23)'s J_C, or the ON-time energy
     n_trans = transitions(bits)
     return OpenLoopPlan(
         bits=bits,
@@ -230,12 +244,12 @@ def open_loop_from_bits(
         expected_cost=nominal + float(np.trace(model.W @ open_loop_covariance(model))),
         switches=switch_ons(bits),
         transitions=n_trans,
-        switching_energy_J=per_transition * n_trans,
+        switching_energy_J=energy_J,
         energy_weight=float(energy_weight),
-        objective=nominal + energy_weight * per_transition * n_trans,
+        objective=nominal + energy_weight * energy_J,
         method=method,
         proven_optimal=method == "exact",
-        lower_bound=nominal + energy_weight * per_transition * n_trans if method == "exact" else None,
+        lower_bound=nominal + energy_weight * energy_J if method == "exact" else None,
         proven=method == "exact",
         status="optimal" if method == "exact" else method,  # "given", or "closed-loop" (beyond.py)
     )

@@ -16,6 +16,7 @@ from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .model import DesignModel, ModelError
 from .objective import ScheduleResult, reduced_objective, schedule_measurements, shift_earlier
 from .openloop import OpenLoopPlan, open_loop_plan
+from .switching import Actuation
 from .updates import NO_UPDATE, UpdatePlan, all_updates, multiple_updates, single_update
 
 __all__ = ["OBJECTIVES", "POLICIES", "Plan", "PlanningSettings", "Sensing", "plan"]
@@ -85,6 +86,12 @@ class PlanningSettings:
     C_act: float = 1e-9
     open_loop_gap: float | None = None
     time_limit: float = SEARCH_TIME_LIMIT
+    actuation: str = "capacitive"
+    actuator_power: float = 0.0
+
+    def actuation_of(self, model: DesignModel) -> Actuation:
+        """How this plan counts the actuator's energy (:class:`.switching.Actuation`)."""
+        return Actuation(self.actuation, self.C_act, self.actuator_power, tuple(model.levels), model.Ts)
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -102,6 +109,7 @@ class PlanningSettings:
             raise ModelError("open_loop_gap", f"must be >= 0 (0: the exact optimum), got {gap}")
         if not _number("time_limit", self.time_limit) > 0:
             raise ModelError("time_limit", f"must be a positive number of seconds, got {self.time_limit}")
+        Actuation(self.actuation, self.C_act, _number("actuator_power", self.actuator_power))  # its own checks
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -203,7 +211,11 @@ def plan(
 def _open_loop(model: DesignModel, s: PlanningSettings) -> OpenLoopPlan:
     """Step 1 with the settings' energy weight (eq. 23) and search bounds."""
     return open_loop_plan(
-        model, energy_weight=s.energy_weight, C_act=s.C_act, gap=s.open_loop_gap, time_limit=s.time_limit
+        model,
+        energy_weight=s.energy_weight,
+        gap=s.open_loop_gap,
+        time_limit=s.time_limit,
+        actuation=s.actuation_of(model),
     )
 
 
@@ -233,7 +245,8 @@ def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSe
     sequence and the schedule result."""
     from .openloop import open_loop_from_bits
 
-    ol = open_loop_from_bits(model, cl.bits, energy_weight=s.energy_weight, C_act=s.C_act, method="closed-loop")
+    act = s.actuation_of(model)
+    ol = open_loop_from_bits(model, cl.bits, energy_weight=s.energy_weight, actuation=act, method="closed-loop")
     ol = replace(ol, solve_time=cl.nominal_s)  # the time choosing it, for the closed-loop cost
     message = f"closed-loop objective: {cl.search}; predicted {cl.expected_cost:.6g} +- {cl.stderr:.2g}"
     return ol, ScheduleResult(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ["StatusLine", "error", "info", "note", "warn"]
+__all__ = ["StatusLine", "error", "format_energy", "info", "note", "warn"]
 
 
 def info(message: str) -> None:
@@ -61,3 +61,12 @@ class StatusLine:
             sys.stderr.write("\n")
             sys.stderr.flush()
             self._shown = False
+
+
+def format_energy(joules: float) -> str:
+    """An energy in the unit that reads best (nJ, uJ, mJ or J), three significant digits:
+    a piezo's 200 nJ and a motor's 2.8 J in the same sentence."""
+    for unit, scale in (("J", 1.0), ("mJ", 1e-3), ("uJ", 1e-6)):
+        if abs(joules) >= scale:
+            return f"{joules / scale:.3g} {unit}"
+    return f"{joules / 1e-9:.3g} nJ"

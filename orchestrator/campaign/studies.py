@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import combinations
 
 import numpy as np
@@ -173,35 +173,38 @@ def _mean_cost(cost: np.ndarray) -> dict:
     return {"mean_cost": mean, "stderr": stderr}
 
 
-def _energy_aware_rows(model, weights, draws, *, samples, C_act, policy) -> list[dict]:
-    """Eq. (23) for each weight: the plan's switches and nominal error, and the closed loop
-    with one measurement built on it."""
-    per_switch = switching_energy(C_act, model.levels)
+def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSettings, policy) -> list[dict]:
+    """Eq. (23) for each weight: the energy-aware open loop's switches and nominal error, and
+    the closed loop with one measurement on that nominal sequence, its measurement and
+    update times planned for ``settings.objective`` (the user's, not always the paper's)."""
+    act = settings.actuation_of(model)
     rows = []
     for lam in weights:
-        ol = open_loop_plan(model, energy_weight=lam, C_act=C_act)
-        settings = PlanningSettings(objective="paper", energy_weight=lam, C_act=C_act, samples=min(samples, 1000))
-        p = plan(model, Sensing(1, update_policy=policy), settings)
+        ol = open_loop_plan(model, energy_weight=lam, actuation=act)
+        weighted = replace(settings, energy_weight=lam, samples=min(samples, 1000))
+        p = plan(model, Sensing(1, update_policy=policy), weighted)
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
         ons = switch_ons(res.bits)
         rows.append(
             {
                 "energy_weight": lam,
+                "objective": settings.objective,
                 "open_loop_switches": ol.switches,
                 "open_loop_transitions": ol.transitions,
+                "open_loop_actuator_J": float(act.energy(ol.bits)),
                 "nominal_cost": ol.nominal_cost,
                 **_mean_cost(res.cost),
                 "mean_switches": float(ons.mean()),
-                "mean_actuator_J": float(ons.mean() * per_switch),
+                "mean_actuator_J": float(np.mean(act.energy(res.bits))),
             }
         )
     return rows
 
 
-def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, policy, objective) -> list[dict]:
+def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, policy, objective) -> list[dict]:
     """For a = 0, 1, ... measurements: the expected error against the energy of a motion,
     each a planned with ``objective`` (its nominal sequence too, for the closed-loop one)."""
-    per_switch = switching_energy(C_act, model.levels)
+    act = settings.actuation_of(model)
     base = open_loop_plan(model).bits
     rows = []
     for a in measurements:
@@ -210,7 +213,7 @@ def _sensing_rows(model, measurements, draws, *, samples, C_act, sensor_J, polic
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws)
-        actuator = float(switch_ons(res.bits).mean() * per_switch)
+        actuator = float(np.mean(act.energy(res.bits)))
         rows.append(
             {
                 "measurements": a,
@@ -242,6 +245,8 @@ def energy_tradeoff(
     sensor_J: float = 5e-7,
     policy: str = "auto",
     objective: str = "closed-loop",
+    settings: PlanningSettings | None = None,
+    table_objective: str = "paper",
 ) -> dict:
     """Two studies of energy.
 
@@ -251,17 +256,25 @@ def energy_tradeoff(
       6 switchings down to 2 for about 5 % more error).
     * Beyond the paper, which left sensor energy out of its objective: for a = 0..5
       measurements, the expected error against the total energy of a motion
-      (sensor samples plus actuator charging, 1/2 C V^2 per OFF-to-ON switch), each
+      (sensor samples plus the actuator's, by ``settings``' actuation: 1/2 C V^2 per
+      OFF-to-ON switch by default, or a power while ON), each
       planned for ``objective`` (default the closed-loop cost, so that a measurement
       more never costs error; the reduced objective's times did: 363.7 at a = 4 against
       334.4 at a = 3).
     Monte Carlo on the design model with common draws.
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    kw = dict(samples=samples, C_act=C_act, policy=policy)
+    settings = settings or PlanningSettings(C_act=C_act)
+    table = replace(settings, objective=table_objective)
+    kw = dict(samples=samples, policy=policy)
+    act = settings.actuation_of(model)
     return {
-        "open_loop_energy": _energy_aware_rows(model, weights, draws, **kw),
-        "sensing_energy": _sensing_rows(model, measurements, draws, sensor_J=sensor_J, objective=objective, **kw),
-        "per_switch_J": switching_energy(C_act, model.levels),
+        "open_loop_energy": _energy_aware_rows(model, weights, draws, settings=table, **kw),
+        "sensing_energy": _sensing_rows(
+            model, measurements, draws, sensor_J=sensor_J, objective=objective, settings=settings, **kw
+        ),
+        "actuation": act.kind,
+        "actuator_unit_J": act.unit_J,  # a switch-on's (capacitive) or an ON period's (power)
+        "per_switch_J": switching_energy(settings.C_act, model.levels),
         "samples": samples,
     }

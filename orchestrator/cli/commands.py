@@ -480,9 +480,10 @@ def cmd_energy(args) -> int:
         measurements=range(args.max_measurements + 1),
         samples=args.samples,
         seed=args.seed,
-        C_act=scenario.planning.C_act,
         sensor_J=scenario.sensing.energy_per_sample,
         objective=args.objective or "closed-loop",  # the study compares a = 0..5 for what a run achieves
+        settings=scenario.planning,  # C_act, the actuation and its power
+        table_objective=args.objective or scenario.planning.objective,  # eq. (23)'s table: the user's
     )
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
     return 0

@@ -5,7 +5,10 @@ from __future__ import annotations
 import sys
 
 from ..jsonout import dumps
-from ..notes import info  # noqa: F401 (the commands print their progress through render.info)
+from ..notes import (
+    format_energy,
+    info,  # noqa: F401 (the commands print their progress through render.info)
+)
 
 __all__ = [
     "emit_json",
@@ -76,7 +79,7 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     proven = "" if result.tail_proven else "  (a tail was NOT proven optimal)"
     print(f"updates           {tuple(result.update_times)}{proven}")
     print(f"switches          {result.switches}")
-    print(f"energy            sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ")
+    print(f"energy            sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)}")
     if rrd is not None:
         print(f"recording         {rrd}  (open with: rerun {rrd})")
         print(f"time series       {table}")
@@ -170,18 +173,25 @@ def print_plan_lut(out: dict) -> None:
 
 
 def print_energy(res: dict) -> None:
-    print("energy-aware open loop (eq. 23), one measurement:")
-    print("  weight    switches  nominal    mean cost        closed-loop switches")
-    for r in res["open_loop_energy"]:
+    rows = res["open_loop_energy"]
+    objective = rows[0]["objective"] if rows else ""
+    how = "1/2 C V^2 per switch-on" if res.get("actuation", "capacitive") == "capacitive" else "power while ON"
+    print(f"actuator energy counted as {how} ({format_energy(res.get('actuator_unit_J', 0.0))} each)")
+    print(f"energy-aware open loop (eq. 23), one measurement, times for the {objective} objective:")
+    print("  weight    switches  actuator   nominal    mean cost        closed-loop switches, actuator")
+    for r in rows:
         print(
-            f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  {r['nominal_cost']:8.3g}  "
-            f"{r['mean_cost']:8.1f} +- {r['stderr']:5.1f}  {r['mean_switches']:6.2f}"
+            f"  {r['energy_weight']:8.0e}  {r['open_loop_switches']:>8}  "
+            f"{format_energy(r['open_loop_actuator_J']):>9}  "
+            f"{r['nominal_cost']:8.3g}  {r['mean_cost']:8.4g} +- {r['stderr']:<7.3g}  {r['mean_switches']:6.2f}, "
+            f"{format_energy(r['mean_actuator_J'])}"
         )
     print("energy of a motion against error:")
-    print("  a  total nJ  mean cost")
+    print("  a  sensor      actuator    total       mean cost")
     for r in res["sensing_energy"]:
         mark = "  (Pareto)" if r["pareto_optimal"] else ""
-        print(f"  {r['measurements']}  {r['total_J'] * 1e9:8.0f}  {r['mean_cost']:8.1f} +- {r['stderr']:.1f}{mark}")
+        energies = "  ".join(f"{format_energy(r[k]):<10}" for k in ("sensor_J", "actuator_J", "total_J"))
+        print(f"  {r['measurements']}  {energies}  {r['mean_cost']:8.4g} +- {r['stderr']:.3g}{mark}")
 
 
 def model_toml(result, out: dict, name: str, plant_map) -> str:

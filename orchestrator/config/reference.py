@@ -72,6 +72,10 @@ MEANING: dict[str, dict[str, str]] = {
         "C_act": "the actuator's capacitance for the switching energy 1/2 C V^2 per switch [F]",
         "open_loop_gap": "absolute optimality gap of the open-loop search; default: 1e-9 x trace(W P_N)",
         "time_limit": "seconds each planning search may take before it stops with its best so far",
+        "actuation": "how the actuator's energy is counted: \"capacitive\" (1/2 C_act V^2 per switch-on, the "
+        "paper's piezo) or \"power\" (actuator_power while ON: a motor, a heater); [plant.map] energy, "
+        "an FMU's own counter, overrides it in runs",
+        "actuator_power": "the actuator's power while ON [W], with actuation = \"power\"",
     },
     "plant": {
         "fmu": "the plant: a .fmu file, a model source folder, or builtin:NAME (paths relative to this file)",

@@ -14,6 +14,7 @@ from onoff_cosim.plant_fmu import atomic_path, atomic_paths
 from ..config.scenario import Scenario
 from ..errors import UserError
 from ..jsonout import dumps
+from ..notes import format_energy
 from ..sim.master import RunResult
 from .blueprints import COLORS, run_blueprint
 
@@ -114,7 +115,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         f"| measurements | {list(result.measurement_times)} |",
         f"| updates | {list(result.update_times)} |",
         f"| switches | {result.switches} |",
-        f"| energy | sensor {result.sensor_J * 1e9:.0f} nJ, actuator {result.actuator_J * 1e9:.0f} nJ |",
+        f"| energy | sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)} |",
     ]
     noise = fmu.get("plant_noise") or {}
     if noise.get("disturbance") == "none":

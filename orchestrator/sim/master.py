@@ -18,7 +18,7 @@ from onoff_cosim.controller.noise import NoiseDraws, draw_noise
 from onoff_cosim.controller.online import ControlStep, OnlineController
 from onoff_cosim.controller.openloop import nominal_trajectory
 from onoff_cosim.controller.planning import Plan
-from onoff_cosim.controller.switching import switch_ons, switching_energy
+from onoff_cosim.controller.switching import switch_ons
 from onoff_cosim.plant_fmu import FMUStepError, release_unpacked, unpack_fmu
 
 from ..config.scenario import Scenario
@@ -159,7 +159,7 @@ class CoSimulation:
         draws = draw_noise(self.model, np.random.default_rng(seed))
         sc = self.scenario
         runlog = (
-            RunLog(sc.sensing.energy_per_sample, sc.planning.C_act, self.model.levels, Ts=self.model.Ts)
+            RunLog(sc.sensing.energy_per_sample, sc.planning.actuation_of(self.model), Ts=self.model.Ts)
             if log
             else None
         )
@@ -171,7 +171,7 @@ class CoSimulation:
         applied[: len(steps)] = [s.bit for s in steps]
         counters, failure = outcome.counters, outcome.failure
         switches = counters.switches if counters.switches is not None else switch_ons(applied)
-        charged = switching_energy(sc.planning.C_act, model.levels, float(switch_ons(applied)))
+        charged = float(sc.planning.actuation_of(model).energy(applied))
         final, cost = outcome.final_state, None
         if final is not None:
             with np.errstate(over="ignore", invalid="ignore"):

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from onoff_cosim.controller.online import ControlStep
-from onoff_cosim.controller.switching import switch_ons, switching_energy
+from onoff_cosim.controller.switching import Actuation
 
 from .plant import Period
 
@@ -51,13 +51,13 @@ class TailUpdate(NamedTuple):
 class RunLog(RunObserver):
     """Everything a run produced, as lists, for the recording and the Parquet file.
 
-    ``sensor_J`` prices a sample; ``C_act`` and ``levels`` price a charging of the actuator
-    (eq. 23). The cumulative actuator energy is the plant's own counter where it has one.
+    ``sensor_J`` prices a sample; ``actuation`` the actuator's use (a charging per switch,
+    eq. 23, or a power while ON). The cumulative actuator energy is the plant's own counter
+    where it has one.
     """
 
     sensor_J: float = 0.0
-    C_act: float = 0.0
-    levels: tuple = (0.0, 1.0)
+    actuation: Actuation = Actuation(C_act=0.0)
     fine_time: list = field(default_factory=list)  # s, after each fine step
     fine_state: list = field(default_factory=list)  # plant state outputs at fine steps
     fine_w: list = field(default_factory=list)  # disturbance voltage held over each fine step
@@ -99,8 +99,8 @@ class RunLog(RunObserver):
         self._fine(period)
         self.sensor_energy.append(len(self.sample_step) * self.sensor_J)
         own = period.energy_J if period is not None else None
-        if own is None:  # the plant keeps no count: 1/2 C V^2 per OFF-to-ON switch so far
-            own = switching_energy(self.C_act, self.levels, float(switch_ons(self.command)))
+        if own is None:  # the plant keeps no count: what the actuation model says of the inputs so far
+            own = float(self.actuation.energy(self.command))
         self.actuator_energy.append(own)
 
     def failed(self, k: int, partial: Period | None) -> None:

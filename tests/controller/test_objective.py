@@ -135,3 +135,37 @@ def test_schedule_errors(leg):
         schedule_measurements(leg, 1, method="greedy")
     with pytest.raises(ModelError, match="only 2 allowed steps"):
         schedule_measurements(leg, 3, allowed=(1, 2))
+
+
+def test_power_actuation_counts_on_time_and_capacitive_counts_charges():
+    """A motor draws its power while ON; the paper's piezo is charged at each switch-on."""
+    from onoff_cosim.controller.switching import Actuation
+
+    bits = [0, 1, 1, 0, 1, 0]
+    motor = Actuation("power", power=24.0, levels=(0.0, 12.0), Ts=0.01)
+    assert motor.energy(bits) == pytest.approx(3 * 24.0 * 0.01, rel=1e-15)
+    piezo = Actuation("capacitive", C_act=1e-9, levels=(0.0, 20.0))
+    assert piezo.energy(bits) == pytest.approx(2 * 0.5 * 1e-9 * 20.0**2, rel=1e-15)
+    with pytest.raises(ModelError, match="actuator_power"):
+        Actuation("power", power=0.0)
+
+
+@pytest.mark.parametrize("weight", [0.0, 3e6, 1e7, 1e8])
+def test_eq23_with_a_power_actuator_is_the_enumerated_optimum(paper_model, weight):
+    """Eq. (23) with the ON-time energy of a power-drawing actuator: the search's sequence is
+    the least of J + weight * P Ts * (ON periods) over all 2^12 sequences."""
+    import itertools
+
+    from onoff_cosim.controller.openloop import open_loop_from_bits, open_loop_plan
+    from onoff_cosim.controller.switching import Actuation
+
+    model = paper_model(N=12)
+    act = Actuation("power", power=0.05, levels=model.levels, Ts=model.Ts)
+    plan = open_loop_plan(model, energy_weight=weight, actuation=act, gap=0.0)
+    every = [
+        open_loop_from_bits(model, np.array(b), energy_weight=weight, actuation=act).objective
+        for b in itertools.product((0, 1), repeat=model.N)
+    ]
+    assert plan.objective == pytest.approx(min(every), rel=1e-9, abs=1e-12)
+    if weight >= 1e7:  # 50 and 500 per ON period of 5 uJ: the weight buys less ON-time
+        assert plan.bits.sum() < open_loop_plan(model, actuation=act).bits.sum()

@@ -650,3 +650,21 @@ def test_the_wall_time_of_a_resumed_campaign_is_the_total(tmp_path):
     summary = again.summary()
     assert summary["wall_s"] == pytest.approx(100.0 + summary["wall_s_this_run"]) and summary["wall_s_this_run"] < 100
     assert json.loads((out / "summary.json").read_text())["wall_s"] == summary["wall_s"]
+
+
+def test_the_energy_study_plans_for_the_chosen_objective_and_counts_power(tmp_path, capsys):
+    """The eq. (23) table planned with the paper objective whatever --objective said; the
+    actuator energy was always 1/2 C V^2 a switch (576 nJ for a motor that spent 2.8 J)."""
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+    path = tmp_path / "motor.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[planning]\nactuation = "power"\nactuator_power = 2.0\n')
+    argv = ["energy", str(path), "--weights", "0", "--max-measurements", "1", "--samples", "200", "--json"]
+    assert main([*argv, "--objective", "closed-loop"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert [r["objective"] for r in res["open_loop_energy"]] == ["closed-loop"]
+    assert res["actuation"] == "power" and res["actuator_unit_J"] == pytest.approx(2.0 * 1e-4, rel=1e-12)
+    on_periods = int(open_loop_plan(load_scenario(path).model).bits.sum())  # weight 0: the plain open loop
+    assert res["open_loop_energy"][0]["open_loop_actuator_J"] == pytest.approx(2e-4 * on_periods, rel=1e-12)
+    assert main(["energy", str(path), "--weights", "0", "--max-measurements", "1", "--samples", "200"]) == 0
+    text = capsys.readouterr().out
+    assert "power while ON (200 uJ each)" in text and "times for the paper objective" in text
