@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ["StatusLine", "error", "format_energy", "info", "note", "warn"]
+__all__ = ["StatusLine", "energy_unit", "error", "format_energy", "info", "note", "warn"]
 
 
 def info(message: str) -> None:
@@ -63,10 +63,16 @@ class StatusLine:
             self._shown = False
 
 
+_ENERGY_UNITS = (("GJ", 1e9), ("MJ", 1e6), ("kJ", 1e3), ("J", 1.0), ("mJ", 1e-3), ("uJ", 1e-6), ("nJ", 1e-9))
+
+
+def energy_unit(joules: float) -> tuple[str, float]:
+    """The unit an energy reads best in, nJ to GJ, and its size in joules."""
+    return next(((u, s) for u, s in _ENERGY_UNITS if abs(joules) >= s), _ENERGY_UNITS[-1])
+
+
 def format_energy(joules: float) -> str:
-    """An energy in the unit that reads best (nJ, uJ, mJ or J), three significant digits:
-    a piezo's 200 nJ and a motor's 2.8 J in the same sentence."""
-    for unit, scale in (("J", 1.0), ("mJ", 1e-3), ("uJ", 1e-6)):
-        if abs(joules) >= scale:
-            return f"{joules / scale:.3g} {unit}"
-    return f"{joules / 1e-9:.3g} nJ"
+    """An energy in the unit that reads best (nJ to GJ), three significant digits: a piezo's
+    200 nJ, a motor's 2.8 J and a heater's 1.6 MJ in the same sentence."""
+    unit, scale = energy_unit(joules)
+    return f"{joules / scale:.3g} {unit}"

@@ -29,10 +29,10 @@ def _state_view(rrb, s: str, *, unit: str | None):
     return rrb.TimeSeriesView(origin="/", name=title, contents=contents)
 
 
-def run_blueprint(state_names, units: dict | None = None):
+def run_blueprint(state_names, units: dict | None = None, *, energy_unit: str = "nJ"):
     """Two tabs. ``run`` (on ``sim_time``): each state with the estimate's band, the
     nominal, the target and the samples; the applied voltage and disturbance as step
-    signals at the fine step; the command in its own small panel; energy in nJ and the
+    signals at the fine step; the command in its own small panel; energy (in ``energy_unit``) and the
     tail solve time in µs, each with its own axis; the run summary and the events.
     ``control steps``: the estimates, command and events, for the ``step`` timeline."""
     import rerun.blueprint as rrb
@@ -46,7 +46,7 @@ def run_blueprint(state_names, units: dict | None = None):
         axis_y=rrb.ScalarAxis(range=(-0.1, 1.1), zoom_lock=True),
     )
     volts = rrb.TimeSeriesView(origin="/", name="voltage [V]", contents=["input/voltage", "disturbance/**"])
-    energy = rrb.TimeSeriesView(origin="/", name="energy [nJ]", contents=["energy/**"])
+    energy = rrb.TimeSeriesView(origin="/", name=f"energy [{energy_unit}]", contents=["energy/**"])
     solver = rrb.TimeSeriesView(origin="/", name="tail solve time [µs]", contents=["solver/tail_solve_time_us"])
     side = rrb.Vertical(
         rrb.TextDocumentView(origin="summary", name="run summary"),

@@ -14,7 +14,7 @@ from onoff_cosim.plant_fmu import atomic_path, atomic_paths
 from ..config.scenario import Scenario
 from ..errors import UserError
 from ..jsonout import dumps
-from ..notes import format_energy
+from ..notes import energy_unit, format_energy
 from ..sim.master import RunResult
 from .blueprints import COLORS, run_blueprint
 
@@ -160,10 +160,17 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
     series.style("input/command", "command", "command", step=True)
     series.style("input/voltage", "applied voltage", "voltage", step=True)
     series.style("disturbance/w", "disturbance", "disturbance", step=True)
-    series.style("energy/sensor_nJ", "sensor", "sensor_energy", step=True)
-    series.style("energy/actuator_nJ", "actuator", "actuator_energy", step=True)
+    unit = _energy_unit(result)
+    series.style(f"energy/sensor_{unit}", "sensor", "sensor_energy", step=True)
+    series.style(f"energy/actuator_{unit}", "actuator", "actuator_energy", step=True)
     series.style("solver/tail_solve_time_us", "tail solve", "solver", points=True)
     series.style("solver/tail_cost", "predicted tail cost", "solver", points=True)
+
+
+def _energy_unit(result: RunResult) -> str:
+    """The unit of the run's energy series (``energy/sensor_nJ`` for the paper's leg, ``_J``
+    for a motor, ``_MJ`` for a heater): that of its larger total."""
+    return energy_unit(max(result.sensor_J, result.actuator_J))[0]
 
 
 def _log_fine(series: _Series, log, names, Ts: float) -> None:
@@ -198,8 +205,9 @@ def _log_steps(series: _Series, result: RunResult, model, names, measured_names)
     for i, s in enumerate(measured_names):
         series.send(f"sensor/{s}", ks * Ts, ks, ys[:, i])
     done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
-    series.send("energy/sensor_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) * 1e9)
-    series.send("energy/actuator_nJ", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) * 1e9)
+    unit, scale = energy_unit(max(result.sensor_J, result.actuator_J))
+    series.send(f"energy/sensor_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) / scale)
+    series.send(f"energy/actuator_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) / scale)
     if log.updates:
         ku = np.array([u.k for u in log.updates], dtype=np.int64)
         series.send("solver/tail_solve_time_us", ku * Ts, ku, [u.solve_s * 1e6 for u in log.updates])
@@ -271,7 +279,7 @@ def _record(open_sink, scenario: Scenario, result: RunResult, *, fmu_identity=No
 
     names = tuple(scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    open_sink(rec, run_blueprint(names, result.units))
+    open_sink(rec, run_blueprint(names, result.units, energy_unit=_energy_unit(result)))
     series = _Series(rec)
     _log_static(rec, scenario, result, names, fmu_identity, run_id)
     _log_fine(series, result.log, names, scenario.model.Ts)

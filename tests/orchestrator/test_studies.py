@@ -668,3 +668,21 @@ def test_the_energy_study_plans_for_the_chosen_objective_and_counts_power(tmp_pa
     assert main(["energy", str(path), "--weights", "0", "--max-measurements", "1", "--samples", "200"]) == 0
     text = capsys.readouterr().out
     assert "power while ON (200 uJ each)" in text and "times for the paper objective" in text
+
+
+def test_a_runs_energy_is_recorded_in_its_own_unit(tmp_path, capsys):
+    """A 2 W actuator ON for a few 100 us periods spends millijoules: the recording's energy
+    series and panel are in mJ (the leg's stay in nJ), and `run` prints them so."""
+    from onoff_cosim.orchestrator.record.run import entity_row_counts
+
+    path = tmp_path / "motor.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n[planning]\nactuation = "power"\nactuator_power = 2.0\n')
+    rrd = tmp_path / "m.rrd"
+    assert main(["run", str(path), "--plant", "discrete", "--rrd", str(rrd), "--json"]) == 0
+    import pyarrow.parquet as pq
+
+    out = json.loads(capsys.readouterr().out)
+    on = int(np.sum(pq.read_table(rrd.with_suffix(".parquet")).column("command").to_numpy()))
+    rows = entity_row_counts(rrd)
+    assert rows["/energy/actuator_mJ"] == rows["/energy/sensor_mJ"] == 25 and "/energy/actuator_nJ" not in rows
+    assert out["energy"]["actuator_J"] == pytest.approx(2.0 * 1e-4 * on, rel=1e-12) and 1e-3 <= 2e-4 * on < 1
