@@ -168,9 +168,10 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
 
 
 def _energy_unit(result: RunResult) -> str:
-    """The unit of the run's energy series (``energy/sensor_nJ`` for the paper's leg, ``_J``
-    for a motor, ``_MJ`` for a heater): that of its larger total."""
-    return energy_unit(max(result.sensor_J, result.actuator_J))[0]
+    """The unit of the run's energy series: the one in which its larger total reads 1 to
+    1000 thousand (``energy/sensor_nJ`` for the paper's leg at 1600 nJ, ``_mJ`` for a motor
+    of 3 J, ``_kJ`` for a heater of 1.6 MJ)."""
+    return energy_unit(max(result.sensor_J, result.actuator_J) / 1000)[0]
 
 
 def _log_fine(series: _Series, log, names, Ts: float) -> None:
@@ -205,7 +206,7 @@ def _log_steps(series: _Series, result: RunResult, model, names, measured_names)
     for i, s in enumerate(measured_names):
         series.send(f"sensor/{s}", ks * Ts, ks, ys[:, i])
     done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
-    unit, scale = energy_unit(max(result.sensor_J, result.actuator_J))
+    unit, scale = energy_unit(max(result.sensor_J, result.actuator_J) / 1000)
     series.send(f"energy/sensor_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) / scale)
     series.send(f"energy/actuator_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) / scale)
     if log.updates:

@@ -672,7 +672,7 @@ def test_the_energy_study_plans_for_the_chosen_objective_and_counts_power(tmp_pa
 
 def test_a_runs_energy_is_recorded_in_its_own_unit(tmp_path, capsys):
     """A 2 W actuator ON for a few 100 us periods spends millijoules: the recording's energy
-    series and panel are in mJ (the leg's stay in nJ), and `run` prints them so."""
+    series and panel are in uJ (2600 uJ; the leg's stay in nJ)."""
     from onoff_cosim.orchestrator.record.run import entity_row_counts
 
     path = tmp_path / "motor.toml"
@@ -684,5 +684,5 @@ def test_a_runs_energy_is_recorded_in_its_own_unit(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     on = int(np.sum(pq.read_table(rrd.with_suffix(".parquet")).column("command").to_numpy()))
     rows = entity_row_counts(rrd)
-    assert rows["/energy/actuator_mJ"] == rows["/energy/sensor_mJ"] == 25 and "/energy/actuator_nJ" not in rows
+    assert rows["/energy/actuator_uJ"] == rows["/energy/sensor_uJ"] == 25 and "/energy/actuator_nJ" not in rows
     assert out["energy"]["actuator_J"] == pytest.approx(2.0 * 1e-4 * on, rel=1e-12) and 1e-3 <= 2e-4 * on < 1
