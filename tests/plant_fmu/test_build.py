@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -64,3 +65,62 @@ def test_missing_compiler_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setattr(build_module.shutil, "which", lambda name: real_which(name) if name == "cmake" else None)
     with pytest.raises(FMUBuildError, match="No C compiler was found.*apt-get install gcc"):
         build_fmu(builtin_source_dir("PiezoLeg"), tmp_path / "x.fmu")
+
+
+#: The order of a model description's elements in the standards' schemas (FMI 2.0.4 and 3.0
+#: text: the XSD's sequence lets FMI 2.0 put ModelExchange after CoSimulation, but FMI
+#: Library, and so libcosim, OMSimulator and PyFMI, then skip the model-exchange interface).
+_ORDER = {
+    2: (
+        "ModelExchange",
+        "CoSimulation",
+        "UnitDefinitions",
+        "TypeDefinitions",
+        "LogCategories",
+        "DefaultExperiment",
+        "VendorAnnotations",
+        "ModelVariables",
+        "ModelStructure",
+    ),
+    3: (
+        "ModelExchange",
+        "CoSimulation",
+        "ScheduledExecution",
+        "UnitDefinitions",
+        "TypeDefinitions",
+        "LogCategories",
+        "DefaultExperiment",
+        "VendorAnnotations",
+        "ModelVariables",
+        "ModelStructure",
+    ),
+}
+
+
+def _every_model_folder():
+    from onoff_cosim.plant_fmu import builtin_models
+
+    root = Path(__file__).resolve().parents[2]
+    folders = [builtin_source_dir(name) for name in builtin_models()]
+    folders += [root / "models" / "fmus" / "PiezoLegRC", *sorted((root / "tests" / "fmus").iterdir())]
+    return [
+        (f, v) for f in folders for v in (2, 3) if (f / ("fmi3" if v == 3 else "") / "modelDescription.xml").is_file()
+    ]
+
+
+@pytest.mark.parametrize(("folder", "version"), _every_model_folder(), ids=lambda x: getattr(x, "name", str(x)))
+def test_every_fmu_we_build_follows_the_schemas_element_order(folder, version):
+    """Every FMU the project builds: its description validates against FMPy's copy of the
+    FMI schema, and its elements come in the standard's order."""
+    import fmpy
+    from lxml import etree
+
+    fmu = ensure_built(folder, fmi_version=version)
+    with zipfile.ZipFile(fmu) as zf:
+        root = etree.fromstring(zf.read("modelDescription.xml"))
+    schema = Path(fmpy.__file__).parent / "schema" / f"fmi{version}" / f"fmi{version}ModelDescription.xsd"
+    xsd = etree.XMLSchema(etree.parse(str(schema)))
+    assert xsd.validate(root), xsd.error_log
+    order = [child.tag for child in root if isinstance(child.tag, str)]
+    ranks = [_ORDER[version].index(tag) for tag in order]
+    assert ranks == sorted(ranks), f"{folder.name} FMI {version}.0: {order}"

@@ -8,19 +8,19 @@
   variableNamingConvention="flat"
   numberOfEventIndicators="0">
 
-  <CoSimulation
-    modelIdentifier="PiezoLeg"
-    canHandleVariableCommunicationStepSize="true"
-    canGetAndSetFMUstate="true"
-    canNotUseMemoryManagementFunctions="true">
-  </CoSimulation>
-
   <ModelExchange
     modelIdentifier="PiezoLeg"
     completedIntegratorStepNotNeeded="true"
     canGetAndSetFMUstate="true"
     canNotUseMemoryManagementFunctions="true">
   </ModelExchange>
+
+  <CoSimulation
+    modelIdentifier="PiezoLeg"
+    canHandleVariableCommunicationStepSize="true"
+    canGetAndSetFMUstate="true"
+    canNotUseMemoryManagementFunctions="true">
+  </CoSimulation>
 
   <UnitDefinitions>
     <Unit name="s"><BaseUnit s="1"/></Unit>

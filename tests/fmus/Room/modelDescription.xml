@@ -7,8 +7,8 @@
   generationTool="onoff-cosim tests"
   variableNamingConvention="flat"
   numberOfEventIndicators="0">
-  <CoSimulation modelIdentifier="Room" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true"/>
   <ModelExchange modelIdentifier="Room" completedIntegratorStepNotNeeded="true" canGetAndSetFMUstate="true"/>
+  <CoSimulation modelIdentifier="Room" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUstate="true"/>
   <DefaultExperiment startTime="0" stopTime="2400" stepSize="6"/>
   <ModelVariables>
     <ScalarVariable name="time" valueReference="0" causality="independent" variability="continuous"><Real/></ScalarVariable>
