@@ -171,6 +171,13 @@ def _check_plan_out(path: Path) -> None:
     check_writable(path)
 
 
+def _check_samples(scenario, flag: str, samples: int) -> None:
+    """A study's Monte Carlo on the design model must fit in memory (before any planning)."""
+    from ..config.limits import check_monte_carlo
+
+    check_monte_carlo(scenario.model, samples, f"{flag} {samples}", f"ask for fewer ({flag})")
+
+
 def _with_lut(lut, path: str, scenario, p):
     """The plan with its updates the lookup table's, if the table fits the plan: a plan's
     tables (any measurements) must match its times exactly; the paper's one-measurement
@@ -364,6 +371,8 @@ def cmd_bruteforce(args) -> int:
         raise UserError("bruteforce needs at least one measurement")
     if args.check_samples == 1 or args.check_samples < 0:
         raise UserError(f"--check-samples must be 0 (no check) or at least 2, got {args.check_samples}")
+    _check_samples(scenario, "--samples", args.samples)
+    _check_samples(scenario, "--check-samples", args.check_samples)
     multiple = scenario.sensing.update_policy != "single" and a > 1
     p = _plan_for(args, scenario, a, seed=args.seed)
     bits = p.open_loop.bits
@@ -409,6 +418,7 @@ def cmd_lut(args) -> int:
 
     scenario = _scenario(args)
     check_writable(Path(args.out))
+    _check_samples(scenario, "--samples", args.samples)
     p = _plan_for(args, scenario)
     if len(p.measurement_times) == 1:
         return _paper_lut(args, scenario, p)
@@ -474,6 +484,7 @@ def cmd_energy(args) -> int:
     from ..campaign.studies import energy_tradeoff
 
     scenario = _scenario(args)
+    _check_samples(scenario, "--samples", args.samples)
     res = energy_tradeoff(
         scenario.model,
         weights=tuple(args.weights),

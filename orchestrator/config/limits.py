@@ -8,7 +8,15 @@ from pathlib import Path
 
 from ..errors import UserError
 
-__all__ = ["MAX_TEXT_BYTES", "check_memory", "format_bytes", "parse_bytes", "physical_memory", "read_bounded"]
+__all__ = [
+    "MAX_TEXT_BYTES",
+    "check_memory",
+    "check_monte_carlo",
+    "format_bytes",
+    "parse_bytes",
+    "physical_memory",
+    "read_bounded",
+]
 
 #: The largest scenario, plan or lookup-table file read (a table of 2^20 sequences is ~ 60 MiB).
 MAX_TEXT_BYTES = 256 << 20
@@ -88,3 +96,10 @@ def parse_bytes(value) -> int:
     except (ValueError, KeyError):
         pass
     raise ValueError(f'must be a size: bytes, "512 MiB", "2 GB" or "50%" of this machine\'s memory, got {value!r}')
+
+
+def check_monte_carlo(model, samples: int, what: str, hint: str) -> None:
+    """A Monte Carlo on the design model holds its draws and trajectories (a few numbers a
+    sample, state and step: x(0), w, v, states and estimates): refused before it is drawn."""
+    n, m, p = model.n_states, model.Bw.shape[1], model.n_outputs
+    check_memory(8 * 4 * samples * (model.N * (m + p + 2 * n) + n), what, hint)

@@ -29,7 +29,7 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
-from .limits import check_memory, parse_bytes, read_bounded
+from .limits import check_memory, check_monte_carlo, parse_bytes, read_bounded
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -364,10 +364,10 @@ def _check_sizes(src, model: DesignModel, planning: PlanningSettings) -> None:
     """The horizon's tables (A^0..A^N and the covariances, a few n x n matrices a step) and
     Step 3's Monte Carlo (draws and trajectories, a few numbers a sample, state and step) must
     fit in memory; refused before anything is allocated, naming the key."""
-    n, m, p = model.n_states, model.Bw.shape[1], model.n_outputs
+    n = model.n_states
     check_memory(8 * 8 * (model.N + 1) * n * n, f"{src}: [task] N = {model.N}", "choose a shorter horizon")
-    need = 8 * 4 * planning.samples * (model.N * (m + p + 2 * n) + n)
-    check_memory(need, f"{src}: [planning] samples = {planning.samples}", "ask for fewer samples")
+    what = f"{src}: [planning] samples = {planning.samples}"
+    check_monte_carlo(model, planning.samples, what, "ask for fewer samples")
 
 
 def _sensing(src, data: dict, model: DesignModel) -> Sensing:

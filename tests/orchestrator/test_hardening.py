@@ -46,6 +46,10 @@ CASES = [
     (["schedule", "levels.toml"], "[input] levels: must be at most 1e100 in magnitude"),
     (["run", "tolerance.toml"], "[plant] tolerance: must be a relative tolerance from 1e-14"),  # was exit 3
     (["build-fmu", "--out", "/proc/x.fmu"], "/proc/x.fmu: cannot write in /proc"),  # named the temporary
+    (["lut", "--samples", "1000000000000"], "--samples 1000000000000: needs about"),  # a traceback before
+    (["bruteforce", "paper-smsu", "--samples", "1000000000000"], "--samples 1000000000000: needs about"),
+    (["bruteforce", "paper-smsu", "--check-samples", "1000000000000"], "--check-samples 1000000000000: needs"),
+    (["energy", "--samples", "1000000000000"], "--samples 1000000000000: needs about"),
     (["run", "--plant", "discrete", "--seed", "-1"], "argument --seed: -1 is less than 0"),
     (["identify", "paper-smsu", "--levels", "a,b"], "argument --levels: 'a,b' is not a comma-separated list"),
     (["identify", "paper-smsu", "--levels", "0,20"], "--levels are for a bare FMU"),
