@@ -391,9 +391,12 @@ def cmd_bruteforce(args) -> int:
 def cmd_reproduce(args) -> int:
     from ..paper.reproduce import reproduce
 
+    leg = load_scenario("paper-smsu")  # every reproduced scenario has its size (N = 25, two states)
     for name in ("samples", "grid_samples", "check_samples", "fresh_samples"):
+        flag = f"--{name.replace('_', '-')}"
         if getattr(args, name) < 2:
-            raise UserError(f"--{name.replace('_', '-')} must be at least 2 (a standard error needs two samples)")
+            raise UserError(f"{flag} must be at least 2 (a standard error needs two samples)")
+        _check_samples(leg, flag, getattr(args, name))
     res = reproduce(
         args.out,
         samples=args.samples,
@@ -485,6 +488,8 @@ def cmd_energy(args) -> int:
 
     scenario = _scenario(args)
     _check_samples(scenario, "--samples", args.samples)
+    if args.max_measurements > scenario.model.N:
+        raise UserError(f"--max-measurements {args.max_measurements}: {scenario.name} has {scenario.model.N} steps")
     res = energy_tradeoff(
         scenario.model,
         weights=tuple(args.weights),
