@@ -57,7 +57,7 @@ def test_the_orchestrator_is_split_by_role():
     flat = {p.name for p in (ROOT / "orchestrator").glob("*.py")}
     assert flat == {"__init__.py", "__main__.py", "errors.py", "jsonout.py", "notes.py"}
     roles = {p.parent.name for p in (ROOT / "orchestrator").glob("*/__init__.py")}
-    assert roles == {"config", "sim", "campaign", "record", "paper", "cli"}
+    assert roles == {"config", "sim", "campaign", "record", "paper", "cli", "export"}
 
 
 def test_a_relative_import_resolves_to_its_package(tmp_path):

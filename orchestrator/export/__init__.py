@@ -1,0 +1,1 @@
+"""The planned controller for the robot: C99 sources with no heap (issue 21)."""
