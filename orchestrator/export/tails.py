@@ -26,27 +26,36 @@ CSRC = Path(__file__).resolve().parent / "csrc"
 #: The flags the exported sources compile with, warnings as errors (issue 21).
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2")
 
-#: The compile-time sizes of ``onoff_tail_work`` (``onoff_tail.h``).
-MAX_INPUTS, MAX_STATES, MAX_DIRS = 64, 8, 128
+#: The compile-time sizes of ``onoff_tail_work`` and its table (``onoff_tail.h``).
+MAX_INPUTS, MAX_STATES, MAX_DIRS, MAX_TABLE_BITS = 64, 8, 128, 12
 
 
-def tail_tables(model: DesignModel, Tu: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -> tuple:
     """The tables of the tail from ``Tu``: the weighted input columns G (one row per input),
-    the bound directions and the zonotope supports lo, hi of inputs l.. along each."""
+    the bound directions, the zonotope supports lo, hi of inputs l.. along each, and the
+    subset sums of the last ``table_bits`` inputs sorted by their first coordinate with
+    their codes (the meet in the middle of :mod:`onoff_cosim.controller._tail_exact`)."""
     G = np.ascontiguousarray(tail_solver(model).columns(Tu), dtype=float)
     dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+    m = min(table_bits, G.shape[0])
+    sums, codes = _tail_exact.enumerate_sums(G[G.shape[0] - m :])
+    order = np.argsort(sums[:, 0], kind="stable")
+    sums, codes = np.ascontiguousarray(sums[order]), np.ascontiguousarray(codes[order], dtype=np.uint32)
+    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, codes
 
 
-def build_tail_library(out_dir: str | Path) -> Path:
+def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) -> Path:
     """``libonoff_tail.so`` in ``out_dir``, compiled from the exported sources with
-    :data:`C_FLAGS` (and ``-shared -fPIC``); a compiler's refusal is a :class:`UserError`."""
+    :data:`C_FLAGS` (and ``-shared -fPIC``), its table of at most ``table_bits`` inputs (a
+    device keeps it small; the host can afford numba's 20); a compiler's refusal is a
+    :class:`UserError`."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         raise UserError("no C compiler (gcc or cc) on PATH: install one to build the exported controller")
-    out = Path(out_dir) / "libonoff_tail.so"
-    command = [cc, *C_FLAGS, "-shared", "-fPIC", "-o", str(out), str(CSRC / "onoff_tail.c")]
+    out = Path(out_dir) / f"libonoff_tail{table_bits}.so"
+    command = [cc, *C_FLAGS, f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}", "-shared", "-fPIC", "-o", str(out)]
+    command.append(str(CSRC / "onoff_tail.c"))
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
         raise UserError(f"the exported tail solver did not compile:\n{proc.stderr.strip()}")
@@ -67,18 +76,22 @@ class _Work(ctypes.Structure):
 class CTailSolver:
     """The C tail solver of a compiled library, called on a model's tables (checks, bench)."""
 
-    def __init__(self, library: str | Path, model: DesignModel):
-        self.model, self._lib = model, ctypes.CDLL(str(library))
+    def __init__(self, library: str | Path, model: DesignModel, table_bits: int = MAX_TABLE_BITS):
+        self.model, self._lib, self.table_bits = model, ctypes.CDLL(str(library)), table_bits
         self._lib.onoff_tail_solve.restype = ctypes.c_double
         self._tables: dict[int, tuple] = {}
         self._work = _Work()
 
     def solve(self, xhat, Tu: int) -> tuple[np.ndarray, float, int]:
         """The optimal tail from ``Tu`` for the estimate, its cost, and the nodes visited."""
+        return self.solve_target(tail_solver(self.model).target(np.asarray(xhat, dtype=float), Tu), Tu)
+
+    def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
+        """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
         if Tu not in self._tables:
-            self._tables[Tu] = tail_tables(self.model, Tu)
-        G, dirs, lo, hi = self._tables[Tu]
-        r = np.ascontiguousarray(tail_solver(self.model).target(np.asarray(xhat, dtype=float), Tu), dtype=float)
+            self._tables[Tu] = tail_tables(self.model, Tu, self.table_bits)
+        G, dirs, lo, hi, m, sums, codes = self._tables[Tu]
+        r = np.ascontiguousarray(r, dtype=float)
         bits = np.zeros(G.shape[0], dtype=np.uint8)
         ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
         cost = self._lib.onoff_tail_solve(
@@ -90,6 +103,9 @@ class CTailSolver:
             ptr(dirs),
             ptr(lo),
             ptr(hi),
+            m,
+            ptr(sums),
+            ptr(codes),
             ctypes.byref(self._work),
             ptr(bits),
         )

@@ -12,22 +12,22 @@ from onoff_cosim.controller.tails import tail_solver
 from onoff_cosim.orchestrator.export.tails import CTailSolver, build_tail_library
 
 
-@pytest.fixture(scope="module")
-def library(tmp_path_factory):
-    return build_tail_library(tmp_path_factory.mktemp("ctail"))  # -std=c99 -Wall -Wextra -Werror -pedantic
+@pytest.fixture(scope="module", params=[12, 20], ids=["device-table", "host-table"])
+def library(request, tmp_path_factory):
+    """Compiled with -std=c99 -Wall -Wextra -Werror -pedantic -O2, a table of 12 inputs (a
+    device's) or 20 (numba's: 2^20 codes, which a 16-bit code would have wrapped)."""
+    return build_tail_library(tmp_path_factory.mktemp("ctail"), request.param), request.param
 
 
 @pytest.mark.parametrize("n_inputs", [9, 16, 25])
 def test_the_c_tail_is_the_python_exact_tail(library, paper_model, n_inputs):
-    """On estimates spread over the leg's reachable range (200; 30 at n = 25, where the C
-    search without the meet-in-the-middle table takes 0.1 s a tail), the C tail from N - n
-    equals the Python exact solver's: the same cost to 1e-12 relative and the same bits."""
+    """On 200 estimates spread over the leg's reachable range, the C tail from N - n equals
+    the Python exact solver's: the same cost to 1e-12 relative and the same bits."""
     model = paper_model()
     Tu = model.N - n_inputs
-    c, py = CTailSolver(library, model), tail_solver(model)
+    c, py = CTailSolver(*library[:1], model, library[1]), tail_solver(model)
     rng = np.random.default_rng(n_inputs)
-    count = 30 if n_inputs > 20 else 200
-    xs = model.x0 + rng.normal(size=(count, 2)) * np.sqrt(np.diag(model.P0)) * 3
+    xs = model.x0 + rng.normal(size=(200, 2)) * np.sqrt(np.diag(model.P0)) * 3
     for x in xs:
         bits, cost, _ = c.solve(x, Tu)
         want = py.solve(x, Tu)
@@ -38,7 +38,7 @@ def test_the_c_tail_is_the_python_exact_tail(library, paper_model, n_inputs):
 def test_the_c_tail_is_the_enumerated_optimum(library, paper_model):
     """Short tails of a random two-state model against all 2^12 sequences."""
     model = paper_model(N=12)
-    c, solver = CTailSolver(library, model), tail_solver(model)
+    c, solver = CTailSolver(*library[:1], model, library[1]), tail_solver(model)
     every = np.array(list(itertools.product((0, 1), repeat=12)), dtype=float)
     G = solver.columns(0)
     rng = np.random.default_rng(1)

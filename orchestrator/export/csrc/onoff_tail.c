@@ -18,18 +18,47 @@ static double lower_bound_sq(const double *q, int states, int dirs_count, const 
     return bound * bound;
 }
 
+/* The nearest table entry to q better than *best: its index, or -1 (see onoff_tail.h). */
+static long nearest_sum(const double *sums, long entries, int states, const double *q, double *best) {
+    long lo = 0, hi = entries, j, found = -1;
+    int c;
+    while (lo < hi) { /* the first entry whose first coordinate is >= q[0] */
+        long mid = (lo + hi) / 2;
+        if (sums[mid * states] < q[0])
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    for (j = lo; j < entries; j++) {
+        double gap = sums[j * states] - q[0], dist = 0.0;
+        if (gap > 0.0 && gap * gap >= *best) break;
+        for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
+        if (dist < *best) *best = dist, found = j;
+    }
+    for (j = lo - 1; j >= 0; j--) {
+        double gap = q[0] - sums[j * states], dist = 0.0;
+        if (gap > 0.0 && gap * gap >= *best) break;
+        for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
+        if (dist < *best) *best = dist, found = j;
+    }
+    return found;
+}
+
 static void child(const onoff_tail_work *w, const double *G, int states, int level, int bit, double *out) {
     int c;
     for (c = 0; c < states; c++) out[c] = w->resid[level][c] - (bit ? G[level * states + c] : 0.0);
 }
 
 double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
-                        const double *dirs, const double *lo, const double *hi, onoff_tail_work *w,
+                        const double *dirs, const double *lo, const double *hi, int table_bits,
+                        const double *sums, const uint32_t *codes, onoff_tail_work *w,
                         unsigned char *best_bits) {
     double best = DBL_MAX;
-    int level = 0, c, i;
+    int level = 0, c, i, head = inputs - table_bits;
+    long entries = 1L << table_bits;
     if (inputs < 0 || inputs > ONOFF_TAIL_MAX_INPUTS || states < 1 || states > ONOFF_TAIL_MAX_STATES ||
-        dirs_count < 0 || dirs_count > ONOFF_TAIL_MAX_DIRS)
+        dirs_count < 0 || dirs_count > ONOFF_TAIL_MAX_DIRS || table_bits < 0 ||
+        table_bits > ONOFF_TAIL_MAX_TABLE_BITS || head < 0)
         return -1.0;
     for (c = 0; c < states; c++) w->resid[0][c] = r[c];
     for (i = 0; i < inputs; i++) best_bits[i] = 0;
@@ -39,12 +68,11 @@ double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G,
         int bit;
         double b;
         w->nodes++;
-        if (level == inputs) { /* a leaf: a whole tail */
-            double cost = 0.0;
-            for (c = 0; c < states; c++) cost += w->resid[inputs][c] * w->resid[inputs][c];
-            if (cost < best) {
-                best = cost;
-                for (i = 0; i < inputs; i++) best_bits[i] = w->bits[i];
+        if (level == head) { /* a leaf of the head: the nearest sum of the table's inputs */
+            long j = nearest_sum(sums, entries, states, w->resid[head], &best);
+            if (j >= 0) {
+                for (i = 0; i < head; i++) best_bits[i] = w->bits[i];
+                for (i = 0; i < table_bits; i++) best_bits[head + i] = (unsigned char)((codes[j] >> i) & 1u);
             }
             level--;
             continue;

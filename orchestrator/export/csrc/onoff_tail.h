@@ -4,15 +4,20 @@
  * With the weighted input columns G (one row per tail input, `states` entries each) and the
  * weighted target r of an estimate, the tail b in {0,1}^inputs minimising
  *     || sum_i b_i G[i] - r ||^2
- * is found by depth-first branch and bound over the inputs in time order. A node is pruned
- * when the squared distance from its residual to the zonotope of the inputs still free,
- * bounded below along `dirs_count` directions (the slab bound: lo/hi, one row per level,
- * precomputed by the export), reaches the best tail found. The search visits every node it
- * cannot prune, so the tail it returns is optimal (ties aside: the first found is kept).
+ * is found by meet in the middle: depth-first branch and bound over the first
+ * inputs - table_bits inputs in time order, and at each leaf of that head the nearest of the
+ * 2^table_bits subset sums of the last inputs (a table sorted by its first coordinate, scanned
+ * outwards from the residual's place until the first-coordinate gap alone reaches the best).
+ * A head node is pruned when the squared distance from its residual to the zonotope of the
+ * inputs still free, bounded below along `dirs_count` directions (the slab bound: lo/hi, one
+ * row per level, precomputed by the export), reaches the best tail found. Nothing that could
+ * be better is skipped, so the tail returned is optimal (ties aside: the first found is kept).
  *
  * All state lives in the caller's onoff_tail_work; its size is a compile-time constant. */
 #ifndef ONOFF_TAIL_H
 #define ONOFF_TAIL_H
+
+#include <stdint.h>
 
 #ifndef ONOFF_TAIL_MAX_INPUTS
 #define ONOFF_TAIL_MAX_INPUTS 64
@@ -22,6 +27,9 @@
 #endif
 #ifndef ONOFF_TAIL_MAX_DIRS
 #define ONOFF_TAIL_MAX_DIRS 128
+#endif
+#ifndef ONOFF_TAIL_MAX_TABLE_BITS
+#define ONOFF_TAIL_MAX_TABLE_BITS 12 /* at most 31: a subset's code is a uint32_t */
 #endif
 
 typedef struct {
@@ -34,11 +42,14 @@ typedef struct {
 } onoff_tail_work;
 
 /* G: inputs x states (row-major); r: states; dirs: dirs_count x states; lo, hi:
- * (inputs + 1) x dirs_count, the support of the zonotope of inputs l.. along each direction.
+ * (inputs + 1) x dirs_count, the support of the zonotope of inputs l.. along each direction;
+ * sums: 2^table_bits x states, the subset sums of the last table_bits rows of G sorted by
+ * their first coordinate, and codes their subsets (bit p: row inputs - table_bits + p).
  * Writes the optimal tail to best_bits and returns its cost; -1 if the sizes exceed the
  * compile-time maxima. */
 double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
-                        const double *dirs, const double *lo, const double *hi, onoff_tail_work *w,
+                        const double *dirs, const double *lo, const double *hi, int table_bits,
+                        const double *sums, const uint32_t *codes, onoff_tail_work *w,
                         unsigned char *best_bits);
 
 #endif
