@@ -33,8 +33,9 @@ MAX_INPUTS, MAX_STATES, MAX_DIRS, MAX_TABLE_BITS = 64, 8, 128, 12
 def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -> tuple:
     """The tables of the tail from ``Tu``: the weighted input columns G (one row per input),
     the bound directions, the zonotope supports lo, hi of inputs l.. along each, and the
-    subset sums of the last ``table_bits`` inputs sorted by their first coordinate with
-    their codes (the meet in the middle of :mod:`onoff_cosim.controller._tail_exact`)."""
+    subset sums of the last ``table_bits`` inputs sorted by their first coordinate, the
+    bounding boxes of their blocks and their codes (the meet in the middle of
+    :mod:`onoff_cosim.controller._tail_exact`)."""
     G = np.ascontiguousarray(tail_solver(model).columns(Tu), dtype=float)
     dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
@@ -42,7 +43,9 @@ def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -
     sums, codes = _tail_exact.enumerate_sums(G[G.shape[0] - m :])
     order = np.argsort(sums[:, 0], kind="stable")
     sums, codes = np.ascontiguousarray(sums[order]), np.ascontiguousarray(codes[order], dtype=np.uint32)
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, codes
+    blocks, supers = (_tail_exact._boxes(sums, size) for size in (_tail_exact.BLOCK, 32 * _tail_exact.BLOCK))
+    bmin, bmax = (np.ascontiguousarray(np.vstack([b, s])) for b, s in zip(blocks, supers, strict=True))
+    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, bmin, bmax, codes
 
 
 def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) -> Path:
@@ -79,7 +82,8 @@ class CTailSolver:
     def __init__(self, library: str | Path, model: DesignModel, table_bits: int = MAX_TABLE_BITS):
         self.model, self._lib, self.table_bits = model, ctypes.CDLL(str(library)), table_bits
         self._lib.onoff_tail_solve.restype = ctypes.c_double
-        self._tables: dict[int, tuple] = {}
+        self._calls: dict[int, tuple] = {}
+        self._keep: dict[int, tuple] = {}
         self._work = _Work()
 
     def solve(self, xhat, Tu: int) -> tuple[np.ndarray, float, int]:
@@ -88,27 +92,23 @@ class CTailSolver:
 
     def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
         """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
-        if Tu not in self._tables:
-            self._tables[Tu] = tail_tables(self.model, Tu, self.table_bits)
-        G, dirs, lo, hi, m, sums, codes = self._tables[Tu]
-        r = np.ascontiguousarray(r, dtype=float)
-        bits = np.zeros(G.shape[0], dtype=np.uint8)
-        ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
-        cost = self._lib.onoff_tail_solve(
-            G.shape[0],
-            G.shape[1],
-            dirs.shape[0],
-            ptr(G),
-            ptr(r),
-            ptr(dirs),
-            ptr(lo),
-            ptr(hi),
-            m,
-            ptr(sums),
-            ptr(codes),
-            ctypes.byref(self._work),
-            ptr(bits),
-        )
+        call = self._calls.get(Tu) or self._prepare(Tu)
+        target, bits, args = call
+        target[:] = r
+        cost = self._lib.onoff_tail_solve(*args)
         if cost < 0:
-            raise UserError(f"the tail from {Tu} ({G.shape[0]} inputs, {G.shape[1]} states) exceeds the C sizes")
+            raise UserError(f"the tail from {Tu} ({len(bits)} inputs) exceeds the C solver's compile-time sizes")
         return bits.astype(np.int8), float(cost), int(self._work.nodes)
+
+    def _prepare(self, Tu: int) -> tuple:
+        """The tables of ``Tu`` and the call's arguments, made once (ctypes' own cost is then
+        a few microseconds a solve)."""
+        tables = tail_tables(self.model, Tu, self.table_bits)
+        G, dirs, lo, hi, m, sums, bmin, bmax, codes = tables
+        target, bits = np.zeros(G.shape[1]), np.zeros(G.shape[0], dtype=np.uint8)
+        ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        arrays = (G, target, dirs, lo, hi)
+        args = (G.shape[0], G.shape[1], dirs.shape[0], *map(ptr, arrays), m, *map(ptr, (sums, bmin, bmax, codes)))
+        self._keep[Tu] = (tables, target, bits)  # the arrays the pointers point into
+        self._calls[Tu] = (target, bits, (*args, ctypes.byref(self._work), ptr(bits)))
+        return self._calls[Tu]

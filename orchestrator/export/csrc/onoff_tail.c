@@ -18,10 +18,37 @@ static double lower_bound_sq(const double *q, int states, int dirs_count, const 
     return bound * bound;
 }
 
-/* The nearest table entry to q better than *best: its index, or -1 (see onoff_tail.h). */
-static long nearest_sum(const double *sums, long entries, int states, const double *q, double *best) {
-    long lo = 0, hi = entries, j, found = -1;
+#define ONOFF_TAIL_BLOCK 32 /* entries a bounding box covers (as _tail_exact.BLOCK) */
+#define ONOFF_TAIL_WIDE (8 * ONOFF_TAIL_BLOCK) /* entries scanned one by one before boxes are tried */
+#define ONOFF_TAIL_SPAN (32 * ONOFF_TAIL_BLOCK) /* entries a super-block's box covers (_tail_exact.SUPER) */
+
+/* Squared distance from q to the bounding box of table block b: no entry of it is nearer. */
+static double box_dist2(const double *bmin, const double *bmax, int states, long b, const double *q) {
+    double out = 0.0;
     int c;
+    for (c = 0; c < states; c++) {
+        double g = bmin[b * states + c] - q[c];
+        if (q[c] - bmax[b * states + c] > g) g = q[c] - bmax[b * states + c];
+        if (g > 0.0) out += g * g;
+    }
+    return out;
+}
+
+static double entry_dist2(const double *sums, int states, long j, const double *q) {
+    double dist = 0.0;
+    int c;
+    for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
+    return dist;
+}
+
+/* The nearest table entry to q better than *best: its index, or -1 (see onoff_tail.h).
+ * Outwards from q's place in the first coordinate, each way stopping once the first-coordinate
+ * gap alone reaches the best; past ONOFF_TAIL_WIDE entries a super-block of 1024 entries or
+ * a block of 32 whose bounding box is no nearer than the best is skipped whole (a thin
+ * table, a target outside it). The super-blocks' boxes follow the blocks' in bmin/bmax. */
+static long nearest_sum(const double *sums, const double *bmin, const double *bmax, long entries, int states,
+                        const double *q, double *best) {
+    long lo = 0, hi = entries, j, found = -1, supers = (entries + ONOFF_TAIL_BLOCK - 1) / ONOFF_TAIL_BLOCK;
     while (lo < hi) { /* the first entry whose first coordinate is >= q[0] */
         long mid = (lo + hi) / 2;
         if (sums[mid * states] < q[0])
@@ -29,17 +56,39 @@ static long nearest_sum(const double *sums, long entries, int states, const doub
         else
             hi = mid;
     }
-    for (j = lo; j < entries; j++) {
-        double gap = sums[j * states] - q[0], dist = 0.0;
+    for (j = lo; j < entries;) {
+        double gap = sums[j * states] - q[0], dist;
         if (gap > 0.0 && gap * gap >= *best) break;
-        for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
+        if (j - lo >= ONOFF_TAIL_WIDE && j % ONOFF_TAIL_SPAN == 0 &&
+            box_dist2(bmin, bmax, states, supers + j / ONOFF_TAIL_SPAN, q) >= *best) {
+            j += ONOFF_TAIL_SPAN;
+            continue;
+        }
+        if (j - lo >= ONOFF_TAIL_WIDE && j % ONOFF_TAIL_BLOCK == 0 &&
+            box_dist2(bmin, bmax, states, j / ONOFF_TAIL_BLOCK, q) >= *best) {
+            j += ONOFF_TAIL_BLOCK;
+            continue;
+        }
+        dist = entry_dist2(sums, states, j, q);
         if (dist < *best) *best = dist, found = j;
+        j++;
     }
-    for (j = lo - 1; j >= 0; j--) {
-        double gap = q[0] - sums[j * states], dist = 0.0;
+    for (j = lo - 1; j >= 0;) {
+        double gap = q[0] - sums[j * states], dist;
         if (gap > 0.0 && gap * gap >= *best) break;
-        for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
+        if (lo - j > ONOFF_TAIL_WIDE && j % ONOFF_TAIL_SPAN == ONOFF_TAIL_SPAN - 1 &&
+            box_dist2(bmin, bmax, states, supers + j / ONOFF_TAIL_SPAN, q) >= *best) {
+            j -= ONOFF_TAIL_SPAN;
+            continue;
+        }
+        if (lo - j > ONOFF_TAIL_WIDE && j % ONOFF_TAIL_BLOCK == ONOFF_TAIL_BLOCK - 1 &&
+            box_dist2(bmin, bmax, states, j / ONOFF_TAIL_BLOCK, q) >= *best) {
+            j -= ONOFF_TAIL_BLOCK;
+            continue;
+        }
+        dist = entry_dist2(sums, states, j, q);
         if (dist < *best) *best = dist, found = j;
+        j--;
     }
     return found;
 }
@@ -51,8 +100,8 @@ static void child(const onoff_tail_work *w, const double *G, int states, int lev
 
 double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
                         const double *dirs, const double *lo, const double *hi, int table_bits,
-                        const double *sums, const uint32_t *codes, onoff_tail_work *w,
-                        unsigned char *best_bits) {
+                        const double *sums, const double *bmin, const double *bmax, const uint32_t *codes,
+                        onoff_tail_work *w, unsigned char *best_bits) {
     double best = DBL_MAX;
     int level = 0, c, i, head = inputs - table_bits;
     long entries = 1L << table_bits;
@@ -69,7 +118,7 @@ double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G,
         double b;
         w->nodes++;
         if (level == head) { /* a leaf of the head: the nearest sum of the table's inputs */
-            long j = nearest_sum(sums, entries, states, w->resid[head], &best);
+            long j = nearest_sum(sums, bmin, bmax, entries, states, w->resid[head], &best);
             if (j >= 0) {
                 for (i = 0; i < head; i++) best_bits[i] = w->bits[i];
                 for (i = 0; i < table_bits; i++) best_bits[head + i] = (unsigned char)((codes[j] >> i) & 1u);

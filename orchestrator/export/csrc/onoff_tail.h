@@ -44,12 +44,15 @@ typedef struct {
 /* G: inputs x states (row-major); r: states; dirs: dirs_count x states; lo, hi:
  * (inputs + 1) x dirs_count, the support of the zonotope of inputs l.. along each direction;
  * sums: 2^table_bits x states, the subset sums of the last table_bits rows of G sorted by
- * their first coordinate, and codes their subsets (bit p: row inputs - table_bits + p).
+ * their first coordinate; bmin, bmax: the bounding box of each block of 32 of them, then of
+ * each super-block of 1024 (the last of each padded), (ceil(2^table_bits / 32) +
+ * ceil(2^table_bits / 1024)) x states; codes: the sums' subsets (bit p: row
+ * inputs - table_bits + p).
  * Writes the optimal tail to best_bits and returns its cost; -1 if the sizes exceed the
  * compile-time maxima. */
 double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
                         const double *dirs, const double *lo, const double *hi, int table_bits,
-                        const double *sums, const uint32_t *codes, onoff_tail_work *w,
-                        unsigned char *best_bits);
+                        const double *sums, const double *bmin, const double *bmax, const uint32_t *codes,
+                        onoff_tail_work *w, unsigned char *best_bits);
 
 #endif
