@@ -36,16 +36,31 @@ def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -
     subset sums of the last ``table_bits`` inputs sorted by their first coordinate, the
     bounding boxes of their blocks and their codes (the meet in the middle of
     :mod:`onoff_cosim.controller._tail_exact`)."""
-    G = np.ascontiguousarray(tail_solver(model).columns(Tu), dtype=float)
+    G = np.asarray(tail_solver(model).columns(Tu), dtype=float)
+    m = min(table_bits, G.shape[0])
+    Q = principal_axes(G[G.shape[0] - m :])
+    G = np.ascontiguousarray(G @ Q.T)  # rotated: the table sorts along its widest axis
     dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-    m = min(table_bits, G.shape[0])
     sums, codes = _tail_exact.enumerate_sums(G[G.shape[0] - m :])
     order = np.argsort(sums[:, 0], kind="stable")
     sums, codes = np.ascontiguousarray(sums[order]), np.ascontiguousarray(codes[order], dtype=np.uint32)
     blocks, supers = (_tail_exact._boxes(sums, size) for size in (_tail_exact.BLOCK, 32 * _tail_exact.BLOCK))
     bmin, bmax = (np.ascontiguousarray(np.vstack([b, s])) for b, s in zip(blocks, supers, strict=True))
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, bmin, bmax, codes
+    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, bmin, bmax, codes, Q
+
+
+def principal_axes(rows: np.ndarray) -> np.ndarray:
+    """An orthogonal Q whose first row is the widest axis of the subset sums of ``rows``.
+
+    Distances do not change under Q, so the problem rotated by it has the same optimum; its
+    table, sorted by the first coordinate, then holds the fewest entries in a window of the
+    scan (the leg's weighted columns spread 7.5 times wider along their second axis: a scan
+    along the first read some 29,000 of 2^20 entries a solve)."""
+    if rows.shape[0] == 0:
+        return np.eye(rows.shape[1])
+    _, _, Vt = np.linalg.svd(rows)  # the sums' covariance is rows' rows / 4 (each input 0 or 1)
+    return np.ascontiguousarray(Vt)
 
 
 def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) -> Path:
@@ -93,8 +108,8 @@ class CTailSolver:
     def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
         """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
         call = self._calls.get(Tu) or self._prepare(Tu)
-        target, bits, args = call
-        target[:] = r
+        target, bits, Q, args = call
+        target[:] = Q @ np.asarray(r, dtype=float)  # the target in the tables' rotated axes
         cost = self._lib.onoff_tail_solve(*args)
         if cost < 0:
             raise UserError(f"the tail from {Tu} ({len(bits)} inputs) exceeds the C solver's compile-time sizes")
@@ -104,11 +119,11 @@ class CTailSolver:
         """The tables of ``Tu`` and the call's arguments, made once (ctypes' own cost is then
         a few microseconds a solve)."""
         tables = tail_tables(self.model, Tu, self.table_bits)
-        G, dirs, lo, hi, m, sums, bmin, bmax, codes = tables
+        G, dirs, lo, hi, m, sums, bmin, bmax, codes, Q = tables
         target, bits = np.zeros(G.shape[1]), np.zeros(G.shape[0], dtype=np.uint8)
         ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
         arrays = (G, target, dirs, lo, hi)
         args = (G.shape[0], G.shape[1], dirs.shape[0], *map(ptr, arrays), m, *map(ptr, (sums, bmin, bmax, codes)))
         self._keep[Tu] = (tables, target, bits)  # the arrays the pointers point into
-        self._calls[Tu] = (target, bits, (*args, ctypes.byref(self._work), ptr(bits)))
+        self._calls[Tu] = (target, bits, Q, (*args, ctypes.byref(self._work), ptr(bits)))
         return self._calls[Tu]
