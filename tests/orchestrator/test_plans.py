@@ -143,8 +143,19 @@ def test_the_plan_basis_leaves_out_what_only_the_run_uses(tmp_path):
     assert Path(a.source).parent == tmp_path
 
 
-def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys):
-    """Planning longer than a second shows its steps on stderr; the times it reports are real."""
+def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys, monkeypatch):
+    """Planning longer than a second shows its steps on stderr; the times it reports are real.
+    The status line is made to speak from the start (its first second silent is
+    test_the_status_line_is_silent_when_quick_or_disabled's): whether a step happens to report
+    after the first second depends on the machine's speed that day (a clean-clone CI run
+    planned this with no report after 1 s)."""
+    from onoff_cosim.orchestrator import notes
+
+    init = notes.StatusLine.__init__
+    def speaking(self, label, **kw):
+        init(self, label, **{**kw, "after": 0.0})
+
+    monkeypatch.setattr(notes.StatusLine, "__init__", speaking)
     plan_path = tmp_path / "plan.json"
     argv = ("schedule", "paper-tmsu-high", "--objective", "closed-loop", "--replan", "--out", str(plan_path))
     code, out, err = _run(capsys, *argv)
