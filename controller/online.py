@@ -97,6 +97,9 @@ class OnlineController:
             self._check_lut(lut)
         self.lut = lut
         self.solver = tail_solver(model, time_limit=time_limit)
+        if method == "exact" and batch is None and lut is None:  # a single run: its solves timed alone
+            for k in self.updates:
+                self.solver.prepare(k)
         self.reset()
 
     def _check_lut(self, lut) -> None:

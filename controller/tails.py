@@ -215,6 +215,19 @@ class TailSolver:
             self._kernels[key] = _tail_exact.ExactTailKernel(G, table_columns=SINGLE_TABLE_COLUMNS)
         return self._kernels[key]
 
+    def prepare(self, Tu: int) -> None:
+        """Make the exact solve at ``Tu`` ready before it is needed: its tables built and the
+        compiled kernel loaded (by one solve from x0), which costs a process's first solve
+        0.6-0.9 s; a timed solve then times the solve alone (a run's recording showed its
+        first update as 570,000 us)."""
+        Tu = self._check_Tu(Tu)
+        if Tu >= self.model.N:
+            return
+        if self.tail_gap(Tu) > 0:
+            self.kernel(Tu)
+            return
+        self.solve(self.model.x0, Tu)
+
     def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
         """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
         xhat = _tail_exact.checked("xhat", xhat, ndim=1, width=self.model.n_states)

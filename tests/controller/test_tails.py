@@ -158,3 +158,18 @@ def test_relaxed_bound_is_the_distance_to_the_polygon_and_below_every_tail(rng):
 
 def _enumerated_rows(G, r):
     return np.array([nearest_subset_sum(G, t, method="enumerate")[1] for t in r])
+
+
+def test_a_single_run_controller_prepares_its_update_solves(paper_model):
+    """The exact solve of each update time is made ready when the controller is built, so a
+    run's recorded tail solve time is the solve's (a first solve had carried the 0.6-0.9 s of
+    loading the compiled kernel: 570,000 us in a recording)."""
+    from onoff_cosim.controller.online import OnlineController
+    from onoff_cosim.controller.openloop import open_loop_plan
+
+    model = paper_model()
+    bits = open_loop_plan(model).bits
+    ctrl = OnlineController(model, bits, (16,), (16, 19))
+    assert {16, 19} <= set(ctrl.solver._prepared)
+    batch = OnlineController(paper_model(N=24), bits[:24], (15,), (15,), batch=8)  # a fresh model: no sharing
+    assert 15 not in batch.solver._prepared  # batch runs solve in batches, nothing to prepare
