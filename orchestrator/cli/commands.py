@@ -277,6 +277,8 @@ def _recording_path(path) -> Path:
 
 
 def _check_outputs(args) -> None:
+    if args.bind is not None and not args.serve:
+        raise UserError(f"--bind {args.bind}: the address --serve listens on; add --serve")
     if args.json and args.stdout:
         raise UserError("--stdout sends the recording to standard output, where --json prints; choose one")
 
@@ -301,10 +303,11 @@ def _serve_until_interrupted(args, rrd: Path) -> None:
     from ..record.run import serve_recording
 
     try:
-        proc, url = serve_recording(rrd, bind=args.bind, open_browser=not args.headless)
+        bind = args.bind or "127.0.0.1"
+        proc, url = serve_recording(rrd, bind=bind, open_browser=not args.headless)
     except OSError as exc:
         raise UserError(f"--serve: {exc}; the recording is in {rrd}") from None
-    render.info(f"serving {rrd} to the web viewer at {url} (listening on {args.bind}); Ctrl-C to stop")
+    render.info(f"serving {rrd} to the web viewer at {url} (listening on {bind}); Ctrl-C to stop")
     try:
         proc.wait()
     except KeyboardInterrupt:

@@ -318,7 +318,6 @@ def add_viewer_args(parser) -> None:
     group.add_argument(
         "--bind",
         metavar="ADDRESS",
-        default="127.0.0.1",
         help="with --serve: the address the web viewer listens on (default 127.0.0.1, this machine only; "
         "0.0.0.0 or :: for every interface)",
     )

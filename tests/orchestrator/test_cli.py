@@ -332,7 +332,7 @@ def test_viewer_arguments_are_rerun_script_arguments():
         return {(a.dest, tuple(a.option_strings), type(a).__name__, a.default) for a in p._actions}
 
     ours, theirs = flags(add_viewer_args), flags(rr.script_add_args)
-    extra = {("spawn", ("--spawn",), "_StoreTrueAction", False), ("bind", ("--bind",), "_StoreAction", "127.0.0.1")}
+    extra = {("spawn", ("--spawn",), "_StoreTrueAction", False), ("bind", ("--bind",), "_StoreAction", None)}
     assert ours - theirs == extra and theirs <= ours
     code = "import sys; from onoff_cosim.orchestrator.cli.main import build_parser; build_parser(); print('rerun' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -53,6 +53,7 @@ CASES = [
     (["energy", "--max-measurements", "1000000"], "--max-measurements 1000000: paper-smsu has 25 steps"),
     (["reproduce", "--out", "r", "--grid-samples", "1000000000000"], "--grid-samples 1000000000000: needs"),
     (["reproduce", "--out", "r", "--fresh-samples", "1000000000000"], "--fresh-samples 1000000000000: needs"),
+    (["run", "--plant", "discrete", "--bind", "0.0.0.0"], "--bind 0.0.0.0: the address --serve listens on"),
     (["run", "--plant", "discrete", "--seed", "-1"], "argument --seed: -1 is less than 0"),
     (["identify", "paper-smsu", "--levels", "a,b"], "argument --levels: 'a,b' is not a comma-separated list"),
     (["identify", "paper-smsu", "--levels", "0,20"], "--levels are for a bare FMU"),
