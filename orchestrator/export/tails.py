@@ -42,12 +42,9 @@ def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -
     G = np.ascontiguousarray(G @ Q.T)  # rotated: the table sorts along its widest axis
     dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
     lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-    sums, codes = _tail_exact.enumerate_sums(G[G.shape[0] - m :])
-    order = np.argsort(sums[:, 0], kind="stable")
-    sums, codes = np.ascontiguousarray(sums[order]), np.ascontiguousarray(codes[order], dtype=np.uint32)
-    blocks, supers = (_tail_exact._boxes(sums, size) for size in (_tail_exact.BLOCK, 32 * _tail_exact.BLOCK))
-    bmin, bmax = (np.ascontiguousarray(np.vstack([b, s])) for b, s in zip(blocks, supers, strict=True))
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, sums, bmin, bmax, codes, Q
+    table = _tail_exact.build_table(G[G.shape[0] - m :])  # numba's own: sorted, with its block boxes
+    codes = np.ascontiguousarray(table.codes, dtype=np.uint32)
+    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, table.sums, table.bmin, table.bmax, codes, Q
 
 
 def principal_axes(rows: np.ndarray) -> np.ndarray:
@@ -98,7 +95,6 @@ class CTailSolver:
         self.model, self._lib, self.table_bits = model, ctypes.CDLL(str(library)), table_bits
         self._lib.onoff_tail_solve.restype = ctypes.c_double
         self._calls: dict[int, tuple] = {}
-        self._keep: dict[int, tuple] = {}
         self._work = _Work()
 
     def solve(self, xhat, Tu: int) -> tuple[np.ndarray, float, int]:
@@ -108,7 +104,7 @@ class CTailSolver:
     def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
         """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
         call = self._calls.get(Tu) or self._prepare(Tu)
-        target, bits, Q, args = call
+        target, bits, Q, args, _ = call
         target[:] = Q @ np.asarray(r, dtype=float)  # the target in the tables' rotated axes
         cost = self._lib.onoff_tail_solve(*args)
         if cost < 0:
@@ -124,6 +120,6 @@ class CTailSolver:
         ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
         arrays = (G, target, dirs, lo, hi)
         args = (G.shape[0], G.shape[1], dirs.shape[0], *map(ptr, arrays), m, *map(ptr, (sums, bmin, bmax, codes)))
-        self._keep[Tu] = (tables, target, bits)  # the arrays the pointers point into
-        self._calls[Tu] = (target, bits, Q, (*args, ctypes.byref(self._work), ptr(bits)))
+        # the tables ride along: the pointers in args point into them
+        self._calls[Tu] = (target, bits, Q, (*args, ctypes.byref(self._work), ptr(bits)), tables)
         return self._calls[Tu]
