@@ -160,18 +160,18 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
     series.style("input/command", "command", "command", step=True)
     series.style("input/voltage", "applied voltage", "voltage", step=True)
     series.style("disturbance/w", "disturbance", "disturbance", step=True)
-    unit = _energy_unit(result)
+    unit, _ = _energy_unit(result)
     series.style(f"energy/sensor_{unit}", "sensor", "sensor_energy", step=True)
     series.style(f"energy/actuator_{unit}", "actuator", "actuator_energy", step=True)
     series.style("solver/tail_solve_time_us", "tail solve", "solver", points=True)
     series.style("solver/tail_cost", "predicted tail cost", "solver", points=True)
 
 
-def _energy_unit(result: RunResult) -> str:
+def _energy_unit(result: RunResult) -> tuple[str, float]:
     """The unit of the run's energy series: the one in which its larger total reads 1 to
     1000 thousand (``energy/sensor_nJ`` for the paper's leg at 1600 nJ, ``_mJ`` for a motor
-    of 3 J, ``_kJ`` for a heater of 1.6 MJ)."""
-    return energy_unit(max(result.sensor_J, result.actuator_J) / 1000)[0]
+    of 3 J, ``_kJ`` for a heater of 1.6 MJ), and its size in joules."""
+    return energy_unit(max(result.sensor_J, result.actuator_J) / 1000)
 
 
 def _log_fine(series: _Series, log, names, Ts: float) -> None:
@@ -206,7 +206,7 @@ def _log_steps(series: _Series, result: RunResult, model, names, measured_names)
     for i, s in enumerate(measured_names):
         series.send(f"sensor/{s}", ks * Ts, ks, ys[:, i])
     done = len(log.sensor_energy)  # periods completed (one fewer if the plant failed mid-period)
-    unit, scale = energy_unit(max(result.sensor_J, result.actuator_J) / 1000)
+    unit, scale = _energy_unit(result)
     series.send(f"energy/sensor_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.sensor_energy) / scale)
     series.send(f"energy/actuator_{unit}", tk[:done] + Ts, k[:done] + 1, np.asarray(log.actuator_energy) / scale)
     if log.updates:
@@ -280,7 +280,7 @@ def _record(open_sink, scenario: Scenario, result: RunResult, *, fmu_identity=No
 
     names = tuple(scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    open_sink(rec, run_blueprint(names, result.units, energy_unit=_energy_unit(result)))
+    open_sink(rec, run_blueprint(names, result.units, energy_unit=_energy_unit(result)[0]))
     series = _Series(rec)
     _log_static(rec, scenario, result, names, fmu_identity, run_id)
     _log_fine(series, result.log, names, scenario.model.Ts)
