@@ -101,16 +101,10 @@ class LookupTable:
         if k != self.update_step:
             raise ModelError("lookup table", f"stores updates at step {self.update_step}, not {k}")
         solver = tail_solver(model)
-        r = solver.target(np.asarray(xhat, dtype=float), k)
-        G = solver.columns(k)
-        allowed = self.allowed
-        if allowed is None and y is not None:
+        if self.allowed is None and y is not None:
             bits = self.select(float(y))
-        else:
-            cand = self.sequences if allowed is None else self.sequences[allowed]
-            costs = np.sum((cand @ G - r) ** 2, axis=1)
-            bits = cand[int(np.argmin(costs))]
-        return bits, float(np.sum((bits @ G - r) ** 2))
+            return bits, float(_tail_costs(solver, bits[None, :], xhat, k)[0])
+        return _least_cost(solver, self.sequences if self.allowed is None else self.sequences[self.allowed], xhat, k)
 
     def to_json(self) -> dict:
         return {
@@ -179,7 +173,7 @@ class LookupTable:
     def to_c_header(self, name: str = "onoff_lut") -> str:
         """A C header for a microcontroller: breakpoints, interval-to-sequence map, packed sequences."""
         n_int = len(self.index)
-        packed = [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in self.sequences]
+        packed = _packed(self.sequences)
         lines = [
             "/* Lookup table of stored ON-OFF update sequences (Edamana & Oldham, Section V-B4).",
             f" * Measure at step {self.measure_step}, update at step {self.update_step}; {len(packed)} sequences of",
@@ -220,6 +214,24 @@ _JSON_FIELDS = (
     "y_range",
     "samples",
 )
+
+
+def _tail_costs(solver, sequences: np.ndarray, xhat, Tu: int) -> np.ndarray:
+    """The predicted cost ||G' b - r||^2 (eq. 7) of each stored tail b for the estimate."""
+    r = solver.target(np.asarray(xhat, dtype=float), Tu)
+    return np.sum((sequences @ solver.columns(Tu) - r) ** 2, axis=1)
+
+
+def _least_cost(solver, sequences: np.ndarray, xhat, Tu: int) -> tuple[np.ndarray, float]:
+    """The stored tail of least predicted cost for the estimate, and that cost."""
+    costs = _tail_costs(solver, sequences, xhat, Tu)
+    best = int(np.argmin(costs))
+    return sequences[best], float(costs[best])
+
+
+def _packed(sequences) -> list[int]:
+    """Each tail as an integer, bit i the input at the update step + i (the C headers' form)."""
+    return [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in sequences]
 
 
 def _field(name: str, message: str) -> ModelError:
@@ -360,10 +372,7 @@ class UpdateTable:
 
     def choose(self, solver, xhat) -> tuple[np.ndarray, float]:
         """The stored tail of least predicted cost ||G' b - r||^2 for the estimate, and that cost."""
-        G, r = solver.columns(self.update_step), solver.target(np.asarray(xhat, dtype=float), self.update_step)
-        costs = np.sum((self.sequences @ G - r) ** 2, axis=1)
-        best = int(np.argmin(costs))
-        return self.sequences[best], float(costs[best])
+        return _least_cost(solver, self.sequences, xhat, self.update_step)
 
     def stores(self, bits) -> np.ndarray:
         """Whether each of the tails ``bits`` (S, N - update_step) is among the stored ones."""
@@ -483,7 +492,7 @@ def _c_update_table(prefix: str, table: UpdateTable, solver) -> list[str]:
     m, n_bits = table.sequences.shape
     M, c = solver.target_map(table.update_step)
     if n_bits <= 64:  # bit i of sequence s: (sequences[s] >> i) & 1
-        packed = [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in table.sequences]
+        packed = _packed(table.sequences)
         sequences = f"static const uint64_t {prefix}_sequences[{m}] = {{" + ", ".join(f"0x{p:x}ull" for p in packed)
     else:  # longer tails: one byte a bit, sequences[s][i]
         rows = ", ".join("{" + ", ".join(map(str, seq)) + "}" for seq in table.sequences)
