@@ -400,6 +400,13 @@ class PlanLookupTable:
     samples: int
     fingerprint: str
 
+    def made_for(self, model: DesignModel, bits, measurement_times, update_times) -> bool:
+        """Whether these tables are for this plan: its times and its fingerprint."""
+        plan = (tuple(measurement_times), tuple(update_times))
+        return (self.measurement_times, self.update_times) == plan and self.fingerprint == schedule_fingerprint(
+            model, bits, *plan
+        )
+
     def lookup(self, model: DesignModel, xhat, k: int, y: float | None = None):
         """Bits and predicted cost for the update at step k (the :class:`OnlineController` hook)."""
         for table in self.tables:

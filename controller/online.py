@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .kalman import IntermittentKalmanFilter, standard_deviations
-from .lut import PlanLookupTable, plan_fingerprint, schedule_fingerprint
+from .lut import PlanLookupTable, plan_fingerprint
 from .model import DesignModel, ModelError
 from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
@@ -106,10 +106,7 @@ class OnlineController:
         if self.batch is not None:
             raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
         if isinstance(lut, PlanLookupTable):
-            plan = (tuple(sorted(self.times)), tuple(self.updates))
-            if (lut.measurement_times, lut.update_times) != plan or lut.fingerprint != schedule_fingerprint(
-                self.model, self.nominal, *plan
-            ):
+            if not lut.made_for(self.model, self.nominal, sorted(self.times), self.updates):
                 raise ModelError(
                     "lookup table",
                     f"was made for another plan (measurements {list(lut.measurement_times)}, updates "

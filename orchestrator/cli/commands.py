@@ -182,18 +182,16 @@ def _with_lut(lut, path: str, scenario, p):
     """The plan with its updates the lookup table's, if the table fits the plan: a plan's
     tables (any measurements) must match its times exactly; the paper's one-measurement
     table (Section V-B4) sets the single update."""
-    from onoff_cosim.controller.lut import PlanLookupTable, plan_fingerprint, schedule_fingerprint
+    from onoff_cosim.controller.lut import PlanLookupTable, plan_fingerprint
 
     bits = p.open_loop.bits
     if isinstance(lut, PlanLookupTable):
-        plan = (tuple(p.measurement_times), tuple(p.updates.times))
-        if (lut.measurement_times, lut.update_times) != plan or lut.fingerprint != schedule_fingerprint(
-            scenario.model, bits, *plan
-        ):
+        if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times):
             raise UserError(
                 f"--lut {path}: the tables are for measurements at {list(lut.measurement_times)} and updates at "
-                f"{list(lut.update_times)}; {scenario.name}'s plan measures at {list(plan[0])} and updates at "
-                f"{list(plan[1])} (or another model or nominal sequence): build them with onoff-cosim lut"
+                f"{list(lut.update_times)}; {scenario.name}'s plan measures at {list(p.measurement_times)} and "
+                f"updates at {list(p.updates.times)} (or another model or nominal sequence): build them with "
+                "onoff-cosim lut"
             )
         return p
     if len(p.measurement_times) != 1:
