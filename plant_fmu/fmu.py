@@ -11,7 +11,7 @@ import tempfile
 import weakref
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = [
@@ -257,12 +257,14 @@ def _declared_size(path: Path) -> int:
         return sum(m.file_size for m in zf.infolist())
 
 
-def check_unpacked_size(info: FMUInfo, max_bytes: int) -> None:
+def check_unpacked_size(info: FMUInfo, max_bytes: int, size: int | None = None) -> None:
     """An :class:`FMUError` if the FMU would unpack to more than ``max_bytes`` (``[plant]
-    max_unpacked``): checked before anything is unpacked, or planned."""
-    if info.unpacked_bytes > max_bytes:
+    max_unpacked``): checked before anything is unpacked, or planned. ``size``: what the
+    archive declares now (default: what it declared when inspected)."""
+    size = info.unpacked_bytes if size is None else size
+    if size > max_bytes:
         raise FMUError(
-            f"{info.path}: unpacks to {_gib(info.unpacked_bytes)}, more than the {_gib(max_bytes)} allowed "
+            f"{info.path}: unpacks to {_gib(size)}, more than the {_gib(max_bytes)} allowed "
             f"([plant] max_unpacked); raise it if this FMU is really that large"
         )
 
@@ -499,7 +501,7 @@ def _extract(info: FMUInfo, folder: str, max_bytes: int) -> None:
     ``max_bytes`` (the sizes its directory declares; zipfile never writes more than them)."""
     with zipfile.ZipFile(info.path) as zf:
         members = zf.infolist()
-        check_unpacked_size(replace(info, unpacked_bytes=sum(m.file_size for m in members)), max_bytes)
+        check_unpacked_size(info, max_bytes, sum(m.file_size for m in members))
         zf.extractall(folder, members)
 
 

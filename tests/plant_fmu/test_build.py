@@ -70,31 +70,18 @@ def test_missing_compiler_says_what_to_install(tmp_path, monkeypatch):
 #: The order of a model description's elements in the standards' schemas (FMI 2.0.4 and 3.0
 #: text: the XSD's sequence lets FMI 2.0 put ModelExchange after CoSimulation, but FMI
 #: Library, and so libcosim, OMSimulator and PyFMI, then skip the model-exchange interface).
-_ORDER = {
-    2: (
-        "ModelExchange",
-        "CoSimulation",
-        "UnitDefinitions",
-        "TypeDefinitions",
-        "LogCategories",
-        "DefaultExperiment",
-        "VendorAnnotations",
-        "ModelVariables",
-        "ModelStructure",
-    ),
-    3: (
-        "ModelExchange",
-        "CoSimulation",
-        "ScheduledExecution",
-        "UnitDefinitions",
-        "TypeDefinitions",
-        "LogCategories",
-        "DefaultExperiment",
-        "VendorAnnotations",
-        "ModelVariables",
-        "ModelStructure",
-    ),
-}
+_FMI2_ORDER = (
+    "ModelExchange",
+    "CoSimulation",
+    "UnitDefinitions",
+    "TypeDefinitions",
+    "LogCategories",
+    "DefaultExperiment",
+    "VendorAnnotations",
+    "ModelVariables",
+    "ModelStructure",
+)
+_ORDER = {2: _FMI2_ORDER, 3: (*_FMI2_ORDER[:2], "ScheduledExecution", *_FMI2_ORDER[2:])}  # FMI 3.0 adds one
 
 
 def _every_model_folder():
