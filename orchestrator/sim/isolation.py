@@ -31,7 +31,7 @@ from ..errors import UserError
 from .fmuplant import FMUPlant, MappedFMU
 from .plant import Counters, Period, PlantError
 
-__all__ = ["Child", "ChildFailure", "IsolatedPlant", "die_with_parent", "step_error"]
+__all__ = ["Child", "ChildFailure", "FMUChild", "IsolatedPlant", "die_with_parent", "step_error"]
 
 _SLICE = 0.2  # seconds between checks of the child while waiting for an answer
 
@@ -282,6 +282,38 @@ class Child:
         self._conn.close()
 
 
+class FMUChild(Child):
+    """A :class:`Child` hosting ``make(unzipdir, heartbeat, send_event)``, an object built on
+    the FMU of ``mapped``: the FMU unpacked for it (within ``[plant] max_unpacked``) and handed
+    back when it ends, the child held to ``[plant] memory_limit`` and ``step_timeout``
+    (default ``[plant] step_timeout``)."""
+
+    def __init__(self, mapped: MappedFMU, make, *, step_timeout: float | None = None):
+        spec = mapped.spec
+        unzipdir = self._unzipdir = unpack_fmu(mapped.info, max_bytes=spec.max_unpacked_bytes)
+        timeout = spec.step_timeout if step_timeout is None else step_timeout
+        try:
+            super().__init__(
+                lambda heartbeat, send_event: make(unzipdir, heartbeat, send_event),
+                step_timeout=timeout,
+                name=mapped.name,
+                memory_limit=spec.memory_limit_bytes,
+            )
+        except BaseException:
+            self._release()
+            raise
+
+    def close(self) -> None:
+        """End the child, then hand the unpacked FMU back (also after a crash)."""
+        super().close()
+        self._release()
+
+    def _release(self) -> None:
+        if self._unzipdir is not None:
+            release_unpacked(self._unzipdir)
+            self._unzipdir = None
+
+
 def step_error(name: str, failure: ChildFailure, *, k: int | None, steps_before: int, substeps: int, h: float):
     """The :class:`FMUStepError` of a child failure, at the step and time the child had reached."""
     done = steps_before + failure.steps
@@ -301,25 +333,17 @@ class IsolatedPlant:
         self.messages: list[str] = []
         self._state = self._measured = None
         self._child = None
-        self._unzipdir = unpack_fmu(self.info, max_bytes=mapped.spec.max_unpacked_bytes)
-        unzipdir = self._unzipdir
 
-        def factory(heartbeat, _send_event):
+        def make(unzipdir, heartbeat, _send_event):
             plant = _ReadingPlant(mapped, unzipdir=unzipdir)
             plant.heartbeat = heartbeat
             FMUPlant.check_reset(plant, np.zeros(len(mapped.spec.map.state)))
             return plant
 
-        timeout = step_timeout if step_timeout is not None else mapped.spec.step_timeout
         try:
-            limit = mapped.spec.memory_limit_bytes
-            self._child = Child(factory, step_timeout=timeout, name=mapped.name, memory_limit=limit)
+            self._child = FMUChild(mapped, make, step_timeout=step_timeout)
         except ChildFailure as failure:
-            self.close()
             raise step_error(mapped.name, failure, k=None, steps_before=0, substeps=1, h=0.0) from None
-        except BaseException:
-            self.close()
-            raise
 
     def _call(self, op: str, *args, k: int, **kwargs):
         m = self.mapped
@@ -350,13 +374,10 @@ class IsolatedPlant:
             return Counters()
 
     def close(self) -> None:
-        """End the child and remove the unpacked FMU (also after a crash)."""
+        """End the child and hand back the unpacked FMU (also after a crash)."""
         if self._child is not None:
             self._child.close()
             self._child = None
-        if self._unzipdir:
-            release_unpacked(self._unzipdir)
-            self._unzipdir = None
 
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:

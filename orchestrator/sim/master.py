@@ -19,12 +19,12 @@ from onoff_cosim.controller.online import ControlStep, OnlineController
 from onoff_cosim.controller.openloop import nominal_trajectory
 from onoff_cosim.controller.planning import Plan
 from onoff_cosim.controller.switching import switch_ons
-from onoff_cosim.plant_fmu import FMUStepError, release_unpacked, unpack_fmu
+from onoff_cosim.plant_fmu import FMUStepError
 
 from ..config.scenario import Scenario
 from ..errors import RunFailed, UserError
 from .fmuplant import FMUPlant, MappedFMU, check_design_model, map_fmu
-from .isolation import Child, ChildFailure, step_error
+from .isolation import ChildFailure, FMUChild, step_error
 from .loop import LoopOutcome, run_closed_loop
 from .observers import RunLog, RunObserver
 from .plant import Counters, DiscretePlant
@@ -276,26 +276,18 @@ class _IsolatedLoop:
     def __init__(self, mapped: MappedFMU, controller: OnlineController, ripple, model):
         self.mapped = mapped
         self._child = None
-        self._unzipdir = unpack_fmu(mapped.info, max_bytes=mapped.spec.max_unpacked_bytes)
-        unzipdir = self._unzipdir
 
-        def factory(heartbeat, send_event):
+        def make(unzipdir, heartbeat, send_event):
             return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), controller, ripple, send_event)
 
         try:
-            spec = mapped.spec
-            limit = spec.memory_limit_bytes
-            self._child = Child(factory, step_timeout=spec.step_timeout, name=mapped.name, memory_limit=limit)
+            self._child = FMUChild(mapped, make)
         except (ChildFailure, FMUStepError) as exc:  # a plant failure (exit 3), not the user's mistake
-            self.close()
             why = exc.why if isinstance(exc, ChildFailure) else str(exc)
             raise RunFailed(
                 f"{mapped.name} failed before the run, while it was loaded and probed (a reset check and one "
                 f"control period from x(0)): {why}"
             ) from None
-        except BaseException:
-            self.close()
-            raise
 
     def _error(self, failure: ChildFailure):
         return step_error(
@@ -331,7 +323,4 @@ class _IsolatedLoop:
         if self._child is not None:
             self._child.close()
             self._child = None
-        if self._unzipdir is not None:
-            release_unpacked(self._unzipdir)
-            self._unzipdir = None
 
