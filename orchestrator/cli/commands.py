@@ -506,10 +506,16 @@ def cmd_energy(args) -> int:
     return 0
 
 
-_BARE_FMU_FLAGS = (
-    "--Ts", "--step", "--command", "--levels", "--state", "--initial-state", "--param", "--input", "--validation",
-    "--interface",
-)
+#: identify's options for a bare FMU and their defaults (argparse leaves them unset, so that one
+#: given with a scenario, which says them in [plant], is refused rather than ignored).
+_BARE_FMU = {"Ts": 1e-4, "levels": (0.0, 20.0), "validation": "error", "interface": "auto"}
+_BARE_FMU.update(dict.fromkeys(("step", "command", "state", "initial_state", "param", "input")))
+
+
+def _bare(args, name: str):
+    """A bare-FMU option of identify as given, else its default."""
+    value = getattr(args, name)
+    return _BARE_FMU[name] if value is None else value
 
 
 def _identify_plant(args):
@@ -522,19 +528,19 @@ def _identify_plant(args):
     if target.endswith(".fmu") or Path(target).is_dir():
         plant = bare_fmu_plant(
             target,
-            Ts=args.Ts or 1e-4,
-            levels=args.levels or (0.0, 20.0),
+            Ts=_bare(args, "Ts"),
+            levels=_bare(args, "levels"),
             step=args.step,
             command=args.command,
             state=tuple(args.state.split(",")) if args.state else None,
             initial_state=tuple(args.initial_state.split(",")) if args.initial_state else None,
             parameters=_assignments("--param", args.param),
             inputs=_assignments("--input", args.input),
-            validation=args.validation or "error",
-            interface=args.interface or "auto",
+            validation=_bare(args, "validation"),
+            interface=_bare(args, "interface"),
         )
         return plant, Path(target).name, None, None, None
-    given = [flag for flag in _BARE_FMU_FLAGS if getattr(args, flag[2:].replace("-", "_")) not in (None, [])]
+    given = ["--" + name.replace("_", "-") for name in _BARE_FMU if getattr(args, name) not in (None, [])]
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)
