@@ -370,7 +370,7 @@ def cmd_bruteforce(args) -> int:
     a = args.measurements if args.measurements is not None else scenario.sensing.measurements
     if a < 1:
         raise UserError("bruteforce needs at least one measurement")
-    if args.check_samples == 1 or args.check_samples < 0:
+    if args.check_samples == 1:  # the parser took it as a whole number >= 0
         raise UserError(f"--check-samples must be 0 (no check) or at least 2, got {args.check_samples}")
     _check_samples(scenario, "--samples", args.samples)
     _check_samples(scenario, "--check-samples", args.check_samples)
@@ -585,8 +585,6 @@ def _around(text: str | None, default, n: int):
 def cmd_identify(args) -> int:
     from ..sim.identify import identify
 
-    if args.max_fit_error is not None and not args.max_fit_error > 0:
-        raise UserError(f"--max-fit-error must be a positive relative error, got {args.max_fit_error}")
     plant, name, scale, x0, tolerance = _identify_plant(args)
     limit = args.max_fit_error or tolerance or PlantSpec.model_tolerance
     try:
