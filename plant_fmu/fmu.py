@@ -759,8 +759,9 @@ class FMUInstance:
                 raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
         self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], k=k, time=time)
 
-    def getter(self, names: Sequence[str], *, limit: float = math.inf):
-        """A fast reader of Real variables *names*: call it to get a list of floats.
+    def getter(self, names: Sequence[str], *, limit: float = math.inf, any_type: bool = False):
+        """A fast reader of Real variables *names* (of any type with ``any_type``: Booleans
+        and integers read as floats too): call it to get a list of floats.
 
         A failed read, or a value that is NaN, infinite or larger in magnitude than *limit*,
         raises :class:`FMUStepError` naming the variable: such an output is the FMU's error,
@@ -770,7 +771,7 @@ class FMUInstance:
         groups: dict[str, tuple] = {}  # one call per FMI type: (function, value refs, positions)
         for i, name in enumerate(names):
             var = self.info.variable(name)
-            if var.kind != "real":
+            if var.kind != "real" and not any_type:
                 raise FMUError(f"{self.info.path}: {name!r} is {var.type}, not a real-valued output")
             fn, vrs, where = groups.setdefault(var.type, (self._typed(var, "get"), [], []))
             vrs.append(var.value_reference)

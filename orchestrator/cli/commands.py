@@ -22,6 +22,7 @@ __all__ = [
     "cmd_bruteforce",
     "cmd_build_fmu",
     "cmd_energy",
+    "cmd_export_controller",
     "cmd_identify",
     "cmd_lut",
     "cmd_montecarlo",
@@ -229,8 +230,10 @@ def cmd_run(args) -> int:
     p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
     if lut is not None:
         p = _with_lut(lut, args.lut, scenario, p)
-    render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {args.solver} tails) ...")
-    with CoSimulation(scenario, p, plant=args.plant, solver=args.solver, lut=lut, mapped=mapped) as cosim:
+    by = f"the controller FMU {args.controller}" if args.controller else f"{args.solver} tails"
+    render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {by}) ...")
+    cosim_args = dict(plant=args.plant, solver=args.solver, lut=lut, mapped=mapped, controller_fmu=args.controller)
+    with CoSimulation(scenario, p, **cosim_args) as cosim:
         result = cosim.run(args.seed)
         identity = cosim.identity
     try:
@@ -481,6 +484,31 @@ def _paper_lut(args, scenario, p) -> int:
         "header": str(header),
     }
     render.emit_json(out) if args.json else render.print_lut(out, cov, args.samples)
+    return 0
+
+
+def cmd_export_controller(args) -> int:
+    """The planned controller as C99 and as a controller FMU (issue 21)."""
+    from ..config.lutfile import read_lookup_table
+    from ..config.planfile import plan_basis, plan_identity
+    from ..export.controller import ControllerPlan
+    from ..export.package import check_out_dir, export_controller
+
+    scenario = _scenario(args)
+    out = Path(args.out)
+    check_out_dir(out)
+    if args.max_tail > 20:
+        raise UserError(f"--max-tail {args.max_tail}: at most 20 (a table of 2^20 entries is already 16 MiB and more)")
+    lut = read_lookup_table(args.lut) if args.lut else None
+    p = _plan_for(args, scenario, args.measurements)
+    if lut is not None:
+        p = _with_lut(lut, args.lut, scenario, p)
+    plan = ControllerPlan(
+        scenario.model, p.open_loop.bits, tuple(p.measurement_times), tuple(p.updates.times), lut, args.max_tail
+    )
+    about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
+    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu)
+    render.emit_json(summary) if args.json else render.print_export(summary)
     return 0
 
 

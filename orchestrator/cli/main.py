@@ -165,9 +165,39 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
+    p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
     p.set_defaults(func=cmd.cmd_run)
 
     _add_identify(sub, P)
+    _add_export(sub, P)
+
+
+CONTROLLER_HELP = (
+    "run the controller FMU of `onoff-cosim export-controller` in the loop instead of the Python controller "
+    "(software in the loop); refused if it was exported for another plan"
+)
+
+
+def _add_export(sub, P) -> None:
+    parents = [P["measurements"], P["json"], P["objective"], P["plan"]]
+    p = sub.add_parser(
+        "export-controller",
+        parents=parents,
+        help="the planned controller as C99 (no heap) and as a controller FMU (FMI 3.0 and 2.0)",
+    )
+    p.add_argument("scenario", help=SCENARIO_HELP)
+    p.add_argument("--out", required=True, metavar="DIR", help="the export folder (new, empty, or an earlier export)")
+    p.add_argument("--lut", metavar="FILE", help="store the tails of this lookup table (from `onoff-cosim lut`)")
+    p.add_argument(
+        "--max-tail",
+        type=_whole(1),
+        default=12,
+        metavar="BITS",
+        help="the exact tail solver's table holds the subset sums of at most BITS inputs: 2^BITS entries of "
+        "the state size each, the export's largest ROM item (default 12; at most 20)",
+    )
+    p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
+    p.set_defaults(func=cmd.cmd_export_controller)
 
 
 def _add_identify(sub, P) -> None:
@@ -251,6 +281,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--dask", metavar="ADDRESS", help="send the work to a dask.distributed scheduler")
     p.add_argument("--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
+    p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
     p.set_defaults(func=cmd.cmd_montecarlo)
 
     parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"], P["plan"]]

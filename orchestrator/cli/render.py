@@ -172,6 +172,22 @@ def print_plan_lut(out: dict) -> None:
     print(f"table             {out['json']}  (C header {out['header']})")
 
 
+def print_export(out: dict) -> None:
+    plan = out["plan"]
+    print(f"exported the controller of {out['scenario']} to {out['out']}/")
+    print(f"  measurements at [{plan['measurement_times']}], updates at [{plan['update_times']}]")
+    for u in out["modes"]:
+        print(f"  update at {u['step']:>3}: a tail of {u['inputs']} inputs, {u['mode']}")
+    print(f"  RAM  {out['ram_bytes']:>7} B   sizeof(onoff_controller), all of the controller's state")
+    print(f"  ROM  {out['rom_bytes']:>7} B   code and constant data (`size`: text + data):")
+    for name, o in out["objects"].items():
+        print(f"         {o['text'] + o['data']:>7} B   {name}")
+    print(f"  compiled with {' '.join(out['flags'])}")
+    for version, fmu in sorted(out["fmus"].items(), reverse=True):
+        print(f"  controller FMU ({version[3:]}.0 co-simulation): {out['out']}/{fmu}")
+    print(f"  files: {', '.join(out['files'])}")
+
+
 def print_energy(res: dict) -> None:
     rows = res["open_loop_energy"]
     objective = rows[0]["objective"] if rows else ""

@@ -82,7 +82,7 @@ def effective_sensing(scenario: Scenario, measurements: int | None = None) -> Se
     return sensing
 
 
-def _identity(basis: dict) -> str:
+def plan_identity(basis: dict) -> str:
     return hashlib.sha256(json.dumps(basis, sort_keys=True).encode()).hexdigest()
 
 
@@ -111,7 +111,7 @@ def read_plan(path: str | Path, basis: dict) -> Plan:
     if doc.get("format") != FORMAT:
         raise PlanFileError(f"--plan {path}: plan format {doc.get('format')!r}, this onoff-cosim reads {FORMAT}")
     saved = doc.get("basis")
-    if not isinstance(saved, dict) or doc.get("identity") != _identity(saved):
+    if not isinstance(saved, dict) or doc.get("identity") != plan_identity(saved):
         raise PlanFileError(f"--plan {path}: the file is damaged (its identity does not match its contents)")
     if saved != basis:
         differ = "\n- ".join(_differences(saved, basis))
@@ -128,7 +128,7 @@ def read_plan(path: str | Path, basis: dict) -> Plan:
 def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
     """The plan of ``basis`` from the cache (``$ONOFF_COSIM_CACHE/plans``), or ``make()``'s, then
     cached; and whether it came from the cache. An entry that cannot be read is replaced."""
-    path = cache_dir() / "plans" / f"{_identity(basis)}.json"
+    path = cache_dir() / "plans" / f"{plan_identity(basis)}.json"
     if path.is_file():
         try:
             return read_plan(path, basis), True
@@ -145,7 +145,7 @@ def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
 def _document(p: Plan, basis: dict, scenario: str | None = None) -> dict:
     """What a plan file holds: its format, the basis and its identity, then the plan."""
     head = {"format": FORMAT, "kind": _KIND} | ({"scenario": scenario} if scenario else {})
-    return head | {"identity": _identity(basis), "basis": basis, "plan": _encode(p)}
+    return head | {"identity": plan_identity(basis), "basis": basis, "plan": _encode(p)}
 
 
 def _differences(saved: dict, now: dict, prefix: str = "") -> list[str]:

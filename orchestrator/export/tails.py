@@ -69,7 +69,8 @@ def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) ->
     if cc is None:
         raise UserError("no C compiler (gcc or cc) on PATH: install one to build the exported controller")
     out = Path(out_dir) / f"libonoff_tail{table_bits}.so"
-    command = [cc, *C_FLAGS, f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}", "-shared", "-fPIC", "-o", str(out)]
+    command = [cc, *C_FLAGS, "-DONOFF_TAIL_STANDALONE", f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
+    command += ["-shared", "-fPIC", "-o", str(out)]
     command.append(str(CSRC / "onoff_tail.c"))
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:

@@ -57,6 +57,7 @@ class RunResult:
     reduced_cost: float | None = None  # the plan's reduced objective (eq. 16), for the recording
     units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
     objective: str | None = None  # what Step 2 minimised for the plan that ran ("paper" or "closed-loop")
+    controller: str = "python"  # the Python controller, or the path of the controller FMU in the loop
 
     def summary(self) -> dict:
         """The ``run --json`` fields (without ``rrd``)."""
@@ -73,6 +74,7 @@ class RunResult:
             "energy": {"sensor_J": self.sensor_J, "actuator_J": self.actuator_J},
             "ip_solved": self.ip_solved,
             "tail_proven_optimal": self.tail_proven,
+            "controller": self.controller,
             "error": self.error,
         }
 
@@ -99,11 +101,14 @@ class CoSimulation:
         isolate: bool = True,
         mapped: MappedFMU | None = None,
         notes: bool = True,
+        controller_fmu=None,
     ):
         """``mapped``: the FMU already checked against the scenario (:func:`.fmuplant.map_fmu`);
         ``isolate=False`` runs an FMU plant in this process (to measure what isolation costs);
         ``notes=False`` keeps the check's warnings to itself (a campaign's workers, whose parent
-        said them once)."""
+        said them once); ``controller_fmu``: the controller FMU of ``export-controller`` in the
+        loop in place of the Python controller (software in the loop), loaded where the loop
+        runs (for an FMU plant, in its child process)."""
         self.scenario, self.plan, self.model = scenario, plan, scenario.model
         if plant not in ("fmu", "discrete"):
             raise UserError(f"--plant must be 'fmu' or 'discrete', got {plant!r}")
@@ -120,6 +125,8 @@ class CoSimulation:
             lut=lut,
         )
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
+        self.controller_fmu = controller_fmu
+        make_controller = self._controller_maker(controller_fmu)
         ripple = self._ripple()
         if plant == "fmu":
             self.mapped: MappedFMU | None = mapped or map_fmu(
@@ -127,12 +134,24 @@ class CoSimulation:
             )
             self.identity = self.mapped.identity
             if isolate:
-                self._loop = _IsolatedLoop(self.mapped, self.controller, ripple, self.model)
+                self._loop = _IsolatedLoop(self.mapped, make_controller, ripple, self.model)
             else:
-                self._loop = _LocalLoop(_probed(self.mapped, self.model), self.controller, ripple)
+                self._loop = _LocalLoop(_probed(self.mapped, self.model), make_controller(), ripple)
         else:
             self.mapped, self.identity = None, DiscretePlant.identity
-            self._loop = _LocalLoop(DiscretePlant(self.model), self.controller, ripple)
+            self._loop = _LocalLoop(DiscretePlant(self.model), make_controller(), ripple)
+
+    def _controller_maker(self, controller_fmu):
+        """What makes the loop's controller: the Python one, or the controller FMU (checked
+        here against the plan without loading its code, loaded by the call)."""
+        if controller_fmu is None:
+            return lambda: self.controller
+        from .controllerfmu import FMUController, check_controller_fmu
+
+        p = self.plan
+        plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+        check_controller_fmu(controller_fmu, *plan)
+        return lambda: FMUController(controller_fmu, *plan)
 
     def _ripple(self) -> np.ndarray | None:
         """The supply ripple at the start of every fine step (``[plant] step``) of every period,
@@ -206,6 +225,7 @@ class CoSimulation:
             error_time=None if failure is None else failure.time,
             reduced_cost=self.plan.reduced_cost,
             objective=self.plan.objective,
+            controller="python" if self.controller_fmu is None else str(self.controller_fmu),
             units=self.mapped.units() if self.mapped is not None else {},
         )
 
@@ -234,6 +254,12 @@ class _LocalLoop:
 
     def close(self) -> None:
         self.plant.close()
+        _close_controller(self.controller)
+
+
+def _close_controller(controller) -> None:
+    if hasattr(controller, "close"):  # the controller FMU
+        controller.close()
 
 
 class _LoopHost:
@@ -250,6 +276,7 @@ class _LoopHost:
 
     def close(self) -> None:
         self.plant.close()
+        _close_controller(self.controller)
 
 
 class _Sender(RunObserver):
@@ -273,12 +300,12 @@ class _Sender(RunObserver):
 class _IsolatedLoop:
     """The loop in a child process with the FMU (see :mod:`.isolation`): one round trip per run."""
 
-    def __init__(self, mapped: MappedFMU, controller: OnlineController, ripple, model):
+    def __init__(self, mapped: MappedFMU, make_controller, ripple, model):
         self.mapped = mapped
         self._child = None
 
         def make(unzipdir, heartbeat, send_event):
-            return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), controller, ripple, send_event)
+            return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), make_controller(), ripple, send_event)
 
         try:
             self._child = FMUChild(mapped, make)

@@ -19,6 +19,12 @@
 
 #include <stdint.h>
 
+/* An export's sizes (onoff_config.h) hold for every file of it, this one's struct included;
+ * the solver built alone (checks, benchmarks) defines ONOFF_TAIL_STANDALONE instead. */
+#ifndef ONOFF_TAIL_STANDALONE
+#include "onoff_config.h"
+#endif
+
 #ifndef ONOFF_TAIL_MAX_INPUTS
 #define ONOFF_TAIL_MAX_INPUTS 64
 #endif

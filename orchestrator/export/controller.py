@@ -1,0 +1,324 @@
+"""The planned controller as C99 for a microcontroller (issue 21): the plan's data as C
+(``<name>_plan.c``), the sizes it needs (``onoff_config.h``) beside the fixed sources of
+``csrc/`` (``onoff_controller.[ch]``, ``onoff_tail.[ch]``), and the figures a firmware
+engineer asks for: the RAM of the controller's state (``sizeof``) and the ROM of its code
+and data (``size`` of the objects), compiled with :data:`.tails.C_FLAGS`.
+
+Everything the online controller computes that does not depend on the measurements is
+computed here once: the Kalman gains and covariances of the schedule (eqs. 4, 20-21), the
+weighted target maps and input columns of each update's tail (eq. 7) and the tail solver's
+tables (:func:`.tails.tail_tables`)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller import _tail_exact
+from onoff_cosim.controller.kalman import covariance_history, gain
+from onoff_cosim.controller.lut import LookupTable, PlanLookupTable, schedule_fingerprint
+from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.controller.tails import EXACT_TAIL_LENGTH, tail_solver
+
+from ..errors import UserError
+from .tails import C_FLAGS, CSRC, tail_tables
+
+__all__ = ["ControllerPlan", "ExportFigures", "c_identifier", "config_header", "measure", "plan_source"]
+
+#: The sources every export copies as they are.
+FIXED_SOURCES = ("onoff_controller.h", "onoff_controller.c", "onoff_tail.h", "onoff_tail.c")
+
+#: The modes of an update (``onoff_controller.h``).
+SOLVE, LEAST_COST, INTERVAL = 0, 1, 2
+
+#: Tails longer than this are stored in a lookup table as 64-bit words at most.
+MAX_STORED_TAIL = 64
+
+
+def c_identifier(name: str) -> str:
+    """A C identifier from a scenario's name (``paper-smsu`` -> ``paper_smsu``)."""
+    ident = re.sub(r"\W", "_", name, flags=re.ASCII)
+    return ident if ident and not ident[0].isdigit() else f"plan_{ident}"
+
+
+@dataclass(frozen=True)
+class ControllerPlan:
+    """What the exported controller runs: a plan of a design model, with or without its
+    lookup table, and the table size of the exact tail solver (``table_bits``)."""
+
+    model: DesignModel
+    nominal: np.ndarray
+    measurement_times: tuple[int, ...]
+    update_times: tuple[int, ...]
+    lut: LookupTable | PlanLookupTable | None = None
+    table_bits: int = 12
+
+    def identity(self) -> dict:
+        """What the export is for: the plan's fingerprint (design model, nominal sequence,
+        times) and times, and the lookup table's fingerprint if it stores the tails."""
+        times = " ".join(map(str, self.measurement_times))
+        updates = " ".join(map(str, self.update_times))
+        fp = schedule_fingerprint(self.model, self.nominal, self.measurement_times, self.update_times)
+        lut = "" if self.lut is None else self.lut.fingerprint
+        return {"fingerprint": fp, "measurement_times": times, "update_times": updates, "lut": lut}
+
+    def check(self) -> None:
+        """What the C controller cannot hold, as a :class:`UserError` saying what to change."""
+        if len(self.measurement_times) > 127:
+            raise UserError(f"the plan measures {len(self.measurement_times)} times; the export holds at most 127")
+        for Tu in self.update_times:
+            n = self.model.N - Tu
+            if self._stored(Tu) is not None:
+                if n > MAX_STORED_TAIL:
+                    raise UserError(f"the lookup table's tail from {Tu} has {n} inputs; the export stores at most 64")
+            elif n > EXACT_TAIL_LENGTH:
+                raise UserError(
+                    f"the tail from the update at step {Tu} has {n} inputs; the C controller solves tails of at most "
+                    f"{EXACT_TAIL_LENGTH} inputs exactly (longer ones are solved within a gap in Python, so the two "
+                    "would not make the same decisions): store its tails with --lut FILE (onoff-cosim lut), or plan "
+                    "with later updates"
+                )
+
+    def _stored(self, Tu: int):
+        """The stored tails of the update at Tu and its mode, or None if it is solved."""
+        lut = self.lut
+        if lut is None:
+            return None
+        if isinstance(lut, PlanLookupTable):
+            table = next(t for t in lut.tables if t.update_step == Tu)
+            return LEAST_COST, table.sequences, None
+        if Tu != lut.update_step:
+            raise UserError(f"the lookup table stores the update at {lut.update_step}, the plan also updates at {Tu}")
+        if lut.allowed is not None:  # a truncated table: the least cost of those it keeps
+            return LEAST_COST, lut.sequences[lut.allowed], None
+        return INTERVAL, lut.sequences, lut
+
+    def updates(self) -> list[dict]:
+        """Each update's data: its mode, target map, input columns and tables or stored tails."""
+        solver, out = tail_solver(self.model), []
+        for Tu in self.update_times:
+            M, c = solver.target_map(Tu)
+            entry = {"step": Tu, "inputs": self.model.N - Tu}
+            stored = self._stored(Tu)
+            if stored is None:
+                G, dirs, lo, hi, m, sums, bmin, bmax, codes, Q = tail_tables(self.model, Tu, self.table_bits)
+                entry.update(
+                    mode=SOLVE, M=Q @ M, c=Q @ c, G=G, dirs=dirs, lo=lo, hi=hi, m=m, table=(sums, bmin, bmax, codes)
+                )
+            else:
+                mode, sequences, paper = stored
+                entry.update(mode=mode, M=M, c=c, G=solver.columns(Tu), tails=_packed(sequences))
+                if paper is not None:
+                    entry.update(breakpoints=paper.breakpoints, interval_tail=paper.index)
+            out.append(entry)
+        return out
+
+    def filter_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Kalman gain at each measurement (eq. 4, K = P C'(C P C' + R)^-1, the same
+        computation as the online filter's) and P(k/k) at every step (eqs. 20-21)."""
+        m = self.model
+        history = covariance_history(m, self.measurement_times)
+        gains = np.array([gain(history.prior[k], m.C, m.R) for k in self.measurement_times]).reshape(
+            -1, m.n_states, m.n_outputs
+        )
+        return gains, history.posterior
+
+
+def _packed(sequences) -> list[int]:
+    return [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in np.asarray(sequences)]
+
+
+# -- C text ------------------------------------------------------------------------------------
+
+
+def _hex(value: float) -> str:
+    """A C99 hexadecimal floating constant: the double's exact bits."""
+    value = float(value)
+    if not np.isfinite(value):
+        raise UserError(f"the plan holds a value that is not finite ({value}); the export needs finite numbers")
+    return value.hex()
+
+
+def _array(ctype: str, name: str, values, fmt=_hex, per_line: int = 4) -> str:
+    flat = [fmt(v) for v in np.asarray(values).ravel()]
+    if not flat:
+        raise AssertionError(f"{name}: an empty C array")  # the callers pass NULL for empty data
+    rows = [", ".join(flat[i : i + per_line]) for i in range(0, len(flat), per_line)]
+    return f"static const {ctype} {name}[{len(flat)}] = {{\n    " + ",\n    ".join(rows) + "\n};"
+
+
+def config_header(plan: ControllerPlan, updates: list[dict]) -> str:
+    """``onoff_config.h``: the compile-time sizes of this plan's controller (its RAM)."""
+    m = plan.model
+    solved = [u for u in updates if u["mode"] == SOLVE]
+    sizes = {
+        "ONOFF_HORIZON": m.N,
+        "ONOFF_STATES": m.n_states,
+        "ONOFF_OUTPUTS": max(1, m.n_outputs),
+        "ONOFF_TAIL_MAX_INPUTS": max([u["inputs"] for u in solved], default=1),
+        "ONOFF_TAIL_MAX_STATES": m.n_states,
+        "ONOFF_TAIL_MAX_DIRS": max([len(u["dirs"]) for u in solved], default=1),
+        "ONOFF_TAIL_MAX_TABLE_BITS": max([u["m"] for u in solved], default=0),
+    }
+    lines = ["/* The sizes of this plan's controller (written by onoff-cosim export-controller). */"]
+    lines += ["#ifndef ONOFF_CONFIG_H", "#define ONOFF_CONFIG_H"]
+    lines += [f"#define {k} {v}" for k, v in sizes.items()]
+    return "\n".join(lines + ["#endif", ""])
+
+
+def _update_arrays(j: int, u: dict, tables: dict) -> tuple[list[str], str]:
+    """One update's arrays and its ``onoff_update`` initialiser (tables shared by content)."""
+    p, arrays = f"u{j}", []
+    for key in ("M", "c", "G") + (("dirs", "lo", "hi") if u["mode"] == SOLVE else ()):
+        arrays.append(_array("double", f"{p}_{key}", u[key]))
+    solve = "0, 0, 0, 0, 0, 0, 0, 0, 0"
+    if u["mode"] == SOLVE:
+        sums, bmin, bmax, codes = u["table"]
+        key = (u["m"], sums.tobytes(), codes.tobytes())
+        if key not in tables:
+            t = f"table{len(tables)}"
+            tables[key] = t
+            arrays += [_array("double", f"{t}_sums", sums), _array("double", f"{t}_bmin", bmin)]
+            arrays += [
+                _array("double", f"{t}_bmax", bmax),
+                _array("uint32_t", f"{t}_codes", codes, lambda v: f"{int(v)}u", 8),
+            ]
+        t = tables[key]
+        solve = f"{len(u['dirs'])}, {p}_dirs, {p}_lo, {p}_hi, {u['m']}, {t}_sums, {t}_bmin, {t}_bmax, {t}_codes"
+    stored = "0, 0, 0, 0, 0"
+    if u["mode"] != SOLVE:
+        arrays.append(_array("uint64_t", f"{p}_tails", u["tails"], lambda v: f"0x{int(v):x}ull"))
+        stored = f"{len(u['tails'])}, {p}_tails, 0, 0, 0"
+        if u["mode"] == INTERVAL:
+            n_int = len(u["interval_tail"])
+            bp = f"{p}_breakpoints" if n_int > 1 else "0"
+            if n_int > 1:
+                arrays.append(_array("double", bp, u["breakpoints"]))
+            arrays.append(_array("uint16_t", f"{p}_interval_tail", u["interval_tail"], lambda v: str(int(v)), 16))
+            stored = f"{len(u['tails'])}, {p}_tails, {n_int}, {bp}, {p}_interval_tail"
+    init = f"    {{{u['step']}, {u['inputs']}, {u['mode']}, {p}_M, {p}_c, {p}_G, {solve}, {stored}}}"
+    return arrays, init
+
+
+def plan_source(name: str, plan: ControllerPlan, updates: list[dict], description: str) -> str:
+    """``<name>_plan.c``: the plan's data, ``const onoff_plan <name>_plan``."""
+    m = plan.model
+    gains, covariance = plan.filter_data()
+    index = np.full(m.N, -1)
+    index[list(plan.measurement_times)] = np.arange(len(plan.measurement_times))
+    body = [f"/* {description} */", '#include "onoff_controller.h"', f'#include "{name}_plan.h"', ""]
+    body += [_array("double", "A", m.A), _array("double", "B", m.B[:, 0]), _array("double", "offset", m.offset)]
+    body += [_array("double", "x0", m.x0), _array("unsigned char", "nominal", plan.nominal, lambda v: str(int(v)), 25)]
+    body += [_array("signed char", "measurement_index", index, lambda v: str(int(v)), 25)]
+    body += [_array("double", "covariance", covariance)]
+    C = _array("double", "C", m.C) if m.n_outputs else None
+    body += [C] if C else []
+    if plan.measurement_times:
+        body.append(_array("double", "gains", gains))
+    tables, inits = {}, []
+    for j, u in enumerate(updates):
+        arrays, init = _update_arrays(j, u, tables)
+        body += arrays
+        inits.append(init)
+    if inits:
+        body.append(f"static const onoff_update updates[{len(inits)}] = {{\n" + ",\n".join(inits) + "\n};")
+    lv = ", ".join(_hex(v) for v in m.levels)
+    body.append(
+        f"const onoff_plan {name}_plan = {{{m.N}, {m.n_states}, {m.n_outputs}, A, B, offset, {'C' if C else '0'}, "
+        f"{{{lv}}}, x0, nominal, measurement_index, {'gains' if plan.measurement_times else '0'}, covariance, "
+        f"{len(inits)}, {'updates' if inits else '0'}}};"
+    )
+    return "\n".join(body) + "\n"
+
+
+def plan_header(name: str) -> str:
+    guard = f"{name.upper()}_PLAN_H"
+    return (
+        f'#ifndef {guard}\n#define {guard}\n#include "onoff_controller.h"\n'
+        f"/* The plan: onoff_init(&ctl, &{name}_plan), then onoff_step(&ctl, k, have_measurement, y). */\n"
+        f"extern const onoff_plan {name}_plan;\n#endif\n"
+    )
+
+
+def copy_fixed_sources(folder: Path) -> None:
+    for source in FIXED_SOURCES:
+        shutil.copyfile(CSRC / source, folder / source)
+
+
+# -- figures -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ExportFigures:
+    """RAM and ROM of an export: ``sizeof(onoff_controller)`` and ``size`` of each object."""
+
+    ram: int
+    objects: dict  # file -> {"text": .., "data": .., "bss": ..}
+
+    @property
+    def rom(self) -> int:
+        """Code and constant data (text, with .rodata) plus initialised data, of all objects."""
+        return sum(o["text"] + o["data"] for o in self.objects.values())
+
+    def to_json(self) -> dict:
+        return {"ram_bytes": self.ram, "rom_bytes": self.rom, "objects": self.objects, "flags": list(C_FLAGS)}
+
+
+def _compiler() -> str:
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        raise UserError("no C compiler (gcc or cc) on PATH: install one to check the exported controller")
+    return cc
+
+
+def _run(command: list[str], what: str) -> str:
+    proc = subprocess.run(command, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise UserError(f"{what} failed:\n{(proc.stdout + proc.stderr).strip()[-3000:]}")
+    return proc.stdout
+
+
+def measure(folder: Path, name: str) -> ExportFigures:
+    """Compile the export's C files with :data:`C_FLAGS` (warnings are errors) and measure
+    them: ``size`` of each object, and ``sizeof(onoff_controller)`` from a probe program."""
+    cc = _compiler()
+    objects = {}
+    with tempfile.TemporaryDirectory(prefix="onoff-export-") as tmp:
+        for source in ("onoff_controller.c", "onoff_tail.c", f"{name}_plan.c"):
+            obj = Path(tmp) / (source[:-2] + ".o")
+            _run([cc, *C_FLAGS, "-c", "-I", str(folder), "-o", str(obj), str(folder / source)], f"compiling {source}")
+            objects[source] = _size(obj)
+        probe = Path(tmp) / "probe.c"
+        probe.write_text(
+            '#include <stdio.h>\n#include "onoff_controller.h"\n'
+            'int main(void) { printf("%lu\\n", (unsigned long)sizeof(onoff_controller)); return 0; }\n'
+        )
+        exe = Path(tmp) / "probe"
+        _run([cc, *C_FLAGS, "-I", str(folder), "-o", str(exe), str(probe)], "compiling the size probe")
+        ram = int(_run([str(exe)], "the size probe").strip())
+    return ExportFigures(ram, objects)
+
+
+def _size(obj: Path) -> dict:
+    """``size`` (Berkeley format) of an object: text (code and .rodata), data, bss."""
+    tool = shutil.which("size")
+    if tool is None:
+        raise UserError("the binutils `size` tool is not on PATH: install binutils to measure the export")
+    line = _run([tool, str(obj)], f"size {obj.name}").splitlines()[1].split()
+    return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}
+
+
+def tail_table_sizes(updates: list[dict]) -> list[int]:
+    """The distinct table sizes (inputs) of the solved updates, for the export's report."""
+    return sorted({u["m"] for u in updates if u["mode"] == SOLVE})
+
+
+def directions_count(model: DesignModel, Tu: int) -> int:
+    """The slab directions of the tail from Tu (what ONOFF_TAIL_MAX_DIRS must hold)."""
+    return len(_tail_exact.bound_directions(tail_solver(model).columns(Tu)))

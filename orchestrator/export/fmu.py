@@ -1,0 +1,224 @@
+"""The controller FMU (issue 21): the exported C controller as an FMI 3.0 and FMI 2.0
+co-simulation FMU, built by the plant's own FMU build (:func:`onoff_cosim.plant_fmu.build_fmu`:
+the shared FMI glue, FMPy's CMake project, FMPy's validation).
+
+A model folder is written from the export: ``config.h`` (value references, the plan's
+sizes), the fixed ``csrc/fmu/model.c``, the two model descriptions, and the export's C
+files. Its variables:
+
+======================  ==========  =====================================================
+name                    causality   meaning
+======================  ==========  =====================================================
+``measurement_valid``   input       the sensor was read at this step (start true)
+``y`` / ``y[i]``        input       the measured output(s) at this step
+``u``                   output      the ON/OFF command of this step
+``u_level``             output      its input level (volts)
+``updated``             output      this step re-planned the tail (eq. 7)
+``tail_cost``           output      the predicted cost of the last re-planned tail
+``step``                output      the control step k whose command is out
+``missed``              output      scheduled measurements not given so far
+``nodes``               output      head nodes of this step's exact tail solve
+``xhat[i]``             output      the estimate after this step's correction (eq. 4)
+``P[i,j]``              output      its error covariance P(k/k) (eq. 20)
+======================  ==========  =====================================================
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import uuid
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from onoff_cosim.controller.model import DesignModel
+
+from .tails import CSRC
+
+__all__ = ["controller_variables", "plan_annotation", "read_plan_annotation", "write_model_folder"]
+
+
+def controller_variables(model: DesignModel) -> list[dict]:
+    """The FMU's variables in value-reference order (0 is time)."""
+    p, n = max(1, model.n_outputs), model.n_states
+    v = [dict(name="time", type="Float64", causality="independent", variability="continuous", what="Simulation time")]
+    v.append(
+        dict(name="measurement_valid", type="Boolean", causality="input", start="true", what="the sensor was read")
+    )
+    for i in range(p):
+        name = "y" if p == 1 else f"y[{i + 1}]"
+        v.append(dict(name=name, type="Float64", causality="input", start="0", what="measured output"))
+    v.append(dict(name="u", type="Boolean", causality="output", what="ON/OFF command of this step"))
+    v.append(dict(name="u_level", type="Float64", causality="output", what="input level of the command", unit="V"))
+    v.append(dict(name="updated", type="Boolean", causality="output", what="this step re-planned the tail"))
+    v.append(dict(name="tail_cost", type="Float64", causality="output", what="predicted cost of the last tail"))
+    v.append(dict(name="step", type="Int32", causality="output", what="control step of the command"))
+    v.append(dict(name="missed", type="Int32", causality="output", what="scheduled measurements not given"))
+    v.append(dict(name="nodes", type="Int32", causality="output", what="nodes of this step's tail solve"))
+    v += [dict(name=f"xhat[{i + 1}]", type="Float64", causality="output", what="state estimate") for i in range(n)]
+    v += [
+        dict(name=f"P[{i + 1},{j + 1}]", type="Float64", causality="output", what="estimate error covariance")
+        for i in range(n)
+        for j in range(n)
+    ]
+    for vr, var in enumerate(v):
+        var["vr"] = vr
+        var.setdefault("variability", "discrete")
+    return v
+
+
+def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str:
+    p, n = max(1, model.n_outputs), model.n_states
+    refs = {"VR_TIME": 0, "VR_VALID": 1, "VR_Y": 2, "VR_U": 2 + p, "VR_LEVEL": 3 + p, "VR_UPDATED": 4 + p}
+    refs.update(VR_TAIL_COST=5 + p, VR_STEP=6 + p, VR_MISSED=7 + p, VR_NODES=8 + p, VR_XHAT=9 + p, VR_P=9 + p + n)
+    lines = [
+        f"/* The controller FMU of {name} (written by onoff-cosim export-controller). */",
+        "#ifndef CONTROLLER_FMU_CONFIG_H",
+        "#define CONTROLLER_FMU_CONFIG_H",
+        "#include <stdbool.h>",
+        '#include "onoff_controller.h"',
+        f'#include "{name}_plan.h"',
+        f"#define MODEL_IDENTIFIER {identifier}",
+        f'#define INSTANTIATION_TOKEN "{token}"',
+        "#define GET_REAL",
+        "#define SET_REAL",
+        "#define GET_INTEGER",
+        "#define GET_BOOLEAN",
+        "#define SET_BOOLEAN",
+        f"#define ONOFF_PLAN {name}_plan",
+        f"#define CONTROL_PERIOD {model.Ts.hex()}",
+        *(f"#define {k} {v}" for k, v in refs.items()),
+        "typedef struct {",
+        "    bool valid;",
+        "    double y[ONOFF_OUTPUTS];",
+        "    onoff_controller base; /* before the current step */",
+        "    onoff_controller cur;  /* after it, with the inputs of the moment */",
+        "    bool evaluated;",
+        "    int bit;",
+        "} ModelData;",
+        "#endif",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _fmi2_variable(var: dict) -> str:
+    kind = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[var["type"]]
+    attrs = f'name={quoteattr(var["name"])} valueReference="{var["vr"]}" causality="{var["causality"]}"'
+    attrs += f' variability="{var["variability"]}" description={quoteattr(var["what"])}'
+    if var["causality"] == "output":
+        attrs += ' initial="calculated"'
+    inner = f' start="{var["start"]}"' if "start" in var else ""
+    inner += f' unit="{var["unit"]}"' if "unit" in var else ""
+    return f"    <ScalarVariable {attrs}>\n      <{kind}{inner}/>\n    </ScalarVariable>"
+
+
+def _fmi3_variable(var: dict) -> str:
+    attrs = f'name={quoteattr(var["name"])} valueReference="{var["vr"]}" causality="{var["causality"]}"'
+    attrs += f' variability="{var["variability"]}" description={quoteattr(var["what"])}'
+    if var["causality"] == "output":
+        attrs += ' initial="calculated"'
+    attrs += f' start="{var["start"]}"' if "start" in var else ""
+    attrs += f' unit="{var["unit"]}"' if "unit" in var else ""
+    return f"    <{var['type']} {attrs}/>"
+
+
+def plan_annotation(plan_id: dict) -> str:
+    """The plan an FMU was exported for, as an XML element (read back by the loop)."""
+    attrs = " ".join(f"{k}={quoteattr(str(v))}" for k, v in plan_id.items())
+    return f"<Plan {attrs}/>"
+
+
+def _fmi2_parts(identifier: str, token: str, what: str, variables: list, plan: str) -> tuple[str, str, str, str]:
+    """FMI 2.0's head, annotations, variables and structure (indices: position + 1; every
+    output depends on the inputs, the step uses y)."""
+    inputs = [v for v in variables if v["causality"] == "input"]
+    deps = " ".join(str(v["vr"] + 1) for v in inputs)
+    head = (
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{token}" '
+        f'description={quoteattr(what)} generationTool="onoff-cosim" variableNamingConvention="structured" '
+        'numberOfEventIndicators="0">\n'
+        f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="false" '
+        'canGetAndSetFMUstate="true" canNotUseMemoryManagementFunctions="true"/>\n'
+    )
+    vendor = f'  <VendorAnnotations>\n    <Tool name="onoff-cosim">{plan}</Tool>\n  </VendorAnnotations>\n'
+    outputs = [v for v in variables if v["causality"] == "output"]
+    unknowns = "\n".join(f'      <Unknown index="{v["vr"] + 1}" dependencies="{deps}"/>' for v in outputs)
+    structure = f"  <ModelStructure>\n    <Outputs>\n{unknowns}\n    </Outputs>\n"
+    structure += f"    <InitialUnknowns>\n{unknowns}\n    </InitialUnknowns>\n  </ModelStructure>\n"
+    return head, vendor, "\n".join(map(_fmi2_variable, variables)), structure
+
+
+def _fmi3_parts(identifier: str, token: str, what: str, variables: list, plan: str) -> tuple[str, str, str, str]:
+    """FMI 3.0's head, variables and structure with its annotations (which come last)."""
+    inputs = [v for v in variables if v["causality"] == "input"]
+    deps = " ".join(str(v["vr"]) for v in inputs)
+    head = (
+        f'<fmiModelDescription fmiVersion="3.0" modelName="{identifier}" instantiationToken="{token}" '
+        f'description={quoteattr(what)} generationTool="onoff-cosim" variableNamingConvention="structured">\n'
+        f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="false" '
+        'canGetAndSetFMUState="true" providesIntermediateUpdate="false" '
+        'canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false"/>\n'
+    )
+    outputs = [v for v in variables if v["causality"] == "output"]
+    unknowns = [f'    <Output valueReference="{v["vr"]}" dependencies="{deps}"/>' for v in outputs]
+    unknowns += [f'    <InitialUnknown valueReference="{v["vr"]}" dependencies="{deps}"/>' for v in outputs]
+    structure = "  <ModelStructure>\n" + "\n".join(unknowns) + "\n  </ModelStructure>\n"
+    structure += f'  <Annotations>\n    <Annotation type="onoff-cosim">{plan}</Annotation>\n  </Annotations>\n'
+    return head, "", "\n".join(map(_fmi3_variable, variables)), structure
+
+
+def _description(version: int, identifier: str, token: str, model: DesignModel, what: str, plan_id: dict) -> str:
+    """The model description of the controller FMU for FMI ``version``, its elements in the
+    schema's order."""
+    parts = _fmi2_parts if version == 2 else _fmi3_parts
+    head, vendor, body, structure = parts(identifier, token, what, controller_variables(model), plan_annotation(plan_id))
+    units = '  <UnitDefinitions>\n    <Unit name="s"><BaseUnit s="1"/></Unit>\n'
+    units += '    <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>\n  </UnitDefinitions>\n'
+    experiment = f'  <DefaultExperiment startTime="0" stopTime="{model.N * model.Ts!r}" stepSize="{model.Ts!r}"/>\n'
+    variables = f"  <ModelVariables>\n{body}\n  </ModelVariables>\n"
+    xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + head + units + experiment + vendor + variables + structure
+    return xml + "</fmiModelDescription>\n"
+
+
+def write_model_folder(folder: Path, export_dir: Path, name: str, model: DesignModel, what: str, plan_id: dict) -> str:
+    """The FMU's model folder from an export (its C files) and the plan's model; returns the
+    model identifier. The instantiation token is derived from the plan's C data, so two
+    exports of one plan build the same FMU and another plan's FMU has another token."""
+    data = (export_dir / f"{name}_plan.c").read_bytes()
+    token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "onoff-cosim:" + hashlib.sha256(data).hexdigest())) + "}"
+    identifier = f"{name}_controller"
+    folder.mkdir(parents=True)
+    (folder / "fmi3").mkdir()
+    for path in export_dir.iterdir():
+        if path.suffix in (".c", ".h"):
+            shutil.copyfile(path, folder / path.name)
+    shutil.copyfile(CSRC / "fmu" / "model.c", folder / "model.c")
+    (folder / "config.h").write_text(_config_h(name, identifier, token, model), encoding="utf-8")
+    (folder / "modelDescription.xml").write_text(
+        _description(2, identifier, token, model, what, plan_id), encoding="utf-8"
+    )
+    (folder / "fmi3" / "modelDescription.xml").write_text(
+        _description(3, identifier, token, model, what, plan_id), encoding="utf-8"
+    )
+    return identifier
+
+
+def read_plan_annotation(path: Path) -> dict | None:
+    """The ``<Plan>`` an onoff-cosim controller FMU carries in its description, or None."""
+    import zipfile
+    from xml.etree import ElementTree
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError):
+        return None
+    for where in (
+        "VendorAnnotations/Tool[@name='onoff-cosim']/Plan",
+        "Annotations/Annotation[@type='onoff-cosim']/Plan",
+    ):
+        found = root.find(where)
+        if found is not None:
+            return dict(found.attrib)
+    return None

@@ -1,0 +1,105 @@
+"""Software in the loop: the controller FMU of ``export-controller`` in place of the Python
+:class:`~onoff_cosim.controller.online.OnlineController` (issue 21).
+
+:class:`FMUController` has the online controller's interface (``reset``, ``measures``,
+``step`` returning a :class:`~onoff_cosim.controller.online.ControlStep`), so the one
+closed loop (:func:`.loop.run_closed_loop`) runs it with the same plant, noise and
+recording. At step k it sets ``measurement_valid`` and the measured ``y``, reads the
+command and the estimate, and steps the FMU over the control period (the FMU commits
+the step: its estimate predicted with the command applied)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.lut import schedule_fingerprint
+from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.controller.online import ControlStep
+from onoff_cosim.plant_fmu import FMUError
+from onoff_cosim.plant_fmu.fmu import CoSimulationFMU, inspect_fmu
+
+from ..errors import UserError
+
+__all__ = ["FMUController", "check_controller_fmu"]
+
+
+def _plan_annotation(path: Path) -> dict | None:
+    from ..export.fmu import read_plan_annotation
+
+    return read_plan_annotation(path)
+
+
+def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_times, update_times) -> None:
+    """A :class:`UserError` unless ``path`` is a controller FMU exported for this plan (read
+    from its description: no code of it is loaded)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"--controller {path}: no such file")
+    made = _plan_annotation(path)
+    if made is None:
+        raise UserError(f"--controller {path}: not a controller FMU of onoff-cosim export-controller")
+    times, updates = tuple(measurement_times), tuple(update_times)
+    want = schedule_fingerprint(model, np.asarray(nominal_bits, dtype=np.int8), times, updates)
+    if made.get("fingerprint") != want:
+        raise UserError(
+            f"--controller {path}: exported for measurements at [{made.get('measurement_times', '?')}] and "
+            f"updates at [{made.get('update_times', '?')}] (or another design model or nominal sequence); this "
+            f"plan measures at {list(times)} and updates at {list(updates)}: export it again with "
+            "onoff-cosim export-controller"
+        )
+
+
+class FMUController:
+    """The exported controller FMU of a plan, stepped once per control period."""
+
+    def __init__(self, path, model: DesignModel, nominal_bits, measurement_times, update_times):
+        path = Path(path)
+        self.model, self.nominal = model, np.asarray(nominal_bits, dtype=np.int8)
+        self.times, self.updates = tuple(measurement_times), tuple(update_times)
+        check_controller_fmu(path, model, nominal_bits, measurement_times, update_times)
+        try:
+            self._fmu = CoSimulationFMU(inspect_fmu(path), instance_name="controller")
+        except (FMUError, OSError) as exc:
+            raise UserError(f"--controller {path}: {exc}") from None
+        p, n = max(1, model.n_outputs), model.n_states
+        self._y = ["y"] if p == 1 else [f"y[{i + 1}]" for i in range(p)]
+        names = ["u", "updated", "tail_cost", "nodes"] + [f"xhat[{i + 1}]" for i in range(n)]
+        names += [f"P[{i + 1},{j + 1}]" for i in range(n) for j in range(n)]
+        try:
+            self._read = self._fmu.getter(names, any_type=True)
+        except FMUError as exc:
+            raise UserError(f"--controller {path}: not a controller FMU of onoff-cosim ({exc})") from None
+        self.path = path
+        self._started = False
+
+    def reset(self) -> None:
+        """A new run: the FMU back to its start (the plan's initial estimate and sequence)."""
+        if self._started:
+            self._fmu.reset()
+        self._fmu.start()
+        self._started = True
+
+    def measures(self, k: int) -> bool:
+        return k in self.times
+
+    def step(self, k: int, y=None) -> ControlStep:
+        measured = y is not None
+        t, Ts = k * self.model.Ts, self.model.Ts
+        self._fmu.set("measurement_valid", float(measured), k=k, time=t)
+        if measured:
+            for name, value in zip(self._y, np.ravel(y), strict=True):
+                self._fmu.set(name, float(value), k=k, time=t)
+        values = self._read()
+        n = self.model.n_states
+        bit, updated, cost, nodes = int(round(values[0])), bool(values[1]), values[2], int(values[3])
+        estimate = np.array(values[4 : 4 + n])
+        covariance = np.array(values[4 + n :]).reshape(n, n)
+        self._fmu.do_step(t, Ts, k=k)
+        return ControlStep(
+            k, bit, estimate, covariance, measured, None, cost if updated else None, int(updated and nodes > 0)
+        )
+
+    def close(self) -> None:
+        self._fmu.close()
