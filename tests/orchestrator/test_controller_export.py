@@ -1,0 +1,161 @@
+"""The exported controller (issue 21): its C library and controller FMUs make the Python
+controller's decisions, software in the loop (the same noise, the same plant)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from onoff_cosim.controller.kalman import covariance_history
+from onoff_cosim.controller.noise import draw_noise
+from onoff_cosim.controller.online import OnlineController
+from onoff_cosim.orchestrator.cli.main import main
+from onoff_cosim.orchestrator.config.plans import scenario_plan
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.orchestrator.errors import UserError
+from onoff_cosim.orchestrator.export.controller import ControllerPlan
+from onoff_cosim.orchestrator.export.package import export_controller
+from onoff_cosim.orchestrator.sim.controllerfmu import FMUController
+from onoff_cosim.orchestrator.sim.loop import run_closed_loop
+from onoff_cosim.orchestrator.sim.observers import RunObserver
+from onoff_cosim.orchestrator.sim.plant import DiscretePlant
+
+
+def _plan(name: str):
+    scenario = load_scenario(name)
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=False, progress=False)
+    return scenario, p
+
+
+def _export(tmp: Path, name: str, **kwargs):
+    scenario, p = _plan(name)
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, **kwargs)
+    return scenario, p, export_controller(tmp / scenario.name, scenario.name, plan, about={"scenario": name})
+
+
+@pytest.fixture(scope="module")
+def tmtu(tmp_path_factory):
+    """paper-tmtu-high exported: two measurements (17, 23), two exact tail solves."""
+    return _export(tmp_path_factory.mktemp("export"), "paper-tmtu-high")
+
+
+def _loop(model, controller, seed: int):
+    draws = draw_noise(model, np.random.default_rng([7, seed]))
+    return run_closed_loop(DiscretePlant(model), controller, draws, RunObserver())
+
+
+def _same_decisions(model, python, fmu, seeds) -> None:
+    """The bits, update times and tail costs of every run equal; final states to 1e-9."""
+    for seed in seeds:
+        a, b = _loop(model, python, seed), _loop(model, fmu, seed)
+        assert [s.bit for s in a.steps] == [s.bit for s in b.steps], seed
+        assert [s.k for s in a.steps if s.updated] == [s.k for s in b.steps if s.updated]
+        for sa, sb in zip(a.steps, b.steps, strict=True):
+            np.testing.assert_allclose(sb.estimate, sa.estimate, rtol=1e-9, atol=1e-12)
+            if sa.updated:
+                assert sb.tail_cost == pytest.approx(sa.tail_cost, rel=1e-9, abs=1e-9)
+        np.testing.assert_allclose(b.final_state, a.final_state, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("version", ["fmi3", "fmi2"])
+def test_the_controller_fmu_makes_the_python_controllers_decisions(tmtu, version):
+    """30 seeds of paper-tmtu-high's closed loop on its design model, the controller FMU
+    (FMI 3.0 and 2.0, through FMPy) against OnlineController."""
+    scenario, p, out = tmtu
+    model = scenario.model
+    python = OnlineController(model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    fmu = FMUController(
+        Path(out["out"]) / out["fmus"][version], model, p.open_loop.bits, p.measurement_times, p.updates.times
+    )
+    try:
+        _same_decisions(model, python, fmu, range(30))
+    finally:
+        fmu.close()
+
+
+def test_the_fmu_reports_the_schedules_covariances(tmtu):
+    """P(k/k) of the FMU at every step is eqs. (20)-(21) for the schedule."""
+    scenario, p, out = tmtu
+    model = scenario.model
+    fmu = FMUController(
+        Path(out["out"]) / out["fmus"]["fmi3"], model, p.open_loop.bits, p.measurement_times, p.updates.times
+    )
+    try:
+        steps = _loop(model, fmu, 0).steps
+    finally:
+        fmu.close()
+    want = covariance_history(model, p.measurement_times).posterior
+    np.testing.assert_allclose(np.array([s.covariance for s in steps]), want, rtol=1e-12, atol=0)
+
+
+def test_the_export_states_its_ram_and_rom(tmtu):
+    """The figures are the compiled objects': RAM the state's sizeof (the estimate, N bits and
+    the tail work of 8 inputs), ROM the objects' text and data; the FMUs validate."""
+    from fmpy.validation import validate_fmu
+
+    _, _, out = tmtu
+    folder = Path(out["out"])
+    saved = json.loads((folder / "export.json").read_text())
+    assert saved["ram_bytes"] == out["ram_bytes"] and 200 < out["ram_bytes"] < 1024
+    assert out["rom_bytes"] == sum(o["text"] + o["data"] for o in out["objects"].values())
+    assert out["flags"] == ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
+    for fmu in out["fmus"].values():
+        assert validate_fmu(str(folder / fmu)) == []
+    source = (folder / "paper_tmtu_high_plan.c").read_text()
+    assert "malloc" not in source and "#include <stdio.h>" not in (folder / "onoff_controller.c").read_text()
+
+
+def test_a_tail_too_long_for_the_c_solver_is_refused(paper_model, tmp_path):
+    """A 35-input tail is beyond what both solvers solve exactly: refused, nothing written."""
+    model = paper_model(N=40)
+    plan = ControllerPlan(model, np.zeros(40, dtype=np.int8), (4,), (5,))
+    with pytest.raises(UserError, match="35 inputs.*at most 32"):
+        export_controller(tmp_path / "out", "long", plan, about={})
+    assert not (tmp_path / "out").exists()
+    assert [p.name for p in tmp_path.iterdir()] == []
+
+
+def test_export_controller_refuses_a_foreign_folder_and_a_controller_of_another_plan(tmtu, tmp_path, capsys):
+    """--out holding other files: exit 2 and the folder untouched. run --controller with the
+    FMU of another plan: exit 2 naming both plans' times."""
+    (tmp_path / "mine.txt").write_text("keep")
+    assert main(["export-controller", "paper-tmtu-high", "--out", str(tmp_path), "--no-fmu"]) == 2
+    assert "holds files (mine.txt)" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.txt"]
+    _, _, out = tmtu
+    fmu = str(Path(out["out"]) / out["fmus"]["fmi3"])
+    code = main(["run", "paper-smsu", "--plant", "discrete", "--controller", fmu, "--rrd", str(tmp_path / "r.rrd")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "exported for measurements at [17 23]" in err and "this plan measures at [16]" in err
+    assert not (tmp_path / "r.rrd").exists()
+
+
+@pytest.mark.slow
+def test_the_paper_lookup_table_and_the_dc_motor_in_the_loop(tmp_path):
+    """The paper's table (interval of y, Section V-B4) exported for paper-smsu, and the
+    DC-motor stage (closed-loop objective, its own plan): 40 seeds each."""
+    from onoff_cosim.controller.lut import build_lookup_table
+
+    scenario, p = _plan("paper-smsu")
+    Tl, Tu = p.measurement_times[0], p.updates.times[-1]
+    lut = build_lookup_table(scenario.model, p.open_loop.bits, Tl, Tu, samples=1000, seed=0)
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, (Tu,), lut)
+    out = export_controller(tmp_path / "lut", "paper-smsu", plan, about={})
+    python = OnlineController(scenario.model, p.open_loop.bits, p.measurement_times, (Tu,), lut=lut)
+    fmu = FMUController(
+        tmp_path / "lut" / out["fmus"]["fmi3"], scenario.model, p.open_loop.bits, p.measurement_times, (Tu,)
+    )
+    _same_decisions(scenario.model, python, fmu, range(40))
+    fmu.close()
+    motor = str(Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "dc-motor.toml")
+    scenario, p, out = _export(tmp_path, motor)
+    python = OnlineController(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    fmu = FMUController(
+        Path(out["out"]) / out["fmus"]["fmi2"], scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times
+    )
+    _same_decisions(scenario.model, python, fmu, range(40))
+    fmu.close()
