@@ -52,6 +52,7 @@ class ChunkTask:
     open_loop: bool
     plan: Plan
     scenario_digest: str = ""  # what the worker must read at scenario_ref (:func:`scenario_digest`)
+    controller_fmu: str = ""  # the controller FMU in the loop (absolute path), else the Python controller
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -117,12 +118,16 @@ def _worker_cosims(task: ChunkTask):
         task.solver,
         task.open_loop,
         hashlib.sha256(pickle.dumps(task.plan)).hexdigest(),
+        task.controller_fmu,
     )
     if key not in _WORKER:
         if not _WORKER:
             atexit.register(_close_worker)
         _close_worker()
-        closed = CoSimulation(scenario, task.plan, plant=task.plant, solver=task.solver, notes=False)
+        ctrl = task.controller_fmu or None
+        closed = CoSimulation(
+            scenario, task.plan, plant=task.plant, solver=task.solver, notes=False, controller_fmu=ctrl
+        )
         try:
             opened = (
                 CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant, notes=False)
@@ -256,13 +261,16 @@ def run_campaign(
     open_loop: bool = True,
     plan_file: str | Path | None = None,
     plan_cache: bool = True,
+    controller_fmu: str | Path | None = None,
 ) -> Campaign:
     """Run ``samples`` closed-loop runs (and the open loop on the same draws) of a scenario.
 
     The plan is made once, here (see :func:`_planned`). Chunks of :data:`.store.CHUNK`
     samples are saved under ``out_dir/chunks`` as they complete; ``resume`` keeps those of an
     interrupted campaign. ``workers`` > 1 uses local processes, ``dask_address`` a Dask
-    scheduler; the per-sample seeds make the results identical either way.
+    scheduler; the per-sample seeds make the results identical either way. ``controller_fmu``
+    runs the closed loop with that controller FMU (``export-controller``) in place of the
+    Python controller.
     """
     workers = _checked_counts(samples, workers, dask_address)
     started = time.perf_counter()  # the wall time counts the planning too
@@ -271,6 +279,13 @@ def run_campaign(
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
     settings.update(plan_override=override or None, open_loop=open_loop)
+    ctrl = ""
+    if controller_fmu is not None:
+        from ..sim.controllerfmu import check_controller_fmu
+
+        check_controller_fmu(controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+        ctrl = str(Path(controller_fmu).resolve())
+        settings["controller_fmu"] = ctrl
     record = store.campaign_record(scenario, p, settings, sha256)
     if dask_address:
         _dask_client(dask_address).close()  # reach the scheduler before anything is written
@@ -281,7 +296,7 @@ def run_campaign(
         bar.advance(sum(len(v["index"]) for v in results.values()))
         starts = [s for s in range(0, samples, CHUNK) if s not in results] if results else range(0, samples, CHUNK)
         task = ChunkTask(_campaign_ref(scenario_ref, scenario), (), seed, plant, solver, open_loop, p)
-        task = replace(task, scenario_digest=scenario_digest(scenario))
+        task = replace(task, scenario_digest=scenario_digest(scenario), controller_fmu=ctrl)
         tasks = (replace(task, indices=tuple(range(s, min(s + CHUNK, samples)))) for s in starts)
 
         def finished(rows: dict) -> None:

@@ -345,6 +345,7 @@ def cmd_montecarlo(args) -> int:
         objective=args.objective,
         plan_file=args.plan,
         plan_cache=not args.replan,
+        controller_fmu=args.controller,
     )
     out = camp.summary()
     if args.rrd:

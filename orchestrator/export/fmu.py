@@ -172,12 +172,13 @@ def _description(version: int, identifier: str, token: str, model: DesignModel, 
     """The model description of the controller FMU for FMI ``version``, its elements in the
     schema's order."""
     parts = _fmi2_parts if version == 2 else _fmi3_parts
-    head, vendor, body, structure = parts(identifier, token, what, controller_variables(model), plan_annotation(plan_id))
+    variables, plan = controller_variables(model), plan_annotation(plan_id)
+    head, vendor, body, structure = parts(identifier, token, what, variables, plan)
     units = '  <UnitDefinitions>\n    <Unit name="s"><BaseUnit s="1"/></Unit>\n'
     units += '    <Unit name="V"><BaseUnit kg="1" m="2" s="-3" A="-1"/></Unit>\n  </UnitDefinitions>\n'
     experiment = f'  <DefaultExperiment startTime="0" stopTime="{model.N * model.Ts!r}" stepSize="{model.Ts!r}"/>\n'
-    variables = f"  <ModelVariables>\n{body}\n  </ModelVariables>\n"
-    xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + head + units + experiment + vendor + variables + structure
+    listed = f"  <ModelVariables>\n{body}\n  </ModelVariables>\n"
+    xml = '<?xml version="1.0" encoding="UTF-8"?>\n' + head + units + experiment + vendor + listed + structure
     return xml + "</fmiModelDescription>\n"
 
 
