@@ -1,0 +1,117 @@
+"""Benchmark: software in the loop, the exported controller FMU against the Python controller.
+
+    python bench/sil.py [--json] [--seeds 1000] [SCENARIO ...]
+
+For each scenario (default: paper-smsu, paper-tmsu-high, paper-tmtu-high and the DC-motor
+stage of bench/scenarios/dc-motor.toml) the controller is exported (export-controller: C99
+and the FMI 3.0 FMU), then the closed loop runs on the design model for ``--seeds`` seeds,
+once with OnlineController and once with the FMU (the same draws). Prints how many runs
+made the same decisions (bits at every step and update times), the largest relative
+difference of final cost and of predicted tail cost, and the median wall time of a run of
+each. Target (issue 21): every decision the same, costs to 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from onoff_cosim.controller.noise import draw_noise
+from onoff_cosim.controller.online import OnlineController
+from onoff_cosim.orchestrator.config.plans import scenario_plan
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.orchestrator.export.controller import ControllerPlan
+from onoff_cosim.orchestrator.export.package import export_controller
+from onoff_cosim.orchestrator.sim.controllerfmu import FMUController
+from onoff_cosim.orchestrator.sim.loop import run_closed_loop
+from onoff_cosim.orchestrator.sim.observers import RunObserver
+from onoff_cosim.orchestrator.sim.plant import DiscretePlant
+
+DEFAULT = (
+    "paper-smsu",
+    "paper-tmsu-high",
+    "paper-tmtu-high",
+    str(Path(__file__).parent / "scenarios" / "dc-motor.toml"),
+)
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(a), abs(b), 1e-300)
+
+
+def compare(name: str, seeds: int, tmp: Path) -> dict:
+    scenario = load_scenario(name)
+    model = scenario.model
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=True, progress=False)
+    times, updates = tuple(p.measurement_times), tuple(p.updates.times)
+    plan = ControllerPlan(model, p.open_loop.bits, times, updates)
+    out = export_controller(tmp / scenario.name, scenario.name, plan, about={"scenario": scenario.name})
+    python = OnlineController(model, p.open_loop.bits, times, updates)
+    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], model, p.open_loop.bits, times, updates)
+    same, cost_rel, tail_rel, t_py, t_fmu = 0, 0.0, 0.0, [], []
+    for seed in range(seeds):
+        draws = draw_noise(model, np.random.default_rng([11, seed]))
+        t0 = time.perf_counter()
+        a = run_closed_loop(DiscretePlant(model), python, draws, RunObserver())
+        t1 = time.perf_counter()
+        b = run_closed_loop(DiscretePlant(model), fmu, draws, RunObserver())
+        t_py.append(t1 - t0)
+        t_fmu.append(time.perf_counter() - t1)
+        bits_a, bits_b = [s.bit for s in a.steps], [s.bit for s in b.steps]
+        upd_a, upd_b = [s.k for s in a.steps if s.updated], [s.k for s in b.steps if s.updated]
+        same += bits_a == bits_b and upd_a == upd_b
+        ca, cb = (float(model.weighted_cost(o.final_state - model.xd)) for o in (a, b))
+        cost_rel = max(cost_rel, _rel(ca, cb))
+        for sa, sb in zip(a.steps, b.steps, strict=True):
+            if sa.updated and sb.updated:
+                tail_rel = max(tail_rel, _rel(sa.tail_cost, sb.tail_cost))
+    fmu.close()
+    return {
+        "scenario": scenario.name,
+        "measurement_times": list(times),
+        "update_times": list(updates),
+        "seeds": seeds,
+        "same_decisions": same,
+        "max_cost_rel_diff": cost_rel,
+        "max_tail_cost_rel_diff": tail_rel,
+        "python_run_s": statistics.median(t_py),
+        "fmu_run_s": statistics.median(t_fmu),
+        "ram_bytes": out["ram_bytes"],
+        "rom_bytes": out["rom_bytes"],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="*", default=DEFAULT)
+    ap.add_argument("--seeds", type=int, default=1000)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [compare(name, args.seeds, Path(tmp)) for name in args.scenarios]
+    if args.json:
+        json.dump(rows, sys.stdout, indent=1)
+        print()
+        return 0
+    print(
+        f"{'scenario':<18} {'times':<14} {'same':>10} {'cost rel':>9} {'tail rel':>9} {'py run':>8} {'fmu run':>8} {'RAM':>6} {'ROM':>7}"
+    )
+    for r in rows:
+        t = f"{r['measurement_times']}"
+        print(
+            f"{r['scenario']:<18} {t:<14} {r['same_decisions']:>5}/{r['seeds']:<4} {r['max_cost_rel_diff']:9.1e} "
+            f"{r['max_tail_cost_rel_diff']:9.1e} {1e3 * r['python_run_s']:6.2f}ms {1e3 * r['fmu_run_s']:6.2f}ms "
+            f"{r['ram_bytes']:>5}B {r['rom_bytes']:>6}B"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
