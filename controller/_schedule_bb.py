@@ -26,11 +26,52 @@ __all__ = ["ScheduleSearch"]
 
 
 @njit()
+def _mm(X, Y):
+    """X @ Y for small matrices, in loops (numba's BLAS-backed ``@`` costs seconds to compile)."""
+    out = np.zeros((X.shape[0], Y.shape[1]))
+    for r in range(X.shape[0]):
+        for k in range(X.shape[1]):
+            x = X[r, k]
+            for c in range(Y.shape[1]):
+                out[r, c] += x * Y[k, c]
+    return out
+
+
+@njit()
+def _inv(S):
+    """The inverse of a small symmetric positive definite S, by Gauss-Jordan elimination with
+    partial pivoting (in loops, for the same reason as :func:`_mm`)."""
+    m = S.shape[0]
+    M = S.copy()
+    out = np.eye(m)
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(M[r, col]) > abs(M[piv, col]):
+                piv = r
+        for c in range(m):
+            M[col, c], M[piv, c] = M[piv, c], M[col, c]
+            out[col, c], out[piv, c] = out[piv, c], out[col, c]
+        d = M[col, col]
+        for c in range(m):
+            M[col, c] /= d
+            out[col, c] /= d
+        for r in range(m):
+            if r != col:
+                f = M[r, col]
+                for c in range(m):
+                    M[r, c] -= f * M[col, c]
+                    out[r, c] -= f * out[col, c]
+    return out
+
+
+@njit()
 def _measure(P, C, R):
     """The measurement update P - P C' (C P C' + R)^-1 C P, symmetrised."""
-    S = C @ P @ C.T + R
-    K = P @ C.T @ np.linalg.inv(S)
-    out = P - K @ C @ P
+    PCt = _mm(P, C.T)
+    S = _mm(C, PCt) + R
+    K = _mm(PCt, _inv(S))
+    out = P - _mm(K, _mm(C, P))
     return 0.5 * (out + out.T)
 
 
@@ -41,7 +82,7 @@ def _through(P, times, start, stop, N, Apow, Spow, C, R, W):
         P = _measure(P, C, R)
         nxt = times[j + 1] if j + 1 < stop else N
         d = nxt - times[j]
-        P = Apow[d] @ P @ Apow[d].T + Spow[d]
+        P = _mm(_mm(Apow[d], P), Apow[d].T) + Spow[d]
     return np.sum(W * P.T)
 
 
@@ -66,9 +107,13 @@ def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, ca
             cbound[level, count] = _through(P, times, a - 1 - level, a, N, Apow, Spow, C, R, W)
             count += 1
         placed += 1
-    order = np.argsort(cbound[level, :count])
-    cand[level, :count] = cand[level, :count][order]
-    cbound[level, :count] = cbound[level, :count][order]
+    for j in range(1, count):  # insertion sort by bound, stable (numba's argsort and fancy
+        b, t = cbound[level, j], cand[level, j]  # indexing cost seconds to compile)
+        m = j - 1
+        while m >= 0 and cbound[level, m] > b:
+            cbound[level, m + 1], cand[level, m + 1] = cbound[level, m], cand[level, m]
+            m -= 1
+        cbound[level, m + 1], cand[level, m + 1] = b, t
     return count
 
 
@@ -85,7 +130,9 @@ def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, 
     best, gap_lb = f[0], f[1]
     level, nodes = i[0], i[1]
     if i[2] == 0:
-        ncand[0] = _children(0, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound)
+        # level is 0 here; passed as the variable, not the literal 0, which numba would compile
+        # _children a second time for
+        ncand[0] = _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound)
         ptr[0] = 0
         i[2] = 1
     done = False
@@ -105,12 +152,14 @@ def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, 
         if level == a - 1:  # a complete set: the bound was its exact cost
             if collect:
                 if out_n[0] < out_sets.shape[0]:
-                    out_sets[out_n[0], :] = chosen[:a]
+                    for j in range(a):  # loops: slice assignment costs seconds to compile
+                        out_sets[out_n[0], j] = chosen[j]
                     out_cost[out_n[0]] = cbound[level, k]
                 out_n[0] += 1
             elif cbound[level, k] < best:
                 best = cbound[level, k]
-                best_times[:] = chosen[:a]
+                for j in range(a):
+                    best_times[j] = chosen[j]
             continue
         level += 1
         ncand[level] = _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, cand, cbound)

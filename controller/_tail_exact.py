@@ -319,7 +319,8 @@ def _start(n_head, target):
     """
     d = target.shape[0]
     resid = np.empty((n_head + 1, d))
-    resid[0, :] = target
+    for c in range(d):  # loops, not slice assignment (its error path costs seconds to compile)
+        resid[0, c] = target[c]
     state = np.zeros(n_head + 1, dtype=np.int64)
     order = np.zeros(n_head + 1, dtype=np.int64)
     bits = np.zeros(n_head, dtype=np.int8)
@@ -356,7 +357,8 @@ def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, 
             best, tcode = _scan(first, sums, codes, buckets, grid, bmin, bmax, resid[level], best, best_table)
             if best < before:
                 best_table = tcode
-                best_bits[:] = bits
+                for c in range(bits.shape[0]):
+                    best_bits[c] = bits[c]
             if level == 0:
                 done = True
                 break
@@ -450,7 +452,8 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
             r[j] += Mr[j, k] * x[k]
     cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, r, 0.0)
     bits = np.zeros(n_head + m, dtype=np.int8)
-    bits[:n_head] = hbits
+    for p in range(n_head):
+        bits[p] = hbits[p]
     for p in range(m):
         bits[n_head + p] = (tcode >> p) & 1
     return bits, cost, nodes
@@ -466,7 +469,8 @@ def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, di
         out_done[s] = _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget,
                               resid, state, order, bits, best_bits, f, i)
         out_cost[s] = f[0]
-        out_head[s, :] = best_bits
+        for p in range(best_bits.shape[0]):
+            out_head[s, p] = best_bits[p]
         out_table[s] = i[1]
 
 

@@ -50,7 +50,8 @@ class OpenLoopPlan:
 def _penalized_start(n, r):
     """A fresh state for :func:`_penalized_search`: (resid, trans, state, bits, best_bits, f, i)."""
     resid = np.empty((n + 1, r.shape[0]))
-    resid[0] = r
+    for c in range(r.shape[0]):  # loops, not slice assignment (its error path costs seconds to compile)
+        resid[0, c] = r[c]
     trans = np.zeros(n + 1, dtype=np.int64)
     state = np.zeros(n + 1, dtype=np.int64)
     bits = np.zeros(n, dtype=np.int8)
@@ -81,7 +82,8 @@ def _penalized_search(G, rho, on_mode, dirs, lo, hi, gap, budget, resid, trans, 
                 cost += resid[n, c] * resid[n, c]
             if cost < best:
                 best = cost
-                best_bits[:] = bits
+                for c in range(n):
+                    best_bits[c] = bits[c]
             level -= 1
             continue
         if state[level] >= 2:
