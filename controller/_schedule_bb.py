@@ -18,11 +18,42 @@ products, not O(N).
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
 from ._jit import njit
 
 __all__ = ["ScheduleSearch"]
+
+#: The largest state and output counts of the C search (``csrc/schedule_bb.c``).
+C_MAX = 16
+
+
+def _c_search():
+    """The C search of the extension module built at install time, or None (a checkout
+    used without installing it): the numba kernel below is the same search."""
+    try:
+        from . import _cschedule
+    except ImportError:
+        return None
+    fn = ctypes.CDLL(_cschedule.__file__).onoff_schedule_search
+    fn.restype = ctypes.c_int
+    i64, f64 = ctypes.c_int64, ctypes.c_double
+    ptr = ctypes.c_void_p
+    fn.argtypes = [i64, ptr, ptr, ptr, i64, i64, i64, ptr, ptr, ptr, ptr, ptr, f64, i64]
+    fn.argtypes += [ptr] * 8 + [ptr, i64, ptr, ptr, ptr]
+    return fn
+
+
+_C_SEARCH = _c_search()
+
+
+def _measure_np(P, C, R):
+    """:func:`_measure` in numpy, for the tables (no kernel to compile)."""
+    PCt = P @ C.T
+    out = P - PCt @ np.linalg.inv(C @ PCt + R) @ C @ P
+    return 0.5 * (out + out.T)
 
 
 @njit()
@@ -192,7 +223,7 @@ class ScheduleSearch:
             self.Pall[t] = P
             self.Pnone[t] = self.Apow[t] @ Q0 @ self.Apow[t].T + self.Spow[t]
             if t < N:
-                Pm = _measure(P, model.C, model.R) if allowed[t] else P
+                Pm = _measure_np(P, model.C, model.R) if allowed[t] else P
                 P = A @ Pm @ A.T + BQB
         self.args = (
             int(a),
@@ -207,6 +238,7 @@ class ScheduleSearch:
             np.ascontiguousarray(model.W, dtype=float),
         )
         self.a, self.N = int(a), int(N)
+        self._times = np.zeros(max(1, int(a)), dtype=np.int64)  # the C search's scratch
 
     def start(self):
         """A fresh search state (cand, cbound, ncand, ptr, chosen, best_times, f, i)."""
@@ -223,7 +255,21 @@ class ScheduleSearch:
         )
 
     def run(self, state, gap: float, budget: int) -> bool:
-        return bool(_search(*self.args, float(gap), int(budget), *state, *_NO_COLLECTION))
+        return self._search(state, gap, budget, *_NO_COLLECTION)
+
+    def _search(self, state, gap: float, budget: int, out_sets, out_cost, out_n) -> bool:
+        """One slice of the search: in C where the extension is built and the sizes fit, else
+        the numba kernel (the same search, the same answers)."""
+        a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W = self.args
+        if _C_SEARCH is None or C.shape[1] > C_MAX or C.shape[0] > C_MAX or C.shape[0] == 0:
+            return bool(_search(*self.args, float(gap), int(budget), *state, out_sets, out_cost, out_n))
+        arrays = (allowed, Pall, Pnone)
+        head = [a, *(x.ctypes.data for x in arrays), N, C.shape[1], C.shape[0]]
+        head += [x.ctypes.data for x in (Apow, Spow, C, R, W)]
+        rows = out_sets.shape[0]
+        tail = [x.ctypes.data for x in state] + [out_sets.ctypes.data, rows, out_cost.ctypes.data, out_n.ctypes.data]
+        done = _C_SEARCH(*head, float(gap), int(budget), *tail, self._times.ctypes.data)
+        return bool(done)
 
     def least_cost(self) -> float:
         """The least reduced cost over the allowed sets, searched to the end (exact)."""
@@ -241,7 +287,7 @@ class ScheduleSearch:
         out_sets = np.zeros((cap, self.a), dtype=np.int64)
         out_cost = np.zeros(cap)
         out_n = np.zeros(1, dtype=np.int64)
-        while not _search(*self.args, 0.0, 20_000, *state, out_sets, out_cost, out_n):
+        while not self._search(state, 0.0, 20_000, out_sets, out_cost, out_n):
             pass
         k = min(int(out_n[0]), cap)
         order = np.argsort(out_cost[:k], kind="stable")

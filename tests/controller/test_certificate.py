@@ -120,3 +120,39 @@ def test_measurement_search_stopped_by_the_time_limit_still_bounds(paper_model):
         search.run(state, 0.0, 5)
     bound = min(state[6][0], search.open_bound(state))
     assert bound <= exact.reduced_cost * (1 + 1e-12) <= state[6][0] * (1 + 1e-12)
+
+
+def test_the_schedule_search_is_the_c_extension_built_at_install():
+    """The install compiled the C search (pyproject's ext-modules): a fresh install's first
+    schedule does not wait for numba to compile the kernel."""
+    from onoff_cosim.controller import _schedule_bb
+
+    assert _schedule_bb._C_SEARCH is not None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("full_state", [False, True], ids=["C=[1 0]", "C=I"])
+def test_the_c_schedule_search_answers_as_the_numba_kernel_and_enumeration(paper_model, monkeypatch, full_state):
+    """The least reduced cost and every set below a threshold, from the C search and from the
+    numba kernel, equal exhaustive enumeration (N = 20, a = 3, random allowed steps)."""
+    from onoff_cosim.controller import _schedule_bb
+    from onoff_cosim.controller.objective import reduced_objective
+
+    changes = {"C": np.eye(2), "R": np.diag([1e-4, 1.0])} if full_state else {}
+    model = paper_model(N=20, **changes)
+    allowed = np.ones(20, dtype=bool)
+    allowed[[2, 7, 11]] = False
+    sets = [s for s in itertools.combinations(range(20), 3) if allowed[list(s)].all()]
+    costs = np.array([reduced_objective(model, s) for s in sets])
+    threshold = np.sort(costs)[40]
+    answers = []
+    for c_search in (_schedule_bb._C_SEARCH, None):
+        monkeypatch.setattr(_schedule_bb, "_C_SEARCH", c_search)
+        search = _schedule_bb.ScheduleSearch(model, 3, allowed)
+        found, found_costs, count = search.below(threshold)
+        answers.append((search.least_cost(), found, found_costs, count))
+    for least, found, found_costs, count in answers:
+        assert least == pytest.approx(costs.min(), rel=1e-12)
+        assert count == int(np.sum(costs < threshold)) == len(found)
+        want = sorted((c, s) for c, s in zip(costs, sets, strict=True) if c < threshold)
+        np.testing.assert_allclose(found_costs, [c for c, _ in want], rtol=1e-12)
