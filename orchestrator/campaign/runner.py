@@ -268,10 +268,8 @@ def run_campaign(
     The plan is made once, here (see :func:`_planned`). Chunks of :data:`.store.CHUNK`
     samples are saved under ``out_dir/chunks`` as they complete; ``resume`` keeps those of an
     interrupted campaign. ``workers`` > 1 uses local processes, ``dask_address`` a Dask
-    scheduler; the per-sample seeds make the results identical either way. ``controller_fmu``
-    runs the closed loop with that controller FMU (``export-controller``) in place of the
-    Python controller.
-    """
+    scheduler; the per-sample seeds make the results identical either way. ``controller_fmu``:
+    the controller FMU of ``export-controller`` in place of the Python controller."""
     workers = _checked_counts(samples, workers, dask_address)
     started = time.perf_counter()  # the wall time counts the planning too
     scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
@@ -279,13 +277,7 @@ def run_campaign(
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
     settings.update(plan_override=override or None, open_loop=open_loop)
-    ctrl = ""
-    if controller_fmu is not None:
-        from ..sim.controllerfmu import check_controller_fmu
-
-        check_controller_fmu(controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
-        ctrl = str(Path(controller_fmu).resolve())
-        settings["controller_fmu"] = ctrl
+    settings.update(_controller_setting(controller_fmu, scenario, p))
     record = store.campaign_record(scenario, p, settings, sha256)
     if dask_address:
         _dask_client(dask_address).close()  # reach the scheduler before anything is written
@@ -295,9 +287,7 @@ def run_campaign(
         bar = Progress(samples, f"{scenario.name} ({plant})", enabled=progress)
         bar.advance(sum(len(v["index"]) for v in results.values()))
         starts = [s for s in range(0, samples, CHUNK) if s not in results] if results else range(0, samples, CHUNK)
-        task = ChunkTask(_campaign_ref(scenario_ref, scenario), (), seed, plant, solver, open_loop, p)
-        task = replace(task, scenario_digest=scenario_digest(scenario), controller_fmu=ctrl)
-        tasks = (replace(task, indices=tuple(range(s, min(s + CHUNK, samples)))) for s in starts)
+        tasks = _tasks(_campaign_ref(scenario_ref, scenario), scenario, p, settings, starts)
 
         def finished(rows: dict) -> None:
             start = int(rows["index"][0])
@@ -314,6 +304,25 @@ def run_campaign(
         store.save_wall(out, camp.wall_s)
         store.write_results(out, camp)
     return camp
+
+
+def _tasks(ref: str, scenario, p, settings: dict, starts):
+    """The chunks of a campaign still to run, as tasks a worker process or Dask can take."""
+    samples, seed, plant, solver = (settings[k] for k in ("samples", "seed", "plant", "solver"))
+    task = ChunkTask(ref, (), seed, plant, solver, settings["open_loop"], p, scenario_digest(scenario))
+    task = replace(task, controller_fmu=settings.get("controller_fmu", ""))
+    return (replace(task, indices=tuple(range(s, min(s + CHUNK, samples)))) for s in starts)
+
+
+def _controller_setting(controller_fmu, scenario, p) -> dict:
+    """The campaign's setting of its controller FMU, as its workers find it (an absolute
+    path), checked against the plan before any worker starts; none for the Python one."""
+    if controller_fmu is None:
+        return {}
+    from ..sim.controllerfmu import check_controller_fmu
+
+    check_controller_fmu(controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    return {"controller_fmu": str(Path(controller_fmu).resolve())}
 
 
 def _checked_counts(samples: int, workers: int, dask_address: str | None) -> int:
