@@ -24,7 +24,8 @@ class ControlStep:
     (``std`` its standard deviations);
     ``tail`` the re-solved tail at an update time (single runs with an online solve),
     ``tail_cost`` the predicted final error of the tail applied at an update (any
-    backend, a lookup table or a batch), ``solved`` the integer programs solved at k.
+    backend, a lookup table or a batch), ``solved`` the integer programs solved at k and
+    ``solve_time`` the seconds they took where ``tail`` is None (the controller FMU's C solve).
     """
 
     k: int
@@ -35,6 +36,7 @@ class ControlStep:
     tail: TailResult | None = None
     tail_cost: float | np.ndarray | None = None
     solved: int = 0
+    solve_time: float | None = None  # seconds of the step's tail solve, where no TailResult says (the C one)
 
     @property
     def updated(self) -> bool:

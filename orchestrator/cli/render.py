@@ -80,6 +80,8 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     print(f"updates           {tuple(result.update_times)}{proven}")
     print(f"switches          {result.switches}")
     print(f"energy            sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)}")
+    if result.controller != "python":
+        print(f"controller        the controller FMU {result.controller} (software in the loop)")
     if rrd is not None:
         print(f"recording         {rrd}  (open with: rerun {rrd})")
         print(f"time series       {table}")

@@ -18,6 +18,7 @@ name                    causality   meaning
 ``step``                output      the control step k whose command is out
 ``missed``              output      scheduled measurements not given so far
 ``nodes``               output      head nodes of this step's exact tail solve
+``step_time``           output      the seconds ``onoff_step`` took (a monotonic clock)
 ``xhat[i]``             output      the estimate after this step's correction (eq. 4)
 ``P[i,j]``              output      its error covariance P(k/k) (eq. 20)
 ======================  ==========  =====================================================
@@ -55,6 +56,7 @@ def controller_variables(model: DesignModel) -> list[dict]:
     v.append(dict(name="step", type="Int32", causality="output", what="control step of the command"))
     v.append(dict(name="missed", type="Int32", causality="output", what="scheduled measurements not given"))
     v.append(dict(name="nodes", type="Int32", causality="output", what="nodes of this step's tail solve"))
+    v.append(dict(name="step_time", type="Float64", causality="output", what="seconds onoff_step took", unit="s"))
     v += [dict(name=f"xhat[{i + 1}]", type="Float64", causality="output", what="state estimate") for i in range(n)]
     v += [
         dict(name=f"P[{i + 1},{j + 1}]", type="Float64", causality="output", what="estimate error covariance")
@@ -70,7 +72,8 @@ def controller_variables(model: DesignModel) -> list[dict]:
 def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str:
     p, n = max(1, model.n_outputs), model.n_states
     refs = {"VR_TIME": 0, "VR_VALID": 1, "VR_Y": 2, "VR_U": 2 + p, "VR_LEVEL": 3 + p, "VR_UPDATED": 4 + p}
-    refs.update(VR_TAIL_COST=5 + p, VR_STEP=6 + p, VR_MISSED=7 + p, VR_NODES=8 + p, VR_XHAT=9 + p, VR_P=9 + p + n)
+    refs.update(VR_TAIL_COST=5 + p, VR_STEP=6 + p, VR_MISSED=7 + p, VR_NODES=8 + p, VR_STEP_TIME=9 + p)
+    refs.update(VR_XHAT=10 + p, VR_P=10 + p + n)
     lines = [
         f"/* The controller FMU of {name} (written by onoff-cosim export-controller). */",
         "#ifndef CONTROLLER_FMU_CONFIG_H",
@@ -95,6 +98,7 @@ def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str
         "    onoff_controller cur;  /* after it, with the inputs of the moment */",
         "    bool evaluated;",
         "    int bit;",
+        "    double step_time; /* seconds onoff_step took */",
         "} ModelData;",
         "#endif",
         "",

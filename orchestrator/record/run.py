@@ -109,6 +109,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         "| --- | --- |",
         f"| plant | {result.plant}: {fmu.get('model_name', '')} (FMI {fmu.get('fmi_version') or '-'}) |",
         f"| FMU sha256 | `{(fmu.get('sha256') or '-')[:16]}` |",
+        f"| controller | {_controller_text(result.controller)} |",
         f"| cost | {cost} (W-weighted final error) |",
         f"| reduced objective | {reduced} |",
         f"| objective | {result.objective or '-'} |",
@@ -127,6 +128,13 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     return "\n".join(lines)
 
 
+def _controller_text(controller: str) -> str:
+    """Who decided: the Python controller, or the exported controller FMU in the loop."""
+    if controller == "python":
+        return "Python (OnlineController)"
+    return f"the controller FMU `{controller}` (C, in the loop)"
+
+
 def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity: dict | None, run_id=None) -> None:
     """``meta/*`` (scenario, seed, FMU identity, versions), the summary, and the series styles, once."""
     import rerun as rr
@@ -137,6 +145,7 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
         "source": scenario.source,
         "seed": result.seed,
         "plant": result.plant,
+        "controller": result.controller,
         "fmu": fmu_identity or {},
         "versions": package_versions(),
         "measurement_times": list(result.measurement_times),

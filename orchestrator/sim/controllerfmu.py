@@ -65,7 +65,7 @@ class FMUController:
             raise UserError(f"--controller {path}: {exc}") from None
         p, n = max(1, model.n_outputs), model.n_states
         self._y = ["y"] if p == 1 else [f"y[{i + 1}]" for i in range(p)]
-        names = ["u", "updated", "tail_cost", "nodes"] + [f"xhat[{i + 1}]" for i in range(n)]
+        names = ["u", "updated", "tail_cost", "nodes", "step_time"] + [f"xhat[{i + 1}]" for i in range(n)]
         names += [f"P[{i + 1},{j + 1}]" for i in range(n) for j in range(n)]
         try:
             self._read = self._fmu.getter(names, any_type=True)
@@ -93,12 +93,13 @@ class FMUController:
                 self._fmu.set(name, float(value), k=k, time=t)
         values = self._read()
         n = self.model.n_states
-        bit, updated, cost, nodes = int(round(values[0])), bool(values[1]), values[2], int(values[3])
-        estimate = np.array(values[4 : 4 + n])
-        covariance = np.array(values[4 + n :]).reshape(n, n)
+        bit, updated, cost, nodes, seconds = int(round(values[0])), bool(values[1]), *values[2:5]
+        estimate = np.array(values[5 : 5 + n])
+        covariance = np.array(values[5 + n :]).reshape(n, n)
         self._fmu.do_step(t, Ts, k=k)
+        solved = int(updated and int(nodes) > 0)
         return ControlStep(
-            k, bit, estimate, covariance, measured, None, cost if updated else None, int(updated and nodes > 0)
+            k, bit, estimate, covariance, measured, None, cost if updated else None, solved, seconds if solved else None
         )
 
     def close(self) -> None:

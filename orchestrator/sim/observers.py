@@ -86,7 +86,7 @@ class RunLog(RunObserver):
             entry = (
                 TailUpdate(k, t.cost, t.solve_time, t.proven_optimal)
                 if t
-                else TailUpdate(k, float(act.tail_cost), 0.0, True)
+                else TailUpdate(k, float(act.tail_cost), act.solve_time or 0.0, True)
             )
             self.updates.append(entry)
         self.step.append(k)

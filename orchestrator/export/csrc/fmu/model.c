@@ -11,13 +11,25 @@
  * estimate predicted with the command applied) and moves to k + 1. Past the horizon the
  * command is OFF. */
 #include <string.h>
+#include <time.h>
 
 #include "model.h"
+
+/* Seconds on a monotonic clock where POSIX has one, else the processor time (host only:
+ * the exported controller itself reads no clock). */
+static double seconds(void) {
+#if defined(CLOCK_MONOTONIC)
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) == 0) return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+#endif
+    return (double)clock() / CLOCKS_PER_SEC;
+}
 
 void setStartValues(ModelInstance *comp) {
     ModelData *d = &comp->data;
     int i;
     d->valid = true;
+    d->step_time = 0.0;
     for (i = 0; i < ONOFF_OUTPUTS; i++) d->y[i] = 0.0;
     exitInitialization(comp);
 }
@@ -39,7 +51,9 @@ static Status evaluate(ModelInstance *comp) {
     memcpy(&d->cur, &d->base, sizeof d->cur);
     d->bit = 0;
     if (d->base.k < ONOFF_PLAN.horizon) {
+        double start = seconds();
         d->bit = onoff_step(&d->cur, d->base.k, d->valid, d->y);
+        d->step_time = seconds() - start;
         if (d->bit < 0) {
             logError(comp, "onoff_step failed at step %d (status %d).", d->base.k, d->bit);
             return Error;
@@ -64,6 +78,8 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
         *value = ONOFF_PLAN.levels[d->bit];
     } else if (vr == VR_TAIL_COST) {
         *value = d->cur.tail_cost;
+    } else if (vr == VR_STEP_TIME) {
+        *value = d->step_time;
     } else if (vr >= VR_XHAT && vr < VR_XHAT + ONOFF_STATES) {
         *value = d->cur.xpost[vr - VR_XHAT];
     } else if (vr >= VR_P && vr < VR_P + ONOFF_STATES * ONOFF_STATES) {
