@@ -177,7 +177,8 @@ def print_plan_lut(out: dict) -> None:
 def print_export(out: dict) -> None:
     plan = out["plan"]
     print(f"exported the controller of {out['scenario']} to {out['out']}/")
-    print(f"  measurements at [{plan['measurement_times']}], updates at [{plan['update_times']}]")
+    times, updates = ([int(t) for t in plan[k].split()] for k in ("measurement_times", "update_times"))
+    print(f"  measurements at {times}, updates at {updates}")
     for u in out["modes"]:
         print(f"  update at {u['step']:>3}: a tail of {u['inputs']} inputs, {u['mode']}")
     print(f"  RAM  {out['ram_bytes']:>7} B   sizeof(onoff_controller), all of the controller's state")
