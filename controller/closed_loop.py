@@ -458,21 +458,60 @@ def _slab_floor(cov_r: np.ndarray, G: np.ndarray) -> float:
     return float(max(0.0, terms.max()))
 
 
-def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
+def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float = np.inf) -> float:
     r"""A lower bound of the expected tail residual :math:`E[\rho(\hat x(T_u))]` that holds for
     every causal input policy measuring at ``times`` and updating last at :math:`T_u = T_{la} + T_d`.
 
-    Whatever came before, :math:`\hat x(T_{la}) = \hat x^- + K\nu` with the innovation
-    :math:`\nu \sim N(0, S)` independent of :math:`\hat x^-` (eqs. 3-5), so the weighted
-    target of the tail is :math:`r_0 + T\nu`, :math:`T = M A^{T_d} K`, whatever :math:`r_0`
-    the policy made. Two bounds of :math:`\min_b \|G b - r\|^2`, the larger returned:
+    The final estimate is :math:`\hat x_N = A^{N - T_j}(\hat x^-_j + K_j \nu_j) + \sum_{l > j}
+    A^{N - T_l} K_l \nu_l` plus the inputs' effect, with the innovations :math:`\nu_l \sim
+    N(0, S_l)` independent of one another and of everything before them (eqs. 3-5; S and K
+    are the schedule's, whatever the inputs). For each measurement j, let every input from
+    :math:`T_j + T_d` on know all the innovations from j on (more information, so no more
+    cost: a relaxation). The weighted target of those inputs is then :math:`r_0 + \xi_j`,
+    :math:`\xi_j \sim N(0, \Sigma_j)`, :math:`\Sigma_j = \sum_{l \ge j} T_l S_l T_l'`,
+    :math:`T_l = L A^{N - T_l} K_l`, whatever :math:`r_0` the policy made. So
+    :math:`E\rho \ge \min_{r_0} E[\min_b \|G_j b - r_0 - \xi_j\|^2]` with :math:`G_j` the
+    columns from :math:`T_j + T_d` (:func:`_innovation_floor`), and the largest over j is
+    returned. j = last is the last innovation's bound. An earlier j counts where its tail is
+    short: the innovation of a first measurement late in the horizon moves the target by far
+    more than the few inputs after it can follow (the DC motor measured at 36, 37 of 40:
+    the bound of 37 alone is 0.001, that of 36 about 1.7).
+
+    ``enough``: a bound that reaches it is returned at once (a caller that needs to know only
+    whether the bound is below it; the cheap slab bounds are tried first).
+    """
+    times = model.check_times(times)
+    if not times:
+        return 0.0
+    history, solver, L = covariance_history(model, times), tail_solver(model), model.weight_factor()
+    spread = []
+    for Tl in times:  # T_l S_l T_l': how much the innovation at Tl moves the weighted target
+        prior = history.prior[Tl]
+        T = L @ model.powers()[model.N - Tl] @ gain(prior, model.C, model.R)
+        spread.append(T @ (model.C @ prior @ model.C.T + model.R) @ T.T)
+    cases = []
+    for j, Tj in enumerate(times):
+        if Tj + delay < model.N:
+            cov_r = np.sum(spread[j:], axis=0)
+            cases.append((0.5 * (cov_r + cov_r.T), np.asarray(solver.columns(Tj + delay), dtype=float)))
+    best = max((_slab_floor(cov, G) for cov, G in cases), default=0.0)
+    for cov, G in sorted(cases, key=lambda case: case[1].shape[0]):  # the short tails (cheap) first
+        if best >= enough:
+            break
+        best = max(best, _innovation_floor(cov, G, enough=enough))
+    return best
+
+
+def _innovation_floor(cov_r: np.ndarray, G, *, enough: float = np.inf) -> float:
+    r""":math:`\min_{r_0} E[\min_b \|G b - r_0 - \xi\|^2]`, :math:`\xi \sim N(0, \Sigma_r)`,
+    bounded below two ways, the larger returned:
 
     - any tail: its distance to the zonotope of the tail's inputs, projected on the
       directions where the innovation's spread most exceeds the zonotope's width
       (:func:`_slab_floor`; what bounds a long tail near the edge of its reach);
     - a tail of at most :data:`FLOOR_MAX_TAIL` inputs: its component along the direction u
-      the innovation moves the target most, so :math:`E\rho \ge \min_{\mu} E[\min_b (X -
-      c_b)^2]`, :math:`X \sim N(\mu, \sigma^2)`, :math:`c_b = G b \cdot u`: a Gaussian
+      the innovations move the target most, so the bound is at least :math:`\min_{\mu}
+      E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, \sigma^2)`, :math:`c_b = G b \cdot u`: a Gaussian
       quantised by the projected reachable points, at its best shift
       (:func:`_quantization_error`). The minimum over the shift is bounded below, not
       estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so :math:`\sqrt f` is
@@ -480,37 +519,29 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0) -> float:
       bound for every shift between (outside the grid, 8 sigma past the outermost points, f
       exceeds 40 sigma^2, against at most sigma^2 at the outermost points themselves).
     """
-    times = model.check_times(times)
-    if not times:
-        return 0.0
-    Tl, Tu = times[-1], times[-1] + delay
-    if Tu >= model.N:
-        return 0.0
-    prior = covariance_history(model, times).prior[Tl]
-    K = gain(prior, model.C, model.R)
-    solver = tail_solver(model)
-    M, _ = solver.target_map(Tu)
-    T = M @ model.powers()[delay] @ K  # (n, p): the target moves by T nu
-    S = model.C @ prior @ model.C.T + model.R
-    cov_r = T @ S @ T.T
-    G = np.asarray(solver.columns(Tu), dtype=float)
-    slab = _slab_floor(0.5 * (cov_r + cov_r.T), G)
+    G = np.asarray(G, dtype=float)
+    slab = _slab_floor(cov_r, G)
     vals, vecs = np.linalg.eigh(cov_r)
-    sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovation moves the target most
-    if sigma2 <= 0 or model.N - Tu > FLOOR_MAX_TAIL:
+    sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovations move the target most
+    if sigma2 <= 0 or G.shape[0] > FLOOR_MAX_TAIL:
         return slab
-    sigma = np.sqrt(sigma2)
     c = np.unique(enumerate_sums(G)[0] @ u)
-    return max(slab, _least_quantization_error(c, sigma))
+    return max(slab, _least_quantization_error(c, np.sqrt(sigma2), enough=enough))
 
 
-def _least_quantization_error(c: np.ndarray, sigma: float, *, points: int = 2001) -> float:
+def _least_quantization_error(c: np.ndarray, sigma: float, *, points: int = 2001, enough: float = np.inf) -> float:
     """A lower bound of min over the shift of :func:`_quantization_error` (see
-    :func:`residual_floor`): the least value on a grid of ``points`` shifts, less half a
-    grid step on its square root (sqrt f is 1-Lipschitz: no shift between is lower)."""
-    grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, points, retstep=True)
-    root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
-    return float(max(0.0, root - 0.5 * h) ** 2)
+    :func:`_innovation_floor`): the least value on a grid of ``points`` shifts, less half a
+    grid step on its square root (sqrt f is 1-Lipschitz: no shift between is lower). A
+    grid eight times coarser is tried first: a bound of it that reaches ``enough`` is
+    returned at once (the caller needs no more)."""
+    for count in (max(2, (points - 1) // 8 + 1), points):
+        grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, count, retstep=True)
+        root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
+        bound = float(max(0.0, root - 0.5 * h) ** 2)
+        if bound >= enough:
+            break
+    return bound
 
 
 @dataclass(frozen=True)
@@ -549,7 +580,7 @@ def closed_loop_floor(
             return ClosedLoopFloor(best, best_times, k, True)  # sorted by J: no later set bounds lower
         if k >= max_bounded:
             return ClosedLoopFloor(min(best, float(J)), best_times, k, False)
-        value = float(J) + residual_floor(model, tuple(int(t) for t in T), delay=delay)
+        value = float(J) + residual_floor(model, tuple(int(t) for t in T), delay=delay, enough=best - float(J))
         if value < best:
             best, best_times = value, tuple(int(t) for t in T)
     return ClosedLoopFloor(float(best), best_times, len(sets), True)

@@ -138,3 +138,47 @@ def test_scored_sets_are_those_scoring_every_set_gives(paper_model):
     assert complete and count < len(every)
     assert [s[1] for s in scored[:3]] == [T for _, T in eligible[:3]]
     assert [s[0] for s in scored[:3]] == pytest.approx([v for v, _ in eligible[:3]], rel=1e-12)
+
+
+def test_an_early_innovation_bounds_a_late_first_measurement():
+    """The DC-motor stage measured at 36 and 37 of 40: the innovation at 37 alone allows a
+    residual of 0.001, but the one at 36, which the 4 inputs after it cannot follow, bounds
+    it by more than 1.5. A Monte Carlo of the residual of two policies there (all OFF and
+    alternating before 37, exact tails at 37) lies above the bound (3 standard errors)."""
+    from pathlib import Path
+
+    from onoff_cosim.controller.closed_loop import _innovation_floor, residual_floor
+    from onoff_cosim.controller.kalman import covariance_history, gain
+    from onoff_cosim.controller.tails import tail_solver
+    from onoff_cosim.controller.updates import tail_residual
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+
+    model = load_scenario(Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "dc-motor.toml").model
+    times = (36, 37)
+    prior = covariance_history(model, times).prior[37]
+    T = model.weight_factor() @ model.powers()[model.N - 37] @ gain(prior, model.C, model.R)
+    last_only = _innovation_floor(T @ (model.C @ prior @ model.C.T + model.R) @ T.T, tail_solver(model).columns(37))
+    floor = residual_floor(model, times)
+    assert last_only < 0.01 and floor > 1.5
+    for bits in (np.zeros(model.N, dtype=np.int8), np.tile([1, 0], model.N // 2).astype(np.int8)):
+        r = tail_residual(model, bits, times, 37, samples=4000, rng=np.random.default_rng(3))
+        assert floor <= r.mean + 3 * r.stderr, r.mean
+
+
+def test_the_quantization_bound_is_a_bound_and_tight():
+    """The bound over the shift against a grid ten times as dense: never above the grid's
+    least value, and short of it by no more than the half grid step on its square root
+    (random point sets and spreads); with ``enough`` below it, the coarse grid's bound, no
+    higher."""
+    from onoff_cosim.controller.closed_loop import _least_quantization_error, _quantization_error
+
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        c = np.unique(rng.normal(size=int(rng.integers(3, 300))) * 3)
+        sigma = float(rng.uniform(0.05, 2.0))
+        grid = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, 20001)
+        dense = float(_quantization_error(grid, c, sigma).min())
+        bound = _least_quantization_error(c, sigma)
+        half_step = 0.5 * (grid[-1] - grid[0]) / 2000
+        assert max(0.0, np.sqrt(dense) - half_step - 1e-12) ** 2 <= bound <= dense
+        assert _least_quantization_error(c, sigma, enough=0.0) <= bound
