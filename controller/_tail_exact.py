@@ -28,10 +28,10 @@ Leaves run the exact scan of 2., so the search as a whole is exact.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from time import perf_counter
 
-import numba as nb
 import numpy as np
 
 from ._jit import njit
@@ -459,12 +459,13 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
     return bits, cost, nodes
 
 
-@njit(parallel=True)
-def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, budget,
-                out_cost, out_head, out_table, out_done):
-    """Each target's search in parallel, for at most ``budget`` node steps; ``out_done[s]``
-    says whether target s finished (a caller searches the others again, in slices)."""
-    for s in nb.prange(targets.shape[0]):
+@njit(fastmath=False, nogil=True)
+def _solve_range(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, budget,
+                 out_cost, out_head, out_table, out_done):
+    """Each target's search, for at most ``budget`` node steps; ``out_done[s]`` says whether
+    target s finished (a caller searches the others again, in slices). Without the GIL, so
+    that :func:`_solve_many` runs it on every core from threads."""
+    for s in range(targets.shape[0]):
         resid, state, order, bits, best_bits, f, i = _start(head.shape[0], targets[s])
         out_done[s] = _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget,
                               resid, state, order, bits, best_bits, f, i)
@@ -474,10 +475,43 @@ def _solve_many(head, centers, first, sums, codes, buckets, grid, bmin, bmax, di
         out_table[s] = i[1]
 
 
-@njit(parallel=True)
+_THREADS: list = []  # the pool of _solve_many, made on first use
+
+
+def _forget_threads() -> None:
+    """In a forked child the parent's pool has no threads: the child makes its own."""
+    _THREADS.clear()
+
+
+os.register_at_fork(after_in_child=_forget_threads)
+
+
+def _solve_many(*args) -> None:
+    """:func:`_solve_range` over the targets split between threads, one a core (numba's
+    ``parallel=True`` did this with a prange, at some 5 s more to compile in a fresh process)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    core, targets, rest, outs = args[:12], args[12], args[13:15], args[15:]
+    n, workers = targets.shape[0], min(os.cpu_count() or 1, 8)
+    if n < 64 or workers == 1:
+        _solve_range(*args)
+        return
+    if not _THREADS:
+        _THREADS.append(ThreadPoolExecutor(max_workers=workers, thread_name_prefix="onoff-tails"))
+    cuts = np.linspace(0, n, workers + 1).astype(np.int64)
+    jobs = [
+        _THREADS[0].submit(_solve_range, *core, targets[a:b], *rest, *(o[a:b] for o in outs))
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True)
+        if b > a
+    ]
+    for job in jobs:
+        job.result()
+
+
+@njit(fastmath=False)
 def _relaxed_many(dirs, lo, hi, targets, out):
     """The slab bound of each (rotated) target at the root: no binary tail is nearer."""
-    for s in nb.prange(targets.shape[0]):
+    for s in range(targets.shape[0]):
         out[s] = _lower_bound_sq(targets[s], dirs, lo, hi, 0)
 
 
