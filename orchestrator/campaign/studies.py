@@ -173,7 +173,7 @@ def _mean_cost(cost: np.ndarray) -> dict:
     return {"mean_cost": mean, "stderr": stderr}
 
 
-def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSettings, policy) -> list[dict]:
+def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSettings, policy, planner) -> list[dict]:
     """Eq. (23) for each weight: the energy-aware open loop's switches and nominal error, and
     the closed loop with one measurement on that nominal sequence, its measurement and
     update times planned for ``settings.objective`` (the user's, not always the paper's)."""
@@ -182,7 +182,7 @@ def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSett
     for lam in weights:
         ol = open_loop_plan(model, energy_weight=lam, actuation=act)
         weighted = replace(settings, energy_weight=lam, samples=min(samples, 1000))
-        p = plan(model, Sensing(1, update_policy=policy), weighted)
+        p = planner(Sensing(1, update_policy=policy), weighted)
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
         ons = switch_ons(res.bits)
         rows.append(
@@ -201,7 +201,7 @@ def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSett
     return rows
 
 
-def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, policy, objective) -> list[dict]:
+def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, policy, objective, planner) -> list[dict]:
     """For a = 0, 1, ... measurements: the expected error against the energy of a motion,
     each a planned with ``objective`` (its nominal sequence too, for the closed-loop one)."""
     act = settings.actuation_of(model)
@@ -209,7 +209,7 @@ def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, po
     rows = []
     for a in measurements:
         settings = PlanningSettings(objective=objective, samples=min(samples, 1000))
-        p = plan(model, Sensing(a, update_policy=policy), settings) if a else None
+        p = planner(Sensing(a, update_policy=policy), settings) if a else None
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws)
@@ -247,6 +247,7 @@ def energy_tradeoff(
     objective: str = "closed-loop",
     settings: PlanningSettings | None = None,
     table_objective: str = "paper",
+    planner=None,
 ) -> dict:
     """Two studies of energy.
 
@@ -261,12 +262,14 @@ def energy_tradeoff(
       planned for ``objective`` (default the closed-loop cost, so that a measurement
       more never costs error; the reduced objective's times did: 363.7 at a = 4 against
       334.4 at a = 3).
-    Monte Carlo on the design model with common draws.
+    Monte Carlo on the design model with common draws. ``planner(sensing, settings)`` makes
+    each plan (default: :func:`plan` on ``model``; the command's goes through the plan cache).
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
+    planner = planner or (lambda sensing, chosen: plan(model, sensing, chosen))
     settings = settings or PlanningSettings(C_act=C_act)
     table = replace(settings, objective=table_objective)
-    kw = dict(samples=samples, policy=policy)
+    kw = dict(samples=samples, policy=policy, planner=planner)
     act = settings.actuation_of(model)
     return {
         "open_loop_energy": _energy_aware_rows(model, weights, draws, settings=table, **kw),

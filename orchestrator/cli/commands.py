@@ -515,6 +515,7 @@ def cmd_export_controller(args) -> int:
 
 def cmd_energy(args) -> int:
     from ..campaign.studies import energy_tradeoff
+    from ..config.plans import cached_planner
 
     scenario = _scenario(args)
     _check_samples(scenario, "--samples", args.samples)
@@ -530,6 +531,7 @@ def cmd_energy(args) -> int:
         objective=args.objective or "closed-loop",  # the study compares a = 0..5 for what a run achieves
         settings=scenario.planning,  # C_act, the actuation and its power
         table_objective=args.objective or scenario.planning.objective,  # eq. (23)'s table: the user's
+        planner=cached_planner(scenario, cache=not args.replan),
     )
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
     return 0

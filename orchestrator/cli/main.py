@@ -316,6 +316,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--weights", type=_numbers(), default=weights, help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=_whole(1), default=5, help="largest number of measurements (default 5)")
     p.add_argument("--samples", type=_whole(1), default=2000, help="Monte Carlo samples (default 2000)")
+    p.add_argument("--replan", action="store_true", help="plan again even if the plan cache holds the plans")
     p.set_defaults(func=cmd.cmd_energy)
 
     p = sub.add_parser(

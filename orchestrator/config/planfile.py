@@ -59,6 +59,12 @@ def code_version() -> dict:
 
 def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 0) -> dict:
     """Everything the scenario's plan depends on, as plain JSON values."""
+    return basis_for(scenario, effective_sensing(scenario, measurements), scenario.planning, seed)
+
+
+def basis_for(scenario: Scenario, sensing: Sensing, settings, seed: int = 0) -> dict:
+    """What a plan of the scenario's design model with this ``sensing`` and ``settings``
+    depends on (:func:`plan_basis` for the scenario's own; a study's variants)."""
     m = scenario.model
     model = {name: _encode(getattr(m, name)) for name in ("A", "B", "Bw", "C", "Ts", "levels", "Q", "R", "P0", "x0")}
     model.update(N=m.N, xd=_encode(m.xd), W=_encode(m.W))
@@ -66,8 +72,8 @@ def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 
         model["offset"] = _encode(m.offset)
     return {
         "model": model,
-        "sensing": _encode(effective_sensing(scenario, measurements)),
-        "planning": _encode(scenario.planning),
+        "sensing": _encode(sensing),
+        "planning": _encode(settings),
         "seed": int(seed),
         "code": code_version(),
     }

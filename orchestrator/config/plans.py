@@ -11,10 +11,10 @@ from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.updates import NO_UPDATE
 
 from ..notes import StatusLine, info, note
-from .planfile import cached_plan, effective_sensing, plan_basis, read_plan
+from .planfile import basis_for, cached_plan, effective_sensing, plan_basis, read_plan
 from .scenario import Scenario
 
-__all__ = ["PlanChange", "apply_change", "open_loop_plan_of", "scenario_plan"]
+__all__ = ["PlanChange", "apply_change", "cached_planner", "open_loop_plan_of", "scenario_plan"]
 
 
 def scenario_plan(
@@ -46,6 +46,18 @@ def scenario_plan(
         p = _make(scenario, measurements, seed, progress)
     _note_time_limits(scenario, p)
     return p
+
+
+def cached_planner(scenario: Scenario, *, cache: bool = True):
+    """``planner(sensing, settings) -> Plan`` for the scenario's design model, through the plan
+    cache (a study's variants: the energy study's weights and measurement counts), so that
+    running the study again plans nothing."""
+
+    def planner(sensing, settings) -> Plan:
+        make = lambda: plan(scenario.model, sensing, settings)  # noqa: E731
+        return cached_plan(basis_for(scenario, sensing, settings), make)[0] if cache else make()
+
+    return planner
 
 
 def _make(scenario: Scenario, measurements: int | None, seed: int, progress: bool) -> Plan:

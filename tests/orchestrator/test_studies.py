@@ -686,3 +686,22 @@ def test_a_runs_energy_is_recorded_in_its_own_unit(tmp_path, capsys):
     rows = entity_row_counts(rrd)
     assert rows["/energy/actuator_uJ"] == rows["/energy/sensor_uJ"] == 25 and "/energy/actuator_nJ" not in rows
     assert out["energy"]["actuator_J"] == pytest.approx(2.0 * 1e-4 * on, rel=1e-12) and 1e-3 <= 2e-4 * on < 1
+
+
+def test_a_second_energy_study_plans_nothing(monkeypatch, capsys):
+    """energy's plans (one a weight, one a measurement count) go through the plan cache: run
+    again, with the planner made to fail, it prints the same numbers; --replan plans again."""
+    from onoff_cosim.orchestrator.config import plans
+
+    argv = ["energy", "paper-smsu", "--weights", "0,1e7", "--max-measurements", "2", "--samples", "200", "--json"]
+    assert main(argv) == 0
+    first = json.loads(capsys.readouterr().out)
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned again")
+
+    monkeypatch.setattr(plans, "plan", no_planning)
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out) == first
+    with pytest.raises(AssertionError, match="planned again"):
+        main([*argv, "--replan"])
