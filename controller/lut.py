@@ -27,6 +27,7 @@ __all__ = [
     "build_lookup_table",
     "build_plan_table",
     "estimate_from_measurement",
+    "packed_tails",
     "plan_fingerprint",
     "schedule_fingerprint",
 ]
@@ -173,7 +174,7 @@ class LookupTable:
     def to_c_header(self, name: str = "onoff_lut") -> str:
         """A C header for a microcontroller: breakpoints, interval-to-sequence map, packed sequences."""
         n_int = len(self.index)
-        packed = _packed(self.sequences)
+        packed = packed_tails(self.sequences)
         lines = [
             "/* Lookup table of stored ON-OFF update sequences (Edamana & Oldham, Section V-B4).",
             f" * Measure at step {self.measure_step}, update at step {self.update_step}; {len(packed)} sequences of",
@@ -229,7 +230,7 @@ def _least_cost(solver, sequences: np.ndarray, xhat, Tu: int) -> tuple[np.ndarra
     return sequences[best], float(costs[best])
 
 
-def _packed(sequences) -> list[int]:
+def packed_tails(sequences) -> list[int]:
     """Each tail as an integer, bit i the input at the update step + i (the C headers' form)."""
     return [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in sequences]
 
@@ -499,7 +500,7 @@ def _c_update_table(prefix: str, table: UpdateTable, solver) -> list[str]:
     m, n_bits = table.sequences.shape
     M, c = solver.target_map(table.update_step)
     if n_bits <= 64:  # bit i of sequence s: (sequences[s] >> i) & 1
-        packed = _packed(table.sequences)
+        packed = packed_tails(table.sequences)
         sequences = f"static const uint64_t {prefix}_sequences[{m}] = {{" + ", ".join(f"0x{p:x}ull" for p in packed)
     else:  # longer tails: one byte a bit, sequences[s][i]
         rows = ", ".join("{" + ", ".join(map(str, seq)) + "}" for seq in table.sequences)

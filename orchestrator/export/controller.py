@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller import _tail_exact
 from onoff_cosim.controller.kalman import covariance_history, gain
-from onoff_cosim.controller.lut import LookupTable, PlanLookupTable, schedule_fingerprint
+from onoff_cosim.controller.lut import LookupTable, PlanLookupTable, packed_tails, schedule_fingerprint
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.tails import EXACT_TAIL_LENGTH, tail_solver
 
 from ..errors import UserError
 from .tails import C_FLAGS, CSRC, tail_tables
 
-__all__ = ["ControllerPlan", "ExportFigures", "c_identifier", "config_header", "measure", "plan_source"]
+__all__ = ["ControllerPlan", "ExportFigures", "c_identifier", "config_header", "measure", "plan_header", "plan_source"]
 
 #: The sources every export copies as they are.
 FIXED_SOURCES = ("onoff_controller.h", "onoff_controller.c", "onoff_tail.h", "onoff_tail.c")
@@ -113,7 +112,7 @@ class ControllerPlan:
                 )
             else:
                 mode, sequences, paper = stored
-                entry.update(mode=mode, M=M, c=c, G=solver.columns(Tu), tails=_packed(sequences))
+                entry.update(mode=mode, M=M, c=c, G=solver.columns(Tu), tails=packed_tails(sequences))
                 if paper is not None:
                     entry.update(breakpoints=paper.breakpoints, interval_tail=paper.index)
             out.append(entry)
@@ -128,10 +127,6 @@ class ControllerPlan:
             -1, m.n_states, m.n_outputs
         )
         return gains, history.posterior
-
-
-def _packed(sequences) -> list[int]:
-    return [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in np.asarray(sequences)]
 
 
 # -- C text ------------------------------------------------------------------------------------
@@ -312,13 +307,3 @@ def _size(obj: Path) -> dict:
         raise UserError("the binutils `size` tool is not on PATH: install binutils to measure the export")
     line = _run([tool, str(obj)], f"size {obj.name}").splitlines()[1].split()
     return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}
-
-
-def tail_table_sizes(updates: list[dict]) -> list[int]:
-    """The distinct table sizes (inputs) of the solved updates, for the export's report."""
-    return sorted({u["m"] for u in updates if u["mode"] == SOLVE})
-
-
-def directions_count(model: DesignModel, Tu: int) -> int:
-    """The slab directions of the tail from Tu (what ONOFF_TAIL_MAX_DIRS must hold)."""
-    return len(_tail_exact.bound_directions(tail_solver(model).columns(Tu)))

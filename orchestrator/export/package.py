@@ -24,7 +24,6 @@ from .controller import (
     plan_header,
     plan_source,
 )
-from .tails import C_FLAGS
 
 __all__ = ["MANIFEST", "export_controller"]
 
@@ -106,7 +105,3 @@ def _replace(tmp: Path, out: Path) -> None:
         os.rename(old, out)
         raise
     shutil.rmtree(old, ignore_errors=True)
-
-
-def flags_text() -> str:
-    return " ".join(C_FLAGS)
