@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,15 +25,16 @@ from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.tails import EXACT_TAIL_LENGTH, tail_solver
 
 from ..errors import UserError
-from .tails import C_FLAGS, CSRC, tail_tables
+from .tails import C_FLAGS, CSRC, compiler, run_tool, tail_tables
 
 __all__ = ["ControllerPlan", "ExportFigures", "c_identifier", "config_header", "measure", "plan_header", "plan_source"]
 
 #: The sources every export copies as they are.
 FIXED_SOURCES = ("onoff_controller.h", "onoff_controller.c", "onoff_tail.h", "onoff_tail.c")
 
-#: The modes of an update (``onoff_controller.h``).
+#: The modes of an update (``onoff_controller.h``), and what the export says of each.
 SOLVE, LEAST_COST, INTERVAL = 0, 1, 2
+MODE_NAMES = {SOLVE: "solve", LEAST_COST: "stored, least cost", INTERVAL: "stored, interval of y"}
 
 #: Tails longer than this are stored in a lookup table as 64-bit words at most.
 MAX_STORED_TAIL = 64
@@ -75,7 +75,9 @@ class ControllerPlan:
             n = self.model.N - Tu
             if self._stored(Tu) is not None:
                 if n > MAX_STORED_TAIL:
-                    raise UserError(f"the lookup table's tail from {Tu} has {n} inputs; the export stores at most 64")
+                    raise UserError(
+                        f"the lookup table's tail from {Tu} has {n} inputs; the export stores at most {MAX_STORED_TAIL}"
+                    )
             elif n > EXACT_TAIL_LENGTH:
                 raise UserError(
                     f"the tail from the update at step {Tu} has {n} inputs; the C controller solves tails of at most "
@@ -265,29 +267,16 @@ class ExportFigures:
         return {"ram_bytes": self.ram, "rom_bytes": self.rom, "objects": self.objects, "flags": list(C_FLAGS)}
 
 
-def _compiler() -> str:
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        raise UserError("no C compiler (gcc or cc) on PATH: install one to check the exported controller")
-    return cc
-
-
-def _run(command: list[str], what: str) -> str:
-    proc = subprocess.run(command, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise UserError(f"{what} failed:\n{(proc.stdout + proc.stderr).strip()[-3000:]}")
-    return proc.stdout
-
-
 def measure(folder: Path, name: str) -> ExportFigures:
     """Compile the export's C files with :data:`C_FLAGS` (warnings are errors) and measure
     them: ``size`` of each object, and ``sizeof(onoff_controller)`` from a probe program."""
-    cc = _compiler()
+    cc = compiler()
     objects = {}
     with tempfile.TemporaryDirectory(prefix="onoff-export-") as tmp:
         for source in ("onoff_controller.c", "onoff_tail.c", f"{name}_plan.c"):
             obj = Path(tmp) / (source[:-2] + ".o")
-            _run([cc, *C_FLAGS, "-c", "-I", str(folder), "-o", str(obj), str(folder / source)], f"compiling {source}")
+            command = [cc, *C_FLAGS, "-c", "-I", str(folder), "-o", str(obj), str(folder / source)]
+            run_tool(command, f"compiling {source}")
             objects[source] = _size(obj)
         probe = Path(tmp) / "probe.c"
         probe.write_text(
@@ -295,8 +284,8 @@ def measure(folder: Path, name: str) -> ExportFigures:
             'int main(void) { printf("%lu\\n", (unsigned long)sizeof(onoff_controller)); return 0; }\n'
         )
         exe = Path(tmp) / "probe"
-        _run([cc, *C_FLAGS, "-I", str(folder), "-o", str(exe), str(probe)], "compiling the size probe")
-        ram = int(_run([str(exe)], "the size probe").strip())
+        run_tool([cc, *C_FLAGS, "-I", str(folder), "-o", str(exe), str(probe)], "compiling the size probe")
+        ram = int(run_tool([str(exe)], "the size probe").strip())
     return ExportFigures(ram, objects)
 
 
@@ -305,5 +294,5 @@ def _size(obj: Path) -> dict:
     tool = shutil.which("size")
     if tool is None:
         raise UserError("the binutils `size` tool is not on PATH: install binutils to measure the export")
-    line = _run([tool, str(obj)], f"size {obj.name}").splitlines()[1].split()
+    line = run_tool([tool, str(obj)], f"size {obj.name}").splitlines()[1].split()
     return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from .controller import (
+    MODE_NAMES,
     ControllerPlan,
     c_identifier,
     config_header,
@@ -58,19 +59,16 @@ def export_controller(
         (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
         (tmp / f"{ident}_plan.h").write_text(plan_header(ident), encoding="utf-8")
         (tmp / f"{ident}_plan.c").write_text(plan_source(ident, plan, updates, what), encoding="utf-8")
-        figures = measure(tmp, ident)
-        built = _build_fmus(tmp, ident, plan, what, plan.identity()) if fmus else {}
-        summary = {**about, "name": ident, "plan": plan.identity(), **figures.to_json(), "fmus": built}
-        summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": _MODES[u["mode"]]} for u in updates]
+        figures, identity = measure(tmp, ident), plan.identity()
+        built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
+        summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
+        summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
         summary["files"] = sorted(p.name for p in tmp.iterdir()) + [MANIFEST]
         (tmp / MANIFEST).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         _replace(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {**summary, "out": str(out)}
-
-
-_MODES = {0: "solve", 1: "stored, least cost", 2: "stored, interval of y"}
 
 
 def _build_fmus(folder: Path, ident: str, plan: ControllerPlan, what: str, plan_id: dict) -> dict:

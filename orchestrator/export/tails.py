@@ -60,21 +60,32 @@ def principal_axes(rows: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(Vt)
 
 
+def compiler() -> str:
+    """The C compiler the export's checks use (gcc, else cc); a :class:`UserError` if none."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        raise UserError("no C compiler (gcc or cc) on PATH: install one to build the exported controller")
+    return cc
+
+
+def run_tool(command: list[str], what: str) -> str:
+    """Run a compiler or binutils command; its stdout, or a :class:`UserError` with its output."""
+    proc = subprocess.run(command, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise UserError(f"{what} failed:\n{(proc.stdout + proc.stderr).strip()[-3000:]}")
+    return proc.stdout
+
+
 def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) -> Path:
     """``libonoff_tail.so`` in ``out_dir``, compiled from the exported sources with
     :data:`C_FLAGS` (and ``-shared -fPIC``), its table of at most ``table_bits`` inputs (a
     device keeps it small; the host can afford numba's 20); a compiler's refusal is a
     :class:`UserError`."""
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        raise UserError("no C compiler (gcc or cc) on PATH: install one to build the exported controller")
     out = Path(out_dir) / f"libonoff_tail{table_bits}.so"
-    command = [cc, *C_FLAGS, "-DONOFF_TAIL_STANDALONE", f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
+    command = [compiler(), *C_FLAGS, "-DONOFF_TAIL_STANDALONE", f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
     command += ["-shared", "-fPIC", "-o", str(out)]
     command.append(str(CSRC / "onoff_tail.c"))
-    proc = subprocess.run(command, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise UserError(f"the exported tail solver did not compile:\n{proc.stderr.strip()}")
+    run_tool(command, "compiling the exported tail solver")
     return out
 
 
