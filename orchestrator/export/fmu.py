@@ -36,7 +36,7 @@ from onoff_cosim.controller.model import DesignModel
 
 from .tails import CSRC
 
-__all__ = ["controller_variables", "plan_annotation", "read_plan_annotation", "write_model_folder"]
+__all__ = ["controller_variables", "plan_annotation", "read_plan_annotation", "variable_names", "write_model_folder"]
 
 
 def controller_variables(model: DesignModel) -> list[dict]:
@@ -69,11 +69,34 @@ def controller_variables(model: DesignModel) -> list[dict]:
     return v
 
 
+def variable_names(model: DesignModel, prefix: str) -> list[str]:
+    """The names of the variables ``prefix`` or ``prefix[...]`` (``y``, ``xhat``, ``P``), in order."""
+    return [v["name"] for v in controller_variables(model) if v["name"].split("[")[0] == prefix]
+
+
+#: model.c's value-reference macros: the first variable of each name (arrays follow it).
+_REFS = {
+    "VR_TIME": "time",
+    "VR_VALID": "measurement_valid",
+    "VR_Y": "y",
+    "VR_U": "u",
+    "VR_LEVEL": "u_level",
+    "VR_UPDATED": "updated",
+    "VR_TAIL_COST": "tail_cost",
+    "VR_STEP": "step",
+    "VR_MISSED": "missed",
+    "VR_NODES": "nodes",
+    "VR_STEP_TIME": "step_time",
+    "VR_XHAT": "xhat",
+    "VR_P": "P",
+}
+
+
 def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str:
-    p, n = max(1, model.n_outputs), model.n_states
-    refs = {"VR_TIME": 0, "VR_VALID": 1, "VR_Y": 2, "VR_U": 2 + p, "VR_LEVEL": 3 + p, "VR_UPDATED": 4 + p}
-    refs.update(VR_TAIL_COST=5 + p, VR_STEP=6 + p, VR_MISSED=7 + p, VR_NODES=8 + p, VR_STEP_TIME=9 + p)
-    refs.update(VR_XHAT=10 + p, VR_P=10 + p + n)
+    first = {}
+    for var in controller_variables(model):
+        first.setdefault(var["name"].split("[")[0], var["vr"])
+    refs = {macro: first[variable] for macro, variable in _REFS.items()}
     lines = [
         f"/* The controller FMU of {name} (written by onoff-cosim export-controller). */",
         "#ifndef CONTROLLER_FMU_CONFIG_H",
@@ -106,25 +129,27 @@ def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str
     return "\n".join(lines)
 
 
-def _fmi2_variable(var: dict) -> str:
-    kind = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[var["type"]]
+def _variable_attributes(var: dict) -> tuple[str, str]:
+    """A variable's attributes in both FMI versions: those of the variable, and those FMI 2.0
+    puts on its type element (start, unit) and FMI 3.0 on the variable too."""
     attrs = f'name={quoteattr(var["name"])} valueReference="{var["vr"]}" causality="{var["causality"]}"'
     attrs += f' variability="{var["variability"]}" description={quoteattr(var["what"])}'
     if var["causality"] == "output":
         attrs += ' initial="calculated"'
-    inner = f' start="{var["start"]}"' if "start" in var else ""
-    inner += f' unit="{var["unit"]}"' if "unit" in var else ""
-    return f"    <ScalarVariable {attrs}>\n      <{kind}{inner}/>\n    </ScalarVariable>"
+    typed = f' start="{var["start"]}"' if "start" in var else ""
+    typed += f' unit="{var["unit"]}"' if "unit" in var else ""
+    return attrs, typed
+
+
+def _fmi2_variable(var: dict) -> str:
+    kind = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean"}[var["type"]]
+    attrs, typed = _variable_attributes(var)
+    return f"    <ScalarVariable {attrs}>\n      <{kind}{typed}/>\n    </ScalarVariable>"
 
 
 def _fmi3_variable(var: dict) -> str:
-    attrs = f'name={quoteattr(var["name"])} valueReference="{var["vr"]}" causality="{var["causality"]}"'
-    attrs += f' variability="{var["variability"]}" description={quoteattr(var["what"])}'
-    if var["causality"] == "output":
-        attrs += ' initial="calculated"'
-    attrs += f' start="{var["start"]}"' if "start" in var else ""
-    attrs += f' unit="{var["unit"]}"' if "unit" in var else ""
-    return f"    <{var['type']} {attrs}/>"
+    attrs, typed = _variable_attributes(var)
+    return f"    <{var['type']} {attrs}{typed}/>"
 
 
 def plan_annotation(plan_id: dict) -> str:

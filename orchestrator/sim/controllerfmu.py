@@ -21,14 +21,9 @@ from onoff_cosim.plant_fmu import FMUError
 from onoff_cosim.plant_fmu.fmu import CoSimulationFMU, inspect_fmu
 
 from ..errors import UserError
+from ..export.fmu import read_plan_annotation, variable_names
 
 __all__ = ["FMUController", "check_controller_fmu"]
-
-
-def _plan_annotation(path: Path) -> dict | None:
-    from ..export.fmu import read_plan_annotation
-
-    return read_plan_annotation(path)
 
 
 def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_times, update_times) -> None:
@@ -37,7 +32,7 @@ def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_tim
     path = Path(path)
     if not path.is_file():
         raise UserError(f"--controller {path}: no such file")
-    made = _plan_annotation(path)
+    made = read_plan_annotation(path)
     if made is None:
         raise UserError(f"--controller {path}: not a controller FMU of onoff-cosim export-controller")
     times, updates = tuple(measurement_times), tuple(update_times)
@@ -63,10 +58,9 @@ class FMUController:
             self._fmu = CoSimulationFMU(inspect_fmu(path), instance_name="controller")
         except (FMUError, OSError) as exc:
             raise UserError(f"--controller {path}: {exc}") from None
-        p, n = max(1, model.n_outputs), model.n_states
-        self._y = ["y"] if p == 1 else [f"y[{i + 1}]" for i in range(p)]
-        names = ["u", "updated", "tail_cost", "nodes", "step_time"] + [f"xhat[{i + 1}]" for i in range(n)]
-        names += [f"P[{i + 1},{j + 1}]" for i in range(n) for j in range(n)]
+        self._y = variable_names(model, "y")
+        names = ["u", "updated", "tail_cost", "nodes", "step_time", *variable_names(model, "xhat")]
+        names += variable_names(model, "P")
         try:
             self._read = self._fmu.getter(names, any_type=True)
         except FMUError as exc:
