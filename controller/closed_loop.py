@@ -498,7 +498,7 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
     for cov, G in sorted(cases, key=lambda case: case[1].shape[0]):  # the short tails (cheap) first
         if best >= enough:
             break
-        best = max(best, _innovation_floor(cov, G, enough=enough))
+        best = max(best, _quantization_floor(cov, G, enough=enough))  # the slab's is in best already
     return best
 
 
@@ -520,13 +520,18 @@ def _innovation_floor(cov_r: np.ndarray, G, *, enough: float = np.inf) -> float:
       exceeds 40 sigma^2, against at most sigma^2 at the outermost points themselves).
     """
     G = np.asarray(G, dtype=float)
-    slab = _slab_floor(cov_r, G)
+    return max(_slab_floor(cov_r, G), _quantization_floor(cov_r, G, enough=enough))
+
+
+def _quantization_floor(cov_r: np.ndarray, G: np.ndarray, *, enough: float = np.inf) -> float:
+    """The second bound of :func:`_innovation_floor` (0 for a tail longer than
+    :data:`FLOOR_MAX_TAIL` or a target the innovations do not move)."""
     vals, vecs = np.linalg.eigh(cov_r)
     sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovations move the target most
     if sigma2 <= 0 or G.shape[0] > FLOOR_MAX_TAIL:
-        return slab
+        return 0.0
     c = np.unique(enumerate_sums(G)[0] @ u)
-    return max(slab, _least_quantization_error(c, np.sqrt(sigma2), enough=enough))
+    return _least_quantization_error(c, np.sqrt(sigma2), enough=enough)
 
 
 def _least_quantization_error(c: np.ndarray, sigma: float, *, points: int = 2001, enough: float = np.inf) -> float:
