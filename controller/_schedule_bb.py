@@ -23,6 +23,7 @@ import ctypes
 import numpy as np
 
 from ._jit import njit
+from .kalman import corrected_covariance, gain
 
 __all__ = ["ScheduleSearch"]
 
@@ -47,13 +48,6 @@ def _c_search():
 
 
 _C_SEARCH = _c_search()
-
-
-def _measure_np(P, C, R):
-    """:func:`_measure` in numpy, for the tables (no kernel to compile)."""
-    PCt = P @ C.T
-    out = P - PCt @ np.linalg.inv(C @ PCt + R) @ C @ P
-    return 0.5 * (out + out.T)
 
 
 @njit()
@@ -223,7 +217,7 @@ class ScheduleSearch:
             self.Pall[t] = P
             self.Pnone[t] = self.Apow[t] @ Q0 @ self.Apow[t].T + self.Spow[t]
             if t < N:
-                Pm = _measure_np(P, model.C, model.R) if allowed[t] else P
+                Pm = corrected_covariance(P, gain(P, model.C, model.R), model.C) if allowed[t] else P
                 P = A @ Pm @ A.T + BQB
         self.args = (
             int(a),

@@ -8,7 +8,14 @@ import numpy as np
 
 from .model import DesignModel
 
-__all__ = ["CovarianceHistory", "IntermittentKalmanFilter", "covariance_history", "gain", "standard_deviations"]
+__all__ = [
+    "CovarianceHistory",
+    "IntermittentKalmanFilter",
+    "corrected_covariance",
+    "covariance_history",
+    "gain",
+    "standard_deviations",
+]
 
 
 def gain(P: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -19,6 +26,12 @@ def gain(P: np.ndarray, C: np.ndarray, R: np.ndarray) -> np.ndarray:
     """
     S = C @ P @ C.T + R
     return P @ C.T @ np.linalg.pinv(S, hermitian=True)
+
+
+def corrected_covariance(P: np.ndarray, K: np.ndarray, C: np.ndarray) -> np.ndarray:
+    r""":math:`P_{k/k} = P_k - K C P_k` of eq. (20) with the gain K of eq. (4), symmetrised."""
+    out = P - K @ C @ P
+    return 0.5 * (out + out.T)
 
 
 @dataclass(frozen=True)
@@ -57,8 +70,7 @@ def covariance_history(model: DesignModel, times=()) -> CovarianceHistory:
         prior[k] = P
         if k in measured:
             K = gain(P, model.C, model.R)
-            P = P - K @ model.C @ P
-            P = 0.5 * (P + P.T)
+            P = corrected_covariance(P, K, model.C)
         post[k] = P
         P = model.A @ P @ model.A.T + BQB
     prior[N] = P
@@ -91,8 +103,7 @@ class IntermittentKalmanFilter:
         y = np.asarray(y, dtype=float).reshape(self.x.shape[:-1] + (m.n_outputs,))
         innovation = y - self.x @ m.C.T
         self.x = self.x + innovation @ K.T
-        P = self.P - K @ m.C @ self.P
-        self.P = 0.5 * (P + P.T)
+        self.P = corrected_covariance(self.P, K, m.C)
 
     def predict(self, u) -> None:
         """Time update with the applied input u (volts, scalar or one per run)."""
