@@ -249,9 +249,9 @@ class ScheduleSearch:
         )
 
     def run(self, state, gap: float, budget: int) -> bool:
-        return self._search(state, gap, budget, *_NO_COLLECTION)
+        return self._slice(state, gap, budget, *_NO_COLLECTION)
 
-    def _search(self, state, gap: float, budget: int, out_sets, out_cost, out_n) -> bool:
+    def _slice(self, state, gap: float, budget: int, out_sets, out_cost, out_n) -> bool:
         """One slice of the search: in C where the extension is built and the sizes fit, else
         the numba kernel (the same search, the same answers)."""
         a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W = self.args
@@ -281,7 +281,7 @@ class ScheduleSearch:
         out_sets = np.zeros((cap, self.a), dtype=np.int64)
         out_cost = np.zeros(cap)
         out_n = np.zeros(1, dtype=np.int64)
-        while not self._search(state, 0.0, 20_000, out_sets, out_cost, out_n):
+        while not self._slice(state, 0.0, 20_000, out_sets, out_cost, out_n):
             pass
         k = min(int(out_n[0]), cap)
         order = np.argsort(out_cost[:k], kind="stable")
