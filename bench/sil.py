@@ -2,8 +2,9 @@
 
     python bench/sil.py [--json] [--seeds 1000] [SCENARIO ...]
 
-For each scenario (default: paper-smsu, paper-tmsu-high, paper-tmtu-high and the DC-motor
-stage of bench/scenarios/dc-motor.toml) the controller is exported (export-controller: C99
+For each scenario (default: paper-smsu, paper-tmsu-high, paper-tmtu-high, the DC-motor
+stage of bench/scenarios/dc-motor.toml, and paper-tmsu-high planned for the closed loop,
+whose plan has an interim decision: bench/scenarios/tmsu-closed-loop.toml) the controller is exported (export-controller: C99
 and the FMI 3.0 FMU), then the closed loop runs on the design model for ``--seeds`` seeds,
 once with OnlineController and once with the FMU (the same draws). Prints how many runs
 made the same decisions (bits at every step and update times), the largest relative
@@ -39,6 +40,7 @@ DEFAULT = (
     "paper-tmsu-high",
     "paper-tmtu-high",
     str(Path(__file__).parent / "scenarios" / "dc-motor.toml"),
+    str(Path(__file__).parent / "scenarios" / "tmsu-closed-loop.toml"),
 )
 
 
@@ -51,10 +53,10 @@ def compare(name: str, seeds: int, tmp: Path) -> dict:
     model = scenario.model
     p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=True, progress=False)
     times, updates = tuple(p.measurement_times), tuple(p.updates.times)
-    plan = ControllerPlan(model, p.open_loop.bits, times, updates)
+    plan = ControllerPlan(model, p.open_loop.bits, times, updates, interim=p.interim)
     out = export_controller(tmp / scenario.name, scenario.name, plan, about={"scenario": scenario.name})
-    python = OnlineController(model, p.open_loop.bits, times, updates)
-    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], model, p.open_loop.bits, times, updates)
+    python = OnlineController(model, p.open_loop.bits, times, updates, interim=p.interim)
+    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], model, p.open_loop.bits, times, updates, p.interim)
     same, cost_rel, tail_rel, t_py, t_fmu = 0, 0.0, 0.0, [], []
     for seed in range(seeds):
         draws = draw_noise(model, np.random.default_rng([11, seed]))

@@ -94,6 +94,7 @@ class IntermittentKalmanFilter:
         x0 = np.array(model.x0, dtype=float)
         self.x = x0 if batch is None else np.tile(x0, (batch, 1))
         self.P = np.array(model.P0, dtype=float)
+        self.innovation = None  # y - C x before the last correction
         self._BQB = model.Bw @ model.Q @ model.Bw.T
 
     def correct(self, y) -> None:
@@ -102,6 +103,7 @@ class IntermittentKalmanFilter:
         K = gain(self.P, m.C, m.R)
         y = np.asarray(y, dtype=float).reshape(self.x.shape[:-1] + (m.n_outputs,))
         innovation = y - self.x @ m.C.T
+        self.innovation = innovation
         self.x = self.x + innovation @ K.T
         self.P = corrected_covariance(self.P, K, m.C)
 

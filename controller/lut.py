@@ -381,13 +381,18 @@ class UpdateTable:
         return np.array([row.tobytes() in stored for row in np.asarray(bits, dtype=np.int8)])
 
 
-def schedule_fingerprint(model: DesignModel, bits, measurement_times, update_times) -> str:
+def schedule_fingerprint(model: DesignModel, bits, measurement_times, update_times, interim=None) -> str:
     """A short hash of what a plan table is valid for: the design model, the nominal sequence,
-    the measurement times and the update times (a table of one plan never fits another)."""
+    the measurement times, the update times and the plan's interim decision, if any (a table
+    of one plan never fits another)."""
     import hashlib
 
     h = hashlib.sha256(plan_fingerprint(model, bits, 0, 0).encode())
     h.update(np.asarray([len(measurement_times), *measurement_times, *update_times], dtype=np.int64).tobytes())
+    if interim is not None:
+        steps = (interim.measure_step, interim.first_step, interim.update_step)
+        h.update(np.asarray(steps, dtype=np.int64).tobytes() + np.asarray(interim.edges, dtype=float).tobytes())
+        h.update(np.ascontiguousarray(interim.choices, dtype=np.int8).tobytes())
     return h.hexdigest()[:16]
 
 
@@ -401,11 +406,11 @@ class PlanLookupTable:
     samples: int
     fingerprint: str
 
-    def made_for(self, model: DesignModel, bits, measurement_times, update_times) -> bool:
+    def made_for(self, model: DesignModel, bits, measurement_times, update_times, interim=None) -> bool:
         """Whether these tables are for this plan: its times and its fingerprint."""
         plan = (tuple(measurement_times), tuple(update_times))
         return (self.measurement_times, self.update_times) == plan and self.fingerprint == schedule_fingerprint(
-            model, bits, *plan
+            model, bits, *plan, interim
         )
 
     def lookup(self, model: DesignModel, xhat, k: int, y: float | None = None):
@@ -517,11 +522,11 @@ def _c_update_table(prefix: str, table: UpdateTable, solver) -> list[str]:
 
 
 def build_plan_table(
-    model: DesignModel, bits, measurement_times, update_times, *, samples: int = 1000, seed: int = 0
+    model: DesignModel, bits, measurement_times, update_times, *, samples: int = 1000, seed: int = 0, interim=None
 ) -> PlanLookupTable:
     """The tables of a plan with any number of measurements and updates.
 
-    The plan's closed loop runs on the design model for ``samples`` draws (exact tails); the
+    The plan's closed loop (with its ``interim`` decision, if any) runs on the design model for ``samples`` draws (exact tails); the
     tails solved at each update are stored with their frequencies. The coverage of each
     table is measured on as many fresh draws (seed ``seed + 1``): the share of updates whose
     optimum the table stores.
@@ -530,8 +535,10 @@ def build_plan_table(
     from .online import closed_loop
 
     times, updates = tuple(measurement_times), tuple(update_times)
-    built = closed_loop(model, bits, times, updates, draw_noise(model, np.random.default_rng(seed), samples))
-    check = closed_loop(model, bits, times, updates, draw_noise(model, np.random.default_rng(seed + 1), samples))
+    built, check = (
+        closed_loop(model, bits, times, updates, draw_noise(model, np.random.default_rng(s), samples), interim=interim)
+        for s in (seed, seed + 1)
+    )
     tables = []
     for Tu in updates:
         codes, counts = np.unique(built.tail_bits[Tu], axis=0, return_counts=True)
@@ -540,4 +547,6 @@ def build_plan_table(
             Tu, tuple(t for t in times if t <= Tu), codes[order].astype(np.int8), counts[order] / samples, 0.0
         )
         tables.append(replace(table, coverage=float(np.mean(table.stores(check.tail_bits[Tu])))))
-    return PlanLookupTable(times, updates, tuple(tables), samples, schedule_fingerprint(model, bits, times, updates))
+    return PlanLookupTable(
+        times, updates, tuple(tables), samples, schedule_fingerprint(model, bits, times, updates, interim)
+    )

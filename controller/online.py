@@ -73,9 +73,12 @@ class OnlineController:
         batch: int | None = None,
         lut=None,
         tail_gap: float | None = None,
+        interim=None,
     ):
         """``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
-        within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`)."""
+        within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`);
+        ``interim``: the plan's :class:`.interim.InterimDecision`, which sets the inputs between
+        its measurement and its update from that measurement's innovation."""
         self.model = model
         self.tail_gap = tail_gap
         nominal = np.asarray(nominal_bits, dtype=np.int8)
@@ -95,6 +98,9 @@ class OnlineController:
             raise ModelError("method", "batch closed loops use the exact tail solver only")
         self.method = method
         self.batch = batch
+        self.interim = interim
+        if interim is not None:
+            self._check_interim(interim)
         if lut is not None:
             self._check_lut(lut)
         self.lut = lut
@@ -108,7 +114,7 @@ class OnlineController:
         if self.batch is not None:
             raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
         if isinstance(lut, PlanLookupTable):
-            if not lut.made_for(self.model, self.nominal, sorted(self.times), self.updates):
+            if not lut.made_for(self.model, self.nominal, sorted(self.times), self.updates, self.interim):
                 raise ModelError(
                     "lookup table",
                     f"was made for another plan (measurements {list(lut.measurement_times)}, updates "
@@ -132,12 +138,26 @@ class OnlineController:
                 "lookup table", f"sequences of {lut.n_bits} bits do not fill the tail from {lut.update_step}"
             )
 
+    def _check_interim(self, d) -> None:
+        k = d.choices.shape[1]
+        if d.measure_step not in self.times or d.update_step not in self._update_set:
+            raise ModelError(
+                "interim decision",
+                f"chooses from a measurement at {d.measure_step} for an update at {d.update_step}, but the plan "
+                f"measures at {sorted(self.times)} and updates at {list(self.updates)}",
+            )
+        if not (d.measure_step <= d.first_step and d.first_step + k == d.update_step):
+            raise ModelError(
+                "interim decision", f"its {k} inputs from {d.first_step} do not end at its update {d.update_step}"
+            )
+
     def reset(self) -> None:
         """Start a new run: filter at (x0, P0), the nominal input sequence."""
         self._filter = IntermittentKalmanFilter(self.model, batch=self.batch)
         shape = (self.model.N,) if self.batch is None else (self.batch, self.model.N)
         self._bits = np.broadcast_to(self.nominal, shape).copy()
         self._last_y = None
+        self._innovation = None  # the interim decision's measurement's innovation, once read
         self.tail_bits: dict[int, np.ndarray] = {}  # batch runs: update step -> the tails solved there
 
     def measures(self, k: int) -> bool:
@@ -157,6 +177,11 @@ class OnlineController:
                 raise ModelError("y", f"step {k} is a measurement time but no measurement was given")
             self._filter.correct(y)
             self._last_y = y
+            if self.interim is not None and k == self.interim.measure_step:
+                self._innovation = self._filter.innovation[..., 0]
+        if self.interim is not None and k == self.interim.first_step and self._innovation is not None:
+            d = self.interim
+            self._bits[..., d.first_step : d.update_step] = d.choose(self._innovation)
         tail, cost, solved = self._update(k) if k in self._update_set else (None, None, 0)
         if self.batch is None:
             bit = int(self._bits[k])
@@ -235,6 +260,7 @@ def closed_loop(
     *,
     method: str = "exact",
     tail_gap: float | None = None,
+    interim=None,
 ) -> ClosedLoopResult:
     """Run the closed loop on the design model itself, for all draws at once.
 
@@ -248,7 +274,14 @@ def closed_loop(
     v = np.asarray(draws.v).reshape(S, model.N, -1)
     batch = S if method == "exact" else None
     ctrl = OnlineController(
-        model, nominal_bits, measurement_times, update_times, method=method, batch=batch, tail_gap=tail_gap
+        model,
+        nominal_bits,
+        measurement_times,
+        update_times,
+        method=method,
+        batch=batch,
+        tail_gap=tail_gap,
+        interim=interim,
     )
     if batch is not None:
         states, estimates, applied, tails, solved = _simulate(model, ctrl, x, w, v)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 from ._tail_exact import SEARCH_TIME_LIMIT
 from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
+from .interim import InterimDecision
 from .model import DesignModel, ModelError
 from .objective import ScheduleResult, reduced_objective, schedule_measurements, shift_earlier
 from .openloop import OpenLoopPlan, open_loop_plan
@@ -77,7 +78,9 @@ class Sensing:
 class PlanningSettings:
     """``[planning]``: what Step 2 minimises (``objective``), Step 3's Monte Carlo size and
     tolerance, the switching-energy weight and capacitance of eq. (23), and the bounds of
-    every search: the open loop's absolute gap (None: 1e-9 x trace(W P_N)) and seconds each."""
+    every search: the open loop's absolute gap (None: 1e-9 x trace(W P_N)) and seconds each;
+    ``interim``: a closed-loop plan with two measurements may choose the inputs between them
+    from the first (:mod:`.interim`) where that lowers its predicted cost."""
 
     objective: str = "closed-loop"
     samples: int = 1000
@@ -88,6 +91,7 @@ class PlanningSettings:
     time_limit: float = SEARCH_TIME_LIMIT
     actuation: str = "capacitive"
     actuator_power: float = 0.0
+    interim: bool = True
 
     def actuation_of(self, model: DesignModel) -> Actuation:
         """How this plan counts the actuator's energy (:class:`.switching.Actuation`)."""
@@ -107,6 +111,8 @@ class PlanningSettings:
         gap = _number("open_loop_gap", self.open_loop_gap, optional=True)
         if gap is not None and gap < 0:
             raise ModelError("open_loop_gap", f"must be >= 0 (0: the exact optimum), got {gap}")
+        if not isinstance(self.interim, bool):
+            raise ModelError("interim", f"must be true or false, got {self.interim!r}")
         if not _number("time_limit", self.time_limit) > 0:
             raise ModelError("time_limit", f"must be a positive number of seconds, got {self.time_limit}")
         Actuation(self.actuation, self.C_act, _number("actuator_power", self.actuator_power))  # its own checks
@@ -135,6 +141,7 @@ class Plan:
     predicted_cost_stderr: float
     candidates: tuple = ()
     floor: ClosedLoopFloor | None = None
+    interim: InterimDecision | None = None
 
 
 def _measurement_times(model: DesignModel, sensing: Sensing, *, steps_to_act: int):
@@ -188,9 +195,9 @@ def plan(
     upd = _updates(model, ol.bits, final, sensing, s, seed, say) if final else NO_UPDATE
     J = reduced_objective(model, final)
     if closed is not None and upd.times == (closed.Tu,):
-        predicted, stderr = closed.expected_cost, closed.stderr
+        ol, interim, predicted, stderr = _with_interim(model, closed, ol, s, say)
     else:
-        predicted, stderr = J + upd.residual, upd.residual_stderr
+        interim, predicted, stderr = None, J + upd.residual, upd.residual_stderr
     return Plan(
         open_loop=ol,
         schedule=sched,
@@ -205,7 +212,30 @@ def plan(
         predicted_cost_stderr=stderr,
         candidates=closed.candidates if closed else (),
         floor=_floor(model, final, delay) if closed else None,
+        interim=interim,
     )
+
+
+def _with_interim(model: DesignModel, cl: ClosedLoopSchedule, ol: OpenLoopPlan, s: PlanningSettings, say):
+    """The closed-loop plan, with an interim decision where ``s.interim`` allows, one applies
+    and it lowers the predicted cost by more than :data:`.interim.INTERIM_MIN_GAIN` of it and
+    twice its standard error (:func:`.interim.choose_interim`): (open-loop plan, decision or
+    None, predicted cost, its error)."""
+    from .interim import INTERIM_MIN_GAIN, choose_interim
+    from .openloop import open_loop_from_bits
+
+    if not s.interim:
+        return ol, None, cl.expected_cost, cl.stderr
+    say(f"Step 2, the inputs between the measurements {cl.times} chosen from the first")
+    found = choose_interim(model, cl.times, cl.Tu, ol.bits)
+    if found is None or cl.expected_cost - found[0].expected_cost <= max(
+        INTERIM_MIN_GAIN * cl.expected_cost, 2.0 * cl.stderr
+    ):
+        return ol, None, cl.expected_cost, cl.stderr
+    d, bits = found
+    act = s.actuation_of(model)
+    new = open_loop_from_bits(model, bits, energy_weight=s.energy_weight, actuation=act, method="closed-loop")
+    return replace(new, solve_time=ol.solve_time), d, d.expected_cost, d.quadrature_error
 
 
 def _open_loop(model: DesignModel, s: PlanningSettings) -> OpenLoopPlan:

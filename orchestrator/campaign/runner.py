@@ -321,7 +321,9 @@ def _controller_setting(controller_fmu, scenario, p) -> dict:
         return {}
     from ..sim.controllerfmu import check_controller_fmu
 
-    check_controller_fmu(controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    check_controller_fmu(
+        controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim
+    )
     return {"controller_fmu": str(Path(controller_fmu).resolve())}
 
 

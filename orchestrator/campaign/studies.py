@@ -212,7 +212,7 @@ def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, po
         p = planner(Sensing(a, update_policy=policy), settings) if a else None
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
-        res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws)
+        res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws, interim=p.interim if p else None)
         actuator = float(np.mean(act.energy(res.bits)))
         rows.append(
             {

@@ -130,9 +130,26 @@ def schedule_json(scenario, p) -> dict:
         "predicted_cost": p.predicted_cost,
         "predicted_cost_stderr": p.predicted_cost_stderr,
         "closed_loop_floor": _floor_json(p),
+        "interim": _interim_json(p),
         "tail_residual": p.updates.residual,
         "tail_residual_stderr": p.updates.residual_stderr,
         "ip_solved": p.updates.ip_solved,
+    }
+
+
+def _interim_json(p) -> dict | None:
+    """The plan's interim decision (:mod:`onoff_cosim.controller.interim`), or None."""
+    d = p.interim
+    if d is None:
+        return None
+    return {
+        "measurement": d.measure_step,
+        "inputs": [d.first_step, d.update_step - 1],
+        "edges": d.edges.tolist(),
+        "choices": d.choices.tolist(),
+        "predicted_cost": d.expected_cost,
+        "quadrature_error": d.quadrature_error,
+        "single_update_cost": d.single_cost,
     }
 
 
@@ -187,7 +204,7 @@ def _with_lut(lut, path: str, scenario, p):
 
     bits = p.open_loop.bits
     if isinstance(lut, PlanLookupTable):
-        if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times):
+        if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times, p.interim):
             raise UserError(
                 f"--lut {path}: the tables are for measurements at {list(lut.measurement_times)} and updates at "
                 f"{list(lut.update_times)}; {scenario.name}'s plan measures at {list(p.measurement_times)} and "
@@ -438,7 +455,9 @@ def cmd_lut(args) -> int:
             f"{list(p.updates.times)}; its tables follow those times (one per update): leave out --measure and --update"
         )
     model, bits = scenario.model, p.open_loop.bits
-    lut = build_plan_table(model, bits, p.measurement_times, p.updates.times, samples=args.samples, seed=args.seed)
+    lut = build_plan_table(
+        model, bits, p.measurement_times, p.updates.times, samples=args.samples, seed=args.seed, interim=p.interim
+    )
     out_json, header = write_lookup_table(lut, args.out, model)
     tables = [
         {
@@ -505,7 +524,13 @@ def cmd_export_controller(args) -> int:
     if lut is not None:
         p = _with_lut(lut, args.lut, scenario, p)
     plan = ControllerPlan(
-        scenario.model, p.open_loop.bits, tuple(p.measurement_times), tuple(p.updates.times), lut, args.max_tail
+        scenario.model,
+        p.open_loop.bits,
+        tuple(p.measurement_times),
+        tuple(p.updates.times),
+        lut,
+        args.max_tail,
+        interim=p.interim,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
     summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu)

@@ -52,10 +52,17 @@ def print_schedule(scenario, p, out: dict) -> None:
         f"  (negligible below {u['threshold']:.3g})"
     )
     print(f"  verdict         {u['message']}")
+    d = out.get("interim")
+    if d:
+        first, last = d["inputs"]
+        print(
+            f"interim           inputs {first}-{last} chosen from the innovation at {d['measurement']}: "
+            f"{len(d['choices'])} intervals (with them fixed: {_cost(d['single_update_cost'])})"
+        )
     print(f"objective         {out['objective']}")
     print(
         f"predicted cost    {_cost(out['predicted_cost'])} +- {out['predicted_cost_stderr']:.2g}"
-        "  (J + E[tail residual])"
+        + ("  (J + E[tail residual], exact up to quadrature)" if d else "  (J + E[tail residual])")
     )
     floor = out.get("closed_loop_floor")
     if floor:
@@ -181,6 +188,10 @@ def print_export(out: dict) -> None:
     print(f"  measurements at {times}, updates at {updates}")
     for u in out["modes"]:
         print(f"  update at {u['step']:>3}: a tail of {u['inputs']} inputs, {u['mode']}")
+    d = out.get("interim")
+    if d:
+        first, last = d["inputs"]
+        print(f"  interim: inputs {first}-{last} from the innovation at {d['measurement']}, {d['intervals']} intervals")
     print(f"  RAM  {out['ram_bytes']:>7} B   sizeof(onoff_controller), all of the controller's state")
     print(f"  ROM  {out['rom_bytes']:>7} B   code and constant data (`size`: text + data):")
     for name, o in out["objects"].items():

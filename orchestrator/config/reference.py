@@ -76,6 +76,8 @@ MEANING: dict[str, dict[str, str]] = {
         "paper's piezo) or \"power\" (actuator_power while ON: a motor, a heater); [plant.map] energy, "
         "an FMU's own counter, overrides it in runs",
         "actuator_power": "the actuator's power while ON [W], with actuation = \"power\"",
+        "interim": "a closed-loop plan with two measurements may choose the inputs between them from the "
+        "first measurement (a table over its innovation) where that lowers the predicted cost; false: never",
     },
     "plant": {
         "fmu": "the plant: a .fmu file, a model source folder, or builtin:NAME (paths relative to this file)",

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from onoff_cosim.controller.interim import InterimDecision
 from onoff_cosim.controller.kalman import covariance_history, gain
 from onoff_cosim.controller.lut import LookupTable, PlanLookupTable, packed_tails, schedule_fingerprint
 from onoff_cosim.controller.model import DesignModel
@@ -57,13 +58,14 @@ class ControllerPlan:
     update_times: tuple[int, ...]
     lut: LookupTable | PlanLookupTable | None = None
     table_bits: int = 12
+    interim: InterimDecision | None = None
 
     def identity(self) -> dict:
         """What the export is for: the plan's fingerprint (design model, nominal sequence,
         times) and times, and the lookup table's fingerprint if it stores the tails."""
         times = " ".join(map(str, self.measurement_times))
         updates = " ".join(map(str, self.update_times))
-        fp = schedule_fingerprint(self.model, self.nominal, self.measurement_times, self.update_times)
+        fp = schedule_fingerprint(self.model, self.nominal, self.measurement_times, self.update_times, self.interim)
         lut = "" if self.lut is None else self.lut.fingerprint
         return {"fingerprint": fp, "measurement_times": times, "update_times": updates, "lut": lut}
 
@@ -203,6 +205,21 @@ def _update_arrays(j: int, u: dict, tables: dict) -> tuple[list[str], str]:
     return arrays, init
 
 
+def _interim_arrays(plan: ControllerPlan) -> tuple[list[str], str]:
+    """The interim decision's edges and choices, and its fields of ``onoff_plan`` (none: zeros)."""
+    d = plan.interim
+    if d is None:
+        return [], "-1, 0, 0, 0, 0, 0"
+    j = plan.measurement_times.index(d.measure_step)
+    k = d.choices.shape[1]
+    arrays = [_array("unsigned char", "interim_choices", d.choices, lambda v: str(int(v)), 16)]
+    edges = "0"
+    if len(d.edges):
+        arrays.append(_array("double", "interim_edges", d.edges))
+        edges = "interim_edges"
+    return arrays, f"{j}, {d.first_step}, {k}, {len(d.choices)}, {edges}, interim_choices"
+
+
 def plan_source(name: str, plan: ControllerPlan, updates: list[dict], description: str) -> str:
     """``<name>_plan.c``: the plan's data, ``const onoff_plan <name>_plan``."""
     m = plan.model
@@ -226,10 +243,12 @@ def plan_source(name: str, plan: ControllerPlan, updates: list[dict], descriptio
     if inits:
         body.append(f"static const onoff_update updates[{len(inits)}] = {{\n" + ",\n".join(inits) + "\n};")
     lv = ", ".join(_hex(v) for v in m.levels)
+    arrays, interim = _interim_arrays(plan)
+    body += arrays
     body.append(
         f"const onoff_plan {name}_plan = {{{m.N}, {m.n_states}, {m.n_outputs}, A, B, offset, {'C' if C else '0'}, "
         f"{{{lv}}}, x0, nominal, measurement_index, {'gains' if plan.measurement_times else '0'}, covariance, "
-        f"{len(inits)}, {'updates' if inits else '0'}}};"
+        f"{len(inits)}, {'updates' if inits else '0'}, {interim}}};"
     )
     return "\n".join(body) + "\n"
 

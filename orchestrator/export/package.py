@@ -63,6 +63,10 @@ def export_controller(
         built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
         summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
         summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
+        d = plan.interim
+        summary["interim"] = None if d is None else {
+            "measurement": d.measure_step, "inputs": [d.first_step, d.update_step - 1], "intervals": len(d.choices)
+        }  # fmt: skip
         summary["files"] = sorted(p.name for p in tmp.iterdir()) + [MANIFEST]
         (tmp / MANIFEST).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         _replace(tmp, out)

@@ -26,7 +26,7 @@ from ..export.fmu import read_plan_annotation, variable_names
 __all__ = ["FMUController", "check_controller_fmu"]
 
 
-def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_times, update_times) -> None:
+def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_times, update_times, interim=None) -> None:
     """A :class:`UserError` unless ``path`` is a controller FMU exported for this plan (read
     from its description: no code of it is loaded)."""
     path = Path(path)
@@ -36,7 +36,7 @@ def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_tim
     if made is None:
         raise UserError(f"--controller {path}: not a controller FMU of onoff-cosim export-controller")
     times, updates = tuple(measurement_times), tuple(update_times)
-    want = schedule_fingerprint(model, np.asarray(nominal_bits, dtype=np.int8), times, updates)
+    want = schedule_fingerprint(model, np.asarray(nominal_bits, dtype=np.int8), times, updates, interim)
     if made.get("fingerprint") != want:
         raise UserError(
             f"--controller {path}: exported for measurements at [{made.get('measurement_times', '?')}] and "
@@ -49,11 +49,11 @@ def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_tim
 class FMUController:
     """The exported controller FMU of a plan, stepped once per control period."""
 
-    def __init__(self, path, model: DesignModel, nominal_bits, measurement_times, update_times):
+    def __init__(self, path, model: DesignModel, nominal_bits, measurement_times, update_times, interim=None):
         path = Path(path)
         self.model, self.nominal = model, np.asarray(nominal_bits, dtype=np.int8)
         self.times, self.updates = tuple(measurement_times), tuple(update_times)
-        check_controller_fmu(path, model, nominal_bits, measurement_times, update_times)
+        check_controller_fmu(path, model, nominal_bits, measurement_times, update_times, interim)
         try:
             self._fmu = CoSimulationFMU(inspect_fmu(path), instance_name="controller")
         except (FMUError, OSError) as exc:

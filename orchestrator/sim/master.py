@@ -123,6 +123,7 @@ class CoSimulation:
             method=solver,
             time_limit=time_limit,
             lut=lut,
+            interim=plan.interim,
         )
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
         self.controller_fmu = controller_fmu
@@ -149,7 +150,7 @@ class CoSimulation:
         from .controllerfmu import FMUController, check_controller_fmu
 
         p = self.plan
-        plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+        plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim)
         check_controller_fmu(controller_fmu, *plan)
         return lambda: FMUController(controller_fmu, *plan)
 

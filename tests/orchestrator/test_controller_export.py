@@ -76,6 +76,29 @@ def test_the_controller_fmu_makes_the_python_controllers_decisions(tmtu, version
         fmu.close()
 
 
+def test_the_controller_fmu_applies_the_interim_table(tmp_path):
+    """paper-tmsu-high planned for the closed loop has an interim decision (inputs 15-16 from
+    the innovation at 15): the C controller (FMI 3.0 FMU) applies the same table as
+    OnlineController, seed by seed, and the table does change the inputs."""
+    scenario = load_scenario("paper-tmsu-high").with_planning(objective="closed-loop")
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=False, progress=False)
+    assert p.interim is not None
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, interim=p.interim)
+    out = export_controller(tmp_path / "tmsu", "tmsu", plan, about={"scenario": "tmsu"})
+    assert out["interim"] == {"measurement": 15, "inputs": [15, 16], "intervals": len(p.interim.choices)}
+    args = (scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    python = OnlineController(*args, interim=p.interim)
+    with pytest.raises(UserError, match="export it again"):  # the table is part of the plan's identity
+        FMUController(Path(out["out"]) / out["fmus"]["fmi3"], *args)
+    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], *args, interim=p.interim)
+    try:
+        _same_decisions(scenario.model, python, fmu, range(30))
+        changed = [_loop(scenario.model, python, s).steps[15].bit != p.open_loop.bits[15] for s in range(30)]
+        assert any(changed)
+    finally:
+        fmu.close()
+
+
 def test_the_fmu_reports_the_schedules_covariances(tmtu):
     """P(k/k) of the FMU at every step is eqs. (20)-(21) for the schedule."""
     scenario, p, out = tmtu

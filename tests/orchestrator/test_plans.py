@@ -45,6 +45,7 @@ def test_a_plan_round_trips_exactly(leg_high):
     assert _encode(back) == _encode(p)
     assert back.open_loop.bits.dtype == p.open_loop.bits.dtype and back.floor == p.floor
     assert back.candidates == p.candidates and back.measurement_times == p.measurement_times
+    assert p.interim is not None and back.interim.choices.dtype == p.interim.choices.dtype  # its table too
 
 
 def test_run_with_the_plan_file_equals_run_planning_itself(tmp_path, capsys):

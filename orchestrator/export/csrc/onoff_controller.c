@@ -18,14 +18,16 @@ int onoff_init(onoff_controller *ctl, const onoff_plan *plan) {
     ctl->tail_cost = 0.0;
     ctl->nodes = 0;
     ctl->missed = 0;
+    ctl->innovation = 0.0;
+    ctl->have_innovation = 0;
     return 0;
 }
 
-/* xhat <- xhat + K (y - C xhat), eq. (4). */
-static void correct(onoff_controller *ctl, int j, const double *y) {
+/* xhat <- xhat + K (y - C xhat), eq. (4); returns the first output's innovation. */
+static double correct(onoff_controller *ctl, int j, const double *y) {
     const onoff_plan *p = ctl->plan;
     const double *K = p->gains + (long)j * p->states * p->outputs;
-    double innovation[ONOFF_OUTPUTS];
+    double innovation[ONOFF_OUTPUTS] = {0.0};
     int i, o;
     for (o = 0; o < p->outputs; o++) {
         double Cx = 0.0;
@@ -34,6 +36,17 @@ static void correct(onoff_controller *ctl, int j, const double *y) {
     }
     for (i = 0; i < p->states; i++)
         for (o = 0; o < p->outputs; o++) ctl->x[i] += K[i * p->outputs + o] * innovation[o];
+    return innovation[0];
+}
+
+/* The interim decision: the inputs its innovation's interval stores. */
+static void interim(onoff_controller *ctl) {
+    const onoff_plan *p = ctl->plan;
+    int j, i;
+    for (j = 0; j < p->interim_intervals - 1 && !(ctl->innovation < p->interim_edges[j]); j++) {
+    }
+    for (i = 0; i < p->interim_inputs; i++)
+        ctl->bits[p->interim_first + i] = p->interim_choices[j * p->interim_inputs + i];
 }
 
 /* The weighted target r = M xhat + c of the tail from the update (in the tables' axes). */
@@ -112,12 +125,14 @@ int onoff_step(onoff_controller *ctl, int k, int have_measurement, const double 
     if (k != ctl->k || k < 0 || k >= p->horizon) return ONOFF_ERR_STEP;
     j = p->measurement_index[k];
     if (j >= 0 && have_measurement) {
-        correct(ctl, j, y);
+        double nu = correct(ctl, j, y);
         ctl->last_y = y[0];
         ctl->have_y = 1;
+        if (p->interim_intervals > 0 && j == p->interim_measurement) ctl->innovation = nu, ctl->have_innovation = 1;
     } else if (j >= 0) {
         ctl->missed++;
     }
+    if (p->interim_intervals > 0 && k == p->interim_first && ctl->have_innovation) interim(ctl);
     ctl->updated = 0;
     for (i = 0; i < p->updates; i++)
         if (p->update[i].step == k) {

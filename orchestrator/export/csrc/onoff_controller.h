@@ -12,6 +12,9 @@
  *     eq. (7): the exact solver of onoff_tail.h on the plan's tables, or, in lookup-table
  *     mode, the stored tail of least predicted cost (or the one the measured value's interval
  *     selects: the paper's table of Section V-B4);
+ *   - where the plan has an interim decision (two measurements, one update), sets the inputs
+ *     between them from the first measurement's innovation y - C xhat: the interval of the
+ *     plan's edges it falls in selects the stored inputs (onoff_cosim.controller.interim);
  *   - predicts the estimate with the applied input, eqs. (3)/(5):
  *         xhat <- A xhat + B u + offset.
  * A scheduled measurement the firmware could not take (have_measurement = 0) leaves the
@@ -73,6 +76,14 @@ typedef struct {
     const double *covariance;              /* horizon x states x states: P(k/k), after step k's correction */
     int updates;
     const onoff_update *update;
+    /* The interim decision (none: interim_intervals = 0): the inputs interim_first ..
+     * interim_first + interim_inputs - 1, chosen by the innovation of measurement
+     * interim_measurement (an index of measurement_index): interval j, the first with
+     * innovation < interim_edges[j] (intervals - 1 edges, ascending), applies
+     * interim_choices[j * interim_inputs ..]. */
+    int interim_measurement, interim_first, interim_inputs, interim_intervals;
+    const double *interim_edges;
+    const unsigned char *interim_choices;
 } onoff_plan;
 
 /* The controller's state: all of its RAM. */
@@ -88,6 +99,8 @@ typedef struct {
     double tail_cost;                   /* the predicted cost of the last update's tail, eq. (7) */
     unsigned long nodes;                /* head nodes the last exact tail solve visited */
     int missed;                         /* scheduled measurements not given */
+    double innovation;                  /* the interim decision's innovation, once measured */
+    int have_innovation;
     onoff_tail_work work;
 } onoff_controller;
 
