@@ -149,7 +149,8 @@ def _type(cls, key: str) -> str:
         elif option is tuple:
             names.append("list")
         else:
-            names.append({float: "number", int: "integer", str: "string", dict: "table"}.get(option, "size"))
+            kinds = {float: "number", int: "integer", str: "string", dict: "table", bool: "true or false"}
+            names.append(kinds.get(option, "size"))
     return " or ".join(dict.fromkeys(names))
 
 
@@ -160,6 +161,8 @@ def _default(cls, key: str) -> str:
         return "(unset)"
     if isinstance(value, str):
         return f'"{value}"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, tuple):
         return "[" + ", ".join(f'"{v}"' if isinstance(v, str) else str(v) for v in value) + "]"
     return repr(value)
