@@ -409,25 +409,39 @@ def _best_candidate(model, top_sets, *, samples, seed, say, scored):
     return (*best, tuple(candidates), len(floors) - len(candidates))
 
 
+#: Standard deviations around the shift within which :func:`_quantization_error` sums intervals.
+QUANTIZATION_WINDOW = 9.0
+
 #: Tails longer than this get only the zonotope's bound in :func:`residual_floor`, not
 #: the quantisation of their 2^m reachable points (with that many it adds little).
 FLOOR_MAX_TAIL = 12
 
 
-def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float) -> np.ndarray:
+def _quantization_error(mu: np.ndarray, c: np.ndarray, sigma: float, window: float = QUANTIZATION_WINDOW) -> np.ndarray:
     r""":math:`E[\min_k (X - c_k)^2]`, :math:`X \sim N(\mu, \sigma^2)`, for each ``mu``; ``c``
-    sorted and distinct. Exact: each point owns the interval between the midpoints to its
+    sorted and distinct. Each point owns the interval between the midpoints to its
     neighbours, and :math:`\int_a^b (z + d)^2 \varphi(z) dz = (1 + d^2)\Delta\Phi
-    - [z \varphi(z)]_a^b - 2 d [\varphi(z)]_a^b` in standard units."""
-    edges = np.r_[-np.inf, 0.5 * (c[1:] + c[:-1]), np.inf]
-    z = (edges[None, :] - mu[:, None]) / sigma  # each edge once: interval k is [z_k, z_k+1]
+    - [z \varphi(z)]_a^b - 2 d [\varphi(z)]_a^b` in standard units. Only the intervals that
+    reach within ``window`` standard deviations of mu are summed: the others' terms are
+    nonnegative (below 1e-18 of the probability at 9), so the value is a lower bound of the
+    exact one, as the grid of :func:`_least_quantization_error` needs, and costs a window of
+    points per shift, not all (``window = inf``: the exact value)."""
+    mid = 0.5 * (c[1:] + c[:-1])
+    first = np.searchsorted(mid, mu - window * sigma)  # the interval holding mu - window sigma
+    last = np.searchsorted(mid, mu + window * sigma)
+    width = int((last - first).max()) + 1
+    edges = np.r_[-np.inf, mid, np.inf]
+    j = np.minimum(first[:, None] + np.arange(width + 1)[None, :], len(edges) - 1)  # each edge once
+    z = (edges[j] - mu[:, None]) / sigma  # interval first + i is [z_i, z_i+1]
     finite = np.isfinite(z)
-    pdf = np.where(finite, np.exp(-0.5 * np.where(finite, z, 0.0) ** 2), 0.0) / np.sqrt(2.0 * np.pi)
-    zpdf = np.where(finite, z, 0.0) * pdf
-    cdf = normal_cdf(z)
-    d = (mu[:, None] - c[None, :]) / sigma
-    terms = (1.0 + d * d) * np.diff(cdf, axis=1) - np.diff(zpdf, axis=1) - 2.0 * d * np.diff(pdf, axis=1)
-    return sigma**2 * terms.sum(axis=1)
+    zf = np.where(finite, z, 0.0)
+    pdf = np.where(finite, np.exp(-0.5 * zf * zf), 0.0) / np.sqrt(2.0 * np.pi)
+    cdf, zpdf = normal_cdf(z), zf * pdf
+    k = j[:, :-1]
+    valid = first[:, None] + np.arange(width)[None, :] <= last[:, None]
+    d = (mu[:, None] - c[np.minimum(k, len(c) - 1)]) / sigma
+    each = (1.0 + d * d) * np.diff(cdf, axis=1) - np.diff(zpdf, axis=1) - 2.0 * d * np.diff(pdf, axis=1)
+    return sigma**2 * np.where(valid, each, 0.0).sum(axis=1)
 
 
 def _slab_floor(cov_r: np.ndarray, G: np.ndarray) -> float:
@@ -498,7 +512,7 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
     for cov, G in sorted(cases, key=lambda case: case[1].shape[0]):  # the short tails (cheap) first
         if best >= enough:
             break
-        best = max(best, _quantization_floor(cov, G, enough=enough))  # the slab's is in best already
+        best = max(best, _quantization_floor(cov, G, enough=enough, beat=best))  # the slab's is in best already
     return best
 
 
@@ -523,27 +537,39 @@ def _innovation_floor(cov_r: np.ndarray, G, *, enough: float = np.inf) -> float:
     return max(_slab_floor(cov_r, G), _quantization_floor(cov_r, G, enough=enough))
 
 
-def _quantization_floor(cov_r: np.ndarray, G: np.ndarray, *, enough: float = np.inf) -> float:
+def _quantization_floor(cov_r: np.ndarray, G: np.ndarray, *, enough: float = np.inf, beat: float = 0.0) -> float:
     """The second bound of :func:`_innovation_floor` (0 for a tail longer than
-    :data:`FLOOR_MAX_TAIL` or a target the innovations do not move)."""
+    :data:`FLOOR_MAX_TAIL` or a target the innovations do not move). A caller that holds a
+    bound ``beat`` already gets 0 at once where the exact error at one shift (the points'
+    median), or the least on the coarse grid, is no higher: the least over the shifts cannot
+    beat it then, and dense points, whose error is small everywhere, cost no fine grid."""
     vals, vecs = np.linalg.eigh(cov_r)
     sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovations move the target most
     if sigma2 <= 0 or G.shape[0] > FLOOR_MAX_TAIL:
         return 0.0
     c = np.unique(enumerate_sums(G)[0] @ u)
-    return _least_quantization_error(c, np.sqrt(sigma2), enough=enough)
+    if beat > 0 and _quantization_error(np.median(c)[None], c, np.sqrt(sigma2), np.inf)[0] <= beat:
+        return 0.0
+    return _least_quantization_error(c, np.sqrt(sigma2), enough=enough, beat=beat)
 
 
-def _least_quantization_error(c: np.ndarray, sigma: float, *, points: int = 2001, enough: float = np.inf) -> float:
+def _least_quantization_error(
+    c: np.ndarray, sigma: float, *, points: int = 2001, enough: float = np.inf, beat: float = 0.0
+) -> float:
     """A lower bound of min over the shift of :func:`_quantization_error` (see
     :func:`_innovation_floor`): the least value on a grid of ``points`` shifts, less half a
     grid step on its square root (sqrt f is 1-Lipschitz: no shift between is lower). A
-    grid eight times coarser is tried first: a bound of it that reaches ``enough`` is
-    returned at once (the caller needs no more)."""
+    grid eight times coarser is tried first, with exact values: a bound of it that reaches
+    ``enough`` is returned at once (the caller needs no more), and where its least value is
+    no higher than ``beat`` (a bound the caller holds already), 0, since the least over the
+    shifts is no higher either."""
     for count in (max(2, (points - 1) // 8 + 1), points):
         grid, h = np.linspace(c[0] - 8 * sigma, c[-1] + 8 * sigma, count, retstep=True)
-        root = float(np.sqrt(_quantization_error(grid, c, sigma).min()))
-        bound = float(max(0.0, root - 0.5 * h) ** 2)
+        coarse = count < points
+        least = float(_quantization_error(grid, c, sigma, np.inf if coarse else QUANTIZATION_WINDOW).min())
+        if coarse and least <= beat:
+            return 0.0
+        bound = float(max(0.0, np.sqrt(least) - 0.5 * h) ** 2)
         if bound >= enough:
             break
     return bound

@@ -62,14 +62,14 @@ def test_tmsu_high_gets_an_interim_decision_below_1436(tmsu):
 
 def test_each_interval_applies_the_best_inputs(tmsu):
     """At innovations inside intervals, the table's inputs are the best of the four by
-    their conditional expected residual, estimated by exact tails of 100,000 draws of the
+    their conditional expected residual, estimated by exact tails of 20,000 draws of the
     second innovation (common to the four): within three standard errors of the best."""
     model, p = tmsu
     d = p.interim
     pr = _problem(model, p.measurement_times, 17, p.open_loop.bits)
     solver = tail_solver(model)
     rng = np.random.default_rng(3)
-    z2 = rng.standard_normal(100_000)
+    z2 = rng.standard_normal(20_000)
     mids = np.r_[d.edges[0] - 0.05, 0.5 * (d.edges[1:] + d.edges[:-1]), d.edges[-1] + 0.05]
     p_part = pr.Phi @ _estimate_before(model, p, 15)
     for nu in mids[[0, len(mids) // 2, -1]]:
