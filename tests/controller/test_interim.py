@@ -60,6 +60,19 @@ def test_tmsu_high_gets_an_interim_decision_below_1436(tmsu):
     assert p.reduced_cost + rho.mean() == pytest.approx(p.predicted_cost, abs=4 * rho.std() / np.sqrt(rho.size))
 
 
+def test_a_computation_delay_moves_the_chosen_inputs_one_later():
+    """With [sensing] delay = 1 the update is at 18 and the measurement at 15 is usable from 16:
+    the table sets inputs 16-17, and the closed loop confirms its predicted cost."""
+    model = load_scenario("paper-tmsu-high").model
+    p = plan(model, Sensing(2, update_policy="single", delay=1), PlanningSettings(objective="closed-loop"))
+    d = p.interim
+    assert p.updates.times == (18,) and (d.measure_step, d.first_step, d.update_step) == (15, 16, 18)
+    assert p.predicted_cost < d.single_cost - 5.0
+    draws = draw_noise(model, np.random.default_rng(5), 20_000)
+    rho = closed_loop(model, p.open_loop.bits, p.measurement_times, (18,), draws, interim=d).tail_residual[18]
+    assert p.reduced_cost + rho.mean() == pytest.approx(p.predicted_cost, abs=4 * rho.std() / np.sqrt(rho.size))
+
+
 def test_each_interval_applies_the_best_inputs(tmsu):
     """At innovations inside intervals, the table's inputs are the best of the four by
     their conditional expected residual, estimated by exact tails of 20,000 draws of the
