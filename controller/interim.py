@@ -69,7 +69,7 @@ INTERIM_MIN_GAIN = 1e-3
 
 #: Quadrature over the first innovation: nodes on [-8, 8] standard deviations, the search's
 #: (coarse) and the value's (fine; their difference is reported as the value's error).
-COARSE_NODES, FINE_NODES = 161, 1601
+COARSE_NODES, FINE_NODES = 81, 1601
 
 
 @dataclass(frozen=True)
@@ -293,8 +293,8 @@ def _search(pr: _Problem, p0: np.ndarray) -> np.ndarray:
 
     spread = np.outer(pr.a, pr.a) * pr.sigma1**2 + np.outer(pr.t, pr.t) * pr.sigma2**2
     axes = gaussian_root(spread)[:, ::-1]
-    coarse, fine = _nodes(COARSE_NODES), _nodes((FINE_NODES - 1) // 4 + 1)
-    grid_p, best = _grid_search(lambda p: _policy_value(pr, p, coarse), p0, axes, grid=9, span=3.0, zoom=1)
+    coarse, fine = _nodes(COARSE_NODES), _nodes((FINE_NODES - 1) // 8 + 1)
+    grid_p, best = _grid_search(lambda p: _policy_value(pr, p, coarse), p0, axes, grid=7, span=3.0, zoom=1)
     scale = np.abs(axes[:, 0]) + 1e-300
     return _refine(lambda p: _policy_value(pr, p, fine), grid_p, scale, fatol=1e-4 * max(best, 1e-300))
 
