@@ -472,6 +472,46 @@ def _slab_floor(cov_r: np.ndarray, G: np.ndarray) -> float:
     return float(max(0.0, terms.max()))
 
 
+def _outside_interval(mean, sigma: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    r""":math:`E[\operatorname{dist}(X, [lo, hi])^2]`, :math:`X \sim N(\mu, \sigma^2)`, elementwise
+    (:math:`\sigma > 0`): :math:`E[(X - hi)_+^2] + E[(lo - X)_+^2]`, each
+    :math:`\sigma^2[(1 + b^2)(1 - \Phi(b)) - b\varphi(b)]` with b the edge's distance in standard units."""
+    out = 0.0
+    for b in ((hi - mean) / sigma, (mean - lo) / sigma):
+        pdf = np.exp(-0.5 * b * b) / np.sqrt(2.0 * np.pi)
+        out = out + sigma**2 * ((1.0 + b * b) * normal_cdf(-b) - b * pdf)
+    return out
+
+
+def _reach_floor(cov_r: np.ndarray, G: np.ndarray, G_before: np.ndarray, r: np.ndarray) -> float:
+    r"""The slab bound of :func:`_slab_floor` where the inputs before the tail are fixed in
+    advance (those before the first measurement can know nothing): the mean of the target the
+    tail must meet is :math:`r - G_{before} b` with :math:`b \in [0, 1]^k` (every binary prefix
+    lies in that zonotope), not anywhere. Along u the mean then lies in an interval, and the
+    convex, even function of the mean's offset from the tail interval's centre
+    (:func:`_outside_interval`) is least at the offset nearest zero the interval allows: a
+    closed form, no grid. Directions: both zonotopes' slab directions, the principal axes of
+    :math:`\Sigma_r`, and in 2-D every half degree."""
+    from ._tail_exact import bound_directions
+
+    dirs = [bound_directions(G), bound_directions(G_before), np.linalg.eigh(cov_r)[1].T]
+    if G.shape[1] == 2:
+        angle = np.linspace(0.0, np.pi, 360, endpoint=False)
+        dirs.append(np.column_stack([np.cos(angle), np.sin(angle)]))
+    dirs = np.vstack(dirs)
+    dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    sig2 = np.einsum("ki,ij,kj->k", dirs, cov_r, dirs)
+    dirs = dirs[sig2 > 0]
+    if len(dirs) == 0:
+        return 0.0
+    sigma = np.sqrt(sig2[sig2 > 0])
+    t, p = G @ dirs.T, G_before @ dirs.T
+    t_lo, t_hi = np.minimum(t, 0).sum(axis=0), np.maximum(t, 0).sum(axis=0)
+    ur = dirs @ r
+    mean = np.clip(0.5 * (t_lo + t_hi), ur - np.maximum(p, 0).sum(axis=0), ur - np.minimum(p, 0).sum(axis=0))
+    return float(max(0.0, _outside_interval(mean, sigma, t_lo, t_hi).max()))
+
+
 def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float = np.inf) -> float:
     r"""A lower bound of the expected tail residual :math:`E[\rho(\hat x(T_u))]` that holds for
     every causal input policy measuring at ``times`` and updating last at :math:`T_u = T_{la} + T_d`.
@@ -489,7 +529,10 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
     returned. j = last is the last innovation's bound. An earlier j counts where its tail is
     short: the innovation of a first measurement late in the horizon moves the target by far
     more than the few inputs after it can follow (the DC motor measured at 36, 37 of 40:
-    the bound of 37 alone is 0.001, that of 36 about 1.7).
+    the bound of 37 alone is 0.001, that of 36 about 1.7). For the first measurement the
+    inputs before it are fixed in advance, so :math:`r_0` is not free there: it lies where a
+    binary prefix can put it (:func:`_reach_floor`; the DC motor measured at (10, 11): 0.29
+    where the free shift left J's 0.19, against 0.31 predicted).
 
     ``enough``: a bound that reaches it is returned at once (a caller that needs to know only
     whether the bound is below it; the cheap slab bounds are tried first).
@@ -509,6 +552,10 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
             cov_r = np.sum(spread[j:], axis=0)
             cases.append((0.5 * (cov_r + cov_r.T), np.asarray(solver.columns(Tj + delay), dtype=float)))
     best = max((_slab_floor(cov, G) for cov, G in cases), default=0.0)
+    if cases and times[0] + delay < model.N:  # the first case: its prefix is fixed in advance
+        s = times[0] + delay
+        columns, (M, c) = np.asarray(solver.columns(0), dtype=float), solver.target_map(0)
+        best = max(best, _reach_floor(cases[0][0], columns[s:], columns[:s], M @ model.x0 + c))
     for cov, G in sorted(cases, key=lambda case: case[1].shape[0]):  # the short tails (cheap) first
         if best >= enough:
             break

@@ -70,6 +70,35 @@ def test_residual_floor_is_below_every_policy(high):
     assert residual_floor(high, (17, 23)) > 50  # two inputs left: the innovation at 23 cannot be absorbed
 
 
+def test_the_reach_floor_is_below_every_policy_on_the_dc_motor():
+    """The DC motor stage (bench/scenarios): where the inputs before the first measurement
+    cannot put the target where the tail needs it, the floor is far above J, and yet below
+    the closed loop of every prefix tried (the open loop's, all ON, all OFF, two random ones)
+    with one update or an update at each measurement (3000 draws, 3 standard errors)."""
+    from pathlib import Path
+
+    from onoff_cosim.controller.closed_loop import residual_floor
+    from onoff_cosim.controller.noise import draw_noise
+    from onoff_cosim.controller.objective import reduced_objective
+    from onoff_cosim.controller.online import closed_loop
+    from onoff_cosim.controller.openloop import open_loop_plan
+    from onoff_cosim.orchestrator.config.scenario import load_scenario
+
+    bench = Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "dc-motor.toml"
+    model = load_scenario(str(bench)).model
+    rng = np.random.default_rng(2)
+    prefixes = [open_loop_plan(model).bits, np.ones(40, np.int8), np.zeros(40, np.int8)]
+    prefixes += [rng.integers(0, 2, 40).astype(np.int8) for _ in range(2)]
+    draws = draw_noise(model, np.random.default_rng(3), 3000)
+    for times in [(10, 11), (21, 34), (25, 39)]:
+        floor = reduced_objective(model, times) + residual_floor(model, times)
+        assert floor - reduced_objective(model, times) > 0.09  # the reach adds it (the free shift: 0 to 0.061)
+        for bits in prefixes:
+            for updates in [times[-1:], times]:
+                cost = closed_loop(model, bits, times, updates, draws).cost
+                assert floor <= cost.mean() + 3 * cost.std() / np.sqrt(cost.size), (times, updates, cost.mean())
+
+
 def test_closed_loop_floor_is_the_enumerated_minimum(paper_model):
     """From any starting set, the J-ordered floor equals the minimum of J + residual floor over
     every pair of times (N = 14, all 91 pairs enumerated)."""
