@@ -115,6 +115,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         f"| objective | {result.objective or '-'} |",
         f"| measurements | {list(result.measurement_times)} |",
         f"| updates | {list(result.update_times)} |",
+        *_interim_rows(result.interim),
         f"| switches | {result.switches} |",
         f"| energy | sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)} |",
     ]
@@ -126,6 +127,17 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     if result.error:
         lines += ["", f"**The plant failed at step {result.error_step}:** {result.error}"]
     return "\n".join(lines)
+
+
+def _interim_rows(d: dict | None) -> list[str]:
+    """The interim decision's row of the summary table: what it applied against the nominal."""
+    if d is None:
+        return []
+    applied, nominal = "".join(map(str, d["applied"])), "".join(map(str, d["nominal"]))
+    return [
+        f"| interim | inputs {d['inputs'][0]}-{d['inputs'][1]} from the innovation at {d['measurement']}: "
+        f"{applied} (nominal {nominal}) |"
+    ]
 
 
 def _controller_text(controller: str) -> str:
@@ -150,6 +162,7 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
         "versions": package_versions(),
         "measurement_times": list(result.measurement_times),
         "update_times": list(result.update_times),
+        "interim": result.interim,
         "error": result.error,
     }
     rec.log("meta/run", rr.TextDocument(dumps(meta, indent=2), media_type="text/plain"), static=True)

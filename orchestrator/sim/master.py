@@ -58,6 +58,7 @@ class RunResult:
     units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
     objective: str | None = None  # what Step 2 minimised for the plan that ran ("paper" or "closed-loop")
     controller: str = "python"  # the Python controller, or the path of the controller FMU in the loop
+    interim: dict | None = None  # the plan's interim decision: its steps, the inputs it applied, the nominal ones
 
     def summary(self) -> dict:
         """The ``run --json`` fields (without ``rrd``)."""
@@ -75,6 +76,7 @@ class RunResult:
             "ip_solved": self.ip_solved,
             "tail_proven_optimal": self.tail_proven,
             "controller": self.controller,
+            "interim": self.interim,
             "error": self.error,
         }
 
@@ -227,8 +229,20 @@ class CoSimulation:
             reduced_cost=self.plan.reduced_cost,
             objective=self.plan.objective,
             controller="python" if self.controller_fmu is None else str(self.controller_fmu),
+            interim=self._interim_applied(steps),
             units=self.mapped.units() if self.mapped is not None else {},
         )
+
+
+    def _interim_applied(self, steps) -> dict | None:
+        """What the plan's interim decision did in this run (None without one)."""
+        d = self.plan.interim
+        if d is None:
+            return None
+        span = range(d.first_step, d.update_step)
+        applied = [int(steps[k].bit) for k in span if k < len(steps)]
+        nominal = [int(self.plan.open_loop.bits[k]) for k in span]
+        return {"measurement": d.measure_step, "inputs": [span[0], span[-1]], "applied": applied, "nominal": nominal}
 
 
 def _probed(mapped: MappedFMU, model, unzipdir=None, heartbeat=None) -> FMUPlant:

@@ -439,3 +439,19 @@ def test_inspect_shows_a_recording_without_the_viewer(tmp_path, capsys):
     (tmp_path / "x.rrd").write_text("not a recording")
     code, _, err = _run(capsys, "inspect", str(tmp_path / "x.rrd"))
     assert code == 2 and "x.rrd: not a Rerun recording" in err
+
+
+def test_schedule_and_run_say_what_the_interim_decision_did(tmp_path, capsys):
+    """paper-tmsu-high planned for the closed loop: schedule's JSON holds the table (edges
+    ascending, one choice more than edges), and a run says which inputs it applied at 15-16,
+    the ones the table gives for the measurement's innovation."""
+    scenario = tmp_path / "tmsu.toml"
+    scenario.write_text('[scenario]\nextends = "paper-tmsu-high"\n[planning]\nobjective = "closed-loop"\n')
+    d = _json(capsys, "schedule", str(scenario))["interim"]
+    assert d["measurement"] == 15 and d["inputs"] == [15, 16] and d["predicted_cost"] <= 1436
+    assert len(d["choices"]) == len(d["edges"]) + 1 and d["edges"] == sorted(d["edges"])
+    rrd = str(tmp_path / "run.rrd")
+    run = _json(capsys, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
+    assert run["interim"]["inputs"] == [15, 16] and run["interim"]["applied"] in d["choices"]
+    code, out, _ = _run(capsys, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
+    assert code == 0 and "interim           inputs 15-16 from the innovation at 15: " in out
