@@ -14,7 +14,12 @@ class ModelError(ValueError):
 
     def __init__(self, field_name: str, message: str):
         super().__init__(f"{field_name}: {message}")
-        self.field = field_name
+        self.field, self.message = field_name, message
+
+    def __reduce__(self):
+        # raised in a campaign's worker process, it crosses back by pickle: with its own
+        # arguments, not the joined text (which its __init__ would refuse, breaking the pool)
+        return type(self), (self.field, self.message)
 
 
 def _matrix(name: str, value, *, ndim: int = 2) -> np.ndarray:

@@ -83,8 +83,9 @@ def _note_time_limits(scenario: Scenario, p: Plan) -> None:
 
 
 def open_loop_plan_of(p: Plan) -> Plan:
-    """The same nominal sequence with no measurement and no update (the open-loop column)."""
-    return replace(p, measurement_times=(), updates=NO_UPDATE)
+    """The same nominal sequence with no measurement, no update and so no interim decision (the
+    open-loop column)."""
+    return replace(p, measurement_times=(), updates=NO_UPDATE, interim=None)
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,10 @@ class ScenarioError(ValueError):
             if key:
                 where += f" {key}"
         super().__init__(f"{where}: {message}")
-        self.source, self.table, self.key = str(source), table, key
+        self.source, self.table, self.key, self.message = str(source), table, key, message
+
+    def __reduce__(self):  # pickled across a campaign's process pool with its own arguments
+        return _scenario_error, (self.source, self.message, self.table, self.key)
 
 
 class FieldError(ValueError):
@@ -40,7 +43,14 @@ class FieldError(ValueError):
 
     def __init__(self, field_name: str, message: str):
         super().__init__(f"{field_name}: {message}")
-        self.field = field_name
+        self.field, self.message = field_name, message
+
+    def __reduce__(self):
+        return type(self), (self.field, self.message)
+
+
+def _scenario_error(source, message, table, key) -> ScenarioError:
+    return ScenarioError(source, message, table=table, key=key)
 
 
 def message_of(exc: Exception) -> str:

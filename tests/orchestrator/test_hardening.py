@@ -341,3 +341,21 @@ def test_workers_beyond_the_cores_are_capped_with_a_note(capsys):
     assert _checked_counts(10, 1000, None) == (os.cpu_count() or 1)
     assert f"--workers 1000: this machine has {os.cpu_count()} cores" in capsys.readouterr().err
     assert _checked_counts(10, 1000, "tcp://somewhere:8786") == 1000  # a Dask cluster has its own
+
+
+def test_errors_cross_a_process_pool_with_their_message():
+    """A campaign's worker that refuses its input raises ModelError, ScenarioError or
+    FieldError; each comes back through pickle as itself, message and fields intact (a
+    refused unpickle broke the pool and read as "a worker process died")."""
+    import pickle
+
+    from onoff_cosim.controller.model import ModelError
+    from onoff_cosim.orchestrator.config.tables import FieldError, ScenarioError
+
+    for exc in (
+        ModelError("interim decision", "chooses from a measurement at 15"),
+        ScenarioError("s.toml", "must be a number", table="noise", key="Q"),
+        FieldError("samples", "must be >= 2"),
+    ):
+        back = pickle.loads(pickle.dumps(exc))
+        assert type(back) is type(exc) and str(back) == str(exc) and vars(back) == vars(exc)
