@@ -10,7 +10,9 @@ model, and prints the floor no causal policy with two measurements can beat.
   by J(T1, T2) + E[rho(xhat(T2)) | xhat(T1)] (J does not depend on the estimate; the
   estimate at T2 is the prediction plus K times the innovation).
 * ``inputs between``: after the measurement at T1, choose the inputs T1..T2-1 for the
-  expected residual after the measurement at T2, instead of the nominal ones.
+  expected residual after the measurement at T2, instead of the nominal ones (with the
+  single update's nominal prefix; ``controller/interim.py`` makes it a plan's interim
+  decision, its prefix chosen for it too: bench/interim.py).
 
 Each conditional expectation is estimated with ``draws`` innovations; the choice uses one
 half of them and the evaluation the other half, so the gain is not biased by the choice.
@@ -95,7 +97,8 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=300, help="innovations per estimate (half choose, half evaluate)")
     args = ap.parse_args()
     model = load_scenario("paper-tmsu-high").model
-    p = plan(model, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
+    settings = PlanningSettings(objective="closed-loop", interim=False)  # the ideas against the single update
+    p = plan(model, Sensing(2, update_policy="single"), settings)
     solver = tail_solver(model)
     rng = np.random.default_rng(5)
     x1 = _estimates_at(model, p.open_loop.bits, p.measurement_times[0], args.samples, rng)

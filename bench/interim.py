@@ -47,7 +47,8 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     for r in rows:
-        checks = ", ".join(f"{v['J + E[residual]']:.2f} +- {v['stderr']:.2f}" for k, v in r.items() if k.startswith("seed"))
+        seeds = [v for k, v in r.items() if k.startswith("seed")]
+        checks = ", ".join(f"{v['J + E[residual]']:.2f} +- {v['stderr']:.2f}" for v in seeds)
         what = f"interim ({r['intervals']} intervals)" if r["interim"] else "single update"
         print(f"{what:24s} predicted {r['predicted']:.2f}; closed loop {checks}; planned in {r['plan_s']:.1f} s")
 
