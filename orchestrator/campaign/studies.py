@@ -201,7 +201,9 @@ def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSett
     return rows
 
 
-def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, policy, objective, planner) -> list[dict]:
+def _sensing_rows(
+    model, measurements, draws, *, samples, settings, sensor_J, policy, objective, planner, given
+) -> list[dict]:
     """For a = 0, 1, ... measurements: the expected error against the energy of a motion,
     each a planned with ``objective`` (its nominal sequence too, for the closed-loop one)."""
     act = settings.actuation_of(model)
@@ -209,7 +211,7 @@ def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, po
     rows = []
     for a in measurements:
         settings = PlanningSettings(objective=objective, samples=min(samples, 1000))
-        p = planner(Sensing(a, update_policy=policy), settings) if a else None
+        p = given.get(a) or (planner(Sensing(a, update_policy=policy), settings) if a else None)
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws, interim=p.interim if p else None)
@@ -225,6 +227,7 @@ def _sensing_rows(model, measurements, draws, *, samples, settings, sensor_J, po
                 "sensor_J": a * sensor_J,
                 "actuator_J": actuator,
                 "total_J": a * sensor_J + actuator,
+                "plan_file": a in given,
             }
         )
     for row in rows:
@@ -248,6 +251,7 @@ def energy_tradeoff(
     settings: PlanningSettings | None = None,
     table_objective: str = "paper",
     planner=None,
+    given_plans: dict | None = None,
 ) -> dict:
     """Two studies of energy.
 
@@ -263,7 +267,8 @@ def energy_tradeoff(
       more never costs error; the reduced objective's times did: 363.7 at a = 4 against
       334.4 at a = 3).
     Monte Carlo on the design model with common draws. ``planner(sensing, settings)`` makes
-    each plan (default: :func:`plan` on ``model``; the command's goes through the plan cache).
+    each plan (default: :func:`plan` on ``model``; the command's goes through the plan cache);
+    ``given_plans`` ``{a: plan}`` replaces the energy-vs-error row's plan of those a (``energy --plan``).
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
     planner = planner or (lambda sensing, chosen: plan(model, sensing, chosen))
@@ -274,7 +279,14 @@ def energy_tradeoff(
     return {
         "open_loop_energy": _energy_aware_rows(model, weights, draws, settings=table, **kw),
         "sensing_energy": _sensing_rows(
-            model, measurements, draws, sensor_J=sensor_J, objective=objective, settings=settings, **kw
+            model,
+            measurements,
+            draws,
+            sensor_J=sensor_J,
+            objective=objective,
+            settings=settings,
+            given=given_plans or {},
+            **kw,
         ),
         "actuation": act.kind,
         "actuator_unit_J": act.unit_J,  # a switch-on's (capacitive) or an ON period's (power)

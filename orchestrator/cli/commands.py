@@ -546,6 +546,8 @@ def cmd_energy(args) -> int:
     _check_samples(scenario, "--samples", args.samples)
     if args.max_measurements > scenario.model.N:
         raise UserError(f"--max-measurements {args.max_measurements}: {scenario.name} has {scenario.model.N} steps")
+    objective = args.objective or "closed-loop"  # the study compares a = 0..5 for what a run achieves
+    given = _energy_plan_file(args, scenario, objective) if args.plan else {}
     res = energy_tradeoff(
         scenario.model,
         weights=tuple(args.weights),
@@ -553,13 +555,34 @@ def cmd_energy(args) -> int:
         samples=args.samples,
         seed=args.seed,
         sensor_J=scenario.sensing.energy_per_sample,
-        objective=args.objective or "closed-loop",  # the study compares a = 0..5 for what a run achieves
+        objective=objective,
         settings=scenario.planning,  # C_act, the actuation and its power
         table_objective=args.objective or scenario.planning.objective,  # eq. (23)'s table: the user's
         planner=cached_planner(scenario, cache=not args.replan),
+        given_plans=given,
     )
+    if args.plan:
+        res["plan_file"] = {"path": str(args.plan), "measurements": scenario.sensing.measurements}
     render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
     return 0
+
+
+def _energy_plan_file(args, scenario, objective: str) -> dict:
+    """``{a: plan}``: the ``--plan`` file's plan (checked against the scenario before anything is
+    planned) for the energy-vs-error row of the scenario's own number of measurements a."""
+    own = scenario.sensing.measurements
+    if own > args.max_measurements or own == 0:
+        raise UserError(
+            f"--plan {args.plan}: its plan has {own} measurements, none of the study's rows with a plan "
+            f"(a = 1..{args.max_measurements}); raise --max-measurements"
+        )
+    p = _plan_for(args, scenario, None, seed=args.seed)
+    if p.objective != objective:
+        raise UserError(
+            f"--plan {args.plan}: the plan is for the {p.objective} objective, the study's rows for {objective}; "
+            f"pass --objective {p.objective}"
+        )
+    return {own: p}
 
 
 #: identify's options for a bare FMU and their defaults (argparse leaves them unset, so that one

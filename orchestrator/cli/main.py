@@ -309,14 +309,16 @@ def _add_study_commands(sub, P) -> None:
     p.set_defaults(func=cmd.cmd_lut)
 
     p = sub.add_parser(
-        "energy", parents=[P["seed"], P["json"], P["objective"]], help="energy-aware planning (eq. 23), energy vs error"
+        "energy",
+        parents=[P["seed"], P["json"], P["objective"], P["plan"]],
+        help="energy-aware planning (eq. 23), energy vs error; --plan: the plan of the scenario's own "
+        "number of measurements, for that row of the energy-vs-error study",
     )
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
     weights = (0, 1e5, 1e6, 3e6, 1e7, 1e8)
     p.add_argument("--weights", type=_numbers(), default=weights, help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=_whole(1), default=5, help="largest number of measurements (default 5)")
     p.add_argument("--samples", type=_whole(1), default=2000, help="Monte Carlo samples (default 2000)")
-    p.add_argument("--replan", action="store_true", help="plan again even if the plan cache holds the plans")
     p.set_defaults(func=cmd.cmd_energy)
 
     p = sub.add_parser(

@@ -226,6 +226,7 @@ def print_energy(res: dict) -> None:
     print("  a  sensor      actuator    total       mean cost")
     for r in res["sensing_energy"]:
         mark = "  (Pareto)" if r["pareto_optimal"] else ""
+        mark += "  (the --plan file's plan)" if r.get("plan_file") else ""
         energies = "  ".join(f"{format_energy(r[k]):<10}" for k in ("sensor_J", "actuator_J", "total_J"))
         print(f"  {r['measurements']}  {energies}  {r['mean_cost']:8.4g} +- {r['stderr']:.3g}{mark}")
 

@@ -705,3 +705,32 @@ def test_a_second_energy_study_plans_nothing(monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out) == first
     with pytest.raises(AssertionError, match="planned again"):
         main([*argv, "--replan"])
+
+
+def test_energy_takes_the_plan_file_for_the_scenarios_own_row(tmp_path, capsys):
+    """energy --plan FILE: the energy-vs-error row of the scenario's own a (here 2) runs the
+    file's plan (its times, said in the row), the other rows are planned; a plan for another
+    objective or scenario is refused before any planning, exit 2."""
+    scenario = tmp_path / "two.toml"
+    scenario.write_text(
+        '[scenario]\nextends = "paper-smsu"\n[sensing]\nmeasurements = 2\n[planning]\nobjective = "closed-loop"\n'
+    )
+    plan_file = tmp_path / "two.plan.json"
+    assert main(["schedule", str(scenario), "--out", str(plan_file), "--json"]) == 0
+    times = json.loads(capsys.readouterr().out)["measurements"]["times"]
+    argv = ["energy", str(scenario), "--weights", "0", "--max-measurements", "2", "--samples", "200", "--json"]
+    assert main([*argv, "--plan", str(plan_file)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {r["measurements"]: r for r in out["sensing_energy"]}
+    assert rows[2]["plan_file"] and rows[2]["times_measure"] == times and not rows[1]["plan_file"]
+    assert out["plan_file"] == {"path": str(plan_file), "measurements": 2}
+    assert main([*argv, "--plan", str(plan_file), "--objective", "paper"]) == 2
+    assert "planning.objective" in capsys.readouterr().err  # the scenario with --objective is another
+    assert main(["energy", "paper-smsu", "--plan", str(plan_file)]) == 2
+    assert "made for another scenario" in capsys.readouterr().err
+    paper = tmp_path / "paper.toml"  # the paper objective's plan, for a study of closed-loop rows
+    paper.write_text('[scenario]\nextends = "paper-smsu"\n[sensing]\nmeasurements = 2\n')
+    assert main(["schedule", str(paper), "--out", str(tmp_path / "paper.plan.json")]) == 0
+    capsys.readouterr()
+    assert main(["energy", str(paper), "--plan", str(tmp_path / "paper.plan.json")]) == 2
+    assert "pass --objective paper" in capsys.readouterr().err
