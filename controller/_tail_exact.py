@@ -486,26 +486,28 @@ def _forget_threads() -> None:
 os.register_at_fork(after_in_child=_forget_threads)
 
 
-def _solve_many(*args) -> None:
-    """:func:`_solve_range` over the targets split between threads, one a core (numba's
-    ``parallel=True`` did this with a prange, at some 5 s more to compile in a fresh process)."""
+def split_rows(n: int, job, *, least: int = 64) -> None:
+    """``job(a, b)`` over rows a..b-1 of n, split between threads, one a core (at most 8),
+    for compiled ``nogil`` kernels (numba's ``parallel=True`` did this with a prange, at some
+    5 s more to compile in a fresh process); fewer than ``least`` rows run here."""
     from concurrent.futures import ThreadPoolExecutor
 
-    core, targets, rest, outs = args[:12], args[12], args[13:15], args[15:]
-    n, workers = targets.shape[0], min(os.cpu_count() or 1, 8)
-    if n < 64 or workers == 1:
-        _solve_range(*args)
+    workers = min(os.cpu_count() or 1, 8)
+    if n < least or workers == 1:
+        job(0, n)
         return
     if not _THREADS:
         _THREADS.append(ThreadPoolExecutor(max_workers=workers, thread_name_prefix="onoff-tails"))
     cuts = np.linspace(0, n, workers + 1).astype(np.int64)
-    jobs = [
-        _THREADS[0].submit(_solve_range, *core, targets[a:b], *rest, *(o[a:b] for o in outs))
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True)
-        if b > a
-    ]
-    for job in jobs:
-        job.result()
+    jobs = [_THREADS[0].submit(job, a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    for done in jobs:
+        done.result()
+
+
+def _solve_many(*args) -> None:
+    """:func:`_solve_range` over the targets, split between threads (:func:`split_rows`)."""
+    core, targets, rest, outs = args[:12], args[12], args[13:15], args[15:]
+    split_rows(targets.shape[0], lambda a, b: _solve_range(*core, targets[a:b], *rest, *(o[a:b] for o in outs)))
 
 
 @njit(fastmath=False)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._jit import njit
-from ._tail_exact import enumerate_sums
+from ._tail_exact import enumerate_sums, split_rows
 from .kalman import covariance_history, gain
 from .model import DesignModel
 from .noise import gaussian_root
@@ -111,7 +111,7 @@ def interim_applies(model: DesignModel, times, Tu: int) -> str | None:
     return None
 
 
-@njit(fastmath=False)
+@njit(fastmath=False, nogil=True)
 def _expected_envelope(sums, keys, order, rows, t, sigma, out):  # pragma: no cover - compiled
     """out[i] = E_nu min_b ||sums[b] - rows[i] - t nu||^2, nu ~ N(0, sigma^2): see
     :func:`expected_least_distance` (``order`` sorts ``keys`` = t . sums ascending)."""
@@ -184,7 +184,9 @@ def expected_least_distance(sums: np.ndarray, rows: np.ndarray, t: np.ndarray, s
     order = np.argsort(keys, kind="stable").astype(np.int64)
     if sigma <= 0:
         return np.min(((sums[None, :, :] - rows[:, None, :]) ** 2).sum(axis=2), axis=1)
-    return _expected_envelope(sums, keys, order, rows, t, float(sigma), np.empty(rows.shape[0]))
+    out = np.empty(rows.shape[0])
+    split_rows(len(rows), lambda a, b: _expected_envelope(sums, keys, order, rows[a:b], t, float(sigma), out[a:b]))
+    return out
 
 
 @dataclass(frozen=True)
