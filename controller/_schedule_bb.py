@@ -24,6 +24,7 @@ import numpy as np
 
 from ._jit import njit
 from .kalman import corrected_covariance, gain
+from .model import ModelError
 
 __all__ = ["ScheduleSearch"]
 
@@ -270,7 +271,15 @@ class ScheduleSearch:
         state = self.start()
         while not self.run(state, 0.0, 20_000):
             pass
-        return float(state[6][0])
+        least = float(state[6][0])
+        if not np.isfinite(least):  # an innovation covariance C P C' + R of 0: no gain of eq. (4) exists
+            raise ModelError(
+                "R",
+                "C P C' + R is singular at a measurement time: with R = 0, a measurement of a state known "
+                "exactly there (P0 = 0 and Q = 0) adds nothing; give the sensor noise R > 0, an uncertain "
+                "state (P0 or Q > 0), or plan with 0 measurements",
+            )
+        return least
 
     def below(self, threshold: float, *, cap: int = 100_000) -> tuple[np.ndarray, np.ndarray, int]:
         """Every allowed set whose reduced cost is below ``threshold``, sorted by that cost:

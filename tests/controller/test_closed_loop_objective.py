@@ -211,3 +211,17 @@ def test_the_quantization_bound_is_a_bound_and_tight():
         half_step = 0.5 * (grid[-1] - grid[0]) / 2000
         assert max(0.0, np.sqrt(dense) - half_step - 1e-12) ** 2 <= bound <= dense
         assert _least_quantization_error(c, sigma, enough=0.0) <= bound
+
+
+def test_a_state_known_exactly_with_a_noise_free_sensor_is_a_clear_error(paper_model):
+    """P0 = 0, Q = 0 and R = 0: every innovation covariance C P C' + R is 0, so eq. (4) has no
+    gain and the closed-loop search had NaN costs (it ended in a TypeError). Now a ModelError
+    names R and what to change; with R > 0 the same model plans."""
+    from onoff_cosim.controller.model import ModelError
+
+    known = paper_model(Q=0.0, R=0.0, P0=[[0.0, 0.0], [0.0, 0.0]])
+    with pytest.raises(ModelError, match=r"R: C P C' \+ R is singular"):
+        plan(known, Sensing(2, update_policy="single"), PlanningSettings(objective="closed-loop"))
+    noisy = known.with_(R=np.array([[1e-6]]))
+    p = plan(noisy, Sensing(1), PlanningSettings(objective="closed-loop"))
+    assert np.isfinite(p.predicted_cost)
