@@ -244,6 +244,12 @@ def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
     for kk, cost, secs, proven in result.log.updates:
         note = "proven optimal" if proven else "NOT proven optimal"
         series.event(kk, kk * Ts, f"tail update at step {kk}: predicted cost {cost:.4g}, {secs * 1e6:.0f} us, {note}")
+    d = result.interim
+    if d is not None and len(d["applied"]) == len(d["nominal"]):  # the run reached the decision's inputs
+        first, last = d["inputs"]
+        applied, nominal = "".join(map(str, d["applied"])), "".join(map(str, d["nominal"]))
+        text = f"interim decision at step {first}: inputs {first}-{last} = {applied} (nominal {nominal})"
+        series.event(first, first * Ts, text)
     if result.error:
         t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * Ts
         series.event(result.error_step or 0, t_err, f"plant error: {result.error}", level="ERROR")

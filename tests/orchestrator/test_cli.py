@@ -455,3 +455,4 @@ def test_schedule_and_run_say_what_the_interim_decision_did(tmp_path, capsys):
     assert run["interim"]["inputs"] == [15, 16] and run["interim"]["applied"] in d["choices"]
     code, out, _ = _run(capsys, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
     assert code == 0 and "interim           inputs 15-16 from the innovation at 15: " in out
+    assert entity_row_counts(rrd)["/events"] == 4  # two measurements, the interim decision, the update
