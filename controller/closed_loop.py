@@ -465,11 +465,8 @@ def _slab_floor(cov_r: np.ndarray, G: np.ndarray) -> float:
     keep = sig2 > 0
     if not keep.any():
         return 0.0
-    sigma = np.sqrt(sig2[keep])
-    a = np.abs(G @ dirs[keep].T).sum(axis=0) / (2.0 * sigma)
-    pdf = np.exp(-0.5 * a * a) / np.sqrt(2.0 * np.pi)
-    terms = 2.0 * sigma**2 * ((1.0 + a * a) * normal_cdf(-a) - a * pdf)
-    return float(max(0.0, terms.max()))
+    half = 0.5 * np.abs(G @ dirs[keep].T).sum(axis=0)  # the zonotope's half width along each
+    return float(max(0.0, _outside_interval(0.0, np.sqrt(sig2[keep]), -half, half).max()))
 
 
 def _outside_interval(mean, sigma: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -525,7 +522,7 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
     :math:`\xi_j \sim N(0, \Sigma_j)`, :math:`\Sigma_j = \sum_{l \ge j} T_l S_l T_l'`,
     :math:`T_l = L A^{N - T_l} K_l`, whatever :math:`r_0` the policy made. So
     :math:`E\rho \ge \min_{r_0} E[\min_b \|G_j b - r_0 - \xi_j\|^2]` with :math:`G_j` the
-    columns from :math:`T_j + T_d` (:func:`_innovation_floor`), and the largest over j is
+    columns from :math:`T_j + T_d` (:func:`_slab_floor`, :func:`_quantization_floor`), and the largest over j is
     returned. j = last is the last innovation's bound. An earlier j counts where its tail is
     short: the innovation of a first measurement late in the horizon moves the target by far
     more than the few inputs after it can follow (the DC motor measured at 36, 37 of 40:
@@ -552,10 +549,10 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
             cov_r = np.sum(spread[j:], axis=0)
             cases.append((0.5 * (cov_r + cov_r.T), np.asarray(solver.columns(Tj + delay), dtype=float)))
     best = max((_slab_floor(cov, G) for cov, G in cases), default=0.0)
-    if cases and times[0] + delay < model.N:  # the first case: its prefix is fixed in advance
-        s = times[0] + delay
-        columns, (M, c) = np.asarray(solver.columns(0), dtype=float), solver.target_map(0)
-        best = max(best, _reach_floor(cases[0][0], columns[s:], columns[:s], M @ model.x0 + c))
+    if times[0] + delay < model.N:  # cases[0] is the first measurement's: its prefix is fixed in advance
+        before = np.asarray(solver.columns(0), dtype=float)[: times[0] + delay]
+        M, c = solver.target_map(0)
+        best = max(best, _reach_floor(*cases[0], before, M @ model.x0 + c))
     for cov, G in sorted(cases, key=lambda case: case[1].shape[0]):  # the short tails (cheap) first
         if best >= enough:
             break
@@ -563,33 +560,26 @@ def residual_floor(model: DesignModel, times, *, delay: int = 0, enough: float =
     return best
 
 
-def _innovation_floor(cov_r: np.ndarray, G, *, enough: float = np.inf) -> float:
-    r""":math:`\min_{r_0} E[\min_b \|G b - r_0 - \xi\|^2]`, :math:`\xi \sim N(0, \Sigma_r)`,
-    bounded below two ways, the larger returned:
-
-    - any tail: its distance to the zonotope of the tail's inputs, projected on the
-      directions where the innovation's spread most exceeds the zonotope's width
-      (:func:`_slab_floor`; what bounds a long tail near the edge of its reach);
-    - a tail of at most :data:`FLOOR_MAX_TAIL` inputs: its component along the direction u
-      the innovations move the target most, so the bound is at least :math:`\min_{\mu}
-      E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, \sigma^2)`, :math:`c_b = G b \cdot u`: a Gaussian
-      quantised by the projected reachable points, at its best shift
-      (:func:`_quantization_error`). The minimum over the shift is bounded below, not
-      estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so :math:`\sqrt f` is
-      1-Lipschitz and the least grid value, less half a grid step on its square root, is a
-      bound for every shift between (outside the grid, 8 sigma past the outermost points, f
-      exceeds 40 sigma^2, against at most sigma^2 at the outermost points themselves).
-    """
-    G = np.asarray(G, dtype=float)
-    return max(_slab_floor(cov_r, G), _quantization_floor(cov_r, G, enough=enough))
-
-
 def _quantization_floor(cov_r: np.ndarray, G: np.ndarray, *, enough: float = np.inf, beat: float = 0.0) -> float:
-    """The second bound of :func:`_innovation_floor` (0 for a tail longer than
-    :data:`FLOOR_MAX_TAIL` or a target the innovations do not move). A caller that holds a
-    bound ``beat`` already gets 0 at once where the exact error at one shift (the points'
-    median), or the least on the coarse grid, is no higher: the least over the shifts cannot
-    beat it then, and dense points, whose error is small everywhere, cost no fine grid."""
+    r"""A lower bound of :math:`\min_{r_0} E[\min_b \|G b - r_0 - \xi\|^2]`, :math:`\xi \sim N(0,
+    \Sigma_r)`, for a tail of at most :data:`FLOOR_MAX_TAIL` inputs (0 for a longer one, or a
+    target the innovations do not move); :func:`residual_floor` takes the larger of it and
+    :func:`_slab_floor` (the distance to the tail's zonotope, what bounds a long tail near the
+    edge of its reach).
+
+    The residual's component along the direction u the innovations move the target most is
+    at least :math:`\min_{\mu} E[\min_b (X - c_b)^2]`, :math:`X \sim N(\mu, \sigma^2)`,
+    :math:`c_b = G b \cdot u`: a Gaussian quantised by the projected reachable points, at its
+    best shift (:func:`_quantization_error`). The minimum over the shift is bounded below, not
+    estimated: :math:`|f'| = |E[2(X - c(X))]| \le 2\sqrt f`, so :math:`\sqrt f` is 1-Lipschitz
+    and the least grid value, less half a grid step on its square root, is a bound for every
+    shift between (outside the grid, 8 sigma past the outermost points, f exceeds 40 sigma^2,
+    against at most sigma^2 at the outermost points themselves).
+
+    A caller that holds a bound ``beat`` already gets 0 at once where the exact error at one
+    shift (the points' median), or the least on the coarse grid, is no higher: the least over
+    the shifts cannot beat it then, and dense points, whose error is small everywhere, cost
+    no fine grid."""
     vals, vecs = np.linalg.eigh(cov_r)
     sigma2, u = float(vals[-1]), vecs[:, -1]  # the direction the innovations move the target most
     if sigma2 <= 0 or G.shape[0] > FLOOR_MAX_TAIL:
@@ -604,7 +594,7 @@ def _least_quantization_error(
     c: np.ndarray, sigma: float, *, points: int = 2001, enough: float = np.inf, beat: float = 0.0
 ) -> float:
     """A lower bound of min over the shift of :func:`_quantization_error` (see
-    :func:`_innovation_floor`): the least value on a grid of ``points`` shifts, less half a
+    :func:`_quantization_floor`): the least value on a grid of ``points`` shifts, less half a
     grid step on its square root (sqrt f is 1-Lipschitz: no shift between is lower). A
     grid eight times coarser is tried first, with exact values: a bound of it that reaches
     ``enough`` is returned at once (the caller needs no more), and where its least value is

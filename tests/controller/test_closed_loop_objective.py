@@ -176,7 +176,7 @@ def test_an_early_innovation_bounds_a_late_first_measurement():
     alternating before 37, exact tails at 37) lies above the bound (3 standard errors)."""
     from pathlib import Path
 
-    from onoff_cosim.controller.closed_loop import _innovation_floor, residual_floor
+    from onoff_cosim.controller.closed_loop import _quantization_floor, _slab_floor, residual_floor
     from onoff_cosim.controller.kalman import covariance_history, gain
     from onoff_cosim.controller.tails import tail_solver
     from onoff_cosim.controller.updates import tail_residual
@@ -186,7 +186,8 @@ def test_an_early_innovation_bounds_a_late_first_measurement():
     times = (36, 37)
     prior = covariance_history(model, times).prior[37]
     T = model.weight_factor() @ model.powers()[model.N - 37] @ gain(prior, model.C, model.R)
-    last_only = _innovation_floor(T @ (model.C @ prior @ model.C.T + model.R) @ T.T, tail_solver(model).columns(37))
+    cov, G = T @ (model.C @ prior @ model.C.T + model.R) @ T.T, np.asarray(tail_solver(model).columns(37), dtype=float)
+    last_only = max(_slab_floor(cov, G), _quantization_floor(cov, G))
     floor = residual_floor(model, times)
     assert last_only < 0.01 and floor > 1.5
     for bits in (np.zeros(model.N, dtype=np.int8), np.tile([1, 0], model.N // 2).astype(np.int8)):
