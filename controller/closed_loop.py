@@ -150,15 +150,20 @@ def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
     return m + res.x * scale
 
 
+def prefix_columns(model: DesignModel, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal state at step T as ``free + cols.T @ prefix`` for the bits u(0..T-1) (eq. 1,
+    w = 0): ``cols[i]`` is what input i switched ON adds, ``free`` the state with all OFF."""
+    P, B = model.powers(), model.B[:, 0]
+    cols = np.stack([P[T - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(T)])
+    free = model.x0 @ P[T].T + np.sum([P[T - 1 - i] @ model.drift(0) for i in range(T)], axis=0)
+    return cols, free
+
+
 def _sequence_reaching(model: DesignModel, solver: TailSolver, m: np.ndarray, Tu: int):
     """The prefix u(0..Tu-1) whose nominal state is nearest m (in the metric that maps it to the
     final error, exact subset sum), then that state's optimal tail; returns (bits, state reached)."""
-    L = model.weight_factor()
-    P = model.powers()
-    Mfin = L @ P[model.N - Tu]
-    B = model.B[:, 0]
-    cols = np.stack([P[Tu - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(Tu)])
-    free = model.x0 @ P[Tu].T + np.sum([P[Tu - 1 - i] @ model.drift(0) for i in range(Tu)], axis=0)
+    Mfin = model.weight_factor() @ model.powers()[model.N - Tu]
+    cols, free = prefix_columns(model, Tu)
     prefix = _nearest_prefix(model, cols @ Mfin.T, Mfin @ (m - free))
     reached = free + cols.T @ prefix
     tail = solver.solve(reached, Tu).bits

@@ -206,7 +206,11 @@ class _Problem:
     t: np.ndarray  # ... per unit of the second
     sigma2: float
     Phi: np.ndarray  # p = Phi m1: the target's part set by the estimate before T1
-    nominal: np.ndarray  # the bits the offsets keep outside the choice
+
+    @property
+    def first_step(self) -> int:
+        """The first chosen input's step, T1 + Td: when the first measurement can be used."""
+        return self.T1 + self.Tu - self.T2
 
 
 def _problem(model: DesignModel, times, Tu: int, bits) -> _Problem:
@@ -234,7 +238,7 @@ def _problem(model: DesignModel, times, Tu: int, bits) -> _Problem:
     return _Problem(
         model, T1, T2, Tu, float(reduced_objective(model, times)),
         enumerate_sums(np.asarray(solver.columns(Tu), dtype=float))[0], choices, np.array(offsets),
-        M @ P[Tu - T1] @ K1, math.sqrt(S1), M @ P[delay] @ K2, math.sqrt(S2), M @ P[Tu - T1], bits,
+        M @ P[Tu - T1] @ K1, math.sqrt(S1), M @ P[delay] @ K2, math.sqrt(S2), M @ P[Tu - T1],
     )  # fmt: skip
 
 
@@ -261,21 +265,18 @@ def _policy_value(pr: _Problem, p: np.ndarray, nodes) -> float:
 def _prefix_reaching(pr: _Problem, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The inputs u(0..T1-1) whose estimate before T1 sets the target part nearest p (exact
     subset sum, :func:`.closed_loop._nearest_prefix`); returns (prefix, the p it sets)."""
-    from .closed_loop import _nearest_prefix
+    from .closed_loop import _nearest_prefix, prefix_columns
 
-    model, T1 = pr.model, pr.T1
-    P, B = model.powers(), model.B[:, 0]
-    cols = np.stack([P[T1 - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(T1)])
-    free = nominal_trajectory(model, np.zeros(model.N, dtype=np.int8))[T1]
-    prefix = _nearest_prefix(model, cols @ pr.Phi.T, p - pr.Phi @ free)
+    cols, free = prefix_columns(pr.model, pr.T1)
+    prefix = _nearest_prefix(pr.model, cols @ pr.Phi.T, p - pr.Phi @ free)
     return prefix.astype(np.int8), pr.Phi @ (free + cols.T @ prefix)
 
 
-def _edges(pr: _Problem, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The decision table of the target part p: the best choice at each fine node, and each
-    change between nodes placed by bisection where the two choices' values cross."""
-    z = _nodes(FINE_NODES)[0]
-    best = _values(pr, p, z).argmin(axis=0)
+def _edges(pr: _Problem, p: np.ndarray, z: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The decision table of the target part p from its ``values`` at the nodes z
+    (:func:`_values`): the best choice at each node, and each change between nodes placed by
+    bisection where the two choices' values cross."""
+    best = values.argmin(axis=0)
     change = np.flatnonzero(best[1:] != best[:-1])
     edges = []
     for i in change:
@@ -290,7 +291,7 @@ def _edges(pr: _Problem, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _search(pr: _Problem, p0: np.ndarray) -> np.ndarray:
     """The target part p minimising the policy's value: a grid along the principal axes of the
-    target's spread (coarse quadrature), then Nelder-Mead (the fine one's quarter)."""
+    target's spread (coarse quadrature), then Nelder-Mead (on an eighth of the fine nodes)."""
     from .closed_loop import _grid_search, _refine
 
     spread = np.outer(pr.a, pr.a) * pr.sigma1**2 + np.outer(pr.t, pr.t) * pr.sigma2**2
@@ -306,8 +307,8 @@ def choose_interim(model: DesignModel, times, Tu: int, bits) -> tuple[InterimDec
     with the first T1 inputs chosen for it, and the nominal sequence that goes with it:
     (decision, bits), or None where :func:`interim_applies` says no.
 
-    Three prefixes compete on the fine quadrature: that of ``bits`` (the single update's
-    nominal sequence), and those nearest the searched optimum and the grid's best. The
+    Two prefixes compete on the fine quadrature: that of ``bits`` (the single update's
+    nominal sequence) and the one nearest the searched optimum (:func:`_search`). The
     nominal sequence applies the choice of a zero innovation between the measurements (what
     a missed first measurement leaves) and the optimal tail from the mean estimate at Tu."""
     from .tails import tail_solver
@@ -317,25 +318,21 @@ def choose_interim(model: DesignModel, times, Tu: int, bits) -> tuple[InterimDec
         return None
     bits = np.asarray(bits, dtype=np.int8)
     pr = _problem(model, times, Tu, bits)
-    T1 = pr.T1
+    T1, first = pr.T1, pr.first_step
     p_bits = pr.Phi @ nominal_trajectory(model, bits)[T1]
-    fine = _nodes(FINE_NODES)
+    z, w = _nodes(FINE_NODES)
     options = [(bits[:T1], p_bits), _prefix_reaching(pr, _search(pr, p_bits))]
-    prefix, p = min(options, key=lambda option: _policy_value(pr, option[1], fine))
-    edges, choices = _edges(pr, p)
-    value = _policy_value(pr, p, fine)
+    values = [_values(pr, p, z) for _, p in options]  # (choices, nodes) each, on the fine nodes
+    best = int(np.argmin([v.min(axis=0) @ w for v in values]))
+    (prefix, p), value = options[best], float(values[best].min(axis=0) @ w)
+    edges, choices = _edges(pr, p, z, values[best])
     quadrature = abs(value - _policy_value(pr, p, _nodes(COARSE_NODES)))
     nominal = bits.copy()
     nominal[:T1] = prefix
-    nominal[T1 + Tu - pr.T2 : Tu] = choices[np.searchsorted(edges, 0.0, side="right")]
+    nominal[first:Tu] = choices[np.searchsorted(edges, 0.0, side="right")]
     mean = nominal_trajectory(model, nominal)[Tu]
     nominal[Tu:] = tail_solver(model).solve(mean, Tu).bits
-    single = pr.J + float(_values(pr, p_bits, fine[0])[_choice_index(pr, bits)] @ fine[1])
-    decision = InterimDecision(T1, T1 + Tu - pr.T2, Tu, edges, choices, pr.J + value, quadrature, single)
+    kept = int(np.flatnonzero((pr.choices == bits[first:Tu]).all(axis=1))[0])  # the nominal inputs' choice
+    single = pr.J + float(values[0][kept] @ w)
+    decision = InterimDecision(T1, first, Tu, edges, choices, pr.J + value, quadrature, single)
     return decision, nominal
-
-
-def _choice_index(pr: _Problem, bits: np.ndarray) -> int:
-    """The row of ``pr.choices`` that ``bits`` applies between the measurements."""
-    first = pr.T1 + pr.Tu - pr.T2
-    return int(np.flatnonzero((pr.choices == bits[first : pr.Tu]).all(axis=1))[0])
