@@ -86,11 +86,7 @@ def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:
     proven = "" if result.tail_proven else "  (a tail was NOT proven optimal)"
     print(f"updates           {tuple(result.update_times)}{proven}")
     if result.interim is not None:
-        d = result.interim
-        print(
-            f"interim           inputs {d['inputs'][0]}-{d['inputs'][1]} from the innovation at {d['measurement']}: "
-            f"{''.join(map(str, d['applied']))} (nominal {''.join(map(str, d['nominal']))})"
-        )
+        print(f"interim           {result.interim_text()}")
     print(f"switches          {result.switches}")
     print(f"energy            sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)}")
     if result.controller != "python":

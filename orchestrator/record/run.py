@@ -115,7 +115,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
         f"| objective | {result.objective or '-'} |",
         f"| measurements | {list(result.measurement_times)} |",
         f"| updates | {list(result.update_times)} |",
-        *_interim_rows(result.interim),
+        *([f"| interim | {result.interim_text()} |"] if result.interim is not None else []),
         f"| switches | {result.switches} |",
         f"| energy | sensor {format_energy(result.sensor_J)}, actuator {format_energy(result.actuator_J)} |",
     ]
@@ -127,17 +127,6 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     if result.error:
         lines += ["", f"**The plant failed at step {result.error_step}:** {result.error}"]
     return "\n".join(lines)
-
-
-def _interim_rows(d: dict | None) -> list[str]:
-    """The interim decision's row of the summary table: what it applied against the nominal."""
-    if d is None:
-        return []
-    applied, nominal = "".join(map(str, d["applied"])), "".join(map(str, d["nominal"]))
-    return [
-        f"| interim | inputs {d['inputs'][0]}-{d['inputs'][1]} from the innovation at {d['measurement']}: "
-        f"{applied} (nominal {nominal}) |"
-    ]
 
 
 def _controller_text(controller: str) -> str:
@@ -246,10 +235,8 @@ def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
         series.event(kk, kk * Ts, f"tail update at step {kk}: predicted cost {cost:.4g}, {secs * 1e6:.0f} us, {note}")
     d = result.interim
     if d is not None and len(d["applied"]) == len(d["nominal"]):  # the run reached the decision's inputs
-        first, last = d["inputs"]
-        applied, nominal = "".join(map(str, d["applied"])), "".join(map(str, d["nominal"]))
-        text = f"interim decision at step {first}: inputs {first}-{last} = {applied} (nominal {nominal})"
-        series.event(first, first * Ts, text)
+        first = d["inputs"][0]
+        series.event(first, first * Ts, f"interim decision at step {first}: {result.interim_text()}")
     if result.error:
         t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * Ts
         series.event(result.error_step or 0, t_err, f"plant error: {result.error}", level="ERROR")

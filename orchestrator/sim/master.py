@@ -60,6 +60,16 @@ class RunResult:
     controller: str = "python"  # the Python controller, or the path of the controller FMU in the loop
     interim: dict | None = None  # the plan's interim decision: its steps, the inputs it applied, the nominal ones
 
+    def interim_text(self) -> str | None:
+        """What the interim decision did, for people: "inputs 15-16 from the innovation at 15:
+        01 (nominal 10)" (None without one)."""
+        d = self.interim
+        if d is None:
+            return None
+        applied, nominal = "".join(map(str, d["applied"])), "".join(map(str, d["nominal"]))
+        first, last = d["inputs"]
+        return f"inputs {first}-{last} from the innovation at {d['measurement']}: {applied} (nominal {nominal})"
+
     def summary(self) -> dict:
         """The ``run --json`` fields (without ``rrd``)."""
         return {
