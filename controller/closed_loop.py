@@ -332,7 +332,8 @@ def _scored_sets(model, a, delay, bits0, samples, seed, max_sets, *, top=1, prog
                 bound = float(J) + _residual_bound(solver, draws(key), key[-1] + delay, exact)
                 heapq.heappush(pending, (bound, key, float(J)))
         score_below(threshold)  # a set not listed yet has bound >= J >= threshold
-        if total > max_sets or len(bounded) > max_sets:
+        if total > max_sets or len(bounded) > max_sets:  # cut: the best of those listed (the least J)
+            score_below(np.inf)
             return sorted(scored.values()), len(scored), len(bounded), False
         if threshold >= best():
             score_below(np.inf)  # every set with J below the best is listed

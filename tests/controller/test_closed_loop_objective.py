@@ -226,3 +226,14 @@ def test_a_state_known_exactly_with_a_noise_free_sensor_is_a_clear_error(paper_m
     noisy = known.with_(R=np.array([[1e-6]]))
     p = plan(noisy, Sensing(1), PlanningSettings(objective="closed-loop"))
     assert np.isfinite(p.predicted_cost)
+
+
+def test_a_search_cut_at_max_sets_still_scores_the_sets_it_listed(high):
+    """A cap reached before any set was scored left nothing to choose from, and planning ended
+    in a TypeError (the heated room's energy study at a = 5, 20,745 sets listed). Now the
+    listed sets are scored as in a complete search, and the result says it was cut."""
+    from onoff_cosim.controller.closed_loop import closed_loop_schedule
+
+    cut = closed_loop_schedule(high, 2, max_sets=3, top=1, samples=500, nominal_samples=2000)
+    assert "stopped at max_sets = 3" in cut.search and cut.scored >= 1
+    assert np.isfinite(cut.expected_cost) and cut.expected_cost >= cut.reduced_cost
