@@ -11,7 +11,7 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import atomic_path, atomic_paths, atomic_write, open_lock
+from .files import atomic_path, atomic_paths, atomic_write, locked_folder, open_lock, sweep_locked
 from .fmu import (
     INTERFACES,
     MAX_UNPACKED,
@@ -54,6 +54,7 @@ __all__ = [
     "atomic_path",
     "atomic_paths",
     "atomic_write",
+    "locked_folder",
     "open_lock",
     "build_description",
     "build_fmu",
@@ -70,6 +71,7 @@ __all__ = [
     "check_unpacked_size",
     "clear_unpacked",
     "release_unpacked",
+    "sweep_locked",
     "sweep_unpacked",
     "unpack_fmu",
     "validation_problems",

@@ -6,11 +6,10 @@ import hashlib
 import os
 import shutil
 import subprocess
-import tempfile
 import zipfile
 from pathlib import Path
 
-from .files import atomic_path, atomic_write
+from .files import atomic_path, atomic_write, locked_folder
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -24,6 +23,9 @@ __all__ = [
     "is_fmu_source_dir",
     "model_identifier",
 ]
+
+#: The temporary build folders of :func:`build_fmu` (swept by their lock if a build is killed).
+BUILD_PREFIX = "onoff-fmubuild-"
 
 _CSRC = Path(__file__).resolve().parent / "csrc"
 _COMMON = _CSRC / "common"
@@ -246,7 +248,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_vers
         raise FMUBuildError(f"{source_dir}: not an FMU source folder (missing {', '.join(missing)})")
     _model_description(source_dir, fmi_version)
     _check_toolchain()
-    with tempfile.TemporaryDirectory(prefix="onoff-fmu-") as tmp:
+    with locked_folder(BUILD_PREFIX) as tmp:  # swept if this process is killed
         unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
         _layout_source_fmu(source_dir, unzipdir, fmi_version)
         build_dir.mkdir()

@@ -13,7 +13,19 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_paths", "atomic_write", "open_lock", "partial_name", "pid_alive", "sweep_partials"]
+__all__ = [
+    "atomic_path",
+    "atomic_paths",
+    "atomic_write",
+    "lock_folder",
+    "locked_folder",
+    "open_lock",
+    "partial_name",
+    "pid_alive",
+    "remove_if_unlocked",
+    "sweep_locked",
+    "sweep_partials",
+]
 
 
 def partial_name(path: Path) -> Path:
@@ -69,6 +81,87 @@ def sweep_partials(path: Path) -> None:
             shutil.rmtree(stale, ignore_errors=True)
         else:
             stale.unlink(missing_ok=True)
+
+
+def lock_folder(path: str | os.PathLike, *, wait: bool) -> int | None:
+    """An open descriptor of the folder holding its flock (exclusive), or None if another
+    process holds it (``wait=False``). The lock lasts while the descriptor is open in this
+    process or a child it forked, and ends however the process ends (SIGKILL included)."""
+    import fcntl
+
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def remove_if_unlocked(path: Path) -> bool | None:
+    """Remove a folder whose lock (:func:`lock_folder`) is free: True if removed, False if in
+    use, None if it is not one (a link, a file) or cannot be opened."""
+    import shutil
+
+    if path.is_symlink() or not path.is_dir():
+        return None
+    try:
+        fd = lock_folder(path, wait=False)
+    except OSError:
+        return None
+    if fd is None:
+        return False
+    try:
+        shutil.rmtree(path, ignore_errors=True)
+    finally:
+        os.close(fd)
+    return True
+
+
+#: The name a :func:`locked_folder` has between ``mkdtemp`` and its lock: ``.new-PID-PREFIX...``.
+_STAGING = ".new-"
+
+
+def sweep_locked(prefix: str, folder: str | os.PathLike | None = None) -> int:
+    """Remove the :func:`locked_folder` folders ``PREFIX*`` in ``folder`` (the temporary folder
+    by default) that nobody holds any more (their process was killed, SIGKILL included), and
+    their staging names of dead processes; returns how many were removed."""
+    import shutil
+    import tempfile
+
+    where = Path(folder if folder is not None else tempfile.gettempdir())
+    removed = sum(remove_if_unlocked(path) is True for path in where.glob(f"{prefix}*"))
+    for stale in where.glob(f"{_STAGING}*-{prefix}*"):
+        pid = stale.name[len(_STAGING) :].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)) and not stale.is_symlink():
+            shutil.rmtree(stale, ignore_errors=True)
+            removed += 1
+    return removed
+
+
+@contextmanager
+def locked_folder(prefix: str, folder: str | os.PathLike | None = None) -> Iterator[Path]:
+    """A new private folder ``PREFIX<random>`` in ``folder`` (the temporary folder by default),
+    removed when the block ends; if the process is killed instead, the next
+    :func:`sweep_locked` of the same prefix (by any process) removes it.
+
+    The folder holds its flock from before it has its name (it is made as
+    ``.new-PID-PREFIX<random>``, locked, then renamed), so no sweep ever sees it unlocked;
+    stale folders of this prefix are swept first."""
+    import shutil
+    import tempfile
+
+    sweep_locked(prefix, folder)
+    staging = tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-{prefix}", dir=folder)
+    fd = lock_folder(staging, wait=True)
+    path = Path(staging).with_name(Path(staging).name.split("-", 2)[2])
+    try:
+        os.rename(staging, path)
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)
+        os.close(fd)
 
 
 def _check_replaceable(path: Path) -> None:

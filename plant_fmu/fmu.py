@@ -14,6 +14,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .files import lock_folder, remove_if_unlocked
+
 __all__ = [
     "CoSimulationFMU",
     "FMUInstance",
@@ -441,19 +443,6 @@ class _Unpacked:
 _UNPACKED: dict[tuple, _Unpacked] = {}
 
 
-def _lock_folder(path: str, *, wait: bool) -> int | None:
-    """An open descriptor of the folder holding its flock, or None if another process holds it."""
-    import fcntl
-
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-    except BlockingIOError:
-        os.close(fd)
-        return None
-    return fd
-
-
 def sweep_unpacked(wait_for: Iterable[int] = (), timeout: float = 2.0) -> int:
     """Remove the unpack folders nobody uses any more (their process died without cleaning
     up: kill -9, a crash); returns how many were removed.
@@ -470,30 +459,12 @@ def sweep_unpacked(wait_for: Iterable[int] = (), timeout: float = 2.0) -> int:
     while True:
         busy = 0
         for path in Path(tempfile.gettempdir()).glob(f"{_UNPACK_PREFIX}*-*"):
-            gone = _remove_if_unused(path)
+            gone = remove_if_unlocked(path)
             removed += gone is True
             busy += gone is False and path.name[len(_UNPACK_PREFIX) :].split("-", 1)[0] in waiting
         if not busy or time.monotonic() > deadline:
             return removed
         time.sleep(0.02)
-
-
-def _remove_if_unused(path: Path) -> bool | None:
-    """Remove an unpack folder whose lock is free: True if removed, False if in use, None if
-    it is not one (a link, a file) or cannot be opened."""
-    if path.is_symlink() or not path.is_dir():
-        return None
-    try:
-        fd = _lock_folder(str(path), wait=False)
-    except OSError:
-        return None
-    if fd is None:
-        return False
-    try:
-        shutil.rmtree(path, ignore_errors=True)
-    finally:
-        os.close(fd)
-    return True
 
 
 def _extract(info: FMUInfo, folder: str, max_bytes: int) -> None:
@@ -525,7 +496,7 @@ def unpack_fmu(info: FMUInfo, *, max_bytes: int | None = None) -> str:
         entry.users += 1
         return entry.folder
     staging = tempfile.mkdtemp(prefix=f".{_UNPACK_PREFIX}new-{os.getpid()}-")
-    fd = _lock_folder(staging, wait=True)
+    fd = lock_folder(staging, wait=True)
     folder = os.path.join(os.path.dirname(staging), _UNPACK_PREFIX + os.path.basename(staging).split("new-", 1)[1])
     try:
         os.rename(staging, folder)

@@ -516,7 +516,7 @@ def cmd_export_controller(args) -> int:
 
     scenario = _scenario(args)
     out = Path(args.out)
-    check_out_dir(out)
+    check_out_dir(out, force=args.force)
     if args.max_tail > 20:
         raise UserError(f"--max-tail {args.max_tail}: at most 20 (a table of 2^20 entries is already 16 MiB and more)")
     lut = read_lookup_table(args.lut) if args.lut else None
@@ -533,7 +533,7 @@ def cmd_export_controller(args) -> int:
         interim=p.interim,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
-    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu)
+    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force)
     render.emit_json(summary) if args.json else render.print_export(summary)
     return 0
 

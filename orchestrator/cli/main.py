@@ -186,7 +186,18 @@ def _add_export(sub, P) -> None:
         help="the planned controller as C99 (no heap) and as a controller FMU (FMI 3.0 and 2.0)",
     )
     p.add_argument("scenario", help=SCENARIO_HELP)
-    p.add_argument("--out", required=True, metavar="DIR", help="the export folder (new, empty, or an earlier export)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="the export folder: new, empty, or an earlier export (whose generated files are replaced; "
+        "files of yours beside them are kept)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace generated files you edited since the earlier export, and files of yours it would overwrite",
+    )
     p.add_argument("--lut", metavar="FILE", help="store the tails of this lookup table (from `onoff-cosim lut`)")
     p.add_argument(
         "--max-tail",

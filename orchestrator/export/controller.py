@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from onoff_cosim.controller.kalman import covariance_history, gain
 from onoff_cosim.controller.lut import LookupTable, PlanLookupTable, packed_tails, schedule_fingerprint
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.tails import EXACT_TAIL_LENGTH, tail_solver
+from onoff_cosim.plant_fmu import locked_folder
 
 from ..errors import UserError
 from .tails import C_FLAGS, CSRC, compiler, run_tool, tail_tables
@@ -291,7 +291,7 @@ def measure(folder: Path, name: str) -> ExportFigures:
     them: ``size`` of each object, and ``sizeof(onoff_controller)`` from a probe program."""
     cc = compiler()
     objects = {}
-    with tempfile.TemporaryDirectory(prefix="onoff-export-") as tmp:
+    with locked_folder("onoff-export-") as tmp:  # swept if this process is killed
         for source in ("onoff_controller.c", "onoff_tail.c", f"{name}_plan.c"):
             obj = Path(tmp) / (source[:-2] + ".o")
             command = [cc, *C_FLAGS, "-c", "-I", str(folder), "-o", str(obj), str(folder / source)]

@@ -1,20 +1,37 @@
-"""``onoff-cosim export-controller``: the export folder, written whole or not at all.
+"""``onoff-cosim export-controller``: the export folder, whose generated files are written
+whole or not at all, beside files of the user's that are never touched.
 
 The folder holds the C library of the planned controller (:mod:`.controller`), its
-figures (``export.json``: RAM, ROM, flags, the plan it was made for) and, unless left out,
-the controller FMUs (FMI 3.0 and FMI 2.0, :mod:`.fmu`). It is written beside its final
-name and renamed into place; a folder there is replaced only if it is an earlier export
-(it holds ``export.json``) or empty."""
+figures and manifest (``export.json``: RAM, ROM, flags, the plan it was made for, and every
+file the export wrote with its SHA-256) and, unless left out, the controller FMUs (FMI 3.0
+and FMI 2.0, :mod:`.fmu`). The user's firmware may live beside them.
+
+A folder is exported into if it is absent, empty, or an earlier export of this tool (its
+``export.json`` carries :data:`KIND`). A re-export replaces only the files the earlier one
+wrote: a file it did not write is kept (and said on stderr), a generated file the user
+edited since is refused unless ``force``, and a file of the user's that a new generated
+file would overwrite is refused the same way. A folder with another tool's ``export.json``
+is foreign and refused.
+
+The files are made in a private staging folder inside the export folder, then renamed into
+place one by one; ``export.json`` says ``"complete": false`` while that happens (and lists
+both versions of each file), so an interrupted export never looks complete and the next
+one recognises every file as its own. A staging folder of a killed export is swept by its
+lock (:func:`onoff_cosim.plant_fmu.sweep_locked`)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-import shutil
-import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from onoff_cosim.plant_fmu import locked_folder, sweep_locked
+from onoff_cosim.plant_fmu.files import lock_folder
+
 from ..errors import UserError
+from ..notes import note
 from .controller import (
     MODE_NAMES,
     ControllerPlan,
@@ -26,53 +43,204 @@ from .controller import (
     plan_source,
 )
 
-__all__ = ["MANIFEST", "export_controller"]
+__all__ = ["KIND", "MANIFEST", "EarlierExport", "check_out_dir", "export_controller"]
 
-#: The file that marks a folder as an export (and holds its figures).
+#: The file that marks a folder as an export (and holds its figures and its file list).
 MANIFEST = "export.json"
 
+#: The manifest's ``kind``: what makes an ``export.json`` this tool's; ``format`` its version.
+KIND = "onoff-cosim controller export"
+FORMAT = 1
 
-def check_out_dir(out: Path) -> None:
-    """An --out the export may write: absent, empty, or an earlier export."""
+#: The staging folder of an export in progress, inside the export folder.
+_STAGING_PREFIX = ".onoff-export-staging-"
+
+#: The temporary folders of an export: the controller FMUs' sources, the compile checks.
+_WORK_PREFIXES = ("onoff-ctrl-fmu-", "onoff-export-")
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass
+class EarlierExport:
+    """What an ``--out`` folder holds: the files an earlier export wrote (name -> the SHA-256
+    values it may have, two while an export was being written), and the user's entries."""
+
+    out: Path
+    generated: dict[str, set[str]] = field(default_factory=dict)
+    edited: list[str] = field(default_factory=list)
+    users: list[str] = field(default_factory=list)
+
+    def ours(self, name: str) -> bool:
+        """Whether ``name`` is a file the earlier export wrote, as it wrote it."""
+        return name in self.generated and name not in self.edited
+
+
+def check_out_dir(out: str | os.PathLike, *, force: bool = False) -> EarlierExport:
+    """The ``--out`` folder the export may write: absent, empty, or an earlier export of this
+    tool whose files the user has not edited (or ``force``). Else a :class:`UserError` naming
+    the folder and the files, checked before any planning."""
+    out = Path(out)
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise UserError(f"--out {out}: not a folder; name a folder for the export")
-    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).is_file():
-        held = ", ".join(sorted(p.name for p in out.iterdir())[:4])
-        raise UserError(f"--out {out}: the folder holds files ({held}) but no {MANIFEST}; name an empty or new folder")
+    earlier = EarlierExport(out)
+    if not out.is_dir():
+        return earlier
+    entries = sorted(p.name for p in out.iterdir() if _STAGING_PREFIX not in p.name)
+    manifest = out / MANIFEST
+    if MANIFEST not in entries:
+        if entries:
+            held = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+            raise UserError(
+                f"--out {out}: the folder holds files ({held}) but no {MANIFEST} of an earlier export; "
+                "name an empty or new folder"
+            )
+        return earlier
+    earlier.generated = _generated(manifest, out)
+    for name in entries:
+        if name == MANIFEST:
+            continue
+        if name not in earlier.generated:
+            earlier.users.append(name)
+            continue
+        path = out / name
+        if path.is_symlink() or not path.is_file() or sha256_file(path) not in earlier.generated[name]:
+            earlier.edited.append(name)
+    if earlier.edited and not force:
+        raise UserError(
+            f"--out {out}: {', '.join(earlier.edited)} changed since the export wrote "
+            f"{'it' if len(earlier.edited) == 1 else 'them'}; a re-export would replace your changes: "
+            "copy them elsewhere, or pass --force to replace them"
+        )
+    return earlier
+
+
+def _generated(manifest: Path, out: Path) -> dict[str, set[str]]:
+    """The files an earlier export's manifest says it wrote, with their SHA-256 values."""
+    try:
+        if manifest.is_symlink() or not manifest.is_file() or manifest.stat().st_size > (1 << 22):
+            raise ValueError("not a small regular file")
+        doc = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise UserError(f"--out {out}: its {MANIFEST} cannot be read ({exc}); name an empty or new folder") from None
+    if not isinstance(doc, dict) or doc.get("kind") != KIND:
+        raise UserError(
+            f"--out {out}: its {MANIFEST} is not an onoff-cosim export's (another tool's file?); the folder is "
+            "not an earlier export: name an empty or new folder"
+        )
+    if doc.get("format") != FORMAT:
+        raise UserError(
+            f"--out {out}: {MANIFEST} of export format {doc.get('format')!r}, this onoff-cosim writes {FORMAT}"
+        )
+    listed = {}
+    for key in ("generated", "writing"):
+        part = doc.get(key, {})
+        if not isinstance(part, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in part.items()):
+            raise UserError(f"--out {out}: {MANIFEST} field {key!r} must map file names to SHA-256 values")
+        for name, sha in part.items():
+            if name in ("", ".", "..") or "/" in name or name.startswith(_STAGING_PREFIX) or name == MANIFEST:
+                raise UserError(f"--out {out}: {MANIFEST} lists {name!r}, not a file name an export writes")
+            listed.setdefault(name, set()).add(sha)
+    return listed
 
 
 def export_controller(
-    out: str | os.PathLike, name: str, plan: ControllerPlan, *, about: dict, fmus: bool = True
+    out: str | os.PathLike,
+    name: str,
+    plan: ControllerPlan,
+    *,
+    about: dict,
+    fmus: bool = True,
+    force: bool = False,
 ) -> dict:
     """Write the export of ``plan`` to ``out`` and return its summary (files, figures)."""
     out = Path(out)
-    check_out_dir(out)
+    check_out_dir(out, force=force)
     plan.check()
     ident = c_identifier(name)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".partial", dir=out.parent))
+    from onoff_cosim.plant_fmu.build import BUILD_PREFIX
+
+    for prefix in (*_WORK_PREFIXES, BUILD_PREFIX):  # those of exports killed before they ended
+        sweep_locked(prefix)
+    out.mkdir(parents=True, exist_ok=True)
+    folder_lock = lock_folder(out, wait=True)  # one export into a folder at a time
     try:
-        updates = plan.updates()
-        times, updates_at = list(plan.measurement_times), list(plan.update_times)
-        what = f"The planned ON-OFF controller of {name}: measurements at {times}, updates at {updates_at}"
-        copy_fixed_sources(tmp)
-        (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
-        (tmp / f"{ident}_plan.h").write_text(plan_header(ident), encoding="utf-8")
-        (tmp / f"{ident}_plan.c").write_text(plan_source(ident, plan, updates, what), encoding="utf-8")
-        figures, identity = measure(tmp, ident), plan.identity()
-        built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
-        summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
-        summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
-        d = plan.interim
-        summary["interim"] = None if d is None else {
-            "measurement": d.measure_step, "inputs": [d.first_step, d.update_step - 1], "intervals": len(d.choices)
-        }  # fmt: skip
-        summary["files"] = sorted(p.name for p in tmp.iterdir()) + [MANIFEST]
-        (tmp / MANIFEST).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        _replace(tmp, out)
+        earlier = check_out_dir(out, force=force)  # again, under the lock
+        sweep_locked(_STAGING_PREFIX, out)
+        with locked_folder(_STAGING_PREFIX, out) as tmp:
+            summary = _write(tmp, ident, name, plan, about, fmus)
+            written = sorted(p.name for p in tmp.iterdir())
+            folders = [f for f in written if (out / f).is_dir() and not (out / f).is_symlink()]
+            if folders:
+                raise UserError(f"--out {out}: {', '.join(folders)}: a folder where the export writes a file; move it")
+            clash = [f for f in written if os.path.lexists(out / f) and not earlier.ours(f) and f not in earlier.edited]
+            if clash and not force:
+                raise UserError(
+                    f"--out {out}: the export would overwrite {', '.join(clash)}, which the earlier export did not "
+                    "write: move them, name another folder, or pass --force to replace them"
+                )
+            digests = {f: sha256_file(tmp / f) for f in written}
+            summary["files"] = written + [MANIFEST]
+            _commit(out, tmp, earlier, digests, summary)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        os.close(folder_lock)
+    if earlier.users:
+        note(f"export-controller: kept your files in {out}: {', '.join(earlier.users)}")
     return {**summary, "out": str(out)}
+
+
+def _write(tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, fmus: bool) -> dict:
+    """The generated files in ``tmp``; returns the summary the manifest holds."""
+    updates = plan.updates()
+    times, updates_at = list(plan.measurement_times), list(plan.update_times)
+    what = f"The planned ON-OFF controller of {name}: measurements at {times}, updates at {updates_at}"
+    copy_fixed_sources(tmp)
+    (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
+    (tmp / f"{ident}_plan.h").write_text(plan_header(ident), encoding="utf-8")
+    (tmp / f"{ident}_plan.c").write_text(plan_source(ident, plan, updates, what), encoding="utf-8")
+    figures, identity = measure(tmp, ident), plan.identity()
+    built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
+    summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
+    summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
+    d = plan.interim
+    summary["interim"] = None if d is None else {
+        "measurement": d.measure_step, "inputs": [d.first_step, d.update_step - 1], "intervals": len(d.choices)
+    }  # fmt: skip
+    return summary
+
+
+def _manifest(summary: dict, generated: dict, writing: dict | None = None) -> str:
+    head = {"kind": KIND, "format": FORMAT, "complete": writing is None}
+    body = {**head, **summary, "generated": generated} | ({"writing": writing} if writing is not None else {})
+    return json.dumps(body, indent=2) + "\n"
+
+
+def _commit(out: Path, tmp: Path, earlier: EarlierExport, digests: dict, summary: dict) -> None:
+    """Move the staged files from ``tmp`` into ``out``: first a manifest that is not complete and
+    names both versions of each file, then the files, then the earlier export's files this one
+    no longer writes (unedited, or ``force``), then the complete manifest."""
+    now = {}
+    for name in earlier.generated:
+        path = out / name
+        if path.is_file() and not path.is_symlink():
+            now[name] = sha256_file(path)
+    staged = tmp / f"{MANIFEST}.new"
+    staged.write_text(_manifest(summary, now, digests), encoding="utf-8")
+    os.replace(staged, out / MANIFEST)
+    for name in digests:
+        target = out / name
+        os.replace(tmp / name, target)
+    for name in now:
+        if name not in digests:
+            (out / name).unlink(missing_ok=True)
+    staged.write_text(_manifest(summary, digests), encoding="utf-8")
+    os.replace(staged, out / MANIFEST)
 
 
 def _build_fmus(folder: Path, ident: str, plan: ControllerPlan, what: str, plan_id: dict) -> dict:
@@ -82,8 +250,8 @@ def _build_fmus(folder: Path, ident: str, plan: ControllerPlan, what: str, plan_
     from .fmu import write_model_folder
 
     built = {}
-    with tempfile.TemporaryDirectory(prefix="onoff-ctrl-fmu-") as work:
-        source = Path(work) / "model"
+    with locked_folder(_WORK_PREFIXES[0]) as work:  # swept if this process is killed
+        source = work / "model"
         identifier = write_model_folder(source, folder, ident, plan.model, what, plan_id)
         for version, file in ((3, f"{identifier}.fmu"), (2, f"{identifier}-fmi2.fmu")):
             try:
@@ -92,18 +260,3 @@ def _build_fmus(folder: Path, ident: str, plan: ControllerPlan, what: str, plan_
                 raise UserError(f"the controller FMU (FMI {version}.0) did not build: {exc}") from None
             built[f"fmi{version}"] = file
     return built
-
-
-def _replace(tmp: Path, out: Path) -> None:
-    """Rename the finished export into place; an earlier export there goes only after."""
-    if not out.exists():
-        os.rename(tmp, out)
-        return
-    old = out.with_name(f".{out.name}.{os.getpid()}.old")
-    os.rename(out, old)
-    try:
-        os.rename(tmp, out)
-    except OSError:
-        os.rename(old, out)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
