@@ -107,6 +107,11 @@ class LookupTable:
             return bits, float(_tail_costs(solver, bits[None, :], xhat, k)[0])
         return _least_cost(solver, self.sequences if self.allowed is None else self.sequences[self.allowed], xhat, k)
 
+    def check_fits(self, model: DesignModel) -> None:
+        """That the table can serve this design model's horizon: its steps inside it and every
+        stored tail of N - update_step bits (else a :class:`ModelError` naming the field)."""
+        _check_tails("sequences", self.sequences, model.N, self.measure_step, self.update_step)
+
     def to_json(self) -> dict:
         return {
             "fingerprint": self.fingerprint,
@@ -233,6 +238,18 @@ def _least_cost(solver, sequences: np.ndarray, xhat, Tu: int) -> tuple[np.ndarra
 def packed_tails(sequences) -> list[int]:
     """Each tail as an integer, bit i the input at the update step + i (the C headers' form)."""
     return [int(sum(int(b) << i for i, b in enumerate(seq))) for seq in sequences]
+
+
+def _check_tails(name: str, sequences: np.ndarray, N: int, measure: int, update: int) -> None:
+    """Stored tails for the update at ``update`` after a measurement at ``measure``, horizon N."""
+    if not measure <= update < N:
+        raise _field("update_step", f"{update} must lie after the measurement at {measure} and before N = {N}")
+    if sequences.ndim != 2 or len(sequences) == 0 or sequences.shape[1] != N - update:
+        raise _field(
+            name,
+            f"holds tails of shape {sequences.shape}; the update at {update} of a horizon N = {N} needs at least "
+            f"one tail of {N - update} bits",
+        )
 
 
 def _field(name: str, message: str) -> ModelError:
@@ -381,10 +398,12 @@ class UpdateTable:
         return np.array([row.tobytes() in stored for row in np.asarray(bits, dtype=np.int8)])
 
 
-def schedule_fingerprint(model: DesignModel, bits, measurement_times, update_times, interim=None) -> str:
+def schedule_fingerprint(
+    model: DesignModel, bits, measurement_times, update_times, interim=None, *, digits: int = 16
+) -> str:
     """A short hash of what a plan table is valid for: the design model, the nominal sequence,
     the measurement times, the update times and the plan's interim decision, if any (a table
-    of one plan never fits another)."""
+    of one plan never fits another); ``digits=64``: the whole SHA-256 (the plan's digest)."""
     import hashlib
 
     h = hashlib.sha256(plan_fingerprint(model, bits, 0, 0).encode())
@@ -393,7 +412,7 @@ def schedule_fingerprint(model: DesignModel, bits, measurement_times, update_tim
         steps = (interim.measure_step, interim.first_step, interim.update_step)
         h.update(np.asarray(steps, dtype=np.int64).tobytes() + np.asarray(interim.edges, dtype=float).tobytes())
         h.update(np.ascontiguousarray(interim.choices, dtype=np.int8).tobytes())
-    return h.hexdigest()[:16]
+    return h.hexdigest()[:digits]
 
 
 @dataclass(frozen=True)
@@ -419,6 +438,15 @@ class PlanLookupTable:
             if table.update_step == k:
                 return table.choose(tail_solver(model), xhat)
         raise ModelError("lookup table", f"stores updates at {list(self.update_times)}, not at {k}")
+
+    def check_fits(self, model: DesignModel) -> None:
+        """That the tables can serve this design model's horizon: one per update time, each
+        update inside it, after the first measurement, with tails of N - update_step bits."""
+        first = self.measurement_times[0] if self.measurement_times else model.N
+        if [t.update_step for t in self.tables] != list(self.update_times):
+            raise _field("tables", f"must be one table per update time {list(self.update_times)}")
+        for i, t in enumerate(self.tables):
+            _check_tails(f"tables[{i}].sequences", t.sequences, model.N, first, t.update_step)
 
     def to_json(self) -> dict:
         return {

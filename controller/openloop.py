@@ -221,6 +221,13 @@ def open_loop_plan(
     )
 
 
+def nominal_cost(model: DesignModel, bits) -> float:
+    """The disturbance-free final error of a nominal sequence, eq. (17)'s objective:
+    (x_N - x_d)' W (x_N - x_d) with x_N = A^N x_0 + sum_k A^(N-1-k) (B u_k + offset)."""
+    xN = model.free_response(model.x0, 0) + model.input_columns().T @ np.asarray(bits)
+    return float(model.weighted_cost(xN - model.xd))
+
+
 def open_loop_from_bits(
     model: DesignModel,
     bits,
@@ -234,8 +241,7 @@ def open_loop_from_bits(
     bits = np.asarray(bits, dtype=np.int8)
     if bits.shape != (model.N,) or not np.isin(bits, (0, 1)).all():
         raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1")
-    xN = model.free_response(model.x0, 0) + model.input_columns().T @ bits
-    nominal = float(model.weighted_cost(xN - model.xd))
+    nominal = nominal_cost(model, bits)
     act = actuation or Actuation("capacitive", C_act, levels=model.levels, Ts=model.Ts)
     energy_J = act.unit_J * act.penalty_units(bits)  # eq. (23)'s J_C, or the ON-time energy
     n_trans = transitions(bits)

@@ -11,16 +11,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from ._tail_exact import SEARCH_TIME_LIMIT
 from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .interim import InterimDecision
 from .model import DesignModel, ModelError
 from .objective import ScheduleResult, reduced_objective, schedule_measurements, shift_earlier
-from .openloop import OpenLoopPlan, open_loop_plan
+from .openloop import OpenLoopPlan, nominal_cost, open_loop_plan
 from .switching import Actuation
 from .updates import NO_UPDATE, UpdatePlan, all_updates, multiple_updates, single_update
 
-__all__ = ["OBJECTIVES", "POLICIES", "Plan", "PlanningSettings", "Sensing", "plan"]
+__all__ = ["OBJECTIVES", "POLICIES", "Plan", "PlanningSettings", "Sensing", "check_plan", "plan"]
 
 #: Update policies of Step 3: the multiple-update algorithm, one update, an update per measurement.
 POLICIES = ("auto", "single", "all")
@@ -142,6 +144,115 @@ class Plan:
     candidates: tuple = ()
     floor: ClosedLoopFloor | None = None
     interim: InterimDecision | None = None
+
+
+def check_plan(p: Plan, model: DesignModel, sensing: Sensing, settings: PlanningSettings) -> None:
+    """That ``p`` is a plan :func:`plan` could have made for this model, sensing and settings
+    (a plan read from a file or a cache is checked before anything runs it), else a
+    :class:`ModelError` naming the field (``plan.open_loop.bits``, ...).
+
+    What is checked is what the controllers rely on: the nominal sequence is N bits of 0/1
+    (eq. 17) with the input levels they select; the measurement times are as many as asked,
+    distinct, ascending and inside the horizon (the given ones where ``[sensing] times``
+    fixes them); the update times are the policy's (Step 3: ``single`` T_la + delay, ``all``
+    each T_i + delay, ``auto`` ending at T_la + delay, none before T_1 + delay); the interim
+    decision (if any) chooses the inputs between its two measurements and the single update;
+    the costs are finite, and the two the plan states in closed form, the nominal error
+    (eq. 17) and the reduced cost trace(W P_N) (eq. 18), are what those forms give again."""
+    if not isinstance(p, Plan) or not isinstance(p.open_loop, OpenLoopPlan) or not isinstance(p.updates, UpdatePlan):
+        raise ModelError("plan", "not a plan (its parts are missing)")
+    N = model.N
+    _check_bits("plan.open_loop.bits", p.open_loop.bits, (N,))
+    inputs = p.open_loop.inputs
+    if (
+        not isinstance(inputs, np.ndarray)
+        or inputs.dtype != np.float64
+        or not np.array_equal(inputs, model.inputs(p.open_loop.bits))
+    ):
+        raise ModelError("plan.open_loop.inputs", f"must be the input levels {model.levels} the N = {N} bits select")
+    times = _steps("plan.measurement_times", p.measurement_times, N)
+    if len(times) != sensing.measurements:
+        raise ModelError("plan.measurement_times", f"{list(times)}: {sensing.measurements} asked ([sensing])")
+    if sensing.times is not None and times != tuple(sorted(sensing.times)):
+        raise ModelError(
+            "plan.measurement_times", f"{list(times)}, not the given [sensing] times {list(sensing.times)}"
+        )
+    ups = _steps("plan.updates.times", p.updates.times, N)
+    for name, value, wanted in (
+        ("plan.delay", p.delay, sensing.delay),
+        ("plan.policy", p.policy, sensing.update_policy),
+        ("plan.objective", p.objective, settings.objective),
+    ):
+        if value != wanted:
+            raise ModelError(name, f"{value!r}, where the scenario says {wanted!r}")
+    _check_updates(ups, times, sensing)
+    for name in ("predicted_cost", "predicted_cost_stderr", "reduced_cost"):
+        value = getattr(p, name)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+            raise ModelError(f"plan.{name}", f"must be a finite number >= 0, got {value!r}")
+    _check_recomputed("plan.reduced_cost", p.reduced_cost, reduced_objective(model, times))
+    _check_recomputed("plan.open_loop.nominal_cost", p.open_loop.nominal_cost, nominal_cost(model, p.open_loop.bits))
+    if p.interim is not None:
+        _check_interim(p.interim, times, ups, N)
+
+
+def _check_recomputed(name: str, value: float, exact: float) -> None:
+    """A closed-form value the plan states (eq. 17 or eq. 18), as it is computed again here."""
+    if not abs(value - exact) <= 1e-9 * max(1.0, abs(exact)):
+        raise ModelError(name, f"{value!r}, but its closed form gives {exact!r} for the plan's sequence and times")
+
+
+def _steps(name: str, values, N: int) -> tuple[int, ...]:
+    """Step indices: integers, distinct and ascending, inside 0..N-1."""
+    if not isinstance(values, tuple) or any(isinstance(t, bool) or not isinstance(t, int) for t in values):
+        raise ModelError(name, f"must be a list of integer steps, got {values!r}")
+    if any(not 0 <= t < N for t in values) or any(b <= a for a, b in zip(values, values[1:], strict=False)):
+        raise ModelError(name, f"{list(values)}: steps must be ascending, distinct and inside 0..{N - 1} (N = {N})")
+    return values
+
+
+def _check_bits(name: str, bits, shape: tuple) -> None:
+    if not isinstance(bits, np.ndarray) or bits.dtype != np.int8 or bits.shape != shape:
+        raise ModelError(name, f"must be an int8 array of shape {shape}")
+    if np.any((bits != 0) & (bits != 1)):
+        raise ModelError(name, f"must be bits of 0/1, got {sorted(set(bits.ravel().tolist()) - {0, 1})}")
+
+
+def _check_updates(ups: tuple[int, ...], times: tuple[int, ...], sensing: Sensing) -> None:
+    """The update times Step 3's policy makes of these measurement times (:mod:`.updates`)."""
+    d, name = sensing.delay, "plan.updates.times"
+    if not times:
+        if ups:
+            raise ModelError(name, f"{list(ups)}: updates without a measurement")
+        return
+    wanted = {"single": (times[-1] + d,), "all": tuple(t + d for t in times)}.get(sensing.update_policy)
+    if wanted is not None and ups != wanted:
+        raise ModelError(name, f"{list(ups)}: the {sensing.update_policy!r} policy updates at {list(wanted)}")
+    if not ups or ups[-1] != times[-1] + d or ups[0] < times[0] + d:
+        raise ModelError(
+            name,
+            f"{list(ups)}: the updates must end at T_la + delay = {times[-1] + d} and start at T_1 + delay or later",
+        )
+
+
+def _check_interim(d: InterimDecision, times: tuple[int, ...], ups: tuple[int, ...], N: int) -> None:
+    """An interim decision between the two measurements and the single update."""
+    name = "plan.interim"
+    if len(times) != 2 or ups != (d.update_step,) or d.measure_step != times[0]:
+        raise ModelError(name, f"decides after step {d.measure_step} for the update at {d.update_step}; the plan "
+                         f"measures at {list(times)} and updates at {list(ups)}")  # fmt: skip
+    if not (isinstance(d.first_step, int) and d.measure_step <= d.first_step < d.update_step <= N):
+        raise ModelError(f"{name}.first_step", f"{d.first_step!r} must lie in {d.measure_step}..{d.update_step - 1}")
+    edges = d.edges
+    if not isinstance(edges, np.ndarray) or edges.dtype != np.float64 or edges.ndim != 1:
+        raise ModelError(f"{name}.edges", "must be a float64 array")
+    if not np.all(np.isfinite(edges)) or np.any(np.diff(edges) < 0):
+        raise ModelError(f"{name}.edges", "must be finite and ascending")
+    _check_bits(f"{name}.choices", d.choices, (len(edges) + 1, d.update_step - d.first_step))
+    for field in ("expected_cost", "quadrature_error", "single_cost"):
+        value = getattr(d, field)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ModelError(f"{name}.{field}", f"must be a finite number, got {value!r}")
 
 
 def _measurement_times(model: DesignModel, sensing: Sensing, *, steps_to_act: int):

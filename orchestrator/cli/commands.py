@@ -201,7 +201,12 @@ def _with_lut(lut, path: str, scenario, p):
     tables (any measurements) must match its times exactly; the paper's one-measurement
     table (Section V-B4) sets the single update."""
     from onoff_cosim.controller.lut import PlanLookupTable, plan_fingerprint
+    from onoff_cosim.controller.model import ModelError
 
+    try:
+        lut.check_fits(scenario.model)
+    except ModelError as exc:
+        raise UserError(f"--lut {path}: {exc}; build it with onoff-cosim lut for {scenario.name}") from None
     bits = p.open_loop.bits
     if isinstance(lut, PlanLookupTable):
         if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times, p.interim):
@@ -238,6 +243,11 @@ def cmd_run(args) -> int:
     from ..sim.fmuplant import map_fmu
     from ..sim.master import CoSimulation
 
+    if args.controller and args.lut:
+        raise UserError(
+            f"--controller with --lut: the controller FMU {args.controller} makes its own updates (a table it "
+            "stores was given to export-controller --lut); pass one of the two"
+        )
     scenario = _scenario(args)
     # everything the plan does not decide is checked before the planning: outputs, table, FMU
     _check_outputs(args)
@@ -267,7 +277,7 @@ def cmd_run(args) -> int:
     if result.error:
         at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
         render.info(
-            f"onoff-cosim: error: the plant failed at step {result.error_step}{at}: {result.error}\n"
+            f"onoff-cosim: error: the {result.failed or 'plant'} failed at step {result.error_step}{at}: {result.error}\n"
             f"what ran until then is in {rrd}"
         )
         return EXIT_RUN_FAILED

@@ -1,7 +1,13 @@
-"""Lookup tables of stored update sequences (Section V-B4) as files: JSON for runs, a C header for devices."""
+"""Lookup tables of stored update sequences (Section V-B4) as files: JSON for runs, a C header for devices.
+
+The JSON carries ``digest``, the SHA-256 of the rest of its data (keys sorted), so a table
+edited after ``onoff-cosim lut`` wrote it is refused naming the file; its fields are then
+checked by the table's own ``from_json`` and, against the plan it is used with, by its
+``check_fits``."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -13,7 +19,12 @@ from ..errors import UserError
 from ..jsonout import dumps
 from .limits import read_bounded
 
-__all__ = ["read_lookup_table", "write_lookup_table"]
+__all__ = ["read_lookup_table", "table_digest", "write_lookup_table"]
+
+
+def table_digest(data: dict) -> str:
+    """The SHA-256 of a table file's data without its digest (its JSON, keys sorted)."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, allow_nan=False).encode()).hexdigest()
 
 
 def write_lookup_table(lut: LookupTable | PlanLookupTable, path: str | Path, model=None) -> tuple[Path, Path]:
@@ -22,7 +33,8 @@ def write_lookup_table(lut: LookupTable | PlanLookupTable, path: str | Path, mod
     path = Path(path)
     header = path.with_suffix(".h")
     text = lut.to_c_header(model) if isinstance(lut, PlanLookupTable) else lut.to_c_header()
-    atomic_write(path, dumps(lut.to_json(), indent=1))
+    data = json.loads(dumps(lut.to_json()))
+    atomic_write(path, json.dumps({**data, "digest": table_digest(data)}, indent=1, allow_nan=False) + "\n")
     atomic_write(header, text)
     return path, header
 
@@ -40,8 +52,20 @@ def read_lookup_table(path: str | Path) -> LookupTable:
         raise UserError(f"--lut {path}: not JSON ({exc})") from None
     except RecursionError:
         raise UserError(f"--lut {path}: not a lookup table (arrays nested too deeply to read)") from None
+    if not isinstance(data, dict):
+        raise UserError(f"--lut {path}: not a lookup table (a JSON object written by onoff-cosim lut)")
+    digest = data.pop("digest", None)
+    if digest is None:
+        raise UserError(
+            f"--lut {path}: the table has no digest (an earlier onoff-cosim's?): build it again with onoff-cosim lut"
+        )
+    if digest != table_digest(data):
+        raise UserError(
+            f"--lut {path}: the table was changed after onoff-cosim lut wrote it (its digest does not match); "
+            "build it again with onoff-cosim lut"
+        )
     try:
-        if isinstance(data, dict) and data.get("kind") == "plan":
+        if data.get("kind") == "plan":
             return PlanLookupTable.from_json(data)
         return LookupTable.from_json(data)
     except ModelError as exc:

@@ -6,7 +6,13 @@ A plan depends on the design model (``[model]``, ``[input]``, ``[noise]``, ``[ta
 and the controller's code; not on ``[plant]`` or ``[disturbance]``, which only the run
 uses. Those values, as the scenario resolved them, are the plan's *basis*; its
 ``identity`` is their SHA-256. A plan file of another basis is refused, naming every
-value that differs; a damaged cache entry is ignored and replaced.
+value that differs.
+
+The file's ``digest`` is the SHA-256 of its basis and its plan data together, so a plan
+edited after it was written (other times, flipped bits, a false cost) is refused naming the
+file; its arrays are decoded only to the dtypes a plan has (:data:`ARRAY_DTYPES`), and the
+plan is then checked as :func:`onoff_cosim.controller.planning.check_plan` checks one, before
+anything runs it. A cache entry that fails any of this is planned again and replaced.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller.planning import Plan, Sensing
+from onoff_cosim.controller.model import ModelError
+from onoff_cosim.controller.planning import Plan, Sensing, check_plan
 from onoff_cosim.plant_fmu import atomic_write
 from onoff_cosim.plant_fmu.build import cache_dir
 
@@ -31,10 +38,24 @@ from ..errors import UserError
 from .limits import read_bounded
 from .scenario import Scenario
 
-__all__ = ["FORMAT", "PlanFileError", "cached_plan", "code_version", "plan_basis", "read_plan", "write_plan"]
+__all__ = [
+    "FORMAT",
+    "PlanFileError",
+    "cached_plan",
+    "code_version",
+    "plan_basis",
+    "plan_check",
+    "plan_digest",
+    "read_plan",
+    "write_plan",
+]
 
-#: The plan file's format; a file of another format is refused.
-FORMAT = 1
+#: The plan file's format; a file of another format is refused (2: with the digest of its data).
+FORMAT = 2
+
+#: The dtypes a plan file's arrays may be decoded to (a plan holds int8 bits and float64
+#: values); any other, a bytes dtype of 400 MB an element say, is refused before numpy sees it.
+ARRAY_DTYPES = frozenset({"bool", "int8", "int16", "int32", "int64", "uint8", "float64"})
 _KIND = "onoff-cosim plan"
 
 
@@ -100,9 +121,11 @@ def write_plan(path: str | Path, scenario: Scenario, p: Plan, basis: dict) -> Pa
         raise UserError(f"cannot write the plan {path}: {exc.strerror or exc}") from None
 
 
-def read_plan(path: str | Path, basis: dict) -> Plan:
-    """The plan in the file ``path``, if it was made for ``basis``; else :class:`PlanFileError`
-    naming the file and every value that differs."""
+def read_plan(path: str | Path, basis: dict, check=None) -> Plan:
+    """The plan in the file ``path``, if it was made for ``basis`` and is as it was written;
+    else :class:`PlanFileError` naming the file and every value that differs, or what is
+    wrong. ``check(plan)`` (a :class:`ModelError` if the plan cannot be this scenario's:
+    :func:`plan_check`) runs on the decoded plan."""
     path = Path(path)
     try:
         doc = json.loads(read_bounded(path, "--plan"))
@@ -119,6 +142,11 @@ def read_plan(path: str | Path, basis: dict) -> Plan:
     saved = doc.get("basis")
     if not isinstance(saved, dict) or doc.get("identity") != plan_identity(saved):
         raise PlanFileError(f"--plan {path}: the file is damaged (its identity does not match its contents)")
+    if doc.get("digest") != plan_digest(saved, doc.get("plan")):
+        raise PlanFileError(
+            f"--plan {path}: the plan data was changed after onoff-cosim wrote it (its digest does not match); "
+            "plan again with onoff-cosim schedule SCENARIO --out FILE"
+        )
     if saved != basis:
         differ = "\n- ".join(_differences(saved, basis))
         raise PlanFileError(
@@ -126,20 +154,42 @@ def read_plan(path: str | Path, basis: dict) -> Plan:
             "plan again with onoff-cosim schedule SCENARIO --out FILE"
         )
     try:
-        return _decode(Plan, doc["plan"])
-    except (KeyError, TypeError, ValueError) as exc:
+        p = _decode(Plan, doc["plan"])
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise PlanFileError(f"--plan {path}: the file is damaged ({type(exc).__name__}: {exc})") from None
+    if check is not None:
+        try:
+            check(p)
+        except ModelError as exc:
+            raise PlanFileError(f"--plan {path}: not a plan of this scenario ({exc})") from None
+    return p
 
 
-def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
+def plan_check(scenario: Scenario, sensing: Sensing, settings):
+    """The ``check`` of :func:`read_plan` for a plan of the scenario's design model with this
+    ``sensing`` and ``settings``."""
+    return lambda p: check_plan(p, scenario.model, sensing, settings)
+
+
+def plan_digest(basis, plan) -> str:
+    """The SHA-256 of a plan file's basis and plan data together (their JSON, keys sorted)."""
+    try:
+        text = json.dumps({"basis": basis, "plan": plan}, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError):
+        return ""
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cached_plan(basis: dict, make, check=None) -> tuple[Plan, bool]:
     """The plan of ``basis`` from the cache (``$ONOFF_COSIM_CACHE/plans``), or ``make()``'s, then
-    cached; and whether it came from the cache. An entry that cannot be read is replaced."""
+    cached; and whether it came from the cache. An entry that cannot be read, was edited
+    (its digest), or fails ``check`` (as in :func:`read_plan`) is planned again and replaced."""
     path = cache_dir() / "plans" / f"{plan_identity(basis)}.json"
     if path.is_file():
         try:
-            return read_plan(path, basis), True
+            return read_plan(path, basis, check), True
         except PlanFileError:
-            pass  # damaged or stale: plan again and replace it
+            pass  # damaged, edited or stale: plan again and replace it
     p = make()
     try:
         atomic_write(path, json.dumps(_document(p, basis), allow_nan=False))
@@ -151,7 +201,8 @@ def cached_plan(basis: dict, make) -> tuple[Plan, bool]:
 def _document(p: Plan, basis: dict, scenario: str | None = None) -> dict:
     """What a plan file holds: its format, the basis and its identity, then the plan."""
     head = {"format": FORMAT, "kind": _KIND} | ({"scenario": scenario} if scenario else {})
-    return head | {"identity": plan_identity(basis), "basis": basis, "plan": _encode(p)}
+    data = _encode(p)
+    return head | {"identity": plan_identity(basis), "digest": plan_digest(basis, data), "basis": basis, "plan": data}
 
 
 def _differences(saved: dict, now: dict, prefix: str = "") -> list[str]:
@@ -196,7 +247,7 @@ def _decode(hint, data):
     if isinstance(data, dict) and set(data) == {"float"}:
         return float(data["float"])
     if isinstance(data, dict) and set(data) == {"array", "dtype"}:
-        return np.array(_decode(None, data["array"]), dtype=np.dtype(data["dtype"]))
+        return _decode_array(data["array"], data["dtype"])
     if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         hints = typing.get_type_hints(hint)
         known = {f.name for f in dataclasses.fields(hint)}
@@ -209,3 +260,26 @@ def _decode(hint, data):
     if isinstance(data, list):
         return tuple(_decode(None, v) for v in data)
     return data
+
+
+def _decode_array(values, dtype) -> np.ndarray:
+    """An array of one of :data:`ARRAY_DTYPES`, its values exactly what the file holds: a 0.5
+    or NaN where integers belong is refused, not cast."""
+    if not isinstance(dtype, str) or dtype not in ARRAY_DTYPES:
+        raise ValueError(f"array dtype {str(dtype)[:40]!r}: a plan's arrays are one of {sorted(ARRAY_DTYPES)}")
+    raw = np.array(_decode(None, values), dtype=object)
+    flat = raw.ravel()
+    if any(isinstance(v, str | tuple | dict | type(None)) for v in flat):
+        raise ValueError(f"the {dtype} array holds something other than numbers")
+    if dtype == "float64":
+        return raw.astype(np.float64)
+    if any(isinstance(v, float) and not float(v).is_integer() for v in flat):
+        raise ValueError(
+            f"the {dtype} array holds {next(v for v in flat if isinstance(v, float) and not v.is_integer())}"
+        )
+    info = np.iinfo(np.int64) if dtype == "bool" else np.iinfo(np.dtype(dtype))
+    if dtype == "bool" and any(v not in (0, 1) for v in flat):
+        raise ValueError("the bool array holds values other than 0/1")
+    if any(not info.min <= int(v) <= info.max for v in flat):
+        raise ValueError(f"the {dtype} array holds a value outside {info.min}..{info.max}")
+    return raw.astype(np.dtype(dtype))

@@ -11,7 +11,7 @@ from onoff_cosim.controller.planning import Plan, plan
 from onoff_cosim.controller.updates import NO_UPDATE
 
 from ..notes import StatusLine, info, note
-from .planfile import basis_for, cached_plan, effective_sensing, plan_basis, read_plan
+from .planfile import basis_for, cached_plan, effective_sensing, plan_basis, plan_check, read_plan
 from .scenario import Scenario
 
 __all__ = ["PlanChange", "apply_change", "cached_planner", "open_loop_plan_of", "scenario_plan"]
@@ -35,11 +35,12 @@ def scenario_plan(
     ``cache`` is off), and is made and cached when not. With ``progress``, planning that
     takes over a second says on stderr what it is doing."""
     basis = plan_basis(scenario, measurements, seed)
+    check = plan_check(scenario, effective_sensing(scenario, measurements), scenario.planning)
     if plan_file is not None:
-        p = read_plan(plan_file, basis)
+        p = read_plan(plan_file, basis, check)
         info(f"{scenario.name}: plan from {plan_file}")
     elif cache:
-        p, hit = cached_plan(basis, lambda: _make(scenario, measurements, seed, progress))
+        p, hit = cached_plan(basis, lambda: _make(scenario, measurements, seed, progress), check)
         if hit:
             info(f"{scenario.name}: plan from cache")
     else:
@@ -55,7 +56,9 @@ def cached_planner(scenario: Scenario, *, cache: bool = True):
 
     def planner(sensing, settings) -> Plan:
         make = lambda: plan(scenario.model, sensing, settings)  # noqa: E731
-        return cached_plan(basis_for(scenario, sensing, settings), make)[0] if cache else make()
+        if not cache:
+            return make()
+        return cached_plan(basis_for(scenario, sensing, settings), make, plan_check(scenario, sensing, settings))[0]
 
     return planner
 

@@ -69,6 +69,16 @@ class ControllerPlan:
         lut = "" if self.lut is None else self.lut.fingerprint
         return {"fingerprint": fp, "measurement_times": times, "update_times": updates, "lut": lut}
 
+    def token(self) -> str:
+        """The controller FMU's instantiation token: the plan's digest with the table's
+        fingerprint (:func:`.fmu.instantiation_token`)."""
+        from .fmu import instantiation_token
+
+        digest = schedule_fingerprint(
+            self.model, self.nominal, self.measurement_times, self.update_times, self.interim, digits=64
+        )
+        return instantiation_token(digest, "" if self.lut is None else self.lut.fingerprint)
+
     def check(self) -> None:
         """What the C controller cannot hold, as a :class:`UserError` saying what to change."""
         if len(self.measurement_times) > 127:

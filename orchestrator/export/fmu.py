@@ -26,7 +26,6 @@ name                    causality   meaning
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import uuid
 from pathlib import Path
@@ -211,12 +210,21 @@ def _description(version: int, identifier: str, token: str, model: DesignModel, 
     return xml + "</fmiModelDescription>\n"
 
 
-def write_model_folder(folder: Path, export_dir: Path, name: str, model: DesignModel, what: str, plan_id: dict) -> str:
+def instantiation_token(plan_digest: str, lut_fingerprint: str = "") -> str:
+    """The controller FMU's instantiation token (FMI 2.0 ``guid``) for a plan: a UUID made of
+    the plan's digest (its whole :func:`~onoff_cosim.controller.lut.schedule_fingerprint`) and
+    the fingerprint of the lookup table it stores, if any. Its binary refuses to instantiate
+    under another token, so the token identifies the plan the FMU runs; another plan's FMU has
+    another, whatever its description says."""
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"onoff-cosim-plan:{plan_digest}:{lut_fingerprint}")) + "}"
+
+
+def write_model_folder(
+    folder: Path, export_dir: Path, name: str, model: DesignModel, what: str, plan_id: dict, token: str
+) -> str:
     """The FMU's model folder from an export (its C files) and the plan's model; returns the
-    model identifier. The instantiation token is derived from the plan's C data, so two
-    exports of one plan build the same FMU and another plan's FMU has another token."""
-    data = (export_dir / f"{name}_plan.c").read_bytes()
-    token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "onoff-cosim:" + hashlib.sha256(data).hexdigest())) + "}"
+    model identifier. ``token``: :func:`instantiation_token` of the plan, so two exports of one
+    plan build the same FMU and another plan's FMU has another token."""
     identifier = f"{name}_controller"
     folder.mkdir(parents=True)
     (folder / "fmi3").mkdir()
@@ -235,20 +243,27 @@ def write_model_folder(folder: Path, export_dir: Path, name: str, model: DesignM
 
 
 def read_plan_annotation(path: Path) -> dict | None:
-    """The ``<Plan>`` an onoff-cosim controller FMU carries in its description, or None."""
+    """The ``<Plan>`` an onoff-cosim controller FMU carries in its description, with its
+    instantiation token (``token``: FMI 2.0 ``guid``, FMI 3.0 ``instantiationToken``), or None.
+    The ``<Plan>`` says what the FMU was exported for (for messages); the token is what
+    identifies it (:func:`instantiation_token`)."""
     import zipfile
     from xml.etree import ElementTree
 
     try:
         with zipfile.ZipFile(path) as zf:
-            root = ElementTree.fromstring(zf.read("modelDescription.xml"))
-    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError):
+            info = zf.getinfo("modelDescription.xml")
+            if info.file_size > 1 << 24:
+                return None
+            root = ElementTree.fromstring(zf.read(info))
+    except (OSError, KeyError, zipfile.BadZipFile, ElementTree.ParseError, RuntimeError, ValueError):
         return None
+    token = root.get("instantiationToken") or root.get("guid") or ""
     for where in (
         "VendorAnnotations/Tool[@name='onoff-cosim']/Plan",
         "Annotations/Annotation[@type='onoff-cosim']/Plan",
     ):
         found = root.find(where)
         if found is not None:
-            return dict(found.attrib)
+            return {**found.attrib, "token": token}
     return None

@@ -252,7 +252,7 @@ def _build_fmus(folder: Path, ident: str, plan: ControllerPlan, what: str, plan_
     built = {}
     with locked_folder(_WORK_PREFIXES[0]) as work:  # swept if this process is killed
         source = work / "model"
-        identifier = write_model_folder(source, folder, ident, plan.model, what, plan_id)
+        identifier = write_model_folder(source, folder, ident, plan.model, what, plan_id, plan.token())
         for version, file in ((3, f"{identifier}.fmu"), (2, f"{identifier}-fmi2.fmu")):
             try:
                 build_fmu(source, folder / file, fmi_version=version)

@@ -125,7 +125,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     if noise.get("initial_state") == "fixed":
         lines.append("| initial state | fixed: the plant starts where its FMU starts, not at the drawn x(0) |")
     if result.error:
-        lines += ["", f"**The plant failed at step {result.error_step}:** {result.error}"]
+        lines += ["", f"**The {result.failed or 'plant'} failed at step {result.error_step}:** {result.error}"]
     return "\n".join(lines)
 
 
@@ -239,7 +239,7 @@ def _log_events(series: _Series, result: RunResult, Ts: float) -> None:
         series.event(first, first * Ts, f"interim decision at step {first}: {result.interim_text()}")
     if result.error:
         t_err = result.error_time if result.error_time is not None else (result.error_step or 0) * Ts
-        series.event(result.error_step or 0, t_err, f"plant error: {result.error}", level="ERROR")
+        series.event(result.error_step or 0, t_err, f"{result.failed or 'plant'} error: {result.error}", level="ERROR")
 
 
 def write_recording(

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from multiprocessing import sharedctypes
+from pathlib import Path
 
 import numpy as np
 
@@ -58,6 +60,7 @@ class RunResult:
     units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
     objective: str | None = None  # what Step 2 minimised for the plan that ran ("paper" or "closed-loop")
     controller: str = "python"  # the Python controller, or the path of the controller FMU in the loop
+    failed: str | None = None  # what failed when ``error`` is set: "plant" or "controller FMU"
     interim: dict | None = None  # the plan's interim decision: its steps, the inputs it applied, the nominal ones
 
     def interim_text(self) -> str | None:
@@ -147,7 +150,7 @@ class CoSimulation:
             )
             self.identity = self.mapped.identity
             if isolate:
-                self._loop = _IsolatedLoop(self.mapped, make_controller, ripple, self.model)
+                self._loop = _IsolatedLoop(self.mapped, make_controller, ripple, self.model, controller_fmu)
             else:
                 self._loop = _LocalLoop(_probed(self.mapped, self.model), make_controller(), ripple)
         else:
@@ -156,15 +159,16 @@ class CoSimulation:
 
     def _controller_maker(self, controller_fmu):
         """What makes the loop's controller: the Python one, or the controller FMU (checked
-        here against the plan without loading its code, loaded by the call)."""
+        here against the plan without loading its code, loaded by the call; ``phase`` the
+        flag it raises while its code runs, see :class:`.controllerfmu.FMUController`)."""
         if controller_fmu is None:
-            return lambda: self.controller
+            return lambda phase=None: self.controller
         from .controllerfmu import FMUController, check_controller_fmu
 
         p = self.plan
         plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim)
         check_controller_fmu(controller_fmu, *plan)
-        return lambda: FMUController(controller_fmu, *plan)
+        return lambda phase=None: FMUController(controller_fmu, *plan, phase=phase)
 
     def _ripple(self) -> np.ndarray | None:
         """The supply ripple at the start of every fine step (``[plant] step``) of every period,
@@ -234,6 +238,7 @@ class CoSimulation:
             nominal=self.nominal,
             tail_costs={s.k: s.tail_cost for s in steps if s.updated},
             error=None if failure is None else str(failure),
+            failed=None if failure is None else _failed_part(failure),
             error_step=outcome.failure_step,
             error_time=None if failure is None else failure.time,
             reduced_cost=self.plan.reduced_cost,
@@ -242,7 +247,6 @@ class CoSimulation:
             interim=self._interim_applied(steps),
             units=self.mapped.units() if self.mapped is not None else {},
         )
-
 
     def _interim_applied(self, steps) -> dict | None:
         """What the plan's interim decision did in this run (None without one)."""
@@ -253,6 +257,13 @@ class CoSimulation:
         applied = [int(steps[k].bit) for k in span if k < len(steps)]
         nominal = [int(self.plan.open_loop.bits[k]) for k in span]
         return {"measurement": d.measure_step, "inputs": [span[0], span[-1]], "applied": applied, "nominal": nominal}
+
+
+def _failed_part(failure: Exception) -> str:
+    """What a run's failure was in: the controller FMU in the loop, or the plant."""
+    from .controllerfmu import ControllerFMUError
+
+    return "controller FMU" if isinstance(failure, ControllerFMUError) else "plant"
 
 
 def _probed(mapped: MappedFMU, model, unzipdir=None, heartbeat=None) -> FMUPlant:
@@ -325,26 +336,37 @@ class _Sender(RunObserver):
 class _IsolatedLoop:
     """The loop in a child process with the FMU (see :mod:`.isolation`): one round trip per run."""
 
-    def __init__(self, mapped: MappedFMU, make_controller, ripple, model):
-        self.mapped = mapped
+    def __init__(self, mapped: MappedFMU, make_controller, ripple, model, controller_fmu=None):
+        self.mapped, self.controller_fmu = mapped, controller_fmu
         self._child = None
+        # 1 while the controller FMU's code runs in the child: a death or a hang then is its own
+        self._phase = sharedctypes.RawValue("b", 0)
 
         def make(unzipdir, heartbeat, send_event):
-            return _LoopHost(_probed(mapped, model, unzipdir, heartbeat), make_controller(), ripple, send_event)
+            plant = _probed(mapped, model, unzipdir, heartbeat)
+            return _LoopHost(plant, make_controller(phase=self._phase), ripple, send_event)
 
         try:
             self._child = FMUChild(mapped, make)
         except (ChildFailure, FMUStepError) as exc:  # a plant failure (exit 3), not the user's mistake
             why = exc.why if isinstance(exc, ChildFailure) else str(exc)
+            if self._phase.value:
+                raise RunFailed(f"the controller FMU {Path(controller_fmu).name} failed while it was loaded: {why}")
             raise RunFailed(
                 f"{mapped.name} failed before the run, while it was loaded and probed (a reset check and one "
                 f"control period from x(0)): {why}"
             ) from None
 
     def _error(self, failure: ChildFailure):
-        return step_error(
-            self.mapped.name, failure, k=None, steps_before=0, substeps=self.mapped.substeps, h=self.mapped.h
-        )
+        m = self.mapped
+        exc = step_error(m.name, failure, k=None, steps_before=0, substeps=m.substeps, h=m.h)
+        if self._phase.value:  # the child died or hung inside the controller FMU, not the plant
+            from .controllerfmu import ControllerFMUError
+
+            return ControllerFMUError(
+                f"the controller FMU {Path(self.controller_fmu).name}: {failure.why}", step=exc.step, time=exc.time
+            )
+        return exc
 
     def run(self, draws: NoiseDraws, observer: RunObserver) -> LoopOutcome:
         """The run in the child; if the child dies or hangs, the outcome of what it reported."""
@@ -375,4 +397,3 @@ class _IsolatedLoop:
         if self._child is not None:
             self._child.close()
             self._child = None
-

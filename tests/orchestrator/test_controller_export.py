@@ -153,7 +153,8 @@ def test_export_controller_refuses_a_foreign_folder_and_a_controller_of_another_
     code = main(["run", "paper-smsu", "--plant", "discrete", "--controller", fmu, "--rrd", str(tmp_path / "r.rrd")])
     assert code == 2
     err = capsys.readouterr().err
-    assert "exported for measurements at [17 23]" in err and "this plan measures at [16]" in err
+    assert "its instantiation token is not this plan's" in err
+    assert "measurements at [17 23]" in err and "this plan measures at [16]" in err
     assert not (tmp_path / "r.rrd").exists()
 
 

@@ -561,11 +561,15 @@ def test_a_lookup_table_for_another_scenario_is_refused(tmp_path, capsys):
     ids=["bit-2", "bit-minus-1", "ragged", "index-99", "unsorted", "step-16.7", "no-fingerprint", "strings"],
 )
 def test_lookup_table_contents_are_checked_field_by_field(tmp_path, capsys, edit, message):
+    from onoff_cosim.orchestrator.config.lutfile import table_digest
+
     path = _lut_file(tmp_path, capsys)
     data = json.loads(path.read_text())
     if len(data["breakpoints"]) < 2:
         pytest.skip("needs a table with at least two breakpoints")
     edit(data)
+    data.pop("digest")
+    data["digest"] = table_digest(data)  # a careful liar: the field checks, not the digest, refuse it
     path.write_text(json.dumps(data))
     code = main(["run", "--lut", str(path), "--rrd", str(tmp_path / "r.rrd")])
     err = capsys.readouterr().err
@@ -656,6 +660,7 @@ def test_the_energy_study_plans_for_the_chosen_objective_and_counts_power(tmp_pa
     """The eq. (23) table planned with the paper objective whatever --objective said; the
     actuator energy was always 1/2 C V^2 a switch (576 nJ for a motor that spent 2.8 J)."""
     from onoff_cosim.orchestrator.config.scenario import load_scenario
+
     path = tmp_path / "motor.toml"
     path.write_text('[scenario]\nextends = "paper-smsu"\n[planning]\nactuation = "power"\nactuator_power = 2.0\n')
     argv = ["energy", str(path), "--weights", "0", "--max-measurements", "1", "--samples", "200", "--json"]
