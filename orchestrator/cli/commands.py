@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -334,8 +335,9 @@ def _serve_until_interrupted(args, rrd: Path) -> None:
         proc.terminate()
         try:
             proc.wait(2.0)
-        except Exception:
+        except subprocess.TimeoutExpired:
             proc.kill()
+            proc.wait()
 
 
 def cmd_montecarlo(args) -> int:

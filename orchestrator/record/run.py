@@ -369,7 +369,12 @@ def serve_recording(path: Path, *, bind: str, open_browser: bool):
     (Rerun's own ``--bind``: the SDK's ``serve_web_viewer`` listens on every interface and
     takes no address), with the pinned rerun-sdk's own viewer binary. Returns the server
     process (the caller ends it) and the viewer's URL; a server that does not start is an
-    :class:`OSError` with its last words."""
+    :class:`OSError` with its last words.
+
+    The binary is started with no file and the file's stores are sent to its gRPC server
+    (:func:`_send_file`): given a file (or stdin), rerun 0.41's server polls its emptied
+    receiver set and keeps a core busy for as long as it serves; fed by a client, it sleeps.
+    The server dies with this process (``PR_SET_PDEATHSIG``), also when it is killed."""
     import socket
     import subprocess
     import tempfile
@@ -378,32 +383,81 @@ def serve_recording(path: Path, *, bind: str, open_browser: bool):
 
     import rerun_cli
 
+    from ..sim.isolation import dies_with_this_process
+
     mode = "--web-viewer" if open_browser else "--serve-web"
     binary = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")  # as `python -m rerun_cli` finds it
     command = [binary, mode, "--bind", bind, "--web-viewer-port", str(WEB_VIEWER_PORT), "--port", str(GRPC_PORT)]
     log = tempfile.TemporaryFile()
     proc = subprocess.Popen(
-        [*command, str(path)], stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        command,
+        stdin=subprocess.DEVNULL,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        preexec_fn=dies_with_this_process(),
     )
     local = "127.0.0.1" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
     host = f"[{local}]" if ":" in local else local
-    deadline = time.monotonic() + 15.0
-    while True:
-        time.sleep(0.1)
-        if proc.poll() is not None:
-            log.seek(0)
-            lines = log.read().decode(errors="replace").strip().splitlines()
-            why = lines[-1] if lines else f"status {proc.returncode}"
-            raise OSError(f"Rerun's web viewer did not start on {bind} (ports {WEB_VIEWER_PORT}, {GRPC_PORT}): {why}")
+
+    def last_words() -> str:
+        log.seek(0)
+        lines = log.read().decode(errors="replace").strip().splitlines()
+        return lines[-1] if lines else f"status {proc.returncode}"
+
+    try:
+        deadline = time.monotonic() + 15.0
+        waiting = [WEB_VIEWER_PORT, GRPC_PORT]
+        while waiting:
+            time.sleep(0.1)
+            if proc.poll() is not None:
+                ports = f"ports {WEB_VIEWER_PORT}, {GRPC_PORT}"
+                raise OSError(f"Rerun's web viewer did not start on {bind} ({ports}): {last_words()}")
+            try:
+                socket.create_connection((local, waiting[0]), timeout=0.5).close()
+                waiting.pop(0)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise OSError(f"Rerun's web viewer did not start on {bind} within 15 s") from None
         try:
-            socket.create_connection((local, WEB_VIEWER_PORT), timeout=0.5).close()
-            break
-        except OSError:
-            if time.monotonic() > deadline:
-                proc.kill()
-                raise OSError(f"Rerun's web viewer did not start on {bind} within 15 s") from None
+            _send_file(path, f"rerun+http://{host}:{GRPC_PORT}/proxy")
+        except (RuntimeError, ValueError) as exc:
+            raise OSError(f"the recording could not be sent to Rerun's server ({exc})") from None
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
     grpc = quote(f"rerun+http://{host}:{GRPC_PORT}/proxy", safe="")
     return proc, f"http://{host}:{WEB_VIEWER_PORT}/?url={grpc}"
+
+
+def _send_file(path: Path, url: str) -> None:
+    """Send every recording of the .rrd file ``path``, under its own application and recording
+    id and with the file's blueprint as its default, to the Rerun gRPC server at ``url``
+    (which keeps them for the viewers that connect later)."""
+    import rerun as rr
+    import rerun_bindings
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    blueprints = {entry.application_id: entry for entry in reader.blueprints()}
+    for entry in reader.recordings():
+        app = entry.application_id
+        rec = rr.RecordingStream(
+            app, recording_id=entry.recording_id, make_default=False, make_thread_default=False, send_properties=False
+        )
+        storage = None
+        if app in blueprints:
+            native = rerun_bindings.new_blueprint(
+                application_id=app, make_default=False, make_thread_default=False, default_enabled=True
+            )
+            blueprint = rr.RecordingStream._from_native(native)
+            blueprint.send_chunks(reader.stream(store=blueprints[app]))
+            storage = blueprint.memory_recording().storage
+        rerun_bindings.connect_grpc(url=url, default_blueprint=storage, recording=rec.to_native())
+        rec.send_chunks(reader.stream(store=entry))
+        rec.flush()
+        rec.disconnect()
 
 
 def send_run(args, scenario: Scenario, result: RunResult, *, fmu_identity: dict | None = None) -> None:

@@ -31,7 +31,15 @@ from ..errors import UserError
 from .fmuplant import FMUPlant, MappedFMU
 from .plant import Counters, Period, PlantError
 
-__all__ = ["Child", "ChildFailure", "FMUChild", "IsolatedPlant", "die_with_parent", "step_error"]
+__all__ = [
+    "Child",
+    "ChildFailure",
+    "FMUChild",
+    "IsolatedPlant",
+    "die_with_parent",
+    "dies_with_this_process",
+    "step_error",
+]
 
 _SLICE = 0.2  # seconds between checks of the child while waiting for an answer
 
@@ -53,6 +61,30 @@ def die_with_parent() -> None:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
         except OSError:
             pass
+
+
+def dies_with_this_process():
+    """A ``preexec_fn`` for :class:`subprocess.Popen` that makes the program it starts die with
+    this process (Linux ``PR_SET_PDEATHSIG``, which an exec keeps), or None elsewhere. Linux
+    signals the child when the thread that started it ends: start it from the main thread.
+    ``prctl`` is looked up before the fork, so the child only calls it; a parent that died
+    before the call took effect ends the child at once."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL("libc.so.6", use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def tie() -> None:
+        prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return tie
 
 
 def _reply_for(exc: BaseException) -> tuple:

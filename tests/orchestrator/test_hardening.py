@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -114,31 +115,138 @@ def _listening(port: int) -> set[str]:
     return found
 
 
+def _processes() -> dict[int, tuple[str, int]]:
+    """Every live (not zombie) process: its name and its parent's pid, from /proc."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            text = stat.read_text()
+            name, rest = text[text.index("(") + 1 : text.rindex(")")], text[text.rindex(")") + 2 :].split()
+            if rest[0] != "Z":
+                found[int(stat.parent.name)] = (name, int(rest[1]))
+    return found
+
+
+def _children(pid: int) -> dict[int, str]:
+    """The live children of ``pid`` and their names."""
+    return {child: name for child, (name, parent) in _processes().items() if parent == pid}
+
+
+def _alive(pid: int | None, name: str = "rerun") -> bool:
+    return pid is not None and _processes().get(pid, ("", 0))[0] == name
+
+
+@contextlib.contextmanager
+def _serving(tmp_path, *flags):
+    """`run --serve --headless` in a session of its own, until it says what it serves: yields
+    the process, that line and the server's pid. Ended afterwards whatever happened, with its
+    group and the server (which runs in a session of its own)."""
+    argv = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", "--plant", "discrete"]
+    argv += ["--rrd", str(tmp_path / "r.rrd"), "--serve", "--headless", *flags]
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    servers: dict[int, str] = {}
+    try:
+        line = ""
+        for line in proc.stderr:  # ends at EOF if the command ends without serving
+            if "serving " in line:
+                break
+        servers = {pid: name for pid, name in _children(proc.pid).items() if name == "rerun"}
+        yield proc, line, next(iter(servers), None)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        for pid in servers:
+            if _alive(pid):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+
+
+def _served(url: str, into: Path) -> dict:
+    """What Rerun's server at ``url`` holds, as :func:`recording_contents` reads it: Rerun's own
+    client saves what the server sends until the file holds the recording's summary (or 120 s)."""
+    import rerun_cli
+
+    from onoff_cosim.orchestrator.record.run import recording_contents
+
+    binary = Path(rerun_cli.__file__).parent / "rerun"
+    client = subprocess.Popen(
+        [str(binary), "--save", str(into), "--connect", url],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline, got = time.monotonic() + 120, {}
+        while time.monotonic() < deadline and not got.get("summary"):
+            time.sleep(0.5)
+            with warnings.catch_warnings(), contextlib.suppress(Exception):  # a file still being written
+                warnings.simplefilter("ignore")
+                got = recording_contents(into)
+        return got
+    finally:
+        os.killpg(client.pid, signal.SIGKILL)
+        client.wait()
+
+
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's /proc/net/tcp")
 def test_serve_listens_on_loopback_only(tmp_path):
     """`run --serve` bound the web viewer to 0.0.0.0:9090 (anyone who could reach the machine
-    opened the recording); now 127.0.0.1 unless --bind says otherwise, the URL on stderr."""
-    from onoff_cosim.orchestrator.record.run import GRPC_PORT, WEB_VIEWER_PORT
+    opened the recording); now 127.0.0.1 unless --bind says otherwise, the URL on stderr. The
+    server holds the written file's recording, blueprint included, and ends with the command."""
+    from rerun.chunk import RrdReader
+
+    from onoff_cosim.orchestrator.record.run import GRPC_PORT, WEB_VIEWER_PORT, recording_contents
 
     if _listening(WEB_VIEWER_PORT) or _listening(GRPC_PORT):
         pytest.skip("the viewer's ports are taken on this machine")
-    argv = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", "--plant", "discrete"]
-    argv += ["--rrd", str(tmp_path / "r.rrd")]
-    proc = subprocess.Popen([*argv, "--serve", "--headless"], stderr=subprocess.PIPE, text=True)
-    try:
-        for line in proc.stderr:
-            if line.startswith("serving "):
-                break
+    with _serving(tmp_path) as (proc, line, server):
         assert "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy" in line
         assert _listening(WEB_VIEWER_PORT) == {"127.0.0.1"} and _listening(GRPC_PORT) == {"127.0.0.1"}
+        got = tmp_path / "served.rrd"
+        assert _served("rerun+http://127.0.0.1:9876/proxy", got) == recording_contents(tmp_path / "r.rrd")
+        with warnings.catch_warnings():  # Rerun's client wrote it as a stream, with no footer
+            warnings.simplefilter("ignore")
+            assert len(RrdReader(str(got)).blueprints()) == 1  # the file's default blueprint came along
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(10) == 0
-    finally:
-        proc.kill()
-    deadline = time.monotonic() + 5
-    while _listening(WEB_VIEWER_PORT) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _listening(WEB_VIEWER_PORT)  # the server ended with the command
+        assert proc.wait(120) == 0
+        assert not _alive(server)  # the command waited for its server to end
+    assert not _listening(WEB_VIEWER_PORT) and not _listening(GRPC_PORT)
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads Linux's /proc/net/tcp")
+def test_serve_leaves_no_server_behind_when_killed(tmp_path):
+    """SIGKILL of `run --serve` left Rerun's server running, orphaned, on its ports and a core
+    (the binary spun while serving a file). It now dies with the command (PR_SET_PDEATHSIG) and
+    idles while it serves. An address of 127/8 of its own keeps clear of other test runs."""
+    import random
+
+    from onoff_cosim.orchestrator.record.run import GRPC_PORT, WEB_VIEWER_PORT
+
+    if "0.0.0.0" in _listening(WEB_VIEWER_PORT) | _listening(GRPC_PORT):
+        pytest.skip("the viewer's ports are taken on every address of this machine")
+    bind = f"127.{random.randrange(1, 255)}.{random.randrange(0, 256)}.{random.randrange(1, 255)}"
+    with _serving(tmp_path, "--bind", bind) as (proc, line, server):
+        assert f"(listening on {bind})" in line and server is not None, line
+        assert _listening(WEB_VIEWER_PORT) >= {bind} and _listening(GRPC_PORT) >= {bind}
+        ticks = _cpu_ticks(server)
+        time.sleep(2.0)
+        # a core spun is 2 s of CPU in these 2 s, whatever the load; an idle server uses next to none
+        assert (_cpu_ticks(server) - ticks) / os.sysconf("SC_CLK_TCK") < 0.5
+        os.kill(proc.pid, signal.SIGKILL)  # the command only, not its group
+        assert proc.wait(60) == -signal.SIGKILL
+        deadline = time.monotonic() + 2.0
+        while _alive(server) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(server)
+    assert bind not in _listening(WEB_VIEWER_PORT) | _listening(GRPC_PORT)
+
+
+def _cpu_ticks(pid: int) -> int:
+    """User and system clock ticks ``pid`` has used (from /proc/PID/stat)."""
+    text = Path(f"/proc/{pid}/stat").read_text()
+    fields = text[text.rindex(")") + 2 :].split()
+    return int(fields[11]) + int(fields[12])
 
 
 def test_a_folder_holding_someone_elses_files_is_not_a_campaign_folder(tmp_path, capsys):
