@@ -274,6 +274,16 @@ def test_a_chunk_that_is_not_a_file_stops_a_resume(tmp_path, capsys, kind):
     assert code == 2 and f"{chunk} is not a plain file" in err, err
 
 
+def _accepts(port: int) -> bool:
+    import socket
+
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+        return True
+    except OSError:
+        return False
+
+
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     """A Dask process in its own session (killed as a group: the worker with its nanny)."""
     log = (cwd / f"{argv[1]}-{time.monotonic_ns()}.log").open("w")
@@ -304,7 +314,10 @@ def test_fmu_campaign_on_standard_dask_workers_with_one_killed(tmp_path, monkeyp
     dask = str(bin_dir / "dask")
     procs = [_start([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], tmp_path)]
     try:
-        time.sleep(3)
+        deadline = time.monotonic() + 300  # the scheduler up (a fixed 3 s was too little on a loaded machine)
+        while not _accepts(port):
+            assert procs[0].poll() is None and time.monotonic() < deadline, "the dask scheduler did not start"
+            time.sleep(0.2)
         for _ in range(2):
             procs.append(_start([dask, "worker", address, "--nthreads", "1", "--no-dashboard"], elsewhere))
         local = run_campaign("mine.toml", samples=200, seed=4, out_dir=tmp_path / "local", progress=False)
@@ -329,6 +342,7 @@ def test_fmu_campaign_on_standard_dask_workers_with_one_killed(tmp_path, monkeyp
         for proc in procs:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     for key in ("cost", "open_loop_cost", "switches", "final_state"):
         np.testing.assert_array_equal(remote.rows[key], local.rows[key])
     assert remote.rows["index"].tolist() == list(range(200))
