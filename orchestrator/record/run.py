@@ -375,10 +375,8 @@ def serve_recording(path: Path, *, bind: str, open_browser: bool):
     (:func:`_send_file`): given a file (or stdin), rerun 0.41's server polls its emptied
     receiver set and keeps a core busy for as long as it serves; fed by a client, it sleeps.
     The server dies with this process (``PR_SET_PDEATHSIG``), also when it is killed."""
-    import socket
     import subprocess
     import tempfile
-    import time
     from urllib.parse import quote
 
     import rerun_cli
@@ -399,26 +397,8 @@ def serve_recording(path: Path, *, bind: str, open_browser: bool):
     )
     local = "127.0.0.1" if bind in ("0.0.0.0", "::", "127.0.0.1") else bind
     host = f"[{local}]" if ":" in local else local
-
-    def last_words() -> str:
-        log.seek(0)
-        lines = log.read().decode(errors="replace").strip().splitlines()
-        return lines[-1] if lines else f"status {proc.returncode}"
-
     try:
-        deadline = time.monotonic() + 15.0
-        waiting = [WEB_VIEWER_PORT, GRPC_PORT]
-        while waiting:
-            time.sleep(0.1)
-            if proc.poll() is not None:
-                ports = f"ports {WEB_VIEWER_PORT}, {GRPC_PORT}"
-                raise OSError(f"Rerun's web viewer did not start on {bind} ({ports}): {last_words()}")
-            try:
-                socket.create_connection((local, waiting[0]), timeout=0.5).close()
-                waiting.pop(0)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise OSError(f"Rerun's web viewer did not start on {bind} within 15 s") from None
+        _await_server(proc, log, bind, local)
         try:
             _send_file(path, f"rerun+http://{host}:{GRPC_PORT}/proxy")
         except (RuntimeError, ValueError) as exc:
@@ -429,6 +409,29 @@ def serve_recording(path: Path, *, bind: str, open_browser: bool):
         raise
     grpc = quote(f"rerun+http://{host}:{GRPC_PORT}/proxy", safe="")
     return proc, f"http://{host}:{WEB_VIEWER_PORT}/?url={grpc}"
+
+
+def _await_server(proc, log, bind: str, local: str) -> None:
+    """Wait until Rerun's server ``proc`` (writing to the file ``log``) accepts connections on
+    both its ports; one that ends first or takes over 15 s is an :class:`OSError`."""
+    import socket
+    import time
+
+    deadline = time.monotonic() + 15.0
+    waiting = [WEB_VIEWER_PORT, GRPC_PORT]
+    while waiting:
+        time.sleep(0.1)
+        if proc.poll() is not None:
+            log.seek(0)
+            lines = log.read().decode(errors="replace").strip().splitlines()
+            why = lines[-1] if lines else f"status {proc.returncode}"
+            raise OSError(f"Rerun's web viewer did not start on {bind} (ports {WEB_VIEWER_PORT}, {GRPC_PORT}): {why}")
+        try:
+            socket.create_connection((local, waiting[0]), timeout=0.5).close()
+            waiting.pop(0)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise OSError(f"Rerun's web viewer did not start on {bind} within 15 s") from None
 
 
 def _send_file(path: Path, url: str) -> None:
