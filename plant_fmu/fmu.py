@@ -640,20 +640,25 @@ class FMUInstance:
                 f"{self.info.path.name}: {what} failed{where}: {exc}{self._log_tail()}", step=k, time=time
             ) from exc
 
-    def start(self, parameters: Mapping[str, float] | None = None, *, start_time: float = 0.0) -> None:
-        """Set *parameters* (e.g. the initial state) and initialise at *start_time*."""
+    def start(
+        self, parameters: Mapping[str, float] | None = None, *, start_time: float = 0.0, stop_time: float | None = None
+    ) -> None:
+        """Set *parameters* (e.g. the initial state) and initialise at *start_time*; with
+        *stop_time* the experiment's end is defined (FMI 2.0 ``fmi2SetupExperiment``, FMI 3.0
+        ``fmi3EnterInitializationMode``: ``stopTimeDefined``), so that an FMU which enforces its
+        default experiment's stopTime runs to the end of this one instead."""
         if self._initialized:
             self.reset()
         fmu = self._fmu
         tol = self.tolerance
         if not self._fmi3:
-            self._call("fmi2SetupExperiment", fmu.setupExperiment, tol, start_time)
+            self._call("fmi2SetupExperiment", fmu.setupExperiment, tol, start_time, stop_time)
         for name, value in (parameters or {}).items():
             self.set(name, value)
         if self._fmi3:
             self._call(
                 "fmi3EnterInitializationMode",
-                lambda: fmu.enterInitializationMode(tolerance=tol, startTime=start_time),
+                lambda: fmu.enterInitializationMode(tolerance=tol, startTime=start_time, stopTime=stop_time),
             )
         else:
             self._call("fmi2EnterInitializationMode", fmu.enterInitializationMode)

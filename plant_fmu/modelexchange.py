@@ -78,11 +78,11 @@ class ModelExchangeFMU(FMUInstance):
 
     # -- life cycle -------------------------------------------------------------
 
-    def start(self, parameters=None, *, start_time: float = 0.0) -> None:
+    def start(self, parameters=None, *, start_time: float = 0.0, stop_time: float | None = None) -> None:
         """Initialise (see :meth:`FMUInstance.start`), run the initial event iteration and
         enter Continuous-Time Mode with a fresh CVode at *start_time*."""
         self._solver = None
-        super().start(parameters, start_time=start_time)
+        super().start(parameters, start_time=start_time, stop_time=stop_time)
         self._time = float(start_time)
         self._event_iteration()
         self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode)

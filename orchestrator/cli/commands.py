@@ -612,6 +612,7 @@ def _bare(args, name: str):
 def _identify_plant(args):
     """The plant to identify and its state scale: a scenario's [plant], or a bare FMU or model folder."""
     from ..sim.fmuplant import map_fmu
+    from ..sim.identify import PERIODS as IDENTIFY_PERIODS
     from ..sim.identify import bare_fmu_plant
     from ..sim.isolation import IsolatedPlant
 
@@ -638,7 +639,7 @@ def _identify_plant(args):
     mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
     # identify fits to the state read back after each start, so an FMU that does not start
     # exactly where it is told can still be identified
-    plant = IsolatedPlant(replace(mapped, check_start=False))
+    plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
     P0 = scenario.model.P0
     scale = standard_deviations(P0) if P0.any() else None
     return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance

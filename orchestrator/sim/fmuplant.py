@@ -8,7 +8,7 @@ makes it and a child process (:mod:`.isolation`) runs the :class:`FMUPlant` buil
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,14 @@ class MappedFMU:
     w_offset: float
     identity: dict
     check_start: bool = True  # read the state back after initialisation and hold it to x(0) (identify does not)
+    # the end of the longest run made with it, passed as the experiment's stopTime (an FMU may
+    # enforce its default experiment's): N Ts for a scenario's runs, identify's own horizon
+    stop_time: float | None = None
+
+    def ending_after(self, periods: int) -> MappedFMU:
+        """This mapping for runs of up to ``periods`` control periods (half a fine step beyond
+        their end, so that the last step's rounding never crosses the stop time)."""
+        return replace(self, stop_time=max(self.stop_time or 0.0, periods * self.Ts + 0.5 * self.h))
 
     @property
     def name(self) -> str:
@@ -146,6 +154,7 @@ def map_fmu(
         command_levels=_command_levels(spec, info, levels),
         w_offset=levels[0] if spec.data.design.off_level_via_disturbance else 0.0,
         identity=identity,
+        stop_time=None if model is None else model.N * Ts + 0.5 * Ts / substeps,
     )
 
 
@@ -372,7 +381,7 @@ class FMUPlant:
         if initial:
             params.update(zip(initial, map(float, x0), strict=True))
         try:
-            self.fmu.start(params)
+            self.fmu.start(params, stop_time=self.mapped.stop_time)
         except FMUError as exc:
             raise PlantError(str(exc)) from None
         if initial and self.mapped.check_start:

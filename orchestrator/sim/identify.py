@@ -56,10 +56,14 @@ class Identification:
         }
 
 
+#: The control periods of each of identify's excitation runs (the FMU's stop time covers them).
+PERIODS = 60
+
+
 def identify(
     plant: FMUPlant | IsolatedPlant,
     *,
-    periods: int = 60,
+    periods: int = PERIODS,
     runs: int = 6,
     seed: int = 0,
     state_scale=None,
@@ -185,7 +189,7 @@ def bare_fmu_plant(
         flag = {"parameters": "param", "inputs": "input"}.get(exc.field, exc.field)
         raise UserError(f"identify {target}: --{flag}: {message_of(exc)}") from None
     try:
-        return IsolatedPlant(map_fmu(spec, None, Ts=Ts, levels=levels))
+        return IsolatedPlant(map_fmu(spec, None, Ts=Ts, levels=levels).ending_after(PERIODS))
     except PlantError as exc:  # there is no scenario: name identify's own options
         raise PlantError(_in_options(str(exc))) from None
 

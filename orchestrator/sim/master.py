@@ -351,7 +351,8 @@ class _IsolatedLoop:
         except (ChildFailure, FMUStepError) as exc:  # a plant failure (exit 3), not the user's mistake
             why = exc.why if isinstance(exc, ChildFailure) else str(exc)
             if self._phase.value:
-                raise RunFailed(f"the controller FMU {Path(controller_fmu).name} failed while it was loaded: {why}")
+                name = Path(controller_fmu).name
+                raise RunFailed(f"the controller FMU {name} failed while it was loaded: {why}") from None
             raise RunFailed(
                 f"{mapped.name} failed before the run, while it was loaded and probed (a reset check and one "
                 f"control period from x(0)): {why}"

@@ -550,3 +550,33 @@ def test_a_measured_output_that_is_not_c_x_is_refused(tmp_path, capsys):
     path.write_text(path.read_text().replace("[plant.map]", "[model]\nC = [[-1.0, 0.0]]\n[plant.map]"))
     code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
     assert code == 0, err  # C = -1 says what the output is: then it is C x
+
+
+def test_an_fmu_that_enforces_its_default_stop_time_runs_to_the_end_of_the_task(tmp_path, capsys):
+    """Fault 14 stops at its default experiment's stopTime (2.5 ms) unless the importer defines
+    one, as 20-sim's exports do. A 40-step run (4 ms) and identify (60 periods of 0.1 ms, 6 ms)
+    define theirs, so both run past 2.5 ms; the FMU itself refuses a step beyond a defined end."""
+    path = tmp_path / "stop.toml"
+    path.write_text(
+        '[scenario]\nextends = "paper-smsu"\n[task]\nN = 40\n'
+        f'[plant]\nfmu = "{FAULTY}"\n[plant.parameters]\nfault = 14\n'
+    )
+    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "s.rrd"), "--json")
+    assert code == 0, err
+    assert json.loads(out)["error"] is None and "finish time" not in err
+    code, out, err = _run(capsys, "identify", str(path), "--json")
+    assert code == 0, err
+    assert json.loads(out)["A"][0][0] == pytest.approx(0.984, abs=1e-3)  # the leg's own A
+
+    from onoff_cosim.plant_fmu import FMUStepError, ensure_built
+    from onoff_cosim.plant_fmu.fmu import CoSimulationFMU, inspect_fmu
+
+    fmu = CoSimulationFMU(inspect_fmu(ensure_built(FAULTY)))
+    try:
+        fmu.set("fault", 14)
+        fmu.start(stop_time=1e-4)
+        fmu.do_step(0.0, 1e-4)
+        with pytest.raises(FMUStepError, match="Exceeded model finish time"):
+            fmu.do_step(1e-4, 1e-5)
+    finally:
+        fmu.close()

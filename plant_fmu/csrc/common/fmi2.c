@@ -74,12 +74,12 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
     ModelInstance *comp = (ModelInstance *)c;
     if (!stateAllowed(comp, "fmi2SetupExperiment", Instantiated)) return fmi2Error;
     if (requireFinite(comp, "startTime", startTime) != OK) return fmi2Error;
     comp->time = startTime;
+    comp->stopTimeDefined = stopTimeDefined != fmi2False;
+    comp->stopTime = stopTime;
     return fmi2OK;
 }
 

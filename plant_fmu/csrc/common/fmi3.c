@@ -116,12 +116,12 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
     ModelInstance *comp = (ModelInstance *)instance;
     if (!stateAllowed(comp, "fmi3EnterInitializationMode", Instantiated)) return fmi3Error;
     if (requireFinite(comp, "startTime", startTime) != OK) return fmi3Error;
     comp->time = startTime;
+    comp->stopTimeDefined = stopTimeDefined;
+    comp->stopTime = stopTime;
     comp->state = InitializationMode;
     return fmi3OK;
 }

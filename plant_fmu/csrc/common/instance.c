@@ -88,6 +88,7 @@ void freeInstance(ModelInstance *comp) {
 void resetInstance(ModelInstance *comp) {
     comp->state = Instantiated;
     comp->time = 0.0;
+    comp->stopTimeDefined = false;
     setStartValues(comp);
 }
 

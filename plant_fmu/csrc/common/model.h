@@ -43,6 +43,8 @@ typedef struct ModelInstance {
     bool modelExchange; /* instantiated for model exchange (else co-simulation) */
     ModelState state;
     double time;
+    double stopTime;      /* the experiment's end, as the importer defined it at set-up ... */
+    bool stopTimeDefined; /* ... if it did (FMI 2.0 fmi2SetupExperiment, FMI 3.0 EnterInitializationMode) */
     ModelData data;
 } ModelInstance;
 

@@ -2,7 +2,8 @@
  * fault = 0 none, 1 NaN angle output, 2 doStep never returns, 3 abort(), 4 segfault,
  * 5 doStep returns an error, 6 prints a banner to stdout at every step, 7 the plant no
  * longer moves after an FMI reset (a fresh instance does), 8 refuses to set w, 9 a finite but absurd
- * angle output (1e200), 10 doStep returns the status -1, which FMI does not define; each from time >= fault_time, and only in runs that start
+ * angle output (1e200), 10 doStep returns the status -1, which FMI does not define, 14 steps end at
+ * the default experiment's stopTime (2.5e-3 s) unless the importer defines one (20-sim's exports); each from time >= fault_time, and only in runs that start
  * with theta0 > fault_above (so that a campaign can fail in some samples only). */
 #ifndef FAULTY_CONFIG_H
 #define FAULTY_CONFIG_H

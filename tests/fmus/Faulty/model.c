@@ -121,6 +121,13 @@ Status doStepModel(ModelInstance *comp, double h) {
         fflush(stdout);
     }
     if (faulty(comp, 10)) return (Status)-1; /* a status FMI does not define: the plant does not move */
+    if (d->fault == 14) { /* as a 20-sim export: its default experiment's end unless the importer sets one */
+        double stop = comp->stopTimeDefined ? comp->stopTime : 2.5e-3;
+        if (comp->time + h > stop * (1.0 + 1e-12)) {
+            logError(comp, "Exceeded model finish time (t = %g s, stop time %g s).", comp->time + h, stop);
+            return Error;
+        }
+    }
     if (faulty(comp, 11) && !d->forked) { /* a helper process that outlives the step, holding stdout/stderr */
         d->forked = true;
         if (fork() == 0)
