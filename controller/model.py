@@ -6,7 +6,34 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["DesignModel", "ModelError"]
+__all__ = ["DesignModel", "ModelError", "model_error"]
+
+
+#: The least motion :func:`model_error` divides by, as a share of one period's input effect.
+MOTION_FLOOR = 0.1
+
+
+def model_error(residuals, motion, W, B, levels) -> np.ndarray:
+    r"""The model error both ``identify`` and a run's probe report, for one-period prediction
+    errors :math:`e = x_\mathrm{plant}(k+1) - \hat x(k+1)`, :math:`\hat x(k+1) = A x(k) + B u(k) + d`
+    the model's (one (n,) or a batch (S, n)), and the model's ``motion`` over those periods,
+    :math:`\hat x(k+1) - x(k)`: in the task's metric W (eq. 17's),
+
+    .. math:: \frac{\|e\|_W}{\max(\|\hat x(k+1) - x(k)\|_W,\; 0.1\,\|\delta\|_W)},
+              \qquad \delta = B (u_\mathrm{ON} - u_\mathrm{OFF}),
+
+    the miss as a share of how far the model moves the state in that period, or of a tenth of
+    what one period ON instead of OFF moves it (:data:`MOTION_FLOOR`) where the state barely
+    moves: at an equilibrium a relative error would divide by nothing. 0.01: a 1 % miss."""
+    e, motion = np.asarray(residuals, dtype=float), np.asarray(motion, dtype=float)
+    W = np.asarray(W, dtype=float)
+    delta = np.asarray(B, dtype=float)[:, 0] * (levels[1] - levels[0])
+
+    def norm(v):
+        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", v, W, v), 0.0))
+
+    scale = np.maximum(norm(motion), MOTION_FLOOR * float(norm(delta)))
+    return norm(e) / np.maximum(scale, 1e-300)
 
 
 class ModelError(ValueError):

@@ -25,6 +25,7 @@ from ..errors import RunFailed, UserError
 from ..jsonout import dumps
 from ..notes import note
 from ..sim.fmuplant import map_fmu
+from ..sim.isolation import probe_design_model
 from ..sim.start import read_start
 from . import store
 from .store import CHUNK, FIELDS, Campaign
@@ -356,7 +357,9 @@ def _planned(scenario_ref: str, samples: int, plant: str, objective, change, pla
         scenario = scenario.with_planning(objective=objective)
     sha256 = None
     if plant == "fmu":
-        sha256 = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act).info.sha256
+        mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
+        probe_design_model(mapped, scenario.model)  # a model that does not fit, refused before the planning
+        sha256 = mapped.info.sha256
     p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache, progress=progress)
     return scenario, (apply_change(p, scenario, change) if change is not None else p), sha256
 

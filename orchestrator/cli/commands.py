@@ -255,6 +255,10 @@ def cmd_run(args) -> int:
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
     lut = read_lookup_table(args.lut) if args.lut else None
     mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
+    if mapped is not None:
+        from ..sim.isolation import probe_design_model
+
+        probe_design_model(mapped, scenario.model)  # a model that does not fit, refused before the planning
     p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
     if lut is not None:
         p = _with_lut(lut, args.lut, scenario, p)
@@ -631,7 +635,7 @@ def _identify_plant(args):
             validation=_bare(args, "validation"),
             interface=_bare(args, "interface"),
         )
-        return plant, Path(target).name, None, None, None
+        return plant, Path(target).name, None, None, None, None
     given = ["--" + name.replace("_", "-") for name in _BARE_FMU if getattr(args, name) not in (None, [])]
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
@@ -642,7 +646,7 @@ def _identify_plant(args):
     plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
     P0 = scenario.model.P0
     scale = standard_deviations(P0) if P0.any() else None
-    return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance
+    return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance, scenario.model
 
 
 def _assignments(flag: str, items: list[str]) -> dict:
@@ -677,11 +681,13 @@ def _around(text: str | None, default, n: int):
 def cmd_identify(args) -> int:
     from ..sim.identify import identify
 
-    plant, name, scale, x0, tolerance = _identify_plant(args)
+    plant, name, scale, x0, tolerance, design = _identify_plant(args)
     limit = args.max_fit_error or tolerance or PlantSpec.model_tolerance
     try:
         around = _around(args.around, x0, len(plant.spec.map.state))
-        result = identify(plant, seed=args.seed, state_scale=scale, around=around)
+        W = None if design is None else design.W
+        result = identify(plant, seed=args.seed, state_scale=scale, around=around, W=W)
+        refused = None if design is None else _probe_identified(plant, design, result)
     finally:
         plant.close()
     point = ", ".join(f"{v:g}" for v in result.around)
@@ -698,12 +704,30 @@ def cmd_identify(args) -> int:
         if not args.accept_poor_fit:
             raise UserError(message + "; --accept-poor-fit prints it anyway")
         warn(message.split(". The plant", 1)[0] + " (--accept-poor-fit)")
+    if refused is not None:
+        message = f"identify {name}: run would refuse the identified model: {refused}"
+        if not args.accept_poor_fit:
+            raise UserError(message + "; --accept-poor-fit prints it anyway")
+        warn(message + " (--accept-poor-fit)")
     out = {**result.to_json(), "source": name, "state": list(plant.spec.map.state)}
     if args.toml:
         print(render.model_toml(result, out, name, plant.spec.map))
     else:
         render.emit_json(out) if args.json else render.print_identification(result, out, name)
     return 0
+
+
+def _probe_identified(plant, design, result) -> str | None:
+    """Run's probe (:func:`..sim.fmuplant.check_design_model`) on the identified model in the
+    scenario's place: why run would refuse it, or None. identify and run then agree."""
+    from ..sim.fmuplant import check_design_model
+    from ..sim.plant import PlantError
+
+    try:
+        check_design_model(plant, design.with_(A=result.A, B=result.B, offset=result.offset), measured=False)
+    except PlantError as exc:
+        return str(exc).split(". Identify the model", 1)[0]
+    return None
 
 
 def cmd_inspect(args) -> int:

@@ -87,7 +87,7 @@ MEANING: dict[str, dict[str, str]] = {
         "fmi_version": "FMI version a model folder or built-in model is built for (2 or 3); a .fmu says its own",
         "step_timeout": "seconds of wall time one communication step may take before the plant counts as hung",
         "validation": "FMPy's validation problems: \"error\" refuses the FMU, \"warn\" says them and runs it",
-        "model_tolerance": "largest relative mismatch of [model] and the plant over a probe period",
+        "model_tolerance": "largest model error of [model] against the plant over a probe period (README: model error)",
         "instances": "\"reset\" reuses one instance (FMI reset), \"fresh\" instantiates for each run, "
         "\"auto\" checks the reset first",
         "interface": "\"co-simulation\", \"model-exchange\" (stepped with CVode) or \"auto\" "

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from onoff_cosim.controller.kalman import standard_deviations
-from onoff_cosim.controller.model import DesignModel
+from onoff_cosim.controller.model import DesignModel, model_error
 from onoff_cosim.plant_fmu import (
     FMUBuildError,
     FMUError,
@@ -489,12 +489,15 @@ def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> N
         )
 
 
-def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
+def check_design_model(plant: FMUPlant, model: DesignModel, *, measured: bool = True) -> None:
     """Compare the plant with ``[model]`` over one probe period each: ON from the mean x(0),
-    and OFF from x(0) one standard deviation away (if the map sets x(0)). A relative
-    mismatch (W-norm of the difference over that of the response) above ``[plant]
-    model_tolerance`` is an error: the controller would plan for another plant. So is a
-    measured output that does not read C x (:func:`_check_measured_map`)."""
+    and OFF from x(0) one standard deviation away (if the map sets x(0)). Each prediction
+    starts from the state the plant reports after its start, so a plant that starts where its
+    FMU starts (``[plant] initial_state = "fixed"``, ``start = "read"``) is probed from there.
+    A :func:`~onoff_cosim.controller.model.model_error` above ``[plant] model_tolerance`` is an
+    error: the controller would plan for another plant (``identify`` runs this same probe on
+    the model it fits, so it refuses what a run would). So is a measured output that does not
+    read C x (:func:`_check_measured_map`; with ``measured``: identify fits A, B, not C)."""
     spec = plant.spec
     starts = [(model.x0, 1)]
     if spec.map.initial_state:
@@ -502,15 +505,18 @@ def check_design_model(plant: FMUPlant, model: DesignModel) -> None:
     worst = 0.0
     for x0, bit in starts:
         plant.start(x0)
+        x = plant.state()
         plant.hold(0, bit, 0.0)
         got = plant.state()
-        want = model.A @ x0 + model.drift(bit)
-        scale = np.sqrt(model.weighted_cost(want - x0)) + np.sqrt(model.weighted_cost(want)) * 1e-12
-        worst = max(worst, float(np.sqrt(model.weighted_cost(got - want)) / max(scale, 1e-300)))
-        _check_measured_map(plant, model, got)
+        want = model.A @ x + model.drift(bit)
+        worst = max(worst, float(model_error(got - want, want - x, model.W, model.B, model.levels)))
+        if measured:
+            _check_measured_map(plant, model, got)
     if worst > spec.model_tolerance:
         raise PlantError(
-            f"[model] does not fit the plant: over one probe period the FMU and A, B differ by {worst:.3g} "
-            f"relative (W-norm), more than [plant] model_tolerance = {spec.model_tolerance:g}. Identify the "
-            "model from the FMU (onoff-cosim identify SCENARIO) or check [plant.map] state."
+            f"[model] does not fit the plant: over one probe period the FMU and [model] differ by {worst:.3g} "
+            f"relative (W-norm, the model error of identify), more than [plant] model_tolerance = "
+            f"{spec.model_tolerance:g}. "
+            "Identify the model from the FMU (onoff-cosim identify SCENARIO --toml, and put its [model] in the "
+            "scenario: identify checks its model with this same probe), or check [plant.map] state."
         )

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from onoff_cosim.controller.model import model_error
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
 from ..config.scenario import PlantMap, PlantSpec
@@ -25,10 +26,11 @@ class Identification:
     r"""Least-squares fit of the affine :math:`x(k+1) = A x(k) + B u(k) + d` to sampled FMU
     responses around the operating point ``around``.
 
-    ``fit_error`` is :math:`\|X_+ - [A\,B\,d][X; U; 1]\|_F / \|X_+ - x_\mathrm{op}\|_F` over
-    all samples: the residual against the motion about the operating point (zero to rounding
-    for an affine plant whose mapped outputs are its full state; around 0 the relative error
-    of the response itself). ``offset`` is d: zero to rounding for a linear plant.
+    ``fit_error`` is the root mean square over all samples of the one-period residual's
+    :func:`~onoff_cosim.controller.model.model_error` (its W-norm relative to the model's motion
+    over the period, the measure a run's probe applies; W the scenario's, else the identity): zero
+    to rounding for an affine plant whose mapped outputs are its full state. ``offset`` is d:
+    zero to rounding for a linear plant.
     """
 
     A: np.ndarray
@@ -68,6 +70,7 @@ def identify(
     seed: int = 0,
     state_scale=None,
     around=None,
+    W=None,
 ) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period (and, where the
     map has initial-state parameters, initial states at ``around``, the operating point,
@@ -104,14 +107,14 @@ def identify(
             U.append([levels[bit]])
             Xn.append(xn)
             x = xn
-    return _fit(np.array(X), np.array(U), np.array(Xn), plant, centre)
+    return _fit(np.array(X), np.array(U), np.array(Xn), plant, centre, W)
 
 
 #: Above this condition number of the scaled regressors the fit is refused as degenerate.
 MAX_CONDITION = 1e8
 
 
-def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray) -> Identification:
+def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray, W=None) -> Identification:
     """Least squares for [A B d], refused when the data cannot determine it: collinear or
     constant states, or a command with no visible effect (B at the level of rounding). The
     regressors are taken about the operating point (x - x_op), which keeps them well scaled
@@ -132,11 +135,13 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray
     theta, *_ = np.linalg.lstsq(Z / col, Xn, rcond=None)
     ABc = (theta / col[:, None]).T  # x+ = A (x - x_op) + B u + c
     resid = Xn - Z @ ABc.T
-    fit = float(np.linalg.norm(resid) / max(np.linalg.norm(Xn - around), 1e-300))
     A, B, c = ABc[:, :n], ABc[:, n : n + 1], ABc[:, n + 1]
     effect = np.abs(B * (U.max() - U.min())).max(initial=0.0)
     if effect <= 1e-9 * max(np.abs(Xn - around).max(initial=0.0), 1e-300):
         raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
+    W = np.eye(n) if W is None else np.asarray(W, dtype=float)
+    motion = (Xn - resid) - X  # the model's own motion over each period
+    fit = float(np.sqrt(np.mean(model_error(resid, motion, W, B, plant.mapped.levels) ** 2)))
     offset = c - A @ around
     offset[np.abs(offset) <= 1e-12 * max(np.abs(Xn).max(initial=0.0), 1e-300)] = 0.0  # rounding, not an offset
     return Identification(

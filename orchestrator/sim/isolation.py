@@ -28,7 +28,7 @@ from onoff_cosim.plant_fmu import FMUError, FMUStepError, release_unpacked, unpa
 
 from ..config.limits import format_bytes
 from ..errors import UserError
-from .fmuplant import FMUPlant, MappedFMU
+from .fmuplant import FMUPlant, MappedFMU, check_design_model
 from .plant import Counters, Period, PlantError
 
 __all__ = [
@@ -427,3 +427,22 @@ class _ReadingPlant(FMUPlant):
 
     def hold(self, k, bit, w, *, trace=False):
         return super().hold(k, bit, w, trace=trace), self.state(), self.measured()
+
+
+def probe_design_model(mapped: MappedFMU, model) -> None:
+    """The probe of a run (:func:`.fmuplant.check_design_model`), in a child process of its
+    own, before any planning: a model that does not fit is refused in a second, not after the
+    planning (which can take minutes). A plant that fails while probed is a :class:`RunFailed`
+    (exit 3)."""
+    from ..errors import RunFailed
+
+    try:
+        plant = IsolatedPlant(mapped)
+    except FMUStepError as exc:
+        raise RunFailed(f"{mapped.name} failed while it was loaded and probed: {exc}") from None
+    try:
+        check_design_model(plant, model)
+    except FMUStepError as exc:
+        raise RunFailed(f"{mapped.name} failed while it was probed (one control period from x(0)): {exc}") from None
+    finally:
+        plant.close()

@@ -340,16 +340,23 @@ def test_viewer_arguments_are_rerun_script_arguments():
 
 
 def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
-    """A one-state fit of the two-state leg leaves 9 % of the response unexplained: exit 2
-    with the error and what to check, not a model that `run` then refuses (issue 18)."""
+    """A one-state fit of the two-state leg cannot predict a period's motion of the angle (the
+    unseen rate moves it by 9.8e-5 omega a period, the command by 2.5e-3 rad): its model error
+    is many times the motion (exit 2 with the error and what to check, not a model that `run`
+    then refuses, issue 18)."""
+    import re
+
     from onoff_cosim.plant_fmu import builtin_source_dir
 
     leg = str(builtin_source_dir("PiezoLeg"))
     code, out, err = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json")
     assert code == 2 and out == ""
-    assert "relative error of 0.09" in err and "--max-fit-error 0.01" in err and "(theta)" in err
-    code, out, _ = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", "0.2")
-    assert code == 0 and 0.05 < json.loads(out)["fit_error"] < 0.2
+    assert "--max-fit-error 0.01" in err and "(theta)" in err
+    error = float(re.search(r"relative error of ([0-9.e+-]+)", err).group(1))
+    assert error > 1
+    limit = str(2 * error)
+    code, out, _ = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", limit)
+    assert code == 0 and json.loads(out)["fit_error"] == pytest.approx(error, rel=1e-2)
 
 
 def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_path, capsys):

@@ -1,0 +1,112 @@
+"""One measure of model error for identify and a run's probe (issue 31, item 1): a model
+identify accepts is one run accepts, whether the plant starts at an equilibrium, where its
+FMU starts ([plant] initial_state = "fixed"), or anywhere; the probe runs before planning."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from onoff_cosim.controller.model import MOTION_FLOOR, model_error
+from onoff_cosim.orchestrator.cli.main import main
+
+# The leg's design model (DESIGN.md), and its ON equilibrium x = (I - A)^-1 B 20.
+A = np.array([[0.984, 9.795e-5], [-270.343, 0.955]])
+B = np.array([[1.273e-4], [2.527]])
+W = np.diag([5.3e4, 1.0])
+ON_EQUILIBRIUM = np.linalg.solve(np.eye(2) - A, B[:, 0] * 20.0)
+
+#: The leg with its own fixed dynamics (fault 0: none); the built-in leg takes [model]'s.
+FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
+OFF_MODEL = f'[model]\nA = [[0.984, 9.795e-5], [-250.0, 0.955]]\n[plant]\nfmu = "{FAULTY}"\n'
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_the_model_error_by_hand():
+    """||e||_W over ||motion||_W, or over a tenth of one period's input effect where the
+    state barely moves (sqrt(5.3e4 (20 * 1.273e-4)^2 + (20 * 2.527)^2) = 50.57)."""
+    delta = float(np.sqrt(W[0, 0] * (20 * 1.273e-4) ** 2 + (20 * 2.527) ** 2))
+    e = np.array([0.0, 0.3])
+    assert model_error(e, np.array([0.0, 60.0]), W, B, (0.0, 20.0)) == pytest.approx(0.3 / 60.0, rel=1e-12)
+    at_rest = model_error(e, np.zeros(2), W, B, (0.0, 20.0))
+    assert at_rest == pytest.approx(0.3 / (MOTION_FLOOR * delta), rel=1e-12)
+    batch = model_error(np.array([e, 2 * e]), np.zeros((2, 2)), W, B, (0.0, 20.0))
+    np.testing.assert_allclose(batch, [at_rest, 2 * at_rest], rtol=1e-12)
+
+
+def _scenario(tmp_path, body: str, name: str = "s") -> str:
+    path = tmp_path / f"{name}.toml"
+    path.write_text('[scenario]\nextends = "paper-smsu"\n' + body)
+    return str(path)
+
+
+def test_a_start_at_the_on_equilibrium_is_probed_and_identified_alike(tmp_path, capsys):
+    """x(0) at the ON equilibrium: over the probe's ON period the leg does not move, which the
+    old relative measure divided by (2.54 for the 20-sim spring, 0.0119 here): identify fits it
+    (error ~1e-15), run accepts its own model, and both accept the identified one."""
+    x0 = ", ".join(repr(float(v)) for v in ON_EQUILIBRIUM)
+    path = _scenario(tmp_path, f"[noise]\nx0 = [{x0}]\n", "eq")
+    code, out, err = _run(capsys, "identify", path, "--json")
+    assert code == 0, err
+    fitted = json.loads(out)
+    assert fitted["fit_error"] < 1e-9
+    np.testing.assert_allclose(fitted["A"], A, rtol=1e-9, atol=1e-12)
+    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "eq.rrd"))
+    assert code == 0, err
+
+
+def test_a_model_off_by_a_little_is_refused_by_run_and_identify_fits_the_right_one(tmp_path, capsys):
+    """[model] A21 = -250 where the Faulty leg has -270.343: from x(0) + one deviation (0.01, 10) it misses
+    omega by 20.3 x 0.01 = 0.203 rad/s in a period whose motion is 3.2 rad/s, under the floor
+    of 5.06 (a tenth of the input's 50.6): 0.203 / 5.06 = 4.0 %, refused; identify's model runs."""
+    path = _scenario(tmp_path, OFF_MODEL, "off")
+    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "off.rrd"))
+    assert code == 2 and "differ by 0.0402 relative" in err, err
+    code, out, err = _run(capsys, "identify", path, "--json")
+    assert code == 0, err
+    fitted = json.loads(out)
+    model = f'[model]\nA = {fitted["A"]}\nB = {[b[0] for b in fitted["B"]]}\n[plant]\nfmu = "{FAULTY}"\n'
+    identified = _scenario(tmp_path, model, "fixed-up")
+    code, _, err = _run(capsys, "run", identified, "--rrd", str(tmp_path / "ok.rrd"))
+    assert code == 0, err
+
+
+def test_a_plant_that_starts_where_its_fmu_starts_is_probed_from_there(tmp_path, capsys):
+    """[plant] initial_state = "fixed" with x0 = (0.05, 0) in [noise]: the leg starts at rest,
+    not at 0.05 rad. The probe predicts from the state it reads (0, 0), so the model fits (the
+    old probe predicted from x0 and refused: Dymola's Drivetrain read 5.7)."""
+    from onoff_cosim.plant_fmu import builtin_fmu
+
+    body = (
+        "[noise]\nx0 = [0.05, 0.0]\n"
+        f'[plant]\nfmu = "{builtin_fmu("PiezoLeg")}"\ninitial_state = "fixed"\n'
+        '[plant.map]\ncommand = "u"\nmeasured = "theta"\nstate = ["theta", "omega"]\ndisturbance = "w"\n'
+    )
+    path = _scenario(tmp_path, body, "fixed")
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "f.rrd"), "--json")
+    assert code == 0, err
+    assert json.loads(out)["error"] is None
+
+
+def test_the_probe_comes_before_the_planning(tmp_path, capsys, monkeypatch):
+    """A model that does not fit is refused before any planning (one refusal had come after
+    134 s of it): the planner is made to fail, and the probe's message is what the user sees."""
+    import onoff_cosim.orchestrator.config.plans as plans
+
+    def planning(*_args, **_kwargs):
+        raise AssertionError("planned before the probe")
+
+    monkeypatch.setattr(plans, "plan", planning)
+    path = _scenario(tmp_path, OFF_MODEL, "early")
+    for command in (["run", path, "--rrd", str(tmp_path / "e.rrd"), "--replan"],
+                    ["montecarlo", path, "--samples", "4", "--replan", "--out", str(tmp_path / "mc")]):  # fmt: skip
+        code, _, err = _run(capsys, *command)
+        assert code == 2 and "[model] does not fit the plant" in err and "planned before" not in err, err
