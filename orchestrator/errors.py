@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["RunFailed", "UserError"]
+__all__ = ["ControllerFailed", "RunFailed", "UserError"]
 
 
 class UserError(RuntimeError):
@@ -12,3 +12,7 @@ class UserError(RuntimeError):
 class RunFailed(RuntimeError):
     """The plant failed during a run: an FMI error, a non-finite output, a crash or a
     timeout (exit status 3). What completed before it is kept."""
+
+
+class ControllerFailed(RunFailed):
+    """The controller FMU in the loop (``--controller``) failed, not the plant (exit status 3)."""

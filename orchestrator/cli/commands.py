@@ -11,9 +11,10 @@ from pathlib import Path
 
 from onoff_cosim.controller.kalman import standard_deviations
 from onoff_cosim.controller.model import ModelError
+from onoff_cosim.plant_fmu import FMUStepError
 
 from ..config.scenario import PlantSpec, load_scenario
-from ..errors import UserError
+from ..errors import RunFailed, UserError
 from ..notes import warn
 from . import render
 
@@ -640,7 +641,8 @@ def _identify_plant(args):
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)
-    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
+    # a fit needs no noise: a map without a disturbance input or x(0) parameters is identified
+    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act, noise=False)
     # identify fits to the state read back after each start, so an FMU that does not start
     # exactly where it is told can still be identified
     plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
@@ -685,9 +687,16 @@ def cmd_identify(args) -> int:
     limit = args.max_fit_error or tolerance or PlantSpec.model_tolerance
     try:
         around = _around(args.around, x0, len(plant.spec.map.state))
+        if args.around is not None and not plant.spec.map.initial_state:
+            warn(
+                f"identify {name}: --around without [plant.map] initial_state cannot move the plant to "
+                "the operating point: the runs start where the FMU starts, and the fit is only taken about it"
+            )
         W = None if design is None else design.W
         result = identify(plant, seed=args.seed, state_scale=scale, around=around, W=W)
         refused = None if design is None else _probe_identified(plant, design, result)
+    except FMUStepError as exc:  # the plant failed (exit 3), not the user's input
+        raise RunFailed(f"{name} failed while it was identified: {exc}") from None
     finally:
         plant.close()
     point = ", ".join(f"{v:g}" for v in result.around)

@@ -14,7 +14,7 @@ from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builti
 
 from ..config.scenario import BUILTIN_SCENARIOS, ScenarioError
 from ..config.tables import FieldError
-from ..errors import RunFailed, UserError
+from ..errors import ControllerFailed, RunFailed, UserError
 from ..notes import error, info
 from . import commands as cmd
 
@@ -373,6 +373,9 @@ def main(argv=None) -> int:
         previous = None
     try:
         return args.func(args)
+    except ControllerFailed as exc:
+        error(str(exc))
+        return cmd.EXIT_RUN_FAILED
     except RunFailed as exc:
         error(f"the plant failed: {exc}")
         return cmd.EXIT_RUN_FAILED

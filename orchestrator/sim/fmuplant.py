@@ -108,6 +108,7 @@ def map_fmu(
     levels=None,
     C_act: float | None = None,
     notes: bool = True,
+    noise: bool = True,
 ) -> MappedFMU:
     """Check the FMU a ``[plant]`` table names (FMI version, interface, each mapped variable's
     presence, causality and type, FMPy's validation; every problem in one error) and work
@@ -115,7 +116,8 @@ def map_fmu(
     (identifying a bare FMU), ``Ts`` and ``levels`` give the control period and the levels.
     Parameters named in the model folder's ``plant.toml`` ``[design]`` follow from ``model``.
     With ``notes``, what the map leaves out of the scenario's noise is said on stderr
-    (:func:`_dropped_noise`), and FMPy's validation problems under ``validation = "warn"``."""
+    (:func:`_dropped_noise`), and FMPy's validation problems under ``validation = "warn"``;
+    ``noise=False`` (identify: a fit needs no noise) leaves the noise unchecked."""
     levels = tuple(levels) if levels is not None else model.levels
     Ts = float(Ts) if Ts is not None else model.Ts
     substeps = max(1, round(Ts / spec.step))
@@ -131,7 +133,7 @@ def map_fmu(
     except FMUError as exc:
         raise PlantError(str(exc)) from None
     _check(spec, info, notes=notes)
-    for message in _dropped_noise(spec, model) if model is not None else ():
+    for message in _dropped_noise(spec, model) if model is not None and noise else ():
         if notes:
             warn(message)
     identity = {
@@ -407,7 +409,10 @@ class FMUPlant:
         read = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.state, got, strict=True))
         raise PlantError(
             f"{self.info.path.name}: the FMU did not start where it was told: set {set_} ([plant.map] "
-            f"initial_state), read {read} ([plant.map] state) after initialisation"
+            f"initial_state), read {read} ([plant.map] state) after initialisation. If the FMU ignores "
+            'those parameters, let it start where it starts: [plant] initial_state = "fixed" (x(0) draws '
+            'dropped, said), or [plant] start = "read" (x(0) taken from the FMU); either without '
+            "[plant.map] initial_state"
         )
 
     def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:

@@ -24,7 +24,7 @@ from onoff_cosim.controller.switching import switch_ons
 from onoff_cosim.plant_fmu import FMUStepError
 
 from ..config.scenario import Scenario
-from ..errors import RunFailed, UserError
+from ..errors import ControllerFailed, RunFailed, UserError
 from .fmuplant import FMUPlant, MappedFMU, check_design_model, map_fmu
 from .isolation import ChildFailure, FMUChild, step_error
 from .loop import LoopOutcome, run_closed_loop
@@ -352,7 +352,7 @@ class _IsolatedLoop:
             why = exc.why if isinstance(exc, ChildFailure) else str(exc)
             if self._phase.value:
                 name = Path(controller_fmu).name
-                raise RunFailed(f"the controller FMU {name} failed while it was loaded: {why}") from None
+                raise ControllerFailed(f"the controller FMU {name} failed while it was loaded: {why}") from None
             raise RunFailed(
                 f"{mapped.name} failed before the run, while it was loaded and probed (a reset check and one "
                 f"control period from x(0)): {why}"

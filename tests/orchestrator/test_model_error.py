@@ -110,3 +110,41 @@ def test_the_probe_comes_before_the_planning(tmp_path, capsys, monkeypatch):
                     ["montecarlo", path, "--samples", "4", "--replan", "--out", str(tmp_path / "mc")]):  # fmt: skip
         code, _, err = _run(capsys, *command)
         assert code == 2 and "[model] does not fit the plant" in err and "planned before" not in err, err
+
+
+def test_identify_needs_no_noise_map(tmp_path, capsys):
+    """A map without a disturbance input or x(0) parameters: run refuses it (the noise would not
+    reach the plant) unless the scenario says so; identify fits it (a fit needs no noise)."""
+    from onoff_cosim.plant_fmu import builtin_fmu
+
+    body = (
+        f'[plant]\nfmu = "{builtin_fmu("PiezoLeg")}"\n'
+        '[plant.map]\ncommand = "u"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
+    )
+    path = _scenario(tmp_path, body, "quiet")
+    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "q.rrd"))
+    assert code == 2 and "names no disturbance input" in err
+    code, out, err = _run(capsys, "identify", path, "--around", "0.01,0", "--json")
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(out)["A"], A, rtol=1e-9, atol=1e-12)
+    assert "--around without [plant.map] initial_state cannot move the plant" in err
+
+
+def test_an_fmu_that_aborts_in_identify_is_a_plant_failure(tmp_path, capsys):
+    """abort() at t = 1 ms of identify's first run: exit 3 (the plant failed), as in a run."""
+    path = _scenario(tmp_path, f'[plant]\nfmu = "{FAULTY}"\n[plant.parameters]\nfault = 3\nfault_time = 1e-3\n', "ab")
+    code, _, err = _run(capsys, "identify", path, "--json")
+    assert code == 3, err
+    assert "the plant failed: ab failed while it was identified" in err and "SIGABRT" in err
+
+
+def test_an_fmu_that_ignores_its_start_parameters_is_told_the_ways_out(tmp_path, capsys):
+    """Mapped x(0) parameters the FMU does not take (fault_time and fault_above here): the
+    refusal names initial_state = "fixed" and start = "read"."""
+    body = (
+        "[noise]\nx0 = [0.02, 0.0]\n"
+        f'[plant]\nfmu = "{FAULTY}"\n[plant.map]\ninitial_state = ["fault_time", "fault_above"]\n'
+    )
+    code, _, err = _run(capsys, "run", _scenario(tmp_path, body, "ign"), "--rrd", str(tmp_path / "i.rrd"))
+    assert code == 2 and "the FMU did not start where it was told" in err
+    assert '[plant] initial_state = "fixed"' in err and '[plant] start = "read"' in err
