@@ -283,7 +283,8 @@ def cmd_run(args) -> int:
     if result.error:
         at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
         render.info(
-            f"onoff-cosim: error: the {result.failed or 'plant'} failed at step {result.error_step}{at}: {result.error}\n"
+            f"onoff-cosim: error: the {result.failed or 'plant'} failed at step {result.error_step}{at}: "
+            f"{result.error}\n"
             f"what ran until then is in {rrd}"
         )
         return EXIT_RUN_FAILED
