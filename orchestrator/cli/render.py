@@ -229,8 +229,9 @@ def print_energy(res: dict) -> None:
 
 def model_toml(result, out: dict, name: str, plant_map) -> str:
     """A ``[model]`` table of an identification, to paste into a scenario: Ts, A, B, the offset
-    where there is one, and C picking the measured outputs among the states where they are
-    states (else a comment to fill it in); the fit in a comment above."""
+    where there is one, and C: the rows picking the measured outputs among the states where they
+    are states, else the C fitted from the samples (its fit and any output offset said in a
+    comment); the fit in a comment above."""
     states = list(plant_map.state)
     lines = [
         f"# identified from {name} at Ts = {result.Ts:g} s: {result.samples} samples, states {', '.join(states)},",
@@ -242,11 +243,15 @@ def model_toml(result, out: dict, name: str, plant_map) -> str:
     ]
     if result.offset.any():
         lines.append(f"offset = {_toml_vector(result.offset)}")
-    if all(m in states for m in plant_map.measured):
-        rows = [[1.0 if s == m else 0.0 for s in states] for m in plant_map.measured]
-        lines.append(f"C = {_toml_matrix(rows)}")
-    else:
-        lines.append(f"# C = ...: the measured outputs ({', '.join(plant_map.measured)}) are not among the states")
+    measured = ", ".join(plant_map.measured)
+    if not all(m in states for m in plant_map.measured):
+        lines.insert(
+            2, f"# C fitted: {measured} = C x + d over the samples, relative error {result.output_fit_error:.3g}"
+        )
+        if result.output_offset.any():
+            lines.insert(3, f"# the measured output also has an offset d = {_toml_vector(result.output_offset)}, which "
+                         "[model] cannot hold: subtract it from the sensor, or map an output without one")  # fmt: skip
+    lines.append(f"C = {_toml_matrix(result.C)}")
     return "\n".join(lines)
 
 

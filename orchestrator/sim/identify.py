@@ -41,6 +41,11 @@ class Identification:
     condition: float = float("nan")  # of the scaled regressors [X U 1]; large means barely determined
     offset: np.ndarray | None = None
     around: np.ndarray | None = None
+    # the measured outputs y = C x + output_offset, fitted where they are not mapped states
+    # (else C picks them among the states, exactly); output_fit_error the relative residual
+    C: np.ndarray | None = None
+    output_offset: np.ndarray | None = None
+    output_fit_error: float = 0.0
 
     def to_json(self) -> dict:
         n = self.A.shape[0]
@@ -55,6 +60,9 @@ class Identification:
             "fit_error": self.fit_error,
             "samples": self.samples,
             "condition": self.condition,
+            "C": None if self.C is None else self.C.tolist(),
+            "output_offset": None if self.output_offset is None else self.output_offset.tolist(),
+            "output_fit_error": self.output_fit_error,
         }
 
 
@@ -86,7 +94,7 @@ def identify(
             f"{mapped.name}'s default experiment steps by {default:g} s; identifying with a communication "
             f"step of {mapped.h:g} s (set --step or [plant] step to change it)"
         )
-    X, U, Xn = [], [], []
+    X, U, Xn, Y = [], [], [], []
     n = len(plant.spec.map.state)
     centre = np.zeros(n) if around is None else np.asarray(around, dtype=float)
     quiet = np.zeros(mapped.substeps)  # the disturbance input (if mapped) held at zero
@@ -106,8 +114,33 @@ def identify(
             X.append(x)
             U.append([levels[bit]])
             Xn.append(xn)
+            Y.append(plant.measured())
             x = xn
-    return _fit(np.array(X), np.array(U), np.array(Xn), plant, centre, W)
+    result = _fit(np.array(X), np.array(U), np.array(Xn), plant, centre, W)
+    return _with_outputs(result, np.array(Xn), np.array(Y, dtype=float), plant)
+
+
+def _with_outputs(result: Identification, X: np.ndarray, Y: np.ndarray, plant) -> Identification:
+    """C for the measured outputs ([plant.map] measured): the rows picking them among the
+    states where they are states, else y = C x + d fitted by least squares over the samples
+    (a sensor with a gain, a bias, or another quantity), with its relative residual."""
+    from dataclasses import replace
+
+    states, measured = list(plant.spec.map.state), list(plant.spec.map.measured)
+    if all(m in states for m in measured):
+        C = np.array([[1.0 if s == m else 0.0 for s in states] for m in measured])
+        return replace(result, C=C, output_offset=np.zeros(len(measured)))
+    Z = np.hstack([X, np.ones((len(X), 1))])
+    col = np.abs(Z).max(axis=0)
+    col[col == 0] = 1.0
+    theta, *_ = np.linalg.lstsq(Z / col, Y, rcond=None)
+    Cd = (theta / col[:, None]).T
+    resid = Y - Z @ Cd.T
+    error = float(np.linalg.norm(resid) / max(np.linalg.norm(Y - Y.mean(axis=0)), 1e-300))
+    C, d = Cd[:, :-1], Cd[:, -1]
+    C[np.abs(C) <= 1e-12 * max(np.abs(C).max(initial=0.0), 1e-300)] = 0.0
+    d[np.abs(d) <= 1e-12 * max(np.abs(Y).max(initial=0.0), 1e-300)] = 0.0
+    return replace(result, C=C, output_offset=d, output_fit_error=error)
 
 
 #: Above this condition number of the scaled regressors the fit is refused as degenerate.
@@ -179,11 +212,14 @@ def bare_fmu_plant(
     if not command or not state:
         raise UserError(f"identify {target}: name the command input (--command) and the state outputs (--state)")
     state = (state,) if isinstance(state, str) else tuple(state)
+    # the measured outputs: the folder's own (plant.toml), where its state is the one identified
+    measured = data.map.get("measured") if state == tuple(data.map.get("state") or ()) else None
+    measured = (measured,) if isinstance(measured, str) else tuple(measured or state[:1])
     try:
         spec = PlantSpec(
             fmu=str(path),
             step=step or Ts / 10,
-            map=PlantMap(command=command, measured=state[:1], state=state, initial_state=initial_state),
+            map=PlantMap(command=command, measured=measured, state=state, initial_state=initial_state),
             parameters=dict(parameters or {}),
             inputs=dict(inputs or {}),
             validation=validation,

@@ -148,3 +148,41 @@ def test_an_fmu_that_ignores_its_start_parameters_is_told_the_ways_out(tmp_path,
     code, _, err = _run(capsys, "run", _scenario(tmp_path, body, "ign"), "--rrd", str(tmp_path / "i.rrd"))
     assert code == 2 and "the FMU did not start where it was told" in err
     assert '[plant] initial_state = "fixed"' in err and '[plant] start = "read"' in err
+
+
+@pytest.mark.parametrize(
+    ("measured", "C", "offset"),
+    [("theta_neg", [[-1.0, 0.0]], [0.0]), ("theta_sensor", [[0.5, 0.0]], [0.01]), ("omega", [[0.0, 1.0]], [0.0])],
+    ids=["negated", "gain-and-bias", "second-state"],
+)
+def test_identify_writes_c_from_the_measured_output(tmp_path, capsys, measured, C, offset):
+    """[plant.map] measured is the leg's -theta, a sensor 0.5 theta + 0.01, or omega (the second
+    state): identify's C picks it among the states, or is fitted from the samples with the
+    output offset it has; --toml writes that C, and says an offset [model] cannot hold."""
+    body = f'[plant]\nfmu = "{FAULTY}"\n[plant.map]\nmeasured = "{measured}"\n'
+    path = _scenario(tmp_path, body, measured)
+    code, out, err = _run(capsys, "identify", path, "--json")
+    assert code == 0, err
+    got = json.loads(out)
+    np.testing.assert_allclose(got["C"], C, atol=1e-9)
+    np.testing.assert_allclose(got["output_offset"], offset, atol=1e-9)
+    code, out, err = _run(capsys, "identify", path, "--toml")
+    assert code == 0, err
+    import tomllib
+
+    np.testing.assert_allclose(tomllib.loads(out)["model"]["C"], C, atol=1e-9)
+    assert ("cannot hold" in out) == any(offset)
+
+
+def test_identify_of_a_model_folder_takes_its_measured_output(tmp_path, capsys):
+    """A model folder whose plant.toml measures the second state (omega): identify of the bare
+    folder writes C = [[0, 1]] (it took the first state, whatever plant.toml said)."""
+    import shutil
+
+    folder = tmp_path / "Faulty"
+    shutil.copytree(FAULTY, folder)
+    toml = folder / "plant.toml"
+    toml.write_text(toml.read_text().replace('measured = ["theta"]', 'measured = ["omega"]'))
+    code, out, err = _run(capsys, "identify", str(folder), "--json")
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(out)["C"], [[0.0, 1.0]], atol=0)

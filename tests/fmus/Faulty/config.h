@@ -34,7 +34,8 @@ typedef enum {
     vr_fault_above = 9,
     vr_phi = 10, /* the state itself, as a local with a start value (as tool exports have) */
     vr_dphi = 11,
-    vr_theta_neg = 12 /* an output that is the negated state (as some exports' sign conventions have) */
+    vr_theta_neg = 12, /* an output that is the negated state (as some exports' sign conventions have) */
+    vr_theta_sensor = 13 /* a sensor with a gain and a bias: 0.5 theta + 0.01 */
 } ValueReference;
 
 typedef struct {

@@ -50,6 +50,7 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
     case vr_phi: *value = d->x[0]; return OK;
     case vr_dphi: *value = d->x[1]; return OK;
     case vr_theta_neg: *value = -d->x[0]; return OK;
+    case vr_theta_sensor: *value = 0.5 * d->x[0] + 0.01; return OK;
     default: logError(comp, "getReal: unknown value reference %u.", vr); return Error;
     }
 }

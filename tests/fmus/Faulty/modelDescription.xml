@@ -23,17 +23,20 @@
     <ScalarVariable name="phi" valueReference="10" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="dphi" valueReference="11" causality="local" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="theta_neg" valueReference="12" causality="output" variability="continuous" initial="calculated" description="minus theta (an export whose output is the negated state)"><Real/></ScalarVariable>
+    <ScalarVariable name="theta_sensor" valueReference="13" causality="output" variability="continuous" initial="calculated" description="a sensor with a gain and a bias: 0.5 theta + 0.01"><Real/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="4"/>
       <Unknown index="5"/>
       <Unknown index="13"/>
+      <Unknown index="14"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="4"/>
       <Unknown index="5"/>
       <Unknown index="13"/>
+      <Unknown index="14"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

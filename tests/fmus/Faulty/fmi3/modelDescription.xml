@@ -22,13 +22,16 @@
     <Float64 name="phi" valueReference="10" causality="local" variability="continuous" initial="exact" start="0"/>
     <Float64 name="dphi" valueReference="11" causality="local" variability="continuous" initial="exact" start="0"/>
     <Float64 name="theta_neg" valueReference="12" causality="output" variability="continuous" initial="calculated" description="minus theta (an export whose output is the negated state)"/>
+    <Float64 name="theta_sensor" valueReference="13" causality="output" variability="continuous" initial="calculated" description="a sensor with a gain and a bias: 0.5 theta + 0.01"/>
   </ModelVariables>
   <ModelStructure>
     <Output valueReference="3"/>
     <Output valueReference="4"/>
     <Output valueReference="12"/>
+    <Output valueReference="13"/>
     <InitialUnknown valueReference="3"/>
     <InitialUnknown valueReference="4"/>
     <InitialUnknown valueReference="12"/>
+    <InitialUnknown valueReference="13"/>
   </ModelStructure>
 </fmiModelDescription>
