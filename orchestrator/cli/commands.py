@@ -9,6 +9,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from onoff_cosim.controller.kalman import standard_deviations
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import FMUStepError
@@ -694,7 +696,8 @@ def cmd_identify(args) -> int:
                 "the operating point: the runs start where the FMU starts, and the fit is only taken about it"
             )
         W = None if design is None else design.W
-        result = identify(plant, seed=args.seed, state_scale=scale, around=around, W=W)
+        w_scale = float(np.sqrt(design.Q[0, 0])) if design is not None and design.Q.shape == (1, 1) else None
+        result = identify(plant, seed=args.seed, state_scale=scale, around=around, W=W, w_scale=w_scale)
         refused = None if design is None else _probe_identified(plant, design, result)
     except FMUStepError as exc:  # the plant failed (exit 3), not the user's input
         raise RunFailed(f"{name} failed while it was identified: {exc}") from None
@@ -734,7 +737,10 @@ def _probe_identified(plant, design, result) -> str | None:
     from ..sim.plant import PlantError
 
     try:
-        check_design_model(plant, design.with_(A=result.A, B=result.B, offset=result.offset), measured=False)
+        fitted = {"A": result.A, "B": result.B, "offset": result.offset}
+        if result.Bw is not None:
+            fitted["Bw"] = result.Bw
+        check_design_model(plant, design.with_(**fitted), measured=False)
     except PlantError as exc:
         return str(exc).split(". Identify the model", 1)[0]
     return None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
+
 from ..jsonout import dumps
 from ..notes import (
     format_energy,
@@ -243,6 +245,10 @@ def model_toml(result, out: dict, name: str, plant_map) -> str:
     ]
     if result.offset.any():
         lines.append(f"offset = {_toml_vector(result.offset)}")
+    if result.Bw is None:
+        lines.append("# Bw: no disturbance input is mapped, so how the disturbance enters was not identified")
+    elif not np.allclose(result.Bw, result.B, rtol=1e-6, atol=1e-12 * float(np.abs(result.B).max())):
+        lines.append(f"Bw = {_toml_vector(result.Bw[:, 0])}  # the disturbance input enters otherwise than B")
     measured = ", ".join(plant_map.measured)
     if not all(m in states for m in plant_map.measured):
         lines.insert(

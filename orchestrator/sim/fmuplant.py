@@ -248,6 +248,12 @@ def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
             problem = var.value_problem(value) if var is not None else None
             if problem:
                 problems.append(f"{table} {name} = {value!r}: {name!r} {problem}")
+    if spec.map.disturbance and spec.map.disturbance == spec.map.command:
+        problems.append(
+            f"[plant.map] disturbance = {spec.map.disturbance!r} is also the command: the disturbance write would "
+            "overwrite the command; map the input the disturbance enters by, or none "
+            '([plant] disturbance = "none")'
+        )
     for role, name in (("command", spec.map.command), ("disturbance", spec.map.disturbance)):
         if name and name in spec.inputs:
             problems.append(f"[plant.inputs] {name}: it is the [plant.map] {role}, which the run writes; hold another")
@@ -353,10 +359,11 @@ class FMUPlant:
             return lambda: read()[0]
         return lambda: self.fmu.get(name)
 
-    def check_reset(self, x0) -> bool:
+    def check_reset(self, x0, *, say: bool = True) -> bool:
         """Run one probe period twice with an FMI reset between; if the FMU does not repeat
         itself bit for bit (a broken reset: corrupted or frozen state), instantiate it afresh
-        for every run from now on, and say so once on stderr. Returns whether reset is used.
+        for every run from now on, and say so once on stderr (unless ``say`` is off). Returns
+        whether reset is used.
         Only with ``[plant] instances = "auto"``; ``reset`` and ``fresh`` are taken as given."""
         if self.spec.instances != "auto":
             return not self.fresh_each_run
@@ -368,7 +375,7 @@ class FMUPlant:
         if np.array_equal(outputs[0], outputs[1]):
             return True
         self.fresh_each_run = True
-        note(
+        (note if say else lambda _text: None)(
             f"{self.info.path.name} does not return to its start values after an FMI reset "
             "(a probe run differed); it is instantiated afresh for every run"
         )
@@ -496,7 +503,8 @@ def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> N
 
 def check_design_model(plant: FMUPlant, model: DesignModel, *, measured: bool = True) -> None:
     """Compare the plant with ``[model]`` over one probe period each: ON from the mean x(0),
-    and OFF from x(0) one standard deviation away (if the map sets x(0)). Each prediction
+    OFF from x(0) one standard deviation away (if the map sets x(0)), and ON from x(0) with
+    the disturbance held at one standard deviation, sqrt(Q) (if one is mapped: Bw is probed). Each prediction
     starts from the state the plant reports after its start, so a plant that starts where its
     FMU starts (``[plant] initial_state = "fixed"``, ``start = "read"``) is probed from there.
     A :func:`~onoff_cosim.controller.model.model_error` above ``[plant] model_tolerance`` is an
@@ -504,16 +512,18 @@ def check_design_model(plant: FMUPlant, model: DesignModel, *, measured: bool = 
     the model it fits, so it refuses what a run would). So is a measured output that does not
     read C x (:func:`_check_measured_map`; with ``measured``: identify fits A, B, not C)."""
     spec = plant.spec
-    starts = [(model.x0, 1)]
+    starts = [(model.x0, 1, 0.0)]
     if spec.map.initial_state:
-        starts.append((model.x0 + standard_deviations(model.P0), 0))
+        starts.append((model.x0 + standard_deviations(model.P0), 0, 0.0))
+    if spec.map.disturbance and model.Q.shape == (1, 1) and model.Q[0, 0] > 0:  # how w enters: Bw
+        starts.append((model.x0, 1, float(np.sqrt(model.Q[0, 0]))))
     worst = 0.0
-    for x0, bit in starts:
+    for x0, bit, w in starts:
         plant.start(x0)
         x = plant.state()
-        plant.hold(0, bit, 0.0)
+        plant.hold(0, bit, w)
         got = plant.state()
-        want = model.A @ x + model.drift(bit)
+        want = model.A @ x + model.drift(bit) + model.Bw[:, 0] * w
         worst = max(worst, float(model_error(got - want, want - x, model.W, model.B, model.levels)))
         if measured:
             _check_measured_map(plant, model, got)

@@ -41,6 +41,8 @@ class Identification:
     condition: float = float("nan")  # of the scaled regressors [X U 1]; large means barely determined
     offset: np.ndarray | None = None
     around: np.ndarray | None = None
+    # how the mapped disturbance input enters, x+ = ... + Bw w (None: no disturbance mapped)
+    Bw: np.ndarray | None = None
     # the measured outputs y = C x + output_offset, fitted where they are not mapped states
     # (else C picks them among the states, exactly); output_fit_error the relative residual
     C: np.ndarray | None = None
@@ -60,6 +62,7 @@ class Identification:
             "fit_error": self.fit_error,
             "samples": self.samples,
             "condition": self.condition,
+            "Bw": None if self.Bw is None else self.Bw.tolist(),
             "C": None if self.C is None else self.C.tolist(),
             "output_offset": None if self.output_offset is None else self.output_offset.tolist(),
             "output_fit_error": self.output_fit_error,
@@ -79,13 +82,17 @@ def identify(
     state_scale=None,
     around=None,
     W=None,
+    w_scale: float | None = None,
 ) -> Identification:
     """Excite the FMU with random ON/OFF commands held over each period (and, where the
     map has initial-state parameters, initial states at ``around``, the operating point,
     then random ones about it), sample the mapped state outputs at every period, and fit
-    (A, B, offset) by least squares. The disturbance input (if mapped) is held at zero.
-    B is per unit of the input levels (volts)."""
+    (A, B, offset) by least squares. The disturbance input (if mapped) is excited too, held
+    over each period at a draw of N(0, ``w_scale``^2) (the scenario's sqrt(Q); default a
+    tenth of the level span), from a generator of its own, so that Bw is fitted beside B.
+    B is per unit of the input levels (volts), Bw per unit of the disturbance."""
     rng = np.random.default_rng(seed)
+    w_rng = np.random.default_rng([seed, 1])  # the disturbance's draws leave the commands' as they were
     mapped = plant.mapped
     levels = mapped.levels
     default = mapped.info.default_step
@@ -94,10 +101,11 @@ def identify(
             f"{mapped.name}'s default experiment steps by {default:g} s; identifying with a communication "
             f"step of {mapped.h:g} s (set --step or [plant] step to change it)"
         )
-    X, U, Xn, Y = [], [], [], []
+    X, U, Xn, Y, D = [], [], [], [], []
     n = len(plant.spec.map.state)
     centre = np.zeros(n) if around is None else np.asarray(around, dtype=float)
-    quiet = np.zeros(mapped.substeps)  # the disturbance input (if mapped) held at zero
+    excite = bool(plant.spec.map.disturbance)
+    spread = (w_scale if w_scale else 0.1 * abs(levels[1] - levels[0])) if excite else 0.0
     # Without a given scale, later runs start from random states the size of half the
     # response (about the operating point) that the first run reached.
     scale = None if state_scale is None else np.asarray(state_scale, dtype=float)
@@ -109,14 +117,16 @@ def identify(
         x = plant.state()
         for k in range(periods):
             bit = int(rng.integers(0, 2))
-            plant.hold(k, bit, quiet)
+            w = float(w_rng.normal()) * spread
+            plant.hold(k, bit, np.full(mapped.substeps, w))
             xn = plant.state()
             X.append(x)
             U.append([levels[bit]])
+            D.append([w])
             Xn.append(xn)
             Y.append(plant.measured())
             x = xn
-    result = _fit(np.array(X), np.array(U), np.array(Xn), plant, centre, W)
+    result = _fit(np.array(X), np.array(U), np.array(Xn), plant, centre, W, np.array(D) if excite else None)
     return _with_outputs(result, np.array(Xn), np.array(Y, dtype=float), plant)
 
 
@@ -147,13 +157,13 @@ def _with_outputs(result: Identification, X: np.ndarray, Y: np.ndarray, plant) -
 MAX_CONDITION = 1e8
 
 
-def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray, W=None) -> Identification:
+def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray, W=None, D=None) -> Identification:
     """Least squares for [A B d], refused when the data cannot determine it: collinear or
     constant states, or a command with no visible effect (B at the level of rounding). The
     regressors are taken about the operating point (x - x_op), which keeps them well scaled
     far from 0; d is then recovered for x itself."""
     n = X.shape[1]
-    Z = np.hstack([X - around, U, np.ones((len(X), 1))])
+    Z = np.hstack([X - around, U, *(() if D is None else (D,)), np.ones((len(X), 1))])
     # Scale columns so that states of very different size (rad vs rad/s) fit equally well.
     col = np.abs(Z).max(axis=0)
     col[col == 0] = 1.0
@@ -168,7 +178,8 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray
     theta, *_ = np.linalg.lstsq(Z / col, Xn, rcond=None)
     ABc = (theta / col[:, None]).T  # x+ = A (x - x_op) + B u + c
     resid = Xn - Z @ ABc.T
-    A, B, c = ABc[:, :n], ABc[:, n : n + 1], ABc[:, n + 1]
+    A, B, c = ABc[:, :n], ABc[:, n : n + 1], ABc[:, -1]
+    Bw = None if D is None else ABc[:, n + 1 : n + 2]
     effect = np.abs(B * (U.max() - U.min())).max(initial=0.0)
     if effect <= 1e-9 * max(np.abs(Xn - around).max(initial=0.0), 1e-300):
         raise UserError(f"identify: the command has no visible effect on the states ({names}): B is zero to rounding")
@@ -178,7 +189,15 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray
     offset = c - A @ around
     offset[np.abs(offset) <= 1e-12 * max(np.abs(Xn).max(initial=0.0), 1e-300)] = 0.0  # rounding, not an offset
     return Identification(
-        A=A, B=B, Ts=plant.mapped.Ts, fit_error=fit, samples=len(X), condition=condition, offset=offset, around=around
+        A=A,
+        B=B,
+        Ts=plant.mapped.Ts,
+        fit_error=fit,
+        samples=len(X),
+        condition=condition,
+        offset=offset,
+        around=around,
+        Bw=Bw,
     )
 
 
@@ -213,13 +232,17 @@ def bare_fmu_plant(
         raise UserError(f"identify {target}: name the command input (--command) and the state outputs (--state)")
     state = (state,) if isinstance(state, str) else tuple(state)
     # the measured outputs: the folder's own (plant.toml), where its state is the one identified
-    measured = data.map.get("measured") if state == tuple(data.map.get("state") or ()) else None
+    own = state == tuple(data.map.get("state") or ())
+    measured = data.map.get("measured") if own else None
     measured = (measured,) if isinstance(measured, str) else tuple(measured or state[:1])
+    disturbance = data.map.get("disturbance") if own else None  # excited, so that Bw is fitted
     try:
         spec = PlantSpec(
             fmu=str(path),
             step=step or Ts / 10,
-            map=PlantMap(command=command, measured=measured, state=state, initial_state=initial_state),
+            map=PlantMap(
+                command=command, measured=measured, state=state, initial_state=initial_state, disturbance=disturbance
+            ),
             parameters=dict(parameters or {}),
             inputs=dict(inputs or {}),
             validation=validation,

@@ -179,6 +179,7 @@ class Child:
         self._conn, child = mp.Pipe()
         self._status = None  # the wait status, once the child has ended and been reaped
         self._busy = False  # a request is out and its answer not yet in
+
         def serve() -> None:  # in the child: its copy of the parent's end closed, so a dead parent reads as EOF
             self._conn.close()
             _serve(child, factory, self._progress, memory_limit)
@@ -360,7 +361,9 @@ class IsolatedPlant:
 
     kind = "fmu"
 
-    def __init__(self, mapped: MappedFMU, *, step_timeout: float | None = None):
+    def __init__(self, mapped: MappedFMU, *, step_timeout: float | None = None, notes: bool = True):
+        """``notes=False``: the FMU's notes (state nominals taken as 1, say) are kept to the
+        child, for a probe whose run, next, says them."""
         self.mapped, self.spec, self.info, self.identity = mapped, mapped.spec, mapped.info, mapped.identity
         self.messages: list[str] = []
         self._state = self._measured = None
@@ -368,8 +371,10 @@ class IsolatedPlant:
 
         def make(unzipdir, heartbeat, _send_event):
             plant = _ReadingPlant(mapped, unzipdir=unzipdir)
+            if not notes and hasattr(plant.fmu, "on_note"):
+                plant.fmu.on_note = None
             plant.heartbeat = heartbeat
-            FMUPlant.check_reset(plant, np.zeros(len(mapped.spec.map.state)))
+            FMUPlant.check_reset(plant, np.zeros(len(mapped.spec.map.state)), say=notes)
             return plant
 
         try:
@@ -437,12 +442,13 @@ def probe_design_model(mapped: MappedFMU, model) -> None:
     from ..errors import RunFailed
 
     try:
-        plant = IsolatedPlant(mapped)
+        plant = IsolatedPlant(mapped, notes=False)  # the run's own plant says its notes
     except FMUStepError as exc:
-        raise RunFailed(f"{mapped.name} failed while it was loaded and probed: {exc}") from None
+        raise RunFailed(f"{mapped.name} failed before the run, while it was loaded and probed: {exc}") from None
     try:
         check_design_model(plant, model)
     except FMUStepError as exc:
-        raise RunFailed(f"{mapped.name} failed while it was probed (one control period from x(0)): {exc}") from None
+        why = f"{mapped.name} failed before the run, while it was loaded and probed (one control period from x(0))"
+        raise RunFailed(f"{why}: {exc}") from None
     finally:
         plant.close()

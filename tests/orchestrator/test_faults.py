@@ -390,7 +390,7 @@ def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances)
     broken, good = load_scenario(path), load_scenario("paper-smsu")
     p = scenario_plan(good)
     if instances == "reset":
-        with pytest.raises(PlantError, match="over one probe period the FMU and \\[model\\] differ by 0.625 relative"):
+        with pytest.raises(PlantError, match="over one probe period the FMU and \\[model\\] differ by 1 relative"):
             CoSimulation(broken, p)
         return
     with CoSimulation(broken, p) as b, CoSimulation(good, p) as g:

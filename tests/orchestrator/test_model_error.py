@@ -186,3 +186,46 @@ def test_identify_of_a_model_folder_takes_its_measured_output(tmp_path, capsys):
     code, out, err = _run(capsys, "identify", str(folder), "--json")
     assert code == 0, err
     np.testing.assert_allclose(json.loads(out)["C"], [[0.0, 1.0]], atol=0)
+
+
+def test_identify_fits_how_the_disturbance_enters(tmp_path, capsys):
+    """The room's outside temperature mapped as the disturbance: it enters through the wall, so
+    Bw is the T_out column of the exact step (Van Loan), not B; --toml writes it."""
+    from scipy.linalg import expm
+
+    room = Path(__file__).resolve().parents[1] / "fmus" / "Room"
+    Ac = np.array([[-1 / 600, 1 / 600], [1 / 1800, -1 / 1800 - 1 / 3600]])
+    Bc = np.array([[0.01, 0.0], [0.0, 1 / 3600]])
+    M = expm(np.block([[Ac, Bc], [np.zeros((2, 4))]]) * 60.0)
+    Gamma = M[:2, 2:]
+    argv = ["identify", str(room), "--Ts", "60", "--levels", "0,1", "--around", "16,16"]
+    code, out, err = _run(capsys, *argv, "--json")
+    assert code == 0, err
+    np.testing.assert_allclose(np.ravel(json.loads(out)["Bw"]), Gamma[:, 0], rtol=1e-9)  # the draft: Bw = B
+    toml = (room / "plant.toml").read_text()
+    assert 'disturbance = "draft"' in toml
+    import shutil
+
+    folder = tmp_path / "Room"
+    shutil.copytree(room, folder)
+    (folder / "plant.toml").write_text(toml.replace('disturbance = "draft"', 'disturbance = "T_out"'))
+    code, out, err = _run(capsys, *argv[:1], str(folder), *argv[2:], "--toml")
+    assert code == 0, err
+    import tomllib
+
+    np.testing.assert_allclose(tomllib.loads(out)["model"]["Bw"], Gamma[:, 1], rtol=1e-9)
+
+
+def test_a_wrong_bw_is_refused_by_the_probe(tmp_path, capsys):
+    """[model] Bw = 0 where the leg's disturbance enters with the command (Bw = B): the probe's
+    third period, ON with w = sqrt(Q), misses by B sqrt(10) (W-norm 8.0) in a period that moves
+    the state by 50.6: 0.158, refused."""
+    body = f'[model]\nBw = [0.0, 0.0]\n[plant]\nfmu = "{FAULTY}"\n'
+    code, _, err = _run(capsys, "run", _scenario(tmp_path, body, "bw"), "--rrd", str(tmp_path / "bw.rrd"))
+    assert code == 2 and "differ by 0.158 relative" in err, err
+
+
+def test_the_command_mapped_as_the_disturbance_is_refused(tmp_path, capsys):
+    body = f'[plant]\nfmu = "{FAULTY}"\n[plant.map]\ndisturbance = "u"\n'
+    code, _, err = _run(capsys, "run", _scenario(tmp_path, body, "twice"), "--rrd", str(tmp_path / "t.rrd"))
+    assert code == 2 and "[plant.map] disturbance = 'u' is also the command" in err, err
