@@ -9,6 +9,8 @@ from pathlib import Path
 from ..errors import UserError
 
 __all__ = [
+    "MAX_EXTENDS_DEPTH",
+    "MAX_SCENARIO_BYTES",
     "MAX_TEXT_BYTES",
     "check_memory",
     "check_monte_carlo",
@@ -20,6 +22,15 @@ __all__ = [
 
 #: The largest scenario, plan or lookup-table file read (a table of 2^20 sequences is ~ 60 MiB).
 MAX_TEXT_BYTES = 256 << 20
+
+#: The largest scenario file, and the most all the files of one ``extends`` chain may hold
+#: together: Python's TOML reader takes about 1-2 s for 1 MiB of its slowest content (a long
+#: array of small integers) on this 2-core machine under load, and a scenario of a few
+#: hundred states is still well under it.
+MAX_SCENARIO_BYTES = 1 << 20
+
+#: How many files one scenario's ``extends`` chain may hold (itself included).
+MAX_EXTENDS_DEPTH = 32
 
 #: The share of this machine's memory one request may plan to hold.
 SHARE = 0.5

@@ -15,6 +15,7 @@ import typing
 
 from onoff_cosim.controller.planning import PlanningSettings, Sensing
 
+from .limits import MAX_EXTENDS_DEPTH, MAX_SCENARIO_BYTES, format_bytes
 from .scenario import _MODEL_KEYS, _OPTIONAL, TABLES, Disturbance, PlantMap, PlantSpec
 from .tables import table_keys
 
@@ -191,6 +192,11 @@ def markdown() -> str:
         "overrides them key by key. Paths in a scenario are relative to the scenario file. Matrices are",
         "nested lists (`[[1.0, 0.0], [0.0, 1.0]]`); a number stands for a 1 x 1 matrix. Any other key or",
         "table is refused, naming the file, the table and the key.",
+        "",
+        f"A scenario file, together with the files it extends, holds at most {format_bytes(MAX_SCENARIO_BYTES)}"
+        " (TOML's",
+        "reader takes a second or two for that much), and a chain of `extends` at most "
+        f"{MAX_EXTENDS_DEPTH} files.",
     ]
     for table, keys in accepted_keys().items():
         lines += ["", f"## [{table}]", ""] + ([_INTRO[table], ""] if table in _INTRO else [])

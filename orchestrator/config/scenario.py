@@ -29,7 +29,15 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
-from .limits import check_memory, check_monte_carlo, parse_bytes, read_bounded
+from .limits import (
+    MAX_EXTENDS_DEPTH,
+    MAX_SCENARIO_BYTES,
+    check_memory,
+    check_monte_carlo,
+    format_bytes,
+    parse_bytes,
+    read_bounded,
+)
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -270,9 +278,18 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
+def _read(path: Path, seen: tuple[Path, ...] = (), budget: int = MAX_SCENARIO_BYTES) -> tuple[dict, str]:
+    """The tables of the scenario file ``path`` merged over those it extends. ``seen`` holds
+    the files that extend it, and ``budget`` the bytes the chain may still read."""
     try:
-        text = read_bounded(path, "scenario")
+        text = read_bounded(path, "scenario", limit=MAX_SCENARIO_BYTES)
+        budget -= len(text.encode("utf-8"))
+        if budget < 0:
+            raise ScenarioError(
+                seen[0],
+                f"the files of its extends chain hold more than {format_bytes(MAX_SCENARIO_BYTES)} together "
+                f"(at {path}), the most one scenario can be",
+            )
         data = tomllib.loads(text)
     except OSError as exc:
         raise ScenarioError(path, f"cannot read the file ({exc.strerror or exc})") from None
@@ -293,7 +310,16 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
     base_path, _ = _resolve(parent if parent in BUILTIN_SCENARIOS else (path.parent / parent))
     if base_path.resolve() in seen:
         raise ScenarioError(path, f"extends {parent!r} in a cycle", table="scenario", key="extends")
-    base, _ = _read(base_path, seen + (path.resolve(),))
+    if len(seen) + 1 >= MAX_EXTENDS_DEPTH:
+        first = f", from {seen[0]}" if seen else ""
+        raise ScenarioError(
+            path,
+            f"{parent!r} would be file {MAX_EXTENDS_DEPTH + 1} of one chain{first}; "
+            f"a chain of extends holds at most {MAX_EXTENDS_DEPTH} scenario files",
+            table="scenario",
+            key="extends",
+        )
+    base, _ = _read(base_path, seen + (path.resolve(),), budget)
     _anchor_paths(base, base_path.parent)
     base.get("scenario", {}).pop("extends", None)
     base.get("scenario", {}).pop("description", None)

@@ -1,0 +1,60 @@
+"""Issue 29, section 3: hostile and careless inputs. Each case is refused with exit 2 naming
+the file, field or variable (or handled as the README says), never a traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from onoff_cosim.orchestrator.cli.main import main
+from onoff_cosim.orchestrator.config.limits import MAX_EXTENDS_DEPTH, MAX_SCENARIO_BYTES
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+
+
+def _run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _chain(folder: Path, length: int) -> Path:
+    """Scenario files s0 ... s{length-1}, each extending the one before; s0 extends paper-smsu."""
+    (folder / "s0.toml").write_text('[scenario]\nextends = "paper-smsu"\n')
+    for i in range(1, length):
+        (folder / f"s{i}.toml").write_text(f'[scenario]\nextends = "s{i - 1}.toml"\n')
+    return folder / f"s{length - 1}.toml"
+
+
+def test_extends_a_thousand_deep_is_refused_naming_the_file(tmp_path, capsys):
+    top = _chain(tmp_path, 1000)  # a RecursionError traceback before
+    code, out, err = _run(capsys, "schedule", top)
+    assert code == 2 and out == ""
+    deepest = 1000 - MAX_EXTENDS_DEPTH  # the file whose extends would be one too many
+    assert f"s{deepest}.toml: [scenario] extends: 's{deepest - 1}.toml' would be file 33" in err
+    assert str(top) in err and "at most 32 scenario files" in err
+    assert "Traceback" not in err
+
+
+def test_a_chain_of_extends_at_the_limit_loads(tmp_path):
+    top = _chain(tmp_path, MAX_EXTENDS_DEPTH - 1)  # with paper-smsu: 32 files
+    assert load_scenario(top).model.N == 25
+    with pytest.raises(ValueError, match="would be file 33"):
+        load_scenario(_chain(tmp_path, MAX_EXTENDS_DEPTH))
+
+
+def test_a_scenario_larger_than_toml_reads_quickly_is_refused(tmp_path, capsys):
+    big = tmp_path / "big.toml"
+    big.write_text('[scenario]\nextends = "paper-smsu"\n' + "#" * MAX_SCENARIO_BYTES + "\n")
+    code, _, err = _run(capsys, "schedule", big)
+    assert code == 2 and f"scenario {big}: 1 MiB, more than the 1 MiB such a file can be" in err
+
+
+def test_a_chain_of_extends_larger_than_one_scenario_may_be_is_refused(tmp_path, capsys):
+    half = "#" * (MAX_SCENARIO_BYTES // 2 + 10) + "\n"
+    (tmp_path / "base.toml").write_text('[scenario]\nextends = "paper-smsu"\n' + half)
+    top = tmp_path / "top.toml"
+    top.write_text('[scenario]\nextends = "base.toml"\n' + half)
+    code, _, err = _run(capsys, "schedule", top)
+    assert code == 2
+    assert f"{top}: the files of its extends chain hold more than 1 MiB together (at {tmp_path / 'base.toml'})" in err
