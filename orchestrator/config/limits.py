@@ -11,6 +11,7 @@ from ..errors import UserError
 __all__ = [
     "MAX_EXTENDS_DEPTH",
     "MAX_SCENARIO_BYTES",
+    "MAX_STEPS_PER_PERIOD",
     "MAX_TEXT_BYTES",
     "check_memory",
     "check_monte_carlo",
@@ -31,6 +32,11 @@ MAX_SCENARIO_BYTES = 1 << 20
 
 #: How many files one scenario's ``extends`` chain may hold (itself included).
 MAX_EXTENDS_DEPTH = 32
+
+#: The most FMU communication steps a control period may take (``[plant] step`` against
+#: ``Ts``): paper-smsu at this bound runs in about 8 s and records 16 MB here (the built-in
+#: scenarios take 10 or 20).
+MAX_STEPS_PER_PERIOD = 10_000
 
 #: The share of this machine's memory one request may plan to hold.
 SHARE = 0.5

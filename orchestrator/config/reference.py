@@ -15,7 +15,7 @@ import typing
 
 from onoff_cosim.controller.planning import PlanningSettings, Sensing
 
-from .limits import MAX_EXTENDS_DEPTH, MAX_SCENARIO_BYTES, format_bytes
+from .limits import MAX_EXTENDS_DEPTH, MAX_SCENARIO_BYTES, MAX_STEPS_PER_PERIOD, format_bytes
 from .scenario import _MODEL_KEYS, _OPTIONAL, TABLES, Disturbance, PlantMap, PlantSpec
 from .tables import table_keys
 
@@ -82,7 +82,8 @@ MEANING: dict[str, dict[str, str]] = {
     },
     "plant": {
         "fmu": "the plant: a .fmu file, a model source folder, or builtin:NAME (paths relative to this file)",
-        "step": "communication step of the co-simulation [s]; must divide Ts; default: Ts / 10",
+        "step": "communication step of the co-simulation [s]; must divide Ts, at most "
+        f"{MAX_STEPS_PER_PERIOD} steps a period; default: Ts / 10",
         "parameters": "a table of FMU parameters set before every run (NAME = number)",
         "inputs": "a table of FMU inputs held at a value for the whole run (NAME = number or true/false)",
         "fmi_version": "FMI version a model folder or built-in model is built for (2 or 3); a .fmu says its own",

@@ -9,6 +9,7 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
+from ..config.limits import MAX_STEPS_PER_PERIOD
 from ..config.scenario import PlantMap, PlantSpec
 from ..config.tables import FieldError, message_of
 from ..errors import UserError
@@ -170,6 +171,11 @@ def bare_fmu_plant(
     if not command or not state:
         raise UserError(f"identify {target}: name the command input (--command) and the state outputs (--state)")
     state = (state,) if isinstance(state, str) else tuple(state)
+    if step is not None and Ts / step > MAX_STEPS_PER_PERIOD + 0.5:
+        raise UserError(
+            f"identify {target}: --step {step:g}: {Ts / step:.3g} FMU steps a period of --Ts {Ts:g} s, more than "
+            f"the {MAX_STEPS_PER_PERIOD} a period may take"
+        )
     try:
         spec = PlantSpec(
             fmu=str(path),

@@ -58,3 +58,22 @@ def test_a_chain_of_extends_larger_than_one_scenario_may_be_is_refused(tmp_path,
     code, _, err = _run(capsys, "schedule", top)
     assert code == 2
     assert f"{top}: the files of its extends chain hold more than 1 MiB together (at {tmp_path / 'base.toml'})" in err
+
+
+def test_a_plant_step_of_too_many_fmu_steps_a_period_is_refused(tmp_path, capsys):
+    tiny = tmp_path / "tiny.toml"  # 1e8 steps a period: accepted and ran without end before
+    tiny.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\nstep = 1e-12\n')
+    code, _, err = _run(capsys, "run", tiny, "--rrd", tmp_path / "tiny.rrd")
+    assert code == 2
+    assert f"{tiny}: [plant] step: 1e-12 s is 1e+08 FMU steps a control period (Ts = 0.0001 s), more than " in err
+    assert "the 10000 a period may take; choose a step of at least 1e-08 s" in err
+    assert not list(tmp_path.glob("tiny.*rrd*"))
+    at_bound = tmp_path / "bound.toml"
+    at_bound.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\nstep = 1e-8\n')
+    assert load_scenario(at_bound).plant.step == 1e-8
+
+
+def test_identify_refuses_a_step_of_too_many_fmu_steps_a_period(capsys, piezoleg_fmu):
+    argv = ("identify", piezoleg_fmu, "--command", "u", "--state", "theta,omega", "--step", "1e-12")
+    code, _, err = _run(capsys, *argv)
+    assert code == 2 and "--step 1e-12: 1e+08 FMU steps a period of --Ts 0.0001 s, more than the 10000" in err
