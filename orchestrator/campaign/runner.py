@@ -7,7 +7,6 @@ import itertools
 import json
 import os
 import pickle
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -23,7 +22,7 @@ from ..config.plans import PlanChange, apply_change, open_loop_plan_of, scenario
 from ..config.scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from ..errors import RunFailed, UserError
 from ..jsonout import dumps
-from ..notes import note
+from ..notes import note, status, stderr_is_terminal
 from ..sim.fmuplant import map_fmu
 from ..sim.start import read_start
 from . import store
@@ -150,24 +149,28 @@ def _close_worker() -> None:
 
 
 class Progress:
-    """A one-line progress bar on stderr."""
+    """A one-line progress bar on stderr (:func:`..notes.status`): rewritten in place on a
+    terminal; elsewhere a whole line at the start, at each tenth done and at the end."""
 
     def __init__(self, total: int, label: str, *, enabled: bool = True):
         self.total, self.label, self.done = total, label, 0
         self.t0 = time.perf_counter()
         self.enabled = enabled and total > 0
+        self._width, self._tenth = 0, -1
 
     def advance(self, n: int) -> None:
         self.done += n
         if not self.enabled:
             return
         frac = self.done / self.total
+        tenth = int(10 * frac)
+        if tenth == self._tenth and not stderr_is_terminal():
+            return
+        self._tenth = tenth
         bar = "#" * int(30 * frac)
         elapsed = time.perf_counter() - self.t0
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total}  {elapsed:6.1f} s")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        line = f"{self.label} [{bar:<30}] {self.done}/{self.total}  {elapsed:6.1f} s"
+        self._width = status(line, width=self._width, final=self.done >= self.total)
 
 
 def _dask_client(address: str):

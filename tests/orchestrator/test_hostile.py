@@ -3,6 +3,7 @@ the file, field or variable (or handled as the README says), never a traceback."
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -77,3 +78,48 @@ def test_identify_refuses_a_step_of_too_many_fmu_steps_a_period(capsys, piezoleg
     argv = ("identify", piezoleg_fmu, "--command", "u", "--state", "theta,omega", "--step", "1e-12")
     code, _, err = _run(capsys, *argv)
     assert code == 2 and "--step 1e-12: 1e+08 FMU steps a period of --Ts 0.0001 s, more than the 10000" in err
+
+
+def test_progress_on_a_stderr_that_is_not_a_terminal_is_whole_lines(capsys):
+    from onoff_cosim.orchestrator.campaign.runner import Progress
+    from onoff_cosim.orchestrator.notes import StatusLine, error
+
+    line = StatusLine("planning x", after=0.0)
+    line("Step 2")
+    error("boom")  # ran into the progress line before ("0.0 sonoff-cosim: error: ...")
+    line.close()
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    first, second, last = err.splitlines(keepends=True)
+    assert first.startswith("planning x: Step 2 (") and first.endswith(" s)\n")
+    assert second == "onoff-cosim: error: boom\n" and last.startswith("planning x: Step 2 (")
+    bar = Progress(100, "mc")
+    bar.advance(0)
+    for _ in range(20):
+        bar.advance(5)
+    lines = capsys.readouterr().err.splitlines(keepends=True)
+    assert [int(line.split("] ")[1].split("/")[0]) for line in lines] == list(range(0, 101, 10))
+    assert all(line.startswith("mc [") and line.endswith(" s\n") for line in lines)
+
+
+def test_a_message_ends_the_status_line_a_terminal_shows(capsys, monkeypatch):
+    from onoff_cosim.orchestrator import notes
+
+    monkeypatch.setattr(notes, "stderr_is_terminal", lambda: True)
+    line = notes.StatusLine("planning x", after=0.0)
+    line("Step 2")
+    notes.error("boom")
+    err = capsys.readouterr().err
+    assert err.startswith("\rplanning x: Step 2 (") and err.endswith(" s)\nonoff-cosim: error: boom\n")
+    line.close()  # a line of its own, not a rewrite of the error
+    assert capsys.readouterr().err.startswith("\rplanning x: Step 2 (")
+
+
+def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
+    fail = tmp_path / "fail.toml"
+    fail.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\noutput_limit = 1e-9\n')
+    code, _, err = _run(capsys, "montecarlo", fail, "--samples", "10", "--out", tmp_path / "mc")
+    assert code == 3 and "\r" not in err
+    bar = next(line for line in err.splitlines() if line.startswith("fail (fmu) ["))
+    assert re.search(r"\] 0/10 +\d+\.\d s$", bar)
+    assert "\nonoff-cosim: error: the plant failed: " in err

@@ -154,7 +154,7 @@ def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys
 
     init = notes.StatusLine.__init__
     def speaking(self, label, **kw):
-        init(self, label, **{**kw, "after": 0.0})
+        init(self, label, **{**kw, "after": 0.0, "every_line": 0.0})
 
     monkeypatch.setattr(notes.StatusLine, "__init__", speaking)
     plan_path = tmp_path / "plan.json"
@@ -170,9 +170,11 @@ def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys
     assert saved["schedule"]["solve_time"] > 0.01 and saved["open_loop"]["solve_time"] > 0.1
 
 
-def test_the_status_line_is_silent_when_quick_or_disabled(capsys):
+def test_the_status_line_is_silent_when_quick_or_disabled(capsys, monkeypatch):
+    from onoff_cosim.orchestrator import notes
     from onoff_cosim.orchestrator.notes import StatusLine
 
+    monkeypatch.setattr(notes, "stderr_is_terminal", lambda: True)  # rewritten in place (test_hostile: a log)
     quick = StatusLine("quick")
     quick("step one")
     quick.close()
