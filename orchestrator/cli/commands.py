@@ -703,14 +703,16 @@ def cmd_inspect(args) -> int:
     try:
         contents = recording_contents(path)
     except Exception as exc:  # Rerun's reader raises its own errors for a file it cannot read
-        raise UserError(f"{path}: not a Rerun recording this version can read ({exc})") from None
-    if args.json:
+        why = render.terminal_safe(str(exc))
+        raise UserError(f"{path}: not a Rerun recording this version can read ({why})") from None
+    if args.json:  # JSON escapes every control character (and all of non-ASCII) itself
         render.emit_json({"rrd": str(path), **contents})
         return 0
-    if contents["summary"]:
-        print(contents["summary"].rstrip() + "\n")
-    width = max((len(e) for e in contents["entities"]), default=0)
+    if contents["summary"]:  # the file's text: its own newlines and tabs kept, escapes shown
+        print(render.terminal_safe(contents["summary"].rstrip(), keep="\n\t") + "\n")
+    names = {entity: render.terminal_safe(entity) for entity in contents["entities"]}
+    width = max((len(e) for e in names.values()), default=0)
     for entity, n in contents["entities"].items():
         rows = f"{n['rows']} rows" + (f" (+{n['static']} static)" if n["static"] else "")
-        print(f"{entity:<{width}}  {rows}")
+        print(f"{names[entity]:<{width}}  {rows}")
     return 0

@@ -20,7 +20,31 @@ __all__ = [
     "print_reproduce",
     "print_run",
     "print_schedule",
+    "terminal_safe",
 ]
+
+#: Characters a terminal acts on rather than shows, besides the C0 and C1 controls: the line
+#: and paragraph separators and the bidirectional embeddings, overrides and isolates (which
+#: reorder what is shown around them).
+_INVISIBLE = frozenset("\u2028\u2029\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+
+
+def _escaped(ch: str) -> str:
+    code = ord(ch)
+    return f"\\x{code:02x}" if code <= 0xFF else f"\\u{code:04x}"
+
+
+def terminal_safe(text: str, keep: str = "") -> str:
+    """``text`` read from a file, safe to print on a terminal: each control character (C0, DEL,
+    C1: an escape sequence that clears the screen or sets the title) and each character of
+    ``_INVISIBLE`` shown as ``\\xNN`` or ``\\uNNNN``, except those in ``keep`` (say, newlines and
+    tabs of a text's own layout). A backslash stays as it is."""
+
+    def unsafe(ch: str) -> bool:
+        code = ord(ch)
+        return ch not in keep and (code < 0x20 or 0x7F <= code <= 0x9F or ch in _INVISIBLE)
+
+    return "".join(_escaped(ch) if unsafe(ch) else ch for ch in text)
 
 
 def emit_json(obj: dict) -> None:

@@ -3,6 +3,7 @@ the file, field or variable (or handled as the README says), never a traceback."
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -123,3 +124,29 @@ def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
     bar = next(line for line in err.splitlines() if line.startswith("fail (fmu) ["))
     assert re.search(r"\] 0/10 +\d+\.\d s$", bar)
     assert "\nonoff-cosim: error: the plant failed: " in err
+
+
+def _crafted_recording(path: Path, summary: str, entity: str) -> None:
+    """A real .rrd (Rerun's own writer) whose summary and an entity carry what the file's author chose."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("onoff-cosim", recording_id="crafted")
+    rec.save(str(path))
+    rec.log("summary", rr.TextDocument(summary, media_type="text/markdown"), static=True)
+    rec.log(entity, rr.Scalars([1.0]))
+    rec.flush()
+    rec.disconnect()
+
+
+def test_inspect_escapes_the_control_characters_a_recording_carries(tmp_path, capsys):
+    evil = tmp_path / "evil.rrd"
+    # clear the screen, home, set the title, a C1 CSI, a carriage return, a right-to-left override
+    summary = "# run\n\tcost 1\x1b[2J\x1b[H\x1b]0;pwned\x07 \x9b31m \r over \u202e rlo \\x1b"
+    _crafted_recording(evil, summary, "evil\x1b]0;t\x07/\u202ename")
+    code, out, _ = _run(capsys, "inspect", evil)
+    assert code == 0
+    assert "# run\n\tcost 1\\x1b[2J\\x1b[H\\x1b]0;pwned\\x07 \\x9b31m \\x0d over \\u202e rlo \\x1b\n" in out
+    assert not any(ord(ch) < 0x20 and ch not in "\n\t" or 0x7F <= ord(ch) <= 0x9F for ch in out)
+    assert "\u202e" not in out and "/summary " in out
+    code, out, _ = _run(capsys, "inspect", evil, "--json")
+    assert code == 0 and all(ord(ch) < 0x7F for ch in out) and json.loads(out)["summary"] == summary
