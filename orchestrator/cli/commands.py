@@ -511,10 +511,11 @@ def cmd_export_controller(args) -> int:
     """The planned controller as C99 and as a controller FMU (issue 21)."""
     from ..config.lutfile import read_lookup_table
     from ..config.planfile import plan_basis, plan_identity
-    from ..export.controller import ControllerPlan
+    from ..export.controller import ControllerPlan, c_identifier
     from ..export.package import check_out_dir, export_controller
 
     scenario = _scenario(args)
+    c_identifier(scenario.name)  # a name the export cannot use is refused before any planning
     out = Path(args.out)
     check_out_dir(out)
     if args.max_tail > 20:

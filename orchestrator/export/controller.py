@@ -41,10 +41,43 @@ MODE_NAMES = {SOLVE: "solve", LEAST_COST: "stored, least cost", INTERVAL: "store
 MAX_STORED_TAIL = 64
 
 
+#: The longest identifier a scenario's name may give (its files add up to 21 characters:
+#: ``<name>_controller-fmi2.fmu``, far below a file name's 255 bytes).
+MAX_IDENTIFIER = 64
+
+#: What every name of the library and of the FMU's sources begins with (case aside): an
+#: identifier that begins so is given :data:`PLAN_PREFIX`, so ``<name>_plan`` and
+#: ``<name>_controller`` can never be one of them (``onoff`` -> ``plan_onoff_plan``, not
+#: the library's ``onoff_plan``).
+LIBRARY_PREFIXES = ("onoff", "fmi")
+PLAN_PREFIX = "plan_"
+
+
 def c_identifier(name: str) -> str:
-    """A C identifier from a scenario's name (``paper-smsu`` -> ``paper_smsu``)."""
-    ident = re.sub(r"\W", "_", name, flags=re.ASCII)
-    return ident if ident and not ident[0].isdigit() else f"plan_{ident}"
+    """The C identifier of a scenario's name, the stem of the export's plan and FMU names
+    (``paper-smsu`` -> ``paper_smsu``): letters with accents lose them (``ü`` -> ``u``),
+    other characters beyond ASCII become their code (``λ`` -> ``u3bb``), anything else
+    not a letter or digit an underscore, never two in a row nor one leading or trailing
+    (which C reserves); a name that would begin with a digit, with nothing, or like the
+    library's names (:data:`LIBRARY_PREFIXES`) starts with :data:`PLAN_PREFIX`. Refused
+    (:class:`UserError`, naming the scenario) when longer than :data:`MAX_IDENTIFIER`."""
+    import unicodedata
+
+    parts = []
+    for ch in unicodedata.normalize("NFKD", name):
+        if unicodedata.combining(ch):
+            continue
+        parts.append(ch if ch.isascii() and ch.isalnum() else "_" if ch.isascii() else f"_u{ord(ch):x}_")
+    ident = re.sub("_+", "_", "".join(parts)).strip("_")
+    if not ident or ident[0].isdigit() or ident.lower().startswith(LIBRARY_PREFIXES):
+        ident = PLAN_PREFIX + ident
+    if len(ident) > MAX_IDENTIFIER:
+        shown = name if len(name) <= 40 else name[:37] + "..."
+        raise UserError(
+            f"scenario {shown!r}: its name makes a C identifier of {len(ident)} characters, more than the "
+            f"{MAX_IDENTIFIER} an export takes (its file and function names); rename the scenario file"
+        )
+    return ident.strip("_")
 
 
 @dataclass(frozen=True)

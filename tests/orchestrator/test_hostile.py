@@ -150,3 +150,61 @@ def test_inspect_escapes_the_control_characters_a_recording_carries(tmp_path, ca
     assert "\u202e" not in out and "/summary " in out
     code, out, _ = _run(capsys, "inspect", evil, "--json")
     assert code == 0 and all(ord(ch) < 0x7F for ch in out) and json.loads(out)["summary"] == summary
+
+
+def _library_identifiers() -> set[str]:
+    """Every identifier in the C sources an export or its controller FMU compiles beside the plan."""
+    from onoff_cosim.orchestrator.export.tails import CSRC
+    from onoff_cosim.plant_fmu import build
+
+    sources = [*CSRC.rglob("*.[ch]"), *(Path(build.__file__).parent / "csrc" / "common").glob("*.[ch]")]
+    assert len(sources) >= 8
+    return {word for path in sources for word in re.findall(r"\b[A-Za-z_]\w*\b", path.read_text())}
+
+
+HOSTILE_NAMES = ["onoff", "ONOFF", "onoff_err", "Onoff-x", "fmi2", "λπ-ü", "_A", "__x", "a__b", "9", "", "-", "ü"]
+
+
+@pytest.mark.parametrize("name", HOSTILE_NAMES)
+def test_a_scenario_name_cannot_give_a_c_name_the_library_or_c_holds(name):
+    from onoff_cosim.orchestrator.export.controller import c_identifier
+
+    library = _library_identifiers()
+    assert {"onoff_plan", "onoff_controller", "ONOFF_PLAN"} <= library
+    ident = c_identifier(name)
+    made = {f"{ident}_plan", f"{ident}_controller", f"{ident.upper()}_PLAN_H"}
+    assert not made & library, made & library
+    assert re.fullmatch(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*", ident), ident  # no _X, no __, ASCII
+
+
+def test_c_identifiers_transliterate_and_keep_plain_names():
+    from onoff_cosim.orchestrator.export.controller import c_identifier
+
+    assert c_identifier("paper-tmtu-high") == "paper_tmtu_high"  # the README's name, unchanged
+    assert c_identifier("onoff") == "plan_onoff" and c_identifier("Émile") == "Emile"
+    assert c_identifier("λπ-ü") == "u3bb_u3c0_u"  # was _____plan, which C reserves
+    assert c_identifier("3d") == "plan_3d"
+
+
+@pytest.mark.parametrize("stem", ["onoff", "λπ-ü"])
+def test_an_export_of_a_scenario_named_like_the_library_compiles(tmp_path, capsys, stem):
+    scenario = tmp_path / f"{stem}.toml"  # onoff.toml did not compile: onoff_plan is the library's type
+    scenario.write_text('[scenario]\nextends = "paper-smsu"\n')
+    code, out, err = _run(capsys, "export-controller", scenario, "--out", tmp_path / "ctl", "--no-fmu", "--json")
+    assert code == 0, err
+    plan_c = {"onoff": "plan_onoff_plan.c", "λπ-ü": "u3bb_u3c0_u_plan.c"}[stem]
+    assert plan_c in json.loads(out)["files"] and (tmp_path / "ctl" / plan_c).is_file()
+
+
+def test_a_name_too_long_for_an_export_is_refused_before_planning(tmp_path, capsys, monkeypatch):
+    from onoff_cosim.orchestrator.cli import commands
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned")
+
+    monkeypatch.setattr(commands, "_plan_for", no_planning)
+    scenario = tmp_path / ("n" * 245 + ".toml")  # failed only after planning and the compile before
+    scenario.write_text('[scenario]\nextends = "paper-smsu"\n')
+    code, _, err = _run(capsys, "export-controller", scenario, "--out", tmp_path / "ctl")
+    assert code == 2 and not (tmp_path / "ctl").exists()
+    assert f"scenario '{'n' * 37}...': its name makes a C identifier of 245 characters, more than the 64" in err
