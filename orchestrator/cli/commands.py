@@ -15,6 +15,7 @@ from ..config.scenario import PlantSpec, load_scenario
 from ..errors import UserError
 from ..notes import warn
 from . import render
+from .outputs import check_output, command_inputs
 
 __all__ = [
     "EXIT_RUN_FAILED",
@@ -75,6 +76,7 @@ def cmd_build_fmu(args) -> int:
     from ..record.run import check_writable
 
     check_writable(out)  # before the compiler runs
+    check_output(out, "--out", [], "an FMU")
     render.info(f"building {source.name} from {source} ...")
     path = build_fmu(source, out, fmi_version=args.fmi)
     fmu = inspect_fmu(path)
@@ -169,6 +171,7 @@ def cmd_schedule(args) -> int:
     scenario = _scenario(args)
     if args.out:
         _check_plan_out(Path(args.out))
+        check_output(args.out, "--out", command_inputs(args, scenario), "a plan file")
     p = _plan_for(args, scenario, args.measurements, seed=args.seed)
     out = schedule_json(scenario, p)
     if args.out:
@@ -242,6 +245,7 @@ def cmd_run(args) -> int:
     # everything the plan does not decide is checked before the planning: outputs, table, FMU
     _check_outputs(args)
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
+    _check_recording_outputs(args, scenario, rrd, rrd.with_suffix(".parquet"))
     lut = read_lookup_table(args.lut) if args.lut else None
     mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
     p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
@@ -292,6 +296,17 @@ def _recording_path(path) -> Path:
         raise UserError(f"--rrd {path}: a Rerun recording file must end in .rrd")
     check_writable(path)
     return path
+
+
+def _check_recording_outputs(args, scenario, rrd: Path | None, table: Path | None = None) -> None:
+    """The recording, its time series and ``--save``: none an input, none another kind of file."""
+    inputs = command_inputs(args, scenario)
+    if rrd is not None:
+        check_output(rrd, "--rrd", inputs, "a Rerun recording")
+    if table is not None:
+        check_output(table, f"--rrd {rrd}: its time series", inputs, "a Parquet table")
+    if args.save:
+        check_output(args.save, "--save", inputs, "a Rerun recording")
 
 
 def _check_outputs(args) -> None:
@@ -348,6 +363,7 @@ def cmd_montecarlo(args) -> int:
         raise UserError("montecarlo --serve serves the campaign's recording: name it with --rrd FILE.rrd")
     if args.rrd:
         _recording_path(args.rrd)
+    _check_recording_outputs(args, scenario, Path(args.rrd) if args.rrd else None)
     camp = run_campaign(
         args.scenario,
         samples=args.samples,
@@ -443,6 +459,10 @@ def cmd_lut(args) -> int:
 
     scenario = _scenario(args)
     check_writable(Path(args.out))
+    inputs = command_inputs(args, scenario)
+    check_output(args.out, "--out", inputs, "a lookup table")
+    header = Path(args.out).with_suffix(".h")
+    check_output(header, f"--out {args.out}: its C header", inputs, "a lookup table's C header")
     _check_samples(scenario, "--samples", args.samples)
     p = _plan_for(args, scenario)
     if len(p.measurement_times) == 1:

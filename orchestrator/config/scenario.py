@@ -246,6 +246,7 @@ class Scenario:
     plant: PlantSpec = PlantSpec()
     text: str = field(repr=False, default="")
     data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
+    files: tuple[Path, ...] = field(repr=False, default=())  # the file and those it extends, resolved
 
     def with_planning(self, **changes) -> Scenario:
         """The scenario with ``[planning]`` keys changed (``--objective``), checked as the file's are."""
@@ -279,9 +280,14 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read(path: Path, seen: tuple[Path, ...] = (), budget: int = MAX_SCENARIO_BYTES) -> tuple[dict, str]:
+def _read(
+    path: Path, seen: tuple[Path, ...] = (), budget: int = MAX_SCENARIO_BYTES, chain: list | None = None
+) -> tuple[dict, str]:
     """The tables of the scenario file ``path`` merged over those it extends. ``seen`` holds
-    the files that extend it, and ``budget`` the bytes the chain may still read."""
+    the files that extend it, ``budget`` the bytes the chain may still read; each file read
+    is appended to ``chain``."""
+    if chain is not None:
+        chain.append(path.resolve())
     try:
         text = read_bounded(path, "scenario", limit=MAX_SCENARIO_BYTES)
         budget -= len(text.encode("utf-8"))
@@ -320,7 +326,7 @@ def _read(path: Path, seen: tuple[Path, ...] = (), budget: int = MAX_SCENARIO_BY
             table="scenario",
             key="extends",
         )
-    base, _ = _read(base_path, seen + (path.resolve(),), budget)
+    base, _ = _read(base_path, seen + (path.resolve(),), budget, chain)
     _anchor_paths(base, base_path.parent)
     base.get("scenario", {}).pop("extends", None)
     base.get("scenario", {}).pop("description", None)
@@ -342,7 +348,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     Every problem raises :class:`ScenarioError` naming the file, table and key.
     """
     path, name = _resolve(name_or_path)
-    data, text = _read(path)
+    chain: list[Path] = []
+    data, text = _read(path, chain=chain)
     src = path if str(name_or_path) not in BUILTIN_SCENARIOS else f"{name} ({path})"
     for key in data:
         if key not in TABLES:
@@ -363,6 +370,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         plant=_plant_spec(src, data, model, path.parent),
         text=text,
         data=data,
+        files=tuple(chain),
     )
 
 

@@ -4,6 +4,7 @@ the file, field or variable (or handled as the README says), never a traceback."
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -208,3 +209,61 @@ def test_a_name_too_long_for_an_export_is_refused_before_planning(tmp_path, caps
     code, _, err = _run(capsys, "export-controller", scenario, "--out", tmp_path / "ctl")
     assert code == 2 and not (tmp_path / "ctl").exists()
     assert f"scenario '{'n' * 37}...': its name makes a C identifier of 245 characters, more than the 64" in err
+
+
+def _stage(folder: Path) -> Path:
+    stage = folder / "stage.toml"
+    stage.write_text('[scenario]\nextends = "paper-smsu"\n')
+    return stage
+
+
+def test_schedule_out_onto_its_scenario_or_another_file_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    stage = _stage(tmp_path)
+    text = stage.read_text()
+    (tmp_path / "link.json").symlink_to(stage)
+    os.link(stage, tmp_path / "hard.json")
+    (tmp_path / "notes.json").write_text('{"mine": true}')
+    for out in ("stage.toml", "./stage.toml", "link.json", "hard.json"):  # was replaced with JSON, exit 0
+        code, _, err = _run(capsys, "schedule", "stage.toml", "--out", out)
+        assert code == 2 and f"--out {Path(out)}: that is the scenario ({stage}), which this command reads" in err
+    base = tmp_path / "base.toml"  # a file the scenario extends is an input too
+    base.write_text('[scenario]\nextends = "paper-smsu"\n')
+    (tmp_path / "top.toml").write_text('[scenario]\nextends = "base.toml"\n')
+    code, _, err = _run(capsys, "schedule", "top.toml", "--out", "base.toml")
+    assert code == 2 and f"that is the scenario ({base})" in err
+    code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "notes.json")
+    assert code == 2 and "--out notes.json: an existing file that is not a plan file" in err
+    assert stage.read_text() == text and base.read_text().startswith("[scenario]")
+    assert (tmp_path / "notes.json").read_text() == '{"mine": true}'
+    for _ in range(2):  # a plan file is replaced by a new one
+        code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "plan.json")
+        assert code == 0, err
+
+
+def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    stage = _stage(tmp_path)
+    (tmp_path / "notes.rrd").write_text("mine")
+    (tmp_path / "x.rrd").symlink_to(stage)
+    (tmp_path / "run.parquet").write_text("mine")
+    code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "plan.json")
+    assert code == 0
+    cases = [
+        (["lut", "stage.toml", "--out", "stage.toml"], f"--out stage.toml: that is the scenario ({stage})"),
+        (["lut", "stage.toml", "--out", "plan.json"], "--out plan.json: an existing file that is not a lookup table"),
+        (["lut", "stage.toml", "--out", "stage.json"], "--out stage.json: its C header stage.h: "),
+        (["run", "stage.toml", "--plant", "discrete", "--rrd", "x.rrd"], "--rrd x.rrd: that is the scenario"),
+        (["run", "stage.toml", "--plant", "discrete", "--rrd", "notes.rrd"], "not a Rerun recording"),
+        (["run", "stage.toml", "--plant", "discrete", "--rrd", "run.rrd"], "its time series run.parquet: an exi"),
+        (["run", "stage.toml", "--plant", "discrete", "--plan", "plan.json", "--save", "plan.json"],
+         "--save plan.json: that is the --plan file (plan.json)"),  # fmt: skip
+        (["montecarlo", "stage.toml", "--plant", "discrete", "--rrd", "x.rrd"], "--rrd x.rrd: that is the scenario"),
+        (["build-fmu", "--out", "plan.json"], "--out plan.json: an existing file that is not an FMU"),
+    ]
+    (tmp_path / "stage.h").write_text("int mine;\n")
+    for argv, message in cases:
+        code, _, err = _run(capsys, *argv)
+        assert code == 2 and message in err, (argv, err)
+    assert (tmp_path / "stage.h").read_text() == "int mine;\n" and not (tmp_path / "stage.json").exists()
+    assert stage.read_text().startswith("[scenario]") and (tmp_path / "notes.rrd").read_text() == "mine"
