@@ -17,6 +17,7 @@ from ..config.tables import FieldError
 from ..errors import RunFailed, UserError
 from ..notes import error, info
 from . import commands as cmd
+from .exiting import exit_with, the_command
 
 __all__ = ["build_parser", "main"]
 
@@ -350,7 +351,24 @@ def _terminate(signum, frame) -> None:
 
 def main(argv=None) -> int:
     """Run a command. Exit status: 0 done, 2 a user error, 3 a plant failure (an FMI error,
-    a non-finite output, a crash or a timeout), 130 interrupted (Ctrl-C or SIGTERM)."""
+    a non-finite output, a crash or a timeout), 130 interrupted (Ctrl-C or SIGTERM). As the
+    process's command (``argv`` None), a Ctrl-C while it exits is 130 too (:mod:`.exiting`)."""
+    if argv is not None or not the_command():
+        return _main(argv)
+    code = 130
+    try:
+        code = _main(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        code = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 1
+        raise
+    except KeyboardInterrupt:  # between the handlers of _main (while the arguments are read)
+        info("onoff-cosim: interrupted")
+    finally:
+        exit_with(code)
+    return code
+
+
+def _main(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

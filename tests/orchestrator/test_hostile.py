@@ -3,9 +3,14 @@ the file, field or variable (or handled as the README says), never a traceback."
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import signal
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -267,3 +272,72 @@ def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, cap
         assert code == 2 and message in err, (argv, err)
     assert (tmp_path / "stage.h").read_text() == "int mine;\n" and not (tmp_path / "stage.json").exists()
     assert stage.read_text().startswith("[scenario]") and (tmp_path / "notes.rrd").read_text() == "mine"
+
+
+def _held_at_exit(argv: list[str]) -> subprocess.Popen:
+    """The command in a process of its own, held in its exit handlers until a signal is handled."""
+    code = textwrap.dedent(
+        """
+        import atexit, sys, time
+        sys.argv[0] = "onoff-cosim"
+        from onoff_cosim.orchestrator.cli import exiting, main
+        def held():  # runs before the command's own last handler, as any other exit handler
+            print("exiting", file=sys.stderr, flush=True)
+            for _ in range(3000):
+                if exiting._EXIT["code"] == 130:
+                    break
+                time.sleep(0.02)
+        atexit.register(held)
+        sys.exit(main())
+        """
+    )
+    cmd = [sys.executable, "-c", code, *argv]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_command_exits_is_status_130(sig):
+    proc = _held_at_exit(["schedule", "paper-smsu", "--json"])
+    try:
+        lines = []
+        for line in proc.stderr:  # until the command has printed its results and is exiting
+            lines.append(line)
+            if line == "exiting\n":
+                break
+        assert lines[-1:] == ["exiting\n"], lines
+        os.killpg(proc.pid, sig)  # was status -2 (ended by the signal) for a SIGINT here
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err
+        assert json.loads(out)["scenario"] == "paper-smsu" and "Traceback" not in err
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def test_a_sigint_while_the_command_starts_is_status_130_without_a_traceback():
+    code = textwrap.dedent(
+        """
+        import os, signal, sys
+        sys.argv[0] = "onoff-cosim"
+        import onoff_cosim.orchestrator.cli.exiting
+        os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C before main runs (its imports take a second and more)
+        import onoff_cosim.orchestrator.cli
+        """
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True
+    )
+    try:
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130 and err == "onoff-cosim: interrupted\n"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def test_a_program_importing_the_cli_keeps_its_own_exit():
+    code = "import sys; import onoff_cosim.orchestrator.cli; print(sys.excepthook is sys.__excepthook__); sys.exit(7)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 7 and proc.stdout == "True\n"
