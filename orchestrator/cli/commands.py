@@ -261,7 +261,7 @@ def cmd_run(args) -> int:
         rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
     except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
         _print_run(args, scenario, result, p, None, None, identity)
-        why = f"the run finished but its recording could not be written ({exc}); its results are above"
+        why = f"the run finished but its recording {rrd} could not be written ({exc}); its results are above"
         raise UserError(why) from None
     _print_run(args, scenario, result, p, rrd, table, identity)
     if wants_viewer(args):
@@ -319,6 +319,14 @@ def _check_outputs(args) -> None:
 def _text_out(args):
     """Where the text result goes: stdout, or stderr when --stdout carries the recording."""
     return contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext()
+
+
+def _print_campaign(args, out: dict) -> None:
+    if args.json:
+        render.emit_json(out)
+    else:
+        with _text_out(args):
+            render.print_campaign(out)
 
 
 def _to_viewer(send, rrd: Path | None) -> None:
@@ -384,12 +392,13 @@ def cmd_montecarlo(args) -> int:
     if args.rrd:
         from ..record.campaign import write_campaign_recording
 
-        out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
-    if args.json:
-        render.emit_json(out)
-    else:
-        with _text_out(args):
-            render.print_campaign(out)
+        try:
+            out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
+        except OSError as exc:  # a full disk: the results are printed (and kept in the campaign's folder)
+            _print_campaign(args, out)
+            why = f"the campaign finished but its recording {args.rrd} could not be written ({exc.strerror or exc})"
+            raise UserError(f"{why}; its results are above and in {camp.out_dir}") from None
+    _print_campaign(args, out)
     if wants_viewer(args):
         from ..record.campaign import record_campaign
         from ..record.run import viewer_sink

@@ -13,7 +13,7 @@ from ..config.plans import open_loop_plan_of, scenario_plan
 from ..config.scenario import Scenario
 from ..jsonout import dumps
 from .blueprints import COLORS, campaign_blueprint
-from .run import package_versions
+from .run import RecordingFile, end_recording, package_versions
 
 __all__ = ["TRAJECTORIES", "record_campaign", "write_campaign_recording"]
 
@@ -146,13 +146,12 @@ def record_campaign(open_sink, scenario: Scenario, camp: Campaign, *, plant: str
     rec.log("summary", rr.TextDocument(text + "\n\n" + bins, media_type=rr.MediaType.MARKDOWN), static=True)
     if trajectories:
         _log_trajectories(rec, rr, scenario, camp, plant)
-    rec.flush()
-    rec.disconnect()
+    end_recording(rec, open_sink)
 
 
 def write_campaign_recording(path: str | Path, scenario: Scenario, camp: Campaign, *, plant: str) -> Path:
     """The campaign's recording at *path*, written atomically."""
     path = Path(path)
     with atomic_path(path) as tmp:
-        record_campaign(lambda rec, bp: rec.save(str(tmp), default_blueprint=bp), scenario, camp, plant=plant)
+        record_campaign(RecordingFile(tmp), scenario, camp, plant=plant)
     return path

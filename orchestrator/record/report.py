@@ -13,6 +13,8 @@ import numpy as np
 
 from onoff_cosim.plant_fmu import atomic_path
 
+from .run import RecordingFile, end_recording
+
 __all__ = ["RECORDED_FIGURES", "write_report_recording"]
 
 #: The report's figures that go into the recording (curves over a step index, and heat maps).
@@ -68,7 +70,8 @@ def write_report_recording(path: str | Path, figures: dict, table_markdown: str)
     rec = rr.RecordingStream("onoff-cosim", recording_id="reproduce-report")
     views = []
     with atomic_path(path) as tmp:
-        rec.save(str(tmp))
+        sink = RecordingFile(tmp)
+        sink(rec)
         rec.log("table1", rr.TextDocument(table_markdown, media_type=rr.MediaType.MARKDOWN), static=True)
         for key in RECORDED_FIGURES:
             if key in figures:
@@ -83,6 +86,5 @@ def write_report_recording(path: str | Path, figures: dict, table_markdown: str)
             collapse_panels=True,
         )
         rec.send_blueprint(blueprint)
-        rec.flush()
-        rec.disconnect()
+        end_recording(rec, sink)
     return path

@@ -278,10 +278,48 @@ def write_run(path: str | Path, scenario: Scenario, result: RunResult, *, fmu_id
     return rrd, parquet
 
 
+class RecordingFile:
+    """``open_sink(rec, blueprint)`` for a recording file that Python writes: the recording is
+    encoded in memory (Rerun's binary stream, the same bytes ``rec.save`` writes) and written
+    to ``path`` by :meth:`close`. Rerun's own file writer, on a full disk, raised a
+    RuntimeError ("Failed to encode LogMsg ... No space left on device") or hung in ``save``;
+    here a full disk is the write's ``OSError``, which the commands report as the user's."""
+
+    def __init__(self, path: str | Path):
+        self.path, self._stream = Path(path), None
+
+    def __call__(self, rec, blueprint=None) -> None:
+        self._stream = rec.binary_stream()
+        if blueprint is not None:
+            rec.send_blueprint(blueprint, make_active=False, make_default=True)
+
+    def close(self, rec) -> None:
+        """The recording complete (flushed, its stream ended), written to the file."""
+        rec.flush()
+        data = self._stream.read(flush=True) or b""
+        rec.disconnect()
+        write_bytes(self.path, data + (self._stream.read(flush=True) or b""))
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """The one write of a recording's bytes to its file (a test makes it fail as a full disk does)."""
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+def end_recording(rec, open_sink) -> None:
+    """Flush and end the recording ``rec``; a :class:`RecordingFile` then writes its file."""
+    if isinstance(open_sink, RecordingFile):
+        open_sink.close(rec)
+    else:
+        rec.flush()
+        rec.disconnect()
+
+
 def _record_to(path: Path, scenario: Scenario, result: RunResult, *, fmu_identity=None, run_id=None):
     """The run's recording into the file *path*."""
     _record(
-        lambda rec, bp: rec.save(str(path), default_blueprint=bp),
+        RecordingFile(path),
         scenario,
         result,
         fmu_identity=fmu_identity,
@@ -301,8 +339,7 @@ def _record(open_sink, scenario: Scenario, result: RunResult, *, fmu_identity=No
     _log_fine(series, result.log, names, scenario.model.Ts)
     _log_steps(series, result, scenario.model, names, tuple(scenario.plant.map.measured))
     _log_events(series, result, scenario.model.Ts)
-    rec.flush()
-    rec.disconnect()
+    end_recording(rec, open_sink)
 
 
 def add_viewer_args(parser) -> None:

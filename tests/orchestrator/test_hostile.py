@@ -341,3 +341,45 @@ def test_a_program_importing_the_cli_keeps_its_own_exit():
     code = "import sys; import onoff_cosim.orchestrator.cli; print(sys.excepthook is sys.__excepthook__); sys.exit(7)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 7 and proc.stdout == "True\n"
+
+
+def _digests(folder: Path) -> dict:
+    import hashlib
+
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def _disk_full(monkeypatch):
+    """The recording's one write fails as on a full disk; everything else (the run, the encoding) is real."""
+    from onoff_cosim.orchestrator.record import run as record_run
+
+    def full(path, data):
+        Path(path).write_bytes(data[: len(data) // 2])  # what fitted, then the disk was full
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(record_run, "write_bytes", full)
+
+
+def test_a_disk_full_while_the_recording_is_written_keeps_the_previous_pair(tmp_path, capsys, monkeypatch):
+    runs = tmp_path / "runs"
+    rrd = runs / "run.rrd"
+    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", rrd)
+    assert code == 0, err
+    before = _digests(runs)
+    assert {"run.rrd", "run.parquet"} <= set(before)
+    _disk_full(monkeypatch)  # was a RuntimeError traceback from Rerun's writer, exit 1, no results
+    code, out, err = _run(capsys, "run", "--plant", "discrete", "--seed", "1", "--rrd", rrd)
+    assert code == 2 and out.startswith("final state")
+    assert f"the run finished but its recording {rrd} could not be written ([Errno 28] No space left" in err
+    assert "its results are above" in err and "Traceback" not in err
+    assert _digests(runs) == before  # the previous pair, byte for byte; no temporary left
+
+
+def test_a_disk_full_while_a_campaign_recording_is_written_prints_the_results(tmp_path, capsys, monkeypatch):
+    _disk_full(monkeypatch)
+    rrd, out_dir = tmp_path / "mc.rrd", tmp_path / "mc"
+    argv = ("montecarlo", "paper-smsu", "--plant", "discrete", "--samples", "50", "--out", out_dir, "--rrd", rrd)
+    code, out, err = _run(capsys, *argv, "--json")
+    assert code == 2 and json.loads(out)["samples"] == 50
+    assert f"the campaign finished but its recording {rrd} could not be written (No space left on device)" in err
+    assert not rrd.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".mc.rrd")]
