@@ -355,7 +355,7 @@ def main(argv=None) -> int:
     process's command (``argv`` None), a Ctrl-C while it exits is 130 too (:mod:`.exiting`)."""
     if argv is not None or not the_command():
         return _main(argv)
-    code = 130
+    code = 1  # an exception no handler of _main expects: Python's traceback and status
     try:
         code = _main(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
@@ -363,6 +363,7 @@ def main(argv=None) -> int:
         raise
     except KeyboardInterrupt:  # between the handlers of _main (while the arguments are read)
         info("onoff-cosim: interrupted")
+        code = 130
     finally:
         exit_with(code)
     return code

@@ -383,3 +383,20 @@ def test_a_disk_full_while_a_campaign_recording_is_written_prints_the_results(tm
     assert code == 2 and json.loads(out)["samples"] == 50
     assert f"the campaign finished but its recording {rrd} could not be written (No space left on device)" in err
     assert not rrd.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".mc.rrd")]
+
+
+def test_an_unexpected_error_keeps_python_s_status_1():
+    code = textwrap.dedent(
+        """
+        import sys
+        sys.argv[0] = "onoff-cosim"
+        from onoff_cosim.orchestrator.cli import commands, main
+        def broken(args):
+            raise RuntimeError("a bug")
+        commands.cmd_schedule = broken
+        sys.exit(main())
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", code, "schedule", "paper-smsu"], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 1 and "RuntimeError: a bug" in proc.stderr
