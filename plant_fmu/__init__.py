@@ -11,7 +11,7 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import atomic_path, atomic_paths, atomic_write, open_lock
+from .files import LockBusy, atomic_path, atomic_paths, atomic_write, exclusive_lock, lock_name, open_lock
 from .fmu import (
     INTERFACES,
     MAX_UNPACKED,
@@ -47,6 +47,7 @@ __all__ = [
     "FMUInstance",
     "FMUStepError",
     "FMUVariable",
+    "LockBusy",
     "ModelExchangeFMU",
     "PlantData",
     "PlantDataError",
@@ -54,6 +55,8 @@ __all__ = [
     "atomic_path",
     "atomic_paths",
     "atomic_write",
+    "exclusive_lock",
+    "lock_name",
     "open_lock",
     "build_description",
     "build_fmu",

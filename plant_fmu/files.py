@@ -9,11 +9,23 @@ from __future__ import annotations
 
 import errno
 import os
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_paths", "atomic_write", "open_lock", "partial_name", "pid_alive", "sweep_partials"]
+__all__ = [
+    "LockBusy",
+    "atomic_path",
+    "atomic_paths",
+    "atomic_write",
+    "exclusive_lock",
+    "lock_name",
+    "open_lock",
+    "partial_name",
+    "pid_alive",
+    "sweep_partials",
+]
 
 
 def partial_name(path: Path) -> Path:
@@ -89,16 +101,92 @@ def open_lock(path: Path) -> int:
         raise
 
 
+class LockBusy(OSError):
+    """Another process holds the lock (``pid``: its id as it wrote it, or None)."""
+
+    def __init__(self, path: Path, pid: int | None):
+        super().__init__(errno.EWOULDBLOCK, "held by another process", str(path))
+        self.pid = pid
+
+
+def lock_name(path: Path) -> Path:
+    """The lock file of the output *path*: ``.NAME.lock`` beside it."""
+    return path.with_name(f".{path.name}.lock")
+
+
+#: The lock files each thread of this process holds (a lock it holds is not taken twice).
+_HELD = threading.local()
+
+
+@contextmanager
+def exclusive_lock(path: str | os.PathLike, *, wait: bool = True) -> Iterator[None]:
+    """Hold an exclusive lock (flock) on the lock file *path*, and remove the file when done.
+
+    The holder writes its process id into the file and removes the file while it still
+    holds the lock; a process that opened the file before that and then gets the lock
+    sees that the name no longer leads to its file, and opens the new one. So no lock file
+    is left behind, and two processes never both believe they hold it. ``wait=False``
+    raises :class:`LockBusy` at once when another process holds it. The lock is released
+    when the process ends, however it ends (a file left by a killed holder is harmless and
+    taken over). A lock this thread already holds is held again at no cost.
+    """
+    import fcntl
+
+    path = Path(path)
+    key = path.parent.resolve() / path.name
+    held = _HELD.__dict__.setdefault("paths", set())
+    if key in held:
+        yield
+        return
+    while True:
+        fd = open_lock(path)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            pid = _holder(fd)
+            os.close(fd)
+            raise LockBusy(path, pid) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            current = os.stat(path, follow_symlinks=False)
+        except FileNotFoundError:
+            current = None
+        if current is not None and os.path.samestat(os.fstat(fd), current):
+            break
+        os.close(fd)  # removed (or replaced) by the holder before us: take the new file
+    held.add(key)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        held.discard(key)
+        try:
+            path.unlink()
+        except OSError:
+            pass
+        os.close(fd)
+
+
+def _holder(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode().strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return int(text) if text.isdigit() else None
+
+
 @contextmanager
 def atomic_paths(*paths: str | os.PathLike) -> Iterator[list[Path]]:
     """Temporary paths to write; on success they replace *paths* together, else none does.
 
     The renames happen under an exclusive lock on ``.FIRST.lock`` beside the first
-    file, so two processes writing the same set leave one process's set, never a mix.
-    Stale temporaries of dead processes are swept first.
+    file (:func:`exclusive_lock`, removed after), so two processes writing the same set
+    leave one process's set, never a mix. Stale temporaries of dead processes are swept
+    first.
     """
-    import fcntl
-
     paths = [Path(p) for p in paths]
     for path in paths:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -108,15 +196,11 @@ def atomic_paths(*paths: str | os.PathLike) -> Iterator[list[Path]]:
     try:
         tmps.extend(partial_name(p) for p in paths)
         yield tmps
-        lock = open_lock(paths[0].with_name(f".{paths[0].name}.lock"))
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        with exclusive_lock(lock_name(paths[0])):
             for path in paths:
                 _check_replaceable(path)
             for tmp, path in zip(tmps, paths, strict=True):
                 os.replace(tmp, path)
-        finally:
-            os.close(lock)
     finally:
         for tmp in tmps:
             _discard(tmp)

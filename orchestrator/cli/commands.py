@@ -246,23 +246,24 @@ def cmd_run(args) -> int:
     _check_outputs(args)
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
     _check_recording_outputs(args, scenario, rrd, rrd.with_suffix(".parquet"))
-    lut = read_lookup_table(args.lut) if args.lut else None
-    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
-    p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
-    if lut is not None:
-        p = _with_lut(lut, args.lut, scenario, p)
-    by = f"the controller FMU {args.controller}" if args.controller else f"{args.solver} tails"
-    render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {by}) ...")
-    cosim_args = dict(plant=args.plant, solver=args.solver, lut=lut, mapped=mapped, controller_fmu=args.controller)
-    with CoSimulation(scenario, p, **cosim_args) as cosim:
-        result = cosim.run(args.seed)
-        identity = cosim.identity
-    try:
-        rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
-    except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
-        _print_run(args, scenario, result, p, None, None, identity)
-        why = f"the run finished but its recording {rrd} could not be written ({exc}); its results are above"
-        raise UserError(why) from None
+    with recording_lock(rrd):  # until the recording is written: a second run on it is refused
+        lut = read_lookup_table(args.lut) if args.lut else None
+        mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
+        p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
+        if lut is not None:
+            p = _with_lut(lut, args.lut, scenario, p)
+        by = f"the controller FMU {args.controller}" if args.controller else f"{args.solver} tails"
+        render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {by}) ...")
+        cosim_args = dict(plant=args.plant, solver=args.solver, lut=lut, mapped=mapped, controller_fmu=args.controller)
+        with CoSimulation(scenario, p, **cosim_args) as cosim:
+            result = cosim.run(args.seed)
+            identity = cosim.identity
+        try:
+            rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
+        except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
+            _print_run(args, scenario, result, p, None, None, identity)
+            why = f"the run finished but its recording {rrd} could not be written ({exc}); its results are above"
+            raise UserError(why) from None
     _print_run(args, scenario, result, p, rrd, table, identity)
     if wants_viewer(args):
         _to_viewer(lambda: send_run(args, scenario, result, fmu_identity=identity), rrd)
@@ -296,6 +297,27 @@ def _recording_path(path) -> Path:
         raise UserError(f"--rrd {path}: a Rerun recording file must end in .rrd")
     check_writable(path)
     return path
+
+
+@contextlib.contextmanager
+def recording_lock(rrd: Path, flag: str = "--rrd"):
+    """Hold the recording's lock (``.NAME.lock`` beside it, removed after) while a command
+    makes and writes it: another onoff-cosim writing the same recording is refused at once
+    (exit 2, naming its process) rather than waited for, since one of the two recordings
+    would be lost either way."""
+    from onoff_cosim.plant_fmu import LockBusy, exclusive_lock, lock_name
+
+    held = contextlib.ExitStack()
+    try:
+        held.enter_context(exclusive_lock(lock_name(rrd), wait=False))
+    except LockBusy as exc:
+        who = f"onoff-cosim (pid {exc.pid})" if exc.pid else "onoff-cosim"
+        raise UserError(
+            f"{flag} {rrd}: another {who} is writing this recording now; this one is refused, not queued: "
+            f"wait for it to end or name another {flag}"
+        ) from None
+    with held:
+        yield
 
 
 def _check_recording_outputs(args, scenario, rrd: Path | None, table: Path | None = None) -> None:
@@ -362,7 +384,6 @@ def _serve_until_interrupted(args, rrd: Path) -> None:
 
 
 def cmd_montecarlo(args) -> int:
-    from ..campaign.runner import run_campaign
     from ..record.run import wants_viewer
 
     scenario = _scenario(args)  # validate before starting workers
@@ -372,6 +393,22 @@ def cmd_montecarlo(args) -> int:
     if args.rrd:
         _recording_path(args.rrd)
     _check_recording_outputs(args, scenario, Path(args.rrd) if args.rrd else None)
+    with recording_lock(Path(args.rrd)) if args.rrd else contextlib.nullcontext():
+        camp, out = _campaign_recorded(args, scenario)
+    if wants_viewer(args):
+        from ..record.campaign import record_campaign
+        from ..record.run import viewer_sink
+
+        _to_viewer(lambda: record_campaign(viewer_sink(args), scenario, camp, plant=args.plant), args.rrd)
+    if args.serve:
+        _serve_until_interrupted(args, Path(out["rrd"]))
+    return 0
+
+
+def _campaign_recorded(args, scenario):
+    """The campaign, its recording written (``--rrd``) and its results printed."""
+    from ..campaign.runner import run_campaign
+
     camp = run_campaign(
         args.scenario,
         samples=args.samples,
@@ -399,14 +436,7 @@ def cmd_montecarlo(args) -> int:
             why = f"the campaign finished but its recording {args.rrd} could not be written ({exc.strerror or exc})"
             raise UserError(f"{why}; its results are above and in {camp.out_dir}") from None
     _print_campaign(args, out)
-    if wants_viewer(args):
-        from ..record.campaign import record_campaign
-        from ..record.run import viewer_sink
-
-        _to_viewer(lambda: record_campaign(viewer_sink(args), scenario, camp, plant=args.plant), args.rrd)
-    if args.serve:
-        _serve_until_interrupted(args, Path(out["rrd"]))
-    return 0
+    return camp, out
 
 
 def cmd_bruteforce(args) -> int:

@@ -400,3 +400,69 @@ def test_an_unexpected_error_keeps_python_s_status_1():
     proc = subprocess.run([sys.executable, "-c", code, "schedule", "paper-smsu"], capture_output=True, text=True,
                           timeout=120)  # fmt: skip
     assert proc.returncode == 1 and "RuntimeError: a bug" in proc.stderr
+
+
+def _lock_holder(lock: Path) -> subprocess.Popen:
+    """Another process holding the recording's lock until its stdin closes."""
+    code = textwrap.dedent(
+        f"""
+        import sys
+        from onoff_cosim.plant_fmu import exclusive_lock
+        with exclusive_lock({str(lock)!r}):
+            print("held", flush=True)
+            sys.stdin.read()
+        """
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+
+
+@pytest.mark.parametrize("command", ["run", "montecarlo"])
+def test_a_second_command_on_a_recording_being_written_is_refused(tmp_path, capsys, command):
+    rrd = tmp_path / "same.rrd"
+    lock = tmp_path / ".same.rrd.lock"
+    argv = [command, "paper-smsu", "--plant", "discrete", "--rrd", rrd]
+    argv += ["--samples", "50", "--out", tmp_path / "mc"] if command == "montecarlo" else []
+    holder = _lock_holder(lock)  # before: both exit 0, one recording lost without a word
+    try:
+        assert holder.stdout.readline() == "held\n"
+        code, out, err = _run(capsys, *argv)
+        assert code == 2 and out == ""
+        assert f"--rrd {rrd}: another onoff-cosim (pid {holder.pid}) is writing this recording now; this one is " in err
+        assert "refused, not queued" in err and not rrd.exists()
+        holder.stdin.close()
+        assert holder.wait(timeout=120) == 0
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(holder.pid, signal.SIGKILL)
+        holder.wait()
+    assert not lock.exists()  # its holder removed it
+    code, _, err = _run(capsys, *argv)
+    assert code == 0, err
+    assert rrd.is_file() and not lock.exists()  # and so did this command (it stayed behind before)
+
+
+def test_a_lock_removed_by_its_holder_is_not_held_by_two(tmp_path):
+    """The process that waited on a lock file its holder then removed takes the new file, so
+    the two never hold it at once (threads: one flock each, as two processes)."""
+    import threading
+
+    from onoff_cosim.plant_fmu import exclusive_lock
+
+    lock = tmp_path / ".x.lock"
+    inside, order = threading.Lock(), []
+
+    def worker(name):
+        for _ in range(50):
+            with exclusive_lock(lock):
+                assert inside.acquire(blocking=False), "two holders at once"
+                order.append(name)
+                inside.release()
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(order) == 150 and not lock.exists()
