@@ -51,15 +51,16 @@ def command_inputs(args, scenario=None) -> list[tuple[str, Path]]:
 
 
 def check_output(path: str | os.PathLike, flag: str, inputs: Iterable[tuple[str, Path]], kind: str) -> None:
-    """Refuse ``path`` (the output of ``flag``) when it is one of ``inputs`` or an existing,
-    non-empty file that is not ``kind`` (:data:`KINDS`), naming both."""
+    """Refuse ``path`` (the output of ``flag``) when it is one of ``inputs`` (also through a
+    link) or an existing, non-empty file that is not ``kind`` (:data:`KINDS`), naming both. A
+    link to another file is not refused: the write replaces the link and leaves its target."""
     path = Path(path)
     for what, source in inputs:
         if _same(path, source):
             raise UserError(
                 f"{flag} {path}: that is {what} ({source}), which this command reads; name another file"
             )
-    if path.is_file() and path.stat().st_size > 0:
+    if path.is_file() and not path.is_symlink() and path.stat().st_size > 0:  # a link is replaced, not followed
         with open(path, "rb") as f:
             head = f.read(4096)
         if not KINDS[kind].match(head):

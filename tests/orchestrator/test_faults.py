@@ -470,11 +470,11 @@ def test_a_planted_campaign_lock_link_is_refused_and_not_truncated(tmp_path, cap
 
 def test_a_recording_pair_whose_series_is_a_folder_replaces_neither(tmp_path, capsys):
     rrd = tmp_path / "x.rrd"
-    rrd.write_bytes(b"the previous recording")
+    rrd.write_bytes(b"RRF2 the previous recording")  # a recording by its magic (another file is refused first)
     (tmp_path / "x.parquet").mkdir()
     code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", str(rrd))
     assert code == 2 and "x.parquet" in err and "is a folder" in err
-    assert rrd.read_bytes() == b"the previous recording"
+    assert rrd.read_bytes() == b"RRF2 the previous recording"
 
 
 @pytest.mark.parametrize(
