@@ -57,9 +57,7 @@ def check_output(path: str | os.PathLike, flag: str, inputs: Iterable[tuple[str,
     path = Path(path)
     for what, source in inputs:
         if _same(path, source):
-            raise UserError(
-                f"{flag} {path}: that is {what} ({source}), which this command reads; name another file"
-            )
+            raise UserError(f"{flag} {path}: that is {what} ({source}), which this command reads; name another file")
     if path.is_file() and not path.is_symlink() and path.stat().st_size > 0:  # a link is replaced, not followed
         with open(path, "rb") as f:
             head = f.read(4096)

@@ -425,10 +425,11 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     step = spec.step if spec.step is not None else model.Ts / 10
     ratio = model.Ts / step
     if ratio > MAX_STEPS_PER_PERIOD + 0.5:
+        least = model.Ts / MAX_STEPS_PER_PERIOD
         raise table.error(
             "step",
             f"{step:g} s is {ratio:.3g} FMU steps a control period (Ts = {model.Ts:g} s), more than the "
-            f"{MAX_STEPS_PER_PERIOD} a period may take; choose a step of at least {model.Ts / MAX_STEPS_PER_PERIOD:g} s",
+            f"{MAX_STEPS_PER_PERIOD} a period may take; choose a step of at least {least:g} s",
         )
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise table.error("step", f"{step:g} s must divide the sample time Ts = {model.Ts:g} s")

@@ -261,8 +261,10 @@ def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, cap
         (["run", "stage.toml", "--plant", "discrete", "--rrd", "x.rrd"], "--rrd x.rrd: that is the scenario"),
         (["run", "stage.toml", "--plant", "discrete", "--rrd", "notes.rrd"], "not a Rerun recording"),
         (["run", "stage.toml", "--plant", "discrete", "--rrd", "run.rrd"], "its time series run.parquet: an exi"),
-        (["run", "stage.toml", "--plant", "discrete", "--plan", "plan.json", "--save", "plan.json"],
-         "--save plan.json: that is the --plan file (plan.json)"),  # fmt: skip
+        (
+            ["run", "stage.toml", "--plant", "discrete", "--plan", "plan.json", "--save", "plan.json"],
+            "--save plan.json: that is the --plan file (plan.json)",
+        ),  # fmt: skip
         (["montecarlo", "stage.toml", "--plant", "discrete", "--rrd", "x.rrd"], "--rrd x.rrd: that is the scenario"),
         (["build-fmu", "--out", "plan.json"], "--out plan.json: an existing file that is not an FMU"),
     ]
