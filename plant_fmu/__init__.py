@@ -11,7 +11,17 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import LockBusy, atomic_path, atomic_paths, atomic_write, exclusive_lock, lock_name, open_lock
+from .files import (
+    LockBusy,
+    atomic_path,
+    atomic_paths,
+    atomic_write,
+    exclusive_lock,
+    lock_name,
+    locked_folder,
+    open_lock,
+    sweep_locked,
+)
 from .fmu import (
     INTERFACES,
     MAX_UNPACKED,
@@ -57,6 +67,7 @@ __all__ = [
     "atomic_write",
     "exclusive_lock",
     "lock_name",
+    "locked_folder",
     "open_lock",
     "build_description",
     "build_fmu",
@@ -73,6 +84,7 @@ __all__ = [
     "check_unpacked_size",
     "clear_unpacked",
     "release_unpacked",
+    "sweep_locked",
     "sweep_unpacked",
     "unpack_fmu",
     "validation_problems",

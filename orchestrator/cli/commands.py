@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -204,7 +205,12 @@ def _with_lut(lut, path: str, scenario, p):
     tables (any measurements) must match its times exactly; the paper's one-measurement
     table (Section V-B4) sets the single update."""
     from onoff_cosim.controller.lut import PlanLookupTable, plan_fingerprint
+    from onoff_cosim.controller.model import ModelError
 
+    try:
+        lut.check_fits(scenario.model)
+    except ModelError as exc:
+        raise UserError(f"--lut {path}: {exc}; build it with onoff-cosim lut for {scenario.name}") from None
     bits = p.open_loop.bits
     if isinstance(lut, PlanLookupTable):
         if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times, p.interim):
@@ -241,6 +247,11 @@ def cmd_run(args) -> int:
     from ..sim.fmuplant import map_fmu
     from ..sim.master import CoSimulation
 
+    if args.controller and args.lut:
+        raise UserError(
+            f"--controller with --lut: the controller FMU {args.controller} makes its own updates (a table it "
+            "stores was given to export-controller --lut); pass one of the two"
+        )
     scenario = _scenario(args)
     # everything the plan does not decide is checked before the planning: outputs, table, FMU
     _check_outputs(args)
@@ -272,7 +283,7 @@ def cmd_run(args) -> int:
     if result.error:
         at = f" (t = {result.error_time:.6g} s)" if result.error_time is not None else ""
         render.info(
-            f"onoff-cosim: error: the plant failed at step {result.error_step}{at}: {result.error}\n"
+            f"onoff-cosim: error: the {result.failed or 'plant'} failed at step {result.error_step}{at}: {result.error}\n"
             f"what ran until then is in {rrd}"
         )
         return EXIT_RUN_FAILED
@@ -379,8 +390,9 @@ def _serve_until_interrupted(args, rrd: Path) -> None:
         proc.terminate()
         try:
             proc.wait(2.0)
-        except Exception:
+        except subprocess.TimeoutExpired:
             proc.kill()
+            proc.wait()
 
 
 def cmd_montecarlo(args) -> int:
@@ -576,7 +588,7 @@ def cmd_export_controller(args) -> int:
     scenario = _scenario(args)
     c_identifier(scenario.name)  # a name the export cannot use is refused before any planning
     out = Path(args.out)
-    check_out_dir(out)
+    check_out_dir(out, force=args.force)
     if args.max_tail > 20:
         raise UserError(f"--max-tail {args.max_tail}: at most 20 (a table of 2^20 entries is already 16 MiB and more)")
     lut = read_lookup_table(args.lut) if args.lut else None
@@ -593,7 +605,7 @@ def cmd_export_controller(args) -> int:
         interim=p.interim,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
-    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu)
+    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force)
     render.emit_json(summary) if args.json else render.print_export(summary)
     return 0
 
@@ -660,6 +672,7 @@ def _bare(args, name: str):
 def _identify_plant(args):
     """The plant to identify and its state scale: a scenario's [plant], or a bare FMU or model folder."""
     from ..sim.fmuplant import map_fmu
+    from ..sim.identify import PERIODS as IDENTIFY_PERIODS
     from ..sim.identify import bare_fmu_plant
     from ..sim.isolation import IsolatedPlant
 
@@ -686,7 +699,7 @@ def _identify_plant(args):
     mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
     # identify fits to the state read back after each start, so an FMU that does not start
     # exactly where it is told can still be identified
-    plant = IsolatedPlant(replace(mapped, check_start=False))
+    plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
     P0 = scenario.model.P0
     scale = standard_deviations(P0) if P0.any() else None
     return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance
