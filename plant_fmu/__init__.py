@@ -11,7 +11,17 @@ from .build import (
     ensure_built,
     is_fmu_source_dir,
 )
-from .files import atomic_path, atomic_paths, atomic_write, locked_folder, open_lock, sweep_locked
+from .files import (
+    LockBusy,
+    atomic_path,
+    atomic_paths,
+    atomic_write,
+    exclusive_lock,
+    lock_name,
+    locked_folder,
+    open_lock,
+    sweep_locked,
+)
 from .fmu import (
     INTERFACES,
     MAX_UNPACKED,
@@ -47,6 +57,7 @@ __all__ = [
     "FMUInstance",
     "FMUStepError",
     "FMUVariable",
+    "LockBusy",
     "ModelExchangeFMU",
     "PlantData",
     "PlantDataError",
@@ -54,6 +65,8 @@ __all__ = [
     "atomic_path",
     "atomic_paths",
     "atomic_write",
+    "exclusive_lock",
+    "lock_name",
     "locked_folder",
     "open_lock",
     "build_description",

@@ -19,6 +19,7 @@ from ..config.scenario import PlantSpec, load_scenario
 from ..errors import RunFailed, UserError
 from ..notes import warn
 from . import render
+from .outputs import check_output, command_inputs
 
 __all__ = [
     "EXIT_RUN_FAILED",
@@ -79,6 +80,7 @@ def cmd_build_fmu(args) -> int:
     from ..record.run import check_writable
 
     check_writable(out)  # before the compiler runs
+    check_output(out, "--out", [], "an FMU")
     render.info(f"building {source.name} from {source} ...")
     path = build_fmu(source, out, fmi_version=args.fmi)
     fmu = inspect_fmu(path)
@@ -173,6 +175,7 @@ def cmd_schedule(args) -> int:
     scenario = _scenario(args)
     if args.out:
         _check_plan_out(Path(args.out))
+        check_output(args.out, "--out", command_inputs(args, scenario), "a plan file")
     p = _plan_for(args, scenario, args.measurements, seed=args.seed)
     out = schedule_json(scenario, p)
     if args.out:
@@ -256,27 +259,29 @@ def cmd_run(args) -> int:
     # everything the plan does not decide is checked before the planning: outputs, table, FMU
     _check_outputs(args)
     rrd = _recording_path(args.rrd or Path("runs") / f"{scenario.name}-{args.seed}.rrd")
-    lut = read_lookup_table(args.lut) if args.lut else None
-    mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
-    if mapped is not None:
-        from ..sim.isolation import probe_design_model
+    _check_recording_outputs(args, scenario, rrd, rrd.with_suffix(".parquet"))
+    with recording_lock(rrd):  # until the recording is written: a second run on it is refused
+        lut = read_lookup_table(args.lut) if args.lut else None
+        mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act) if args.plant == "fmu" else None
+        if mapped is not None:
+            from ..sim.isolation import probe_design_model
 
-        probe_design_model(mapped, scenario.model)  # a model that does not fit, refused before the planning
-    p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
-    if lut is not None:
-        p = _with_lut(lut, args.lut, scenario, p)
-    by = f"the controller FMU {args.controller}" if args.controller else f"{args.solver} tails"
-    render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {by}) ...")
-    cosim_args = dict(plant=args.plant, solver=args.solver, lut=lut, mapped=mapped, controller_fmu=args.controller)
-    with CoSimulation(scenario, p, **cosim_args) as cosim:
-        result = cosim.run(args.seed)
-        identity = cosim.identity
-    try:
-        rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
-    except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
-        _print_run(args, scenario, result, p, None, None, identity)
-        why = f"the run finished but its recording could not be written ({exc}); its results are above"
-        raise UserError(why) from None
+            probe_design_model(mapped, scenario.model)  # a model that does not fit, refused before the planning
+        p = _plan_for(args, scenario)  # the offline plan does not depend on the run's seed
+        if lut is not None:
+            p = _with_lut(lut, args.lut, scenario, p)
+        by = f"the controller FMU {args.controller}" if args.controller else f"{args.solver} tails"
+        render.info(f"running {scenario.name} on the {args.plant} plant (seed {args.seed}, {by}) ...")
+        cosim_args = dict(plant=args.plant, solver=args.solver, lut=lut, mapped=mapped, controller_fmu=args.controller)
+        with CoSimulation(scenario, p, **cosim_args) as cosim:
+            result = cosim.run(args.seed)
+            identity = cosim.identity
+        try:
+            rrd, table = write_run(rrd, scenario, result, fmu_identity=identity)
+        except (OSError, UserError) as exc:  # a full disk: the numbers are printed, then the error
+            _print_run(args, scenario, result, p, None, None, identity)
+            why = f"the run finished but its recording {rrd} could not be written ({exc}); its results are above"
+            raise UserError(why) from None
     _print_run(args, scenario, result, p, rrd, table, identity)
     if wants_viewer(args):
         _to_viewer(lambda: send_run(args, scenario, result, fmu_identity=identity), rrd)
@@ -313,6 +318,38 @@ def _recording_path(path) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def recording_lock(rrd: Path, flag: str = "--rrd"):
+    """Hold the recording's lock (``.NAME.lock`` beside it, removed after) while a command
+    makes and writes it: another onoff-cosim writing the same recording is refused at once
+    (exit 2, naming its process) rather than waited for, since one of the two recordings
+    would be lost either way."""
+    from onoff_cosim.plant_fmu import LockBusy, exclusive_lock, lock_name
+
+    held = contextlib.ExitStack()
+    try:
+        held.enter_context(exclusive_lock(lock_name(rrd), wait=False))
+    except LockBusy as exc:
+        who = f"onoff-cosim (pid {exc.pid})" if exc.pid else "onoff-cosim"
+        raise UserError(
+            f"{flag} {rrd}: another {who} is writing this recording now; this one is refused, not queued: "
+            f"wait for it to end or name another {flag}"
+        ) from None
+    with held:
+        yield
+
+
+def _check_recording_outputs(args, scenario, rrd: Path | None, table: Path | None = None) -> None:
+    """The recording, its time series and ``--save``: none an input, none another kind of file."""
+    inputs = command_inputs(args, scenario)
+    if rrd is not None:
+        check_output(rrd, "--rrd", inputs, "a Rerun recording")
+    if table is not None:
+        check_output(table, f"--rrd {rrd}: its time series", inputs, "a Parquet table")
+    if args.save:
+        check_output(args.save, "--save", inputs, "a Rerun recording")
+
+
 def _check_outputs(args) -> None:
     if args.bind is not None and not args.serve:
         raise UserError(f"--bind {args.bind}: the address --serve listens on; add --serve")
@@ -323,6 +360,14 @@ def _check_outputs(args) -> None:
 def _text_out(args):
     """Where the text result goes: stdout, or stderr when --stdout carries the recording."""
     return contextlib.redirect_stdout(sys.stderr) if args.stdout else contextlib.nullcontext()
+
+
+def _print_campaign(args, out: dict) -> None:
+    if args.json:
+        render.emit_json(out)
+    else:
+        with _text_out(args):
+            render.print_campaign(out)
 
 
 def _to_viewer(send, rrd: Path | None) -> None:
@@ -359,7 +404,6 @@ def _serve_until_interrupted(args, rrd: Path) -> None:
 
 
 def cmd_montecarlo(args) -> int:
-    from ..campaign.runner import run_campaign
     from ..record.run import wants_viewer
 
     scenario = _scenario(args)  # validate before starting workers
@@ -368,6 +412,23 @@ def cmd_montecarlo(args) -> int:
         raise UserError("montecarlo --serve serves the campaign's recording: name it with --rrd FILE.rrd")
     if args.rrd:
         _recording_path(args.rrd)
+    _check_recording_outputs(args, scenario, Path(args.rrd) if args.rrd else None)
+    with recording_lock(Path(args.rrd)) if args.rrd else contextlib.nullcontext():
+        camp, out = _campaign_recorded(args, scenario)
+    if wants_viewer(args):
+        from ..record.campaign import record_campaign
+        from ..record.run import viewer_sink
+
+        _to_viewer(lambda: record_campaign(viewer_sink(args), scenario, camp, plant=args.plant), args.rrd)
+    if args.serve:
+        _serve_until_interrupted(args, Path(out["rrd"]))
+    return 0
+
+
+def _campaign_recorded(args, scenario):
+    """The campaign, its recording written (``--rrd``) and its results printed."""
+    from ..campaign.runner import run_campaign
+
     camp = run_campaign(
         args.scenario,
         samples=args.samples,
@@ -388,20 +449,14 @@ def cmd_montecarlo(args) -> int:
     if args.rrd:
         from ..record.campaign import write_campaign_recording
 
-        out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
-    if args.json:
-        render.emit_json(out)
-    else:
-        with _text_out(args):
-            render.print_campaign(out)
-    if wants_viewer(args):
-        from ..record.campaign import record_campaign
-        from ..record.run import viewer_sink
-
-        _to_viewer(lambda: record_campaign(viewer_sink(args), scenario, camp, plant=args.plant), args.rrd)
-    if args.serve:
-        _serve_until_interrupted(args, Path(out["rrd"]))
-    return 0
+        try:
+            out["rrd"] = str(write_campaign_recording(args.rrd, scenario, camp, plant=args.plant))
+        except OSError as exc:  # a full disk: the results are printed (and kept in the campaign's folder)
+            _print_campaign(args, out)
+            why = f"the campaign finished but its recording {args.rrd} could not be written ({exc.strerror or exc})"
+            raise UserError(f"{why}; its results are above and in {camp.out_dir}") from None
+    _print_campaign(args, out)
+    return camp, out
 
 
 def cmd_bruteforce(args) -> int:
@@ -463,6 +518,10 @@ def cmd_lut(args) -> int:
 
     scenario = _scenario(args)
     check_writable(Path(args.out))
+    inputs = command_inputs(args, scenario)
+    check_output(args.out, "--out", inputs, "a lookup table")
+    header = Path(args.out).with_suffix(".h")
+    check_output(header, f"--out {args.out}: its C header", inputs, "a lookup table's C header")
     _check_samples(scenario, "--samples", args.samples)
     p = _plan_for(args, scenario)
     if len(p.measurement_times) == 1:
@@ -531,10 +590,11 @@ def cmd_export_controller(args) -> int:
     """The planned controller as C99 and as a controller FMU (issue 21)."""
     from ..config.lutfile import read_lookup_table
     from ..config.planfile import plan_basis, plan_identity
-    from ..export.controller import ControllerPlan
+    from ..export.controller import ControllerPlan, c_identifier
     from ..export.package import check_out_dir, export_controller
 
     scenario = _scenario(args)
+    c_identifier(scenario.name)  # a name the export cannot use is refused before any planning
     out = Path(args.out)
     check_out_dir(out, force=args.force)
     if args.max_tail > 20:
@@ -756,14 +816,16 @@ def cmd_inspect(args) -> int:
     try:
         contents = recording_contents(path)
     except Exception as exc:  # Rerun's reader raises its own errors for a file it cannot read
-        raise UserError(f"{path}: not a Rerun recording this version can read ({exc})") from None
-    if args.json:
+        why = render.terminal_safe(str(exc))
+        raise UserError(f"{path}: not a Rerun recording this version can read ({why})") from None
+    if args.json:  # JSON escapes every control character (and all of non-ASCII) itself
         render.emit_json({"rrd": str(path), **contents})
         return 0
-    if contents["summary"]:
-        print(contents["summary"].rstrip() + "\n")
-    width = max((len(e) for e in contents["entities"]), default=0)
+    if contents["summary"]:  # the file's text: its own newlines and tabs kept, escapes shown
+        print(render.terminal_safe(contents["summary"].rstrip(), keep="\n\t") + "\n")
+    names = {entity: render.terminal_safe(entity) for entity in contents["entities"]}
+    width = max((len(e) for e in names.values()), default=0)
     for entity, n in contents["entities"].items():
         rows = f"{n['rows']} rows" + (f" (+{n['static']} static)" if n["static"] else "")
-        print(f"{entity:<{width}}  {rows}")
+        print(f"{names[entity]:<{width}}  {rows}")
     return 0

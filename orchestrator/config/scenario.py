@@ -29,7 +29,16 @@ from onoff_cosim.plant_fmu import (
     is_fmu_source_dir,
 )
 
-from .limits import check_memory, check_monte_carlo, parse_bytes, read_bounded
+from .limits import (
+    MAX_EXTENDS_DEPTH,
+    MAX_SCENARIO_BYTES,
+    MAX_STEPS_PER_PERIOD,
+    check_memory,
+    check_monte_carlo,
+    format_bytes,
+    parse_bytes,
+    read_bounded,
+)
 from .tables import FieldError, ScenarioError, Table, message_of, read_table
 
 __all__ = [
@@ -237,6 +246,7 @@ class Scenario:
     plant: PlantSpec = PlantSpec()
     text: str = field(repr=False, default="")
     data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
+    files: tuple[Path, ...] = field(repr=False, default=())  # the file and those it extends, resolved
 
     def with_planning(self, **changes) -> Scenario:
         """The scenario with ``[planning]`` keys changed (``--objective``), checked as the file's are."""
@@ -270,9 +280,23 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
+def _read(
+    path: Path, seen: tuple[Path, ...] = (), budget: int = MAX_SCENARIO_BYTES, chain: list | None = None
+) -> tuple[dict, str]:
+    """The tables of the scenario file ``path`` merged over those it extends. ``seen`` holds
+    the files that extend it, ``budget`` the bytes the chain may still read; each file read
+    is appended to ``chain``."""
+    if chain is not None:
+        chain.append(path.resolve())
     try:
-        text = read_bounded(path, "scenario")
+        text = read_bounded(path, "scenario", limit=MAX_SCENARIO_BYTES)
+        budget -= len(text.encode("utf-8"))
+        if budget < 0:
+            raise ScenarioError(
+                seen[0],
+                f"the files of its extends chain hold more than {format_bytes(MAX_SCENARIO_BYTES)} together "
+                f"(at {path}), the most one scenario can be",
+            )
         data = tomllib.loads(text)
     except OSError as exc:
         raise ScenarioError(path, f"cannot read the file ({exc.strerror or exc})") from None
@@ -293,7 +317,16 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, str]:
     base_path, _ = _resolve(parent if parent in BUILTIN_SCENARIOS else (path.parent / parent))
     if base_path.resolve() in seen:
         raise ScenarioError(path, f"extends {parent!r} in a cycle", table="scenario", key="extends")
-    base, _ = _read(base_path, seen + (path.resolve(),))
+    if len(seen) + 1 >= MAX_EXTENDS_DEPTH:
+        first = f", from {seen[0]}" if seen else ""
+        raise ScenarioError(
+            path,
+            f"{parent!r} would be file {MAX_EXTENDS_DEPTH + 1} of one chain{first}; "
+            f"a chain of extends holds at most {MAX_EXTENDS_DEPTH} scenario files",
+            table="scenario",
+            key="extends",
+        )
+    base, _ = _read(base_path, seen + (path.resolve(),), budget, chain)
     _anchor_paths(base, base_path.parent)
     base.get("scenario", {}).pop("extends", None)
     base.get("scenario", {}).pop("description", None)
@@ -315,7 +348,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     Every problem raises :class:`ScenarioError` naming the file, table and key.
     """
     path, name = _resolve(name_or_path)
-    data, text = _read(path)
+    chain: list[Path] = []
+    data, text = _read(path, chain=chain)
     src = path if str(name_or_path) not in BUILTIN_SCENARIOS else f"{name} ({path})"
     for key in data:
         if key not in TABLES:
@@ -336,6 +370,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         plant=_plant_spec(src, data, model, path.parent),
         text=text,
         data=data,
+        files=tuple(chain),
     )
 
 
@@ -389,6 +424,13 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     spec = read_table(table, PlantSpec, also=("map",), base_dir=base_dir, map=PlantMap())
     step = spec.step if spec.step is not None else model.Ts / 10
     ratio = model.Ts / step
+    if ratio > MAX_STEPS_PER_PERIOD + 0.5:
+        least = model.Ts / MAX_STEPS_PER_PERIOD
+        raise table.error(
+            "step",
+            f"{step:g} s is {ratio:.3g} FMU steps a control period (Ts = {model.Ts:g} s), more than the "
+            f"{MAX_STEPS_PER_PERIOD} a period may take; choose a step of at least {least:g} s",
+        )
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise table.error("step", f"{step:g} s must divide the sample time Ts = {model.Ts:g} s")
     try:

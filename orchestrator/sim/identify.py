@@ -10,6 +10,7 @@ import numpy as np
 from onoff_cosim.controller.model import model_error
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
+from ..config.limits import MAX_STEPS_PER_PERIOD
 from ..config.scenario import PlantMap, PlantSpec
 from ..config.tables import FieldError, message_of
 from ..errors import UserError
@@ -236,6 +237,11 @@ def bare_fmu_plant(
     measured = data.map.get("measured") if own else None
     measured = (measured,) if isinstance(measured, str) else tuple(measured or state[:1])
     disturbance = data.map.get("disturbance") if own else None  # excited, so that Bw is fitted
+    if step is not None and Ts / step > MAX_STEPS_PER_PERIOD + 0.5:
+        raise UserError(
+            f"identify {target}: --step {step:g}: {Ts / step:.3g} FMU steps a period of --Ts {Ts:g} s, more than "
+            f"the {MAX_STEPS_PER_PERIOD} a period may take"
+        )
     try:
         spec = PlantSpec(
             fmu=str(path),
