@@ -65,17 +65,47 @@ class PlanFileError(UserError):
 
 @functools.cache
 def code_version() -> dict:
-    """The package version and a hash of the controller's sources (what computes a plan)."""
+    """The package version and a hash of what computes a plan: the controller's Python code
+    as its syntax tree, docstrings left out (so a reworded docstring or comment keeps every
+    saved plan valid, and any change of code does not), and its C sources (the schedule
+    search the installed package runs, ``controller/csrc``)."""
     import onoff_cosim.controller as controller
 
-    digest = hashlib.sha256()
-    for path in sorted(Path(controller.__file__).parent.glob("*.py")):
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
     try:
         version = importlib.metadata.version("onoff-cosim")
     except importlib.metadata.PackageNotFoundError:  # pragma: no cover - run from a bare checkout
         version = "unknown"
-    return {"version": version, "controller_sha256": digest.hexdigest()}
+    return {"version": version, "controller_sha256": code_digest(Path(controller.__file__).parent)}
+
+
+def code_digest(folder: Path) -> str:
+    """The SHA-256 of the code in a controller folder: each module's :func:`_code_of` and the
+    bytes of ``csrc/*.c`` and ``csrc/*.h``."""
+    digest = hashlib.sha256()
+    for path in sorted(folder.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + _code_of(path.read_text(encoding="utf-8")).encode() + b"\0")
+    for path in sorted([*folder.glob("csrc/*.c"), *folder.glob("csrc/*.h")]):
+        digest.update(b"csrc/" + path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _code_of(source: str) -> str:
+    """A module's code without its comments and docstrings: its syntax tree, dumped (the
+    docstring of the module, each class and each function removed; positions left out)."""
+    import ast
+
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant):
+                if isinstance(body[0].value.value, str):
+                    node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, annotate_fields=False, include_attributes=False)
+
+
+#: Settings fields no plan reads (the sensor's energy a sample is the studies' and the runs').
+_NOT_PLANNED = {"sensing": ("energy_per_sample",)}
 
 
 def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 0) -> dict:
@@ -93,7 +123,7 @@ def basis_for(scenario: Scenario, sensing: Sensing, settings, seed: int = 0) -> 
         model["offset"] = _encode(m.offset)
     return {
         "model": model,
-        "sensing": _encode(sensing),
+        "sensing": {k: v for k, v in _encode(sensing).items() if k not in _NOT_PLANNED["sensing"]},
         "planning": _encode(settings),
         "seed": int(seed),
         "code": code_version(),

@@ -6,6 +6,7 @@ is planned again."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -131,3 +132,41 @@ def test_plans_of_every_policy_pass_the_check(leg_high):
     p = plan(leg_high, two, closed)
     assert p.interim is not None and p.measurement_times == (15, 17)
     check_plan(p, leg_high, two, closed)
+
+
+def test_the_plan_identity_follows_the_code_not_its_docstrings(tmp_path):
+    """A reworded docstring or comment keeps the code's digest (every saved plan stays valid);
+    a changed constant, or an edit of the C search, changes it (issue 33, item 1)."""
+    import shutil
+
+    import onoff_cosim.controller as controller
+    from onoff_cosim.orchestrator.config.planfile import code_digest
+
+    source = Path(controller.__file__).parent
+    folder = tmp_path / "controller"
+    shutil.copytree(source, folder, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    assert (folder / "csrc" / "schedule_bb.c").is_file()
+    before = code_digest(folder)
+    planning = folder / "planning.py"
+    text = planning.read_text()
+    planning.write_text(text.replace('"""Plan a motion', '"""Plan (reworded) a motion', 1) + "\n# a comment\n")
+    assert code_digest(folder) == before
+    planning.write_text(text.replace("samples: int = 1000", "samples: int = 1001", 1))
+    assert code_digest(folder) != before
+    planning.write_text(text)
+    c = folder / "csrc" / "schedule_bb.c"
+    c.write_text(c.read_text() + "\n/* an edit */\n")
+    assert code_digest(folder) != before
+
+
+def test_a_setting_no_plan_reads_leaves_the_identity(tmp_path):
+    """[sensing] energy_per_sample prices a sample in the studies and the runs: the plan's
+    basis (and so its cache entry) is the same for any value; [sensing] delay is not."""
+    from onoff_cosim.orchestrator.config import load_scenario
+    from onoff_cosim.orchestrator.config.planfile import plan_basis
+
+    base = plan_basis(load_scenario("paper-smsu"))
+    for body, same in (("energy_per_sample = 1e-3\n", True), ("delay = 1\n", False)):
+        path = tmp_path / "s.toml"
+        path.write_text(f'[scenario]\nextends = "paper-smsu"\n[sensing]\n{body}')
+        assert (plan_basis(load_scenario(str(path))) == base) is same
