@@ -9,7 +9,7 @@ import subprocess
 import zipfile
 from pathlib import Path
 
-from .files import atomic_path, atomic_write, locked_folder
+from .files import atomic_path, atomic_write, file_sha256, locked_folder
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -284,7 +284,7 @@ def ensure_built(source_dir: str | os.PathLike, *, fmi_version: int = 2) -> Path
         ) from None
     if not _intact(target):
         build_fmu(source_dir, target, fmi_version=fmi_version)
-        atomic_write(_digest_path(target), _file_sha256(target))
+        atomic_write(_digest_path(target), file_sha256(target))
     return target
 
 
@@ -292,14 +292,10 @@ def _digest_path(fmu: Path) -> Path:
     return fmu.with_name(fmu.name + ".sha256")
 
 
-def _file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _intact(fmu: Path) -> bool:
     """Whether the cached FMU is the file its build recorded beside it (its sha256): one that
     was truncated, damaged or replaced since, or has no record, is built again."""
     try:
-        return fmu.is_file() and _digest_path(fmu).read_text().strip() == _file_sha256(fmu)
+        return fmu.is_file() and _digest_path(fmu).read_text().strip() == file_sha256(fmu)
     except OSError:
         return False

@@ -19,6 +19,7 @@ __all__ = [
     "atomic_path",
     "atomic_paths",
     "atomic_write",
+    "file_sha256",
     "exclusive_lock",
     "lock_folder",
     "lock_name",
@@ -85,6 +86,17 @@ def sweep_partials(path: Path) -> None:
             shutil.rmtree(stale, ignore_errors=True)
         else:
             stale.unlink(missing_ok=True)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes (hex), read in blocks of 1 MiB."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def lock_folder(path: str | os.PathLike, *, wait: bool) -> int | None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import math
 import os
@@ -14,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .files import lock_folder, remove_if_unlocked
+from .files import file_sha256, lock_folder, remove_if_unlocked
 
 __all__ = [
     "CoSimulationFMU",
@@ -193,14 +192,6 @@ class FMUInfo:
             raise FMUError(f"{self.path}: the FMU has no variable named {name!r}") from None
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
     """Read an FMU's model description, with an :class:`FMUError` naming the file on failure.
 
@@ -235,7 +226,7 @@ def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
     de = md.defaultExperiment
     return FMUInfo(
         path=path.resolve(),
-        sha256=_sha256(path),
+        sha256=file_sha256(path),
         fmi_version=md.fmiVersion,
         model_name=md.modelName,
         model_identifier=cs.modelIdentifier if cs is not None else None,

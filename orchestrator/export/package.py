@@ -21,14 +21,13 @@ lock (:func:`onoff_cosim.plant_fmu.sweep_locked`)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from onoff_cosim.plant_fmu import locked_folder, sweep_locked
-from onoff_cosim.plant_fmu.files import lock_folder
+from onoff_cosim.plant_fmu.files import file_sha256, lock_folder
 
 from ..errors import UserError
 from ..notes import note
@@ -57,14 +56,6 @@ _STAGING_PREFIX = ".onoff-export-staging-"
 
 #: The temporary folders of an export: the controller FMUs' sources, the compile checks.
 _WORK_PREFIXES = ("onoff-ctrl-fmu-", "onoff-export-")
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 @dataclass
@@ -110,7 +101,7 @@ def check_out_dir(out: str | os.PathLike, *, force: bool = False) -> EarlierExpo
             earlier.users.append(name)
             continue
         path = out / name
-        if path.is_symlink() or not path.is_file() or sha256_file(path) not in earlier.generated[name]:
+        if path.is_symlink() or not path.is_file() or file_sha256(path) not in earlier.generated[name]:
             earlier.edited.append(name)
     if earlier.edited and not force:
         raise UserError(
@@ -185,7 +176,7 @@ def export_controller(
                     f"--out {out}: the export would overwrite {', '.join(clash)}, which the earlier export did not "
                     "write: move them, name another folder, or pass --force to replace them"
                 )
-            digests = {f: sha256_file(tmp / f) for f in written}
+            digests = {f: file_sha256(tmp / f) for f in written}
             summary["files"] = written + [MANIFEST]
             _commit(out, tmp, earlier, digests, summary)
     finally:
@@ -229,7 +220,7 @@ def _commit(out: Path, tmp: Path, earlier: EarlierExport, digests: dict, summary
     for name in earlier.generated:
         path = out / name
         if path.is_file() and not path.is_symlink():
-            now[name] = sha256_file(path)
+            now[name] = file_sha256(path)
     staged = tmp / f"{MANIFEST}.new"
     staged.write_text(_manifest(summary, now, digests), encoding="utf-8")
     os.replace(staged, out / MANIFEST)

@@ -49,6 +49,15 @@ def _rebuilt(tmp: Path, smsu, patch: str, marker: str) -> Path:
     return out
 
 
+def _described(fmu: Path, out: Path, edit) -> Path:
+    """A copy of ``fmu`` whose modelDescription.xml is ``edit(bytes)``, its binary untouched."""
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            zout.writestr(item, edit(data) if item.filename == "modelDescription.xml" else data)
+    return out
+
+
 def _run(capsys, tmp_path, fmu, *extra):
     rrd = tmp_path / "run.rrd"
     code = main(["run", "paper-smsu", "--controller", str(fmu), "--rrd", str(rrd), *extra])
@@ -63,13 +72,9 @@ def test_a_pasted_plan_annotation_does_not_make_another_plans_fmu_fit(tmp_path, 
     with zipfile.ZipFile(ours_fmu) as zf:
         pasted = re.search(r"<Plan [^>]*/>", zf.read("modelDescription.xml").decode()).group(0)
     source = Path(theirs["out"]) / theirs["fmus"]["fmi2"]
-    forged = tmp_path / "forged-fmi2.fmu"
-    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(forged, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item)
-            if item.filename == "modelDescription.xml":
-                data = re.sub(rb"<Plan [^>]*/>", pasted.encode(), data)
-            zout.writestr(item, data)
+    forged = _described(
+        source, tmp_path / "forged-fmi2.fmu", lambda xml: re.sub(rb"<Plan [^>]*/>", pasted.encode(), xml)
+    )
     code, err, rrd = _run(capsys, tmp_path, forged, "--plant", "discrete")
     assert code == 2 and "its instantiation token is not this plan's" in err
     assert not rrd.exists()
@@ -82,15 +87,10 @@ def test_a_command_that_is_not_0_or_1_is_exit_3_naming_u(tmp_path, smsu, capsys)
     first step whose u is not 0/1 (16, the update), exit 3, naming u and the controller FMU; what ran is kept."""
     plan, summary = smsu
     fmu = Path(summary["out"]) / summary["fmus"]["fmi2"]
-    edited = tmp_path / "u-real-fmi2.fmu"
-    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(edited, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item)
-            if item.filename == "modelDescription.xml":
-                data = re.sub(
-                    rb'(<ScalarVariable name="u" valueReference=")\d+(".*?>\s*)<Boolean/>', rb"\g<1>6\g<2><Real/>", data
-                )
-            zout.writestr(item, data)
+    u_as_tail_cost = rb'(<ScalarVariable name="u" valueReference=")\d+(".*?>\s*)<Boolean/>'
+    edited = _described(
+        fmu, tmp_path / "u-real-fmi2.fmu", lambda xml: re.sub(u_as_tail_cost, rb"\g<1>6\g<2><Real/>", xml)
+    )
     code, err, rrd = _run(capsys, tmp_path, edited, "--plant", "discrete")
     assert code == 3, err
     # the tail cost is 0 (a valid command) until the update at 16 sets it
