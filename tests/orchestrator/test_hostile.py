@@ -123,8 +123,12 @@ def test_a_message_ends_the_status_line_a_terminal_shows(capsys, monkeypatch):
 
 
 def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
+    # the Faulty leg's doStep errs from t = 1 ms: after the probe (one period, 0.1 ms), in every sample
+    faulty = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
     fail = tmp_path / "fail.toml"
-    fail.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\noutput_limit = 1e-9\n')
+    fail.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n[plant.parameters]\nfault = 5\nfault_time = 1e-3\n'
+    )
     code, _, err = _run(capsys, "montecarlo", fail, "--samples", "10", "--out", tmp_path / "mc")
     assert code == 3 and "\r" not in err
     bar = next(line for line in err.splitlines() if line.startswith("fail (fmu) ["))
