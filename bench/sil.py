@@ -53,10 +53,11 @@ def compare(name: str, seeds: int, tmp: Path) -> dict:
     model = scenario.model
     p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=True, progress=False)
     times, updates = tuple(p.measurement_times), tuple(p.updates.times)
-    plan = ControllerPlan(model, p.open_loop.bits, times, updates, interim=p.interim)
+    plan = ControllerPlan(model, p.open_loop.bits, times, updates, interim=p.interim, aims=p.aims)
     out = export_controller(tmp / scenario.name, scenario.name, plan, about={"scenario": scenario.name})
-    python = OnlineController(model, p.open_loop.bits, times, updates, interim=p.interim)
-    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], model, p.open_loop.bits, times, updates, p.interim)
+    python = OnlineController(model, p.open_loop.bits, times, updates, interim=p.interim, aims=p.aims)
+    fmu_path = Path(out["out"]) / out["fmus"]["fmi3"]
+    fmu = FMUController(fmu_path, model, p.open_loop.bits, times, updates, p.interim, p.aims)
     same, cost_rel, tail_rel, t_py, t_fmu = 0, 0.0, 0.0, [], []
     for seed in range(seeds):
         draws = draw_noise(model, np.random.default_rng([11, seed]))

@@ -399,11 +399,12 @@ class UpdateTable:
 
 
 def schedule_fingerprint(
-    model: DesignModel, bits, measurement_times, update_times, interim=None, *, digits: int = 16
+    model: DesignModel, bits, measurement_times, update_times, interim=None, *, digits: int = 16, aims=None
 ) -> str:
     """A short hash of what a plan table is valid for: the design model, the nominal sequence,
-    the measurement times, the update times and the plan's interim decision, if any (a table
-    of one plan never fits another); ``digits=64``: the whole SHA-256 (the plan's digest)."""
+    the measurement times, the update times, the plan's interim decision and its hedged
+    updates' aims, if any (a table of one plan never fits another); ``digits=64``: the whole
+    SHA-256 (the plan's digest)."""
     import hashlib
 
     h = hashlib.sha256(plan_fingerprint(model, bits, 0, 0).encode())
@@ -412,6 +413,8 @@ def schedule_fingerprint(
         steps = (interim.measure_step, interim.first_step, interim.update_step)
         h.update(np.asarray(steps, dtype=np.int64).tobytes() + np.asarray(interim.edges, dtype=float).tobytes())
         h.update(np.ascontiguousarray(interim.choices, dtype=np.int8).tobytes())
+    if aims is not None and np.any(np.asarray(aims) != 0):
+        h.update(b"aims" + np.ascontiguousarray(aims, dtype=np.float64).tobytes())
     return h.hexdigest()[:digits]
 
 

@@ -74,11 +74,16 @@ class OnlineController:
         lut=None,
         tail_gap: float | None = None,
         interim=None,
+        aims=None,
     ):
         """``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
         within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`);
         ``interim``: the plan's :class:`.interim.InterimDecision`, which sets the inputs between
-        its measurement and its update from that measurement's innovation."""
+        its measurement and its update from that measurement's innovation; ``aims``: the plan's
+        hedged updates (:mod:`.hedge`), one shift of x_d per update time, shape
+        (len(update_times), n): the tail of update i aims at x_d + aims[i] (eq. 7 with that
+        target); its ``tail_cost`` is then the predicted distance to that target, as the exported
+        C controller reports it (the last update aims at x_d: its cost is the residual)."""
         self.model = model
         self.tail_gap = tail_gap
         nominal = np.asarray(nominal_bits, dtype=np.int8)
@@ -98,6 +103,7 @@ class OnlineController:
             raise ModelError("method", "batch closed loops use the exact tail solver only")
         self.method = method
         self.batch = batch
+        self.aims = self._check_aims(aims)
         self.interim = interim
         if interim is not None:
             self._check_interim(interim)
@@ -107,12 +113,25 @@ class OnlineController:
         self.solver = tail_solver(model, time_limit=time_limit)
         if method == "exact" and batch is None and lut is None:  # a single run: its solves timed alone
             for k in self.updates:
-                self.solver.prepare(k)
+                self.solver.prepare(k, self.aims.get(k))
         self.reset()
+
+    def _check_aims(self, aims) -> dict:
+        """The hedged updates' shifts by update step (only the nonzero ones), else a ModelError."""
+        if aims is None:
+            return {}
+        arr = np.asarray(aims, dtype=float)
+        if arr.shape != (len(self.updates), self.model.n_states) or not np.all(np.isfinite(arr)):
+            raise ModelError(
+                "aims", f"must be {len(self.updates)} finite shifts of x_d ({self.model.n_states} values), one per update"
+            )
+        return {k: row.copy() for k, row in zip(self.updates, arr, strict=True) if np.any(row != 0)}
 
     def _check_lut(self, lut) -> None:
         if self.batch is not None:
             raise ModelError("lookup table", "batch closed loops solve tails; use the table in single runs")
+        if self.aims:
+            raise ModelError("lookup table", "stores tails aimed at x_d; this plan's hedged updates aim elsewhere")
         if isinstance(lut, PlanLookupTable):
             if not lut.made_for(self.model, self.nominal, sorted(self.times), self.updates, self.interim):
                 raise ModelError(
@@ -202,11 +221,12 @@ class OnlineController:
             bits, cost = self.lut.lookup(self.model, xhat, k, y=y)
             self._bits[..., k:] = bits
             return None, cost, 0
+        aim = self.aims.get(k)
         if self.batch is not None:
-            res = self.solver.solve_batch(xhat, k, gap=self.tail_gap)
+            res = self.solver.solve_batch(xhat, k, gap=self.tail_gap, aim=aim)
             self._bits[:, k:] = self.tail_bits[k] = res.bits
             return None, res.costs, xhat.shape[0]
-        res = self.solver.solve(xhat, k, method=self.method)
+        res = self.solver.solve(xhat, k, method=self.method, aim=aim)
         if not res.success:
             # keep the previous plan rather than apply nothing; the result says why
             return res, float("nan"), 1
@@ -261,6 +281,7 @@ def closed_loop(
     method: str = "exact",
     tail_gap: float | None = None,
     interim=None,
+    aims=None,
 ) -> ClosedLoopResult:
     """Run the closed loop on the design model itself, for all draws at once.
 
@@ -282,6 +303,7 @@ def closed_loop(
         batch=batch,
         tail_gap=tail_gap,
         interim=interim,
+        aims=aims,
     )
     if batch is not None:
         states, estimates, applied, tails, solved = _simulate(model, ctrl, x, w, v)

@@ -82,7 +82,9 @@ class PlanningSettings:
     tolerance, the switching-energy weight and capacitance of eq. (23), and the bounds of
     every search: the open loop's absolute gap (None: 1e-9 x trace(W P_N)) and seconds each;
     ``interim``: a closed-loop plan with two measurements may choose the inputs between them
-    from the first (:mod:`.interim`) where that lowers its predicted cost."""
+    from the first (:mod:`.interim`) where that lowers its predicted cost; ``hedge``: a
+    closed-loop plan of the ``auto`` policy may update at each measurement, the early tails
+    aimed at shifted targets (:mod:`.hedge`), where that beats the single update."""
 
     objective: str = "closed-loop"
     samples: int = 1000
@@ -94,6 +96,7 @@ class PlanningSettings:
     actuation: str = "capacitive"
     actuator_power: float = 0.0
     interim: bool = True
+    hedge: bool = True
 
     def actuation_of(self, model: DesignModel) -> Actuation:
         """How this plan counts the actuator's energy (:class:`.switching.Actuation`)."""
@@ -113,8 +116,9 @@ class PlanningSettings:
         gap = _number("open_loop_gap", self.open_loop_gap, optional=True)
         if gap is not None and gap < 0:
             raise ModelError("open_loop_gap", f"must be >= 0 (0: the exact optimum), got {gap}")
-        if not isinstance(self.interim, bool):
-            raise ModelError("interim", f"must be true or false, got {self.interim!r}")
+        for name in ("interim", "hedge"):
+            if not isinstance(getattr(self, name), bool):
+                raise ModelError(name, f"must be true or false, got {getattr(self, name)!r}")
         if not _number("time_limit", self.time_limit) > 0:
             raise ModelError("time_limit", f"must be a positive number of seconds, got {self.time_limit}")
         Actuation(self.actuation, self.C_act, _number("actuator_power", self.actuator_power))  # its own checks
@@ -127,7 +131,9 @@ class Plan:
     ``predicted_cost`` is J plus the expected residual at the last update (its Monte Carlo
     standard error beside it); a closed-loop plan also carries its ``candidates`` (the best
     sets scored: times, update, predicted cost) and the ``floor`` no causal policy with as
-    many measurements can beat (:func:`.closed_loop.closed_loop_floor`).
+    many measurements can beat (:func:`.closed_loop.closed_loop_floor`). ``aims``: the
+    hedged updates' targets as shifts of x_d, one row per update (the last zero), or None
+    where every update aims at x_d (:mod:`.hedge`).
     """
 
     open_loop: OpenLoopPlan
@@ -144,6 +150,7 @@ class Plan:
     candidates: tuple = ()
     floor: ClosedLoopFloor | None = None
     interim: InterimDecision | None = None
+    aims: np.ndarray | None = None
 
 
 def check_plan(p: Plan, model: DesignModel, sensing: Sensing, settings: PlanningSettings) -> None:
@@ -194,6 +201,22 @@ def check_plan(p: Plan, model: DesignModel, sensing: Sensing, settings: Planning
     _check_recomputed("plan.open_loop.nominal_cost", p.open_loop.nominal_cost, nominal_cost(model, p.open_loop.bits))
     if p.interim is not None:
         _check_interim(p.interim, times, ups, N)
+    if p.aims is not None:
+        _check_aims(p, model, ups, settings)
+
+
+def _check_aims(p: Plan, model: DesignModel, ups: tuple[int, ...], settings: PlanningSettings) -> None:
+    """Hedged updates (:mod:`.hedge`): a finite shift of x_d per update, the last update aimed
+    at x_d itself, only where the settings allow them and no interim decision is taken."""
+    name, a = "plan.aims", p.aims
+    if not settings.hedge or p.policy != "auto" or p.interim is not None:
+        raise ModelError(name, "hedged updates need [planning] hedge = true, the auto policy and no interim decision")
+    if not isinstance(a, np.ndarray) or a.dtype != np.float64 or a.shape != (len(ups), model.n_states):
+        raise ModelError(name, f"must be a float64 array of shape ({len(ups)}, {model.n_states}): a shift per update")
+    if not np.all(np.isfinite(a)):
+        raise ModelError(name, "must be finite")
+    if len(ups) < 2 or np.any(a[-1] != 0):
+        raise ModelError(name, "the last update aims at x_d (its shift is zero) and an earlier one is hedged")
 
 
 def _check_recomputed(name: str, value: float, exact: float) -> None:
@@ -303,12 +326,12 @@ def plan(
     else:
         say("Step 2, the measurement times")
         sched, final = _measurement_times(model, sensing, steps_to_act=steps_to_act)
-    upd = _updates(model, ol.bits, final, sensing, s, seed, say) if final else NO_UPDATE
-    J = reduced_objective(model, final)
-    if closed is not None and upd.times == (closed.Tu,):
-        ol, interim, predicted, stderr = _with_interim(model, closed, ol, s, say)
+    if closed is not None and _hedge_applies(sensing, s, a):
+        chosen = _choose_policy(model, closed, ol, sched, sensing, s, seed, say)
+        ol, sched, final, upd, interim, predicted, stderr, aims = chosen
     else:
-        interim, predicted, stderr = None, J + upd.residual, upd.residual_stderr
+        ol, upd, interim, predicted, stderr, aims = _step_3(model, closed, ol, final, sensing, s, seed, say)
+    J = reduced_objective(model, final)
     return Plan(
         open_loop=ol,
         schedule=sched,
@@ -324,7 +347,75 @@ def plan(
         candidates=closed.candidates if closed else (),
         floor=_floor(model, final, delay) if closed else None,
         interim=interim,
+        aims=aims,
     )
+
+
+def _step_3(model, closed, ol, final, sensing, s, seed, say):
+    """Step 3 by the policy, with the closed-loop schedule's interim decision where its single
+    update is kept: (open loop, updates, interim, predicted cost, its error, aims = None)."""
+    upd = _updates(model, ol.bits, final, sensing, s, seed, say) if final else NO_UPDATE
+    if closed is not None and upd.times == (closed.Tu,):
+        ol, interim, predicted, stderr = _with_interim(model, closed, ol, s, say)
+        return ol, upd, interim, predicted, stderr, None
+    return ol, upd, None, reduced_objective(model, final) + upd.residual, upd.residual_stderr, None
+
+
+#: The hedged search's draws (common to every policy it scores), the comparison's against the
+#: single update (the real closed loop, common draws) and the winner's score (independent draws).
+HEDGE_SEARCH_SAMPLES, HEDGE_COMPARE_SAMPLES, HEDGE_SCORE_SAMPLES = 500, 2000, 4000
+
+
+def _hedge_applies(sensing: Sensing, s: PlanningSettings, a: int) -> bool:
+    from .hedge import HEDGE_MAX_MEASUREMENTS
+
+    return s.hedge and sensing.update_policy == "auto" and 2 <= a <= HEDGE_MAX_MEASUREMENTS
+
+
+def _choose_policy(model, cl, ol, sched, sensing, s, seed, say):
+    """Step 3 of a closed-loop plan of the auto policy: the single update (with its interim
+    decision, if taken) or hedged updates (:func:`.hedge.search_hedged`, from the single
+    update's times), whichever the real closed loop (:func:`.online.closed_loop`) on common
+    draws finds lower by more than twice the paired difference's standard error; the single
+    update is kept otherwise. The hedged winner is scored again on independent draws: that
+    is its predicted cost. Returns the plan's (open loop, schedule, times, updates, interim,
+    predicted cost, its error, aims)."""
+    from .hedge import search_hedged
+    from .noise import draw_noise
+    from .online import closed_loop
+    from .stats import mean_stderr
+
+    ol_s, interim, predicted, stderr = _with_interim(model, cl, ol, s, say)
+    say(f"Step 3, hedged updates: times and targets on {HEDGE_SEARCH_SAMPLES} common draws")
+    h = search_hedged(model, ol.bits, cl.times, delay=sensing.delay, samples=HEDGE_SEARCH_SAMPLES, seed=seed)
+    say(f"Step 3, hedged updates {h.updates} against the single update at {cl.Tu} ({HEDGE_COMPARE_SAMPLES} draws)")
+    draws = draw_noise(model, np.random.default_rng(seed), HEDGE_COMPARE_SAMPLES)
+    single = closed_loop(model, ol_s.bits, cl.times, (cl.Tu,), draws, interim=interim)
+    hedged = closed_loop(model, ol.bits, h.times, h.updates, draws, aims=h.aims)
+    Js, Jh = reduced_objective(model, cl.times), reduced_objective(model, h.times)
+    gain, gain_se = mean_stderr((Js + single.tail_residual[cl.Tu]) - (Jh + hedged.tail_residual[h.updates[-1]]))
+    compared = f"hedged updates {'beat' if gain > 0 else 'lose to'} the single update by {abs(gain):.4g}"
+    compared += f" +- {gain_se:.2g} on {HEDGE_COMPARE_SAMPLES} common draws"
+    if gain <= 2.0 * gain_se:
+        upd = _updates(model, ol_s.bits, cl.times, replace(sensing, update_policy="single"), s, seed, say)
+        sched = replace(sched, message=f"{sched.message}; {compared}: single update kept")
+        upd = replace(upd, message=f"{upd.message}; {compared}")
+        return ol_s, sched, cl.times, upd, interim, predicted, stderr, None
+    say(f"Step 3, the hedged updates scored on {HEDGE_SCORE_SAMPLES} independent draws")
+    fresh = draw_noise(model, np.random.default_rng([seed, 1]), HEDGE_SCORE_SAMPLES)
+    res = closed_loop(model, ol.bits, h.times, h.updates, fresh, aims=h.aims)
+    residual, residual_se = mean_stderr(res.tail_residual[h.updates[-1]])
+    threshold = s.rel_tol * Jh
+    holds = residual <= threshold
+    verdict = "assumption (12) holds at the final update" if holds else "assumption (12) fails at the final update"
+    upd = UpdatePlan(
+        h.updates, residual, residual_se, threshold, holds, ((h.updates, residual),), res.ip_solved,
+        f"{verdict}; hedged: the updates before the last aim at shifted targets",
+    )  # fmt: skip
+    sched = replace(
+        sched, times=h.times, reduced_cost=Jh, message=f"{sched.message}; then hedged from {cl.times}: {compared}"
+    )
+    return ol, sched, h.times, upd, None, Jh + residual, residual_se, h.aims
 
 
 def _with_interim(model: DesignModel, cl: ClosedLoopSchedule, ol: OpenLoopPlan, s: PlanningSettings, say):
@@ -389,7 +480,7 @@ def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSe
     act = s.actuation_of(model)
     ol = open_loop_from_bits(model, cl.bits, energy_weight=s.energy_weight, actuation=act, method="closed-loop")
     ol = replace(ol, solve_time=cl.nominal_s)  # the time choosing it, for the closed-loop cost
-    message = f"closed-loop objective: {cl.search}; predicted {cl.expected_cost:.6g} +- {cl.stderr:.2g}"
+    message = f"closed-loop objective: {cl.search}, each set scored with a single update"
     return ol, ScheduleResult(
         cl.times, cl.reduced_cost, "closed-loop", cl.scored, True, message, solve_time=cl.search_s
     )

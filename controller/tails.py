@@ -162,20 +162,27 @@ class TailSolver:
         G.setflags(write=False)
         return G
 
-    def target_map(self, Tu: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(M, c)`` with target ``r = M @ xhat + c``: M = -L A^{N-Tu}, c = L (x_d - offset)."""
+    def target_map(self, Tu: int, aim=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, c)`` with target ``r = M @ xhat + c``: M = -L A^{N-Tu}, c = L (x_d + aim - offset).
+
+        ``aim``: a shift of x_d (a hedged update aims the tail at x_d + aim, :mod:`.hedge`);
+        it changes c alone, by L aim."""
         m = self.model
 
         def compute():
             L = m.weight_factor()
             return -L @ m.powers()[m.N - Tu], L @ (m.xd - m.free_response(np.zeros(m.n_states), Tu))
 
-        return m.derived(("target_map", Tu), compute)
+        M, c = m.derived(("target_map", Tu), compute)
+        if aim is None:
+            return M, c
+        return M, c + m.weight_factor() @ np.asarray(aim, dtype=float)
 
-    def target(self, xhat, Tu: int) -> np.ndarray:
-        """Weighted target ``L (x_d - A^{N-Tu} xhat - offset)`` for one or many estimates."""
+    def target(self, xhat, Tu: int, aim=None) -> np.ndarray:
+        """Weighted target ``L (x_d + aim - A^{N-Tu} xhat - offset)`` for one or many estimates."""
         free = self.model.free_response(np.asarray(xhat, dtype=float), Tu)
-        return (self.model.xd - free) @ self.model.weight_factor().T
+        xd = self.model.xd if aim is None else self.model.xd + np.asarray(aim, dtype=float)
+        return (xd - free) @ self.model.weight_factor().T
 
     def _check_Tu(self, Tu) -> int:
         if isinstance(Tu, bool) or int(Tu) != Tu or not 0 <= int(Tu) <= self.model.N:
@@ -215,7 +222,7 @@ class TailSolver:
             self._kernels[key] = _tail_exact.ExactTailKernel(G, table_columns=SINGLE_TABLE_COLUMNS)
         return self._kernels[key]
 
-    def prepare(self, Tu: int) -> None:
+    def prepare(self, Tu: int, aim=None) -> None:
         """Make the exact solve at ``Tu`` ready before it is needed: its tables built and the
         compiled kernel loaded (by one solve from x0), which costs a process's first solve
         0.6-0.9 s; a timed solve then times the solve alone (a run's recording showed its
@@ -226,28 +233,31 @@ class TailSolver:
         if self.tail_gap(Tu) > 0:
             self.kernel(Tu)
             return
-        self.solve(self.model.x0, Tu)
+        self.solve(self.model.x0, Tu, aim=aim)
 
-    def solve(self, xhat, Tu: int, *, method: str = "exact") -> TailResult:
-        """Solve one tail from the estimate ``xhat`` at update time ``Tu``."""
+    def solve(self, xhat, Tu: int, *, method: str = "exact", aim=None) -> TailResult:
+        """Solve one tail from the estimate ``xhat`` at update time ``Tu`` (aimed at x_d + ``aim``
+        if given; its cost is then the distance to that target)."""
         xhat = _tail_exact.checked("xhat", xhat, ndim=1, width=self.model.n_states)
+        key = Tu if aim is None else (Tu, np.asarray(aim, dtype=float).tobytes())
         if method == "exact":
-            args = self._prepared.get(Tu)
+            args = self._prepared.get(key)
             if args is not None and xhat.shape == (self.model.n_states,):
                 return self._solve_prepared(args, xhat, Tu)  # the hot path: one compiled call
         Tu = self._check_Tu(Tu)
         if method not in METHODS:
             raise ModelError("method", f"must be one of {', '.join(METHODS)}, got {method!r}")
         if method == "exact" and self.tail_gap(Tu) > 0:
-            return self._solve_certified(xhat, Tu)
+            return self._solve_certified(xhat, Tu, aim)
         if method == "exact" and Tu < self.model.N:
-            self._prepared[Tu] = self.kernel(Tu).affine_args(*self.target_map(Tu))
-            return self._solve_prepared(self._prepared[Tu], xhat, Tu)
-        return self._solve_other(xhat, Tu, method)
+            self._prepared[key] = self.kernel(Tu).affine_args(*self.target_map(Tu, aim))
+            return self._solve_prepared(self._prepared[key], xhat, Tu)
+        return self._solve_other(xhat, Tu, method, aim)
 
-    def _solve_certified(self, xhat: np.ndarray, Tu: int) -> TailResult:
+    def _solve_certified(self, xhat: np.ndarray, Tu: int, aim=None) -> TailResult:
         """A long tail: the search in slices, within :meth:`tail_gap` or the time limit."""
-        cert = self.kernel(Tu).search(self.target(xhat, Tu), gap=self.tail_gap(Tu), time_limit=self.time_limit)
+        target = self.target(xhat, Tu, aim)
+        cert = self.kernel(Tu).search(target, gap=self.tail_gap(Tu), time_limit=self.time_limit)
         exact = cert.status == "optimal"
         if exact:
             message = "proven optimal"
@@ -268,11 +278,11 @@ class TailSolver:
         levels = self.model.levels
         return TailResult(Tu, bits, levels, cost, "exact", True, True, "optimal", "proven optimal", elapsed, nodes)
 
-    def _solve_other(self, xhat: np.ndarray, Tu: int, method: str) -> TailResult:
+    def _solve_other(self, xhat: np.ndarray, Tu: int, method: str, aim=None) -> TailResult:
         """An empty tail, meet in the middle, or the Bonmin / CPLEX backends (time-limited)."""
         n = self.model.N - Tu
         t0 = perf_counter()
-        r = self.target(xhat, Tu)
+        r = self.target(xhat, Tu, aim)
         if n == 0:
             bits, cost, proven, status = np.zeros(0, dtype=np.int8), float(r @ r), True, "empty tail"
         elif method == "mitm":
@@ -307,13 +317,14 @@ class TailSolver:
                 store[n] = CplexTail(self.columns(Tu), time_limit=self.time_limit)
         return store[n]
 
-    def solve_batch(self, xhats, Tu: int, *, gap: float | None = None) -> TailBatch:
+    def solve_batch(self, xhats, Tu: int, *, gap: float | None = None, aim=None) -> TailBatch:
         """Tails for many estimates (S, n) at one update time, in parallel: exact up to
         :data:`EXACT_TAIL_LENGTH` inputs, else each within the larger of ``gap`` and
-        :meth:`tail_gap` of its optimum."""
+        :meth:`tail_gap` of its optimum. ``aim``: the tails aim at x_d + aim (the costs are
+        then the distances to that target, not the predicted final errors)."""
         Tu = self._check_Tu(Tu)
         xhats = _tail_exact.checked("xhat", np.atleast_2d(xhats), ndim=2, width=self.model.n_states)
-        r = self.target(xhats, Tu)
+        r = self.target(xhats, Tu, aim)
         if Tu == self.model.N:
             return TailBatch(Tu, np.zeros((len(r), 0), dtype=np.int8), np.sum(r**2, axis=1))
         used = self.tail_gap(Tu)

@@ -322,7 +322,7 @@ def _controller_setting(controller_fmu, scenario, p) -> dict:
     from ..sim.controllerfmu import check_controller_fmu
 
     check_controller_fmu(
-        controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim
+        controller_fmu, scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim, p.aims
     )
     return {"controller_fmu": str(Path(controller_fmu).resolve())}
 

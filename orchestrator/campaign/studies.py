@@ -214,7 +214,8 @@ def _sensing_rows(
         p = given.get(a) or (planner(Sensing(a, update_policy=policy), settings) if a else None)
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
-        res = closed_loop(model, p.open_loop.bits if p else base, times, ups, draws, interim=p.interim if p else None)
+        bits, interim, aims = (p.open_loop.bits, p.interim, p.aims) if p else (base, None, None)
+        res = closed_loop(model, bits, times, ups, draws, interim=interim, aims=aims)
         actuator = float(np.mean(act.energy(res.bits)))
         rows.append(
             {

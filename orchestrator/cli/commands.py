@@ -126,6 +126,7 @@ def schedule_json(scenario, p) -> dict:
             "assumption_holds": p.updates.assumption_holds,
             "threshold": p.updates.threshold,
             "message": p.updates.message,
+            "aims": _aims_json(scenario.model, p),
         },
         "objective": p.objective,
         "predicted_cost": p.predicted_cost,
@@ -136,6 +137,17 @@ def schedule_json(scenario, p) -> dict:
         "tail_residual_stderr": p.updates.residual_stderr,
         "ip_solved": p.updates.ip_solved,
     }
+
+
+def _aims_json(model, p) -> list[dict]:
+    """What each update's tail aims at: x_d + shift (a hedged update's shift, else zero)."""
+    import numpy as np
+
+    out = []
+    for i, Tu in enumerate(p.updates.times):
+        shift = np.zeros(model.n_states) if p.aims is None else p.aims[i]
+        out.append({"step": int(Tu), "target": (model.xd + shift).tolist(), "shift": shift.tolist()})
+    return out
 
 
 def _interim_json(p) -> dict | None:
@@ -210,6 +222,10 @@ def _with_lut(lut, path: str, scenario, p):
         raise UserError(f"--lut {path}: {exc}; build it with onoff-cosim lut for {scenario.name}") from None
     bits = p.open_loop.bits
     if isinstance(lut, PlanLookupTable):
+        if p.aims is not None:
+            raise UserError(
+                f"--lut {path}: {scenario.name}'s plan has hedged updates; lookup tables store tails aimed at x_d"
+            )
         if not lut.made_for(scenario.model, bits, p.measurement_times, p.updates.times, p.interim):
             raise UserError(
                 f"--lut {path}: the tables are for measurements at {list(lut.measurement_times)} and updates at "
@@ -467,6 +483,11 @@ def cmd_lut(args) -> int:
             f"{list(p.updates.times)}; its tables follow those times (one per update): leave out --measure and --update"
         )
     model, bits = scenario.model, p.open_loop.bits
+    if p.aims is not None:
+        raise UserError(
+            f"lut: {scenario.name}'s plan has hedged updates (tails aimed at shifted targets); lookup tables "
+            "store tails aimed at x_d: plan with [planning] hedge = false for a table"
+        )
     lut = build_plan_table(
         model, bits, p.measurement_times, p.updates.times, samples=args.samples, seed=args.seed, interim=p.interim
     )
@@ -543,6 +564,7 @@ def cmd_export_controller(args) -> int:
         lut,
         args.max_tail,
         interim=p.interim,
+        aims=p.aims,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
     summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force)

@@ -47,6 +47,11 @@ def print_schedule(scenario, p, out: dict) -> None:
     print(f"  search          {m['search_message']} ({m['search_s']:.2g} s)")
     print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
     print(f"  times           {tuple(u['times'])}")
+    for a in u.get("aims", []):
+        hedged = any(a["shift"])
+        target = ", ".join(f"{v:.4g}" for v in a["target"])
+        shift = ", ".join(f"{v:+.4g}" for v in a["shift"])
+        print(f"  aims at {a['step']:<7} ({target})" + (f" = x_d + ({shift}), hedged" if hedged else " = x_d"))
     print(
         f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
         f"  (negligible below {u['threshold']:.3g})"

@@ -88,7 +88,7 @@ def _note_time_limits(scenario: Scenario, p: Plan) -> None:
 def open_loop_plan_of(p: Plan) -> Plan:
     """The same nominal sequence with no measurement, no update and so no interim decision (the
     open-loop column)."""
-    return replace(p, measurement_times=(), updates=NO_UPDATE, interim=None)
+    return replace(p, measurement_times=(), updates=NO_UPDATE, interim=None, aims=None)
 
 
 @dataclass(frozen=True)

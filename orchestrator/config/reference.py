@@ -78,6 +78,9 @@ MEANING: dict[str, dict[str, str]] = {
         "actuator_power": "the actuator's power while ON [W], with actuation = \"power\"",
         "interim": "a closed-loop plan with two measurements may choose the inputs between them from the "
         "first measurement (a table over its innovation) where that lowers the predicted cost; false: never",
+        "hedge": "a closed-loop plan of the auto policy may update at each measurement, the tails before the "
+        "last aimed at shifted targets chosen for the closed-loop cost, where that beats the single update; "
+        "false: never",
     },
     "plant": {
         "fmu": "the plant: a .fmu file, a model source folder, or builtin:NAME (paths relative to this file)",

@@ -59,13 +59,16 @@ class ControllerPlan:
     lut: LookupTable | PlanLookupTable | None = None
     table_bits: int = 12
     interim: InterimDecision | None = None
+    aims: np.ndarray | None = None  # the hedged updates' shifts of x_d, one row per update (None: none)
 
     def identity(self) -> dict:
         """What the export is for: the plan's fingerprint (design model, nominal sequence,
         times) and times, and the lookup table's fingerprint if it stores the tails."""
         times = " ".join(map(str, self.measurement_times))
         updates = " ".join(map(str, self.update_times))
-        fp = schedule_fingerprint(self.model, self.nominal, self.measurement_times, self.update_times, self.interim)
+        fp = schedule_fingerprint(
+            self.model, self.nominal, self.measurement_times, self.update_times, self.interim, aims=self.aims
+        )
         lut = "" if self.lut is None else self.lut.fingerprint
         return {"fingerprint": fp, "measurement_times": times, "update_times": updates, "lut": lut}
 
@@ -75,7 +78,7 @@ class ControllerPlan:
         from .fmu import instantiation_token
 
         digest = schedule_fingerprint(
-            self.model, self.nominal, self.measurement_times, self.update_times, self.interim, digits=64
+            self.model, self.nominal, self.measurement_times, self.update_times, self.interim, digits=64, aims=self.aims
         )
         return instantiation_token(digest, "" if self.lut is None else self.lut.fingerprint)
 
@@ -113,10 +116,14 @@ class ControllerPlan:
         return INTERVAL, lut.sequences, lut
 
     def updates(self) -> list[dict]:
-        """Each update's data: its mode, target map, input columns and tables or stored tails."""
+        """Each update's data: its mode, target map, input columns and tables or stored tails.
+        A hedged update's shift of x_d is baked into its c (r = M xhat + c + L shift)."""
         solver, out = tail_solver(self.model), []
-        for Tu in self.update_times:
-            M, c = solver.target_map(Tu)
+        for i, Tu in enumerate(self.update_times):
+            aim = None if self.aims is None or not np.any(self.aims[i]) else self.aims[i]
+            if aim is not None and self._stored(Tu) is not None:
+                raise UserError(f"the update at {Tu} is hedged; a lookup table stores tails aimed at x_d")
+            M, c = solver.target_map(Tu, aim)
             entry = {"step": Tu, "inputs": self.model.N - Tu}
             stored = self._stored(Tu)
             if stored is None:

@@ -208,6 +208,7 @@ def _write(tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, 
     built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
     summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
     summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
+    summary["aims"] = None if plan.aims is None else plan.aims.tolist()  # each update's shift of x_d
     d = plan.interim
     summary["interim"] = None if d is None else {
         "measurement": d.measure_step, "inputs": [d.first_step, d.update_step - 1], "intervals": len(d.choices)

@@ -31,7 +31,9 @@ class ControllerFMUError(FMUStepError):
     a crash or a hang (exit status 3, as a plant failure; the message names the FMU)."""
 
 
-def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_times, update_times, interim=None) -> None:
+def check_controller_fmu(
+    path, model: DesignModel, nominal_bits, measurement_times, update_times, interim=None, aims=None
+) -> None:
     """A :class:`UserError` unless ``path`` is a controller FMU exported for this plan (read
     from its description: no code of it is loaded).
 
@@ -47,7 +49,7 @@ def check_controller_fmu(path, model: DesignModel, nominal_bits, measurement_tim
         raise UserError(f"--controller {path}: not a controller FMU of onoff-cosim export-controller")
     times, updates = tuple(measurement_times), tuple(update_times)
     bits = np.asarray(nominal_bits, dtype=np.int8)
-    digest = schedule_fingerprint(model, bits, times, updates, interim, digits=64)
+    digest = schedule_fingerprint(model, bits, times, updates, interim, digits=64, aims=aims)
     if made.get("token") != instantiation_token(digest, str(made.get("lut", ""))):
         raise UserError(
             f"--controller {path}: its instantiation token is not this plan's: it was exported for another plan "
@@ -61,7 +63,16 @@ class FMUController:
     """The exported controller FMU of a plan, stepped once per control period."""
 
     def __init__(
-        self, path, model: DesignModel, nominal_bits, measurement_times, update_times, interim=None, *, phase=None
+        self,
+        path,
+        model: DesignModel,
+        nominal_bits,
+        measurement_times,
+        update_times,
+        interim=None,
+        aims=None,
+        *,
+        phase=None,
     ):
         """``phase``: a shared flag (``multiprocessing.sharedctypes.RawValue``) set to 1 while
         the FMU's code runs, so that a parent whose child died or hung knows it was this FMU."""
@@ -69,7 +80,7 @@ class FMUController:
         self._phase = phase
         self.model, self.nominal = model, np.asarray(nominal_bits, dtype=np.int8)
         self.times, self.updates = tuple(measurement_times), tuple(update_times)
-        check_controller_fmu(path, model, nominal_bits, measurement_times, update_times, interim)
+        check_controller_fmu(path, model, nominal_bits, measurement_times, update_times, interim, aims)
         self._running(True)  # its code is loaded and instantiated here
         try:
             self._fmu = CoSimulationFMU(inspect_fmu(path), instance_name="controller")

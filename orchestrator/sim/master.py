@@ -139,6 +139,7 @@ class CoSimulation:
             time_limit=time_limit,
             lut=lut,
             interim=plan.interim,
+            aims=plan.aims,
         )
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
         self.controller_fmu = controller_fmu
@@ -166,7 +167,7 @@ class CoSimulation:
         from .controllerfmu import FMUController, check_controller_fmu
 
         p = self.plan
-        plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim)
+        plan = (self.model, p.open_loop.bits, p.measurement_times, p.updates.times, p.interim, p.aims)
         check_controller_fmu(controller_fmu, *plan)
         return lambda phase=None: FMUController(controller_fmu, *plan, phase=phase)
 

@@ -99,6 +99,34 @@ def test_the_controller_fmu_applies_the_interim_table(tmp_path):
         fmu.close()
 
 
+def test_the_controller_fmu_aims_the_hedged_update_where_the_python_controller_does(tmp_path):
+    """The DC motor measured at (10, 28), the update at 10 aimed 0.05 rad short of x_d (issue
+    30): the shift baked into that update's c makes the C controller (FMI 3.0 FMU) take the
+    Python controller's decisions seed by seed; the hedge changes the inputs, and an FMU
+    export of the same plan without it is another plan (refused)."""
+    from onoff_cosim.controller.openloop import open_loop_plan
+
+    motor = str(Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "dc-motor.toml")
+    model = load_scenario(motor).model
+    bits, times = open_loop_plan(model).bits, (10, 28)
+    aims = np.array([[-0.05, 0.0], [0.0, 0.0]])
+    plan = ControllerPlan(model, bits, times, times, aims=aims)
+    out = export_controller(tmp_path / "motor", "motor", plan, about={"scenario": "motor"})
+    assert out["aims"] == aims.tolist()
+    path = Path(out["out"]) / out["fmus"]["fmi3"]
+    with pytest.raises(UserError, match="export it again"):  # the aims are part of the plan's identity
+        FMUController(path, model, bits, times, times)
+    python = OnlineController(model, bits, times, times, aims=aims)
+    fmu = FMUController(path, model, bits, times, times, aims=aims)
+    plain = OnlineController(model, bits, times, times)
+    try:
+        _same_decisions(model, python, fmu, range(30))
+        hedged = [[s.bit for s in _loop(model, c, seed).steps[10:28]] for c in (python, plain) for seed in range(10)]
+        assert hedged[:10] != hedged[10:]
+    finally:
+        fmu.close()
+
+
 def test_the_fmu_reports_the_schedules_covariances(tmtu):
     """P(k/k) of the FMU at every step is eqs. (20)-(21) for the schedule."""
     scenario, p, out = tmtu
@@ -176,10 +204,13 @@ def test_the_paper_lookup_table_and_the_dc_motor_in_the_loop(tmp_path):
     _same_decisions(scenario.model, python, fmu, range(40))
     fmu.close()
     motor = str(Path(__file__).resolve().parents[2] / "bench" / "scenarios" / "dc-motor.toml")
-    scenario, p, out = _export(tmp_path, motor)
-    python = OnlineController(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
-    fmu = FMUController(
-        Path(out["out"]) / out["fmus"]["fmi2"], scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times
+    scenario, p = _plan(motor)
+    plan = ControllerPlan(
+        scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, interim=p.interim, aims=p.aims
     )
+    out = export_controller(tmp_path / scenario.name, scenario.name, plan, about={"scenario": motor})
+    args = (scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    python = OnlineController(*args, interim=p.interim, aims=p.aims)
+    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi2"], *args, p.interim, p.aims)
     _same_decisions(scenario.model, python, fmu, range(40))
     fmu.close()
