@@ -152,10 +152,11 @@ def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
 
 def prefix_columns(model: DesignModel, T: int) -> tuple[np.ndarray, np.ndarray]:
     """The nominal state at step T as ``free + cols.T @ prefix`` for the bits u(0..T-1) (eq. 1,
-    w = 0): ``cols[i]`` is what input i switched ON adds, ``free`` the state with all OFF."""
-    P, B = model.powers(), model.B[:, 0]
-    cols = np.stack([P[T - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(T)])
-    free = model.x0 @ P[T].T + np.sum([P[T - 1 - i] @ model.drift(0) for i in range(T)], axis=0)
+    w = 0): ``cols[i]`` is what input i switched ON adds, ``free`` the state with all OFF
+    (T = 0: no inputs, ``cols`` of shape (0, n), ``free`` = x0)."""
+    P, B, n = model.powers(), model.B[:, 0], model.n_states
+    cols = np.array([P[T - 1 - i] @ B * (model.levels[1] - model.levels[0]) for i in range(T)]).reshape(T, n)
+    free = model.x0 @ P[T].T + sum((P[T - 1 - i] @ model.drift(0) for i in range(T)), np.zeros(n))
     return cols, free
 
 

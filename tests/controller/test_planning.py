@@ -177,3 +177,27 @@ def test_velocity_peak_census_is_the_enumeration(paper_model, max_error):
     assert got["min"] == pytest.approx(peaks.min(), rel=1e-12)
     assert got["max"] == pytest.approx(peaks.max(), rel=1e-12)
     assert got["median"] == pytest.approx(np.median(peaks), rel=1e-12)
+
+
+@pytest.mark.parametrize(("A", "expected", "rel"), [(0.0, 0.1, 1e-9), (0.5, 0.01 / 0.75, 2e-3)])
+def test_a_plant_measured_at_step_0_plans_without_a_traceback(A, expected, rel):
+    """A 1-state plant whose best measurement is at step 0, before any input (issue 30, item 5:
+    ``prefix_columns`` had no inputs to stack). x+ = A x + u + w, u in {0, 1}, x_d = 0.7,
+    Q = 0.01: with A = 0 the final state is u(N-1) + w, so the cost is (1 - 0.7)^2 + Q = 0.1
+    whatever is measured; with A = 0.5 the disturbances leave Q / (1 - A^2) = 0.01333 (the
+    inputs reach 0.7 closely)."""
+    from onoff_cosim.controller.closed_loop import prefix_columns
+    from onoff_cosim.controller.model import DesignModel
+    from onoff_cosim.controller.planning import check_plan
+
+    model = DesignModel(
+        A=[[A]], B=[[1.0]], C=[[1.0]], Q=0.01, R=0.01, P0=[[0.1]], N=10, xd=[0.7], W=[[1.0]], levels=(0.0, 1.0)
+    )
+    cols, free = prefix_columns(model, 0)
+    assert cols.shape == (0, 1) and free.tolist() == model.x0.tolist()
+    for a in (1, 2):
+        settings, sensing = PlanningSettings(samples=300), Sensing(a)
+        p = plan(model, sensing, settings)
+        assert p.measurement_times[0] == 0
+        check_plan(p, model, sensing, settings)
+        assert p.predicted_cost == pytest.approx(expected, rel=rel)
