@@ -181,19 +181,20 @@ def _best_time(score: PolicyScore, times, aims, i: int, best: float) -> tuple[tu
 
 
 def search_hedged(
-    model: DesignModel, bits, start, *, delay: int = 0, samples: int = 500, seed: int = 0
+    model: DesignModel, bits, start, *, delay: int = 0, samples: int = 500, seed: int = 0, move_times: bool = True
 ) -> HedgedPolicy:
     """The hedged policy from the measurement times ``start``: the times and each non-final
     update's shift searched one coordinate at a time (each time over the steps between its
     neighbours, each shift along :func:`aim_axes`), all on the common draws of one
-    :class:`PolicyScore`, until a round changes nothing."""
+    :class:`PolicyScore`, until a round changes nothing; ``move_times=False`` keeps the times
+    (given ones) and searches the shifts alone."""
     score = PolicyScore(model, bits, delay=delay, samples=samples, seed=seed)
     times = tuple(int(t) for t in start)
     aims = [np.zeros(model.n_states) for _ in times]
     best = score(times, aims)[0]
     for _ in range(MAX_ROUNDS):
         before = (times, best)
-        for i in range(len(times)):
+        for i in range(len(times) if move_times else 0):
             times, best = _best_time(score, times, aims, i, best)
         for i in range(len(times) - 1):
             aims, best = _best_aim(score, times, aims, i, best)

@@ -353,12 +353,16 @@ def plan(
 
 def _step_3(model, closed, ol, final, sensing, s, seed, say):
     """Step 3 by the policy, with the closed-loop schedule's interim decision where its single
-    update is kept: (open loop, updates, interim, predicted cost, its error, aims = None)."""
+    update is kept, or hedged updates at given times (:func:`_hedge_given_times`): (open loop,
+    updates, interim, predicted cost, its error, aims)."""
     upd = _updates(model, ol.bits, final, sensing, s, seed, say) if final else NO_UPDATE
     if closed is not None and upd.times == (closed.Tu,):
         ol, interim, predicted, stderr = _with_interim(model, closed, ol, s, say)
         return ol, upd, interim, predicted, stderr, None
-    return ol, upd, None, reduced_objective(model, final) + upd.residual, upd.residual_stderr, None
+    predicted, stderr = reduced_objective(model, final) + upd.residual, upd.residual_stderr
+    if sensing.times is not None and s.objective == "closed-loop" and _hedge_applies(sensing, s, len(final)):
+        return ol, *_hedge_given_times(model, ol, final, upd, predicted, stderr, sensing, s, seed, say)
+    return ol, upd, None, predicted, stderr, None
 
 
 #: The hedged search's draws (common to every policy it scores), the comparison's against the
@@ -375,47 +379,75 @@ def _hedge_applies(sensing: Sensing, s: PlanningSettings, a: int) -> bool:
 def _choose_policy(model, cl, ol, sched, sensing, s, seed, say):
     """Step 3 of a closed-loop plan of the auto policy: the single update (with its interim
     decision, if taken) or hedged updates (:func:`.hedge.search_hedged`, from the single
-    update's times), whichever the real closed loop (:func:`.online.closed_loop`) on common
-    draws finds lower by more than twice the paired difference's standard error; the single
-    update is kept otherwise. The hedged winner is scored again on independent draws: that
-    is its predicted cost. Returns the plan's (open loop, schedule, times, updates, interim,
-    predicted cost, its error, aims)."""
+    update's times), whichever :func:`_hedge_wins` keeps. Returns the plan's (open loop,
+    schedule, times, updates, interim, predicted cost, its error, aims)."""
     from .hedge import search_hedged
-    from .noise import draw_noise
-    from .online import closed_loop
-    from .stats import mean_stderr
 
     ol_s, interim, predicted, stderr = _with_interim(model, cl, ol, s, say)
     say(f"Step 3, hedged updates: times and targets on {HEDGE_SEARCH_SAMPLES} common draws")
     h = search_hedged(model, ol.bits, cl.times, delay=sensing.delay, samples=HEDGE_SEARCH_SAMPLES, seed=seed)
-    say(f"Step 3, hedged updates {h.updates} against the single update at {cl.Tu} ({HEDGE_COMPARE_SAMPLES} draws)")
-    draws = draw_noise(model, np.random.default_rng(seed), HEDGE_COMPARE_SAMPLES)
-    single = closed_loop(model, ol_s.bits, cl.times, (cl.Tu,), draws, interim=interim)
-    hedged = closed_loop(model, ol.bits, h.times, h.updates, draws, aims=h.aims)
-    Js, Jh = reduced_objective(model, cl.times), reduced_objective(model, h.times)
-    gain, gain_se = mean_stderr((Js + single.tail_residual[cl.Tu]) - (Jh + hedged.tail_residual[h.updates[-1]]))
-    compared = f"hedged updates {'beat' if gain > 0 else 'lose to'} the single update by {abs(gain):.4g}"
-    compared += f" +- {gain_se:.2g} on {HEDGE_COMPARE_SAMPLES} common draws"
-    if gain <= 2.0 * gain_se:
+    single = (ol_s.bits, cl.times, (cl.Tu,), interim)
+    won, compared = _hedge_wins(model, single, ol.bits, h, s, seed, say, "the single update")
+    if won is None:
         upd = _updates(model, ol_s.bits, cl.times, replace(sensing, update_policy="single"), s, seed, say)
         sched = replace(sched, message=f"{sched.message}; {compared}: single update kept")
         upd = replace(upd, message=f"{upd.message}; {compared}")
         return ol_s, sched, cl.times, upd, interim, predicted, stderr, None
+    upd, predicted, stderr = won
+    message = f"{sched.message}; then hedged from {cl.times}: {compared}"
+    sched = replace(sched, times=h.times, reduced_cost=reduced_objective(model, h.times), message=message)
+    return ol, sched, h.times, upd, None, predicted, stderr, h.aims
+
+
+def _hedge_given_times(model, ol, times, upd, predicted, stderr, sensing, s, seed, say):
+    """Step 3 at given measurement times (``[sensing] times``, closed-loop objective, auto
+    policy): the multiple-update algorithm's updates ``upd`` or hedged updates at the same
+    times (only their shifts searched), whichever :func:`_hedge_wins` keeps. Returns
+    (updates, interim = None, predicted cost, its error, aims)."""
+    from .hedge import search_hedged
+
+    say(f"Step 3, hedged updates: targets on {HEDGE_SEARCH_SAMPLES} common draws")
+    h = search_hedged(
+        model, ol.bits, times, delay=sensing.delay, samples=HEDGE_SEARCH_SAMPLES, seed=seed, move_times=False
+    )
+    won, compared = _hedge_wins(model, (ol.bits, times, upd.times, None), ol.bits, h, s, seed, say, "Step 3's updates")
+    if won is None:
+        return replace(upd, message=f"{upd.message}; {compared}: kept"), None, predicted, stderr, None
+    return won[0], None, won[1], won[2], h.aims
+
+
+def _hedge_wins(model, other, bits, h, s, seed, say, name):
+    """Whether the hedged policy ``h`` beats ``other`` = (bits, times, updates, interim) on the
+    real closed loop (:func:`.online.closed_loop`) on common draws by more than twice the
+    paired difference's standard error: ((its updates, predicted cost, error), what was
+    compared) if so, the predicted cost from independent draws; else (None, what was compared)."""
+    from .noise import draw_noise
+    from .online import closed_loop
+    from .stats import mean_stderr
+
+    bits_o, times_o, ups_o, interim = other
+    say(f"Step 3, hedged updates {h.updates} against {name} at {ups_o} ({HEDGE_COMPARE_SAMPLES} draws)")
+    draws = draw_noise(model, np.random.default_rng(seed), HEDGE_COMPARE_SAMPLES)
+    base = closed_loop(model, bits_o, times_o, ups_o, draws, interim=interim)
+    hedged = closed_loop(model, bits, h.times, h.updates, draws, aims=h.aims)
+    Jo, Jh = reduced_objective(model, times_o), reduced_objective(model, h.times)
+    gain, gain_se = mean_stderr((Jo + base.tail_residual[ups_o[-1]]) - (Jh + hedged.tail_residual[h.updates[-1]]))
+    compared = f"hedged updates {'beat' if gain > 0 else 'lose to'} {name} by {abs(gain):.4g}"
+    compared += f" +- {gain_se:.2g} on {HEDGE_COMPARE_SAMPLES} common draws"
+    if gain <= 2.0 * gain_se:
+        return None, compared
     say(f"Step 3, the hedged updates scored on {HEDGE_SCORE_SAMPLES} independent draws")
     fresh = draw_noise(model, np.random.default_rng([seed, 1]), HEDGE_SCORE_SAMPLES)
-    res = closed_loop(model, ol.bits, h.times, h.updates, fresh, aims=h.aims)
+    res = closed_loop(model, bits, h.times, h.updates, fresh, aims=h.aims)
     residual, residual_se = mean_stderr(res.tail_residual[h.updates[-1]])
     threshold = s.rel_tol * Jh
     holds = residual <= threshold
     verdict = "assumption (12) holds at the final update" if holds else "assumption (12) fails at the final update"
     upd = UpdatePlan(
         h.updates, residual, residual_se, threshold, holds, ((h.updates, residual),), res.ip_solved,
-        f"{verdict}; hedged: the updates before the last aim at shifted targets",
+        f"{verdict}; hedged: the updates before the last aim at shifted targets ({compared})",
     )  # fmt: skip
-    sched = replace(
-        sched, times=h.times, reduced_cost=Jh, message=f"{sched.message}; then hedged from {cl.times}: {compared}"
-    )
-    return ol, sched, h.times, upd, None, Jh + residual, residual_se, h.aims
+    return (upd, Jh + residual, residual_se), compared
 
 
 def _with_interim(model: DesignModel, cl: ClosedLoopSchedule, ol: OpenLoopPlan, s: PlanningSettings, say):

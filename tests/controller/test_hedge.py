@@ -85,6 +85,22 @@ def test_the_hedged_policy_costs_what_an_independent_closed_loop_finds(motor):
     assert gain.mean() > 5 * gain.std(ddof=1) / np.sqrt(len(gain)), gain.mean()
 
 
+def test_a_plan_at_given_times_predicts_what_an_independent_closed_loop_of_its_policy_costs(motor):
+    """[sensing] times = (5, 11), closed-loop objective, auto policy: the plan hedges its first
+    update (the multiple-update algorithm's unshifted updates lose), passes check_plan, and
+    its predicted cost is what plant, filter and enumerated tails give for its policy (its
+    nominal sequence, times and aims; 3000 draws, 3.5 standard errors)."""
+    from onoff_cosim.controller.planning import PlanningSettings, Sensing, check_plan, plan
+
+    sensing, settings = Sensing(2, times=(5, 11)), PlanningSettings(samples=500)
+    p = plan(motor, sensing, settings)
+    check_plan(p, motor, sensing, settings)
+    assert p.measurement_times == p.updates.times == (5, 11) and p.aims is not None and p.aims[0, 0] < 0
+    costs = _independent_costs(motor, p.open_loop.bits, (5, 11), list(p.aims), 3000, seed=21)
+    se = np.hypot(costs.std(ddof=1) / np.sqrt(len(costs)), p.predicted_cost_stderr)
+    assert abs(p.predicted_cost - costs.mean()) < 3.5 * se, (p.predicted_cost, costs.mean())
+
+
 def test_online_controller_checks_the_aims(motor):
     from onoff_cosim.controller.online import OnlineController
 
