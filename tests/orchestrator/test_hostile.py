@@ -127,7 +127,8 @@ def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
     faulty = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
     fail = tmp_path / "fail.toml"
     fail.write_text(
-        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n[plant.parameters]\nfault = 5\nfault_time = 1e-3\n'
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n'
+        "[plant.parameters]\nfault = 5\nfault_time = 1e-3\n"
     )
     code, _, err = _run(capsys, "montecarlo", fail, "--samples", "10", "--out", tmp_path / "mc")
     assert code == 3 and "\r" not in err
