@@ -43,7 +43,10 @@ def _set_bit(i, value):
 #: refusal must name once the digest is made to match.
 EDITS = {
     "other measurement times": (lambda d: d["plan"].__setitem__("measurement_times", [12]), "plan.updates.times"),
-    "flipped nominal bits": (lambda d: _bits(d)["array"].__setitem__(0, 1 - _bits(d)["array"][0]), "open_loop"),
+    "flipped nominal bits": (
+        lambda d: _bits(d)["array"].__setitem__(0, 1 - _bits(d)["array"][0]),
+        "plan.open_loop.inputs",  # the inputs no longer at the levels of the bits
+    ),
     "a nominal bit of 2": (_set_bit(3, 2), "plan.open_loop.bits: must be bits of 0/1"),
     "a nominal bit of 0.5": (_set_bit(0, 0.5), "int8 array holds 0.5"),
     "a NaN nominal bit": (_set_bit(0, {"float": "nan"}), "int8 array holds nan"),
@@ -81,8 +84,6 @@ def test_an_edited_plan_file_is_refused_by_its_digest(tmp_path, capsys, smsu_pla
 def test_a_plan_that_lies_is_refused_by_every_command(tmp_path, capsys, smsu_plan, what, command):
     edit, named = EDITS[what]
     path = _lying(tmp_path, smsu_plan, edit, digest=True)
-    if what == "flipped nominal bits":  # a valid plan of other data: only the digest could tell
-        pytest.skip("a plan with other nominal bits is a plan; the digest is what refuses it")
     out = ["--rrd", str(tmp_path / "r.rrd")] if command == "run" else ["--out", str(tmp_path / "ctl"), "--no-fmu"]
     extra = ["--plant", "discrete"] if command == "run" else []
     code, _, err = _run(capsys, command, "paper-smsu", "--plan", path, *extra, *out)
