@@ -71,15 +71,7 @@ def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
     """Run one chunk; the per-sample seeds make its numbers the same whichever executor ran it."""
     closed, opened = _worker_cosims(task)
     rows = {f: [] for f in FIELDS}
-    for i in task.indices:
-        r = closed.run(sample_seed(task.seed, i), log=False)
-        o = opened.run(sample_seed(task.seed, i), log=False) if opened is not None else None
-        failed = r if r.error else o if o is not None and o.error else None
-        if failed is not None:
-            at = f" at step {failed.error_step}" if failed.error_step is not None else ""
-            at += f" (t = {failed.error_time:.6g} s)" if failed.error_time is not None else ""
-            loop = "" if failed is r else " (open loop)"
-            raise RunFailed(f"sample {i}{loop} (seed {sample_seed(task.seed, i)}){at}: {failed.error}")
+    for i, r, o in _chunk_runs(task, closed, opened):
         updates = task.plan.updates.times
         residual = r.tail_costs.get(updates[-1], np.nan) if updates else 0.0
         rows["index"].append(i)
@@ -93,6 +85,34 @@ def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
         rows["final_state"].append(np.asarray(r.final_state, dtype=float))
         rows["open_loop_final_state"].append(o.final_state if o is not None else np.full(len(r.final_state), np.nan))
     return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def _chunk_runs(task: ChunkTask, closed, opened) -> list[tuple]:
+    """(sample, closed-loop result, open-loop result or None) of each sample of the chunk: the
+    closed loops in one batch, then the open loops of the samples before the first closed-loop
+    failure in another. A failure raises :class:`RunFailed` naming the one a sample-by-sample
+    order (closed, then open, sample after sample) meets first."""
+    seeds = [sample_seed(task.seed, i) for i in task.indices]
+    runs = closed.run_batch(seeds)
+    c = _first_failed(runs)
+    opens = opened.run_batch(seeds[: len(seeds) if c is None else c]) if opened is not None else None
+    o = _first_failed(opens) if opens is not None else None
+    if o is not None:
+        _raise_failed(task, task.indices[o], opens[o], " (open loop)")
+    if c is not None:
+        _raise_failed(task, task.indices[c], runs[c], "")
+    return [(i, runs[j], opens[j] if opens is not None else None) for j, i in enumerate(task.indices)]
+
+
+def _first_failed(results) -> int | None:
+    """The position of the first failed result of a batch (those before it may be lost: None)."""
+    return next((j for j, r in enumerate(results) if r is not None and r.error), None)
+
+
+def _raise_failed(task: ChunkTask, i: int, failed, loop: str):
+    at = f" at step {failed.error_step}" if failed.error_step is not None else ""
+    at += f" (t = {failed.error_time:.6g} s)" if failed.error_time is not None else ""
+    raise RunFailed(f"sample {i}{loop} (seed {sample_seed(task.seed, i)}){at}: {failed.error}")
 
 
 _WORKER: dict = {}  # the one campaign setting a worker process holds: key -> (closed, open) co-simulations

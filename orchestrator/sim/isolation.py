@@ -124,6 +124,7 @@ def _serve(conn, factory, progress, memory_limit: int | None) -> None:
     def heartbeat() -> None:
         progress.value += 1
 
+    heartbeat.count = lambda: progress.value  # for a host that marks where its runs start
     def send_event(event) -> None:
         conn.send(("event", event))
 
@@ -200,6 +201,11 @@ class Child:
             return os.waitid(os.P_PID, self._pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
         except ChildProcessError:
             return True
+
+    @property
+    def progress(self) -> int:
+        """The communication steps the child has done so far (readable after it died)."""
+        return self._progress.value
 
     @property
     def alive(self) -> bool:
@@ -316,7 +322,7 @@ class Child:
 
 class FMUChild(Child):
     """A :class:`Child` hosting ``make(unzipdir, heartbeat, send_event)``, an object built on
-    the FMU of ``mapped``: the FMU unpacked for it (within ``[plant] max_unpacked``) and handed
+    the FMU of ``mapped`` (``heartbeat.count()`` reads the counter the heartbeat bumps): the FMU unpacked for it (within ``[plant] max_unpacked``) and handed
     back when it ends, the child held to ``[plant] memory_limit`` and ``step_timeout``
     (default ``[plant] step_timeout``)."""
 

@@ -201,6 +201,16 @@ class CoSimulation:
         )
         return self._result(seed, self._loop.run(draws, runlog or RunObserver()), runlog)
 
+    def run_batch(self, seeds) -> list[RunResult | None]:
+        """Runs of ``seeds`` without logs, as :meth:`run` makes them, in one exchange with the
+        FMU's process (a campaign's chunk). The results come in order and end at the first run
+        whose plant failed (its ``error`` set). If the FMU's process dies or hangs in a run, the
+        results of the runs before it in the batch die with it (None in their places)."""
+        seeds = list(seeds)
+        draws = [draw_noise(self.model, np.random.default_rng(seed)) for seed in seeds]
+        outcomes = self._loop.run_batch(draws)
+        return [None if o is None else self._result(seed, o, None) for seed, o in zip(seeds, outcomes, strict=False)]
+
     def _result(self, seed, outcome: LoopOutcome, log: RunLog | None) -> RunResult:
         model, sc, steps = self.model, self.scenario, outcome.steps
         applied = self.controller.nominal.copy()
@@ -288,9 +298,25 @@ class _LocalLoop:
     def run(self, draws: NoiseDraws, observer: RunObserver) -> LoopOutcome:
         return run_closed_loop(self.plant, self.controller, draws, observer, ripple=self.ripple)
 
+    def run_batch(self, draws: list[NoiseDraws]) -> list[LoopOutcome]:
+        return _batch(self.run, draws)
+
     def close(self) -> None:
         self.plant.close()
         _close_controller(self.controller)
+
+
+def _batch(run, draws: list[NoiseDraws], mark=None) -> list[LoopOutcome]:
+    """``run(draws, observer)`` for each of ``draws`` (``mark(i)`` first), up to the first
+    whose plant failed."""
+    outcomes = []
+    for i, d in enumerate(draws):
+        if mark is not None:
+            mark(i)
+        outcomes.append(outcome := run(d, RunObserver()))
+        if outcome.failure is not None:
+            break
+    return outcomes
 
 
 def _close_controller(controller) -> None:
@@ -303,12 +329,25 @@ class _LoopHost:
     ``stream`` the observer sends each event to the parent as it happens (and the steps
     travel only that way); without, the outcome carries the steps."""
 
-    def __init__(self, plant: FMUPlant, controller: OnlineController, ripple, send_event):
+    def __init__(self, plant: FMUPlant, controller: OnlineController, ripple, send_event, at=None, count=None):
+        """``at``: shared with the parent, [the run of a batch under way, ``count()`` as it began]."""
         self.plant, self.controller, self.ripple, self._send = plant, controller, ripple, send_event
+        self._at, self._count = at, count
 
     def run(self, draws: NoiseDraws, stream: bool) -> LoopOutcome:
         observer = _Sender(self._send) if stream else RunObserver()
         return run_closed_loop(self.plant, self.controller, draws, observer, ripple=self.ripple, keep_steps=not stream)
+
+    def run_batch(self, draws: list[NoiseDraws]) -> list[LoopOutcome]:
+        """Runs without streaming, one answer for all; ``at`` says which run is under way."""
+
+        def mark(i: int) -> None:
+            self._at[0], self._at[1] = i, self._count()
+
+        def run(d: NoiseDraws, observer: RunObserver) -> LoopOutcome:
+            return run_closed_loop(self.plant, self.controller, d, observer, ripple=self.ripple)
+
+        return _batch(run, draws, mark)
 
     def close(self) -> None:
         self.plant.close()
@@ -341,10 +380,13 @@ class _IsolatedLoop:
         self._child = None
         # 1 while the controller FMU's code runs in the child: a death or a hang then is its own
         self._phase = sharedctypes.RawValue("b", 0)
+        # the run of a batch under way in the child, and the child's step count as it began
+        self._at = sharedctypes.RawArray("q", 2)
 
         def make(unzipdir, heartbeat, send_event):
             plant = _probed(mapped, model, unzipdir, heartbeat)
-            return _LoopHost(plant, make_controller(phase=self._phase), ripple, send_event)
+            controller = make_controller(phase=self._phase)
+            return _LoopHost(plant, controller, ripple, send_event, self._at, heartbeat.count)
 
         try:
             self._child = FMUChild(mapped, make)
@@ -387,11 +429,26 @@ class _IsolatedLoop:
         except ChildFailure as failure:
             exc = self._error(failure)
             return LoopOutcome(steps, None, exc, exc.step, Counters())
+        outcome = self._noted(outcome)
+        return outcome if outcome.steps is not None else replace(outcome, steps=steps)
+
+    def run_batch(self, draws: list[NoiseDraws]) -> list[LoopOutcome | None]:
+        """The runs in the child, one round trip for all (see :meth:`CoSimulation.run_batch`)."""
+        try:
+            outcomes = self._child.call("run_batch", draws)
+        except ChildFailure as failure:  # in run i, after the steps it had done
+            i, began = self._at
+            exc = self._error(ChildFailure(failure.why, self._child.progress - began))
+            return [None] * i + [LoopOutcome([], None, exc, exc.step, Counters())]
+        return [self._noted(outcome) for outcome in outcomes]
+
+    def _noted(self, outcome: LoopOutcome) -> LoopOutcome:
+        """The outcome with its failure's text saying if the memory limit may be the cause."""
         if outcome.failure is not None and (note := self._child.memory_note(str(outcome.failure))):
             failure = FMUStepError(f"{outcome.failure}{note}", step=outcome.failure.step, time=outcome.failure.time)
             failure.partial = getattr(outcome.failure, "partial", None)
             outcome = replace(outcome, failure=failure)
-        return outcome if outcome.steps is not None else replace(outcome, steps=steps)
+        return outcome
 
     def close(self) -> None:
         if self._child is not None:
