@@ -88,7 +88,9 @@ class IntermittentKalmanFilter:
       input actually applied.
     """
 
-    def __init__(self, model: DesignModel, *, batch: int | None = None):
+    def __init__(self, model: DesignModel, *, batch: int | None = None, memo: dict | None = None):
+        """``memo``: the covariances of earlier runs with the same schedule, kept by the caller
+        (see :meth:`correct`); the matrices in it are computed once and shared, never written."""
         self.model = model
         self.k = 0
         x0 = np.array(model.x0, dtype=float)
@@ -96,23 +98,42 @@ class IntermittentKalmanFilter:
         self.P = np.array(model.P0, dtype=float)
         self.innovation = None  # y - C x before the last correction
         self._BQB = model.Bw @ model.Q @ model.Bw.T
+        self._memo = memo
+
+    def _covariance(self, key: tuple, compute):
+        """``compute()`` or, with a memo, what it gave the first time: the covariance does not
+        depend on the data, only on where the filter corrects, so a caller that corrects at the
+        same steps every run (the online controller) computes each matrix once."""
+        if self._memo is None:
+            return compute()
+        got = self._memo.get(key)
+        if got is None:
+            got = self._memo[key] = compute()
+            for a in got:
+                a.setflags(write=False)
+        return got
 
     def correct(self, y) -> None:
         """Measurement update at the current step, eq. (4)."""
         m = self.model
-        K = gain(self.P, m.C, m.R)
+
+        def covariance():
+            K = gain(self.P, m.C, m.R)
+            return K, corrected_covariance(self.P, K, m.C)
+
+        K, P = self._covariance(("correct", self.k), covariance)
         y = np.asarray(y, dtype=float).reshape(self.x.shape[:-1] + (m.n_outputs,))
         innovation = y - self.x @ m.C.T
         self.innovation = innovation
         self.x = self.x + innovation @ K.T
-        self.P = corrected_covariance(self.P, K, m.C)
+        self.P = P
 
     def predict(self, u) -> None:
         """Time update with the applied input u (volts, scalar or one per run)."""
         m = self.model
         u = np.asarray(u, dtype=float)
         self.x = m.step(self.x, u)
-        self.P = m.A @ self.P @ m.A.T + self._BQB
+        (self.P,) = self._covariance(("predict", self.k), lambda: (m.A @ self.P @ m.A.T + self._BQB,))
         self.k += 1
 
     @property

@@ -108,6 +108,11 @@ class OnlineController:
         if method == "exact" and batch is None and lut is None:  # a single run: its solves timed alone
             for k in self.updates:
                 self.solver.prepare(k)
+        self._covariances: dict = {}  # the filter's, the same every run (it corrects at the same steps)
+        # Single runs: before the first measurement or update every run does the same, so the
+        # steps there are computed once: (the record, the filter's estimate after the step).
+        self._prefix_end = min([*self.times, *self.updates, model.N])
+        self._prefix: list[tuple[ControlStep, np.ndarray]] = []
         self.reset()
 
     def _check_lut(self, lut) -> None:
@@ -153,7 +158,7 @@ class OnlineController:
 
     def reset(self) -> None:
         """Start a new run: filter at (x0, P0), the nominal input sequence."""
-        self._filter = IntermittentKalmanFilter(self.model, batch=self.batch)
+        self._filter = IntermittentKalmanFilter(self.model, batch=self.batch, memo=self._covariances)
         shape = (self.model.N,) if self.batch is None else (self.batch, self.model.N)
         self._bits = np.broadcast_to(self.nominal, shape).copy()
         self._last_y = None
@@ -171,6 +176,21 @@ class OnlineController:
 
     def step(self, k: int, y=None) -> ControlStep:
         """Step k: correct with y (if measured), update the tail (if due), predict; the bit to apply."""
+        f = self._filter
+        if self.batch is None and k < self._prefix_end and k == f.k:  # the same in every run
+            if k < len(self._prefix):
+                record, f.x = self._prefix[k]
+                f.P = self._covariances[("predict", k)][0]
+                f.k += 1
+                return record
+            record = self._step(k, y)
+            if k == len(self._prefix):
+                f.x.setflags(write=False)
+                self._prefix.append((record, f.x))
+            return record
+        return self._step(k, y)
+
+    def _step(self, k: int, y) -> ControlStep:
         measured = k in self.times
         if measured:
             if y is None:
