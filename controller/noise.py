@@ -34,9 +34,24 @@ def gaussian_root(cov: np.ndarray) -> np.ndarray:
     return vecs * np.sqrt(np.clip(vals, 0.0, None))
 
 
+_ROOTS: dict = {}  # covariance (its bytes) -> its gaussian_root, read-only: a campaign draws from a few, often
+
+
+def _root(cov) -> np.ndarray:
+    cov = np.asarray(cov, dtype=float)
+    key = (cov.shape, cov.tobytes())
+    root = _ROOTS.get(key)
+    if root is None:
+        if len(_ROOTS) >= 64:
+            _ROOTS.clear()
+        root = _ROOTS[key] = gaussian_root(cov)
+        root.setflags(write=False)
+    return root
+
+
 def gaussian(rng: np.random.Generator, cov: np.ndarray, size: tuple = ()) -> np.ndarray:
     """Zero-mean draws with covariance ``cov``, shape ``size + (dim,)``."""
-    root = gaussian_root(cov)
+    root = _root(cov)
     return rng.standard_normal(tuple(size) + (root.shape[0],)) @ root.T
 
 

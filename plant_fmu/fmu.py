@@ -730,6 +730,24 @@ class FMUInstance:
                 raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
         self._call(f"setting {name} = {value!r}", fn, vr, [conv(value)], k=k, time=time)
 
+    def writer(self, name: str, values: Sequence):
+        """A fast writer of one variable that only ever takes one of ``values`` (a command's
+        levels): each is checked and converted once, here; ``write(i, k=, time=)`` writes
+        ``values[i]``."""
+        fn, vr, conv, var = self._setter(name)
+        checked = []
+        for value in values:
+            problem = var.value_problem(value) if conv is not float else None
+            if problem:
+                raise FMUError(f"{self.info.path.name}: cannot set {name} = {value!r}: {name!r} {problem}")
+            checked.append((f"setting {name} = {value!r}", [conv(value)]))
+
+        def write(i: int, *, k: int | None = None, time: float | None = None) -> None:
+            what, value = checked[i]
+            self._call(what, fn, vr, value, k=k, time=time)
+
+        return write
+
     def getter(self, names: Sequence[str], *, limit: float = math.inf, any_type: bool = False):
         """A fast reader of Real variables *names* (of any type with ``any_type``: Booleans
         and integers read as floats too): call it to get a list of floats.

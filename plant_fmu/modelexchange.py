@@ -177,6 +177,17 @@ class ModelExchangeFMU(FMUInstance):
             return
         self._handle_event(k=k, action=lambda: super(ModelExchangeFMU, self).set(name, value, k=k, time=time))
 
+    def writer(self, name: str, values):
+        """As :meth:`FMUInstance.writer` (each value checked once), writing through :meth:`set`,
+        which restarts the integrator or handles the event the write makes."""
+        values = list(values)
+        super().writer(name, values)
+
+        def write(i: int, *, k: int | None = None, time: float | None = None) -> None:
+            self.set(name, values[i], k=k, time=time)
+
+        return write
+
     def get_state(self):
         """A snapshot: the FMU state (FMI ``GetFMUstate``) and the integrator's time."""
         return (super().get_state(), self._time, self._next_event)

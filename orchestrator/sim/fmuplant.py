@@ -332,6 +332,7 @@ class FMUPlant:
         self._read_measured = self.fmu.getter(list(spec.map.measured), limit=spec.output_limit)
         self._read_voltage = self._reader(spec.map.voltage)
         self._read_energy = self._reader(spec.map.energy)
+        self._write_command = self.fmu.writer(spec.map.command, self.mapped.command_levels)
 
     def _reader(self, name: str | None):
         """A reader of one optional output as a float (the fast path for Real outputs), or None."""
@@ -406,18 +407,19 @@ class FMUPlant:
         a disturbance held over the period is written once, one that varies every fine step."""
         mapped, pm = self.mapped, self.spec.map
         n, h = mapped.substeps, mapped.h
-        self.fmu.set(pm.command, mapped.command_levels[int(bit)], k=k, time=k * mapped.Ts)
-        constant = np.ndim(w) == 0
-        w = np.full(n, float(w)) if constant else np.asarray(w, dtype=float)
+        self._write_command(int(bit), k=k, time=k * mapped.Ts)
+        constant = isinstance(w, float | int) or np.ndim(w) == 0
+        w = [float(w)] * n if constant else np.asarray(w, dtype=float)
         rows: list[tuple] = []
+        fmu, beat, disturbance = self.fmu, self.heartbeat, pm.disturbance
         try:
             for j in range(n):
                 t = (k * n + j) * h
-                if pm.disturbance and (j == 0 or not constant):
-                    self.fmu.set(pm.disturbance, w[j] + mapped.w_offset, k=k, time=t)
-                self.fmu.do_step(t, h, k=k)
-                if self.heartbeat is not None:
-                    self.heartbeat()
+                if disturbance and (j == 0 or not constant):
+                    fmu.set(disturbance, w[j] + mapped.w_offset, k=k, time=t)
+                fmu.do_step(t, h, k=k)
+                if beat is not None:
+                    beat()
                 if trace:
                     volts = self._read_voltage() if self._read_voltage else mapped.levels[int(bit)] + w[j]
                     rows.append((t + h, self._read_state(), w[j], volts))
