@@ -29,6 +29,8 @@ def table1_markdown(res: dict) -> list[str]:
         f"wall time {res['wall_s']:.0f} s. Numbers read as in docs/paper-readings.md (Q a variance, "
         "initial angle std 0.01 rad).",
         "",
+        "Stages: " + "; ".join(f"{name} {sec:.0f} s" for name, sec in res.get("stage_s", {}).items()) + ".",
+        "",
         "## Table I",
         "",
         "| case | reduced (ours) | reduced (paper) | Monte Carlo (ours) | Monte Carlo (paper) | "

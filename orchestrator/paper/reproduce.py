@@ -272,6 +272,25 @@ def _update_search(p) -> dict:
     }
 
 
+class Stages:
+    """The wall time of each stage of a long command, stage after stage with no gap between
+    them (so they sum to the total), each said through ``log`` as it ends."""
+
+    def __init__(self, log):
+        self.log, self.seconds = log, {}
+        self.started = self._mark = time.perf_counter()
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = now - self._mark
+        self._mark = now
+        self.log(f"  ({name}: {self.seconds[name]:.1f} s)")
+
+    @property
+    def total(self) -> float:
+        return self._mark - self.started
+
+
 def _make_out(out_dir) -> Path:
     out = Path(out_dir)
     try:
@@ -281,11 +300,12 @@ def _make_out(out_dir) -> Path:
     return out
 
 
-def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samples: int, log):
+def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samples: int, log, stages: Stages):
     """Figs. 3-11, the energy study, the lookup tables and the velocity census, figures saved."""
     log("figures ...")
     drawn = section_v_figures(scen, plans, bf, load_scenario("paper-full-state").model, seed, grid_samples)
     figs = {key: save_figure(fig, out / f"{key}.png", close=False) for key, fig in drawn.items()}
+    stages.done("figures 3-10")
     log("energy trade-off and lookup tables ...")
     smsu = scen["SMSU"]
     sensor_J = smsu.sensing.energy_per_sample
@@ -294,8 +314,10 @@ def _figures_and_studies(out: Path, scen, plans, bf, table, seed: int, grid_samp
     lut, lookup = _lookup_tables(smsu.model, plans["SMSU"].open_loop.bits, samples=grid_samples, seed=seed)
     figs["fig11"] = save_figure(lookup_table_figure(lut), out / "fig11.png")
     write_lookup_table(lut, out / "lut_16_19.json")
+    stages.done("energy trade-off and lookup tables")
     log("the velocity peaks of the near-optimal nominal sequences (Fig. 10) ...")
     peaks = _velocity_peaks(smsu.model, plans["SMSU"], table["open-loop"]["reduced"])
+    stages.done("velocity peaks")
     return drawn, figs, energy, lookup, peaks
 
 
@@ -318,24 +340,32 @@ def reproduce(
     drawing sample i from the same seed (paired). ``grid_samples``: the brute-force grids
     (Fig. 6), the figures' Monte Carlo and the lookup table (the paper's 1000).
     ``check_samples``: fresh paired draws re-running each grid's best points and the row's
-    own point. ``fresh_samples``: fresh plant samples for the rows beyond the paper.
+    own point. ``fresh_samples``: fresh plant samples for the rows beyond the paper. The
+    result's ``stage_s`` holds each stage's wall time (they sum to ``wall_s``).
     """
     out = _make_out(out_dir)
-    t_start = time.perf_counter()
+    stages = Stages(log)
     mc_dir = out / "campaigns"
     scen = {k: load_scenario(v) for k, v in ROWS.items()}
     plans = {k: scenario_plan(s) for k, s in scen.items()}
+    stages.done("plans")
     run = dict(seed=seed, plant=plant, workers=workers, progress=progress)
     campaigns = _campaigns(mc_dir, samples=samples, log=log, **run)
+    stages.done(f"Table I campaigns ({plant} plant)")
     log("brute force over measurement and update times (design model) ...")
     bf = _bruteforce(scen, plans, samples=grid_samples, seed=seed)
+    stages.done("brute force grids")
     log(f"the grids' best points again on {check_samples} fresh paired draws ...")
     checks = _checks(scen, plans, bf, samples=check_samples, seed=seed)
     table = _table1(scen, plans, campaigns, bf, checks)
+    stages.done("checks of the grids' best points")
     log(f"choosing nominal sequences for the high-disturbance cases; validating on {fresh_samples} fresh samples ...")
     variants, beyond_notes = _variants(plans["TMSU-high"], scen["TMSU-high"].model, seed)
+    stages.done("nominal sequences and times for the closed loop")
     beyond = _beyond(mc_dir, plans, variants, fresh_samples=fresh_samples, **run)
-    drawn, figs, energy, lookup, peaks = _figures_and_studies(out, scen, plans, bf, table, seed, grid_samples, log)
+    stages.done(f"campaigns beyond the paper ({plant} plant)")
+    studies = _figures_and_studies(out, scen, plans, bf, table, seed, grid_samples, log, stages)
+    drawn, figs, energy, lookup, peaks = studies
     result = {
         "table1": table,
         "beyond": beyond,
@@ -346,15 +376,21 @@ def reproduce(
         "checks": {row: c.to_json() for row, c in checks.items()},
         "velocity_peaks": peaks,
         "update_searches": {row: _update_search(plans[row]) for row in _MEASURED_ROWS},
-        "samples": samples,
-        "seed": seed,
-        "plant": plant,
-        "wall_s": time.perf_counter() - t_start,
+        **{"samples": samples, "seed": seed, "plant": plant},
+        **{"stage_s": stages.seconds, "wall_s": stages.total},
     }
-    atomic_write(out / "table1.json", dumps(table, indent=2))
-    atomic_write(out / "beyond.json", dumps(beyond_rows(beyond), indent=2))
+    _write(out, result, drawn, stages)
+    return result
+
+
+def _write(out: Path, result: dict, drawn: dict, stages: Stages) -> None:
+    """Table I, the rows beyond the paper, the report (with the stages so far: its own writing
+    is not in it) and its recording; then ``result`` gets the last stage and the total."""
+    atomic_write(out / "table1.json", dumps(result["table1"], indent=2))
+    atomic_write(out / "beyond.json", dumps(beyond_rows(result["beyond"]), indent=2))
     write_report(out, result)
     write_report_recording(out / "report.rrd", drawn, "\n".join(table1_markdown(result)))
     for fig in drawn.values():
         close_figure(fig)
-    return result
+    stages.done("report, tables and recording written")
+    result["stage_s"], result["wall_s"] = dict(stages.seconds), stages.total
