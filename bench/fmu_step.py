@@ -17,6 +17,23 @@ import numpy as np
 from onoff_cosim.plant_fmu import CoSimulationFMU, builtin_fmu
 
 
+def floor_run(plant, get_state, rng, h: float = 1e-5) -> float:
+    """Seconds of one 25-period run through FMPy with nothing else: start, then each period
+    the command and the disturbance set, 10 doStep calls and the state read (FMPy's floor
+    under a run of the co-simulation; ``bench/cosim.py`` measures campaigns against it)."""
+    u = rng.integers(0, 2, 25)
+    w = rng.normal(0.0, np.sqrt(10.0), 25)
+    t0 = time.perf_counter()
+    plant.start({"theta0": 0.0, "omega0": 0.0})
+    for k in range(25):
+        plant.set("u", bool(u[k]))
+        plant.set("w", w[k])
+        for j in range(10):
+            plant.do_step((10 * k + j) * h, h)
+        get_state()
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -29,26 +46,14 @@ def main() -> None:
         rates = []
         for _ in range(args.repeat):
             plant.start()
-            step = plant.step  # FMPy doStep behind our error-reporting wrapper
+            step = plant.do_step  # FMPy doStep behind our error-reporting wrapper
             t0 = time.perf_counter()
             for i in range(n_calls):
                 step(i * h, h)
             rates.append(n_calls / (time.perf_counter() - t0))
 
         get_state = plant.getter(["theta", "omega"])
-        run_times = []
-        for _ in range(args.repeat * 5):
-            u = rng.integers(0, 2, 25)
-            w = rng.normal(0.0, np.sqrt(10.0), 25)
-            t0 = time.perf_counter()
-            plant.start({"theta0": 0.0, "omega0": 0.0})
-            for k in range(25):
-                plant.set("u", bool(u[k]))
-                plant.set("w", w[k])
-                for j in range(10):
-                    plant.do_step((10 * k + j) * h, h)
-                get_state()
-            run_times.append(time.perf_counter() - t0)
+        run_times = [floor_run(plant, get_state, rng, h) for _ in range(args.repeat * 5)]
 
     result = {
         "h_s": h,

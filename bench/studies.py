@@ -2,9 +2,11 @@
 
     python bench/studies.py [--json] [--reproduce]
 
-Measures 1000 closed-loop FMU runs (paper-smsu, 2 workers; target <= 20 s), the
-brute-force enumeration for SMSU with 1000 samples (target <= 60 s) and, with
---reproduce, the whole `onoff-cosim reproduce` (target <= 10 minutes).
+Measures 1000 closed-loop FMU runs (paper-smsu, 2 workers; target <= 20 s), with their cost a
+run a core and its ratio to FMPy's floor (``fmu_step.floor_run``, measured in this process
+before and after), the brute-force enumeration for SMSU with 1000 samples (target <= 60 s)
+and, with --reproduce, the whole `onoff-cosim reproduce` (target <= 6 minutes, issue 34),
+with its stages' times.
 """
 
 from __future__ import annotations
@@ -15,11 +17,24 @@ import tempfile
 import time
 from pathlib import Path
 
+import statistics
+
+import numpy as np
 from _timing import timed
+from fmu_step import floor_run
 
 from onoff_cosim.orchestrator.campaign.runner import run_campaign
 from onoff_cosim.orchestrator.campaign.studies import bruteforce
 from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.plant_fmu import CoSimulationFMU, builtin_fmu
+
+
+def _floor_s(runs: int = 100) -> float:
+    """The median seconds of FMPy's floor under one 25-period run."""
+    rng = np.random.default_rng(0)
+    with CoSimulationFMU(builtin_fmu()) as plant:
+        get_state = plant.getter(["theta", "omega"])
+        return statistics.median(floor_run(plant, get_state, rng) for _ in range(runs))
 
 
 def main() -> None:
@@ -30,6 +45,7 @@ def main() -> None:
     args = parser.parse_args()
     result = {}
     with tempfile.TemporaryDirectory() as tmp:
+        before = _floor_s()
         camp = run_campaign(
             "paper-smsu",
             samples=1000,
@@ -39,21 +55,33 @@ def main() -> None:
             progress=False,
             open_loop=False,
         )
+        floor = (before + _floor_s()) / 2
         result["montecarlo_1000_fmu_runs_s"] = camp.wall_s
+        result["montecarlo_ms_a_run_a_core"] = 1e3 * camp.wall_s * args.workers / 1000
+        result["floor_ms_a_run"] = 1e3 * floor
+        result["montecarlo_ratio_to_floor"] = camp.wall_s * args.workers / 1000 / floor
         model = load_scenario("paper-smsu").model
         result["bruteforce_smsu_1000_s"] = timed(lambda: bruteforce(model, 1, samples=1000))
         if args.reproduce:
             from onoff_cosim.orchestrator.paper.reproduce import reproduce
 
             t0 = time.perf_counter()
-            reproduce(Path(tmp) / "rep", workers=args.workers, progress=False, log=lambda *_: None)
+            rep = reproduce(Path(tmp) / "rep", workers=args.workers, progress=False, log=lambda *_: None)
             result["reproduce_s"] = time.perf_counter() - t0
-    result["targets_s"] = {"montecarlo_1000_fmu_runs": 20, "bruteforce_smsu_1000": 60, "reproduce": 600}
+            result["reproduce_stage_s"] = rep["stage_s"]
+    result["targets_s"] = {"montecarlo_1000_fmu_runs": 20, "bruteforce_smsu_1000": 60, "reproduce": 360}
     if args.json:
         print(json.dumps(result))
     else:
         for key, value in result.items():
-            if key != "targets_s":
+            if key == "reproduce_stage_s":
+                for stage, seconds in value.items():
+                    print(f"  {seconds:8.1f} s  {stage}")
+            elif key.endswith("_ratio_to_floor"):
+                print(f"{key}: {value:.2f}x")
+            elif key.endswith("_ms_a_run") or key.endswith("_a_core"):
+                print(f"{key}: {value:.2f} ms")
+            elif key != "targets_s":
                 print(f"{key}: {value:.1f} s")
 
 
