@@ -23,7 +23,11 @@ def _changes(bits) -> np.ndarray:
 
 def switch_ons(bits):
     """OFF-to-ON switches (charging events) of one sequence, or of each row of a batch."""
-    ons = np.sum(_changes(bits) == 1, axis=-1)
+    b = np.asarray(bits, dtype=np.int64)
+    if b.ndim == 1:  # one sequence (a run's): counted in Python, a tenth of numpy's cost at this size
+        seq = b.tolist()
+        return sum(1 for before, now in zip([0, *seq], seq, strict=False) if now - before == 1)
+    ons = np.sum(_changes(b) == 1, axis=-1)
     return int(ons) if np.ndim(ons) == 0 else ons
 
 

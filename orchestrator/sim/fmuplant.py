@@ -8,6 +8,7 @@ makes it and a child process (:mod:`.isolation`) runs the :class:`FMUPlant` buil
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -392,7 +393,7 @@ class FMUPlant:
     def _check_start(self, x0: np.ndarray) -> None:
         """After initialisation the mapped state must read back as the x(0) that was set."""
         got = self.state()
-        if np.allclose(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
+        if _all_close(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
             return
         m = self.spec.map
         set_ = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.initial_state, x0, strict=True))
@@ -458,6 +459,15 @@ class FMUPlant:
     def close(self) -> None:
         self.fmu.close()
         self._release()
+
+
+def _all_close(a, b, *, rtol: float, atol: float) -> bool:
+    """``np.allclose(a, b, rtol, atol)`` of two short vectors, without numpy's overhead (a run
+    checks its start once): the same comparison, element by element, where all are finite."""
+    a, b = [float(v) for v in a], [float(v) for v in b]
+    if len(a) != len(b) or not all(math.isfinite(v) for v in (*a, *b)):
+        return bool(np.allclose(a, b, rtol=rtol, atol=atol))
+    return all(abs(x - y) <= atol + rtol * abs(y) for x, y in zip(a, b, strict=True))
 
 
 def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> None:
