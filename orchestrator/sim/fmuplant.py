@@ -8,6 +8,7 @@ makes it and a child process (:mod:`.isolation`) runs the :class:`FMUPlant` buil
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -349,6 +350,7 @@ class FMUPlant:
         self._read_measured = self.fmu.getter(list(spec.map.measured), limit=spec.output_limit)
         self._read_voltage = self._reader(spec.map.voltage)
         self._read_energy = self._reader(spec.map.energy)
+        self._write_command = self.fmu.writer(spec.map.command, self.mapped.command_levels)
 
     def _reader(self, name: str | None):
         """A reader of one optional output as a float (the fast path for Real outputs), or None."""
@@ -409,7 +411,7 @@ class FMUPlant:
     def _check_start(self, x0: np.ndarray) -> None:
         """After initialisation the mapped state must read back as the x(0) that was set."""
         got = self.state()
-        if np.allclose(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
+        if _all_close(got, x0, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(x0).max(initial=0.0)))):
             return
         m = self.spec.map
         set_ = ", ".join(f"{n} = {v:.6g}" for n, v in zip(m.initial_state, x0, strict=True))
@@ -427,18 +429,19 @@ class FMUPlant:
         a disturbance held over the period is written once, one that varies every fine step."""
         mapped, pm = self.mapped, self.spec.map
         n, h = mapped.substeps, mapped.h
-        self.fmu.set(pm.command, mapped.command_levels[int(bit)], k=k, time=k * mapped.Ts)
-        constant = np.ndim(w) == 0
-        w = np.full(n, float(w)) if constant else np.asarray(w, dtype=float)
+        self._write_command(int(bit), k=k, time=k * mapped.Ts)
+        constant = isinstance(w, float | int) or np.ndim(w) == 0
+        w = [float(w)] * n if constant else np.asarray(w, dtype=float)
         rows: list[tuple] = []
+        fmu, beat, disturbance = self.fmu, self.heartbeat, pm.disturbance
         try:
             for j in range(n):
                 t = (k * n + j) * h
-                if pm.disturbance and (j == 0 or not constant):
-                    self.fmu.set(pm.disturbance, w[j] + mapped.w_offset, k=k, time=t)
-                self.fmu.do_step(t, h, k=k)
-                if self.heartbeat is not None:
-                    self.heartbeat()
+                if disturbance and (j == 0 or not constant):
+                    fmu.set(disturbance, w[j] + mapped.w_offset, k=k, time=t)
+                fmu.do_step(t, h, k=k)
+                if beat is not None:
+                    beat()
                 if trace:
                     volts = self._read_voltage() if self._read_voltage else mapped.levels[int(bit)] + w[j]
                     rows.append((t + h, self._read_state(), w[j], volts))
@@ -477,6 +480,15 @@ class FMUPlant:
     def close(self) -> None:
         self.fmu.close()
         self._release()
+
+
+def _all_close(a, b, *, rtol: float, atol: float) -> bool:
+    """``np.allclose(a, b, rtol, atol)`` of two short vectors, without numpy's overhead (a run
+    checks its start once): the same comparison, element by element, where all are finite."""
+    a, b = [float(v) for v in a], [float(v) for v in b]
+    if len(a) != len(b) or not all(math.isfinite(v) for v in (*a, *b)):
+        return bool(np.allclose(a, b, rtol=rtol, atol=atol))
+    return all(abs(x - y) <= atol + rtol * abs(y) for x, y in zip(a, b, strict=True))
 
 
 def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> None:
