@@ -70,6 +70,7 @@ def test_residual_floor_is_below_every_policy(high):
     assert residual_floor(high, (17, 23)) > 50  # two inputs left: the innovation at 23 cannot be absorbed
 
 
+@pytest.mark.slow
 def test_the_reach_floor_is_below_every_policy_on_the_dc_motor():
     """The DC motor stage (bench/scenarios): where the inputs before the first measurement
     cannot put the target where the tail needs it, the floor is far above J, and yet below
@@ -99,6 +100,7 @@ def test_the_reach_floor_is_below_every_policy_on_the_dc_motor():
                 assert floor <= cost.mean() + 3 * cost.std() / np.sqrt(cost.size), (times, updates, cost.mean())
 
 
+@pytest.mark.slow
 def test_closed_loop_floor_is_the_enumerated_minimum(paper_model):
     """From any starting set, the J-ordered floor equals the minimum of J + residual floor over
     every pair of times (N = 14, all 91 pairs enumerated)."""
@@ -214,6 +216,7 @@ def test_the_quantization_bound_is_a_bound_and_tight():
         assert _least_quantization_error(c, sigma, enough=0.0) <= bound
 
 
+@pytest.mark.slow
 def test_a_state_known_exactly_with_a_noise_free_sensor_is_a_clear_error(paper_model):
     """P0 = 0, Q = 0 and R = 0: every innovation covariance C P C' + R is 0, so eq. (4) has no
     gain and the closed-loop search had NaN costs (it ended in a TypeError). Now a ModelError

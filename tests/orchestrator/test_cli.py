@@ -231,6 +231,7 @@ def test_console_script_exit_code_and_no_traceback(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "no built-in scenario" in proc.stderr
 
 
+@pytest.mark.slow
 def test_run_takes_rerun_script_arguments(tmp_path):
     """--save writes a second recording; --stdout streams one that Rerun's own reader accepts,
     with the text summary moved to stderr."""

@@ -76,6 +76,7 @@ def test_the_controller_fmu_makes_the_python_controllers_decisions(tmtu, version
         fmu.close()
 
 
+@pytest.mark.slow
 def test_the_controller_fmu_applies_the_interim_table(tmp_path):
     """paper-tmsu-high planned for the closed loop has an interim decision (inputs 15-16 from
     the innovation at 15): the C controller (FMI 3.0 FMU) applies the same table as

@@ -304,6 +304,7 @@ def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
     assert "command: not mapped" not in err
 
 
+@pytest.mark.slow
 def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
     """The room through model exchange: its state nominals are 0 (as a Dymola export's were),
     which made CVode fail ("Initial ewt has component(s) equal to zero"); taken as 1 (said
@@ -324,6 +325,7 @@ def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
 _HELD_START = "[plant.parameters]\nT_air0 = 18.0\nT_wall0 = 17.0\n"  # where the room's own parameters start it
 
 
+@pytest.mark.slow
 def test_start_read_takes_x0_from_the_fmu(tmp_path):
     """A room that starts where its own parameters put it (18 C air, 17 C wall), mapped with no
     initial state, in a scenario whose [noise] x0 is 0: refused as it stands (the x(0) draws

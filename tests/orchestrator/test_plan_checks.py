@@ -115,6 +115,7 @@ def test_a_poisoned_cache_entry_is_planned_again(tmp_path, capsys, monkeypatch):
         assert json.loads(entry.read_text())["plan"]["measurement_times"] == [16]  # replaced
 
 
+@pytest.mark.slow
 def test_plans_of_every_policy_pass_the_check(leg_high):
     """The check refuses nothing the planner makes: each policy, with and without delay."""
     from onoff_cosim.controller.planning import PlanningSettings, Sensing, check_plan, plan

@@ -331,6 +331,7 @@ def test_a_lookup_table_may_update_at_its_measurement(tmp_path, capsys):
     assert code == 2 and "paper-smsu's plan measures at [16]" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_energy_weight_trades_switches_for_error(leg):
     res = energy_tradeoff(leg, weights=(0.0, 1e8), measurements=range(3), samples=1000)
     plain, frugal = res["open_loop_energy"]
@@ -656,6 +657,7 @@ def test_the_wall_time_of_a_resumed_campaign_is_the_total(tmp_path):
     assert json.loads((out / "summary.json").read_text())["wall_s"] == summary["wall_s"]
 
 
+@pytest.mark.slow
 def test_the_energy_study_plans_for_the_chosen_objective_and_counts_power(tmp_path, capsys):
     """The eq. (23) table planned with the paper objective whatever --objective said; the
     actuator energy was always 1/2 C V^2 a switch (576 nJ for a motor that spent 2.8 J)."""
