@@ -73,3 +73,28 @@ def leg():
 @pytest.fixture(scope="session")
 def leg_high():
     return _paper_model(Q=_PAPER["Q_high"])
+
+
+@pytest.fixture
+def started():
+    """``with started(cmd, **pipes) as proc``: the command in a session of its own, killed with
+    its whole group afterwards whatever happened (no process a test starts outlives it)."""
+    import contextlib
+    import os
+    import signal
+    import subprocess
+
+    @contextlib.contextmanager
+    def start(cmd: list[str], **pipes):
+        proc = subprocess.Popen(cmd, start_new_session=True, **pipes)
+        try:
+            yield proc
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            for pipe in (proc.stdin, proc.stdout, proc.stderr):
+                if pipe is not None:
+                    pipe.close()
+
+    return start

@@ -118,21 +118,6 @@ def test_campaign_with_a_crashing_sample_exits_3_and_keeps_completed_chunks(tmp_
             assert list(chunk["index"]) == list(range(50))
 
 
-@contextlib.contextmanager
-def _started(cmd: list[str], **pipes):
-    """The command in a session of its own, killed with its group afterwards whatever happened."""
-    proc = subprocess.Popen(cmd, start_new_session=True, **pipes)
-    try:
-        yield proc
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-        for pipe in (proc.stdin, proc.stdout, proc.stderr):
-            if pipe is not None:
-                pipe.close()
-
-
 def _await_hung(pid: int, count: int) -> list[int]:
     """Wait until ``count`` processes below ``pid`` sleep in pause(), where the Faulty FMU's
     doStep hangs (fault 2), and return them; fails after 300 s (planning, an FMU build and
@@ -162,11 +147,11 @@ def _none_alive(pids: list[int], within: float = 30.0) -> bool:
 # How fast a signal is heard (within a second, as the README says) is measured by
 # bench/ctrl_c.py; these check that it is heard and what it leaves, whatever the load.
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
-def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
+def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how, started):
     scenario = _scenario(tmp_path, 2, timeout=600.0)
     cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "montecarlo", scenario, "--samples", "100"]
     cmd += ["--workers", "2", "--out", str(tmp_path / "mc"), "--quiet"]
-    with _started(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+    with started(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         _await_hung(proc.pid, 2)  # both workers' FMU processes hang in doStep at t = 1 ms
         before = _descendants(proc.pid)
         if how == "SIGTERM":
@@ -180,19 +165,19 @@ def test_a_signal_stops_a_hanging_campaign_and_leaves_no_process(tmp_path, how):
     assert not left, f"unpack folders left behind: {left}"
 
 
-def test_what_the_fmu_forks_ends_with_the_run(tmp_path):
+def test_what_the_fmu_forks_ends_with_the_run(tmp_path, started):
     """An FMU that forks a helper left it running, holding the output pipes, so that
     `run ... | cat` waited until it exited; the plant's process group now ends with the run."""
     cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", _scenario(tmp_path, 11), "--json"]
-    with _started([*cmd, "--rrd", str(tmp_path / "r.rrd")], stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+    with started([*cmd, "--rrd", str(tmp_path / "r.rrd")], stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         out, err = proc.communicate(timeout=300)  # EOF on both pipes: nobody holds them (the helper never ends)
     assert proc.returncode == 0 and json.loads(out)["cost"] > 0, err
 
 
-def test_ctrl_c_leaves_a_hung_step_with_exit_130(tmp_path):
+def test_ctrl_c_leaves_a_hung_step_with_exit_130(tmp_path, started):
     """Ctrl-C during a hung doStep took 4.6 s (a polite close to a child that cannot answer)."""
     cmd = [sys.executable, "-m", "onoff_cosim.orchestrator", "run", _scenario(tmp_path, 2, timeout=600.0)]
-    with _started([*cmd, "--rrd", str(tmp_path / "r.rrd")], stderr=subprocess.PIPE) as proc:
+    with started([*cmd, "--rrd", str(tmp_path / "r.rrd")], stderr=subprocess.PIPE) as proc:
         hung = _await_hung(proc.pid, 1)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=300)

@@ -3,7 +3,6 @@ is said, and Ctrl-C honoured while a search runs."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
@@ -29,6 +28,10 @@ def _scenario(tmp_path, N: int, a: int, planning: str = "") -> str:
         f'[scenario]\nextends = "paper-smsu"\n[task]\nN = {N}\n[sensing]\nmeasurements = {a}\n[planning]\n{planning}'
     )
     return str(path)
+
+
+#: What the Ctrl-C tests read of the command they start.
+PIPES = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
 
 
 def test_long_horizon_schedule_carries_its_certificates(tmp_path, capsys):
@@ -58,21 +61,6 @@ def test_a_time_limit_is_said_and_the_gap_reported(tmp_path, capsys):
     assert "the open-loop search stopped at [planning] time_limit = 1 s" in captured.err
 
 
-@contextlib.contextmanager
-def _schedule(argv: list[str]):
-    """`schedule ...` in a session of its own, killed with its group afterwards whatever happened."""
-    proc = subprocess.Popen(CLI + argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-        for pipe in (proc.stdin, proc.stdout, proc.stderr):
-            if pipe is not None:
-                pipe.close()
-
-
 def _await_status(proc, step: str) -> None:
     """Read the command's stderr until its status line shows ``step`` (fails if it ends first)."""
     seen = b""
@@ -85,9 +73,9 @@ def _await_status(proc, step: str) -> None:
 # How fast Ctrl-C is heard (within a second, as the README says) is measured by
 # bench/ctrl_c.py; these check that it is heard during the search, whatever the load.
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a child process")
-def test_ctrl_c_stops_planning_with_exit_130(tmp_path):
+def test_ctrl_c_stops_planning_with_exit_130(tmp_path, started):
     scenario = _scenario(tmp_path, 45, 1, "open_loop_gap = 0.0\ntime_limit = 600.0\n")
-    with _schedule(["schedule", scenario, "--json", "--replan"]) as proc:
+    with started(CLI + ["schedule", scenario, "--json", "--replan"], **PIPES) as proc:
         _await_status(proc, "main")
         time.sleep(2.0)  # deeper in: the exact open-loop search (silent) takes minutes; 130 at any point
         assert proc.poll() is None
@@ -97,12 +85,12 @@ def test_ctrl_c_stops_planning_with_exit_130(tmp_path):
 
 
 @pytest.mark.parametrize("step", ["Step 2, ", "nominal sequence 1/3"])
-def test_ctrl_c_stops_a_long_closed_loop_planning_with_exit_130(tmp_path, step):
+def test_ctrl_c_stops_a_long_closed_loop_planning_with_exit_130(tmp_path, step, started):
     """N = 100 with three measurements planned for the closed loop: long tails and a 90-input
     prefix, each searched in slices, so Ctrl-C is heard at any point (it once waited for
     minutes, issue 17). The signal is sent once the status line shows ``step``."""
     scenario = _scenario(tmp_path, 100, 3, 'objective = "closed-loop"\n')
-    with _schedule(["schedule", scenario, "--replan"]) as proc:
+    with started(CLI + ["schedule", scenario, "--replan"], **PIPES) as proc:
         _await_status(proc, step)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=120) == 130
