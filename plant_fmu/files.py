@@ -24,6 +24,7 @@ __all__ = [
     "lock_folder",
     "lock_name",
     "locked_folder",
+    "new_locked_folder",
     "open_lock",
     "partial_name",
     "pid_alive",
@@ -155,28 +156,41 @@ def sweep_locked(prefix: str, folder: str | os.PathLike | None = None) -> int:
     return removed
 
 
-@contextmanager
-def locked_folder(prefix: str, folder: str | os.PathLike | None = None) -> Iterator[Path]:
-    """A new private folder ``PREFIX<random>`` in ``folder`` (the temporary folder by default),
-    removed when the block ends; if the process is killed instead, the next
-    :func:`sweep_locked` of the same prefix (by any process) removes it.
+def new_locked_folder(prefix: str, folder: str | os.PathLike | None = None) -> tuple[Path, int]:
+    """A new private folder ``PREFIX<random>`` in ``folder`` (the temporary folder by default)
+    and the open descriptor that holds its flock: the caller removes the folder, then closes
+    the descriptor. If the process is killed first, the lock ends with it and the next
+    :func:`sweep_locked` of the prefix removes the folder.
 
     The folder holds its flock from before it has its name (it is made as
-    ``.new-PID-PREFIX<random>``, locked, then renamed), so no sweep ever sees it unlocked;
-    stale folders of this prefix are swept first."""
+    ``.new-PID-PREFIX<random>``, locked, then renamed), so no sweep ever sees it unlocked."""
     import shutil
     import tempfile
 
-    sweep_locked(prefix, folder)
     staging = tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-{prefix}", dir=folder)
     fd = lock_folder(staging, wait=True)
     path = Path(staging).with_name(Path(staging).name.split("-", 2)[2])
     try:
         os.rename(staging, path)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        os.close(fd)
+        raise
+    return path, fd
+
+
+@contextmanager
+def locked_folder(prefix: str, folder: str | os.PathLike | None = None) -> Iterator[Path]:
+    """A :func:`new_locked_folder`, removed when the block ends; stale folders of this prefix
+    are swept first."""
+    import shutil
+
+    sweep_locked(prefix, folder)
+    path, fd = new_locked_folder(prefix, folder)
+    try:
         yield path
     finally:
         shutil.rmtree(path, ignore_errors=True)
-        shutil.rmtree(staging, ignore_errors=True)
         os.close(fd)
 
 

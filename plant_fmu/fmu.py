@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .files import file_sha256, lock_folder, remove_if_unlocked
+from .files import file_sha256, new_locked_folder, remove_if_unlocked
 
 __all__ = [
     "CoSimulationFMU",
@@ -477,8 +477,9 @@ def unpack_fmu(info: FMUInfo, *, max_bytes: int | None = None) -> str:
     :func:`release_unpacked`; this process removes it when unused ones pile up, at exit,
     or (if it dies) the next :func:`sweep_unpacked` of any process.
 
-    The folder is made under another name, locked, then renamed, so that no sweep ever
-    sees it unlocked. ``max_bytes``: the limit on the unpacked size (:data:`MAX_UNPACKED`).
+    The folder is a :func:`.files.new_locked_folder` (locked before it has its name, so that
+    no sweep ever sees it unlocked). ``max_bytes``: the limit on the unpacked size
+    (:data:`MAX_UNPACKED`).
     """
     sweep_unpacked()
     key = (str(info.path.resolve()), info.sha256)
@@ -486,15 +487,12 @@ def unpack_fmu(info: FMUInfo, *, max_bytes: int | None = None) -> str:
     if entry is not None and entry.pid == os.getpid() and os.path.isdir(entry.folder):
         entry.users += 1
         return entry.folder
-    staging = tempfile.mkdtemp(prefix=f".{_UNPACK_PREFIX}new-{os.getpid()}-")
-    fd = lock_folder(staging, wait=True)
-    folder = os.path.join(os.path.dirname(staging), _UNPACK_PREFIX + os.path.basename(staging).split("new-", 1)[1])
+    path, fd = new_locked_folder(f"{_UNPACK_PREFIX}{os.getpid()}-")
+    folder = str(path)
     try:
-        os.rename(staging, folder)
         _extract(info, folder, MAX_UNPACKED if max_bytes is None else max_bytes)
     except Exception as exc:
         shutil.rmtree(folder, ignore_errors=True)
-        shutil.rmtree(staging, ignore_errors=True)
         os.close(fd)
         if isinstance(exc, FMUError):
             raise
