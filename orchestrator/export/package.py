@@ -27,8 +27,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from onoff_cosim.plant_fmu import locked_folder, sweep_locked
+from onoff_cosim.plant_fmu.build import BUILD_PREFIX
 from onoff_cosim.plant_fmu.files import file_sha256, lock_folder
 
+from ..config.limits import read_bounded
 from ..errors import UserError
 from ..notes import note
 from .controller import (
@@ -67,10 +69,6 @@ class EarlierExport:
     generated: dict[str, set[str]] = field(default_factory=dict)
     edited: list[str] = field(default_factory=list)
     users: list[str] = field(default_factory=list)
-
-    def ours(self, name: str) -> bool:
-        """Whether ``name`` is a file the earlier export wrote, as it wrote it."""
-        return name in self.generated and name not in self.edited
 
 
 def check_out_dir(out: str | os.PathLike, *, force: bool = False) -> EarlierExport:
@@ -115,9 +113,9 @@ def check_out_dir(out: str | os.PathLike, *, force: bool = False) -> EarlierExpo
 def _generated(manifest: Path, out: Path) -> dict[str, set[str]]:
     """The files an earlier export's manifest says it wrote, with their SHA-256 values."""
     try:
-        if manifest.is_symlink() or not manifest.is_file() or manifest.stat().st_size > (1 << 22):
-            raise ValueError("not a small regular file")
-        doc = json.loads(manifest.read_text(encoding="utf-8"))
+        if manifest.is_symlink():
+            raise ValueError("a symbolic link")
+        doc = json.loads(read_bounded(manifest, f"--out {out}: {MANIFEST}", limit=1 << 22))
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise UserError(f"--out {out}: its {MANIFEST} cannot be read ({exc}); name an empty or new folder") from None
     if not isinstance(doc, dict) or doc.get("kind") != KIND:
@@ -155,22 +153,19 @@ def export_controller(
     check_out_dir(out, force=force)
     plan.check()
     ident = c_identifier(name)
-    from onoff_cosim.plant_fmu.build import BUILD_PREFIX
-
     for prefix in (*_WORK_PREFIXES, BUILD_PREFIX):  # those of exports killed before they ended
         sweep_locked(prefix)
     out.mkdir(parents=True, exist_ok=True)
     folder_lock = lock_folder(out, wait=True)  # one export into a folder at a time
     try:
         earlier = check_out_dir(out, force=force)  # again, under the lock
-        sweep_locked(_STAGING_PREFIX, out)
-        with locked_folder(_STAGING_PREFIX, out) as tmp:
+        with locked_folder(_STAGING_PREFIX, out) as tmp:  # sweeps the staging folders of killed exports
             summary = _write(tmp, ident, name, plan, about, fmus)
             written = sorted(p.name for p in tmp.iterdir())
             folders = [f for f in written if (out / f).is_dir() and not (out / f).is_symlink()]
             if folders:
                 raise UserError(f"--out {out}: {', '.join(folders)}: a folder where the export writes a file; move it")
-            clash = [f for f in written if os.path.lexists(out / f) and not earlier.ours(f) and f not in earlier.edited]
+            clash = [f for f in written if os.path.lexists(out / f) and f not in earlier.generated]
             if clash and not force:
                 raise UserError(
                     f"--out {out}: the export would overwrite {', '.join(clash)}, which the earlier export did not "
