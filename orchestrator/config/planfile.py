@@ -303,13 +303,14 @@ def _decode_array(values, dtype) -> np.ndarray:
         raise ValueError(f"the {dtype} array holds something other than numbers")
     if dtype == "float64":
         return raw.astype(np.float64)
-    if any(isinstance(v, float) and not float(v).is_integer() for v in flat):
-        raise ValueError(
-            f"the {dtype} array holds {next(v for v in flat if isinstance(v, float) and not v.is_integer())}"
-        )
-    info = np.iinfo(np.int64) if dtype == "bool" else np.iinfo(np.dtype(dtype))
-    if dtype == "bool" and any(v not in (0, 1) for v in flat):
-        raise ValueError("the bool array holds values other than 0/1")
+    if dtype == "bool":
+        if any(v not in (0, 1) for v in flat):
+            raise ValueError("the bool array holds values other than 0/1")
+        return raw.astype(bool)
+    fractional = [v for v in flat if isinstance(v, float) and not v.is_integer()]
+    if fractional:
+        raise ValueError(f"the {dtype} array holds {fractional[0]}")
+    info = np.iinfo(np.dtype(dtype))
     if any(not info.min <= int(v) <= info.max for v in flat):
         raise ValueError(f"the {dtype} array holds a value outside {info.min}..{info.max}")
     return raw.astype(np.dtype(dtype))
