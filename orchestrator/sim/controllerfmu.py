@@ -10,6 +10,7 @@ the step: its estimate predicted with the command applied)."""
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -101,17 +102,24 @@ class FMUController:
         if self._phase is not None:
             self._phase.value = int(on)
 
-    def reset(self) -> None:
-        """A new run: the FMU back to its start (the plan's initial estimate and sequence)."""
+    @contextlib.contextmanager
+    def _calling(self, k: int, t: float):
+        """The FMU's code running for step ``k`` (its phase flag raised): an FMI failure there
+        is a :class:`ControllerFMUError` naming the FMU, at that step."""
         self._running(True)
         try:
+            yield
+        except FMUError as exc:
+            raise ControllerFMUError(f"the controller FMU {self.path.name}: {exc}", step=k, time=t) from None
+        finally:
+            self._running(False)
+
+    def reset(self) -> None:
+        """A new run: the FMU back to its start (the plan's initial estimate and sequence)."""
+        with self._calling(0, 0.0):
             if self._started:
                 self._fmu.reset()
             self._fmu.start()
-        except FMUError as exc:
-            raise ControllerFMUError(f"the controller FMU {self.path.name}: {exc}", step=0, time=0.0) from None
-        finally:
-            self._running(False)
         self._started = True
 
     def measures(self, k: int) -> bool:
@@ -120,8 +128,7 @@ class FMUController:
     def step(self, k: int, y=None) -> ControlStep:
         measured = y is not None
         t, Ts = k * self.model.Ts, self.model.Ts
-        self._running(True)
-        try:
+        with self._calling(k, t):
             self._fmu.set("measurement_valid", float(measured), k=k, time=t)
             if measured:
                 for name, value in zip(self._y, np.ravel(y), strict=True):
@@ -130,10 +137,6 @@ class FMUController:
             if values[0] not in (0.0, 1.0):
                 raise FMUStepError(f"its output u = {values[0]!r} at step {k} is not a command (0 or 1)", time=t)
             self._fmu.do_step(t, Ts, k=k)
-        except FMUError as exc:
-            raise ControllerFMUError(f"the controller FMU {self.path.name}: {exc}", step=k, time=t) from None
-        finally:
-            self._running(False)
         n = self.model.n_states
         bit, updated, cost, nodes, seconds = int(values[0]), bool(values[1]), *values[2:5]
         estimate = np.array(values[5 : 5 + n])
