@@ -146,8 +146,6 @@ def schedule_json(scenario, p) -> dict:
 
 def _aims_json(model, p) -> list[dict]:
     """What each update's tail aims at: x_d + shift (a hedged update's shift, else zero)."""
-    import numpy as np
-
     out = []
     for i, Tu in enumerate(p.updates.times):
         shift = np.zeros(model.n_states) if p.aims is None else p.aims[i]

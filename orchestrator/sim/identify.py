@@ -142,16 +142,28 @@ def _with_outputs(result: Identification, X: np.ndarray, Y: np.ndarray, plant) -
         C = np.array([[1.0 if s == m else 0.0 for s in states] for m in measured])
         return replace(result, C=C, output_offset=np.zeros(len(measured)))
     Z = np.hstack([X, np.ones((len(X), 1))])
-    col = np.abs(Z).max(axis=0)
-    col[col == 0] = 1.0
-    theta, *_ = np.linalg.lstsq(Z / col, Y, rcond=None)
-    Cd = (theta / col[:, None]).T
+    Cd = _scaled_lstsq(Z, Y)
     resid = Y - Z @ Cd.T
     error = float(np.linalg.norm(resid) / max(np.linalg.norm(Y - Y.mean(axis=0)), 1e-300))
     C, d = Cd[:, :-1], Cd[:, -1]
     C[np.abs(C) <= 1e-12 * max(np.abs(C).max(initial=0.0), 1e-300)] = 0.0
     d[np.abs(d) <= 1e-12 * max(np.abs(Y).max(initial=0.0), 1e-300)] = 0.0
     return replace(result, C=C, output_offset=d, output_fit_error=error)
+
+
+def _column_scales(Z: np.ndarray) -> np.ndarray:
+    """Each regressor column's largest magnitude (1 for a zero column): dividing by them, states
+    of very different size (rad vs rad/s) fit equally well."""
+    col = np.abs(Z).max(axis=0)
+    col[col == 0] = 1.0
+    return col
+
+
+def _scaled_lstsq(Z: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """The least-squares coefficients M of Y = Z M' (one row per output), on scaled columns."""
+    col = _column_scales(Z)
+    theta, *_ = np.linalg.lstsq(Z / col, Y, rcond=None)
+    return (theta / col[:, None]).T
 
 
 #: Above this condition number of the scaled regressors the fit is refused as degenerate.
@@ -165,10 +177,7 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray
     far from 0; d is then recovered for x itself."""
     n = X.shape[1]
     Z = np.hstack([X - around, U, *(() if D is None else (D,)), np.ones((len(X), 1))])
-    # Scale columns so that states of very different size (rad vs rad/s) fit equally well.
-    col = np.abs(Z).max(axis=0)
-    col[col == 0] = 1.0
-    condition = float(np.linalg.cond(Z / col))
+    condition = float(np.linalg.cond(Z / _column_scales(Z)))
     names = ", ".join(plant.spec.map.state)
     if not np.isfinite(condition) or condition > MAX_CONDITION:
         raise UserError(
@@ -176,8 +185,7 @@ def _fit(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, plant, around: np.ndarray
             f"collinear or constant (condition number {condition:.3g} > {MAX_CONDITION:g}); map independent "
             "states, or let the map set x(0) so that the runs start apart"
         )
-    theta, *_ = np.linalg.lstsq(Z / col, Xn, rcond=None)
-    ABc = (theta / col[:, None]).T  # x+ = A (x - x_op) + B u + c
+    ABc = _scaled_lstsq(Z, Xn)  # x+ = A (x - x_op) + B u + c
     resid = Xn - Z @ ABc.T
     A, B, c = ABc[:, :n], ABc[:, n : n + 1], ABc[:, -1]
     Bw = None if D is None else ABc[:, n + 1 : n + 2]
