@@ -9,6 +9,10 @@ import numpy as np
 __all__ = ["DesignModel", "ModelError", "model_error"]
 
 
+#: The input levels (OFF, ON) when a model or scenario names none: the paper's 0 and 20 V
+#: piezo drive (Section V).
+DEFAULT_LEVELS = (0.0, 20.0)
+
 #: The least motion :func:`model_error` divides by, as a share of one period's input effect.
 MOTION_FLOOR = 0.1
 
@@ -126,7 +130,7 @@ class DesignModel:
     N: int
     xd: np.ndarray
     W: np.ndarray
-    levels: tuple[float, float] = (0.0, 20.0)
+    levels: tuple[float, float] = DEFAULT_LEVELS
     Bw: np.ndarray | None = None
     x0: np.ndarray | None = None
     Ts: float = 1e-4

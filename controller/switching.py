@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import ModelError
+from .model import DEFAULT_LEVELS, ModelError
 
 __all__ = ["ACTUATIONS", "Actuation", "on_periods", "switch_ons", "switching_energy", "transitions"]
 
@@ -65,7 +65,7 @@ class Actuation:
     kind: str = "capacitive"
     C_act: float = 1e-9
     power: float = 0.0
-    levels: tuple = (0.0, 20.0)
+    levels: tuple = DEFAULT_LEVELS
     Ts: float = 1e-4
 
     def __post_init__(self):

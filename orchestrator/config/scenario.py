@@ -17,7 +17,7 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
-from onoff_cosim.controller.model import DesignModel, ModelError
+from onoff_cosim.controller.model import DEFAULT_LEVELS, DesignModel, ModelError
 from onoff_cosim.controller.planning import PlanningSettings, Sensing
 from onoff_cosim.plant_fmu import (
     DEFAULT_MODEL,
@@ -74,7 +74,7 @@ _MODEL_KEYS = {
     "noise": ("Q", "R", "P0", "x0"),
     "task": ("N", "xd", "W"),
 }
-_OPTIONAL = {"Bw": None, "x0": None, "offset": None, "levels": [0.0, 20.0]}
+_OPTIONAL = {"Bw": None, "x0": None, "offset": None, "levels": list(DEFAULT_LEVELS)}
 
 
 def builtin_scenario_dir() -> Path:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller.model import model_error
+from onoff_cosim.controller.model import DEFAULT_LEVELS, model_error
 from onoff_cosim.plant_fmu import PlantData, is_fmu_source_dir
 
 from ..config.limits import MAX_STEPS_PER_PERIOD
@@ -214,7 +214,7 @@ def bare_fmu_plant(
     target: str | Path,
     *,
     Ts: float,
-    levels=(0.0, 20.0),
+    levels=DEFAULT_LEVELS,
     step: float | None = None,
     command: str | None = None,
     state: tuple[str, ...] | None = None,
