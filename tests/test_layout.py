@@ -79,16 +79,41 @@ def test_no_orchestrator_module_names_a_builtin_plant():
         assert "PiezoLeg" not in path.read_text(), path.name
 
 
+def _code_lines(node: ast.FunctionDef, lines: list[str]) -> int:
+    """The lines of a function that hold code: not its docstring, blank lines or comment lines
+    (so that a function is not packed, or its docstring cut, to fit the rule)."""
+    skip = set()
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        if isinstance(body[0].value.value, str):
+            skip.update(range(body[0].lineno, body[0].end_lineno + 1))
+    count = 0
+    for number in range(node.lineno, node.end_lineno + 1):
+        text = lines[number - 1].strip()
+        if number not in skip and text and not text.startswith("#"):
+            count += 1
+    return count
+
+
+def test_code_lines_count_code_only():
+    """The rule's own reading: a docstring, a comment and a blank line are not counted."""
+    source = 'def f(x):\n    """Doc.\n\n    More doc.\n    """\n    # a comment\n\n    y = x\n    return y\n'
+    node = ast.parse(source).body[0]
+    assert _code_lines(node, source.splitlines()) == 3
+
+
 def test_functions_fit_on_a_screen():
-    """No function over 60 lines, but the numba kernel that says so in its docstring."""
+    """No function over 60 lines of code, but the numba kernel that says so in its docstring."""
     long = []
     for package in PACKAGES:
         for path in _modules(package):
-            for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.FunctionDef) and node.end_lineno - node.lineno + 1 > 60:
+            text = path.read_text()
+            lines = text.splitlines()
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and _code_lines(node, lines) > 60:
                     doc = ast.get_docstring(node) or ""
                     if "over 60 lines, on purpose" not in doc:
-                        long.append(f"{path.relative_to(ROOT)}:{node.name} ({node.end_lineno - node.lineno + 1} lines)")
+                        long.append(f"{path.relative_to(ROOT)}:{node.name} ({_code_lines(node, lines)} code lines)")
     assert not long
 
 
