@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ._tail_exact import SEARCH_TIME_LIMIT
+from .choices import OBJECTIVES, POLICIES
 from .closed_loop import ClosedLoopFloor, ClosedLoopSchedule
 from .interim import InterimDecision
 from .model import DesignModel, ModelError
@@ -23,14 +24,6 @@ from .switching import Actuation
 from .updates import NO_UPDATE, UpdatePlan, all_updates, multiple_updates, single_update
 
 __all__ = ["OBJECTIVES", "POLICIES", "Plan", "PlanningSettings", "Sensing", "check_plan", "plan"]
-
-#: Update policies of Step 3: the multiple-update algorithm, one update, an update per measurement.
-POLICIES = ("auto", "single", "all")
-
-#: What Step 2 minimises: the paper's reduced objective (eq. 18, then the shift rule), or the
-#: predicted closed-loop cost J + E[tail residual] with the nominal sequence chosen for it
-#: (:func:`.closed_loop.closed_loop_schedule`).
-OBJECTIVES = ("paper", "closed-loop")
 
 _UPDATE_POLICIES = {"auto": multiple_updates, "single": single_update, "all": all_updates}
 

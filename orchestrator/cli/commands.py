@@ -19,6 +19,7 @@ from ..config.scenario import PlantSpec, load_scenario
 from ..errors import RunFailed, UserError
 from ..notes import warn
 from . import render
+from .exiting import EXIT_RUN_FAILED, EXIT_USER_ERROR
 from .outputs import check_output, command_inputs
 
 __all__ = [
@@ -36,10 +37,6 @@ __all__ = [
     "cmd_schedule",
     "schedule_json",
 ]
-
-EXIT_USER_ERROR = 2
-EXIT_RUN_FAILED = 3
-
 
 def _plan_for(args, scenario, measurements=None, seed: int = 0):
     """The scenario's plan: the ``--plan`` file's, the cached one (unless ``--replan``) or a new

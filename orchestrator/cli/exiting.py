@@ -15,7 +15,11 @@ import os
 import signal
 import sys
 
-__all__ = ["exit_with", "the_command"]
+__all__ = ["EXIT_RUN_FAILED", "EXIT_USER_ERROR", "exit_with", "the_command"]
+
+#: The statuses of a mistake in the input or the environment, and of a failed plant or controller FMU.
+EXIT_USER_ERROR = 2
+EXIT_RUN_FAILED = 3
 
 
 def the_command() -> bool:

@@ -1,4 +1,9 @@
-"""The ``onoff-cosim`` command line: the parser and ``main``; the commands are in :mod:`.commands`."""
+"""The ``onoff-cosim`` command line: the parser and ``main``; the commands are in :mod:`.commands`.
+
+The parser is built from light modules only: a command's module (:mod:`.commands`, and through
+it numba, CasADi and FMPy) is imported when the command runs, so ``--help`` and a usage error
+load none of them.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +13,13 @@ import os
 import signal
 import sys
 
-from onoff_cosim.controller.model import ModelError
-from onoff_cosim.controller.planning import OBJECTIVES
-from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builtin_models
+from onoff_cosim.controller.choices import OBJECTIVES
+from onoff_cosim.models import BUILTIN_SCENARIOS
+from onoff_cosim.plant_fmu.build import DEFAULT_MODEL, builtin_models
 
-from ..config.scenario import BUILTIN_SCENARIOS, ScenarioError
-from ..config.tables import FieldError
 from ..errors import ControllerFailed, RunFailed, UserError
 from ..notes import error, info
-from . import commands as cmd
-from .exiting import exit_with, the_command
+from .exiting import EXIT_RUN_FAILED, EXIT_USER_ERROR, exit_with, the_command
 
 __all__ = ["build_parser", "main"]
 
@@ -70,6 +72,18 @@ def _numbers(count: int | None = None):
 
 
 SEED = _whole(0)
+
+
+def _command(name: str):
+    """``commands.<name>``, imported when the command runs, not when the parser is built."""
+
+    def run(args) -> int:
+        from . import commands
+
+        return getattr(commands, name)(args)
+
+    run.__name__ = name
+    return run
 
 
 def _parents() -> dict[str, argparse.ArgumentParser]:
@@ -151,7 +165,7 @@ def _add_planning_commands(sub, P) -> None:
     )
     p.add_argument("--source", help="build a model source folder instead of a built-in model")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
-    p.set_defaults(func=cmd.cmd_build_fmu)
+    p.set_defaults(func=_command("cmd_build_fmu"))
 
     parents = [P["measurements"], P["json"], P["objective"]]
     p = sub.add_parser("schedule", parents=parents, help="plan: open-loop sequence, measurement and update times")
@@ -159,7 +173,7 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--out", metavar="FILE", help="also write the plan to FILE, for --plan on the other commands")
     p.add_argument("--replan", action="store_true", help="plan again even if the plan cache holds this plan")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the verification Monte Carlo (default 0)")
-    p.set_defaults(func=cmd.cmd_schedule)
+    p.set_defaults(func=_command("cmd_schedule"))
 
     parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"], P["plan"]]
     p = sub.add_parser("run", parents=parents, help="one closed-loop co-simulation, recorded to a Rerun .rrd file")
@@ -167,7 +181,7 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--rrd", help="recording path (default runs/<scenario>-<seed>.rrd)")
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
-    p.set_defaults(func=cmd.cmd_run)
+    p.set_defaults(func=_command("cmd_run"))
 
     _add_identify(sub, P)
     _add_export(sub, P)
@@ -209,7 +223,7 @@ def _add_export(sub, P) -> None:
         "the state size each, the export's largest ROM item (default 12; at most 20)",
     )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
-    p.set_defaults(func=cmd.cmd_export_controller)
+    p.set_defaults(func=_command("cmd_export_controller"))
 
 
 def _add_identify(sub, P) -> None:
@@ -248,7 +262,7 @@ def _add_identify(sub, P) -> None:
         help="refuse a fit whose relative error is larger (default: the scenario's [plant] model_tolerance; 0.01)",
     )
     p.add_argument("--accept-poor-fit", action="store_true", help="print a fit above the limit anyway (a warning)")
-    p.set_defaults(func=cmd.cmd_identify)
+    p.set_defaults(func=_command("cmd_identify"))
 
 
 def _add_reproduce(sub, P) -> None:
@@ -280,7 +294,7 @@ def _add_reproduce(sub, P) -> None:
         help="fresh samples validating the chosen nominal sequences (default 16000)",
     )
     p.add_argument("--plant", choices=("fmu", "discrete"), default="fmu", help="plant of the Monte Carlo column")
-    p.set_defaults(func=cmd.cmd_reproduce)
+    p.set_defaults(func=_command("cmd_reproduce"))
 
 
 def _add_study_commands(sub, P) -> None:
@@ -294,7 +308,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
-    p.set_defaults(func=cmd.cmd_montecarlo)
+    p.set_defaults(func=_command("cmd_montecarlo"))
 
     parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("bruteforce", parents=parents, help="every measurement and update time (Fig. 6)")
@@ -306,7 +320,7 @@ def _add_study_commands(sub, P) -> None:
         default=40000,
         help="fresh paired draws re-running the five best points and the plan's point (default 40000; 0: none)",
     )
-    p.set_defaults(func=cmd.cmd_bruteforce)
+    p.set_defaults(func=_command("cmd_bruteforce"))
 
     parents = [P["samples"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
@@ -318,7 +332,7 @@ def _add_study_commands(sub, P) -> None:
         "--update", type=_whole(0), help="update step of a one-measurement plan (default: the plan's last update)"
     )
     p.add_argument("--out", default="lut.json", help="table file; a C header is written beside it (.h)")
-    p.set_defaults(func=cmd.cmd_lut)
+    p.set_defaults(func=_command("cmd_lut"))
 
     p = sub.add_parser(
         "energy",
@@ -331,13 +345,13 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--weights", type=_numbers(), default=weights, help="energy weights in cost per joule")
     p.add_argument("--max-measurements", type=_whole(1), default=5, help="largest number of measurements (default 5)")
     p.add_argument("--samples", type=_whole(1), default=2000, help="Monte Carlo samples (default 2000)")
-    p.set_defaults(func=cmd.cmd_energy)
+    p.set_defaults(func=_command("cmd_energy"))
 
     p = sub.add_parser(
         "inspect", parents=[P["json"]], help="a recording's summary and entities, without the viewer"
     )
     p.add_argument("rrd", metavar="FILE.rrd", help="a recording written by run or montecarlo --rrd")
-    p.set_defaults(func=cmd.cmd_inspect)
+    p.set_defaults(func=_command("cmd_inspect"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -353,6 +367,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study_commands(sub, P)
     _add_reproduce(sub, P)
     return parser
+
+
+def _input_errors() -> tuple[type[Exception], ...]:
+    """What a mistake in the input raises (exit 2); looked up only when a command has raised,
+    so after the command's own imports."""
+    from onoff_cosim.controller.model import ModelError
+    from onoff_cosim.plant_fmu import FMUBuildError, FMUError
+
+    from ..config.tables import FieldError, ScenarioError
+
+    return (UserError, ScenarioError, FieldError, ModelError, FMUError, FMUBuildError)
 
 
 def _terminate(signum, frame) -> None:
@@ -385,25 +410,25 @@ def _main(argv) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
-        return cmd.EXIT_USER_ERROR
+        return EXIT_USER_ERROR
     try:
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread: leave SIGTERM alone
         previous = None
     try:
-        return args.func(args)
-    except ControllerFailed as exc:
-        error(str(exc))
-        return cmd.EXIT_RUN_FAILED
-    except RunFailed as exc:
-        error(f"the plant failed: {exc}")
-        return cmd.EXIT_RUN_FAILED
-    except (UserError, ScenarioError, FieldError, ModelError, FMUError, FMUBuildError) as exc:
-        error(str(exc))
-        return cmd.EXIT_USER_ERROR
+        return args.func(args)  # imports the command's module: a Ctrl-C meanwhile is 130 too
     except KeyboardInterrupt:
         info("onoff-cosim: interrupted")
         return 130
+    except ControllerFailed as exc:
+        error(str(exc))
+        return EXIT_RUN_FAILED
+    except RunFailed as exc:
+        error(f"the plant failed: {exc}")
+        return EXIT_RUN_FAILED
+    except _input_errors() as exc:
+        error(str(exc))
+        return EXIT_USER_ERROR
     except BrokenPipeError:  # the reader went away (| head): not an error of ours, and nothing left to say
         with contextlib.suppress(OSError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
@@ -411,7 +436,7 @@ def _main(argv) -> int:
     except OSError as exc:  # the environment: a full disk, a read-only folder, a planted link
         where = f"{exc.filename}: " if exc.filename else ""
         error(f"{where}{exc.strerror or exc}")
-        return cmd.EXIT_USER_ERROR
+        return EXIT_USER_ERROR
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from onoff_cosim.controller.model import DesignModel, ModelError
 from onoff_cosim.controller.planning import PlanningSettings, Sensing
+from onoff_cosim.models import BUILTIN_SCENARIOS
 from onoff_cosim.plant_fmu import (
     DEFAULT_MODEL,
     INTERFACES,
@@ -51,18 +52,6 @@ __all__ = [
     "builtin_scenario_dir",
     "load_scenario",
 ]
-
-#: The paper's case studies, addressed by name.
-#: The scenarios shipped in ``models/scenarios``, by name: the paper's and the second plant's.
-BUILTIN_SCENARIOS = (
-    "paper-full-state",
-    "paper-smsu",
-    "paper-smsu-fine",
-    "paper-tmsu",
-    "paper-tmsu-high",
-    "paper-tmtu-high",
-    "rc-leg",
-)
 
 #: The tables of a scenario file.
 TABLES = ("scenario", "model", "input", "noise", "task", "sensing", "disturbance", "plant", "planning")

@@ -6,17 +6,20 @@ import os
 import platform
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from onoff_cosim.plant_fmu import atomic_path, atomic_paths
 
-from ..config.scenario import Scenario
 from ..errors import UserError
 from ..jsonout import dumps
 from ..notes import energy_unit, format_energy
-from ..sim.master import RunResult
 from .blueprints import COLORS, run_blueprint
+
+if TYPE_CHECKING:  # annotations only: the parser's viewer flags (below) load none of the loop
+    from ..config.scenario import Scenario
+    from ..sim.master import RunResult
 
 __all__ = [
     "add_viewer_args",
