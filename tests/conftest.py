@@ -1,4 +1,5 @@
-"""Shared fixtures: the paper's case study (golden data), a seeded generator, and the FMUs built once."""
+"""Shared fixtures: the paper's case study (golden data), a seeded generator, the FMUs built once,
+the command line run in this process (``cli``) and commands started in a process group (``started``)."""
 
 from __future__ import annotations
 
@@ -73,6 +74,21 @@ def leg():
 @pytest.fixture(scope="session")
 def leg_high():
     return _paper_model(Q=_PAPER["Q_high"])
+
+
+@pytest.fixture
+def cli(capsys):
+    """``code, out, err = cli("run", "--json", path)``: ``onoff-cosim`` with these arguments
+    (each made a string) through its own ``main`` in this process: the exit status and what
+    it printed on stdout and stderr since the last call (``capsys``)."""
+    from onoff_cosim.orchestrator.cli.main import main
+
+    def run(*argv) -> tuple[int, str, str]:
+        code = main([str(a) for a in argv])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return run
 
 
 @pytest.fixture

@@ -17,22 +17,16 @@ from onoff_cosim.orchestrator.config.scenario import builtin_scenario_dir
 from onoff_cosim.orchestrator.record.run import entity_row_counts
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def _json(capsys, *argv):
-    code, out, err = _run(capsys, *argv, "--json")
+def _json(cli, *argv):
+    code, out, err = cli(*argv, "--json")
     assert code == 0, err
     lines = out.strip().splitlines()
     assert len(lines) == 1, out  # exactly one JSON object on stdout
     return json.loads(lines[0])
 
 
-def test_schedule_json_fields(capsys):
-    out = _json(capsys, "schedule", "paper-smsu")
+def test_schedule_json_fields(cli):
+    out = _json(cli, "schedule", "paper-smsu")
     assert set(out) >= {"scenario", "horizon", "open_loop", "measurements", "updates", "tail_residual"}
     assert set(out["open_loop"]) >= {"sequence", "nominal_cost", "expected_cost", "switches"}
     assert out["horizon"] == 25 and len(out["open_loop"]["sequence"]) == 25
@@ -42,16 +36,16 @@ def test_schedule_json_fields(capsys):
     assert 1.0 < out["tail_residual"] < 4.0
 
 
-def test_schedule_measurement_override_and_table(capsys):
-    out = _json(capsys, "schedule", "paper-smsu", "--measurements", "2")
+def test_schedule_measurement_override_and_table(cli):
+    out = _json(cli, "schedule", "paper-smsu", "--measurements", "2")
     assert out["measurements"]["times"] == [16, 17]
-    code, text, _ = _run(capsys, "schedule", "paper-tmsu-high")
+    code, text, _ = cli("schedule", "paper-tmsu-high")
     assert code == 0 and "(17, 23)" in text and "moved 1 earlier" in text
 
 
-def test_run_json_and_recording(tmp_path, capsys):
+def test_run_json_and_recording(tmp_path, cli):
     rrd = tmp_path / "r" / "smsu.rrd"
-    out = _json(capsys, "run", "paper-smsu", "--seed", "4", "--rrd", str(rrd))
+    out = _json(cli, "run", "paper-smsu", "--seed", "4", "--rrd", str(rrd))
     assert set(out) >= {
         "scenario",
         "seed",
@@ -86,25 +80,25 @@ def test_run_json_and_recording(tmp_path, capsys):
     assert not list(rrd.parent.glob(".*partial"))
 
 
-def test_run_is_deterministic_and_discrete_matches(tmp_path, capsys):
-    a = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "a.rrd"))
-    b = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "b.rrd"))
-    d = _json(capsys, "run", "--seed", "9", "--rrd", str(tmp_path / "d.rrd"), "--plant", "discrete")
+def test_run_is_deterministic_and_discrete_matches(tmp_path, cli):
+    a = _json(cli, "run", "--seed", "9", "--rrd", str(tmp_path / "a.rrd"))
+    b = _json(cli, "run", "--seed", "9", "--rrd", str(tmp_path / "b.rrd"))
+    d = _json(cli, "run", "--seed", "9", "--rrd", str(tmp_path / "d.rrd"), "--plant", "discrete")
     assert a["final_state"] == b["final_state"] and a["cost"] == b["cost"]
     np.testing.assert_allclose(a["final_state"], d["final_state"], rtol=1e-6)
 
 
-def test_identify_recovers_the_paper_model(capsys):
-    out = _json(capsys, "identify", "paper-smsu")
+def test_identify_recovers_the_paper_model(cli):
+    out = _json(cli, "identify", "paper-smsu")
     np.testing.assert_allclose(out["A"], [[0.984, 9.795e-5], [-270.343, 0.955]], rtol=1e-6)
     np.testing.assert_allclose(np.ravel(out["B"]), [1.273e-4, 2.527], rtol=1e-6)
     assert out["Ts"] == 1e-4 and out["fit_error"] < 1e-9
 
 
-def test_swap_in_plant_end_to_end(tmp_path, capsys):
+def test_swap_in_plant_end_to_end(tmp_path, cli):
     """The second plant: other source, other names, three states, ripple on."""
     scenario = str(builtin_scenario_dir() / "rc-leg.toml")
-    ident = _json(capsys, "identify", scenario)
+    ident = _json(cli, "identify", scenario)
     sc_A = np.array(
         [
             [0.986363076912456, 9.796368864447795e-05, 1.2017191696822555e-05],
@@ -114,7 +108,7 @@ def test_swap_in_plant_end_to_end(tmp_path, capsys):
     )
     np.testing.assert_allclose(np.array(ident["A"])[:2], sc_A[:2], rtol=1e-6)
     assert ident["fit_error"] < 1e-9 and ident["state"] == ["angle", "rate", "v_piezo"]
-    out = _json(capsys, "run", scenario, "--rrd", str(tmp_path / "rc.rrd"))
+    out = _json(cli, "run", scenario, "--rrd", str(tmp_path / "rc.rrd"))
     assert out["plant_fmu"]["model_name"] == "PiezoLegRC" and out["error"] is None
     assert out["measurement_times"] == [16] and len(out["final_state"]) == 3
     rows = entity_row_counts(tmp_path / "rc.rrd")
@@ -130,14 +124,14 @@ def _scenario_with(tmp_path, plant_toml: str, name: str = "bad.toml"):
     return str(path)
 
 
-def test_missing_fmu(tmp_path, capsys):
-    code, out, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "nowhere.fmu"\n'))
+def test_missing_fmu(tmp_path, cli):
+    code, out, err = cli("run", _scenario_with(tmp_path, '[plant]\nfmu = "nowhere.fmu"\n'))
     assert code == 2 and out == "" and "nowhere.fmu does not exist" in err and "Traceback" not in err
 
 
-def test_corrupt_fmu(tmp_path, capsys):
+def test_corrupt_fmu(tmp_path, cli):
     (tmp_path / "junk.fmu").write_bytes(b"not a zip file")
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "junk.fmu"\n'))
+    code, _, err = cli("run", _scenario_with(tmp_path, '[plant]\nfmu = "junk.fmu"\n'))
     assert code == 2 and "not an FMU (not a ZIP archive)" in err
 
 
@@ -163,15 +157,15 @@ _BARE_MAP = '[plant.map]\ncommand = "u"\ndisturbance = "w"\nmeasured = "theta"\n
 _BARE_MAP += 'initial_state = ["theta0", "omega0"]\nswitches = "switches"\n'
 
 
-def test_model_exchange_only_fmu_runs_like_the_co_simulation_build(tmp_path, capsys, piezoleg_fmu):
+def test_model_exchange_only_fmu_runs_like_the_co_simulation_build(tmp_path, cli, piezoleg_fmu):
     """An ME-only export is integrated by CVode at the fine step with the inputs held: the
     same decisions as the CS build, and its end state and cost to 1e-6 relative."""
     _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=_model_exchange_only)
-    code, out, err = _run(capsys, "run", "--json", "--rrd", str(tmp_path / "cs.rrd"))
+    code, out, err = cli("run", "--json", "--rrd", str(tmp_path / "cs.rrd"))
     assert code == 0, err
     cs = json.loads(out)
     scenario = _scenario_with(tmp_path, '[plant]\nfmu = "me.fmu"\n' + _BARE_MAP)
-    code, out, err = _run(capsys, "run", scenario, "--json", "--rrd", str(tmp_path / "me.rrd"))
+    code, out, err = cli("run", scenario, "--json", "--rrd", str(tmp_path / "me.rrd"))
     assert code == 0, err
     me = json.loads(out)
     assert me["plant_fmu"]["interface"] == "model-exchange" and cs["plant_fmu"]["interface"] == "co-simulation"
@@ -180,23 +174,23 @@ def test_model_exchange_only_fmu_runs_like_the_co_simulation_build(tmp_path, cap
     assert me["cost"] == pytest.approx(cs["cost"], rel=1e-6)
 
 
-def test_an_interface_the_fmu_lacks_is_refused(tmp_path, capsys, piezoleg_fmu):
+def test_an_interface_the_fmu_lacks_is_refused(tmp_path, cli, piezoleg_fmu):
     _rewritten_fmu(piezoleg_fmu, tmp_path / "me.fmu", description=_model_exchange_only)
     toml = '[plant]\nfmu = "me.fmu"\ninterface = "co-simulation"\n' + _BARE_MAP
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, toml))
+    code, _, err = cli("run", _scenario_with(tmp_path, toml))
     assert code == 2 and "the FMU has no co-simulation interface (it has model-exchange)" in err
 
 
-def test_missing_mapped_variables_are_all_listed(tmp_path, capsys):
+def test_missing_mapped_variables_are_all_listed(tmp_path, cli):
     toml = '[plant.map]\nmeasured = "phi"\nstate = ["theta", "speed"]\ninitial_state = ["theta0", "V"]\n'
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, toml))
+    code, _, err = cli("run", _scenario_with(tmp_path, toml))
     assert code == 2
     assert "measured: no variable named 'phi'" in err
     assert "state: no variable named 'speed'" in err
     assert "initial_state: 'V' has causality 'output', needs 'parameter'" in err
 
 
-def test_fmu_error_mid_run_keeps_the_recording(tmp_path, capsys):
+def test_fmu_error_mid_run_keeps_the_recording(tmp_path, cli):
     scenario = tmp_path / "stop.toml"
     text = (builtin_scenario_dir() / "rc-leg.toml").read_text()
     text = text.replace(
@@ -205,7 +199,7 @@ def test_fmu_error_mid_run_keeps_the_recording(tmp_path, capsys):
     text = text.replace("C_piezo = 1e-9", "C_piezo = 1e-9\nangle_stop = 0.05")
     scenario.write_text(text)
     rrd = tmp_path / "stop.rrd"
-    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(rrd), "--json")
+    code, out, err = cli("run", str(scenario), "--rrd", str(rrd), "--json")
     assert code == 3
     result = json.loads(out)
     assert "mechanical stop" in result["error"] and result["cost"] is None
@@ -215,12 +209,12 @@ def test_fmu_error_mid_run_keeps_the_recording(tmp_path, capsys):
     assert rows["/events"] >= 1
 
 
-def test_unwritable_output(tmp_path, capsys):
+def test_unwritable_output(tmp_path, cli):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    code, out, err = _run(capsys, "run", "--rrd", str(blocker / "sub" / "x.rrd"))
+    code, out, err = cli("run", "--rrd", str(blocker / "sub" / "x.rrd"))
     assert code == 2 and out == "" and "cannot create the output folder" in err
-    code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "x.txt"))
+    code, _, err = cli("run", "--rrd", str(tmp_path / "x.txt"))
     assert code == 2 and "must end in .rrd" in err
 
 
@@ -281,7 +275,7 @@ def _quirky_fmu(tmp_path, piezoleg_fmu):
     return _rewritten_fmu(piezoleg_fmu, tmp_path / "quirky.fmu", description=without_initial_unknowns)
 
 
-def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
+def test_validation_can_be_a_warning(tmp_path, cli, piezoleg_fmu):
     _quirky_fmu(tmp_path, piezoleg_fmu)
     strict = _scenario_with(
         tmp_path,
@@ -290,18 +284,18 @@ def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
         'disturbance = "w"\n',
         "strict.toml",
     )
-    code, _, err = _run(capsys, "run", strict, "--rrd", str(tmp_path / "s.rrd"))
+    code, _, err = cli("run", strict, "--rrd", str(tmp_path / "s.rrd"))
     assert code == 2 and "InitialUnknowns does not contain" in err and '[plant] validation = "warn"' in err
     lenient = tmp_path / "lenient.toml"
     lenient.write_text(
         Path(strict).read_text().replace('fmu = "quirky.fmu"', 'fmu = "quirky.fmu"\nvalidation = "warn"')
     )
-    code, _, err = _run(capsys, "run", str(lenient), "--rrd", str(tmp_path / "l.rrd"))
+    code, _, err = cli("run", str(lenient), "--rrd", str(tmp_path / "l.rrd"))
     assert code == 0 and "warning: quirky.fmu: FMPy validation: ModelStructure/InitialUnknowns" in err
 
 
-def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
+def test_a_missing_variable_names_the_candidates(tmp_path, cli):
+    code, _, err = cli("run", _scenario_with(tmp_path, '[plant.map]\nmeasured = "phi"\n'))
     assert (
         code == 2
         and "no variable named 'phi' (its output or local variables: theta, omega, V, E_act, der(theta), der(omega))"
@@ -309,12 +303,12 @@ def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
     )
 
 
-def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):
+def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, cli, piezoleg_fmu):
     def windows_only(name):
         return name.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll")
 
     _rewritten_fmu(piezoleg_fmu, tmp_path / "windows-only.fmu", rename=windows_only)
-    code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))
+    code, _, err = cli("run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))
     assert code == 2 and "no binary for this platform (linux64): it has binaries for win64" in err
 
 
@@ -340,7 +334,7 @@ def test_viewer_arguments_are_rerun_script_arguments():
     assert out.strip() == "False"
 
 
-def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
+def test_identify_refuses_a_fit_that_run_would_refuse(cli):
     """A one-state fit of the two-state leg cannot predict a period's motion of the angle (the
     unseen rate moves it by 9.8e-5 omega a period, the command by 2.5e-3 rad): its model error
     is many times the motion (exit 2 with the error and what to check, not a model that `run`
@@ -350,17 +344,17 @@ def test_identify_refuses_a_fit_that_run_would_refuse(capsys):
     from onoff_cosim.plant_fmu import builtin_source_dir
 
     leg = str(builtin_source_dir("PiezoLeg"))
-    code, out, err = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json")
+    code, out, err = cli("identify", leg, "--Ts", "1e-4", "--state", "theta", "--json")
     assert code == 2 and out == ""
     assert "--max-fit-error 0.01" in err and "(theta)" in err
     error = float(re.search(r"relative error of ([0-9.e+-]+)", err).group(1))
     assert error > 1
     limit = str(2 * error)
-    code, out, _ = _run(capsys, "identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", limit)
+    code, out, _ = cli("identify", leg, "--Ts", "1e-4", "--state", "theta", "--json", "--max-fit-error", limit)
     assert code == 0 and json.loads(out)["fit_error"] == pytest.approx(error, rel=1e-2)
 
 
-def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_path, capsys):
+def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_path, cli):
     """A bare FMU mapped without a disturbance input or initial-state parameters would never see
     the Q draws or the x(0) draws (issue 18; a Dymola campaign had reported 0.0043 against 4.65
     without a word): exit 2 naming both ways out, before any planning. With [plant]
@@ -375,25 +369,25 @@ def test_noise_the_map_cannot_carry_is_refused_unless_the_scenario_says_so(tmp_p
     )
     path = tmp_path / "bare.toml"
     path.write_text(bare)
-    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
+    code, out, err = cli("run", str(path), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and out == "" and not (tmp_path / "r.rrd").exists() and "planning" not in err
     assert "names no disturbance input, so the disturbance draws ([noise] Q = [10.]) never reach" in err
     assert '[plant] disturbance = "none"' in err and '[plant] initial_state = "fixed"' in err
     path.write_text(bare.replace("[plant.map]", 'disturbance = "none"\ninitial_state = "fixed"\n[plant.map]'))
-    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"), "--json")
+    code, out, err = cli("run", str(path), "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 0 and err.count('[plant] disturbance = "none": the disturbance draws') == 1
     assert err.count('[plant] initial_state = "fixed": the plant starts where its FMU starts') == 1
     said = {"disturbance": "none", "initial_state": "fixed", "start": "set"}
     assert json.loads(out)["plant_fmu"]["plant_noise"] == said
-    code, _, err = _run(capsys, "montecarlo", str(path), "--samples", "4", "--quiet", "--out", str(tmp_path / "mc"))
+    code, _, err = cli("montecarlo", str(path), "--samples", "4", "--quiet", "--out", str(tmp_path / "mc"))
     summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
     assert code == 0 and err.count('disturbance = "none"') == 1 and err.count('initial_state = "fixed"') == 1
     assert summary["plant_noise"] == said
-    code, _, err = _run(capsys, "run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
+    code, _, err = cli("run", "--rrd", str(tmp_path / "leg.rrd"))  # the built-in map carries both
     assert code == 0 and "names no" not in err and "none" not in err
 
 
-def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, capsys):
+def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, cli):
     """--objective closed-loop moves paper-tmsu-high's plan away from the times its description
     names: the JSON and the recording's summary state the objective and the times that ran,
     the description is marked as the scenario's (issue 22)."""
@@ -401,7 +395,7 @@ def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, c
     from onoff_cosim.orchestrator.record.run import _summary_markdown
 
     out = _json(
-        capsys,
+        cli,
         "run",
         "paper-tmsu-high",
         "--objective",
@@ -433,34 +427,34 @@ def test_the_recording_says_what_ran_not_only_what_the_scenario_says(tmp_path, c
     assert "The scenario's description: " in text and "| objective | closed-loop |" in text
 
 
-def test_inspect_shows_a_recording_without_the_viewer(tmp_path, capsys):
+def test_inspect_shows_a_recording_without_the_viewer(tmp_path, cli):
     """inspect reads a run's recording with Rerun's reader: its summary text and every entity
     with its rows (25 periods of the command, 250 fine steps of the state); a file that is not
     a recording is exit 2 naming it."""
     rrd = tmp_path / "r.rrd"
-    _json(capsys, "run", "--rrd", str(rrd))
-    got = _json(capsys, "inspect", str(rrd))
+    _json(cli, "run", "--rrd", str(rrd))
+    got = _json(cli, "inspect", str(rrd))
     assert got["summary"].startswith("## paper-smsu, seed 0")
     assert got["entities"]["/input/command"]["rows"] == 25 and got["entities"]["/plant/state/theta"]["rows"] == 250
-    code, out, _ = _run(capsys, "inspect", str(rrd))
+    code, out, _ = cli("inspect", str(rrd))
     assert code == 0 and "/plant/state/theta" in out and "250 rows" in out and "This run measured at [16]" in out
     (tmp_path / "x.rrd").write_text("not a recording")
-    code, _, err = _run(capsys, "inspect", str(tmp_path / "x.rrd"))
+    code, _, err = cli("inspect", str(tmp_path / "x.rrd"))
     assert code == 2 and "x.rrd: not a Rerun recording" in err
 
 
-def test_schedule_and_run_say_what_the_interim_decision_did(tmp_path, capsys):
+def test_schedule_and_run_say_what_the_interim_decision_did(tmp_path, cli):
     """paper-tmsu-high planned for the closed loop: schedule's JSON holds the table (edges
     ascending, one choice more than edges), and a run says which inputs it applied at 15-16,
     the ones the table gives for the measurement's innovation."""
     scenario = tmp_path / "tmsu.toml"
     scenario.write_text('[scenario]\nextends = "paper-tmsu-high"\n[planning]\nobjective = "closed-loop"\n')
-    d = _json(capsys, "schedule", str(scenario))["interim"]
+    d = _json(cli, "schedule", str(scenario))["interim"]
     assert d["measurement"] == 15 and d["inputs"] == [15, 16] and d["predicted_cost"] <= 1436
     assert len(d["choices"]) == len(d["edges"]) + 1 and d["edges"] == sorted(d["edges"])
     rrd = str(tmp_path / "run.rrd")
-    run = _json(capsys, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
+    run = _json(cli, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
     assert run["interim"]["inputs"] == [15, 16] and run["interim"]["applied"] in d["choices"]
-    code, out, _ = _run(capsys, "run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
+    code, out, _ = cli("run", str(scenario), "--plant", "discrete", "--seed", "3", "--rrd", rrd)
     assert code == 0 and "interim           inputs 15-16 from the innovation at 15: " in out
     assert entity_row_counts(rrd)["/events"] == 4  # two measurements, the interim decision, the update

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onoff_cosim.orchestrator.cli.main import main
 from onoff_cosim.orchestrator.record.run import entity_row_counts
 
 FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
@@ -31,11 +30,6 @@ def _scenario(tmp_path, fault: int, *, at: float = 1e-3, above: float | None = N
     )
     return str(path)
 
-
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.mark.parametrize(
@@ -53,9 +47,9 @@ def _run(capsys, *argv):
     ],
     ids=["nan", "absurd", "abort", "segfault", "error-status", "illegal-status", "failing-set"],
 )
-def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, message, step, fine_rows):
+def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, cli, fault, message, step, fine_rows):
     rrd = tmp_path / "r.rrd"
-    code, out, err = _run(capsys, "run", _scenario(tmp_path, fault), "--rrd", str(rrd), "--json")
+    code, out, err = cli("run", _scenario(tmp_path, fault), "--rrd", str(rrd), "--json")
     assert code == 3, err
     result = json.loads(out)
     assert message in result["error"] and result["cost"] is None
@@ -67,30 +61,30 @@ def test_run_fails_with_exit_3_and_keeps_the_recording(tmp_path, capsys, fault, 
     assert rrd.with_suffix(".parquet").is_file()
 
 
-def test_an_fmi3_status_the_standard_does_not_define_is_a_failure(tmp_path, capsys):
+def test_an_fmi3_status_the_standard_does_not_define_is_a_failure(tmp_path, cli):
     """FMPy checks only status > Warning, and its fmi3DoStep wrapper returns no status."""
     scenario = Path(_scenario(tmp_path, 10))
     scenario.write_text(scenario.read_text().replace("[plant]\n", "[plant]\nfmi_version = 3\n"))
-    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(tmp_path / "r.rrd"), "--json")
+    code, out, err = cli("run", str(scenario), "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 3, err
     assert "fmi3DoStep returned the status -1, which FMI 3.0 does not define" in json.loads(out)["error"]
 
 
-def test_a_cost_that_overflows_is_never_exit_0(tmp_path, capsys):
+def test_a_cost_that_overflows_is_never_exit_0(tmp_path, cli):
     """Outputs below a raised output_limit (1e200 < 1e300) whose weighted cost overflows: it
     ended as exit 0 with "cost": null; now a failure at the end of the horizon, recording kept."""
     scenario = Path(_scenario(tmp_path, 9, at=2.4e-3))
     scenario.write_text(scenario.read_text().replace("[plant]\n", "[plant]\noutput_limit = 1e300\n"))
     rrd = tmp_path / "r.rrd"
-    code, out, err = _run(capsys, "run", str(scenario), "--rrd", str(rrd), "--json")
+    code, out, err = cli("run", str(scenario), "--rrd", str(rrd), "--json")
     result = json.loads(out)
     assert code == 3 and result["cost"] is None and "is inf, not a finite number" in result["error"], err
     assert result["final_state"][0] == 1e200 and rrd.is_file()
 
 
-def test_a_step_that_never_returns_times_out(tmp_path, capsys):
+def test_a_step_that_never_returns_times_out(tmp_path, cli):
     rrd = tmp_path / "hang.rrd"
-    code, out, err = _run(capsys, "run", _scenario(tmp_path, 2, timeout=1.0), "--rrd", str(rrd), "--json")
+    code, out, err = cli("run", _scenario(tmp_path, 2, timeout=1.0), "--rrd", str(rrd), "--json")
     assert code == 3
     assert "no communication step finished within step_timeout = 1 s" in json.loads(out)["error"]
     assert "at step 10 (t = 0.001 s)" in err
@@ -98,13 +92,13 @@ def test_a_step_that_never_returns_times_out(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_campaign_with_a_crashing_sample_exits_3_and_keeps_completed_chunks(tmp_path, capsys, workers):
+def test_campaign_with_a_crashing_sample_exits_3_and_keeps_completed_chunks(tmp_path, cli, workers):
     # theta0 ~ N(0, 0.01): samples that start above 0.015 segfault at t = 1 ms; with seed 0 the
     # first is sample 78, so the first chunk (samples 0-49) completes before the crash
     scenario = _scenario(tmp_path, 4, above=0.015)
     out_dir = tmp_path / "mc"
     argv = ["montecarlo", scenario, "--samples", "150", "--out", str(out_dir), "--quiet", "--workers", str(workers)]
-    code, out, err = _run(capsys, *argv)
+    code, out, err = cli(*argv)
     assert code == 3 and out == ""
     assert "the plant failed: sample" in err and "SIGSEGV" in err and "Traceback" not in err
     assert "BrokenProcessPool" not in err
@@ -186,10 +180,10 @@ def test_ctrl_c_leaves_a_hung_step_with_exit_130(tmp_path, started):
 
 
 @pytest.mark.parametrize("fault", [12, 13], ids=["malloc-fails", "crashes-on-null"])
-def test_a_plant_that_allocates_without_bound_meets_memory_limit(tmp_path, capsys, fault):
+def test_a_plant_that_allocates_without_bound_meets_memory_limit(tmp_path, cli, fault):
     """64 MiB more a step: caught only by step_timeout before (or by the machine)."""
     scenario = _scenario(tmp_path, fault, plant='memory_limit = "512 MiB"\n')
-    code, out, err = _run(capsys, "run", scenario, "--rrd", str(tmp_path / "r.rrd"), "--json")
+    code, out, err = cli("run", scenario, "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 3, err
     assert "the plant exceeded [plant] memory_limit = 512 MiB" in json.loads(out)["error"], err
     assert "the plant failed at step 1" in err  # t = 1 ms on: 64 MiB a fine step, 512 MiB within 1.1 ms
@@ -244,31 +238,31 @@ def test_unpack_folders_and_partial_files_of_dead_processes_are_swept(tmp_path, 
     assert not stale.exists() and not mine.exists() and (tmp_path / "x.rrd").read_bytes() == b"done"
 
 
-def test_a_crashed_run_leaves_no_unpack_folder(tmp_path, capsys):
+def test_a_crashed_run_leaves_no_unpack_folder(tmp_path, cli):
     """What this process unpacked it keeps for its next run (the probe's for the run, the
     closed loop's for the open loop) and removes at exit: a crash leaves nothing more."""
     from onoff_cosim.plant_fmu import clear_unpacked
 
-    code, _, _ = _run(capsys, "run", _scenario(tmp_path, 4), "--rrd", str(tmp_path / "r.rrd"))
+    code, _, _ = cli("run", _scenario(tmp_path, 4), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 3
     clear_unpacked()  # what atexit does
     assert not list(Path(tempfile.gettempdir()).glob(f"onoff-fmu-{os.getpid()}-*"))
 
 
-def test_recording_and_series_are_written_as_a_pair(tmp_path, capsys, monkeypatch):
+def test_recording_and_series_are_written_as_a_pair(tmp_path, cli, monkeypatch):
     import pyarrow.parquet as pq
 
     from onoff_cosim.orchestrator.record import run as recording
 
     rrd = tmp_path / "pair.rrd"
-    assert _run(capsys, "run", "--seed", "1", "--rrd", str(rrd))[0] == 0
+    assert cli("run", "--seed", "1", "--rrd", str(rrd))[0] == 0
     first = (rrd.read_bytes(), rrd.with_suffix(".parquet").read_bytes())
 
     def broken(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(recording, "_series_to", broken)
-    code, out, err = _run(capsys, "run", "--seed", "2", "--rrd", str(rrd))
+    code, out, err = cli("run", "--seed", "2", "--rrd", str(rrd))
     assert code == 2 and "No space left on device" in err  # an environment error, no traceback
     assert "its results are above" in err and "cost" in out  # the finished run's numbers are not lost
     monkeypatch.undo()
@@ -296,9 +290,9 @@ def test_fmi2_log_messages_reach_their_own_instance(piezoleg_fmu):
         assert not any("w must be finite" in m for m in b.messages)
 
 
-def test_a_hanging_campaign_times_out_with_exit_3(tmp_path, capsys):
+def test_a_hanging_campaign_times_out_with_exit_3(tmp_path, cli):
     scenario = _scenario(tmp_path, 2, timeout=1.0)
-    code, out, err = _run(capsys, "montecarlo", scenario, "--samples", "20", "--out", str(tmp_path / "mc"), "--quiet")
+    code, out, err = cli("montecarlo", scenario, "--samples", "20", "--out", str(tmp_path / "mc"), "--quiet")
     assert code == 3
     assert "sample 0 " in err and "step_timeout = 1 s" in err
 
@@ -312,7 +306,7 @@ def test_an_fmu_that_prints_does_not_break_json(tmp_path):
     assert "licensed to nobody" in proc.stderr
 
 
-def test_a_model_that_does_not_fit_the_plant_is_refused(tmp_path, capsys):
+def test_a_model_that_does_not_fit_the_plant_is_refused(tmp_path, cli):
     """[model] A off by a little (the FMU keeps the paper's dynamics): refused before the run."""
     path = tmp_path / "mismatch.toml"
     path.write_text(
@@ -320,16 +314,16 @@ def test_a_model_that_does_not_fit_the_plant_is_refused(tmp_path, capsys):
         "[model]\nA = [[0.984, 9.795e-5], [-250.0, 0.955]]\n"
         f'[plant]\nfmu = "{FAULTY}"\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "m.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "m.rrd"))
     assert code == 2 and "[model] does not fit the plant" in err and "model_tolerance = 0.01" in err
     path.write_text(path.read_text() + "model_tolerance = 10.0\n")
-    assert _run(capsys, "run", str(path), "--rrd", str(tmp_path / "m.rrd"))[0] == 0  # the user's call
+    assert cli("run", str(path), "--rrd", str(tmp_path / "m.rrd"))[0] == 0  # the user's call
 
 
-def test_identify_refuses_a_degenerate_fit(capsys):
-    code, _, err = _run(capsys, "identify", str(FAULTY), "--state", "theta,theta")  # every run from rest
+def test_identify_refuses_a_degenerate_fit(cli):
+    code, _, err = cli("identify", str(FAULTY), "--state", "theta,theta")  # every run from rest
     assert code == 2 and "collinear or constant (condition number" in err
-    code, out, _ = _run(capsys, "identify", str(FAULTY), "--json")
+    code, out, _ = cli("identify", str(FAULTY), "--json")
     result = json.loads(out)
     assert code == 0 and 1 < result["condition"] < 1e8 and result["fit_error"] < 1e-9
 
@@ -386,19 +380,19 @@ def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances)
     assert "after an FMI reset" not in capsys.readouterr().err  # no probe, no note
 
 
-def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, capsys):
+def test_an_fmu_that_does_not_start_where_it_was_told_is_refused(tmp_path, cli):
     """initial_state mapped to parameters that do not set the state: the read-back catches it."""
     path = tmp_path / "start.toml"
     path.write_text(
         f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{FAULTY}"\n'
         '[plant.map]\ninitial_state = ["fault_time", "fault_above"]\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "s.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "s.rrd"))
     assert code == 2 and "the FMU did not start where it was told: set fault_time = 0.01" in err
     assert "read theta = 0, omega = 0" in err
 
 
-def test_a_negated_state_output_is_caught_at_the_start(tmp_path, capsys):
+def test_a_negated_state_output_is_caught_at_the_start(tmp_path, cli):
     """Mapped to an output that is minus the state, the read-back after initialisation differs
     from the x(0) that was set (here x(0) = (0.02, 0): theta0 set, theta_neg read -0.02)."""
     path = tmp_path / "neg.toml"
@@ -406,19 +400,19 @@ def test_a_negated_state_output_is_caught_at_the_start(tmp_path, capsys):
         f'[scenario]\nextends = "paper-smsu"\n[noise]\nx0 = [0.02, 0.0]\n[plant]\nfmu = "{FAULTY}"\n'
         '[plant.map]\nstate = ["theta_neg", "omega"]\nmeasured = "theta"\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "n.rrd"))
     assert code == 2 and "the FMU did not start where it was told: set theta0 = 0.02, omega0 = 0" in err
     assert "read theta_neg = -0.02, omega = 0" in err
     # identify fits to the state read back after every start, so it works on such an FMU
-    code, out, err = _run(capsys, "identify", str(path), "--json")
+    code, out, err = cli("identify", str(path), "--json")
     assert code == 0, err
     assert json.loads(out)["A"][0][0] == pytest.approx(0.984, abs=1e-3)  # the leg's own A, in -theta
 
 
-def test_identify_warns_when_the_fmu_steps_otherwise(capsys):
-    code, _, err = _run(capsys, "identify", str(FAULTY), "--step", "2e-5", "--json")
+def test_identify_warns_when_the_fmu_steps_otherwise(cli):
+    code, _, err = cli("identify", str(FAULTY), "--step", "2e-5", "--json")
     assert code == 0 and "default experiment steps by 1e-05 s; identifying with a communication step of 2e-05 s" in err
-    code, _, err = _run(capsys, "identify", str(FAULTY), "--json")
+    code, _, err = cli("identify", str(FAULTY), "--json")
     assert code == 0 and "default experiment" not in err
 
 
@@ -442,7 +436,7 @@ def test_a_state_local_with_a_start_value_sets_x0(tmp_path):
             assert np.array_equal(a.run(seed, log=False).final_state, b.run(seed, log=False).final_state)
 
 
-def test_no_write_follows_a_planted_link(tmp_path, capsys):
+def test_no_write_follows_a_planted_link(tmp_path, cli):
     """Links planted at the recording, at every name a temporary could take, and at the lock:
     the recording replaces its link, nothing is written through any of them (issue 19, item 1)."""
     victim = tmp_path / "victim"
@@ -454,32 +448,32 @@ def test_no_write_follows_a_planted_link(tmp_path, capsys):
         (out / f".x.parquet.{pid}.partial.parquet").symlink_to(victim)
     (out / "x.rrd").symlink_to(victim)
     (out / "x.parquet").symlink_to(victim)
-    assert _run(capsys, "run", "--plant", "discrete", "--rrd", str(out / "x.rrd"))[0] == 0
+    assert cli("run", "--plant", "discrete", "--rrd", str(out / "x.rrd"))[0] == 0
     assert victim.read_bytes() == b"precious"
     for name in ("x.rrd", "x.parquet"):
         assert not (out / name).is_symlink() and (out / name).stat().st_size > 100
     (out / ".y.rrd.lock").symlink_to(victim)
-    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", str(out / "y.rrd"))
+    code, _, err = cli("run", "--plant", "discrete", "--rrd", str(out / "y.rrd"))
     assert code == 2 and ".y.rrd.lock" in err and "symbolic link" in err
     assert victim.read_bytes() == b"precious" and not (out / "y.rrd").exists()
 
 
-def test_a_planted_campaign_lock_link_is_refused_and_not_truncated(tmp_path, capsys):
+def test_a_planted_campaign_lock_link_is_refused_and_not_truncated(tmp_path, cli):
     victim = tmp_path / "victim"
     victim.write_bytes(b"precious")
     out = tmp_path / "mc"
     out.mkdir()
     (out / ".lock").symlink_to(victim)
-    code, _, err = _run(capsys, "montecarlo", "paper-smsu", "--plant", "discrete", "--samples", "5", "--out", str(out))
+    code, _, err = cli("montecarlo", "paper-smsu", "--plant", "discrete", "--samples", "5", "--out", str(out))
     assert code == 2 and "symbolic link" in err
     assert victim.read_bytes() == b"precious"
 
 
-def test_a_recording_pair_whose_series_is_a_folder_replaces_neither(tmp_path, capsys):
+def test_a_recording_pair_whose_series_is_a_folder_replaces_neither(tmp_path, cli):
     rrd = tmp_path / "x.rrd"
     rrd.write_bytes(b"RRF2 the previous recording")  # a recording by its magic (another file is refused first)
     (tmp_path / "x.parquet").mkdir()
-    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", str(rrd))
+    code, _, err = cli("run", "--plant", "discrete", "--rrd", str(rrd))
     assert code == 2 and "x.parquet" in err and "is a folder" in err
     assert rrd.read_bytes() == b"RRF2 the previous recording"
 
@@ -496,7 +490,7 @@ def test_a_recording_pair_whose_series_is_a_folder_replaces_neither(tmp_path, ca
         (("schedule",), "[task]\nN = 1000000000\n", "[task] N = 1000000000"),
     ],
 )
-def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, capsys, argv, body, message):
+def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, cli, argv, body, message):
     """Refused at once with the memory it would need (issue 19, item 4); nothing written."""
     import resource
 
@@ -506,7 +500,7 @@ def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, cap
         argv = (*argv, str(path))
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     code, out, err = (
-        _run(capsys, *argv, "--out", str(tmp_path / "out")) if argv[0] == "montecarlo" else _run(capsys, *argv)
+        cli(*argv, "--out", str(tmp_path / "out")) if argv[0] == "montecarlo" else cli(*argv)
     )
     assert code == 2 and message in err and "of memory, more than half of this machine's" in err
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB: nothing large was allocated
@@ -514,14 +508,14 @@ def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, cap
 
 
 @pytest.mark.parametrize(("fault", "why"), [(4, "died with signal SIGSEGV"), (5, "the model reports a fault")])
-def test_a_plant_failing_in_its_pre_run_probe_exits_3(tmp_path, capsys, fault, why):
+def test_a_plant_failing_in_its_pre_run_probe_exits_3(tmp_path, cli, fault, why):
     """A crash or an FMI error while the FMU is probed is the plant's failure (exit 3), not the
     user's (it was exit 2, issue 18)."""
-    code, out, err = _run(capsys, "run", _scenario(tmp_path, fault, at=0.0), "--rrd", str(tmp_path / "r.rrd"))
+    code, out, err = cli("run", _scenario(tmp_path, fault, at=0.0), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 3 and "failed before the run, while it was loaded and probed" in err and why in err
 
 
-def test_a_measured_output_that_is_not_c_x_is_refused(tmp_path, capsys):
+def test_a_measured_output_that_is_not_c_x_is_refused(tmp_path, cli):
     """The state mapped right but the sensor mapped to minus the angle (issue 18: a Dymola
     export whose phiA was minus the state flipped every update, cost 0.033 -> 1.55): the probe
     refuses it, naming the output and the sign, before the run."""
@@ -529,15 +523,15 @@ def test_a_measured_output_that_is_not_c_x_is_refused(tmp_path, capsys):
     path.write_text(
         f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{FAULTY}"\n[plant.map]\nmeasured = "theta_neg"\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "n.rrd"))
     assert code == 2 and "[plant.map] measured: 'theta_neg' reads -" in err and "the sign is flipped" in err
     assert not (tmp_path / "n.rrd").exists()
     path.write_text(path.read_text().replace("[plant.map]", "[model]\nC = [[-1.0, 0.0]]\n[plant.map]"))
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "n.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "n.rrd"))
     assert code == 0, err  # C = -1 says what the output is: then it is C x
 
 
-def test_an_fmu_that_enforces_its_default_stop_time_runs_to_the_end_of_the_task(tmp_path, capsys):
+def test_an_fmu_that_enforces_its_default_stop_time_runs_to_the_end_of_the_task(tmp_path, cli):
     """Fault 14 stops at its default experiment's stopTime (2.5 ms) unless the importer defines
     one, as 20-sim's exports do. A 40-step run (4 ms) and identify (60 periods of 0.1 ms, 6 ms)
     define theirs, so both run past 2.5 ms; the FMU itself refuses a step beyond a defined end."""
@@ -546,10 +540,10 @@ def test_an_fmu_that_enforces_its_default_stop_time_runs_to_the_end_of_the_task(
         '[scenario]\nextends = "paper-smsu"\n[task]\nN = 40\n'
         f'[plant]\nfmu = "{FAULTY}"\n[plant.parameters]\nfault = 14\n'
     )
-    code, out, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "s.rrd"), "--json")
+    code, out, err = cli("run", str(path), "--rrd", str(tmp_path / "s.rrd"), "--json")
     assert code == 0, err
     assert json.loads(out)["error"] is None and "finish time" not in err
-    code, out, err = _run(capsys, "identify", str(path), "--json")
+    code, out, err = cli("identify", str(path), "--json")
     assert code == 0, err
     assert json.loads(out)["A"][0][0] == pytest.approx(0.984, abs=1e-3)  # the leg's own A
 

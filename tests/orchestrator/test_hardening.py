@@ -19,12 +19,6 @@ import pytest
 from onoff_cosim.orchestrator.cli.main import main
 
 
-def _run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 def _files(tmp_path):
     """The malformed inputs, written once per test."""
     (tmp_path / "five.toml").write_text("scenario = 5\n")
@@ -85,20 +79,20 @@ def test_bad_input_is_exit_2_with_what_is_wrong(tmp_path, capsys, monkeypatch, a
     assert code == 2 and message in err and "Traceback" not in err, err
 
 
-def test_an_unwritable_cache_says_what_to_set(tmp_path, capsys, monkeypatch):
+def test_an_unwritable_cache_says_what_to_set(tmp_path, cli, monkeypatch):
     monkeypatch.setenv("ONOFF_COSIM_CACHE", "/proc/no-cache-here")
-    code, _, err = _run(capsys, "run", "--rrd", tmp_path / "x.rrd")
+    code, _, err = cli("run", "--rrd", tmp_path / "x.rrd")
     assert code == 2 and "cannot create the FMU cache folder /proc/no-cache-here" in err
     assert "set ONOFF_COSIM_CACHE to a folder you can write" in err
 
 
 @pytest.mark.slow  # Rerun's SDK tries to connect for 11 s
-def test_a_viewer_that_cannot_be_reached_keeps_the_run(tmp_path, capsys):
+def test_a_viewer_that_cannot_be_reached_keeps_the_run(tmp_path, cli):
     """--connect to nothing was a traceback after the run (exit 1, results not printed): now
     the results and the recording come first, then exit 2 naming the viewer and the file."""
     rrd = tmp_path / "r.rrd"
-    code, out, err = _run(
-        capsys, "run", "--plant", "discrete", "--rrd", rrd, "--json", "--connect", "--url", "rerun+http://127.0.0.1:1/proxy"
+    code, out, err = cli(
+        "run", "--plant", "discrete", "--rrd", rrd, "--json", "--connect", "--url", "rerun+http://127.0.0.1:1/proxy"
     )
     assert code == 2 and "the Rerun viewer could not be reached" in err and f"the recording is in {rrd}" in err
     assert json.loads(out)["cost"] > 0 and rrd.stat().st_size > 0
@@ -249,28 +243,28 @@ def _cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
-def test_a_folder_holding_someone_elses_files_is_not_a_campaign_folder(tmp_path, capsys):
+def test_a_folder_holding_someone_elses_files_is_not_a_campaign_folder(tmp_path, cli):
     """`montecarlo --out` into a folder with another tool's summary.json overwrote it."""
     out = tmp_path / "theirs"
     out.mkdir()
     (out / "summary.json").write_text('{"theirs": true}')
     argv = ["montecarlo", "paper-smsu", "--plant", "discrete", "--samples", 4, "--out", out, "--quiet"]
-    code, _, err = _run(capsys, *argv)
+    code, _, err = cli(*argv)
     assert code == 2 and "holds files (summary.json) but no campaign.json" in err, err
     assert json.loads((out / "summary.json").read_text()) == {"theirs": True}
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]  # no lock, no chunks left behind
 
 
 @pytest.mark.parametrize("kind", ["folder", "fifo"])
-def test_a_chunk_that_is_not_a_file_stops_a_resume(tmp_path, capsys, kind):
+def test_a_chunk_that_is_not_a_file_stops_a_resume(tmp_path, cli, kind):
     """A folder where a chunk belongs was a traceback on --resume; a FIFO blocked for ever."""
     out = tmp_path / "camp"
     argv = ["montecarlo", "paper-smsu", "--plant", "discrete", "--samples", 4, "--out", out, "--quiet"]
-    assert _run(capsys, *argv)[0] == 0
+    assert cli(*argv)[0] == 0
     chunk = next((out / "chunks").glob("samples-*.npz"))
     chunk.unlink()
     chunk.mkdir() if kind == "folder" else os.mkfifo(chunk)
-    code, _, err = _run(capsys, *argv, "--resume")
+    code, _, err = cli(*argv, "--resume")
     assert code == 2 and f"{chunk} is not a plain file" in err, err
 
 
@@ -418,14 +412,14 @@ def _padded_fmu(src: Path, dst: Path, pad: int, *, declared: int | None = None) 
     ],
     ids=["over-the-scenario-limit", "a-bomb-over-the-default"],
 )
-def test_an_fmu_that_unpacks_too_large_is_refused(tmp_path, capsys, piezoleg_fmu, pad, declared, limit, message):
+def test_an_fmu_that_unpacks_too_large_is_refused(tmp_path, cli, piezoleg_fmu, pad, declared, limit, message):
     """No limit on unpacking before: a 1 MB FMU became 4.1 GB in /tmp with --workers 2."""
     fmu = _padded_fmu(Path(piezoleg_fmu), tmp_path / "padded.fmu", pad, declared=declared)
     scenario = tmp_path / "s.toml"
     bare_map = '[plant.map]\ncommand = "u"\ndisturbance = "w"\nmeasured = "theta"\nstate = ["theta", "omega"]\n'
     bare_map += 'initial_state = ["theta0", "omega0"]\n'
     scenario.write_text(f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{fmu}"\n{limit}{bare_map}')
-    code, _, err = _run(capsys, "run", scenario, "--rrd", tmp_path / "r.rrd")
+    code, _, err = cli("run", scenario, "--rrd", tmp_path / "r.rrd")
     assert code == 2 and message in err and "Traceback" not in err, err
     assert not (tmp_path / "r.rrd").exists()
 

@@ -15,15 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from onoff_cosim.orchestrator.cli.main import main
 from onoff_cosim.orchestrator.config.limits import MAX_EXTENDS_DEPTH, MAX_SCENARIO_BYTES
 from onoff_cosim.orchestrator.config.scenario import load_scenario
-
-
-def _run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def _chain(folder: Path, length: int) -> Path:
@@ -34,9 +27,9 @@ def _chain(folder: Path, length: int) -> Path:
     return folder / f"s{length - 1}.toml"
 
 
-def test_extends_a_thousand_deep_is_refused_naming_the_file(tmp_path, capsys):
+def test_extends_a_thousand_deep_is_refused_naming_the_file(tmp_path, cli):
     top = _chain(tmp_path, 1000)  # a RecursionError traceback before
-    code, out, err = _run(capsys, "schedule", top)
+    code, out, err = cli("schedule", top)
     assert code == 2 and out == ""
     deepest = 1000 - MAX_EXTENDS_DEPTH  # the file whose extends would be one too many
     assert f"s{deepest}.toml: [scenario] extends: 's{deepest - 1}.toml' would be file 33" in err
@@ -51,27 +44,27 @@ def test_a_chain_of_extends_at_the_limit_loads(tmp_path):
         load_scenario(_chain(tmp_path, MAX_EXTENDS_DEPTH))
 
 
-def test_a_scenario_larger_than_toml_reads_quickly_is_refused(tmp_path, capsys):
+def test_a_scenario_larger_than_toml_reads_quickly_is_refused(tmp_path, cli):
     big = tmp_path / "big.toml"
     big.write_text('[scenario]\nextends = "paper-smsu"\n' + "#" * MAX_SCENARIO_BYTES + "\n")
-    code, _, err = _run(capsys, "schedule", big)
+    code, _, err = cli("schedule", big)
     assert code == 2 and f"scenario {big}: 1 MiB, more than the 1 MiB such a file can be" in err
 
 
-def test_a_chain_of_extends_larger_than_one_scenario_may_be_is_refused(tmp_path, capsys):
+def test_a_chain_of_extends_larger_than_one_scenario_may_be_is_refused(tmp_path, cli):
     half = "#" * (MAX_SCENARIO_BYTES // 2 + 10) + "\n"
     (tmp_path / "base.toml").write_text('[scenario]\nextends = "paper-smsu"\n' + half)
     top = tmp_path / "top.toml"
     top.write_text('[scenario]\nextends = "base.toml"\n' + half)
-    code, _, err = _run(capsys, "schedule", top)
+    code, _, err = cli("schedule", top)
     assert code == 2
     assert f"{top}: the files of its extends chain hold more than 1 MiB together (at {tmp_path / 'base.toml'})" in err
 
 
-def test_a_plant_step_of_too_many_fmu_steps_a_period_is_refused(tmp_path, capsys):
+def test_a_plant_step_of_too_many_fmu_steps_a_period_is_refused(tmp_path, cli):
     tiny = tmp_path / "tiny.toml"  # 1e8 steps a period: accepted and ran without end before
     tiny.write_text('[scenario]\nextends = "paper-smsu"\n[plant]\nstep = 1e-12\n')
-    code, _, err = _run(capsys, "run", tiny, "--rrd", tmp_path / "tiny.rrd")
+    code, _, err = cli("run", tiny, "--rrd", tmp_path / "tiny.rrd")
     assert code == 2
     assert f"{tiny}: [plant] step: 1e-12 s is 1e+08 FMU steps a control period (Ts = 0.0001 s), more than " in err
     assert "the 10000 a period may take; choose a step of at least 1e-08 s" in err
@@ -81,9 +74,9 @@ def test_a_plant_step_of_too_many_fmu_steps_a_period_is_refused(tmp_path, capsys
     assert load_scenario(at_bound).plant.step == 1e-8
 
 
-def test_identify_refuses_a_step_of_too_many_fmu_steps_a_period(capsys, piezoleg_fmu):
+def test_identify_refuses_a_step_of_too_many_fmu_steps_a_period(cli, piezoleg_fmu):
     argv = ("identify", piezoleg_fmu, "--command", "u", "--state", "theta,omega", "--step", "1e-12")
-    code, _, err = _run(capsys, *argv)
+    code, _, err = cli(*argv)
     assert code == 2 and "--step 1e-12: 1e+08 FMU steps a period of --Ts 0.0001 s, more than the 10000" in err
 
 
@@ -122,7 +115,7 @@ def test_a_message_ends_the_status_line_a_terminal_shows(capsys, monkeypatch):
     assert capsys.readouterr().err.startswith("\rplanning x: Step 2 (")
 
 
-def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
+def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, cli):
     # the Faulty leg's doStep errs from t = 1 ms: after the probe (one period, 0.1 ms), in every sample
     faulty = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
     fail = tmp_path / "fail.toml"
@@ -130,7 +123,7 @@ def test_a_campaign_that_fails_says_so_on_a_line_of_its_own(tmp_path, capsys):
         f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n'
         "[plant.parameters]\nfault = 5\nfault_time = 1e-3\n"
     )
-    code, _, err = _run(capsys, "montecarlo", fail, "--samples", "10", "--out", tmp_path / "mc")
+    code, _, err = cli("montecarlo", fail, "--samples", "10", "--out", tmp_path / "mc")
     assert code == 3 and "\r" not in err
     bar = next(line for line in err.splitlines() if line.startswith("fail (fmu) ["))
     assert re.search(r"\] 0/10 +\d+\.\d s$", bar)
@@ -149,17 +142,17 @@ def _crafted_recording(path: Path, summary: str, entity: str) -> None:
     rec.disconnect()
 
 
-def test_inspect_escapes_the_control_characters_a_recording_carries(tmp_path, capsys):
+def test_inspect_escapes_the_control_characters_a_recording_carries(tmp_path, cli):
     evil = tmp_path / "evil.rrd"
     # clear the screen, home, set the title, a C1 CSI, a carriage return, a right-to-left override
     summary = "# run\n\tcost 1\x1b[2J\x1b[H\x1b]0;pwned\x07 \x9b31m \r over \u202e rlo \\x1b"
     _crafted_recording(evil, summary, "evil\x1b]0;t\x07/\u202ename")
-    code, out, _ = _run(capsys, "inspect", evil)
+    code, out, _ = cli("inspect", evil)
     assert code == 0
     assert "# run\n\tcost 1\\x1b[2J\\x1b[H\\x1b]0;pwned\\x07 \\x9b31m \\x0d over \\u202e rlo \\x1b\n" in out
     assert not any(ord(ch) < 0x20 and ch not in "\n\t" or 0x7F <= ord(ch) <= 0x9F for ch in out)
     assert "\u202e" not in out and "/summary " in out
-    code, out, _ = _run(capsys, "inspect", evil, "--json")
+    code, out, _ = cli("inspect", evil, "--json")
     assert code == 0 and all(ord(ch) < 0x7F for ch in out) and json.loads(out)["summary"] == summary
 
 
@@ -198,16 +191,16 @@ def test_c_identifiers_transliterate_and_keep_plain_names():
 
 
 @pytest.mark.parametrize("stem", ["onoff", "λπ-ü"])
-def test_an_export_of_a_scenario_named_like_the_library_compiles(tmp_path, capsys, stem):
+def test_an_export_of_a_scenario_named_like_the_library_compiles(tmp_path, cli, stem):
     scenario = tmp_path / f"{stem}.toml"  # onoff.toml did not compile: onoff_plan is the library's type
     scenario.write_text('[scenario]\nextends = "paper-smsu"\n')
-    code, out, err = _run(capsys, "export-controller", scenario, "--out", tmp_path / "ctl", "--no-fmu", "--json")
+    code, out, err = cli("export-controller", scenario, "--out", tmp_path / "ctl", "--no-fmu", "--json")
     assert code == 0, err
     plan_c = {"onoff": "plan_onoff_plan.c", "λπ-ü": "u3bb_u3c0_u_plan.c"}[stem]
     assert plan_c in json.loads(out)["files"] and (tmp_path / "ctl" / plan_c).is_file()
 
 
-def test_a_name_too_long_for_an_export_is_refused_before_planning(tmp_path, capsys, monkeypatch):
+def test_a_name_too_long_for_an_export_is_refused_before_planning(tmp_path, cli, monkeypatch):
     from onoff_cosim.orchestrator.cli import commands
 
     def no_planning(*args, **kwargs):
@@ -216,7 +209,7 @@ def test_a_name_too_long_for_an_export_is_refused_before_planning(tmp_path, caps
     monkeypatch.setattr(commands, "_plan_for", no_planning)
     scenario = tmp_path / ("n" * 245 + ".toml")  # failed only after planning and the compile before
     scenario.write_text('[scenario]\nextends = "paper-smsu"\n')
-    code, _, err = _run(capsys, "export-controller", scenario, "--out", tmp_path / "ctl")
+    code, _, err = cli("export-controller", scenario, "--out", tmp_path / "ctl")
     assert code == 2 and not (tmp_path / "ctl").exists()
     assert f"scenario '{'n' * 37}...': its name makes a C identifier of 245 characters, more than the 64" in err
 
@@ -227,7 +220,7 @@ def _stage(folder: Path) -> Path:
     return stage
 
 
-def test_schedule_out_onto_its_scenario_or_another_file_is_refused(tmp_path, capsys, monkeypatch):
+def test_schedule_out_onto_its_scenario_or_another_file_is_refused(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     stage = _stage(tmp_path)
     text = stage.read_text()
@@ -235,29 +228,29 @@ def test_schedule_out_onto_its_scenario_or_another_file_is_refused(tmp_path, cap
     os.link(stage, tmp_path / "hard.json")
     (tmp_path / "notes.json").write_text('{"mine": true}')
     for out in ("stage.toml", "./stage.toml", "link.json", "hard.json"):  # was replaced with JSON, exit 0
-        code, _, err = _run(capsys, "schedule", "stage.toml", "--out", out)
+        code, _, err = cli("schedule", "stage.toml", "--out", out)
         assert code == 2 and f"--out {Path(out)}: that is the scenario ({stage}), which this command reads" in err
     base = tmp_path / "base.toml"  # a file the scenario extends is an input too
     base.write_text('[scenario]\nextends = "paper-smsu"\n')
     (tmp_path / "top.toml").write_text('[scenario]\nextends = "base.toml"\n')
-    code, _, err = _run(capsys, "schedule", "top.toml", "--out", "base.toml")
+    code, _, err = cli("schedule", "top.toml", "--out", "base.toml")
     assert code == 2 and f"that is the scenario ({base})" in err
-    code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "notes.json")
+    code, _, err = cli("schedule", "stage.toml", "--out", "notes.json")
     assert code == 2 and "--out notes.json: an existing file that is not a plan file" in err
     assert stage.read_text() == text and base.read_text().startswith("[scenario]")
     assert (tmp_path / "notes.json").read_text() == '{"mine": true}'
     for _ in range(2):  # a plan file is replaced by a new one
-        code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "plan.json")
+        code, _, err = cli("schedule", "stage.toml", "--out", "plan.json")
         assert code == 0, err
 
 
-def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, capsys, monkeypatch):
+def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
     stage = _stage(tmp_path)
     (tmp_path / "notes.rrd").write_text("mine")
     (tmp_path / "x.rrd").symlink_to(stage)
     (tmp_path / "run.parquet").write_text("mine")
-    code, _, err = _run(capsys, "schedule", "stage.toml", "--out", "plan.json")
+    code, _, err = cli("schedule", "stage.toml", "--out", "plan.json")
     assert code == 0
     cases = [
         (["lut", "stage.toml", "--out", "stage.toml"], f"--out stage.toml: that is the scenario ({stage})"),
@@ -275,7 +268,7 @@ def test_the_other_outputs_refuse_an_input_or_another_kind_of_file(tmp_path, cap
     ]
     (tmp_path / "stage.h").write_text("int mine;\n")
     for argv, message in cases:
-        code, _, err = _run(capsys, *argv)
+        code, _, err = cli(*argv)
         assert code == 2 and message in err, (argv, err)
     assert (tmp_path / "stage.h").read_text() == "int mine;\n" and not (tmp_path / "stage.json").exists()
     assert stage.read_text().startswith("[scenario]") and (tmp_path / "notes.rrd").read_text() == "mine"
@@ -367,26 +360,26 @@ def _disk_full(monkeypatch):
     monkeypatch.setattr(record_run, "write_bytes", full)
 
 
-def test_a_disk_full_while_the_recording_is_written_keeps_the_previous_pair(tmp_path, capsys, monkeypatch):
+def test_a_disk_full_while_the_recording_is_written_keeps_the_previous_pair(tmp_path, cli, monkeypatch):
     runs = tmp_path / "runs"
     rrd = runs / "run.rrd"
-    code, _, err = _run(capsys, "run", "--plant", "discrete", "--rrd", rrd)
+    code, _, err = cli("run", "--plant", "discrete", "--rrd", rrd)
     assert code == 0, err
     before = _digests(runs)
     assert {"run.rrd", "run.parquet"} <= set(before)
     _disk_full(monkeypatch)  # was a RuntimeError traceback from Rerun's writer, exit 1, no results
-    code, out, err = _run(capsys, "run", "--plant", "discrete", "--seed", "1", "--rrd", rrd)
+    code, out, err = cli("run", "--plant", "discrete", "--seed", "1", "--rrd", rrd)
     assert code == 2 and out.startswith("final state")
     assert f"the run finished but its recording {rrd} could not be written ([Errno 28] No space left" in err
     assert "its results are above" in err and "Traceback" not in err
     assert _digests(runs) == before  # the previous pair, byte for byte; no temporary left
 
 
-def test_a_disk_full_while_a_campaign_recording_is_written_prints_the_results(tmp_path, capsys, monkeypatch):
+def test_a_disk_full_while_a_campaign_recording_is_written_prints_the_results(tmp_path, cli, monkeypatch):
     _disk_full(monkeypatch)
     rrd, out_dir = tmp_path / "mc.rrd", tmp_path / "mc"
     argv = ("montecarlo", "paper-smsu", "--plant", "discrete", "--samples", "50", "--out", out_dir, "--rrd", rrd)
-    code, out, err = _run(capsys, *argv, "--json")
+    code, out, err = cli(*argv, "--json")
     assert code == 2 and json.loads(out)["samples"] == 50
     assert f"the campaign finished but its recording {rrd} could not be written (No space left on device)" in err
     assert not rrd.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".mc.rrd")]
@@ -426,7 +419,7 @@ def _lock_holder(lock: Path) -> subprocess.Popen:
 
 
 @pytest.mark.parametrize("command", ["run", "montecarlo"])
-def test_a_second_command_on_a_recording_being_written_is_refused(tmp_path, capsys, command):
+def test_a_second_command_on_a_recording_being_written_is_refused(tmp_path, cli, command):
     rrd = tmp_path / "same.rrd"
     lock = tmp_path / ".same.rrd.lock"
     argv = [command, "paper-smsu", "--plant", "discrete", "--rrd", rrd]
@@ -434,7 +427,7 @@ def test_a_second_command_on_a_recording_being_written_is_refused(tmp_path, caps
     holder = _lock_holder(lock)  # before: both exit 0, one recording lost without a word
     try:
         assert holder.stdout.readline() == "held\n"
-        code, out, err = _run(capsys, *argv)
+        code, out, err = cli(*argv)
         assert code == 2 and out == ""
         assert f"--rrd {rrd}: another onoff-cosim (pid {holder.pid}) is writing this recording now; this one is " in err
         assert "refused, not queued" in err and not rrd.exists()
@@ -445,7 +438,7 @@ def test_a_second_command_on_a_recording_being_written_is_refused(tmp_path, caps
             os.killpg(holder.pid, signal.SIGKILL)
         holder.wait()
     assert not lock.exists()  # its holder removed it
-    code, _, err = _run(capsys, *argv)
+    code, _, err = cli(*argv)
     assert code == 0, err
     assert rrd.is_file() and not lock.exists()  # and so did this command (it stayed behind before)
 

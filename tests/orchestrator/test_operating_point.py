@@ -13,8 +13,6 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from onoff_cosim.orchestrator.cli.main import main
-
 ROOM = Path(__file__).resolve().parents[1] / "fmus" / "Room"
 # the room's physics (tests/fmus/Room/model.c): inputs [heater + draft, T_out]
 AC = np.array([[-1 / 600, 1 / 600], [1 / 1800, -1 / 1800 - 1 / 3600]])
@@ -30,15 +28,10 @@ def _zoh():
     return M[:2, :2], M[:2, 2:]
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
-
-def test_identify_fits_the_offset_of_the_outside_temperature(capsys):
+def test_identify_fits_the_offset_of_the_outside_temperature(cli):
     Phi, Gamma = _zoh()
-    code, out, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--around", "16,16", "--json")
+    code, out, err = cli("identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--around", "16,16", "--json")
     assert code == 0, err
     got = json.loads(out)
     np.testing.assert_allclose(got["A"], Phi, rtol=1e-9)
@@ -47,8 +40,8 @@ def test_identify_fits_the_offset_of_the_outside_temperature(capsys):
     assert got["fit_error"] < 1e-12 and got["around"] == [16.0, 16.0]
 
 
-def test_identify_toml_pastes_into_a_scenario(capsys, tmp_path):
-    code, out, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--toml")
+def test_identify_toml_pastes_into_a_scenario(cli, tmp_path):
+    code, out, err = cli("identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--toml")
     assert code == 0, err
     assert out.startswith("# identified from Room at Ts = 60 s") and "\n[model]\n" in out and "offset = [" in out
     path = _room_scenario(tmp_path, out)
@@ -77,44 +70,44 @@ def _model_table(offset: bool, T_out: float = 16.0) -> str:
     return table + (f"offset = [{d}]\n" if offset else "")
 
 
-def test_the_closed_loop_steers_the_room_to_its_target(capsys, tmp_path):
+def test_the_closed_loop_steers_the_room_to_its_target(cli, tmp_path):
     """From 16 C to 21 C in 40 minutes with one measurement: the final air temperature within
     0.2 C of the target (the plan predicts an expected cost of 0.0074, 0.09 C rms; without the
     measurement 0.069, 0.26 C rms), and a cost of that order."""
-    code, out, err = _run(
-        capsys, "run", _room_scenario(tmp_path, _model_table(True)), "--rrd", str(tmp_path / "r.rrd"), "--json"
+    code, out, err = cli(
+        "run", _room_scenario(tmp_path, _model_table(True)), "--rrd", str(tmp_path / "r.rrd"), "--json"
     )
     assert code == 0, err
     got = json.loads(out)
     assert abs(got["final_state"][0] - 21.0) < 0.2 and got["cost"] < 0.04
 
 
-def test_without_the_offset_the_model_probe_refuses_the_room(capsys, tmp_path):
+def test_without_the_offset_the_model_probe_refuses_the_room(cli, tmp_path):
     path = _room_scenario(tmp_path, _model_table(False), name="room-linear")
-    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    code, out, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "[model] does not fit the plant" in err
 
 
-def test_a_held_input_moves_the_operating_point(capsys, tmp_path):
+def test_a_held_input_moves_the_operating_point(cli, tmp_path):
     """[plant.inputs] T_out = 10 holds the outside temperature for the whole run, the probe and
     identify: identify --input gives d = 10 Gamma_out; the room identified at 16 C is refused
     by the probe there, the one identified at 10 C steers it from 10 C to 15 C."""
     _, Gamma = _zoh()
-    code, out, err = _run(
-        capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--input", "T_out=10", "--json"
+    code, out, err = cli(
+        "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--input", "T_out=10", "--json"
     )
     assert code == 0, err
     np.testing.assert_allclose(json.loads(out)["offset"], 10.0 * Gamma[:, 1], rtol=1e-9)
     warm = _room_scenario(tmp_path, _model_table(True), name="warm-model") + ""
     Path(warm).write_text(Path(warm).read_text() + "[plant.inputs]\nT_out = 10.0\n")
-    code, _, err = _run(capsys, "run", warm, "--rrd", str(tmp_path / "w.rrd"))
+    code, _, err = cli("run", warm, "--rrd", str(tmp_path / "w.rrd"))
     assert code == 2 and "[model] does not fit the plant" in err
     cold = _room_scenario(tmp_path, _model_table(True, T_out=10.0), name="cold")
     text = (
         Path(cold).read_text().replace("x0 = [16.0, 16.0]", "x0 = [10.0, 10.0]").replace("[21.0, 17.5]", "[15.0, 11.5]")
     )
     Path(cold).write_text(text + "[plant.inputs]\nT_out = 10.0\n")
-    code, out, err = _run(capsys, "run", cold, "--rrd", str(tmp_path / "c.rrd"), "--json")
+    code, out, err = cli("run", cold, "--rrd", str(tmp_path / "c.rrd"), "--json")
     assert code == 0, err
     assert abs(json.loads(out)["final_state"][0] - 15.0) < 0.2
 
@@ -139,17 +132,17 @@ def test_a_held_input_moves_the_operating_point(capsys, tmp_path):
     ],
     ids=["missing", "a-parameter", "the-command", "not-a-number", "beyond-max"],
 )
-def test_held_inputs_and_levels_are_checked_like_parameters(capsys, tmp_path, extra, message):
+def test_held_inputs_and_levels_are_checked_like_parameters(cli, tmp_path, extra, message):
     path = _room_scenario(tmp_path, _model_table(True))
     Path(path).write_text(Path(path).read_text() + extra)
-    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    code, out, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and message in err and "planning" not in err and not (tmp_path / "r.rrd").exists()
 
 
-def test_bare_identify_names_its_own_options(capsys):
-    code, _, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--param", "T_out=3")
+def test_bare_identify_names_its_own_options(cli):
+    code, _, err = cli("identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--param", "T_out=3")
     assert code == 2 and "does not fit identify's options" in err and "--param: 'T_out' has causality 'input'" in err
-    code, _, err = _run(capsys, "identify", str(ROOM), "--Ts", "60", "--input", "T_out")
+    code, _, err = cli("identify", str(ROOM), "--Ts", "60", "--input", "T_out")
     assert code == 2 and "--input 'T_out': needs NAME=VALUE" in err
 
 
@@ -180,14 +173,14 @@ def _unchecked_room(tmp_path) -> Path:
     return out
 
 
-def test_validation_warn_reaches_the_model_description_check(capsys, tmp_path):
+def test_validation_warn_reaches_the_model_description_check(cli, tmp_path):
     fmu = _unchecked_room(tmp_path)
     path = _room_scenario(tmp_path, _model_table(True))
     _as_bare_fmu(path, fmu)
-    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and 'The unit "kW" of variable "heater"' in err and 'validation = "warn"' in err
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\nvalidation = "warn"\n'))
-    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json")
+    code, out, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 0, err
     assert err.count('The unit "kW" of variable "heater"') == 1
     assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
@@ -227,30 +220,30 @@ def _room_without_our_binary(tmp_path, extra: dict) -> Path:
     ],
     ids=["empty-folders", "another-platform", "misnamed"],
 )
-def test_a_missing_binary_is_named_as_the_archive_has_it(capsys, tmp_path, extra, says, not_said):
+def test_a_missing_binary_is_named_as_the_archive_has_it(cli, tmp_path, extra, says, not_said):
     import fmpy
 
     fmu = _room_without_our_binary(tmp_path, extra)
     path = _room_scenario(tmp_path, _model_table(True))
     _as_bare_fmu(path, fmu)
-    code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and f"no binary for this platform ({fmpy.platform})" in err and says in err
     assert not any(phrase in err for phrase in not_said)
     if "sources/model.c" in extra:
         assert "it ships sources" in err
 
 
-def test_a_refused_campaign_leaves_no_files(capsys, tmp_path):
+def test_a_refused_campaign_leaves_no_files(cli, tmp_path):
     """montecarlo on the room without its offset: the model probe refuses it in the first chunk
     (exit 2), and the results folder it created is gone: no campaign.json, .lock or chunks/
     that a later --resume would mistake for a campaign. A folder that held a file keeps it."""
     path = _room_scenario(tmp_path, _model_table(False), name="room-linear")
     out = tmp_path / "mc"
-    code, _, err = _run(capsys, "montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
+    code, _, err = cli("montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
     assert code == 2 and "[model] does not fit the plant" in err and not out.exists()
     out.mkdir()
     (out / "notes.txt").write_text("mine")
-    code, _, _ = _run(capsys, "montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
+    code, _, _ = cli("montecarlo", path, "--samples", "4", "--quiet", "--out", str(out))
     assert code == 2 and (out / "notes.txt").read_text() == "mine"
 
 
@@ -271,7 +264,7 @@ def test_the_inputs_are_written_before_initialisation(tmp_path):
         plant.close()
 
 
-def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
+def test_an_fmu_without_inputs_is_told_so(cli, tmp_path):
     """A bare FMU with no input variable (the room's inputs taken out of its description):
     'has no input variable', not 'command: not mapped'."""
     import re
@@ -299,18 +292,18 @@ def test_an_fmu_without_inputs_is_told_so(capsys, tmp_path):
         f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{fmu}"\n[plant.map]\nmeasured = "T_air"\n'
         'state = ["T_air", "T_wall"]\ninitial_state = ["T_air0", "T_wall0"]\n'
     )
-    code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", str(path), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "the FMU has no input variable, so nothing can take the ON/OFF command" in err
     assert "command: not mapped" not in err
 
 
 @pytest.mark.slow
-def test_zero_state_nominals_do_not_stop_model_exchange(capsys, tmp_path):
+def test_zero_state_nominals_do_not_stop_model_exchange(cli, tmp_path):
     """The room through model exchange: its state nominals are 0 (as a Dymola export's were),
     which made CVode fail ("Initial ewt has component(s) equal to zero"); taken as 1 (said
     once), the run ends where co-simulation's exact step ends, to CVode's tolerance."""
     path = _room_scenario(tmp_path, _model_table(True))
-    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "cs.rrd"), "--json")
+    code, out, err = cli("run", path, "--rrd", str(tmp_path / "cs.rrd"), "--json")
     assert code == 0, err
     exact = np.array(json.loads(out)["final_state"])
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\ninterface = "model-exchange"\n'))
@@ -362,13 +355,13 @@ def test_start_read_takes_x0_from_the_fmu(tmp_path):
     assert proc.returncode == 2 and '[plant] start = "read" but [plant.map] names initial_state' in proc.stderr
 
 
-def test_identify_holds_a_scenario_fit_to_its_model_tolerance(capsys, tmp_path):
+def test_identify_holds_a_scenario_fit_to_its_model_tolerance(cli, tmp_path):
     """A scenario's fit is held to its [plant] model_tolerance (here 1e-20, below the room's
     exact fit of ~1e-15), a bare FMU's to --max-fit-error: exit 2 with what to try, or printed
     with a warning under --accept-poor-fit (the room's air alone, the wall unseen)."""
     path = _room_scenario(tmp_path, _model_table(True))
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", "[plant]\nmodel_tolerance = 1e-20\n"))
-    code, _, err = _run(capsys, "identify", path, "--json")
+    code, _, err = cli("identify", path, "--json")
     assert code == 2 and "(more than [plant] model_tolerance = 1e-20)" in err and "[plant.inputs], --input" in err
     bare = [
         "identify",
@@ -383,7 +376,7 @@ def test_identify_holds_a_scenario_fit_to_its_model_tolerance(capsys, tmp_path):
         "--max-fit-error",
         "1e-6",
     ]
-    code, _, err = _run(capsys, *bare)
+    code, _, err = cli(*bare)
     assert code == 2 and "(more than --max-fit-error 1e-06)" in err and "--accept-poor-fit prints it anyway" in err
-    code, out, err = _run(capsys, *bare, "--accept-poor-fit")
+    code, out, err = cli(*bare, "--accept-poor-fit")
     assert code == 0 and "(--accept-poor-fit)" in err and json.loads(out)["fit_error"] > 1e-6

@@ -15,12 +15,6 @@ from onoff_cosim.orchestrator.config.planfile import plan_digest
 from onoff_cosim.plant_fmu.build import cache_dir
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 @pytest.fixture(scope="module")
 def smsu_plan(tmp_path_factory):
     """paper-smsu's plan file (measures at 16, updates at 16) as written by schedule --out."""
@@ -69,10 +63,10 @@ def _lying(tmp_path, doc, edit, *, digest: bool):
 
 
 @pytest.mark.parametrize("what", sorted(EDITS))
-def test_an_edited_plan_file_is_refused_by_its_digest(tmp_path, capsys, smsu_plan, what):
+def test_an_edited_plan_file_is_refused_by_its_digest(tmp_path, cli, smsu_plan, what):
     path = _lying(tmp_path, smsu_plan, EDITS[what][0], digest=False)
-    code, _, err = _run(
-        capsys, "run", "paper-smsu", "--plan", path, "--plant", "discrete", "--rrd", str(tmp_path / "r.rrd")
+    code, _, err = cli(
+        "run", "paper-smsu", "--plan", path, "--plant", "discrete", "--rrd", str(tmp_path / "r.rrd")
     )
     assert code == 2
     assert f"--plan {path}: the plan data was changed after onoff-cosim wrote it" in err
@@ -81,24 +75,24 @@ def test_an_edited_plan_file_is_refused_by_its_digest(tmp_path, capsys, smsu_pla
 
 @pytest.mark.parametrize("command", ["run", "export-controller"])
 @pytest.mark.parametrize("what", sorted(EDITS))
-def test_a_plan_that_lies_is_refused_by_every_command(tmp_path, capsys, smsu_plan, what, command):
+def test_a_plan_that_lies_is_refused_by_every_command(tmp_path, cli, smsu_plan, what, command):
     edit, named = EDITS[what]
     path = _lying(tmp_path, smsu_plan, edit, digest=True)
     out = ["--rrd", str(tmp_path / "r.rrd")] if command == "run" else ["--out", str(tmp_path / "ctl"), "--no-fmu"]
     extra = ["--plant", "discrete"] if command == "run" else []
-    code, _, err = _run(capsys, command, "paper-smsu", "--plan", path, *extra, *out)
+    code, _, err = cli(command, "paper-smsu", "--plan", path, *extra, *out)
     assert code == 2, err
     assert f"--plan {path}" in err and named in err
     assert "Traceback" not in err
     assert not (tmp_path / "ctl").exists() and not (tmp_path / "r.rrd").exists()
 
 
-def test_a_poisoned_cache_entry_is_planned_again(tmp_path, capsys, monkeypatch):
+def test_a_poisoned_cache_entry_is_planned_again(tmp_path, cli, monkeypatch):
     """A cache entry edited to say other times is not trusted: edited (its digest no longer
     matches), or with the digest made to match but the reduced cost of other times (eq. 18,
     recomputed by the check): schedule plans again, prints the true times, replaces the entry."""
     monkeypatch.setenv("ONOFF_COSIM_CACHE", str(tmp_path / "cache"))
-    code, first, _ = _run(capsys, "schedule", "paper-smsu", "--json")
+    code, first, _ = cli("schedule", "paper-smsu", "--json")
     assert code == 0 and json.loads(first)["measurements"]["times"] == [16]
     (entry,) = (cache_dir() / "plans").glob("*.json")
     for digest in (False, True):
@@ -108,7 +102,7 @@ def test_a_poisoned_cache_entry_is_planned_again(tmp_path, capsys, monkeypatch):
         if digest:
             doc["digest"] = plan_digest(doc["basis"], doc["plan"])
         entry.write_text(json.dumps(doc))
-        code, again, err = _run(capsys, "schedule", "paper-smsu", "--json")
+        code, again, err = cli("schedule", "paper-smsu", "--json")
         assert code == 0 and "plan from cache" not in err
         assert json.loads(again)["measurements"]["times"] == [16]
         assert json.loads(again)["measurements"]["reduced_cost"] == pytest.approx(406.03, abs=0.01)  # DESIGN.md

@@ -9,18 +9,12 @@ from pathlib import Path
 import pytest
 
 from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
-from onoff_cosim.orchestrator.cli.main import main
 from onoff_cosim.orchestrator.config import load_scenario
 from onoff_cosim.orchestrator.config.planfile import _decode, _encode, plan_basis
 from onoff_cosim.plant_fmu.build import cache_dir
 
 TIMES = ("solve_s", "search_s")
 
-
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def _untimed(obj):
@@ -48,15 +42,15 @@ def test_a_plan_round_trips_exactly(leg_high):
     assert p.interim is not None and back.interim.choices.dtype == p.interim.choices.dtype  # its table too
 
 
-def test_run_with_the_plan_file_equals_run_planning_itself(tmp_path, capsys):
+def test_run_with_the_plan_file_equals_run_planning_itself(tmp_path, cli):
     sc = _scenario(tmp_path, "[planning]\nsamples = 300\n")
     plan_path = tmp_path / "plan.json"
-    code, out, err = _run(capsys, "schedule", sc, "--out", str(plan_path), "--replan", "--json")
+    code, out, err = cli("schedule", sc, "--out", str(plan_path), "--replan", "--json")
     assert code == 0, err and json.loads(out)["plan_file"] == str(plan_path)
     runs = []
     for extra in ((), ("--plan", str(plan_path))):
-        code, out, err = _run(
-            capsys, "run", sc, "--plant", "discrete", "--seed", "3", *extra, "--json", "--rrd", str(tmp_path / "r.rrd")
+        code, out, err = cli(
+            "run", sc, "--plant", "discrete", "--seed", "3", *extra, "--json", "--rrd", str(tmp_path / "r.rrd")
         )
         assert code == 0, err
         runs.append({k: v for k, v in json.loads(out).items() if k not in ("rrd", "timeseries")})
@@ -64,12 +58,12 @@ def test_run_with_the_plan_file_equals_run_planning_itself(tmp_path, capsys):
     assert f"plan from {plan_path}" in err
 
 
-def test_a_plan_of_another_scenario_is_refused_naming_what_differs(tmp_path, capsys):
+def test_a_plan_of_another_scenario_is_refused_naming_what_differs(tmp_path, cli):
     plan_path = tmp_path / "plan.json"
-    assert _run(capsys, "schedule", "paper-smsu", "--out", str(plan_path))[0] == 0
+    assert cli("schedule", "paper-smsu", "--out", str(plan_path))[0] == 0
     other = _scenario(tmp_path, "[noise]\nQ = 50.0\n[sensing]\nmeasurements = 2\n")
     rrd = tmp_path / "r.rrd"
-    code, out, err = _run(capsys, "run", other, "--plan", str(plan_path), "--rrd", str(rrd))
+    code, out, err = cli("run", other, "--plan", str(plan_path), "--rrd", str(rrd))
     assert code == 2 and out == ""
     assert "model.Q: [[10.0]] in the plan, [[50.0]] now" in err
     assert "sensing.measurements: 1 in the plan, 2 now" in err
@@ -84,52 +78,52 @@ def test_a_plan_of_another_scenario_is_refused_naming_what_differs(tmp_path, cap
         ('{"kind": "onoff-cosim plan", "format": 99}', "plan format 99"),
     ],
 )
-def test_a_damaged_plan_file_is_refused(tmp_path, capsys, content, message):
+def test_a_damaged_plan_file_is_refused(tmp_path, cli, content, message):
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(content)
-    code, _, err = _run(capsys, "run", "--plan", str(plan_path), "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", "--plan", str(plan_path), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and message in err and str(plan_path) in err
 
 
-def test_an_edited_plan_file_is_refused(tmp_path, capsys):
+def test_an_edited_plan_file_is_refused(tmp_path, cli):
     plan_path = tmp_path / "plan.json"
-    assert _run(capsys, "schedule", "paper-smsu", "--out", str(plan_path))[0] == 0
+    assert cli("schedule", "paper-smsu", "--out", str(plan_path))[0] == 0
     doc = json.loads(plan_path.read_text())
     doc["basis"]["seed"] = 7  # the identity no longer matches the contents
     plan_path.write_text(json.dumps(doc))
-    code, _, err = _run(capsys, "run", "--plan", str(plan_path), "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", "--plan", str(plan_path), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "damaged (its identity does not match its contents)" in err
 
 
-def test_the_second_command_takes_the_plan_from_the_cache(tmp_path, capsys):
+def test_the_second_command_takes_the_plan_from_the_cache(tmp_path, cli):
     sc = _scenario(tmp_path, "[planning]\nsamples = 400\n", name="cached")
-    code, first, err = _run(capsys, "schedule", sc, "--json")
+    code, first, err = cli("schedule", sc, "--json")
     assert code == 0 and "plan from cache" not in err
-    code, second, err = _run(capsys, "schedule", sc, "--json")
+    code, second, err = cli("schedule", sc, "--json")
     assert code == 0 and "cached: plan from cache" in err
     assert _untimed(json.loads(first)) == _untimed(json.loads(second))
 
 
-def test_a_damaged_cache_entry_is_replaced_not_trusted(tmp_path, capsys):
+def test_a_damaged_cache_entry_is_replaced_not_trusted(tmp_path, cli):
     sc = _scenario(tmp_path, "[planning]\nsamples = 500\n", name="damaged")
-    code, first, _ = _run(capsys, "schedule", sc, "--json")
+    code, first, _ = cli("schedule", sc, "--json")
     entries = sorted((cache_dir() / "plans").glob("*.json"), key=os.path.getmtime)
     entry = entries[-1]
     entry.write_text('{"kind": "onoff-cosim plan", "format": 1, "identity": "0", "basis": {}, "plan": {}}')
-    code, second, err = _run(capsys, "schedule", sc, "--json")
+    code, second, err = cli("schedule", sc, "--json")
     assert code == 0 and "plan from cache" not in err
     assert _untimed(json.loads(first)) == _untimed(json.loads(second))
     assert json.loads(entry.read_text())["basis"] == plan_basis(load_scenario(sc))  # written anew
 
 
-def test_what_the_plan_does_not_decide_is_checked_before_planning(tmp_path, capsys):
+def test_what_the_plan_does_not_decide_is_checked_before_planning(tmp_path, cli):
     """A missing lookup table or a wrong map is reported without planning (no cache entry made)."""
     sc = _scenario(tmp_path, "[planning]\nsamples = 600\n", name="fast")
     bad_map = _scenario(tmp_path, '[planning]\nsamples = 600\n[plant.map]\nmeasured = "nothing"\n', name="badmap")
     before = set((cache_dir() / "plans").glob("*.json"))
-    code, _, err = _run(capsys, "run", sc, "--lut", str(tmp_path / "missing.json"), "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", sc, "--lut", str(tmp_path / "missing.json"), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "missing.json" in err
-    code, _, err = _run(capsys, "run", bad_map, "--rrd", str(tmp_path / "r.rrd"))
+    code, _, err = cli("run", bad_map, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and "'nothing'" in err
     assert set((cache_dir() / "plans").glob("*.json")) == before
 
@@ -144,7 +138,7 @@ def test_the_plan_basis_leaves_out_what_only_the_run_uses(tmp_path):
     assert Path(a.source).parent == tmp_path
 
 
-def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys, monkeypatch):
+def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, cli, monkeypatch):
     """Planning longer than a second shows its steps on stderr; the times it reports are real.
     The status line is made to speak from the start (its first second silent is
     test_the_status_line_is_silent_when_quick_or_disabled's): whether a step happens to report
@@ -159,7 +153,7 @@ def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, capsys
     monkeypatch.setattr(notes.StatusLine, "__init__", speaking)
     plan_path = tmp_path / "plan.json"
     argv = ("schedule", "paper-tmsu-high", "--objective", "closed-loop", "--replan", "--out", str(plan_path))
-    code, out, err = _run(capsys, *argv)
+    code, out, err = cli(*argv)
     assert code == 0 and "planning paper-tmsu-high: Step 2, " in err and "sets scored" in err
     assert "planning" not in out
     floor_line = next(line for line in out.splitlines() if line.strip().startswith("floor"))

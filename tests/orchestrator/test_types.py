@@ -8,8 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from onoff_cosim.orchestrator.cli.main import main
-
 TYPED = Path(__file__).resolve().parents[1] / "fmus" / "Typed"
 
 
@@ -19,17 +17,12 @@ def _scenario(tmp_path, extra: str = "", version: int = 3) -> str:
     return str(path)
 
 
-def _run(capsys, *argv):
-    code = main(list(argv))
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
-
-def test_enumeration_float32_and_uint64_plant_runs_like_the_builtin_leg(tmp_path, capsys):
-    code, out, err = _run(capsys, "run", "paper-smsu", "--json", "--rrd", str(tmp_path / "leg.rrd"))
+def test_enumeration_float32_and_uint64_plant_runs_like_the_builtin_leg(tmp_path, cli):
+    code, out, err = cli("run", "paper-smsu", "--json", "--rrd", str(tmp_path / "leg.rrd"))
     assert code == 0, err
     leg = json.loads(out)
-    code, out, err = _run(capsys, "run", _scenario(tmp_path), "--json", "--rrd", str(tmp_path / "typed.rrd"))
+    code, out, err = cli("run", _scenario(tmp_path), "--json", "--rrd", str(tmp_path / "typed.rrd"))
     assert code == 0, err
     typed = json.loads(out)
     assert typed["plant_fmu"]["fmi_version"] == "3.0"
@@ -49,7 +42,7 @@ def test_enumeration_float32_and_uint64_plant_runs_like_the_builtin_leg(tmp_path
     ],
     ids=["array", "enumeration-level", "int8-range"],
 )
-def test_what_the_types_cannot_hold_is_refused_before_the_run(tmp_path, capsys, extra, message):
-    code, out, err = _run(capsys, "run", _scenario(tmp_path, extra), "--rrd", str(tmp_path / "r.rrd"))
+def test_what_the_types_cannot_hold_is_refused_before_the_run(tmp_path, cli, extra, message):
+    code, out, err = cli("run", _scenario(tmp_path, extra), "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and message in err and "Traceback" not in err
     assert not (tmp_path / "r.rrd").exists()
