@@ -118,8 +118,9 @@ def test_every_module_imports():
 
 
 def test_every_flag_the_readme_names_exists():
-    """Every ``--flag`` in the README is an option of some onoff-cosim command (or of the
-    benchmark script it names): a renamed or dropped option cannot stay documented."""
+    """Every ``--flag`` in the README and the docs site's pages is an option of some
+    onoff-cosim command (or of a benchmark script), but the pages' own tools
+    (pip's, pytest's, mkdocs'): a renamed or dropped option cannot stay documented."""
     import argparse
     import re
 
@@ -135,6 +136,12 @@ def test_every_flag_the_readme_names_exists():
                     walk(sub)
 
     walk(build_parser())
-    bench = re.findall(r'add_argument\(\s*"(--[a-z][a-z0-9-]*)"', (ROOT / "bench" / "planning.py").read_text())
-    named = set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", (ROOT / "README.md").read_text()))
-    assert len(named) > 30 and not named - options - set(bench), sorted(named - options - set(bench))
+    bench = [  # the benchmark scripts' own options
+        flag
+        for script in sorted((ROOT / "bench").glob("*.py"))
+        for flag in re.findall(r'add_argument\(\s*"(--[a-z][a-z0-9-]*)"', script.read_text())
+    ]
+    texts = [(ROOT / "README.md").read_text(), *(p.read_text() for p in sorted((ROOT / "docs").glob("*.md")))]
+    named = {flag for text in texts for flag in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)}
+    tools = {"--strict", "--site-dir", "--dist", "--durations"}  # mkdocs' and pytest's, named beside ours
+    assert len(named) > 45 and not named - options - set(bench) - tools, sorted(named - options - set(bench) - tools)

@@ -94,8 +94,13 @@ def _runnable(command: str) -> list[str] | None:
 
 
 def test_the_readme_names_commands():
+    """The README's command lines name every command of the parser, most of them runnable here."""
+    from onoff_cosim.orchestrator.cli.main import build_parser
+
     commands = readme_commands()
     assert len(commands) >= 15 and sum(_runnable(c) is not None for c in commands) >= 13
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {shlex.split(c)[1] for c in commands} == set(sub.choices)
 
 
 @pytest.mark.slow
