@@ -167,3 +167,11 @@ def test_the_python_api_example_runs_as_written(tmp_path, monkeypatch, capsys):
     se = float(re.search(r"\+- ([\d.]+)", printed).group(1))
     assert abs(float(values["closed loop"]) - float(values["predicted"])) < 2 * se
     assert "measure at (16,)" in printed and "406.0" in printed and "694.7" in printed
+
+
+def test_getting_started_shows_the_output_the_readme_holds_to_run():
+    """The first run's output on docs/getting-started.md is the README's sample, which
+    tests/test_readme.py compares line by line with what ``run`` prints."""
+    readme = (CHECKOUT / "README.md").read_text()
+    sample = readme.split("## What `onoff-cosim run` shows", 1)[1].split("\n\n", 2)[1]
+    assert sample.startswith("    final state") and sample in (DOCS / "getting-started.md").read_text()
