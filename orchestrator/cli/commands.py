@@ -610,10 +610,18 @@ def cmd_export_controller(args) -> int:
     from ..config.lutfile import read_lookup_table
     from ..config.planfile import plan_basis, plan_identity
     from ..export.controller import ControllerPlan, c_identifier
-    from ..export.package import check_out_dir, export_controller
+    from ..export.package import TargetSpec, check_out_dir, export_controller
 
     scenario = _scenario(args)
     c_identifier(scenario.name)  # a name the export cannot use is refused before any planning
+    target = None
+    if args.target:
+        from ..export.target import require_target_tools
+
+        require_target_tools()  # the missing extra named before any planning
+        target = TargetSpec(args.target, args.clock, scenario.sensing.delay, args.wcet_seeds, args.allow_overrun)
+    elif args.allow_overrun or args.clock != 80e6 or args.wcet_seeds != 1000:
+        raise UserError("--clock, --wcet-seeds and --allow-overrun are options of --target; name the target")
     out = Path(args.out)
     check_out_dir(out, force=args.force)
     if args.max_tail > 20:
@@ -633,7 +641,9 @@ def cmd_export_controller(args) -> int:
         aims=p.aims,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
-    summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force)
+    summary = export_controller(
+        out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force, target=target
+    )
     render.emit_json(summary) if args.json else render.print_export(summary)
     return 0
 

@@ -209,6 +209,29 @@ def _add_export(sub, P) -> None:
         "the state size each, the export's largest ROM item (default 12; at most 20)",
     )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
+    p.add_argument(
+        "--target",
+        choices=["cortex-m4f"],
+        help="also cross-compile the export for this microcontroller and report, by emulation, each update's "
+        "worst-case instructions and time, the stack, RAM and ROM (needs: pip install 'onoff-cosim[target]'); "
+        "an update that overruns its deadline is refused",
+    )
+    p.add_argument(
+        "--clock", type=_positive_float, default=80e6, metavar="HZ", help="the target's clock (default 80e6)"
+    )
+    p.add_argument(
+        "--wcet-seeds",
+        type=_whole(1),
+        default=1000,
+        metavar="N",
+        help="runs on the design model to find the worst cases: all run on this machine, the first and those "
+        "whose tail search visits most nodes emulated on the target (default 1000)",
+    )
+    p.add_argument(
+        "--allow-overrun",
+        action="store_true",
+        help="keep an export whose update overruns its deadline on the --target (the report says so)",
+    )
     p.set_defaults(func=cmd.cmd_export_controller)
 
 

@@ -235,7 +235,36 @@ def print_export(out: dict) -> None:
     print(f"  compiled with {' '.join(out['flags'])}")
     for version, fmu in sorted(out["fmus"].items(), reverse=True):
         print(f"  controller FMU ({version[3:]}.0 co-simulation): {out['out']}/{fmu}")
+    if out.get("target"):
+        print_target(out["target"])
     print(f"  files: {', '.join(out['files'])}")
+
+
+def print_target(t: dict) -> None:
+    """The export's figures on its ``--target`` (:func:`onoff_cosim.orchestrator.export.target.measure_target`)."""
+    low, bound = t["cycles_per_instruction"]
+    mhz = t["clock_hz"] / 1e6
+    print(f"  on {t['description']} at {mhz:g} MHz, by emulation:")
+    print(
+        f"    worst case of {len(t['emulated_seeds'])} runs emulated (the first, and the most tail-search nodes of "
+        f"{t['host_seeds']} run on this machine); time at {low:g}-{bound:g} cycles an instruction, {bound:g} the bound"
+    )
+    print("    step           instructions  soft float       time (us)   deadline  fits")
+    rows = [("update", s) for s in t["updates"]] + ([("other", t["plain"])] if t["plain"] else [])
+    for what, s in rows:
+        label = "interim" if s["step"] == t.get("interim_step") else what
+        n = f"{'>=' if not s['complete'] else ''}{s['instructions']:,}"
+        print(
+            f"    {label:<7} {s['step']:>3}   {n:>14}  {100 * s['soft_float_share']:8.0f} %  "
+            f"{s['us_low']:7.0f}-{s['wcet_us']:<7.0f}  {s['deadline_us']:6.0f} us  {'yes' if s['fits'] else 'NO'}"
+        )
+    if t.get("plain_range"):
+        lo, hi = t["plain_range"]
+        print(f"    a step without update: {lo:,}-{hi:,} instructions")
+    print(f"    stack {t['stack_bytes']} B (deepest call), RAM {t['ram_bytes']} B (sizeof(onoff_controller) there)")
+    print(f"    ROM {t['rom_bytes']} B (code and constants that link, {t['rom_library_bytes']} B of it compiler-rt)")
+    if not t["fits"]:
+        print(f"    OVERRUN at step(s) {t['overruns']}: kept by --allow-overrun")
 
 
 def print_energy(res: dict) -> None:

@@ -44,7 +44,7 @@ from .controller import (
     plan_source,
 )
 
-__all__ = ["KIND", "MANIFEST", "EarlierExport", "check_out_dir", "export_controller"]
+__all__ = ["KIND", "MANIFEST", "EarlierExport", "TargetSpec", "check_out_dir", "export_controller"]
 
 #: The file that marks a folder as an export (and holds its figures and its file list).
 MANIFEST = "export.json"
@@ -147,20 +147,24 @@ def export_controller(
     about: dict,
     fmus: bool = True,
     force: bool = False,
+    target: TargetSpec | None = None,
 ) -> dict:
-    """Write the export of ``plan`` to ``out`` and return its summary (files, figures)."""
+    """Write the export of ``plan`` to ``out`` and return its summary (files, figures); with
+    ``target``, its figures on that microcontroller too (:mod:`.target`), the export refused
+    (nothing written) if an update overruns its deadline and ``target.allow_overrun`` is not set."""
     out = Path(out)
     check_out_dir(out, force=force)
     plan.check()
     ident = c_identifier(name)
     for prefix in (*_WORK_PREFIXES, BUILD_PREFIX):  # those of exports killed before they ended
         sweep_locked(prefix)
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     folder_lock = lock_folder(out, wait=True)  # one export into a folder at a time
     try:
         earlier = check_out_dir(out, force=force)  # again, under the lock
         with locked_folder(_STAGING_PREFIX, out) as tmp:  # sweeps the staging folders of killed exports
-            summary = _write(tmp, ident, name, plan, about, fmus)
+            summary = _write(tmp, ident, name, plan, about, fmus, target)
             written = sorted(p.name for p in tmp.iterdir())
             folders = [f for f in written if (out / f).is_dir() and not (out / f).is_symlink()]
             if folders:
@@ -174,6 +178,10 @@ def export_controller(
             digests = {f: file_sha256(tmp / f) for f in written}
             summary["files"] = written + [MANIFEST]
             _commit(out, tmp, earlier, digests, summary)
+    except BaseException:
+        if made:  # the folder this export made, left empty by the failure
+            _remove_if_empty(out)
+        raise
     finally:
         os.close(folder_lock)
     if earlier.users:
@@ -181,7 +189,44 @@ def export_controller(
     return {**summary, "out": str(out)}
 
 
-def _write(tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, fmus: bool) -> dict:
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # not empty (a file of the user's, a staging folder another export holds): kept
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """What ``export-controller --target`` asks of the export (:func:`.target.measure_target`)."""
+
+    name: str = "cortex-m4f"
+    clock: float = 80e6
+    delay: int = 0  # [sensing] delay: an update's deadline is (1 + delay) Ts
+    seeds: int = 1000  # the seeds run on this machine, the worst of them emulated
+    allow_overrun: bool = False
+
+
+def _target_figures(tmp: Path, ident: str, plan: ControllerPlan, spec: TargetSpec) -> dict:
+    """The export's figures on the target; a :class:`UserError` naming the ways out if an
+    update overruns its deadline (unless ``spec.allow_overrun``)."""
+    from .target import measure_target, overrun_message
+
+    interim = None if plan.interim is None else plan.interim.first_step
+    with locked_folder(_WORK_PREFIXES[1]) as work:  # swept if this process is killed
+        report = measure_target(
+            tmp, ident, plan.model, plan.measurement_times, plan.update_times, target=spec.name,
+            clock=spec.clock, delay=spec.delay, interim_step=interim, host_seeds=spec.seeds, work=work,
+        )  # fmt: skip
+    report["allow_overrun"] = spec.allow_overrun
+    if not report["fits"] and not spec.allow_overrun:
+        raise UserError(overrun_message(report))
+    return report
+
+
+def _write(
+    tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, fmus: bool, target: TargetSpec | None = None
+) -> dict:
     """The generated files in ``tmp``; returns the summary the manifest holds."""
     updates = plan.updates()
     times, updates_at = list(plan.measurement_times), list(plan.update_times)
@@ -191,8 +236,11 @@ def _write(tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, 
     (tmp / f"{ident}_plan.h").write_text(plan_header(ident), encoding="utf-8")
     (tmp / f"{ident}_plan.c").write_text(plan_source(ident, plan, updates, what), encoding="utf-8")
     figures, identity = measure(tmp, ident), plan.identity()
+    on_target = None if target is None else _target_figures(tmp, ident, plan, target)
     built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
     summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
+    if on_target is not None:
+        summary["target"] = on_target
     summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
     summary["aims"] = None if plan.aims is None else plan.aims.tolist()  # each update's shift of x_d
     d = plan.interim
