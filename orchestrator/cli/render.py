@@ -246,9 +246,11 @@ def print_target(t: dict) -> None:
     mhz = t["clock_hz"] / 1e6
     print(f"  on {t['description']} at {mhz:g} MHz, by emulation:")
     print(
-        f"    worst case of {len(t['emulated_seeds'])} runs emulated (the first, and the most tail-search nodes of "
-        f"{t['host_seeds']} run on this machine); time at {low:g}-{bound:g} cycles an instruction, {bound:g} the bound"
+        f"    worst case of {t['emulated_runs']} of {t['host_seeds']} runs on the design model emulated (those whose "
+        f"tail search visits most nodes first); time at {low:g}-{bound:g} cycles an instruction, {bound:g} the bound"
     )
+    if not t["complete"]:
+        print("    (emulation stopped at 10 times a deadline: the figures marked >= are lower bounds)")
     print("    step           instructions  soft float       time (us)   deadline  fits")
     rows = [("update", s) for s in t["updates"]] + ([("other", t["plain"])] if t["plain"] else [])
     for what, s in rows:

@@ -79,14 +79,15 @@ HARNESS = CSRC / "target" / "onoff_harness.c"
 #: The harness's own symbols (left out of the figures).
 HARNESS_PREFIX = "harness_"
 
-#: The seeds run on the host to find the worst ones, the first seeds emulated whatever their
-#: nodes, and the worst seeds (most tail-search nodes) of each update emulated besides.
-HOST_SEEDS, FIRST_SEEDS, WORST_SEEDS = 1000, 20, 5
+#: The seeds run on the host to find the worst ones, and the worst seeds (most tail-search
+#: nodes) of each update emulated first; then the others in seed order, until the
+#: instructions emulated reach the budget (some 10 s of emulation).
+HOST_SEEDS, WORST_SEEDS, EMULATION_BUDGET = 1000, 5, 3e8
 
 #: The seed sequence of the draws (numpy's ``default_rng([SEED_ROOT, seed])``).
 SEED_ROOT = 32
 
-_STACK_TOP, _STACK_SIZE = 0x2002_0000, 0x1_0000  # SRAM of the emulated part
+_STACK_TOP, _STACK_SIZE = 0x2002_0000, 0x4000  # SRAM of the emulated part
 _RETURN = 0x0000_1000  # where a call returns to: the emulation stops there
 _PAINT = 0xA5
 
@@ -547,16 +548,18 @@ def measure_target(
     delay: int = 0,
     interim_step: int | None = None,
     host_seeds: int = HOST_SEEDS,
-    first_seeds: int = FIRST_SEEDS,
     worst_seeds: int = WORST_SEEDS,
+    budget: float | None = EMULATION_BUDGET,
     limit: int | None | str = "deadline",
     work: Path,
 ) -> dict:
     """The target figures of the export in ``folder``: each step's worst instructions over the
-    emulated seeds (the first ``first_seeds`` and each update's ``worst_seeds`` of most nodes
-    among ``host_seeds`` run natively), its time at ``clock`` and whether it meets its
-    deadline, the stack, RAM and ROM. ``limit="deadline"`` stops a step at 10 times its
-    deadline's cycles (its figure is then a lower bound, ``complete`` false); None never."""
+    runs emulated, its time at ``clock`` and whether it meets its deadline, the stack, RAM and
+    ROM. Of ``host_seeds`` runs on this machine, emulated are first each update's
+    ``worst_seeds`` of most tail-search nodes, then the rest in seed order until ``budget``
+    instructions have been emulated (None: all). ``limit="deadline"`` stops a step at 10
+    times its deadline's cycles and the emulation with it (the step's figure is then a lower
+    bound, ``complete`` false); None never stops a step."""
     require_target_tools()
     spec = TARGETS[target]
     if not (math.isfinite(clock) and clock > 0):
@@ -569,11 +572,11 @@ def measure_target(
         raise AssertionError("the host's and the target's onoff_real differ")
     runs = closed_loop_runs(host, model, measurement_times, range(host_seeds))
     updates = [int(t) for t in update_times]
-    chosen = list(range(min(first_seeds, host_seeds)))
+    first: list[int] = []
     for Tu in updates:
         ranked = sorted(runs, key=lambda r: (-r.steps[Tu].nodes, r.seed))
-        chosen += [r.seed for r in ranked[:worst_seeds]]
-    chosen = sorted(set(chosen))
+        first += [r.seed for r in ranked[:worst_seeds] if r.seed not in first]
+    order = first + [r.seed for r in runs if r.seed not in first]
 
     def deadline(k: int) -> float:
         return (1 + delay) * model.Ts if k in updates else model.Ts
@@ -583,10 +586,14 @@ def measure_target(
     else:
         step_limit = {k: limit for k in range(model.N)}
     worst: dict[int, dict] = {}
-    init_worst = None
-    for seed in chosen:
+    init_worst, emulated, spent, stopped, counts = None, 0, 0, False, {}
+    for seed in order:
+        if budget is not None and spent >= budget or stopped:
+            break
         run = runs[seed]
         init, steps = emulate(emulator, run, step_limit)
+        emulated += 1
+        spent += init.instructions + sum(r.instructions for r in steps)
         if init_worst is None or init.instructions > init_worst["instructions"]:
             init_worst = {"instructions": init.instructions, "stack_bytes": init.stack}
         for k, r in enumerate(steps):
@@ -594,9 +601,9 @@ def measure_target(
             if w is None or r.instructions > w["instructions"]:
                 worst[k] = {"instructions": r.instructions, "library": r.library, "seed": seed,
                             "nodes": r.nodes, "complete": r.complete}  # fmt: skip
-            w = worst[k]
-            w["stack_bytes"] = max(w.get("stack_bytes", 0), r.stack)
-            w["max_nodes"] = max(w.get("max_nodes", 0), run.steps[k].nodes)
+            worst[k]["stack_bytes"] = max(worst[k].get("stack_bytes", 0), r.stack)
+            counts.setdefault(k, []).append(r.instructions)
+            stopped = stopped or not r.complete
 
     def timing(k: int, w: dict) -> dict:
         n = w["instructions"]
@@ -604,6 +611,7 @@ def measure_target(
         return {
             "step": k,
             "instructions": n,
+            "median_instructions": float(np.median(counts[k])),
             "soft_float_share": (w["library"] / n) if n else 0.0,
             "us_low": 1e6 * n * CPI_LOW / clock,
             "wcet_us": 1e6 * bound,
@@ -612,6 +620,7 @@ def measure_target(
             "complete": w["complete"],
             "seed": w["seed"],
             "nodes": w["nodes"],
+            "host_max_nodes": max(r.steps[k].nodes for r in runs),
             "stack_bytes": w["stack_bytes"],
         }
 
@@ -634,7 +643,9 @@ def measure_target(
         "rom_library_bytes": rom["library_bytes"],
         "stack_bytes": stack,
         "host_seeds": host_seeds,
-        "emulated_seeds": chosen,
+        "emulated_runs": emulated,
+        "worst_node_seeds": first,
+        "complete": not stopped,
         "updates": rows,
         "interim_step": interim_step,
         "plain": worst_plain,
