@@ -123,12 +123,16 @@ def print_table(rows: list[dict]) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("rows", nargs="*", default=list(ROWS), choices=list(ROWS))
+    ap.add_argument("rows", nargs="*", metavar="ROW", help=f"of {', '.join(ROWS)} (default all)")
     ap.add_argument("--seeds", type=int, default=1000, help="closed-loop runs on the host (the DC motor's: 10,000)")
     ap.add_argument("--budget", type=float, default=1e9, help="instructions to emulate a row at most (default 1e9)")
     ap.add_argument("--clock", type=float, default=80e6)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    unknown = [r for r in args.rows if r not in ROWS]
+    if unknown:
+        ap.error(f"no row {', '.join(unknown)}: the rows are {', '.join(ROWS)}")
+    args.rows = args.rows or list(ROWS)
     require_target_tools()
     with tempfile.TemporaryDirectory() as tmp:
         rows = [measure_row(name, Path(tmp), args.seeds, args.budget, args.clock) for name in args.rows]

@@ -34,7 +34,6 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import math
-import os
 import struct
 import subprocess
 import sys
@@ -157,9 +156,7 @@ def build_image(folder: Path, ident: str, out: Path, target: Target) -> Path:
     for symbol in ("harness_step", "harness_sizeof_controller", "harness_sizeof_real"):
         command.append(f"-Wl,-u,{symbol}")
     command += ["-o", str(out), *_harness_sources(folder, ident)]
-    env = {**os.environ}
-    env.setdefault("ZIG_GLOBAL_CACHE_DIR", str(Path.home() / ".cache" / "zig"))
-    proc = subprocess.run(command, capture_output=True, text=True, env=env)
+    proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
         raise UserError(f"cross-compiling the export for {target.name} failed:\n{(proc.stdout + proc.stderr)[-3000:]}")
     return out
@@ -425,6 +422,11 @@ class TargetController:
         )  # fmt: skip
         if status != 0:
             raise UserError(f"unicorn refused the block counter's hook (error {status})")
+
+    @property
+    def engine(self):
+        """The unicorn engine (a check may hook it)."""
+        return self._uc
 
     @property
     def limit(self) -> int | None:

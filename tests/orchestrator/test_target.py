@@ -1,0 +1,163 @@
+"""The export on a Cortex-M4F (issue 32): the image zig cross-compiles decides as the Python
+controller does when unicorn runs it, its instructions counted by the C block counter are
+those unicorn executes one by one, and ``export-controller --target`` reports and refuses."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from onoff_cosim.controller.noise import draw_noise
+from onoff_cosim.controller.online import OnlineController
+from onoff_cosim.orchestrator.cli.main import main
+from onoff_cosim.orchestrator.config.plans import scenario_plan
+from onoff_cosim.orchestrator.config.scenario import load_scenario
+from onoff_cosim.orchestrator.errors import UserError
+from onoff_cosim.orchestrator.export import target as T
+from onoff_cosim.orchestrator.export.controller import ControllerPlan
+from onoff_cosim.orchestrator.export.package import export_controller
+from onoff_cosim.orchestrator.sim.loop import run_closed_loop
+from onoff_cosim.orchestrator.sim.observers import RunObserver
+from onoff_cosim.orchestrator.sim.plant import DiscretePlant
+
+HAVE_TOOLS = all(importlib.util.find_spec(m) is not None for m in ("ziglang", "unicorn"))
+needs_tools = pytest.mark.skipif(not HAVE_TOOLS, reason="needs the [target] extra (ziglang, unicorn)")
+
+
+@pytest.fixture(scope="module")
+def smsu(tmp_path_factory):
+    """paper-smsu exported (C only), its target image, host library and block counter built."""
+    if not HAVE_TOOLS:
+        pytest.skip("needs the [target] extra (ziglang, unicorn)")
+    tmp = tmp_path_factory.mktemp("target")
+    scenario = load_scenario("paper-smsu")
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=False, progress=False)
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    out = export_controller(tmp / "export", scenario.name, plan, about={"scenario": scenario.name}, fmus=False)
+    folder = Path(out["out"])
+    elf = T.build_image(folder, out["name"], tmp / "image.elf", T.TARGETS["cortex-m4f"])
+    host = T.HostController(T.build_host_library(folder, out["name"], tmp / "host.so"), scenario.model.n_outputs)
+    target = T.TargetController(T.Image.read(elf), T.build_counter(tmp / "count.so"))
+    return scenario, p, host, target
+
+
+def test_thumb_instruction_lengths():
+    """16- and 32-bit Thumb-2 encodings (Arm ARM A5.1): movs r0, #1 (0x2001), bl (0xf000 0xf800),
+    vadd.f32 s0, s0, s1 (0xee30 0x0a20), bx lr (0x4770)."""
+    code = bytes.fromhex("0120" + "00f000f8" + "30ee200a" + "7047")
+    assert T.thumb_instructions(code) == 4
+    assert T.thumb_instructions(code[:2]) == 1
+
+
+@pytest.mark.target
+@needs_tools
+@pytest.mark.parametrize("seed", range(3))
+def test_the_emulated_image_decides_as_the_python_controller(smsu, seed):
+    """A closed-loop run's measurements given to the emulated Cortex-M4F image: its bits are
+    OnlineController's on the same draws (an independent implementation), and the host's."""
+    scenario, p, host, target = smsu
+    model = scenario.model
+    (run,) = T.closed_loop_runs(host, model, p.measurement_times, [seed])
+    init, steps = T.emulate(target, run)
+    python = OnlineController(model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    draws = draw_noise(model, np.random.default_rng([T.SEED_ROOT, seed]))
+    reference = run_closed_loop(DiscretePlant(model), python, draws, RunObserver())
+    assert [s.bit for s in steps] == [s.bit for s in reference.steps]
+    assert [s.bit for s in steps] == [s.bit for s in run.steps]
+    assert [k for k, s in enumerate(steps) if s.updated] == list(p.updates.times)
+    assert init.status == 0 and all(s.status == 0 and s.complete for s in steps)
+    assert all(s.instructions > 0 and 0 < s.library < s.instructions for s in steps)
+    assert 0 < max(s.stack for s in steps) < 4096
+
+
+@pytest.mark.target
+@needs_tools
+def test_the_block_counter_counts_the_instructions_unicorn_executes(smsu):
+    """The C block counter's total over a run equals the instructions of every block unicorn
+    ran, decoded by capstone (another decoder) and summed in Python outside the harness; and
+    unicorn's per-instruction hook sees as many, less those of IT blocks whose condition failed
+    (on the M4 they still take their cycle; the hook does not report them), at most 4 an IT."""
+    capstone = pytest.importorskip("capstone")
+    from unicorn import UC_HOOK_BLOCK, UC_HOOK_CODE
+
+    scenario, p, host, target = smsu
+    (run,) = T.closed_loop_runs(host, scenario.model, p.measurement_times, [0])
+    harness = [(f.value, f.value + f.size) for f in target.image.functions() if f.name.startswith("harness_")]
+    ours = lambda address: not any(lo <= address < hi for lo, hi in harness)  # noqa: E731
+    blocks, executed, its = {}, [0], [0]
+    engine = target.engine
+
+    def block(uc, address, size, _):
+        blocks[address, size] = blocks.get((address, size), 0) + 1
+
+    def each(uc, address, size, _):
+        if ours(address):
+            executed[0] += 1
+            word = int.from_bytes(uc.mem_read(address, 2), "little")
+            its[0] += size == 2 and word >> 8 == 0xBF and word & 0xF != 0  # IT (not a hint: mask 0)
+
+    hooks = [engine.hook_add(UC_HOOK_BLOCK, block), engine.hook_add(UC_HOOK_CODE, each)]
+    engine.ctl_flush_tb()  # blocks translated before the hooks were added would not call them
+    try:
+        init, steps = T.emulate(target, run)
+    finally:
+        for h in hooks:
+            engine.hook_del(h)
+    counted = init.instructions + sum(s.instructions for s in steps)
+    md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
+    decoded = sum(
+        hits * len(list(md.disasm(bytes(engine.mem_read(a, size)), a))) for (a, size), hits in blocks.items() if ours(a)
+    )
+    assert counted == decoded
+    assert executed[0] <= counted <= executed[0] + 4 * its[0]
+    assert its[0] > 0  # compiler-rt's soft float has IT blocks: the bound is not trivially met
+
+
+@pytest.mark.target
+@needs_tools
+def test_the_target_ram_is_the_m4_sizeof(smsu):
+    """sizeof(onoff_controller) on the target's ABI: 456 B for paper-smsu (issue 32, measured
+    by another harness), where x86-64 gives 480 B."""
+    *_, target = smsu
+    assert target.ram_bytes == 456
+
+
+@pytest.mark.target
+@needs_tools
+def test_export_controller_target_refuses_an_overrun_and_keeps_it_when_allowed(tmp_path, capsys):
+    """paper-smsu's double update (some 8,500 instructions, 85 % soft float) cannot meet 100 us
+    at 2 cycles an instruction at 80 MHz: refused, exit 2, nothing written, the remedies named;
+    with --allow-overrun the figures are in the JSON and in export.json."""
+    out = tmp_path / "export"
+    args = ["export-controller", "paper-smsu", "--out", str(out), "--no-fmu", "--target", "cortex-m4f"]
+    assert main([*args, "--wcet-seeds", "5"]) == 2
+    err = capsys.readouterr().err
+    for way in ("--precision single", "--lut", "--max-tail", "[sensing] delay", "--allow-overrun"):
+        assert way in err
+    assert not out.exists()
+    assert main([*args, "--wcet-seeds", "5", "--allow-overrun", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    t = summary["target"]
+    assert set(t["wcet_us"]) == set(t["instructions"]) == {"16"}
+    assert t["wcet_us"]["16"] == pytest.approx(t["instructions"]["16"] * 2 / 80e6 * 1e6)
+    assert t["instructions"]["16"] > 5000 and not t["fits"] and t["overruns"] == [16]
+    assert t["ram_bytes"] == 456 and t["rom_bytes"] > t["rom_library_bytes"] > 0 and t["stack_bytes"] > 0
+    manifest = json.loads((out / "export.json").read_text())
+    assert manifest["complete"] and manifest["target"] == t
+    assert "export.json" not in manifest["generated"]
+
+
+def test_the_missing_extra_is_named(tmp_path, capsys, monkeypatch):
+    """Without ziglang or unicorn, --target names the extra to install (exit 2, nothing written)."""
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ziglang" else real(name, *a))
+    out = tmp_path / "export"
+    assert main(["export-controller", "paper-smsu", "--out", str(out), "--target", "cortex-m4f"]) == 2
+    assert "pip install 'onoff-cosim[target]'" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(UserError, match="ziglang"):
+        T.require_target_tools()
