@@ -566,100 +566,109 @@ def measure_target(
     spec = TARGETS[target]
     if not (math.isfinite(clock) and clock > 0):
         raise UserError(f"--clock {clock}: must be a positive frequency in Hz")
+    image, emulator, runs = _built(folder, ident, model, measurement_times, spec, host_seeds, work)
+    updates = [int(t) for t in update_times]
+    first: list[int] = []
+    for Tu in updates:
+        ranked = sorted(runs, key=lambda r: (-r.steps[Tu].nodes, r.seed))
+        first += [r.seed for r in ranked[:worst_seeds] if r.seed not in first]
+    deadlines = [(1 + delay) * model.Ts if k in updates else model.Ts for k in range(model.N)]
+    step_limit = {k: int(10 * d * clock) if limit == "deadline" else limit for k, d in enumerate(deadlines)}
+    worst = _Worst()
+    for seed in first + [r.seed for r in runs if r.seed not in first]:
+        if worst.stopped or (budget is not None and worst.spent >= budget):
+            break
+        worst.add(seed, *emulate(emulator, runs[seed], step_limit))
+    steps = [worst.timing(k, deadlines[k], clock, runs) for k in sorted(worst.steps)]
+    special = set(updates) | ({interim_step} if interim_step is not None else set())
+    report = {"name": spec.name, "description": spec.description, "clock_hz": clock, "delay": delay}
+    report |= {"host_seeds": host_seeds, "worst_node_seeds": first, "interim_step": interim_step}
+    return report | _figures(spec, emulator, image, worst, steps, special)
+
+
+def _figures(spec: Target, emulator: TargetController, image: Image, worst: _Worst, steps: list, special: set) -> dict:
+    """The fields of the report (``export.json``'s ``target``, ``--json``) after its identity."""
+    rows = [s for s in steps if s["step"] in special]
+    plain = [s for s in steps if s["step"] not in special]
+    rom = image.rom()
+    return {
+        "compiler": f"zig {zig_version()} cc " + " ".join([*spec.cc_flags(), *C_FLAGS]),
+        "cycles_per_instruction": [CPI_LOW, CPI_BOUND],
+        "ram_bytes": emulator.ram_bytes,
+        "rom_bytes": rom["rom_bytes"],
+        "rom_library_bytes": rom["library_bytes"],
+        "stack_bytes": max([s["stack_bytes"] for s in steps] + [worst.init["stack_bytes"]]),
+        "emulated_runs": worst.runs,
+        "complete": not worst.stopped,
+        "updates": rows,
+        "plain": max(plain, key=lambda s: s["instructions"], default=None),
+        "plain_range": [min(s["instructions"] for s in plain), max(s["instructions"] for s in plain)]
+        if plain
+        else None,
+        "init": worst.init,
+        "wcet_us": {str(s["step"]): s["wcet_us"] for s in rows},
+        "instructions": {str(s["step"]): s["instructions"] for s in rows},
+        "fits": all(s["fits"] for s in steps),
+        "overruns": [s["step"] for s in steps if not s["fits"]],
+    }
+
+
+def _built(folder: Path, ident: str, model: DesignModel, measurement_times, spec: Target, seeds: int, work: Path):
+    """The export's target image and its emulator, and its runs of ``seeds`` on this machine."""
     elf = build_image(folder, ident, work / f"{ident}.elf", spec)
     host = HostController(build_host_library(folder, ident, work / f"lib{ident}_host.so"), model.n_outputs)
     image = Image.read(elf)
     emulator = TargetController(image, build_counter(work / "libonoff_count.so"))
     if emulator.real_size != host.real_size:
         raise AssertionError("the host's and the target's onoff_real differ")
-    runs = closed_loop_runs(host, model, measurement_times, range(host_seeds))
-    updates = [int(t) for t in update_times]
-    first: list[int] = []
-    for Tu in updates:
-        ranked = sorted(runs, key=lambda r: (-r.steps[Tu].nodes, r.seed))
-        first += [r.seed for r in ranked[:worst_seeds] if r.seed not in first]
-    order = first + [r.seed for r in runs if r.seed not in first]
+    return image, emulator, closed_loop_runs(host, model, measurement_times, range(seeds))
 
-    def deadline(k: int) -> float:
-        return (1 + delay) * model.Ts if k in updates else model.Ts
 
-    if limit == "deadline":
-        step_limit = {k: int(10 * deadline(k) * clock) for k in range(model.N)}
-    else:
-        step_limit = {k: limit for k in range(model.N)}
-    worst: dict[int, dict] = {}
-    init_worst, emulated, spent, stopped, counts = None, 0, 0, False, {}
-    for seed in order:
-        if budget is not None and spent >= budget or stopped:
-            break
-        run = runs[seed]
-        init, steps = emulate(emulator, run, step_limit)
-        emulated += 1
-        spent += init.instructions + sum(r.instructions for r in steps)
-        if init_worst is None or init.instructions > init_worst["instructions"]:
-            init_worst = {"instructions": init.instructions, "stack_bytes": init.stack}
+class _Worst:
+    """The worst of each step over the emulated runs, and what the runs cost."""
+
+    def __init__(self):
+        self.steps: dict[int, dict] = {}
+        self.counts: dict[int, list[int]] = {}
+        self.init = {"instructions": 0, "stack_bytes": 0}
+        self.runs, self.spent, self.stopped = 0, 0, False
+
+    def add(self, seed: int, init: StepResult, steps: list[StepResult]) -> None:
+        self.runs += 1
+        self.spent += init.instructions + sum(r.instructions for r in steps)
+        if init.instructions > self.init["instructions"]:
+            self.init = {"instructions": init.instructions, "stack_bytes": init.stack}
         for k, r in enumerate(steps):
-            w = worst.get(k)
+            w = self.steps.get(k)
             if w is None or r.instructions > w["instructions"]:
-                worst[k] = {"instructions": r.instructions, "library": r.library, "seed": seed,
-                            "nodes": r.nodes, "complete": r.complete}  # fmt: skip
-            worst[k]["stack_bytes"] = max(worst[k].get("stack_bytes", 0), r.stack)
-            counts.setdefault(k, []).append(r.instructions)
-            stopped = stopped or not r.complete
+                stack = 0 if w is None else w["stack_bytes"]
+                w = self.steps[k] = {"instructions": r.instructions, "library": r.library, "seed": seed,
+                                     "nodes": r.nodes, "complete": r.complete, "stack_bytes": stack}  # fmt: skip
+            w["stack_bytes"] = max(w["stack_bytes"], r.stack)
+            self.counts.setdefault(k, []).append(r.instructions)
+            self.stopped = self.stopped or not r.complete
 
-    def timing(k: int, w: dict) -> dict:
+    def timing(self, k: int, deadline: float, clock: float, runs: list[Run]) -> dict:
+        """Step k's worst: instructions, their time at :data:`CPI_LOW` to :data:`CPI_BOUND`
+        cycles each, and whether the bound meets ``deadline``."""
+        w = self.steps[k]
         n = w["instructions"]
         bound = n * CPI_BOUND / clock
         return {
             "step": k,
             "instructions": n,
-            "median_instructions": float(np.median(counts[k])),
+            "median_instructions": float(np.median(self.counts[k])),
             "soft_float_share": (w["library"] / n) if n else 0.0,
             "us_low": 1e6 * n * CPI_LOW / clock,
             "wcet_us": 1e6 * bound,
-            "deadline_us": 1e6 * deadline(k),
-            "fits": bool(w["complete"] and bound <= deadline(k)),
+            "deadline_us": 1e6 * deadline,
+            "fits": bool(w["complete"] and bound <= deadline),
             "complete": w["complete"],
             "seed": w["seed"],
             "nodes": w["nodes"],
             "host_max_nodes": max(r.steps[k].nodes for r in runs),
             "stack_bytes": w["stack_bytes"],
         }
-
-    steps = [timing(k, worst[k]) for k in sorted(worst)]
-    special = set(updates) | ({interim_step} if interim_step is not None else set())
-    rows = [s for s in steps if s["step"] in special]
-    plain = [s for s in steps if s["step"] not in special]
-    worst_plain = max(plain, key=lambda s: s["instructions"], default=None)
-    rom = image.rom()
-    stack = max([s["stack_bytes"] for s in steps] + [init_worst["stack_bytes"] if init_worst else 0])
-    return {
-        "name": spec.name,
-        "description": spec.description,
-        "compiler": f"zig {zig_version()} cc " + " ".join([*spec.cc_flags(), *C_FLAGS]),
-        "clock_hz": clock,
-        "cycles_per_instruction": [CPI_LOW, CPI_BOUND],
-        "delay": delay,
-        "ram_bytes": emulator.ram_bytes,
-        "rom_bytes": rom["rom_bytes"],
-        "rom_library_bytes": rom["library_bytes"],
-        "stack_bytes": stack,
-        "host_seeds": host_seeds,
-        "emulated_runs": emulated,
-        "worst_node_seeds": first,
-        "complete": not stopped,
-        "updates": rows,
-        "interim_step": interim_step,
-        "plain": worst_plain,
-        "plain_range": [min(s["instructions"] for s in plain), max(s["instructions"] for s in plain)]
-        if plain
-        else None,
-        "init": init_worst,
-        "wcet_us": {str(s["step"]): s["wcet_us"] for s in rows},
-        "instructions": {str(s["step"]): s["instructions"] for s in rows},
-        "fits": all(s["fits"] for s in steps),
-        "overruns": [s["step"] for s in steps if not s["fits"]],
-    }
 
 
 def emulate(
@@ -701,7 +710,7 @@ def overrun_message(report: dict) -> str:
     over = [s for s in report["updates"] + ([report["plain"]] if report["plain"] else []) if not s["fits"]]
     parts = [
         f"step {s['step']}: {'at least ' if not s['complete'] else ''}{s['instructions']:,} instructions, "
-        f"{s['wcet_us']:.0f} us at {CPI_BOUND:g} cycles each > {s['deadline_us']:.0f} us"
+        f"{s['wcet_us']:,.0f} us at {CPI_BOUND:g} cycles each > {s['deadline_us']:,.0f} us"
         for s in over
     ]
     mhz = report["clock_hz"] / 1e6

@@ -126,6 +126,7 @@ def test_the_target_ram_is_the_m4_sizeof(smsu):
     assert target.ram_bytes == 456
 
 
+@pytest.mark.slow
 @pytest.mark.target
 @needs_tools
 def test_export_controller_target_refuses_an_overrun_and_keeps_it_when_allowed(tmp_path, capsys):
