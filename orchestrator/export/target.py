@@ -12,10 +12,11 @@ same seed took, its decisions checked bit for bit against the host's.
 
 What is measured, per call of the controller:
 
-- the instructions it executed (a block hook adds each translated block's instruction count,
-  decoded once per block: a Thumb-2 halfword beginning 0b11101, 0b11110 or 0b11111 starts a
-  32-bit instruction), those inside compiler-rt (the soft-float library) apart, the harness's
-  own few left out;
+- the instructions it executed: a block hook in C (``csrc/target/onoff_count.c``) adds each
+  executed block's instructions, decoded from its first halfword (a Thumb-2 halfword
+  beginning 0b11101, 0b11110 or 0b11111 starts a 32-bit instruction), so an instruction of an
+  IT block whose condition fails counts too (on the M4 it takes its cycle); those inside
+  compiler-rt (the soft-float library) apart, the harness's own few left out;
 - the stack it used: the stack is painted with a pattern before the call and scanned after,
   from the stack pointer at the controller's entry down to the deepest word written;
 
@@ -23,11 +24,13 @@ and, of the image: the RAM, ``sizeof(onoff_controller)`` in the target's ABI (a 
 the image), and the ROM, its code and constant data (``.text``, ``.rodata``, ``.data``,
 compiler-rt included) less the harness's.
 
-The time of a step is its instructions at :data:`CPI_BOUND` cycles each (the bound stated and
-checked against the deadline; the Cortex-M4 runs most instructions in one cycle, loads,
-branches and the FPU's divide take more) and, for the range, at :data:`CPI_LOW`, at the clock
-(``--clock``, 80 MHz unless given). An update must finish within its deadline, (1 + delay) Ts
-with ``[sensing] delay``; every other step within Ts."""
+unicorn is not cycle-accurate: the time of a step is its instructions at :data:`CPI_BOUND`
+cycles each (the bound stated and checked against the deadline; the Cortex-M4 runs most
+instructions in one cycle, loads, branches and the FPU's divide take more, flash wait states
+aside) and, for the range, at :data:`CPI_LOW`, at the clock (``--clock``, 80 MHz unless
+given). The worst case is the worst measured over the runs emulated, not a static bound.
+An update must finish within its deadline, (1 + delay) Ts with ``[sensing] delay``; every
+other step within Ts."""
 
 from __future__ import annotations
 
@@ -192,6 +195,7 @@ class Image:
     segments: list[tuple[int, bytes, int]] = field(default_factory=list)  # (address, file bytes, memory size)
     sections: dict[str, tuple[int, int, int]] = field(default_factory=dict)  # name -> (address, size, flags)
     symbols: dict[str, Symbol] = field(default_factory=dict)
+    all_symbols: list[Symbol] = field(default_factory=list)  # static names may repeat
 
     @classmethod
     def read(cls, path: Path) -> Image:
@@ -228,15 +232,15 @@ class Image:
                 if kind is None or not st_name or shndx == 0 or shndx >= len(names):
                     continue
                 name = string(h[6], st_name)
-                image.symbols.setdefault(
-                    name, Symbol(name, value & ~1 if kind == "func" else value, size, kind, names[shndx])
-                )
+                symbol = Symbol(name, value & ~1 if kind == "func" else value, size, kind, names[shndx])
+                image.symbols.setdefault(name, symbol)  # a static name two files share: the first
+                image.all_symbols.append(symbol)
         return image
 
     def functions(self) -> list[Symbol]:
         """The functions, one per address (compiler-rt's aliases share theirs), by address."""
         seen: dict[int, Symbol] = {}
-        for s in self.symbols.values():
+        for s in self.all_symbols:
             if s.kind == "func" and s.size:
                 keep = seen.get(s.value)
                 if keep is None or _rank(s.name) < _rank(keep.name):
@@ -247,9 +251,7 @@ class Image:
         """Code and constant data that link (``.text``, ``.rodata``, ``.data``, unwind tables),
         the harness's symbols left out, with the share of compiler-rt."""
         flash = sum(size for name, (_a, size, flags) in self.sections.items() if flags & 2 and _in_flash(name))
-        harness = sum(
-            s.size for s in self.symbols.values() if s.name.startswith(HARNESS_PREFIX) and s.section != ".bss"
-        )
+        harness = sum(s.size for s in self.all_symbols if s.name.startswith(HARNESS_PREFIX) and s.section != ".bss")
         library = sum(s.size for s in self.functions() if is_library(s.name))
         return {"rom_bytes": flash - harness, "library_bytes": library}
 
@@ -641,10 +643,12 @@ class _Worst:
         for k, r in enumerate(steps):
             w = self.steps.get(k)
             if w is None or r.instructions > w["instructions"]:
-                stack = 0 if w is None else w["stack_bytes"]
+                kept = {"stack_bytes": 0, "budget_hit": 0} if w is None else w
                 w = self.steps[k] = {"instructions": r.instructions, "library": r.library, "seed": seed,
-                                     "nodes": r.nodes, "complete": r.complete, "stack_bytes": stack}  # fmt: skip
+                                     "nodes": r.nodes, "complete": r.complete, "stack_bytes": kept["stack_bytes"],
+                                     "budget_hit": kept["budget_hit"]}  # fmt: skip
             w["stack_bytes"] = max(w["stack_bytes"], r.stack)
+            w["budget_hit"] += r.budget_hit
             self.counts.setdefault(k, []).append(r.instructions)
             self.stopped = self.stopped or not r.complete
 
@@ -668,6 +672,7 @@ class _Worst:
             "nodes": w["nodes"],
             "host_max_nodes": max(r.steps[k].nodes for r in runs),
             "stack_bytes": w["stack_bytes"],
+            "budget_hits": w["budget_hit"],  # runs whose update stopped at its node budget (ONOFF_NODE_BUDGET)
         }
 
 
