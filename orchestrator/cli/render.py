@@ -262,7 +262,7 @@ def print_target(t: dict) -> None:
         )
     if t.get("plain_range"):
         lo, hi = t["plain_range"]
-        print(f"    a step without update: {lo:,}-{hi:,} instructions")
+        print(f"    the other steps, the worst of each: {lo:,}-{hi:,} instructions")
     print(f"    stack {t['stack_bytes']} B (deepest call), RAM {t['ram_bytes']} B (sizeof(onoff_controller) there)")
     print(f"    ROM {t['rom_bytes']} B (code and constants that link, {t['rom_library_bytes']} B of it compiler-rt)")
     if not t["fits"]:
