@@ -109,7 +109,8 @@ MEANING: dict[str, dict[str, str]] = {
     "plant.map": {
         "command": "the FMU input that takes the binary command (Boolean, or a number with command_levels)",
         "command_levels": "the values written to a non-Boolean command for OFF and ON (two numbers or Booleans)",
-        "disturbance": "the FMU input that takes the disturbance voltage w",
+        "disturbance": "the FMU input that takes the disturbance w (in the command's unit); \"command\": w rides "
+        "on the command (the command input is written level + w)",
         "measured": "the FMU outputs measured by the sensor (C x), in the order of C's rows",
         "state": "the FMU outputs or locals that are the state x, in the order of A",
         "initial_state": "the FMU parameters that set the initial state x(0), in the order of A",

@@ -38,7 +38,12 @@ from ..config.scenario import PlantSpec
 from ..notes import note, warn
 from .plant import Counters, Period, PlantError
 
-__all__ = ["FMUPlant", "MappedFMU", "check_design_model", "map_fmu", "resolve_fmu"]
+__all__ = ["ON_COMMAND", "FMUPlant", "MappedFMU", "check_design_model", "map_fmu", "resolve_fmu"]
+
+#: ``[plant.map] disturbance = "command"``: the disturbance draws ride on the command's level
+#: (the value written to the command input is the level plus w), for a plant whose only input
+#: is the command.
+ON_COMMAND = "command"
 
 
 def resolve_fmu(spec: PlantSpec) -> Path:
@@ -96,6 +101,12 @@ class MappedFMU:
     def name(self) -> str:
         return self.info.path.name
 
+    @property
+    def disturbance_on_command(self) -> bool:
+        """Whether w rides on the command (``[plant.map] disturbance = "command"``): the command
+        input is written ``level + w``, so w enters as the command does (Bw = B)."""
+        return self.spec.map.disturbance == ON_COMMAND
+
     def units(self) -> dict:
         """The state outputs' units, as the FMU declares them."""
         return {s: self.info.variables[s].unit for s in self.spec.map.state if s in self.info.variables}
@@ -133,7 +144,7 @@ def map_fmu(
         check_unpacked_size(info, spec.max_unpacked_bytes)
     except FMUError as exc:
         raise PlantError(str(exc)) from None
-    _check(spec, info, notes=notes)
+    _check(spec, info, levels, notes=notes)
     for message in _dropped_noise(spec, model) if model is not None and noise else ():
         if notes:
             warn(message)
@@ -167,7 +178,7 @@ def _roles(spec: PlantSpec) -> list[VariableRole]:
     inputs = ("input",)
     outputs = ("output", "local")
     roles = [VariableRole("[plant.map] command", m.command, inputs)] if m.command else []
-    if m.disturbance:
+    if m.disturbance and m.disturbance != ON_COMMAND:
         roles.append(VariableRole("[plant.map] disturbance", m.disturbance, inputs, ("real",)))
     roles += [VariableRole("[plant.map] measured", name, outputs, ("real",)) for name in m.measured]
     roles += [VariableRole("[plant.map] state", name, outputs, ("real",)) for name in m.state]
@@ -239,7 +250,7 @@ def _dropped_noise(spec: PlantSpec, model: DesignModel) -> list[str]:
     return notes
 
 
-def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
+def _check(spec: PlantSpec, info: FMUInfo, levels: tuple, *, notes: bool = True) -> None:
     """Every problem with the map and FMPy's validation in one error; with ``[plant]
     validation = "warn"``, validation problems are printed instead and the run goes on."""
     problems = _unmapped(spec, info) + check_variables(info, _roles(spec), validate=False, interface=spec.interface)
@@ -249,12 +260,7 @@ def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
             problem = var.value_problem(value) if var is not None else None
             if problem:
                 problems.append(f"{table} {name} = {value!r}: {name!r} {problem}")
-    if spec.map.disturbance and spec.map.disturbance == spec.map.command:
-        problems.append(
-            f"[plant.map] disturbance = {spec.map.disturbance!r} is also the command: the disturbance write would "
-            "overwrite the command; map the input the disturbance enters by, or none "
-            '([plant] disturbance = "none")'
-        )
+    problems += _mapped_twice(spec, info, levels)
     for role, name in (("command", spec.map.command), ("disturbance", spec.map.disturbance)):
         if name and name in spec.inputs:
             problems.append(f"[plant.inputs] {name}: it is the [plant.map] {role}, which the run writes; hold another")
@@ -267,6 +273,34 @@ def _check(spec: PlantSpec, info: FMUInfo, *, notes: bool = True) -> None:
         problems += [f"validation: {p}{hint}" for p in found]
     if problems:
         raise PlantError(f"{info.path}: the FMU does not fit the scenario's [plant] table:\n- " + "\n- ".join(problems))
+
+
+def _mapped_twice(spec: PlantSpec, info: FMUInfo, levels: tuple) -> list[str]:
+    """The command and the disturbance are two writes a fine step: one FMU variable mapped as
+    both would have the disturbance overwrite the command. ``disturbance = "command"`` is the
+    way to have the draws ride on the command, for a Real command written at the [input] levels."""
+    m = spec.map
+    if m.disturbance == ON_COMMAND:
+        var = info.variables.get(m.command) if m.command else None
+        if var is not None and var.kind != "real":
+            return [
+                f'[plant.map] disturbance = "command": the command input {m.command!r} is {var.type}; the draws '
+                "ride on the command's level (level + w), which needs a Real input"
+            ]
+        if m.command_levels is not None and tuple(map(float, m.command_levels)) != tuple(map(float, levels)):
+            return [
+                f'[plant.map] disturbance = "command" writes the [input] level plus w to {m.command!r}, but '
+                f"[plant.map] command_levels = {list(m.command_levels)} are not the [input] levels {list(levels)}; "
+                "drop command_levels (the [input] levels are written) or map a disturbance input"
+            ]
+        return []
+    if m.disturbance and m.disturbance == m.command:
+        return [
+            f"[plant.map] command and [plant.map] disturbance both map {m.command!r}: the disturbance write would "
+            'overwrite the command. To have the draws ride on the command\'s level, say disturbance = "command"; '
+            'else map the input the disturbance enters by, or none ([plant] disturbance = "none")'
+        ]
+    return []
 
 
 def _command_levels(spec: PlantSpec, info: FMUInfo, design_levels: tuple) -> tuple:
@@ -404,7 +438,7 @@ class FMUPlant:
         initial equations read its inputs starts where it will be driven from."""
         pm, mapped = self.spec.map, self.mapped
         out = {pm.command: mapped.command_levels[0]}
-        if pm.disturbance:
+        if pm.disturbance and not mapped.disturbance_on_command:
             out[pm.disturbance] = mapped.w_offset
         return out
 
@@ -426,19 +460,23 @@ class FMUPlant:
 
     def hold(self, k: int, bit: int, w, *, trace: bool = False) -> Period | None:
         """The command set once, then ``DoStep`` per fine step (a true step, no interpolation);
-        a disturbance held over the period is written once, one that varies every fine step."""
+        a disturbance held over the period is written once, one that varies every fine step.
+        With ``[plant.map] disturbance = "command"`` the command input takes level + w instead."""
         mapped, pm = self.mapped, self.spec.map
         n, h = mapped.substeps, mapped.h
-        self._write_command(int(bit), k=k, time=k * mapped.Ts)
         constant = isinstance(w, float | int) or np.ndim(w) == 0
         w = [float(w)] * n if constant else np.asarray(w, dtype=float)
         rows: list[tuple] = []
-        fmu, beat, disturbance = self.fmu, self.heartbeat, pm.disturbance
+        fmu, beat, disturbance, offset = self.fmu, self.heartbeat, pm.disturbance, mapped.w_offset
+        if mapped.disturbance_on_command:
+            disturbance, offset = pm.command, mapped.command_levels[int(bit)]
+        else:
+            self._write_command(int(bit), k=k, time=k * mapped.Ts)
         try:
             for j in range(n):
                 t = (k * n + j) * h
                 if disturbance and (j == 0 or not constant):
-                    fmu.set(disturbance, w[j] + mapped.w_offset, k=k, time=t)
+                    fmu.set(disturbance, w[j] + offset, k=k, time=t)
                 fmu.do_step(t, h, k=k)
                 if beat is not None:
                     beat()

@@ -228,4 +228,4 @@ def test_a_wrong_bw_is_refused_by_the_probe(tmp_path, capsys):
 def test_the_command_mapped_as_the_disturbance_is_refused(tmp_path, capsys):
     body = f'[plant]\nfmu = "{FAULTY}"\n[plant.map]\ndisturbance = "u"\n'
     code, _, err = _run(capsys, "run", _scenario(tmp_path, body, "twice"), "--rrd", str(tmp_path / "t.rrd"))
-    assert code == 2 and "[plant.map] disturbance = 'u' is also the command" in err, err
+    assert code == 2 and "[plant.map] command and [plant.map] disturbance both map 'u'" in err, err
