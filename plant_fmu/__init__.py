@@ -93,7 +93,7 @@ __all__ = [
 
 
 def builtin_fmu(name: str = DEFAULT_MODEL, *, fmi_version: int = 2):
-    """Path of the built-in FMU *name* (FMI 2.0 or 3.0), built into the cache on first use."""
+    """Path of the built-in FMU *name* (FMI 1.0, 2.0 or 3.0 where its folder describes it), built on first use."""
     return ensure_built(builtin_source_dir(name), fmi_version=fmi_version)
 
 

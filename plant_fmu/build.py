@@ -103,10 +103,11 @@ def cache_dir() -> Path:
 
 
 def _model_description(source_dir: Path, fmi_version: int) -> Path:
-    """The model description of a model folder for FMI 2.0 (top level) or 3.0 (``fmi3/``)."""
-    if fmi_version not in (2, 3):
-        raise FMUBuildError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
-    md = (source_dir if fmi_version == 2 else source_dir / "fmi3") / "modelDescription.xml"
+    """The model description of a model folder for FMI 2.0 (top level), 3.0 (``fmi3/``) or 1.0
+    (``fmi1/``: co-simulation where it has ``<Implementation>``, else model exchange)."""
+    if fmi_version not in (1, 2, 3):
+        raise FMUBuildError(f"fmi_version must be 1, 2 or 3, got {fmi_version!r}")
+    md = (source_dir if fmi_version == 2 else source_dir / f"fmi{fmi_version}") / "modelDescription.xml"
     if not md.is_file():
         missing = md.relative_to(source_dir)
         raise FMUBuildError(f"{source_dir}: no FMI {fmi_version}.0 description ({missing} missing)")
@@ -189,7 +190,8 @@ def _layout_source_fmu(source_dir: Path, unzipdir: Path, fmi_version: int) -> No
         (unzipdir / "modelDescription.xml").write_bytes(_fmi2_description(source_dir))
     else:
         shutil.copy2(_model_description(source_dir, fmi_version), unzipdir / "modelDescription.xml")
-    (sources / "buildDescription.xml").write_text(build_description(source_dir, fmi_version), encoding="utf-8")
+    if fmi_version > 1:  # FMI 1.0 has no way to list an FMU's sources
+        (sources / "buildDescription.xml").write_text(build_description(source_dir, fmi_version), encoding="utf-8")
     for path in _source_files(source_dir):
         shutil.copy2(path, sources / path.name)
     if (source_dir / "readme.md").is_file():
@@ -197,24 +199,50 @@ def _layout_source_fmu(source_dir: Path, unzipdir: Path, fmi_version: int) -> No
         shutil.copy2(source_dir / "readme.md", unzipdir / "documentation" / "readme.md")
 
 
-def _compile(source_dir: Path, unzipdir: Path, build_dir: Path) -> None:
-    """Configure and build with FMPy's CMake project; the binaries are installed into *unzipdir*."""
+def _fmi1_cmake_settings(source_dir: Path, unzipdir: Path, build_dir: Path, options: dict) -> None:
+    """FMPy's CMake cache for an FMI 1.0 model folder, written here: FMPy's own
+    (``create_cmake_settings``) reads the sources from a build description FMI 1.0 does not
+    have, and installs into FMI 3.0's platform folder, not FMI 1.0's ``binaries/linux64``."""
     import fmpy
+
+    sources = unzipdir / "sources"
+    files = ";".join((sources / name).as_posix() for name in _source_file_names(source_dir, 1))
+    lines = [
+        "CMAKE_BUILD_TYPE:STRING=Release",
+        f"FMI_MODEL_IDENTIFIER:STRING={model_identifier(source_dir)}",
+        f"FMI_INCLUDE_DIRS:STRING={sources.as_posix()}",
+        f"FMI_SOURCES:STRING={files}",
+        "FMI_DEFINITIONS:STRING=",
+        f"FMI_TARGET_DIR:STRING={(unzipdir / 'binaries' / fmpy.platform).as_posix()}",
+        "FMI_ALL_WARNINGS:BOOL=OFF",
+        *(f"{name}={value}" for name, value in options.items()),
+    ]
+    (build_dir / "CMakeCache.txt").write_text("\n".join(lines) + "\n")
+
+
+def _compile(source_dir: Path, unzipdir: Path, build_dir: Path, fmi_version: int = 2) -> None:
+    """Configure and build with FMPy's CMake project; the binaries are installed into *unzipdir*."""
     from fmpy.build import create_cmake_settings
 
-    cmake, compiler = _check_toolchain()
-    try:
-        create_cmake_settings(
-            unzipdir,
-            build_dir,
-            configuration="Release",
-            cmake_options={
-                "CMAKE_C_COMPILER:FILEPATH": compiler,
-                "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2",
-            },
-        )
-    except Exception as exc:  # FMPy raises plain exceptions for descriptions it cannot read
-        raise FMUBuildError(f"{source_dir}: FMPy cannot read the model's build settings ({exc})") from None
+    _, compiler = _check_toolchain()
+    options = {"CMAKE_C_COMPILER:FILEPATH": compiler, "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2"}
+    if fmi_version == 1:
+        _fmi1_cmake_settings(source_dir, unzipdir, build_dir, options)
+    else:
+        try:
+            create_cmake_settings(unzipdir, build_dir, configuration="Release", cmake_options=options)
+        except Exception as exc:  # FMPy raises plain exceptions for descriptions it cannot read
+            raise FMUBuildError(f"{source_dir}: FMPy cannot read the model's build settings ({exc})") from None
+    run_cmake(build_dir, source_dir.name)
+
+
+def run_cmake(build_dir: Path, what: str) -> None:
+    """Configure and build FMPy's CMake project (``fmpy/c-code``) from the cache in *build_dir*,
+    installing the binary where the cache says. A failure is an :class:`FMUBuildError` that
+    names the compiler's first error line, with the end of the output below it."""
+    import fmpy
+
+    cmake, _ = _check_toolchain()
     source = Path(fmpy.__file__).parent / "c-code"
     for command in (
         [cmake, "-S", str(source), "-B", str(build_dir)],
@@ -222,18 +250,33 @@ def _compile(source_dir: Path, unzipdir: Path, build_dir: Path) -> None:
     ):
         proc = subprocess.run(command, capture_output=True, text=True)
         if proc.returncode != 0:
+            output = proc.stdout + proc.stderr
+            first = _first_error(output)
             raise FMUBuildError(
-                f"building {source_dir.name} failed at `{' '.join(command[:2])} ...`:\n"
-                + (proc.stdout + proc.stderr)[-4000:]
+                f"building {what} failed at `{' '.join(command[:2])} ...`"
+                + (f": {first}" if first else "")
+                + "\n"
+                + output[-4000:]
             )
+
+
+def _first_error(output: str) -> str | None:
+    """The compiler's (or linker's, or CMake's) first error line in a build's output."""
+    import re
+
+    for line in output.splitlines():
+        if re.search(r"\berror\b", line, re.I) and not line.lstrip().startswith(("make", "gmake", "ninja")):
+            return line.strip()
+    return None
 
 
 def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_version: int = 2) -> Path:
     """Compile a model folder into a co-simulation FMU at *out* and validate it.
 
     The folder holds ``config.h``, ``model.c`` and ``modelDescription.xml`` (FMI 2.0),
-    and optionally ``fmi3/modelDescription.xml`` for ``fmi_version=3``; the shared FMI
-    glue of ``plant_fmu/csrc/common`` (``fmi2.c`` or ``fmi3.c``) is added and the build
+    and optionally ``fmi3/modelDescription.xml`` for ``fmi_version=3`` (``fmi1/`` for FMI 1.0,
+    whose one binary exports co-simulation and, where the model has it, model exchange); the shared FMI
+    glue of ``plant_fmu/csrc/common`` (``fmi1.c``, ``fmi2.c`` or ``fmi3.c``) is added and the build
     description is written from the folder. The sources are laid out as a source FMU
     and compiled with FMPy's build support (CMake settings from ``buildDescription.xml``),
     with ``-fvisibility=hidden`` so only the FMI functions are exported. The .fmu is
@@ -252,7 +295,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_vers
         unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
         _layout_source_fmu(source_dir, unzipdir, fmi_version)
         build_dir.mkdir()
-        _compile(source_dir, unzipdir, build_dir)
+        _compile(source_dir, unzipdir, build_dir, fmi_version)
         with atomic_path(out) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 for path in sorted(unzipdir.rglob("*")):

@@ -1,4 +1,4 @@
-"""Load, check and step any FMI 2.0 / 3.0 FMU through FMPy (model exchange: :mod:`.modelexchange`)."""
+"""Load, check and step any FMI 1.0 / 2.0 / 3.0 FMU through FMPy (model exchange: :mod:`.modelexchange`)."""
 
 from __future__ import annotations
 
@@ -204,6 +204,7 @@ def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
     if not zipfile.is_zipfile(path):
         raise FMUError(f"{path}: not an FMU (not a ZIP archive)")
     md, problems = _read_description(path, schema)
+    fmi1 = md.fmiVersion.startswith("1.")
     variables = {
         v.name: FMUVariable(
             name=v.name,
@@ -214,7 +215,7 @@ def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
             start=v.start,
             unit=v.unit or (v.declaredType.unit if v.declaredType is not None else None),
             description=v.description,
-            initial=getattr(v, "initial", None),
+            initial=_fmi1_initial(v) if fmi1 else getattr(v, "initial", None),
             dimensions=tuple(getattr(v, "dimensions", None) or ()),
             items=_item_values(v),
             min=_declared_bound(v, "min"),
@@ -243,6 +244,15 @@ def inspect_fmu(path: str | os.PathLike, *, schema: str = "error") -> FMUInfo:
         unpacked_bytes=_declared_size(path),
         _model_description=md,
     )
+
+
+def _fmi1_initial(variable) -> str:
+    """FMI 2.0's ``initial`` of an FMI 1.0 variable, which has none: FMI 1.0 lets the start
+    value of any variable that declares one be set before initialisation (``fmiSetReal``
+    before ``fmiInitialize``/``fmiInitializeSlave``), ``"exact"``; else ``"calculated"``. FMPy
+    has already mapped FMI 1.0's causality ``internal`` to ``local`` and variability
+    ``parameter`` to causality ``parameter``."""
+    return "exact" if variable.start is not None and variable.variability != "constant" else "calculated"
 
 
 def _declared_size(path: Path) -> int:
@@ -318,13 +328,14 @@ def check_variables(
 ) -> list[str]:
     """List every problem that stops *info* from serving the given roles.
 
-    Checks the FMI version (2.0 or 3.0), the interface (see :meth:`FMUInfo.interface`),
+    Checks the FMI version (1.0, 2.0 or 3.0), the interface (see :meth:`FMUInfo.interface`),
     that each named variable exists with an allowed causality and type, and
     (``validate``) FMPy's ``validate_fmu``. Returns an empty list when the FMU fits.
     """
     problems: list[str] = []
-    if not (info.fmi_version.startswith("2.") or info.fmi_version.startswith("3.")):
-        problems.append(f"FMI version {info.fmi_version} is not supported (need 2.0 or 3.0)")
+    if not info.fmi_version.startswith(("1.", "2.", "3.")):
+        problems.append(f"FMI version {info.fmi_version} is not supported (need 1.0, 2.0 or 3.0)")
+    fmi1 = info.fmi_version.startswith("1.")
     try:
         interface = info.interface(interface)
     except FMUError as exc:
@@ -336,16 +347,21 @@ def check_variables(
             problems.append(f"{role.role}: no variable named {role.name!r}{_candidates(info, role)}")
             continue
         if role.start_settable and not var.start_settable:
-            problems.append(
-                f"{role.role}: {role.name!r} has causality {var.causality!r}, needs 'parameter' (or a local "
-                f"or output variable whose start can be set: initial='exact' or 'approx'; it has initial="
-                f"{var.initial or 'unset'!r})"
-            )
+            if fmi1:
+                problems.append(
+                    f"{role.role}: {role.name!r} has {_fmi1_said(var)} and no start value, needs variability "
+                    "'parameter' (or a variable with a start value, which FMI 1.0 lets be set)"
+                )
+            else:
+                problems.append(
+                    f"{role.role}: {role.name!r} has causality {var.causality!r}, needs 'parameter' (or a local "
+                    f"or output variable whose start can be set: initial='exact' or 'approx'; it has initial="
+                    f"{var.initial or 'unset'!r})"
+                )
         elif not role.start_settable and var.causality not in role.causalities:
-            problems.append(
-                f"{role.role}: {role.name!r} has causality {var.causality!r}, "
-                f"needs {' or '.join(repr(c) for c in role.causalities)}"
-            )
+            needs = " or ".join(_fmi1_causality(c) if fmi1 else repr(c) for c in role.causalities)
+            has = _fmi1_said(var) if fmi1 else f"causality {var.causality!r}"
+            problems.append(f"{role.role}: {role.name!r} has {has}, needs {needs}")
         if var.kind not in role.kinds:
             problems.append(f"{role.role}: {role.name!r} has type {var.type}, needs {' or '.join(role.kinds)}")
         if var.dimensions:
@@ -358,6 +374,18 @@ def check_variables(
     if validate:
         problems.extend(f"validation: {p}" for p in validation_problems(info))
     return problems
+
+
+def _fmi1_causality(causality: str) -> str:
+    """An FMI 2.0 causality as FMI 1.0 says it (FMPy reads FMI 1.0 into FMI 2.0's terms)."""
+    return {"local": "causality 'internal'", "parameter": "variability 'parameter'"}.get(
+        causality, f"causality {causality!r}"
+    )
+
+
+def _fmi1_said(var: FMUVariable) -> str:
+    """How an FMI 1.0 model description declares *var* (its causality, or variability parameter)."""
+    return _fmi1_causality(var.causality)
 
 
 def binary_problems(info: FMUInfo, interface: str = "co-simulation") -> list[str]:
@@ -562,13 +590,8 @@ class FMUInstance:
         _INSTANCES[self.instance_name] = self
         try:
             self._fmi3 = self.info.fmi_version.startswith("3.")
-            self._fmu = self._fmpy_class()(
-                guid=self.info.instantiation_token,
-                unzipDirectory=self._unzipdir,
-                modelIdentifier=self.info.identifier(self.interface),
-                instanceName=self.instance_name,
-            )
-            self._instantiate()
+            self._fmi1 = self.info.fmi_version.startswith("1.")
+            self._load()
         except FMUError:
             self._cleanup_dir()
             raise
@@ -583,9 +606,21 @@ class FMUInstance:
 
     # -- life cycle -------------------------------------------------------------
 
+    def _load(self) -> None:
+        """Load the binary through FMPy's class for the FMI version and interface, and instantiate."""
+        self._fmu = self._fmpy_class()(
+            guid=self.info.instantiation_token,
+            unzipDirectory=self._unzipdir,
+            modelIdentifier=self.info.identifier(self.interface),
+            instanceName=self.instance_name,
+        )
+        self._instantiate()
+
     def _instantiate(self) -> None:
         if self._fmi3:
             self._fmu.instantiate(logMessage=self._log_fmi3)
+        elif self._fmi1:
+            self._instantiate_fmi1()
         else:
             from ctypes import byref
 
@@ -600,6 +635,31 @@ class FMUInstance:
             self._callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
             addLoggerProxy(byref(self._callbacks))
             self._fmu.instantiate(callbacks=self._callbacks)
+
+    def _instantiate_fmi1(self) -> None:
+        """FMI 1.0: the callbacks (passed by value) collect the log as FMI 2.0's do. FMPy 0.3's
+        FMI 1.0 co-simulation wrappers declare the status that ``fmiInitializeSlave``,
+        ``fmiDoStep`` and the other calls return as a string (``c_char_p``), which would read a
+        failing status as a pointer; they are declared ``c_int`` here, as FMI 1.0 defines them,
+        so that FMPy's own status check applies."""
+        from ctypes import byref, c_char_p, c_int
+
+        from fmpy import fmi1
+        from fmpy.logging import addLoggerProxy
+
+        texts = ("fmi1GetVersion", "fmi1GetTypesPlatform", "fmi1GetModelTypesPlatform")
+        for name, function in self._fmu._functions.items():
+            if function.restype is c_char_p and name not in texts:
+                function.restype = c_int
+        self._callbacks = fmi1.fmi1CallbackFunctions()
+        self._callbacks.logger = fmi1.fmi1CallbackLoggerTYPE(self._log_fmi2)
+        self._callbacks.allocateMemory = fmi1.fmi1CallbackAllocateMemoryTYPE(fmi1.calloc)
+        self._callbacks.freeMemory = fmi1.fmi1CallbackFreeMemoryTYPE(fmi1.free)
+        self._callbacks.stepFinished = None
+        addLoggerProxy(byref(self._callbacks))
+        self._fmu.instantiate(functions=self._callbacks)
+        if not self._fmu.component:
+            raise FMUError(f"{self.info.path}: the FMU refused to instantiate{self._log_tail()}")
 
     def _log_fmi2(self, env, instance_name, status, category, message) -> None:
         # FMPy's logger proxy keeps one Python logger per process (the last instantiated),
@@ -640,6 +700,12 @@ class FMUInstance:
             self.reset()
         fmu = self._fmu
         tol = self.tolerance
+        if self._fmi1:  # one call initialises (fmiInitializeSlave, fmiInitialize), after the start values
+            for name, value in (parameters or {}).items():
+                self.set(name, value)
+            self._initialize_fmi1(start_time, stop_time)
+            self._initialized = True
+            return
         if not self._fmi3:
             self._call("fmi2SetupExperiment", fmu.setupExperiment, tol, start_time, stop_time)
         for name, value in (parameters or {}).items():
@@ -654,13 +720,31 @@ class FMUInstance:
         self._call("ExitInitializationMode", fmu.exitInitializationMode)
         self._initialized = True
 
+    def _initialize_fmi1(self, start_time: float, stop_time: float | None) -> None:
+        """FMI 1.0's initialisation of this interface (after the start values are set)."""
+        raise NotImplementedError
+
     @property
     def initialized(self) -> bool:
         """Whether :meth:`start` has initialised the instance (and not reset it since)."""
         return self._initialized
 
     def reset(self) -> None:
-        """Return to the start values (FMI ``Reset``), ready for :meth:`start`."""
+        """Return to the start values (FMI ``Reset``; FMI 1.0 model exchange, which has none,
+        frees the instance and instantiates it again), ready for :meth:`start`."""
+        if self._fmi1 and self.interface == "model-exchange":
+            if self._initialized:
+                self._call("fmiTerminate", self._fmu.terminate)
+            self._initialized = False
+            self._fmu.freeInstance()
+            self._fmu = None
+            try:
+                self._load()
+            except FMUError:
+                raise
+            except Exception as exc:
+                raise FMUStepError(f"{self.info.path.name}: instantiating the FMU again failed: {exc}") from exc
+            return
         self._call("Reset", self._fmu.reset)
         self._initialized = False
 
@@ -705,6 +789,8 @@ class FMUInstance:
         suffix = calls.get(var.type)
         if suffix is None:
             raise FMUError(f"{self.info.path}: cannot {verb} {var.name!r} of type {var.type}")
+        if self._fmi1 and self.interface == "model-exchange":  # its reset instantiates again: look up per call
+            return lambda *args: getattr(self._fmu, verb + suffix)(*args)
         return getattr(self._fmu, verb + suffix)
 
     def _setter(self, name: str):
@@ -828,10 +914,15 @@ class CoSimulationFMU(FMUInstance):
     interface = "co-simulation"
 
     def _fmpy_class(self) -> type:
+        from fmpy.fmi1 import FMU1Slave
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
-        return FMU3Slave if self._fmi3 else FMU2Slave
+        return FMU3Slave if self._fmi3 else FMU1Slave if self._fmi1 else FMU2Slave
+
+    def _initialize_fmi1(self, start_time: float, stop_time: float | None) -> None:
+        """``fmiInitializeSlave(tStart, StopTimeDefined, tStop)``: the stop time as FMI 2.0's set-up passes it."""
+        self._call("fmiInitializeSlave", self._fmu.initialize, start_time, stop_time)
 
     def do_step(self, t: float, h: float, *, k: int | None = None) -> None:
         """Advance from communication point *t* by *h* (FMI ``DoStep``). FMPy raises for a
@@ -841,6 +932,9 @@ class CoSimulationFMU(FMUInstance):
         if self._fmi3:
             status = self._call("DoStep", self._fmi3_do_step, t, h, k=k, time=t)
             defined, call = range(5), "fmi3DoStep"
+        elif self._fmi1:  # FMPy raises for a status above Warning, one FMI 1.0 does not define included
+            status = self._call("DoStep", self._fmu.fmi1DoStep, self._fmu.component, t, h, b"\x01", k=k, time=t)
+            defined, call = range(5), "fmiDoStep"
         else:
             status = self._call("DoStep", self._fmu.fmi2DoStep, self._fmu.component, t, h, 1, k=k, time=t)
             defined, call = range(6), "fmi2DoStep"

@@ -1,8 +1,10 @@
 """A model-exchange FMU as a plant: FMPy's CVode integrates it between communication points.
 
 Co-simulation FMUs step themselves; a model-exchange FMU gives only dx/dt = f(x, u, t),
-its event indicators and its discrete update (FMI 2.0.4 chapter 3, FMI 3.0 section 3), and
-the importer integrates. :class:`ModelExchangeFMU` does this the way FMPy's own
+its event indicators and its discrete update (FMI 2.0.4 chapter 3, FMI 3.0 section 3; FMI 1.0
+for Model Exchange, which has no event modes: ``fmiEventUpdate`` until the iteration
+converges, and no reset: the instance is made again), and the importer integrates.
+:class:`ModelExchangeFMU` does this the way FMPy's own
 ``simulateME`` does, with CVode (BDF, dense Newton) from ``fmpy.sundials``, but over the
 communication steps the orchestrator asks for and with the inputs *held*:
 
@@ -60,8 +62,11 @@ class ModelExchangeFMU(FMUInstance):
         md = self.info._model_description
         self.n_states = int(md.numberOfContinuousStates)
         self.n_indicators = int(md.numberOfEventIndicators or 0)
-        self._needs_completed_step = bool(md.modelExchange.needsCompletedIntegratorStep)
-        self._discrete = {v.name for v in self.info.variables.values() if v.variability in ("discrete", "fixed", "tunable")}
+        # FMI 1.0 has no completedIntegratorStepNotNeeded: fmiCompletedIntegratorStep is always called
+        self._needs_completed_step = self._fmi1 or bool(md.modelExchange.needsCompletedIntegratorStep)
+        self._discrete = {
+            v.name for v in self.info.variables.values() if v.variability in ("discrete", "fixed", "tunable")
+        }
         self._solver = None
         self._time = 0.0
         self._restart = False
@@ -71,10 +76,19 @@ class ModelExchangeFMU(FMUInstance):
         self._nominals_said = False
 
     def _fmpy_class(self) -> type:
+        from fmpy.fmi1 import FMU1Model
         from fmpy.fmi2 import FMU2Model
         from fmpy.fmi3 import FMU3Model
 
-        return FMU3Model if self._fmi3 else FMU2Model
+        return FMU3Model if self._fmi3 else FMU1Model if self._fmi1 else FMU2Model
+
+    def _initialize_fmi1(self, start_time: float, stop_time: float | None) -> None:
+        """FMI 1.0: ``fmiSetTime(tStart)``, then ``fmiInitialize`` with the relative tolerance
+        (FMI 1.0 model exchange has no stop time); its event info starts the event iteration."""
+        fmu = self._fmu
+        self._call("fmiSetTime", fmu.setTime, start_time)
+        info = self._call("fmiInitialize", fmu.initialize, b"\x01", self.tolerance)
+        self._fmi1_event_info = info
 
     # -- life cycle -------------------------------------------------------------
 
@@ -85,7 +99,8 @@ class ModelExchangeFMU(FMUInstance):
         super().start(parameters, start_time=start_time, stop_time=stop_time)
         self._time = float(start_time)
         self._event_iteration()
-        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
+        if not self._fmi1:
+            self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
         self._solver = self._new_solver(start_time)
         self._restart = False
 
@@ -122,7 +137,10 @@ class ModelExchangeFMU(FMUInstance):
         component(s) equal to zero"). Said once per instance to ``on_note``, if set."""
         import numpy as np
 
-        self._fmu.getNominalsOfContinuousStates(buffer, n)
+        if self._fmi1:
+            self._fmu.getNominalContinuousStates(buffer, n)
+        else:
+            self._fmu.getNominalsOfContinuousStates(buffer, n)
         values = np.ctypeslib.as_array(buffer, (n,))
         bad = ~(np.isfinite(values) & (values > 0))
         if bad.any():
@@ -136,6 +154,8 @@ class ModelExchangeFMU(FMUInstance):
 
     def _event_iteration(self, *, k: int | None = None) -> None:
         """Update the discrete states until the FMU needs no more (in Event Mode)."""
+        if self._fmi1:
+            return self._fmi1_event_iteration(k=k)
         update = self._fmu.updateDiscreteStates if self._fmi3 else self._fmu.newDiscreteStates
         for _ in range(1000):
             needed, terminate, _, _, defined, next_time = self._call(
@@ -157,14 +177,42 @@ class ModelExchangeFMU(FMUInstance):
             time=self._time,
         )
 
+    def _fmi1_event_iteration(self, *, k: int | None = None) -> None:
+        """FMI 1.0: ``fmiEventUpdate`` until ``iterationConverged`` (fmiInitialize's event info
+        first, right after the start); its ``upcomingTimeEvent`` gives the next time event."""
+        info, self._fmi1_event_info = getattr(self, "_fmi1_event_info", None), None
+        for _ in range(1000):
+            if info is None:
+                info = self._call("fmiEventUpdate", self._fmu.eventUpdate, k=k, time=self._time)
+            converged, _, _, terminate, upcoming, next_time = info
+            if terminate:
+                raise FMUStepError(
+                    f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",
+                    step=k,
+                    time=self._time,
+                )
+            if converged:
+                self._next_event = float(next_time) if upcoming else None
+                return
+            info = None
+        raise FMUStepError(
+            f"{self.info.path.name}: the event iteration at t = {self._time:.6g} s did not converge "
+            f"in 1000 updates{self._log_tail()}",
+            step=k,
+            time=self._time,
+        )
+
     def _handle_event(self, *, k: int | None = None, action=None) -> None:
         """Event Mode, ``action()`` there (writing a discrete input), the event iteration, back
-        to Continuous-Time Mode; CVode restarts."""
-        self._call("EnterEventMode", self._fmu.enterEventMode, k=k, time=self._time)
+        to Continuous-Time Mode; CVode restarts. (FMI 1.0 has no modes: the action, then the
+        event iteration.)"""
+        if not self._fmi1:
+            self._call("EnterEventMode", self._fmu.enterEventMode, k=k, time=self._time)
         if action is not None:
             action()
         self._event_iteration(k=k)
-        self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, k=k, time=self._time)
+        if not self._fmi1:
+            self._call("EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode, k=k, time=self._time)
         self._restart = True
 
     # -- values -----------------------------------------------------------------
@@ -232,7 +280,8 @@ class ModelExchangeFMU(FMUInstance):
         self._call("SetTime", fmu.setTime, self._time, k=k, time=self._time)
         step_event = False
         if self._needs_completed_step:
-            step_event, terminate = self._call("CompletedIntegratorStep", fmu.completedIntegratorStep, k=k)
+            done = self._call("CompletedIntegratorStep", fmu.completedIntegratorStep, k=k)
+            step_event, terminate = (done, False) if self._fmi1 else done  # FMI 1.0: callEventUpdate only
             if terminate:
                 raise FMUStepError(
                     f"{self.info.path.name}: the FMU asked to terminate at t = {self._time:.6g} s{self._log_tail()}",

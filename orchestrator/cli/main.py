@@ -150,7 +150,7 @@ def _add_planning_commands(sub, P) -> None:
         help=f"built-in model: {', '.join(builtin_models())} (default {DEFAULT_MODEL})",
     )
     p.add_argument("--source", help="build a model source folder instead of a built-in model")
-    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
+    p.add_argument("--fmi", type=int, choices=(1, 2, 3), default=2, help="FMI version (default 2)")
     p.set_defaults(func=cmd.cmd_build_fmu)
 
     parents = [P["measurements"], P["json"], P["objective"]]

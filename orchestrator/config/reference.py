@@ -89,7 +89,7 @@ MEANING: dict[str, dict[str, str]] = {
         f"{MAX_STEPS_PER_PERIOD} steps a period; default: Ts / 10",
         "parameters": "a table of FMU parameters set before every run (NAME = number)",
         "inputs": "a table of FMU inputs held at a value for the whole run (NAME = number or true/false)",
-        "fmi_version": "FMI version a model folder or built-in model is built for (2 or 3); a .fmu says its own",
+        "fmi_version": "FMI version a model folder or built-in model is built for (1, 2 or 3); a .fmu says its own",
         "step_timeout": "seconds of wall time one communication step may take before the plant counts as hung",
         "validation": "FMPy's validation problems: \"error\" refuses the FMU, \"warn\" says them and runs it",
         "model_tolerance": "largest model error of [model] against the plant over a probe period (README: model error)",

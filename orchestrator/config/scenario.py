@@ -169,8 +169,8 @@ class PlantSpec:
     def __post_init__(self):
         if self.step is not None and not (self.step > 0 and math.isfinite(self.step)):
             raise FieldError("step", f"must be a positive number of seconds, got {self.step}")
-        if self.fmi_version not in (2, 3):
-            raise FieldError("fmi_version", f"must be 2 or 3, got {self.fmi_version}")
+        if self.fmi_version not in (1, 2, 3):
+            raise FieldError("fmi_version", f"must be 1, 2 or 3, got {self.fmi_version}")
         if not isinstance(self.parameters, dict) or not all(
             isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
             for v in self.parameters.values()

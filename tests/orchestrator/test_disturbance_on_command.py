@@ -9,7 +9,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 from scipy.linalg import expm
 
 from onoff_cosim.orchestrator.cli.main import main
@@ -77,6 +76,8 @@ def test_the_command_mapped_as_the_disturbance_is_refused_naming_both_keys(tmp_p
 def test_the_draws_on_a_boolean_command_are_refused(tmp_path, capsys):
     faulty = ROOM.parent / "Faulty"
     path = tmp_path / "bool.toml"
-    path.write_text(f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n[plant.map]\ndisturbance = "command"\n')
+    path.write_text(
+        f'[scenario]\nextends = "paper-smsu"\n[plant]\nfmu = "{faulty}"\n[plant.map]\ndisturbance = "command"\n'
+    )
     code, _, err = _run(capsys, "run", str(path), "--rrd", str(tmp_path / "b.rrd"))
     assert code == 2 and "the command input 'u' is Boolean" in err, err
