@@ -10,6 +10,10 @@ from .build import (
     cache_dir,
     ensure_built,
     is_fmu_source_dir,
+    is_unpacked_fmu,
+    pack_fmu_folder,
+    platform_fmu,
+    write_source_fmu,
 )
 from .files import (
     LockBusy,
@@ -80,6 +84,10 @@ __all__ = [
     "ensure_built",
     "inspect_fmu",
     "is_fmu_source_dir",
+    "is_unpacked_fmu",
+    "pack_fmu_folder",
+    "platform_fmu",
+    "write_source_fmu",
     "MAX_UNPACKED",
     "check_unpacked_size",
     "clear_unpacked",

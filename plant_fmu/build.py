@@ -1,4 +1,4 @@
-"""Build co-simulation FMUs from the C sources in ``plant_fmu/csrc`` (or a user's folder)."""
+"""Build FMUs from the C sources in ``plant_fmu/csrc`` (or a user's folder), and a tool's FMU from its sources."""
 
 from __future__ import annotations
 
@@ -21,7 +21,12 @@ __all__ = [
     "cache_dir",
     "ensure_built",
     "is_fmu_source_dir",
+    "is_unpacked_fmu",
     "model_identifier",
+    "pack_fmu_folder",
+    "platform_fmu",
+    "run_cmake",
+    "write_source_fmu",
 ]
 
 #: The temporary build folders of :func:`build_fmu` (swept by their lock if a build is killed).
@@ -252,11 +257,12 @@ def run_cmake(build_dir: Path, what: str) -> None:
         if proc.returncode != 0:
             output = proc.stdout + proc.stderr
             first = _first_error(output)
+            tail = "\n".join(output.strip().splitlines()[-15:])
             raise FMUBuildError(
-                f"building {what} failed at `{' '.join(command[:2])} ...`"
+                f"building {what} failed at `{Path(command[0]).name} {command[1]} ...`"
                 + (f": {first}" if first else "")
                 + "\n"
-                + output[-4000:]
+                + tail
             )
 
 
@@ -307,6 +313,24 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_vers
     return Path(out)
 
 
+def write_source_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_version: int = 2) -> Path:
+    """A model folder as a source FMU at *out*: its description, ``sources/`` (with the build
+    description) and no binary, as a tool that ships sources exports it; a plant builds it for
+    its platform on first use (:func:`platform_fmu`)."""
+    source_dir = Path(source_dir)
+    if not is_fmu_source_dir(source_dir):
+        raise FMUBuildError(f"{source_dir}: not an FMU source folder")
+    with locked_folder(BUILD_PREFIX) as tmp:
+        unzipdir = Path(tmp) / "fmu"
+        _layout_source_fmu(source_dir, unzipdir, fmi_version)
+        with atomic_path(out) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for path in sorted(unzipdir.rglob("*")):
+                    if path.is_file():
+                        zf.write(path, path.relative_to(unzipdir).as_posix())
+    return Path(out)
+
+
 def ensure_built(source_dir: str | os.PathLike, *, fmi_version: int = 2) -> Path:
     """Return the cached FMU built from *source_dir*, building it on first use.
 
@@ -342,3 +366,152 @@ def _intact(fmu: Path) -> bool:
         return fmu.is_file() and _digest_path(fmu).read_text().strip() == file_sha256(fmu)
     except OSError:
         return False
+
+
+# -- FMUs that ship sources, and unpacked FMU folders -------------------------------------------
+
+
+def is_unpacked_fmu(path: Path) -> bool:
+    """True if *path* is an FMU unpacked into a folder: ``modelDescription.xml`` at its top
+    (and not a model source folder, which has ``config.h`` and ``model.c`` beside it)."""
+    return path.is_dir() and (path / "modelDescription.xml").is_file() and not is_fmu_source_dir(path)
+
+
+def pack_fmu_folder(folder: str | os.PathLike, *, max_bytes: int) -> Path:
+    """The unpacked FMU *folder* as an .fmu archive in the cache (``packed/``), keyed by a hash
+    of its files' paths and contents, so that an edit packs it again. Regular files only (a
+    link is followed where it stays inside the folder); refused beyond *max_bytes*
+    (``[plant] max_unpacked``)."""
+    folder = Path(folder).resolve()
+    files, size = [], 0
+    for path in sorted(folder.rglob("*")):
+        if path.is_symlink() and not path.resolve().is_relative_to(folder):
+            raise FMUBuildError(f"{folder}: {path.relative_to(folder)} links outside the FMU folder")
+        if path.is_file():
+            files.append(path)
+            size += path.stat().st_size
+            if size > max_bytes:
+                raise FMUBuildError(
+                    f"{folder}: the FMU folder holds more than {max_bytes} bytes ([plant] max_unpacked); "
+                    "raise it if this FMU is really that large"
+                )
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(folder).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    target = _cache_folder("packed") / f"{folder.name}-{digest.hexdigest()[:12]}.fmu"
+    if not _intact(target):
+        with atomic_path(target) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for path in files:
+                    zf.write(path, path.relative_to(folder).as_posix())
+        atomic_write(_digest_path(target), file_sha256(target))
+    return target
+
+
+def _cache_folder(name: str) -> Path:
+    folder = cache_dir() / name
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FMUBuildError(
+            f"cannot create the FMU cache folder {folder} ({exc.strerror or exc}); "
+            "set ONOFF_COSIM_CACHE to a folder you can write"
+        ) from None
+    return folder
+
+
+def _platform_binaries(names: list[str], md) -> tuple[str, list[str]]:
+    """This platform's binary folder for the FMU's FMI version, and the model identifiers
+    (one per interface) that have a binary there."""
+    import fmpy
+
+    platform = fmpy.platform_tuple if md.fmiVersion.startswith("3.") else fmpy.platform
+    ids = {i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None}
+    have = [i for i in ids if any(n.startswith(f"binaries/{platform}/{i}.") for n in names)]
+    return platform, have
+
+
+def _binaries_said(names: list[str], platform: str, identifiers) -> str:
+    """What the archive's ``binaries/`` folder holds, for a message."""
+    files = [n.split("/") for n in names if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")]
+    others = sorted({parts[1] for parts in files})
+    if not others:
+        return "it has no binaries at all"
+    here = sorted({parts[-1] for parts in files if parts[1] == platform})
+    if here:
+        return f"its {platform} folder holds {', '.join(here)}, not {' or '.join(f'{i}.*' for i in identifiers)}"
+    return f"it has binaries for {', '.join(others)}"
+
+
+def platform_fmu(path: str | os.PathLike, *, max_bytes: int, named: str | os.PathLike | None = None, say=None) -> Path:
+    """*path* itself where the FMU has a binary for this platform (or ships no ``sources/``);
+    else the FMU with its sources built for this platform, cached (``built/``, keyed by the
+    archive's sha256) like the model folders.
+
+    FMPy's build support compiles them with CMake: FMI 2.0 lists the sources in the model
+    description's ``<SourceFiles>``, FMI 3.0 in ``sources/buildDescription.xml``. An FMU that
+    lists none (FMI 1.0 has no way to), or whose build fails, is an :class:`FMUBuildError`
+    naming the compiler's first error line; nothing is left in the cache. ``named``: what the
+    user named (an unpacked folder), for messages; ``say``: called with a line when it builds."""
+    from fmpy import read_model_description
+
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+        md = read_model_description(str(path), validate=False)
+    except Exception:  # not an FMU: inspect_fmu says so, naming the file
+        return path
+    platform, have = _platform_binaries(names, md)
+    ids = sorted({i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None})
+    if have or not any(n.startswith("sources/") and not n.endswith("/") for n in names):
+        return path
+    named = Path(named) if named is not None else path
+    where = (
+        f"{named}: no binary for this platform ({platform}): {_binaries_said(names, platform, ids)}; it ships sources"
+    )
+    if md.fmiVersion.startswith("1."):
+        raise FMUBuildError(f"{where}, but FMI 1.0 cannot list them: build it with the tool that exported it")
+    if not md.buildConfigurations:
+        listed = (
+            "<SourceFiles> in modelDescription.xml"
+            if md.fmiVersion.startswith("2.")
+            else ("sources/buildDescription.xml")
+        )
+        raise FMUBuildError(f"{where}, but does not list them ({listed} missing): build it with its tool")
+    sha = file_sha256(path)
+    target = _cache_folder("built") / f"{path.stem}-{sha[:12]}.fmu"
+    if _intact(target):
+        return target
+    _check_toolchain()
+    from fmpy.build import create_cmake_settings
+
+    if say is not None:
+        say(f"{named.name} has no binary for {platform}: building its sources (once; cached in {target.parent})")
+    with locked_folder(BUILD_PREFIX) as tmp:  # swept if this process is killed
+        unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
+        with zipfile.ZipFile(path) as zf:
+            members = zf.infolist()
+            if sum(m.file_size for m in members) > max_bytes:
+                raise FMUBuildError(f"{path}: unpacks to more than {max_bytes} bytes ([plant] max_unpacked)")
+            zf.extractall(unzipdir, members)
+        build_dir.mkdir()
+        try:
+            create_cmake_settings(unzipdir, build_dir, configuration="Release")
+        except Exception as exc:
+            raise FMUBuildError(f"{where}; FMPy cannot read its build settings ({exc})") from None
+        try:
+            run_cmake(build_dir, "them")
+        except FMUBuildError as exc:  # the files named as the archive has them (sources/model.c)
+            raise FMUBuildError(f"{where}, but {str(exc).replace(f'{unzipdir}{os.sep}', '')}") from None
+        _, have = _platform_binaries([p.relative_to(unzipdir).as_posix() for p in unzipdir.rglob("*")], md)
+        if not have:
+            raise FMUBuildError(f"{where}; the build ran but left no binaries/{platform}/<model identifier> library")
+        with atomic_path(target) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for file in sorted(unzipdir.rglob("*")):
+                    if file.is_file():
+                        zf.write(file, file.relative_to(unzipdir).as_posix())
+    atomic_write(_digest_path(target), file_sha256(target))
+    return target

@@ -409,7 +409,7 @@ def binary_problems(info: FMUInfo, interface: str = "co-simulation") -> list[str
         here = sorted({parts[-1] for parts in files if parts[1] == platform})
         has += f" (its {platform} folder holds {', '.join(here)}, not {identifier}.*)"
     sources = (
-        " (it ships sources: build it for this platform, or name its source folder)"
+        " (it ships sources, which a plant's [plant] fmu builds for this platform)"
         if any(n.startswith("sources/") and not n.endswith("/") for n in names)
         else ""
     )

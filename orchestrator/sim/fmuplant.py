@@ -28,7 +28,10 @@ from onoff_cosim.plant_fmu import (
     ensure_built,
     inspect_fmu,
     is_fmu_source_dir,
+    is_unpacked_fmu,
     open_fmu,
+    pack_fmu_folder,
+    platform_fmu,
     release_unpacked,
     unpack_fmu,
     validation_problems,
@@ -50,8 +53,10 @@ def resolve_fmu(spec: PlantSpec) -> Path:
     """The .fmu file a ``[plant] fmu`` entry names, building it from C sources if needed.
 
     ``builtin:NAME`` is a model shipped in ``plant_fmu``; a path (relative to the
-    scenario file) is either a ``.fmu`` or a model source folder shaped like the
-    built-in ones, which is built into the cache on first use.
+    scenario file) is a ``.fmu``, a model source folder shaped like the built-in ones
+    (built into the cache on first use), or an unpacked FMU folder (packed into the cache).
+    An FMU without a binary for this platform that ships its sources is built for it
+    (cached; :func:`~onoff_cosim.plant_fmu.platform_fmu`).
     """
     try:
         if spec.builtin is not None:
@@ -63,7 +68,20 @@ def resolve_fmu(spec: PlantSpec) -> Path:
             return ensure_built(path, fmi_version=spec.fmi_version)
         if not path.exists():
             raise PlantError(f"[plant] fmu: {path} does not exist")
-        return path
+        if path.is_dir():
+            if not is_unpacked_fmu(path):
+                raise PlantError(
+                    f"[plant] fmu: {path} is a folder, but neither an unpacked FMU (modelDescription.xml at its "
+                    "top, beside binaries/ or sources/) nor a model source folder (config.h, model.c and "
+                    "modelDescription.xml); name the .fmu file, or one of those folders"
+                )
+            return platform_fmu(
+                pack_fmu_folder(path, max_bytes=spec.max_unpacked_bytes),
+                max_bytes=spec.max_unpacked_bytes,
+                named=path,
+                say=note,
+            )
+        return platform_fmu(path, max_bytes=spec.max_unpacked_bytes, say=note)
     except FMUBuildError as exc:
         raise PlantError(f"[plant] fmu: {exc}") from None
 

@@ -236,8 +236,8 @@ def test_a_missing_binary_is_named_as_the_archive_has_it(capsys, tmp_path, extra
     code, _, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and f"no binary for this platform ({fmpy.platform})" in err and says in err
     assert not any(phrase in err for phrase in not_said)
-    if "sources/model.c" in extra:
-        assert "it ships sources" in err
+    if "sources/model.c" in extra:  # built for this platform: the sources it lists are not all there
+        assert "it ships sources, but building them failed" in err
 
 
 def test_a_refused_campaign_leaves_no_files(capsys, tmp_path):
