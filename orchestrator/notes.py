@@ -13,9 +13,13 @@ __all__ = [
     "format_energy",
     "info",
     "note",
+    "note_once",
+    "set_verbose",
     "status",
     "stderr_is_terminal",
+    "verbose",
     "warn",
+    "warn_once",
 ]
 
 
@@ -70,6 +74,38 @@ def note(message: str) -> None:
 def warn(message: str) -> None:
     """Something that may be wrong, and the run goes on."""
     info(f"onoff-cosim: warning: {message}")
+
+
+#: What this process has said once (:func:`note_once`, :func:`warn_once`): a command says a
+#: note about its plant once, however often it checks or loads the plant.
+_said: set = set()
+_verbose = [False]
+
+
+def note_once(message: str) -> None:
+    """:func:`note`, unless this process has said the same note already."""
+    if message not in _said:
+        _said.add(message)
+        note(message)
+
+
+def warn_once(message: str) -> None:
+    """:func:`warn`, unless this process has said the same warning already."""
+    if message not in _said:
+        _said.add(message)
+        warn(message)
+
+
+def set_verbose(on: bool) -> None:
+    """A command begins: ``--verbose`` (details otherwise summarised in a line are said one a
+    line), and nothing said once yet (:func:`note_once`)."""
+    _verbose[0] = bool(on)
+    _said.clear()
+
+
+def verbose() -> bool:
+    """Whether ``--verbose`` was given (:func:`set_verbose`)."""
+    return _verbose[0]
 
 
 def error(message: str) -> None:

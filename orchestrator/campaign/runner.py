@@ -381,7 +381,8 @@ def _planned(scenario_ref: str, samples: int, plant: str, objective, change, pla
     sha256 = None
     if plant == "fmu":
         mapped = map_fmu(scenario.plant, scenario.model, C_act=scenario.planning.C_act)
-        probe_design_model(mapped, scenario.model)  # a model that does not fit, refused before the planning
+        # a model that does not fit, refused before the planning; the FMU's notes said once, here
+        probe_design_model(mapped, scenario.model, notes=True)
         sha256 = mapped.info.sha256
     p = scenario_plan(scenario, plan_file=plan_file, cache=plan_cache, progress=progress)
     return scenario, (apply_change(p, scenario, change) if change is not None else p), sha256

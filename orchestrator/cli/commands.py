@@ -62,12 +62,24 @@ def _plan_for(args, scenario, measurements=None, seed: int = 0):
 
 def _floor_json(p) -> dict | None:
     """The closed-loop objective's lower bound of any causal policy's expected cost, or None;
-    ``gap`` = (predicted - floor) / predicted, how far the plan can be from the best policy."""
+    ``gap`` = (predicted - floor) / predicted, how far the plan can be from the best policy, and
+    ``gap_stderr`` its standard error: the floor is exact (quadrature), the predicted cost a
+    Monte Carlo mean with standard error s, so d gap = floor / predicted^2 s. A negative gap
+    within it is the estimate's noise, not a plan better than the bound."""
     f = p.floor
     if f is None:
         return None
-    gap = (p.predicted_cost - f.value) / p.predicted_cost if p.predicted_cost > 0 else 0.0
-    return {"value": f.value, "gap": gap, "times": list(f.times), "sets_bounded": f.sets, "complete": f.complete}
+    pred, s = p.predicted_cost, p.predicted_cost_stderr
+    gap = (pred - f.value) / pred if pred > 0 else 0.0
+    gap_stderr = f.value / pred**2 * s if pred > 0 else 0.0
+    return {
+        "value": f.value,
+        "gap": gap,
+        "gap_stderr": gap_stderr,
+        "times": list(f.times),
+        "sets_bounded": f.sets,
+        "complete": f.complete,
+    }
 
 
 def cmd_build_fmu(args) -> int:

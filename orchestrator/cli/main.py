@@ -15,7 +15,7 @@ from onoff_cosim.plant_fmu import DEFAULT_MODEL, FMUBuildError, FMUError, builti
 from ..config.scenario import BUILTIN_SCENARIOS, ScenarioError
 from ..config.tables import FieldError
 from ..errors import ControllerFailed, RunFailed, UserError
-from ..notes import error, info
+from ..notes import error, info, set_verbose
 from . import commands as cmd
 from .exiting import exit_with, the_command
 
@@ -218,7 +218,7 @@ def _add_identify(sub, P) -> None:
     p.add_argument("--Ts", type=_positive_float, help="sample time for a bare FMU (default 1e-4 s)")
     p.add_argument("--step", type=_positive_float, help="communication step for a bare FMU (default Ts/10)")
     p.add_argument("--command", help="command input of a bare FMU (default: the model folder's plant.toml)")
-    p.add_argument("--levels", type=_numbers(2), help="OFF,ON input levels in volts for a bare FMU (default 0,20)")
+    p.add_argument("--levels", type=_numbers(2), help="OFF,ON input levels of a bare FMU, its command's unit (default 0,20)")
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument(
@@ -352,6 +352,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_planning_commands(sub, P)
     _add_study_commands(sub, P)
     _add_reproduce(sub, P)
+    for command in sub.choices.values():
+        command.add_argument(
+            "--verbose",
+            "-v",
+            action="store_true",
+            help="say in full what stderr otherwise summarises (FMPy's validation problems, one a line)",
+        )
     return parser
 
 
@@ -386,6 +393,7 @@ def _main(argv) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return cmd.EXIT_USER_ERROR
+    set_verbose(getattr(args, "verbose", False))
     try:
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread: leave SIGTERM alone

@@ -99,9 +99,14 @@ def print_schedule(scenario, p, out: dict) -> None:
     if floor:
         print(
             f"  floor           {_cost(floor['value'])}: no causal policy with {len(floor['times'])} measurements "
-            f"expects less (gap {100 * floor['gap']:.2f} %)"
+            f"expects less ({floor_gap(floor)})"
             + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
         )
+
+
+def floor_gap(floor: dict) -> str:
+    """The plan's gap to the closed-loop floor with its standard error, in percent."""
+    return f"gap {100 * floor['gap']:.2f} % +- {100 * floor['gap_stderr']:.2g} %"
 
 
 def print_run(scenario, result, reduced_cost: float, rrd, table) -> None:

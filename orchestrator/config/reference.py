@@ -38,7 +38,8 @@ MEANING: dict[str, dict[str, str]] = {
         "offset": "the constant d of a plant linearised about an operating point (n entries); default: zero",
     },
     "input": {
-        "levels": "the OFF and ON values of the binary input [V] (the command's two levels)",
+        "levels": "the OFF and ON values of the binary input (the command's two levels, in its unit: V, W, ...)",
+        "unit": "the command's unit, for recordings (default: the FMU command input's declared unit)",
     },
     "noise": {
         "Q": "covariance of the per-period disturbance w(k) (a number, or m x m)",
@@ -60,7 +61,7 @@ MEANING: dict[str, dict[str, str]] = {
         "energy_per_sample": "energy of one sensor sample [J], for the energy study and the recordings",
     },
     "disturbance": {
-        "ripple_amplitude": "amplitude of the supply ripple added at the fine step [V]",
+        "ripple_amplitude": "amplitude of the supply ripple added at the fine step (in the command's unit)",
         "ripple_frequency": "frequency of the ripple [Hz]; 0: no ripple",
         "ripple_phase": "phase of the ripple at t = 0 [rad]",
     },
@@ -116,11 +117,11 @@ MEANING: dict[str, dict[str, str]] = {
         "initial_state": "the FMU parameters that set the initial state x(0), in the order of A",
         "switches": "an FMU output counting switch-ons (the recording's count, instead of the controller's)",
         "energy": "an FMU output of the actuator energy spent [J]",
-        "voltage": "an FMU output of the applied voltage, recorded at the fine step",
+        "voltage": "an FMU output of the applied input level (a voltage, a power), recorded at the fine step",
     },
 }
 
-_DESIGN_TYPES = {"N": "integer", "Ts": "number", "levels": "two numbers"}
+_DESIGN_TYPES = {"N": "integer", "Ts": "number", "levels": "two numbers", "unit": "string"}
 _DESIGN_TYPES.update(dict.fromkeys(("xd", "x0", "offset"), "list of n numbers"))
 _CLASSES = {"sensing": Sensing, "disturbance": Disturbance, "planning": PlanningSettings, "plant": PlantSpec}
 _CLASSES["plant.map"] = PlantMap
@@ -138,6 +139,7 @@ def accepted_keys() -> dict[str, tuple[str, ...]]:
     """Every table the loader reads and its keys, from the loader's own definitions."""
     keys = {"scenario": ("description", "extends")}
     keys.update(_MODEL_KEYS)
+    keys["input"] = (*_MODEL_KEYS["input"], "unit")  # the recordings' unit, not the design model's
     for table, cls in _CLASSES.items():
         keys[table] = tuple(k for k in table_keys(cls) if not (table == "plant" and k == "map"))
     order = [*TABLES, "plant.map"]
@@ -182,6 +184,7 @@ def _row(table: str, key: str) -> str:
     else:
         kind = _DESIGN_TYPES.get(key, "matrix (a number for 1 x 1)")
         default = "required" if key not in _OPTIONAL else str(_OPTIONAL[key]).replace("None", "(unset)")
+        default = "(unset)" if (table, key) == ("input", "unit") else default
     return f"| `{key}` | {kind} | {default} | {MEANING[table][key]} |"
 
 

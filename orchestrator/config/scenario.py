@@ -247,6 +247,7 @@ class Scenario:
     text: str = field(repr=False, default="")
     data: dict = field(repr=False, default_factory=dict)  # the file's tables after ``extends``
     files: tuple[Path, ...] = field(repr=False, default=())  # the file and those it extends, resolved
+    input_unit: str | None = None  # [input] unit: the command's (V for the leg, kW for a heater); None: unsaid
 
     def with_planning(self, **changes) -> Scenario:
         """The scenario with ``[planning]`` keys changed (``--objective``), checked as the file's are."""
@@ -370,6 +371,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         plant=_plant_spec(src, data, model, path.parent),
         text=text,
         data=data,
+        input_unit=Table(src, data, "input", required=False).get("unit", None, kind=str) or None,
         files=tuple(chain),
     )
 
@@ -379,7 +381,7 @@ def _design_model(src, data: dict) -> DesignModel:
     values, where = {}, {}
     for name, keys in _MODEL_KEYS.items():
         table = Table(src, data, name, required=name != "input")
-        table.check_unknown(keys)
+        table.check_unknown(keys + (("unit",) if name == "input" else ()))
         for key in keys:
             where[key] = table
             if key == "N":

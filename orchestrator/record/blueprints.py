@@ -12,7 +12,7 @@ COLORS = {
     "nominal": [60, 160, 60],
     "target": [120, 120, 120],
     "measurement": [215, 40, 40],
-    "voltage": [110, 80, 200],
+    "level": [110, 80, 200],
     "disturbance": [60, 170, 170],
     "command": [30, 30, 30],
     "sensor_energy": [215, 40, 40],
@@ -29,11 +29,13 @@ def _state_view(rrb, s: str, *, unit: str | None):
     return rrb.TimeSeriesView(origin="/", name=title, contents=contents)
 
 
-def run_blueprint(state_names, units: dict | None = None, *, energy_unit: str = "nJ"):
+def run_blueprint(state_names, units: dict | None = None, *, energy_unit: str = "nJ", level_unit: str | None = None):
     """Two tabs. ``run`` (on ``sim_time``): each state with the estimate's band, the
-    nominal, the target and the samples; the applied voltage and disturbance as step
-    signals at the fine step; the command in its own small panel; energy (in ``energy_unit``) and the
-    tail solve time in µs, each with its own axis; the run summary and the events.
+    nominal, the target and the samples; the applied input level (``input/level``: the
+    command's level plus w, in ``level_unit`` where the scenario or the FMU says it; the leg's
+    volts, a heater's kW) and the disturbance as step signals at the fine step; the command
+    in its own small panel; energy (in ``energy_unit``) and the tail solve time in µs, each
+    with its own axis; the run summary and the events.
     ``control steps``: the estimates, command and events, for the ``step`` timeline."""
     import rerun.blueprint as rrb
 
@@ -45,7 +47,8 @@ def run_blueprint(state_names, units: dict | None = None, *, energy_unit: str = 
         contents=["input/command"],
         axis_y=rrb.ScalarAxis(range=(-0.1, 1.1), zoom_lock=True),
     )
-    volts = rrb.TimeSeriesView(origin="/", name="voltage [V]", contents=["input/voltage", "disturbance/**"])
+    title = f"input level [{level_unit}]" if level_unit else "input level"
+    volts = rrb.TimeSeriesView(origin="/", name=title, contents=["input/level", "disturbance/**"])
     energy = rrb.TimeSeriesView(origin="/", name=f"energy [{energy_unit}]", contents=["energy/**"])
     solver = rrb.TimeSeriesView(origin="/", name="tail solve time [µs]", contents=["solver/tail_solve_time_us"])
     side = rrb.Vertical(

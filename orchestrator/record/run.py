@@ -169,7 +169,7 @@ def _log_static(rec, scenario: Scenario, result: RunResult, names, fmu_identity:
     for s in scenario.plant.map.measured:
         series.style(f"sensor/{s}", "measurement", "measurement", points=True)
     series.style("input/command", "command", "command", step=True)
-    series.style("input/voltage", "applied voltage", "voltage", step=True)
+    series.style("input/level", "applied level", "level", step=True)
     series.style("disturbance/w", "disturbance", "disturbance", step=True)
     unit, _ = _energy_unit(result)
     series.style(f"energy/sensor_{unit}", "sensor", "sensor_energy", step=True)
@@ -186,7 +186,7 @@ def _energy_unit(result: RunResult) -> tuple[str, float]:
 
 
 def _log_fine(series: _Series, log, names, Ts: float) -> None:
-    """The plant's states at the end of every fine step; the applied voltage and the
+    """The plant's states at the end of every fine step; the applied input level and the
     disturbance from the start of the fine step they are held over (drawn as steps)."""
     fine_t = np.asarray(log.fine_time)
     fine_x = _rows(log.fine_state, len(fine_t), len(names))
@@ -194,7 +194,7 @@ def _log_fine(series: _Series, log, names, Ts: float) -> None:
     for i, s in enumerate(names):
         series.send(f"plant/state/{s}", fine_t, fine_step, fine_x[:, i])
     held = np.r_[0.0, fine_t[:-1]] if len(fine_t) else fine_t  # each value holds from the row before
-    series.send("input/voltage", held, fine_step, log.fine_voltage)
+    series.send("input/level", held, fine_step, log.fine_voltage)
     series.send("disturbance/w", held, fine_step, log.fine_w)
 
 
@@ -248,7 +248,8 @@ def write_recording(
     """Write the run to ``path`` as a Rerun recording, atomically (temporary file, then rename).
 
     Timelines ``sim_time`` (s) and ``step`` (control step). Entities follow the
-    data flow: ``plant/state/*`` (fine steps), ``input/command``, ``input/voltage``,
+    data flow: ``plant/state/*`` (fine steps), ``input/command``, ``input/level`` (the applied
+    level, in the command's unit; recordings before it named it ``input/voltage``),
     ``disturbance/w``, ``sensor/*`` (rows only at sampling times),
     ``estimate/*/{mean,upper,lower}`` (+-2 sigma from the filter covariance),
     ``nominal/*``, ``target/*``, ``events`` (measurements and updates),
@@ -333,7 +334,8 @@ def _record(open_sink, scenario: Scenario, result: RunResult, *, fmu_identity=No
 
     names = tuple(scenario.plant.map.state)
     rec = rr.RecordingStream("onoff-cosim", recording_id=f"{scenario.name}-{result.seed}")
-    open_sink(rec, run_blueprint(names, result.units, energy_unit=_energy_unit(result)[0]))
+    blueprint = run_blueprint(names, result.units, energy_unit=_energy_unit(result)[0], level_unit=result.input_unit)
+    open_sink(rec, blueprint)
     series = _Series(rec)
     _log_static(rec, scenario, result, names, fmu_identity, run_id)
     _log_fine(series, result.log, names, scenario.model.Ts)

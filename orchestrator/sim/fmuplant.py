@@ -38,7 +38,7 @@ from onoff_cosim.plant_fmu import (
 )
 
 from ..config.scenario import PlantSpec
-from ..notes import note, warn
+from ..notes import note, note_once, verbose, warn, warn_once
 from .plant import Counters, Period, PlantError
 
 __all__ = ["ON_COMMAND", "FMUPlant", "MappedFMU", "check_design_model", "map_fmu", "resolve_fmu"]
@@ -128,6 +128,11 @@ class MappedFMU:
     def units(self) -> dict:
         """The state outputs' units, as the FMU declares them."""
         return {s: self.info.variables[s].unit for s in self.spec.map.state if s in self.info.variables}
+
+    def command_unit(self) -> str | None:
+        """The command input's unit as the FMU declares it (None where it declares none)."""
+        var = self.info.variables.get(self.spec.map.command)
+        return var.unit if var is not None else None
 
 
 def map_fmu(
@@ -284,8 +289,15 @@ def _check(spec: PlantSpec, info: FMUInfo, levels: tuple, *, notes: bool = True)
             problems.append(f"[plant.inputs] {name}: it is the [plant.map] {role}, which the run writes; hold another")
     found = list(dict.fromkeys([*info.schema_problems, *validation_problems(info)]))  # each problem once
     if spec.validation == "warn":
-        for problem in found if notes else ():
-            warn(f"{info.path.name}: FMPy validation: {problem}")
+        if notes and found and verbose():
+            for problem in found:
+                warn_once(f"{info.path.name}: FMPy validation: {problem}")
+        elif notes and found:  # an export's 45 parser lines, one line a command
+            some = "1 problem" if len(found) == 1 else f"{len(found)} problems"
+            warn_once(
+                f"{info.path.name}: FMPy's validation found {some}, run anyway ([plant] validation = "
+                '"warn"); --verbose lists them'
+            )
     else:
         hint = ' ([plant] validation = "warn" runs it anyway)'
         problems += [f"validation: {p}{hint}" for p in found]
@@ -368,9 +380,12 @@ class FMUPlant:
 
     kind = "fmu"
 
-    def __init__(self, mapped: MappedFMU, *, unzipdir=None):
-        """``unzipdir``: the FMU already unpacked there (by the parent of an isolated run)."""
+    def __init__(self, mapped: MappedFMU, *, unzipdir=None, notes: bool = True):
+        """``unzipdir``: the FMU already unpacked there (by the parent of an isolated run);
+        ``notes=False``: the FMU's notes (state nominals taken as 1) are not said (a campaign's
+        workers, whose parent's probe said them once)."""
         self.mapped = mapped
+        self.notes = notes
         self.spec, self.info, self.identity = mapped.spec, mapped.info, mapped.identity
         #: Called after every communication step (the isolated plant's progress counter).
         self.heartbeat = None
@@ -397,7 +412,7 @@ class FMUPlant:
         except FMUError as exc:
             raise PlantError(str(exc)) from None
         if hasattr(self.fmu, "on_note"):
-            self.fmu.on_note = note
+            self.fmu.on_note = note_once if self.notes else None
         self._read_state = self.fmu.getter(list(spec.map.state), limit=spec.output_limit)
         self._read_measured = self.fmu.getter(list(spec.map.measured), limit=spec.output_limit)
         self._read_voltage = self._reader(spec.map.voltage)
@@ -429,7 +444,7 @@ class FMUPlant:
         if np.array_equal(outputs[0], outputs[1]):
             return True
         self.fresh_each_run = True
-        (note if say else lambda _text: None)(
+        (note_once if say else lambda _text: None)(
             f"{self.info.path.name} does not return to its start values after an FMI reset "
             "(a probe run differed); it is instantiated afresh for every run"
         )

@@ -91,7 +91,7 @@ def identify(
     (A, B, offset) by least squares. The disturbance input (if mapped) is excited too, held
     over each period at a draw of N(0, ``w_scale``^2) (the scenario's sqrt(Q); default a
     tenth of the level span), from a generator of its own, so that Bw is fitted beside B.
-    B is per unit of the input levels (volts), Bw per unit of the disturbance."""
+    B is per unit of the input levels (the command's unit), Bw per unit of the disturbance."""
     rng = np.random.default_rng(seed)
     w_rng = np.random.default_rng([seed, 1])  # the disturbance's draws leave the commands' as they were
     mapped = plant.mapped

@@ -376,9 +376,7 @@ class IsolatedPlant:
         self._child = None
 
         def make(unzipdir, heartbeat, _send_event):
-            plant = _ReadingPlant(mapped, unzipdir=unzipdir)
-            if not notes and hasattr(plant.fmu, "on_note"):
-                plant.fmu.on_note = None
+            plant = _ReadingPlant(mapped, unzipdir=unzipdir, notes=notes)
             plant.heartbeat = heartbeat
             FMUPlant.check_reset(plant, np.zeros(len(mapped.spec.map.state)), say=notes)
             return plant
@@ -440,15 +438,16 @@ class _ReadingPlant(FMUPlant):
         return super().hold(k, bit, w, trace=trace), self.state(), self.measured()
 
 
-def probe_design_model(mapped: MappedFMU, model) -> None:
+def probe_design_model(mapped: MappedFMU, model, *, notes: bool = False) -> None:
     """The probe of a run (:func:`.fmuplant.check_design_model`), in a child process of its
     own, before any planning: a model that does not fit is refused in a second, not after the
     planning (which can take minutes). A plant that fails while probed is a :class:`RunFailed`
-    (exit 3)."""
+    (exit 3). ``notes``: say what the FMU's check finds (a broken reset, state nominals), for a
+    campaign, whose workers keep theirs to themselves; a run's own plant says its notes."""
     from ..errors import RunFailed
 
     try:
-        plant = IsolatedPlant(mapped, notes=False)  # the run's own plant says its notes
+        plant = IsolatedPlant(mapped, notes=notes)
     except FMUStepError as exc:
         raise RunFailed(f"{mapped.name} failed before the run, while it was loaded and probed: {exc}") from None
     try:

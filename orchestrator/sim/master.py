@@ -58,6 +58,7 @@ class RunResult:
     error_time: float | None = None
     reduced_cost: float | None = None  # the plan's reduced objective (eq. 16), for the recording
     units: dict = field(default_factory=dict)  # state name -> unit, from the FMU (for the recording)
+    input_unit: str | None = None  # the command's unit: [input] unit, else the FMU command input's declared one
     objective: str | None = None  # what Step 2 minimised for the plan that ran ("paper" or "closed-loop")
     controller: str = "python"  # the Python controller, or the path of the controller FMU in the loop
     failed: str | None = None  # what failed when ``error`` is set: "plant" or "controller FMU"
@@ -151,9 +152,10 @@ class CoSimulation:
             )
             self.identity = self.mapped.identity
             if isolate:
-                self._loop = _IsolatedLoop(self.mapped, make_controller, ripple, self.model, controller_fmu)
+                loop = _IsolatedLoop(self.mapped, make_controller, ripple, self.model, controller_fmu, notes=notes)
+                self._loop = loop
             else:
-                self._loop = _LocalLoop(_probed(self.mapped, self.model), make_controller(), ripple)
+                self._loop = _LocalLoop(_probed(self.mapped, self.model, notes=notes), make_controller(), ripple)
         else:
             self.mapped, self.identity = None, DiscretePlant.identity
             self._loop = _LocalLoop(DiscretePlant(self.model), make_controller(), ripple)
@@ -257,6 +259,7 @@ class CoSimulation:
             controller="python" if self.controller_fmu is None else str(self.controller_fmu),
             interim=self._interim_applied(steps),
             units=self.mapped.units() if self.mapped is not None else {},
+            input_unit=self.scenario.input_unit or (self.mapped.command_unit() if self.mapped is not None else None),
         )
 
     def _interim_applied(self, steps) -> dict | None:
@@ -277,12 +280,14 @@ def _failed_part(failure: Exception) -> str:
     return "controller FMU" if isinstance(failure, ControllerFMUError) else "plant"
 
 
-def _probed(mapped: MappedFMU, model, unzipdir=None, heartbeat=None) -> FMUPlant:
-    """The FMU instantiated, its reset checked and its fit to ``[model]`` probed."""
-    plant = FMUPlant(mapped, unzipdir=unzipdir)
+def _probed(mapped: MappedFMU, model, unzipdir=None, heartbeat=None, notes: bool = True) -> FMUPlant:
+    """The FMU instantiated, its reset checked and its fit to ``[model]`` probed; ``notes=False``
+    keeps what it finds (a broken reset, state nominals) to itself: a campaign's workers, whose
+    parent's probe said it once."""
+    plant = FMUPlant(mapped, unzipdir=unzipdir, notes=notes)
     plant.heartbeat = heartbeat
     try:
-        plant.check_reset(model.x0)
+        plant.check_reset(model.x0, say=notes)
         check_design_model(plant, model)
     except BaseException:
         plant.close()
@@ -376,7 +381,7 @@ class _Sender(RunObserver):
 class _IsolatedLoop:
     """The loop in a child process with the FMU (see :mod:`.isolation`): one round trip per run."""
 
-    def __init__(self, mapped: MappedFMU, make_controller, ripple, model, controller_fmu=None):
+    def __init__(self, mapped: MappedFMU, make_controller, ripple, model, controller_fmu=None, notes: bool = True):
         self.mapped, self.controller_fmu = mapped, controller_fmu
         self._child = None
         # 1 while the controller FMU's code runs in the child: a death or a hang then is its own
@@ -385,7 +390,7 @@ class _IsolatedLoop:
         self._at = sharedctypes.RawArray("q", 2)
 
         def make(unzipdir, heartbeat, send_event):
-            plant = _probed(mapped, model, unzipdir, heartbeat)
+            plant = _probed(mapped, model, unzipdir, heartbeat, notes=notes)
             controller = make_controller(phase=self._phase)
             return _LoopHost(plant, controller, ripple, send_event, self._at, heartbeat.count)
 

@@ -71,7 +71,7 @@ def test_run_json_and_recording(tmp_path, capsys):
     assert out["cost"] == pytest.approx(float((xN - [0.1, 0]) @ W @ (xN - [0.1, 0])), rel=1e-9)
     rows = entity_row_counts(rrd)
     assert rows["/plant/state/theta"] == 250 and rows["/plant/state/omega"] == 250
-    assert rows["/input/command"] == 25 and rows["/input/voltage"] == 250 and rows["/disturbance/w"] == 250
+    assert rows["/input/command"] == 25 and rows["/input/level"] == 250 and rows["/disturbance/w"] == 250
     assert rows["/sensor/theta"] == 1  # rows only at sampling times
     for s in ("theta", "omega"):
         assert rows[f"/estimate/{s}/mean"] == rows[f"/estimate/{s}/upper"] == rows[f"/estimate/{s}/lower"] == 25
@@ -265,7 +265,7 @@ def test_run_recording_archetypes_and_timelines(tmp_path, capsys):
         )
     text = " ".join(sorted(kinds["/sensor/theta"]))
     assert "SeriesPoints" in text  # samples as markers
-    assert "SeriesLines" in " ".join(sorted(kinds["/input/voltage"]))
+    assert "SeriesLines" in " ".join(sorted(kinds["/input/level"]))
     assert "TextDocument" in " ".join(sorted(kinds["/summary"]))
     assert timelines["/plant/state/theta"] == {"sim_time", "step"}
 
@@ -297,6 +297,9 @@ def test_validation_can_be_a_warning(tmp_path, capsys, piezoleg_fmu):
         Path(strict).read_text().replace('fmu = "quirky.fmu"', 'fmu = "quirky.fmu"\nvalidation = "warn"')
     )
     code, _, err = _run(capsys, "run", str(lenient), "--rrd", str(tmp_path / "l.rrd"))
+    assert code == 0 and "FMPy validation: ModelStructure/InitialUnknowns" not in err  # one line, not the list
+    assert err.count("warning: quirky.fmu: FMPy's validation found ") == 1 and "--verbose lists them" in err
+    code, _, err = _run(capsys, "run", str(lenient), "--rrd", str(tmp_path / "l.rrd"), "--verbose")
     assert code == 0 and "warning: quirky.fmu: FMPy validation: ModelStructure/InitialUnknowns" in err
 
 
@@ -310,8 +313,8 @@ def test_a_missing_variable_names_the_candidates(tmp_path, capsys):
 
 
 def test_a_missing_binary_names_the_platforms_the_fmu_has(tmp_path, capsys, piezoleg_fmu):
-    def windows_only(name):
-        return name.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll")
+    def windows_only(name):  # and no sources/ (with them it is built for this platform)
+        return name.replace("binaries/linux64/PiezoLeg.so", "binaries/win64/PiezoLeg.dll").replace("sources/", "src/")
 
     _rewritten_fmu(piezoleg_fmu, tmp_path / "windows-only.fmu", rename=windows_only)
     code, _, err = _run(capsys, "run", _scenario_with(tmp_path, '[plant]\nfmu = "windows-only.fmu"\n'))

@@ -360,6 +360,20 @@ def test_an_fmu_with_a_broken_reset_gets_a_fresh_instance_per_run(tmp_path):
             )
 
 
+@pytest.mark.slow
+def test_a_campaign_says_the_broken_reset_once(tmp_path):
+    """A campaign over two workers (two chunks, each probing its plant): the note comes once,
+    from the parent's probe before the campaign, on a line of its own ahead of the progress."""
+    cmd = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main())"]
+    argv = ["montecarlo", _scenario(tmp_path, 7), "--samples", "16", "--workers", "2", "--out", str(tmp_path / "mc")]
+    proc = subprocess.run(cmd + argv + ["--json"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    said = [i for i, line in enumerate(lines) if "does not return to its start values after an FMI reset" in line]
+    progress = [i for i, line in enumerate(lines) if line.startswith("faulty-7 (fmu) [")]
+    assert len(said) == 1 and lines[said[0]].startswith("onoff-cosim: note: ") and said[0] < progress[0], lines
+
+
 @pytest.mark.parametrize("instances", ["fresh", "reset"])
 def test_instances_fresh_or_reset_is_taken_as_given(tmp_path, capsys, instances):
     """``[plant] instances`` overrides the probe: ``fresh`` gives the right numbers without

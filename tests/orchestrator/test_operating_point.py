@@ -189,8 +189,10 @@ def test_validation_warn_reaches_the_model_description_check(capsys, tmp_path):
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\nvalidation = "warn"\n'))
     code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 0, err
-    assert err.count('The unit "kW" of variable "heater"') == 1
+    assert err.count("RoomUnchecked.fmu: FMPy's validation found 1 problem, run anyway") == 1, err
     assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json", "--verbose")
+    assert code == 0 and err.count('The unit "kW" of variable "heater"') == 1, err
 
 
 def _room_without_our_binary(tmp_path, extra: dict) -> Path:
