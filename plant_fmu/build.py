@@ -474,21 +474,23 @@ def platform_fmu(path: str | os.PathLike, *, max_bytes: int, named: str | os.Pat
     if md.fmiVersion.startswith("1."):
         raise FMUBuildError(f"{where}, but FMI 1.0 cannot list them: build it with the tool that exported it")
     if not md.buildConfigurations:
-        listed = (
-            "<SourceFiles> in modelDescription.xml"
-            if md.fmiVersion.startswith("2.")
-            else ("sources/buildDescription.xml")
-        )
+        fmi2 = md.fmiVersion.startswith("2.")
+        listed = "<SourceFiles> in modelDescription.xml" if fmi2 else "sources/buildDescription.xml"
         raise FMUBuildError(f"{where}, but does not list them ({listed} missing): build it with its tool")
-    sha = file_sha256(path)
-    target = _cache_folder("built") / f"{path.stem}-{sha[:12]}.fmu"
-    if _intact(target):
-        return target
-    _check_toolchain()
+    target = _cache_folder("built") / f"{path.stem}-{file_sha256(path)[:12]}.fmu"
+    if not _intact(target):
+        _check_toolchain()
+        if say is not None:
+            say(f"{named.name} has no binary for {platform}: building its sources (once; cached in {target.parent})")
+        _build_sources(path, md, target, where=where, platform=platform, max_bytes=max_bytes)
+    return target
+
+
+def _build_sources(path: Path, md, target: Path, *, where: str, platform: str, max_bytes: int) -> None:
+    """Unpack the FMU, build its sources with FMPy's CMake project, and write the FMU with its
+    new binary to *target* (atomically), with its sha256 beside it."""
     from fmpy.build import create_cmake_settings
 
-    if say is not None:
-        say(f"{named.name} has no binary for {platform}: building its sources (once; cached in {target.parent})")
     with locked_folder(BUILD_PREFIX) as tmp:  # swept if this process is killed
         unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
         with zipfile.ZipFile(path) as zf:
@@ -514,4 +516,3 @@ def platform_fmu(path: str | os.PathLike, *, max_bytes: int, named: str | os.Pat
                     if file.is_file():
                         zf.write(file, file.relative_to(unzipdir).as_posix())
     atomic_write(_digest_path(target), file_sha256(target))
-    return target

@@ -110,3 +110,19 @@ def test_the_map_is_checked_in_fmi1_terms(room1):
         "'parameter' (or a variable with a start value, which FMI 1.0 lets be set)",
         "[plant.map] command: 'der(T_air)' has causality 'internal', needs causality 'input'",
     ]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("interface", ["co-simulation", "model-exchange"])
+def test_a_campaign_agrees_with_the_discrete_model(room1, tmp_path, capsys, interface):
+    """montecarlo on each FMI 1.0 interface and on the discrete model, the same 8 samples: the
+    same mean cost (co-simulation to rounding; model exchange within CVode's 1e-8)."""
+    scenario = _scenario(tmp_path, room1[interface])
+    got = {}
+    for plant in ("fmu", "discrete"):
+        argv = ["montecarlo", scenario, "--plant", plant, "--samples", "8", "--quiet", "--json"]
+        code, out, err = _run(capsys, *argv, "--out", str(tmp_path / f"mc-{plant}"))
+        assert code == 0, err
+        got[plant] = json.loads(out)["mean_cost"]
+    rtol = 1e-7 if interface == "co-simulation" else 1e-3
+    np.testing.assert_allclose(got["fmu"], got["discrete"], rtol=rtol)
