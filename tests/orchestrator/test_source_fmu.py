@@ -102,3 +102,18 @@ def test_a_folder_that_is_no_fmu_is_told_what_is_expected(tmp_path, capsys):
     assert code == 2, err
     assert "is a folder, but neither an unpacked FMU (modelDescription.xml at its top" in err
     assert (tmp_path / "notes.txt").read_text() == "not an FMU"
+
+
+@pytest.mark.slow
+def test_an_fmi3_fmu_that_ships_only_sources_is_built_from_its_build_description(tmp_path):
+    """The built-in leg as an FMI 3.0 source FMU (sources/buildDescription.xml): built into FMI
+    3.0's platform folder, and FMPy's validation finds nothing wrong with the result."""
+    from fmpy.validation import validate_fmu
+
+    from onoff_cosim.plant_fmu import builtin_source_dir, platform_fmu, write_source_fmu
+
+    fmu = write_source_fmu(builtin_source_dir("PiezoLeg"), tmp_path / "Leg3.fmu", fmi_version=3)
+    built = platform_fmu(fmu, max_bytes=1 << 30)
+    with zipfile.ZipFile(built) as zf:
+        assert "binaries/x86_64-linux/PiezoLeg.so" in zf.namelist()
+    assert validate_fmu(str(built)) == []
