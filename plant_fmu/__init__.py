@@ -10,6 +10,10 @@ from .build import (
     cache_dir,
     ensure_built,
     is_fmu_source_dir,
+    is_unpacked_fmu,
+    pack_fmu_folder,
+    platform_fmu,
+    write_source_fmu,
 )
 from .files import (
     LockBusy,
@@ -80,6 +84,10 @@ __all__ = [
     "ensure_built",
     "inspect_fmu",
     "is_fmu_source_dir",
+    "is_unpacked_fmu",
+    "pack_fmu_folder",
+    "platform_fmu",
+    "write_source_fmu",
     "MAX_UNPACKED",
     "check_unpacked_size",
     "clear_unpacked",
@@ -93,7 +101,7 @@ __all__ = [
 
 
 def builtin_fmu(name: str = DEFAULT_MODEL, *, fmi_version: int = 2):
-    """Path of the built-in FMU *name* (FMI 2.0 or 3.0), built into the cache on first use."""
+    """Path of the built-in FMU *name* (FMI 1.0, 2.0 or 3.0 where its folder describes it), built on first use."""
     return ensure_built(builtin_source_dir(name), fmi_version=fmi_version)
 
 

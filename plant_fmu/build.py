@@ -1,4 +1,4 @@
-"""Build co-simulation FMUs from the C sources in ``plant_fmu/csrc`` (or a user's folder)."""
+"""Build FMUs from the C sources in ``plant_fmu/csrc`` (or a user's folder), and a tool's FMU from its sources."""
 
 from __future__ import annotations
 
@@ -21,7 +21,12 @@ __all__ = [
     "cache_dir",
     "ensure_built",
     "is_fmu_source_dir",
+    "is_unpacked_fmu",
     "model_identifier",
+    "pack_fmu_folder",
+    "platform_fmu",
+    "run_cmake",
+    "write_source_fmu",
 ]
 
 #: The temporary build folders of :func:`build_fmu` (swept by their lock if a build is killed).
@@ -103,10 +108,11 @@ def cache_dir() -> Path:
 
 
 def _model_description(source_dir: Path, fmi_version: int) -> Path:
-    """The model description of a model folder for FMI 2.0 (top level) or 3.0 (``fmi3/``)."""
-    if fmi_version not in (2, 3):
-        raise FMUBuildError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
-    md = (source_dir if fmi_version == 2 else source_dir / "fmi3") / "modelDescription.xml"
+    """The model description of a model folder for FMI 2.0 (top level), 3.0 (``fmi3/``) or 1.0
+    (``fmi1/``: co-simulation where it has ``<Implementation>``, else model exchange)."""
+    if fmi_version not in (1, 2, 3):
+        raise FMUBuildError(f"fmi_version must be 1, 2 or 3, got {fmi_version!r}")
+    md = (source_dir if fmi_version == 2 else source_dir / f"fmi{fmi_version}") / "modelDescription.xml"
     if not md.is_file():
         missing = md.relative_to(source_dir)
         raise FMUBuildError(f"{source_dir}: no FMI {fmi_version}.0 description ({missing} missing)")
@@ -189,7 +195,8 @@ def _layout_source_fmu(source_dir: Path, unzipdir: Path, fmi_version: int) -> No
         (unzipdir / "modelDescription.xml").write_bytes(_fmi2_description(source_dir))
     else:
         shutil.copy2(_model_description(source_dir, fmi_version), unzipdir / "modelDescription.xml")
-    (sources / "buildDescription.xml").write_text(build_description(source_dir, fmi_version), encoding="utf-8")
+    if fmi_version > 1:  # FMI 1.0 has no way to list an FMU's sources
+        (sources / "buildDescription.xml").write_text(build_description(source_dir, fmi_version), encoding="utf-8")
     for path in _source_files(source_dir):
         shutil.copy2(path, sources / path.name)
     if (source_dir / "readme.md").is_file():
@@ -197,24 +204,50 @@ def _layout_source_fmu(source_dir: Path, unzipdir: Path, fmi_version: int) -> No
         shutil.copy2(source_dir / "readme.md", unzipdir / "documentation" / "readme.md")
 
 
-def _compile(source_dir: Path, unzipdir: Path, build_dir: Path) -> None:
-    """Configure and build with FMPy's CMake project; the binaries are installed into *unzipdir*."""
+def _fmi1_cmake_settings(source_dir: Path, unzipdir: Path, build_dir: Path, options: dict) -> None:
+    """FMPy's CMake cache for an FMI 1.0 model folder, written here: FMPy's own
+    (``create_cmake_settings``) reads the sources from a build description FMI 1.0 does not
+    have, and installs into FMI 3.0's platform folder, not FMI 1.0's ``binaries/linux64``."""
     import fmpy
+
+    sources = unzipdir / "sources"
+    files = ";".join((sources / name).as_posix() for name in _source_file_names(source_dir, 1))
+    lines = [
+        "CMAKE_BUILD_TYPE:STRING=Release",
+        f"FMI_MODEL_IDENTIFIER:STRING={model_identifier(source_dir)}",
+        f"FMI_INCLUDE_DIRS:STRING={sources.as_posix()}",
+        f"FMI_SOURCES:STRING={files}",
+        "FMI_DEFINITIONS:STRING=",
+        f"FMI_TARGET_DIR:STRING={(unzipdir / 'binaries' / fmpy.platform).as_posix()}",
+        "FMI_ALL_WARNINGS:BOOL=OFF",
+        *(f"{name}={value}" for name, value in options.items()),
+    ]
+    (build_dir / "CMakeCache.txt").write_text("\n".join(lines) + "\n")
+
+
+def _compile(source_dir: Path, unzipdir: Path, build_dir: Path, fmi_version: int = 2) -> None:
+    """Configure and build with FMPy's CMake project; the binaries are installed into *unzipdir*."""
     from fmpy.build import create_cmake_settings
 
-    cmake, compiler = _check_toolchain()
-    try:
-        create_cmake_settings(
-            unzipdir,
-            build_dir,
-            configuration="Release",
-            cmake_options={
-                "CMAKE_C_COMPILER:FILEPATH": compiler,
-                "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2",
-            },
-        )
-    except Exception as exc:  # FMPy raises plain exceptions for descriptions it cannot read
-        raise FMUBuildError(f"{source_dir}: FMPy cannot read the model's build settings ({exc})") from None
+    _, compiler = _check_toolchain()
+    options = {"CMAKE_C_COMPILER:FILEPATH": compiler, "CMAKE_C_FLAGS:STRING": "-fvisibility=hidden -O2"}
+    if fmi_version == 1:
+        _fmi1_cmake_settings(source_dir, unzipdir, build_dir, options)
+    else:
+        try:
+            create_cmake_settings(unzipdir, build_dir, configuration="Release", cmake_options=options)
+        except Exception as exc:  # FMPy raises plain exceptions for descriptions it cannot read
+            raise FMUBuildError(f"{source_dir}: FMPy cannot read the model's build settings ({exc})") from None
+    run_cmake(build_dir, source_dir.name)
+
+
+def run_cmake(build_dir: Path, what: str) -> None:
+    """Configure and build FMPy's CMake project (``fmpy/c-code``) from the cache in *build_dir*,
+    installing the binary where the cache says. A failure is an :class:`FMUBuildError` that
+    names the compiler's first error line, with the end of the output below it."""
+    import fmpy
+
+    cmake, _ = _check_toolchain()
     source = Path(fmpy.__file__).parent / "c-code"
     for command in (
         [cmake, "-S", str(source), "-B", str(build_dir)],
@@ -222,18 +255,34 @@ def _compile(source_dir: Path, unzipdir: Path, build_dir: Path) -> None:
     ):
         proc = subprocess.run(command, capture_output=True, text=True)
         if proc.returncode != 0:
+            output = proc.stdout + proc.stderr
+            first = _first_error(output)
+            tail = "\n".join(output.strip().splitlines()[-15:])
             raise FMUBuildError(
-                f"building {source_dir.name} failed at `{' '.join(command[:2])} ...`:\n"
-                + (proc.stdout + proc.stderr)[-4000:]
+                f"building {what} failed at `{Path(command[0]).name} {command[1]} ...`"
+                + (f": {first}" if first else "")
+                + "\n"
+                + tail
             )
+
+
+def _first_error(output: str) -> str | None:
+    """The compiler's (or linker's, or CMake's) first error line in a build's output."""
+    import re
+
+    for line in output.splitlines():
+        if re.search(r"\berror\b", line, re.I) and not line.lstrip().startswith(("make", "gmake", "ninja")):
+            return line.strip()
+    return None
 
 
 def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_version: int = 2) -> Path:
     """Compile a model folder into a co-simulation FMU at *out* and validate it.
 
     The folder holds ``config.h``, ``model.c`` and ``modelDescription.xml`` (FMI 2.0),
-    and optionally ``fmi3/modelDescription.xml`` for ``fmi_version=3``; the shared FMI
-    glue of ``plant_fmu/csrc/common`` (``fmi2.c`` or ``fmi3.c``) is added and the build
+    and optionally ``fmi3/modelDescription.xml`` for ``fmi_version=3`` (``fmi1/`` for FMI 1.0,
+    whose one binary exports co-simulation and, where the model has it, model exchange); the shared FMI
+    glue of ``plant_fmu/csrc/common`` (``fmi1.c``, ``fmi2.c`` or ``fmi3.c``) is added and the build
     description is written from the folder. The sources are laid out as a source FMU
     and compiled with FMPy's build support (CMake settings from ``buildDescription.xml``),
     with ``-fvisibility=hidden`` so only the FMI functions are exported. The .fmu is
@@ -252,7 +301,7 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_vers
         unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
         _layout_source_fmu(source_dir, unzipdir, fmi_version)
         build_dir.mkdir()
-        _compile(source_dir, unzipdir, build_dir)
+        _compile(source_dir, unzipdir, build_dir, fmi_version)
         with atomic_path(out) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 for path in sorted(unzipdir.rglob("*")):
@@ -261,6 +310,24 @@ def build_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_vers
             problems = validate_fmu(str(partial))
             if problems:
                 raise FMUBuildError(f"the FMU built from {source_dir} does not validate:\n- " + "\n- ".join(problems))
+    return Path(out)
+
+
+def write_source_fmu(source_dir: str | os.PathLike, out: str | os.PathLike, *, fmi_version: int = 2) -> Path:
+    """A model folder as a source FMU at *out*: its description, ``sources/`` (with the build
+    description) and no binary, as a tool that ships sources exports it; a plant builds it for
+    its platform on first use (:func:`platform_fmu`)."""
+    source_dir = Path(source_dir)
+    if not is_fmu_source_dir(source_dir):
+        raise FMUBuildError(f"{source_dir}: not an FMU source folder")
+    with locked_folder(BUILD_PREFIX) as tmp:
+        unzipdir = Path(tmp) / "fmu"
+        _layout_source_fmu(source_dir, unzipdir, fmi_version)
+        with atomic_path(out) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for path in sorted(unzipdir.rglob("*")):
+                    if path.is_file():
+                        zf.write(path, path.relative_to(unzipdir).as_posix())
     return Path(out)
 
 
@@ -299,3 +366,153 @@ def _intact(fmu: Path) -> bool:
         return fmu.is_file() and _digest_path(fmu).read_text().strip() == file_sha256(fmu)
     except OSError:
         return False
+
+
+# -- FMUs that ship sources, and unpacked FMU folders -------------------------------------------
+
+
+def is_unpacked_fmu(path: Path) -> bool:
+    """True if *path* is an FMU unpacked into a folder: ``modelDescription.xml`` at its top
+    (and not a model source folder, which has ``config.h`` and ``model.c`` beside it)."""
+    return path.is_dir() and (path / "modelDescription.xml").is_file() and not is_fmu_source_dir(path)
+
+
+def pack_fmu_folder(folder: str | os.PathLike, *, max_bytes: int) -> Path:
+    """The unpacked FMU *folder* as an .fmu archive in the cache (``packed/``), keyed by a hash
+    of its files' paths and contents, so that an edit packs it again. Regular files only (a
+    link is followed where it stays inside the folder); refused beyond *max_bytes*
+    (``[plant] max_unpacked``)."""
+    folder = Path(folder).resolve()
+    files, size = [], 0
+    for path in sorted(folder.rglob("*")):
+        if path.is_symlink() and not path.resolve().is_relative_to(folder):
+            raise FMUBuildError(f"{folder}: {path.relative_to(folder)} links outside the FMU folder")
+        if path.is_file():
+            files.append(path)
+            size += path.stat().st_size
+            if size > max_bytes:
+                raise FMUBuildError(
+                    f"{folder}: the FMU folder holds more than {max_bytes} bytes ([plant] max_unpacked); "
+                    "raise it if this FMU is really that large"
+                )
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(folder).as_posix().encode() + b"\0")
+        digest.update(hashlib.sha256(path.read_bytes()).digest())
+    target = _cache_folder("packed") / f"{folder.name}-{digest.hexdigest()[:12]}.fmu"
+    if not _intact(target):
+        with atomic_path(target) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for path in files:
+                    zf.write(path, path.relative_to(folder).as_posix())
+        atomic_write(_digest_path(target), file_sha256(target))
+    return target
+
+
+def _cache_folder(name: str) -> Path:
+    folder = cache_dir() / name
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FMUBuildError(
+            f"cannot create the FMU cache folder {folder} ({exc.strerror or exc}); "
+            "set ONOFF_COSIM_CACHE to a folder you can write"
+        ) from None
+    return folder
+
+
+def _platform_binaries(names: list[str], md) -> tuple[str, list[str]]:
+    """This platform's binary folder for the FMU's FMI version, and the model identifiers
+    (one per interface) that have a binary there."""
+    import fmpy
+
+    platform = fmpy.platform_tuple if md.fmiVersion.startswith("3.") else fmpy.platform
+    ids = {i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None}
+    have = [i for i in ids if any(n.startswith(f"binaries/{platform}/{i}.") for n in names)]
+    return platform, have
+
+
+def _binaries_said(names: list[str], platform: str, identifiers) -> str:
+    """What the archive's ``binaries/`` folder holds, for a message."""
+    files = [n.split("/") for n in names if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")]
+    others = sorted({parts[1] for parts in files})
+    if not others:
+        return "it has no binaries at all"
+    here = sorted({parts[-1] for parts in files if parts[1] == platform})
+    if here:
+        return f"its {platform} folder holds {', '.join(here)}, not {' or '.join(f'{i}.*' for i in identifiers)}"
+    return f"it has binaries for {', '.join(others)}"
+
+
+def platform_fmu(path: str | os.PathLike, *, max_bytes: int, named: str | os.PathLike | None = None, say=None) -> Path:
+    """*path* itself where the FMU has a binary for this platform (or ships no ``sources/``);
+    else the FMU with its sources built for this platform, cached (``built/``, keyed by the
+    archive's sha256) like the model folders.
+
+    FMPy's build support compiles them with CMake: FMI 2.0 lists the sources in the model
+    description's ``<SourceFiles>``, FMI 3.0 in ``sources/buildDescription.xml``. An FMU that
+    lists none (FMI 1.0 has no way to), or whose build fails, is an :class:`FMUBuildError`
+    naming the compiler's first error line; nothing is left in the cache. ``named``: what the
+    user named (an unpacked folder), for messages; ``say``: called with a line when it builds."""
+    from fmpy import read_model_description
+
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+        md = read_model_description(str(path), validate=False)
+    except Exception:  # not an FMU: inspect_fmu says so, naming the file
+        return path
+    platform, have = _platform_binaries(names, md)
+    ids = sorted({i.modelIdentifier for i in (md.coSimulation, md.modelExchange) if i is not None})
+    if have or not any(n.startswith("sources/") and not n.endswith("/") for n in names):
+        return path
+    named = Path(named) if named is not None else path
+    where = (
+        f"{named}: no binary for this platform ({platform}): {_binaries_said(names, platform, ids)}; it ships sources"
+    )
+    if md.fmiVersion.startswith("1."):
+        raise FMUBuildError(f"{where}, but FMI 1.0 cannot list them: build it with the tool that exported it")
+    if not md.buildConfigurations:
+        fmi2 = md.fmiVersion.startswith("2.")
+        listed = "<SourceFiles> in modelDescription.xml" if fmi2 else "sources/buildDescription.xml"
+        raise FMUBuildError(f"{where}, but does not list them ({listed} missing): build it with its tool")
+    target = _cache_folder("built") / f"{path.stem}-{file_sha256(path)[:12]}.fmu"
+    if not _intact(target):
+        _check_toolchain()
+        if say is not None:
+            say(f"{named.name} has no binary for {platform}: building its sources (once; cached in {target.parent})")
+        _build_sources(path, md, target, where=where, platform=platform, max_bytes=max_bytes)
+    return target
+
+
+def _build_sources(path: Path, md, target: Path, *, where: str, platform: str, max_bytes: int) -> None:
+    """Unpack the FMU, build its sources with FMPy's CMake project, and write the FMU with its
+    new binary to *target* (atomically), with its sha256 beside it."""
+    from fmpy.build import create_cmake_settings
+
+    with locked_folder(BUILD_PREFIX) as tmp:  # swept if this process is killed
+        unzipdir, build_dir = Path(tmp) / "fmu", Path(tmp) / "build"
+        with zipfile.ZipFile(path) as zf:
+            members = zf.infolist()
+            if sum(m.file_size for m in members) > max_bytes:
+                raise FMUBuildError(f"{path}: unpacks to more than {max_bytes} bytes ([plant] max_unpacked)")
+            zf.extractall(unzipdir, members)
+        build_dir.mkdir()
+        try:
+            create_cmake_settings(unzipdir, build_dir, configuration="Release")
+        except Exception as exc:
+            raise FMUBuildError(f"{where}; FMPy cannot read its build settings ({exc})") from None
+        try:
+            run_cmake(build_dir, "them")
+        except FMUBuildError as exc:  # the files named as the archive has them (sources/model.c)
+            raise FMUBuildError(f"{where}, but {str(exc).replace(f'{unzipdir}{os.sep}', '')}") from None
+        _, have = _platform_binaries([p.relative_to(unzipdir).as_posix() for p in unzipdir.rglob("*")], md)
+        if not have:
+            raise FMUBuildError(f"{where}; the build ran but left no binaries/{platform}/<model identifier> library")
+        with atomic_path(target) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                for file in sorted(unzipdir.rglob("*")):
+                    if file.is_file():
+                        zf.write(file, file.relative_to(unzipdir).as_posix())
+    atomic_write(_digest_path(target), file_sha256(target))

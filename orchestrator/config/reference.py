@@ -38,7 +38,8 @@ MEANING: dict[str, dict[str, str]] = {
         "offset": "the constant d of a plant linearised about an operating point (n entries); default: zero",
     },
     "input": {
-        "levels": "the OFF and ON values of the binary input [V] (the command's two levels)",
+        "levels": "the OFF and ON values of the binary input (the command's two levels, in its unit: V, W, ...)",
+        "unit": "the command's unit, for recordings (default: the FMU command input's declared unit)",
     },
     "noise": {
         "Q": "covariance of the per-period disturbance w(k) (a number, or m x m)",
@@ -60,7 +61,7 @@ MEANING: dict[str, dict[str, str]] = {
         "energy_per_sample": "energy of one sensor sample [J], for the energy study and the recordings",
     },
     "disturbance": {
-        "ripple_amplitude": "amplitude of the supply ripple added at the fine step [V]",
+        "ripple_amplitude": "amplitude of the supply ripple added at the fine step (in the command's unit)",
         "ripple_frequency": "frequency of the ripple [Hz]; 0: no ripple",
         "ripple_phase": "phase of the ripple at t = 0 [rad]",
     },
@@ -89,7 +90,7 @@ MEANING: dict[str, dict[str, str]] = {
         f"{MAX_STEPS_PER_PERIOD} steps a period; default: Ts / 10",
         "parameters": "a table of FMU parameters set before every run (NAME = number)",
         "inputs": "a table of FMU inputs held at a value for the whole run (NAME = number or true/false)",
-        "fmi_version": "FMI version a model folder or built-in model is built for (2 or 3); a .fmu says its own",
+        "fmi_version": "FMI version a model folder or built-in model is built for (1, 2 or 3); a .fmu says its own",
         "step_timeout": "seconds of wall time one communication step may take before the plant counts as hung",
         "validation": "FMPy's validation problems: \"error\" refuses the FMU, \"warn\" says them and runs it",
         "model_tolerance": "largest model error of [model] against the plant over a probe period (README: model error)",
@@ -109,17 +110,18 @@ MEANING: dict[str, dict[str, str]] = {
     "plant.map": {
         "command": "the FMU input that takes the binary command (Boolean, or a number with command_levels)",
         "command_levels": "the values written to a non-Boolean command for OFF and ON (two numbers or Booleans)",
-        "disturbance": "the FMU input that takes the disturbance voltage w",
+        "disturbance": "the FMU input that takes the disturbance w (in the command's unit); \"command\": w rides "
+        "on the command (the command input is written level + w)",
         "measured": "the FMU outputs measured by the sensor (C x), in the order of C's rows",
         "state": "the FMU outputs or locals that are the state x, in the order of A",
         "initial_state": "the FMU parameters that set the initial state x(0), in the order of A",
         "switches": "an FMU output counting switch-ons (the recording's count, instead of the controller's)",
         "energy": "an FMU output of the actuator energy spent [J]",
-        "voltage": "an FMU output of the applied voltage, recorded at the fine step",
+        "voltage": "an FMU output of the applied input level (a voltage, a power), recorded at the fine step",
     },
 }
 
-_DESIGN_TYPES = {"N": "integer", "Ts": "number", "levels": "two numbers"}
+_DESIGN_TYPES = {"N": "integer", "Ts": "number", "levels": "two numbers", "unit": "string"}
 _DESIGN_TYPES.update(dict.fromkeys(("xd", "x0", "offset"), "list of n numbers"))
 _CLASSES = {"sensing": Sensing, "disturbance": Disturbance, "planning": PlanningSettings, "plant": PlantSpec}
 _CLASSES["plant.map"] = PlantMap
@@ -137,6 +139,7 @@ def accepted_keys() -> dict[str, tuple[str, ...]]:
     """Every table the loader reads and its keys, from the loader's own definitions."""
     keys = {"scenario": ("description", "extends")}
     keys.update(_MODEL_KEYS)
+    keys["input"] = (*_MODEL_KEYS["input"], "unit")  # the recordings' unit, not the design model's
     for table, cls in _CLASSES.items():
         keys[table] = tuple(k for k in table_keys(cls) if not (table == "plant" and k == "map"))
     order = [*TABLES, "plant.map"]
@@ -181,6 +184,7 @@ def _row(table: str, key: str) -> str:
     else:
         kind = _DESIGN_TYPES.get(key, "matrix (a number for 1 x 1)")
         default = "required" if key not in _OPTIONAL else str(_OPTIONAL[key]).replace("None", "(unset)")
+        default = "(unset)" if (table, key) == ("input", "unit") else default
     return f"| `{key}` | {kind} | {default} | {MEANING[table][key]} |"
 
 

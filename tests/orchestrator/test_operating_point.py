@@ -182,8 +182,10 @@ def test_validation_warn_reaches_the_model_description_check(cli, tmp_path):
     Path(path).write_text(Path(path).read_text().replace("[plant]\n", '[plant]\nvalidation = "warn"\n'))
     code, out, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"), "--json")
     assert code == 0, err
-    assert err.count('The unit "kW" of variable "heater"') == 1
+    assert err.count("RoomUnchecked.fmu: FMPy's validation found 1 problem, run anyway") == 1, err
     assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
+    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json", "--verbose")
+    assert code == 0 and err.count('The unit "kW" of variable "heater"') == 1, err
 
 
 def _room_without_our_binary(tmp_path, extra: dict) -> Path:
@@ -229,8 +231,8 @@ def test_a_missing_binary_is_named_as_the_archive_has_it(cli, tmp_path, extra, s
     code, _, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2 and f"no binary for this platform ({fmpy.platform})" in err and says in err
     assert not any(phrase in err for phrase in not_said)
-    if "sources/model.c" in extra:
-        assert "it ships sources" in err
+    if "sources/model.c" in extra:  # built for this platform: the sources it lists are not all there
+        assert "it ships sources, but building them failed" in err
 
 
 def test_a_refused_campaign_leaves_no_files(cli, tmp_path):
