@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import tempfile
 import time
 from pathlib import Path
-
-import statistics
 
 import numpy as np
 from _timing import timed

@@ -184,7 +184,7 @@ def test_validation_warn_reaches_the_model_description_check(cli, tmp_path):
     assert code == 0, err
     assert err.count("RoomUnchecked.fmu: FMPy's validation found 1 problem, run anyway") == 1, err
     assert abs(json.loads(out)["final_state"][0] - 21.0) < 0.2
-    code, out, err = _run(capsys, "run", path, "--rrd", str(tmp_path / "r.rrd"), "--json", "--verbose")
+    code, out, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"), "--json", "--verbose")
     assert code == 0 and err.count('The unit "kW" of variable "heater"') == 1, err
 
 
