@@ -92,6 +92,28 @@ def cli(capsys):
 
 
 @pytest.fixture
+def room_in_kw(tmp_path):
+    """The test room (tests/fmus/Room) as an FMU whose heater declares the unit kW, which no
+    <UnitDefinitions> declares: FMPy's check refuses its modelDescription.xml (as a Simulink
+    export's Enumeration input was), FMPy's simulation runs it unchecked."""
+    import zipfile
+
+    from onoff_cosim.plant_fmu import ensure_built
+
+    room = Path(__file__).resolve().parent / "fmus" / "Room"
+    out = tmp_path / "RoomUnchecked.fmu"
+    with zipfile.ZipFile(ensure_built(room)) as src, zipfile.ZipFile(out, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(
+                    b'<Real start="0" min="0" max="2"/>', b'<Real start="0" min="0" max="2" unit="kW"/>'
+                )
+            dst.writestr(item, data)
+    return out
+
+
+@pytest.fixture
 def started():
     """``with started(cmd, **pipes) as proc``: the command in a session of its own, killed with
     its whole group afterwards whatever happened (no process a test starts outlives it)."""

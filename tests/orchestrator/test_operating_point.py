@@ -153,28 +153,8 @@ def _as_bare_fmu(path: str, fmu: Path) -> None:
     Path(path).write_text(Path(path).read_text().replace(f'fmu = "{ROOM}"', f'fmu = "{fmu}"') + bare_map)
 
 
-def _unchecked_room(tmp_path) -> Path:
-    """The room as an FMU whose modelDescription.xml FMPy's check refuses (units no
-    <UnitDefinitions> declares, as a Simulink export's Enumeration input was) but whose
-    simulation FMPy runs unchecked."""
-    import zipfile
-
-    from onoff_cosim.plant_fmu import ensure_built
-
-    built, out = ensure_built(ROOM), tmp_path / "RoomUnchecked.fmu"
-    with zipfile.ZipFile(built) as src, zipfile.ZipFile(out, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(
-                    b'<Real start="0" min="0" max="2"/>', b'<Real start="0" min="0" max="2" unit="kW"/>'
-                )
-            dst.writestr(item, data)
-    return out
-
-
-def test_validation_warn_reaches_the_model_description_check(cli, tmp_path):
-    fmu = _unchecked_room(tmp_path)
+def test_validation_warn_reaches_the_model_description_check(cli, tmp_path, room_in_kw):
+    fmu = room_in_kw
     path = _room_scenario(tmp_path, _model_table(True))
     _as_bare_fmu(path, fmu)
     code, _, err = cli("run", path, "--rrd", str(tmp_path / "r.rrd"))

@@ -32,23 +32,12 @@ def test_the_run_blueprint_titles_the_level_with_its_unit(unit, title):
     assert title in titles and not any("voltage" in t for t in titles), titles
 
 
-def test_the_unit_comes_from_the_scenario_else_the_fmu(tmp_path):
-    import zipfile
-
+def test_the_unit_comes_from_the_scenario_else_the_fmu(tmp_path, room_in_kw):
     from onoff_cosim.orchestrator.config import load_scenario
     from onoff_cosim.orchestrator.sim.fmuplant import map_fmu
-    from onoff_cosim.plant_fmu import ensure_built
 
     assert load_scenario("paper-smsu").input_unit == "V"
-    fmu = tmp_path / "RoomKW.fmu"  # the room whose heater declares kW (FMPy's validation asks for a unit table)
-    with zipfile.ZipFile(ensure_built(ROOM)) as src, zipfile.ZipFile(fmu, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(
-                    b'<Real start="0" min="0" max="2"/>', b'<Real start="0" min="0" max="2" unit="kW"/>'
-                )
-            dst.writestr(item, data)
+    fmu = room_in_kw  # the room whose heater declares kW (FMPy's validation asks for a unit table)
     path = tmp_path / "room.toml"
     body = (
         "[model]\nTs = 60.0\nA = [[0.9, 0.09], [0.03, 0.95]]\nB = [0.57, 0.0095]\nC = [[1.0, 0.0]]\n"
