@@ -99,6 +99,7 @@ class IntermittentKalmanFilter:
         self.innovation = None  # y - C x before the last correction
         self._BQB = model.Bw @ model.Q @ model.Bw.T
         self._memo = memo
+        self._resume = None  # after skip(): the schedule's P(k/k), which the prediction starts from
 
     def _covariance(self, key: tuple, compute):
         """``compute()`` or, with a memo, what it gave the first time: the covariance does not
@@ -128,12 +129,34 @@ class IntermittentKalmanFilter:
         self.x = self.x + innovation @ K.T
         self.P = P
 
+    def innovation_spread(self) -> np.ndarray:
+        r"""The predicted standard deviation of each output's innovation at the current step,
+        :math:`\sqrt{\operatorname{diag}(C P_k C' + R)}` (the prior of eq. 20)."""
+        m = self.model
+        (S,) = self._covariance(("spread", self.k), lambda: (np.diag(m.C @ self.P @ m.C.T + m.R).copy(),))
+        return np.sqrt(np.clip(S, 0.0, None))
+
+    def skip(self) -> None:
+        """A scheduled measurement not taken (missed, or rejected by its check): the estimate
+        stays uncorrected and ``P`` is this step's P(k/k-1), while the gains and covariances
+        of the later steps stay the schedule's (computed as if it had been taken), as the
+        exported controller's precomputed ones do."""
+        m = self.model
+
+        def covariance():
+            K = gain(self.P, m.C, m.R)
+            return K, corrected_covariance(self.P, K, m.C)
+
+        _, self._resume = self._covariance(("correct", self.k), covariance)
+
     def predict(self, u) -> None:
         """Time update with the applied input u (volts, scalar or one per run)."""
         m = self.model
         u = np.asarray(u, dtype=float)
         self.x = m.step(self.x, u)
-        (self.P,) = self._covariance(("predict", self.k), lambda: (m.A @ self.P @ m.A.T + self._BQB,))
+        P = self.P if self._resume is None else self._resume
+        self._resume = None
+        (self.P,) = self._covariance(("predict", self.k), lambda: (m.A @ P @ m.A.T + self._BQB,))
         self.k += 1
 
     @property

@@ -26,6 +26,10 @@ class ControlStep:
     ``tail_cost`` the predicted final error of the tail applied at an update (any
     backend, a lookup table or a batch), ``solved`` the integer programs solved at k and
     ``solve_time`` the seconds they took where ``tail`` is None (the controller FMU's C solve).
+    ``measured``: the estimate was corrected with a measurement at k; ``rejected``: the
+    measurement given at k failed its check (not finite, or beyond the gate) and was not used
+    (one per run in a batch); ``budget_hit`` and ``tail_gap``: the tail solve stopped at its
+    node budget, its cost that far above its lower bound.
     """
 
     k: int
@@ -37,6 +41,9 @@ class ControlStep:
     tail_cost: float | np.ndarray | None = None
     solved: int = 0
     solve_time: float | None = None  # seconds of the step's tail solve, where no TailResult says (the C one)
+    rejected: bool | np.ndarray = False
+    budget_hit: bool = False
+    tail_gap: float = 0.0
 
     @property
     def updated(self) -> bool:
@@ -52,10 +59,16 @@ class OnlineController:
     """The controller as it runs on the device: configure once, then ``reset()`` and ``step()``.
 
     At each control step k the caller asks :meth:`measures` whether the sensor is
-    read and passes the measurement (if any) to :meth:`step`, which corrects the
-    filter (eq. 4), re-solves the binary tail at update times (eq. 7), predicts the
+    read and passes the measurement (if any) to :meth:`step`, which checks it, corrects
+    the filter (eq. 4), re-solves the binary tail at update times (eq. 7), predicts the
     filter with the commanded input (eqs. 3, 5) and returns a :class:`ControlStep`
     with the ON/OFF bit for step k.
+
+    The check is the exported controller's: a measurement whose innovation y - C xhat is not
+    finite, or exceeds ``gate`` standard deviations of its predicted spread
+    sqrt(C P(k/k-1) C' + R) in any output, is rejected (counted in :attr:`rejected`) and
+    treated as a missed one (``y=None`` at a measurement time, counted in :attr:`missed`):
+    the estimate is not corrected with it and nothing is planned on it.
 
     With ``batch=S`` it runs S independent closed loops at once (vectorised
     filter, batch tail solves; exact method only).
@@ -75,8 +88,14 @@ class OnlineController:
         tail_gap: float | None = None,
         interim=None,
         aims=None,
+        gate: float = 6.0,
+        node_budget: int = 0,
     ):
-        """``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
+        """``gate``: the measurement check above (``[sensing] gate``; ``inf`` checks only that
+        the innovation is finite); ``node_budget``: head nodes each exact tail solve may visit
+        (0: no bound), searched as the exported C controller does (:mod:`._tail_device`,
+        from the tail planned so far, in its node order, so that the two stop at the same
+        tail); ``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
         within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`);
         ``interim``: the plan's :class:`.interim.InterimDecision`, which sets the inputs between
         its measurement and its update from that measurement's innovation; ``aims``: the plan's
@@ -86,6 +105,12 @@ class OnlineController:
         C controller reports it (the last update aims at x_d: its cost is the residual)."""
         self.model = model
         self.tail_gap = tail_gap
+        if not (isinstance(gate, int | float) and gate > 0):
+            raise ModelError("gate", f"must be a number > 0 of standard deviations (inf: no gate), got {gate!r}")
+        self.gate = float(gate)
+        if isinstance(node_budget, bool) or not isinstance(node_budget, int | np.integer) or node_budget < 0:
+            raise ModelError("node_budget", f"must be a whole number >= 0 (0: no bound), got {node_budget!r}")
+        self.node_budget = int(node_budget)
         nominal = np.asarray(nominal_bits, dtype=np.int8)
         if nominal.shape != (model.N,) or not np.isin(nominal, (0, 1)).all():
             raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1, got {nominal_bits!r}")
@@ -182,6 +207,9 @@ class OnlineController:
         self._bits = np.broadcast_to(self.nominal, shape).copy()
         self._last_y = None
         self._innovation = None  # the interim decision's measurement's innovation, once read
+        self._innovation_ok = None  # batch runs: which runs have it (the others keep their inputs)
+        self.missed = 0  # scheduled measurements not given (y=None)
+        self.rejected = 0 if self.batch is None else np.zeros(self.batch, dtype=np.int64)  # failed the check
         self.tail_bits: dict[int, np.ndarray] = {}  # batch runs: update step -> the tails solved there
 
     def measures(self, k: int) -> bool:
@@ -209,18 +237,46 @@ class OnlineController:
             return record
         return self._step(k, y)
 
+    def _accepted(self, y):
+        """The measurement check: y as an array, and whether it passes (per run in a batch):
+        every output's innovation finite and within ``gate`` spreads."""
+        m, f = self.model, self._filter
+        y = np.asarray(y, dtype=float).reshape(f.x.shape[:-1] + (m.n_outputs,))
+        with np.errstate(invalid="ignore", over="ignore"):
+            nu = y - f.x @ m.C.T
+            limit = self.gate * f.innovation_spread()
+            ok = np.all(np.abs(nu) <= limit, axis=-1)  # NaN fails the comparison
+        return y, ok if self.batch is not None else bool(ok)
+
     def _step(self, k: int, y) -> ControlStep:
-        measured = k in self.times
-        if measured:
-            if y is None:
-                raise ModelError("y", f"step {k} is a measurement time but no measurement was given")
-            self._filter.correct(y)
-            self._last_y = y
-            if self.interim is not None and k == self.interim.measure_step:
-                self._innovation = self._filter.innovation[..., 0]
+        measured, rejected = k in self.times, False
+        if measured and y is None:
+            self.missed += 1
+            self._filter.skip()
+            measured = False
+        elif measured:
+            y, ok = self._accepted(y)
+            rejected = ~ok if self.batch is not None else not ok
+            self.rejected += rejected
+            if self.batch is None and not ok:
+                self._filter.skip()
+                measured = False
+            else:
+                before = self._filter.x
+                self._filter.correct(y)
+                if self.batch is not None and not ok.all():  # the rejected runs keep their estimates
+                    self._filter.x = np.where(ok[:, None], self._filter.x, before)
+                    y = np.where(ok[:, None], y, self._last_y if self._last_y is not None else np.nan)
+                self._last_y = y
+                if self.interim is not None and k == self.interim.measure_step:
+                    self._innovation = self._filter.innovation[..., 0]
+                    self._innovation_ok = ok
         if self.interim is not None and k == self.interim.first_step and self._innovation is not None:
             d = self.interim
-            self._bits[..., d.first_step : d.update_step] = d.choose(self._innovation)
+            chosen = d.choose(np.nan_to_num(self._innovation))
+            if self.batch is not None:
+                chosen = np.where(self._innovation_ok[:, None], chosen, self._bits[:, d.first_step : d.update_step])
+            self._bits[..., d.first_step : d.update_step] = chosen
         tail, cost, solved = self._update(k) if k in self._update_set else (None, None, 0)
         if self.batch is None:
             bit = int(self._bits[k])
@@ -229,7 +285,7 @@ class OnlineController:
             bit = self._bits[:, k].copy()
             u = self.model.inputs(bit)
         # The filter replaces (never mutates) its estimate and covariance, so the record keeps them as they are.
-        record = ControlStep(k, bit, self._filter.x, self._filter.P, measured, tail, cost, solved)
+        record = ControlStep(k, bit, self._filter.x, self._filter.P, measured, tail, cost, solved, rejected=rejected)
         self._filter.predict(u)
         return record
 

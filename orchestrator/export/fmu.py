@@ -9,7 +9,7 @@ files. Its variables:
 ======================  ==========  =====================================================
 name                    causality   meaning
 ======================  ==========  =====================================================
-``measurement_valid``   input       the sensor was read at this step (start true)
+``measurement_valid``   input       the sensor was read at this step (start false)
 ``y`` / ``y[i]``        input       the measured output(s) at this step
 ``u``                   output      the ON/OFF command of this step
 ``u_level``             output      its input level (volts)
@@ -18,10 +18,18 @@ name                    causality   meaning
 ``step``                output      the control step k whose command is out
 ``missed``              output      scheduled measurements not given so far
 ``nodes``               output      head nodes of this step's exact tail solve
+``rejected``            output      measurements rejected so far (not finite, or beyond the gate)
+``budget_hit``          output      this step's tail solve stopped at its node budget
+``tail_gap``            output      then the tail's cost less its lower bound (else 0)
 ``step_time``           output      the seconds ``onoff_step`` took (a monotonic clock)
 ``xhat[i]``             output      the estimate after this step's correction (eq. 4)
-``P[i,j]``              output      its error covariance P(k/k) (eq. 20)
+``P[i,j]``              output      its error covariance P(k/k) (eq. 20); P(k/k-1) where a
+                                    scheduled measurement was missed or rejected
 ======================  ==========  =====================================================
+
+The controller inside is the export's C in its precision (``--precision single``: float
+throughout; the FMI variables stay Float64). libcosim (FMI Library 2.x) crashes on the FMI
+3.0 file: use the ``-fmi2`` one there.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import uuid
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from onoff_cosim.controller.kalman import covariance_history
 from onoff_cosim.controller.model import DesignModel
 
 from .tails import CSRC
@@ -43,7 +52,7 @@ def controller_variables(model: DesignModel) -> list[dict]:
     p, n = max(1, model.n_outputs), model.n_states
     v = [dict(name="time", type="Float64", causality="independent", variability="continuous", what="Simulation time")]
     v.append(
-        dict(name="measurement_valid", type="Boolean", causality="input", start="true", what="the sensor was read")
+        dict(name="measurement_valid", type="Boolean", causality="input", start="false", what="the sensor was read")
     )
     for i in range(p):
         name = "y" if p == 1 else f"y[{i + 1}]"
@@ -55,6 +64,9 @@ def controller_variables(model: DesignModel) -> list[dict]:
     v.append(dict(name="step", type="Int32", causality="output", what="control step of the command"))
     v.append(dict(name="missed", type="Int32", causality="output", what="scheduled measurements not given"))
     v.append(dict(name="nodes", type="Int32", causality="output", what="nodes of this step's tail solve"))
+    v.append(dict(name="rejected", type="Int32", causality="output", what="measurements rejected (not finite, gate)"))
+    v.append(dict(name="budget_hit", type="Boolean", causality="output", what="the tail solve hit its node budget"))
+    v.append(dict(name="tail_gap", type="Float64", causality="output", what="cost less bound of a budget-hit tail"))
     v.append(dict(name="step_time", type="Float64", causality="output", what="seconds onoff_step took", unit="s"))
     v += [dict(name=f"xhat[{i + 1}]", type="Float64", causality="output", what="state estimate") for i in range(n)]
     v += [
@@ -85,13 +97,16 @@ _REFS = {
     "VR_STEP": "step",
     "VR_MISSED": "missed",
     "VR_NODES": "nodes",
+    "VR_REJECTED": "rejected",
+    "VR_BUDGET_HIT": "budget_hit",
+    "VR_TAIL_GAP": "tail_gap",
     "VR_STEP_TIME": "step_time",
     "VR_XHAT": "xhat",
     "VR_P": "P",
 }
 
 
-def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str:
+def _config_h(name: str, identifier: str, token: str, model: DesignModel, prior) -> str:
     first = {}
     for var in controller_variables(model):
         first.setdefault(var["name"].split("[")[0], var["vr"])
@@ -113,6 +128,10 @@ def _config_h(name: str, identifier: str, token: str, model: DesignModel) -> str
         f"#define ONOFF_PLAN {name}_plan",
         f"#define CONTROL_PERIOD {model.Ts.hex()}",
         *(f"#define {k} {v}" for k, v in refs.items()),
+        "/* P(k/k-1) of every step: the covariance where a measurement was missed or rejected */",
+        f"static const double PRIOR_COVARIANCE[{prior.size}] = {{",
+        "    " + ", ".join(float(v).hex() for v in prior.ravel()),
+        "};",
         "typedef struct {",
         "    bool valid;",
         "    double y[ONOFF_OUTPUTS];",
@@ -232,7 +251,9 @@ def write_model_folder(
         if path.suffix in (".c", ".h"):
             shutil.copyfile(path, folder / path.name)
     shutil.copyfile(CSRC / "fmu" / "model.c", folder / "model.c")
-    (folder / "config.h").write_text(_config_h(name, identifier, token, model), encoding="utf-8")
+    times = [int(t) for t in str(plan_id.get("measurement_times", "")).split()]
+    prior = covariance_history(model, times).prior[: model.N]
+    (folder / "config.h").write_text(_config_h(name, identifier, token, model, prior), encoding="utf-8")
     (folder / "modelDescription.xml").write_text(
         _description(2, identifier, token, model, what, plan_id), encoding="utf-8"
     )

@@ -38,7 +38,9 @@ from .controller import (
     ControllerPlan,
     c_identifier,
     config_header,
+    config_sizes,
     copy_fixed_sources,
+    example_main,
     measure,
     plan_header,
     plan_source,
@@ -190,9 +192,12 @@ def _write(tmp: Path, ident: str, name: str, plan: ControllerPlan, about: dict, 
     (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
     (tmp / f"{ident}_plan.h").write_text(plan_header(ident), encoding="utf-8")
     (tmp / f"{ident}_plan.c").write_text(plan_source(ident, plan, updates, what), encoding="utf-8")
-    figures, identity = measure(tmp, ident), plan.identity()
+    (tmp / "example_main.c").write_text(example_main(ident), encoding="utf-8")
+    figures = measure(tmp, ident, config_sizes(plan, updates), plan.precision)
+    identity = plan.identity()
     built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
     summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
+    summary.update(precision=plan.precision, node_budget=int(plan.node_budget), gate=float(plan.gate))
     summary["modes"] = [{"step": u["step"], "inputs": u["inputs"], "mode": MODE_NAMES[u["mode"]]} for u in updates]
     summary["aims"] = None if plan.aims is None else plan.aims.tolist()  # each update's shift of x_d
     d = plan.interim

@@ -82,11 +82,26 @@ def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) ->
     device keeps it small; the host can afford numba's 20); a compiler's refusal is a
     :class:`UserError`."""
     out = Path(out_dir) / f"libonoff_tail{table_bits}.so"
-    command = [compiler(), *C_FLAGS, "-DONOFF_TAIL_STANDALONE", f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
+    config = Path(out_dir) / "standalone"  # the solver alone: its own onoff_config.h, in double
+    config.mkdir(exist_ok=True)
+    (config / "onoff_config.h").write_text(STANDALONE_CONFIG, encoding="utf-8")
+    command = [compiler(), *C_FLAGS, "-I", str(config), f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
     command += ["-shared", "-fPIC", "-o", str(out)]
     command.append(str(CSRC / "onoff_tail.c"))
     run_tool(command, "compiling the exported tail solver")
     return out
+
+
+#: ``onoff_config.h`` of the tail solver built alone (:func:`build_tail_library`): double
+#: precision, the maxima of :data:`MAX_INPUTS` etc. (``onoff_tail.h``'s defaults).
+STANDALONE_CONFIG = """#ifndef ONOFF_CONFIG_H
+#define ONOFF_CONFIG_H
+#include <float.h>
+typedef double onoff_real;
+#define ONOFF_R(x) x
+#define ONOFF_REAL_MAX DBL_MAX
+#endif
+"""
 
 
 class _Work(ctypes.Structure):
@@ -97,6 +112,8 @@ class _Work(ctypes.Structure):
         ("first", ctypes.c_ubyte * MAX_INPUTS),
         ("bits", ctypes.c_ubyte * MAX_INPUTS),
         ("nodes", ctypes.c_ulong),
+        ("budget_hit", ctypes.c_int),
+        ("lower", ctypes.c_double),
     ]
 
 
@@ -114,10 +131,12 @@ class CTailSolver:
         return self.solve_target(tail_solver(self.model).target(np.asarray(xhat, dtype=float), Tu), Tu)
 
     def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
-        """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
+        """As :meth:`solve`, for the weighted target r of the estimate (what a bench times);
+        the search starts from the all-OFF tail, with no node budget."""
         call = self._calls.get(Tu) or self._prepare(Tu)
         target, bits, Q, args, _ = call
         target[:] = Q @ np.asarray(r, dtype=float)  # the target in the tables' rotated axes
+        bits[:] = 0
         cost = self._lib.onoff_tail_solve(*args)
         if cost < 0:
             raise UserError(f"the tail from {Tu} ({len(bits)} inputs) exceeds the C solver's compile-time sizes")
@@ -133,5 +152,6 @@ class CTailSolver:
         arrays = (G, target, dirs, lo, hi)
         args = (G.shape[0], G.shape[1], dirs.shape[0], *map(ptr, arrays), m, *map(ptr, (sums, bmin, bmax, codes)))
         # the tables ride along: the pointers in args point into them
-        self._calls[Tu] = (target, bits, Q, (*args, ctypes.byref(self._work), ptr(bits)), tables)
+        budget = ctypes.c_ulong(0)
+        self._calls[Tu] = (target, bits, Q, (*args, budget, ctypes.byref(self._work), ptr(bits)), tables)
         return self._calls[Tu]

@@ -90,7 +90,8 @@ class FMUController:
         finally:
             self._running(False)
         self._y = variable_names(model, "y")
-        names = ["u", "updated", "tail_cost", "nodes", "step_time", *variable_names(model, "xhat")]
+        names = ["u", "updated", "tail_cost", "nodes", "step_time", "rejected", "budget_hit", "tail_gap"]
+        names += variable_names(model, "xhat")
         names += variable_names(model, "P")
         try:
             self._read = self._fmu.getter(names, any_type=True)
@@ -121,12 +122,13 @@ class FMUController:
                 self._fmu.reset()
             self._fmu.start()
         self._started = True
+        self._rejected = 0
 
     def measures(self, k: int) -> bool:
         return k in self.times
 
     def step(self, k: int, y=None) -> ControlStep:
-        measured = y is not None
+        measured = y is not None and k in self.times
         t, Ts = k * self.model.Ts, self.model.Ts
         with self._calling(k, t):
             self._fmu.set("measurement_valid", float(measured), k=k, time=t)
@@ -139,12 +141,16 @@ class FMUController:
             self._fmu.do_step(t, Ts, k=k)
         n = self.model.n_states
         bit, updated, cost, nodes, seconds = int(values[0]), bool(values[1]), *values[2:5]
-        estimate = np.array(values[5 : 5 + n])
-        covariance = np.array(values[5 + n :]).reshape(n, n)
+        rejected = int(values[5]) > self._rejected
+        self._rejected = int(values[5])
+        budget_hit, gap = bool(values[6]), float(values[7])
+        estimate = np.array(values[8 : 8 + n])
+        covariance = np.array(values[8 + n :]).reshape(n, n)
         solved = int(updated and int(nodes) > 0)
         return ControlStep(
-            k, bit, estimate, covariance, measured, None, cost if updated else None, solved, seconds if solved else None
-        )
+            k, bit, estimate, covariance, measured and not rejected, None, cost if updated else None, solved,
+            seconds if solved else None, rejected=rejected, budget_hit=budget_hit, tail_gap=gap,
+        )  # fmt: skip
 
     def close(self) -> None:
         self._fmu.close()

@@ -1,42 +1,72 @@
 /* See onoff_controller.h: the planned controller, one call per control period. */
 #include "onoff_controller.h"
 
-#include <float.h>
+/* Whether the plan fits the compile-time sizes, each update's tables included. */
+static int plan_fits(const onoff_plan *p) {
+    int i;
+    if (p->horizon < 1 || p->horizon > ONOFF_HORIZON || p->states < 1 || p->states > ONOFF_STATES ||
+        p->outputs < 0 || p->outputs > ONOFF_OUTPUTS || p->updates < 0 || (p->updates > 0 && !p->update))
+        return 0;
+    for (i = 0; i < p->updates; i++) {
+        const onoff_update *u = &p->update[i];
+        if (u->step < 0 || u->step >= p->horizon || u->inputs != p->horizon - u->step) return 0;
+        if (u->mode == ONOFF_SOLVE &&
+            (u->inputs > ONOFF_TAIL_MAX_INPUTS || p->states > ONOFF_TAIL_MAX_STATES || u->dirs_count < 0 ||
+             u->dirs_count > ONOFF_TAIL_MAX_DIRS || u->table_bits < 0 || u->table_bits > ONOFF_TAIL_MAX_TABLE_BITS ||
+             u->table_bits > u->inputs))
+            return 0;
+        if (u->mode != ONOFF_SOLVE && (u->inputs > 64 || u->stored < 1)) return 0;
+        if (u->mode == ONOFF_INTERVAL && u->intervals < 1) return 0;
+    }
+    return 1;
+}
 
 int onoff_init(onoff_controller *ctl, const onoff_plan *plan) {
     int i;
-    if (plan->horizon < 1 || plan->horizon > ONOFF_HORIZON || plan->states < 1 || plan->states > ONOFF_STATES ||
-        plan->outputs < 0 || plan->outputs > ONOFF_OUTPUTS)
-        return ONOFF_ERR_PLAN;
-    ctl->plan = plan;
+    if (!ctl) return ONOFF_ERR_NULL;
+    ctl->plan = 0; /* refuses every step until an init succeeds */
+    if (!plan) return ONOFF_ERR_NULL;
+    if (!plan_fits(plan)) return ONOFF_ERR_PLAN;
     ctl->k = 0;
     for (i = 0; i < plan->states; i++) ctl->x[i] = ctl->xpost[i] = plan->x0[i];
     for (i = 0; i < plan->horizon; i++) ctl->bits[i] = plan->nominal[i];
-    ctl->last_y = 0.0;
+    ctl->last_y = ONOFF_R(0.0);
     ctl->have_y = 0;
-    ctl->updated = 0;
-    ctl->tail_cost = 0.0;
-    ctl->nodes = 0;
-    ctl->missed = 0;
-    ctl->innovation = 0.0;
+    ctl->innovation = ONOFF_R(0.0);
     ctl->have_innovation = 0;
-    return 0;
+    ctl->corrected = 0;
+    ctl->updated = 0;
+    ctl->tail_cost = ONOFF_R(0.0);
+    ctl->nodes = 0;
+    ctl->budget_hit = 0;
+    ctl->tail_gap = ONOFF_R(0.0);
+    ctl->missed = 0;
+    ctl->rejected = 0;
+    ctl->plan = plan;
+    return ONOFF_OK;
 }
 
-/* xhat <- xhat + K (y - C xhat), eq. (4); returns the first output's innovation. */
-static double correct(onoff_controller *ctl, int j, const double *y) {
+/* The innovations y - C xhat of measurement j; whether each is finite and within the gate
+ * (a NaN or an infinity fails the comparisons, so it is rejected too). */
+static int innovations(const onoff_controller *ctl, int j, const onoff_real *y, onoff_real *nu) {
     const onoff_plan *p = ctl->plan;
-    const double *K = p->gains + (long)j * p->states * p->outputs;
-    double innovation[ONOFF_OUTPUTS] = {0.0};
-    int i, o;
+    int i, o, ok = 1;
     for (o = 0; o < p->outputs; o++) {
-        double Cx = 0.0;
+        onoff_real Cx = ONOFF_R(0.0), limit = p->gate_limit[j * p->outputs + o];
         for (i = 0; i < p->states; i++) Cx += p->C[o * p->states + i] * ctl->x[i];
-        innovation[o] = y[o] - Cx;
+        nu[o] = y[o] - Cx;
+        if (!(nu[o] <= limit && nu[o] >= -limit)) ok = 0;
     }
+    return ok;
+}
+
+/* xhat <- xhat + K nu, eq. (4). */
+static void correct(onoff_controller *ctl, int j, const onoff_real *nu) {
+    const onoff_plan *p = ctl->plan;
+    const onoff_real *K = p->gains + (long)j * p->states * p->outputs;
+    int i, o;
     for (i = 0; i < p->states; i++)
-        for (o = 0; o < p->outputs; o++) ctl->x[i] += K[i * p->outputs + o] * innovation[o];
-    return innovation[0];
+        for (o = 0; o < p->outputs; o++) ctl->x[i] += K[i * p->outputs + o] * nu[o];
 }
 
 /* The interim decision: the inputs its innovation's interval stores. */
@@ -50,7 +80,7 @@ static void interim(onoff_controller *ctl) {
 }
 
 /* The weighted target r = M xhat + c of the tail from the update (in the tables' axes). */
-static void target(const onoff_controller *ctl, const onoff_update *u, double *r) {
+static void target(const onoff_controller *ctl, const onoff_update *u, onoff_real *r) {
     int i, s, n = ctl->plan->states;
     for (i = 0; i < n; i++) {
         r[i] = u->c[i];
@@ -59,11 +89,11 @@ static void target(const onoff_controller *ctl, const onoff_update *u, double *r
 }
 
 /* ||sum_i b_i G[i] - r||^2 of the stored tail b, eq. (7). */
-static double tail_cost(const onoff_update *u, int states, uint64_t tail, const double *r) {
-    double cost = 0.0;
+static onoff_real stored_cost(const onoff_update *u, int states, uint64_t tail, const onoff_real *r) {
+    onoff_real cost = ONOFF_R(0.0);
     int i, s;
     for (s = 0; s < states; s++) {
-        double e = -r[s];
+        onoff_real e = -r[s];
         for (i = 0; i < u->inputs; i++)
             if ((tail >> i) & 1u) e += u->G[i * states + s];
         cost += e * e;
@@ -72,45 +102,52 @@ static double tail_cost(const onoff_update *u, int states, uint64_t tail, const 
 }
 
 /* The stored tail for the estimate: of least predicted cost, or the one of y's interval. */
-static int stored_tail(const onoff_controller *ctl, const onoff_update *u, const double *r, double *cost) {
+static int stored_tail(const onoff_controller *ctl, const onoff_update *u, const onoff_real *r, onoff_real *cost) {
     int best = 0, j;
     if (u->mode == ONOFF_INTERVAL && ctl->have_y) {
         for (j = 0; j < u->intervals - 1 && !(ctl->last_y < u->breakpoints[j]); j++) {
         }
         best = u->interval_tail[j];
-        *cost = tail_cost(u, ctl->plan->states, u->tails[best], r);
+        *cost = stored_cost(u, ctl->plan->states, u->tails[best], r);
         return best;
     }
-    *cost = DBL_MAX;
+    *cost = ONOFF_REAL_MAX;
     for (j = 0; j < u->stored; j++) {
-        double c = tail_cost(u, ctl->plan->states, u->tails[j], r);
-        if (c < *cost) *cost = c, best = j;
+        onoff_real c = stored_cost(u, ctl->plan->states, u->tails[j], r);
+        if (c < *cost) {
+            *cost = c;
+            best = j;
+        }
     }
     return best;
 }
 
-/* Re-plans the tail from the update's step (eq. 7); 0, or ONOFF_ERR_PLAN. */
-static int update(onoff_controller *ctl, const onoff_update *u) {
-    double r[ONOFF_STATES];
+/* Re-plans the tail from the update's step (eq. 7); the plan's sizes were checked by
+ * onoff_init, so the solve cannot refuse them. */
+static void update(onoff_controller *ctl, const onoff_update *u) {
+    onoff_real r[ONOFF_STATES];
     int i, n = ctl->plan->states;
     target(ctl, u, r);
-    if (u->mode == ONOFF_SOLVE) {
-        double cost = onoff_tail_solve(u->inputs, n, u->dirs_count, u->G, r, u->dirs, u->lo, u->hi, u->table_bits,
-                                       u->sums, u->bmin, u->bmax, u->codes, &ctl->work, ctl->bits + u->step);
-        if (cost < 0.0) return ONOFF_ERR_PLAN;
-        ctl->tail_cost = cost;
+    ctl->nodes = 0;
+    ctl->budget_hit = 0;
+    ctl->tail_gap = ONOFF_R(0.0);
+    if (u->mode == ONOFF_SOLVE) { /* from the tail planned so far: the best found is never worse */
+        ctl->tail_cost = onoff_tail_solve(u->inputs, n, u->dirs_count, u->G, r, u->dirs, u->lo, u->hi, u->table_bits,
+                                          u->sums, u->bmin, u->bmax, u->codes, ONOFF_NODE_BUDGET, &ctl->work,
+                                          ctl->bits + u->step);
         ctl->nodes = ctl->work.nodes;
+        ctl->budget_hit = ctl->work.budget_hit;
+        if (ctl->budget_hit) ctl->tail_gap = ctl->tail_cost - ctl->work.lower;
     } else {
         int s = stored_tail(ctl, u, r, &ctl->tail_cost);
         for (i = 0; i < u->inputs; i++) ctl->bits[u->step + i] = (unsigned char)((u->tails[s] >> i) & 1u);
     }
-    return 0;
 }
 
 /* xhat <- A xhat + B u + offset, eqs. (3)/(5). */
-static void predict(onoff_controller *ctl, double level) {
+static void predict(onoff_controller *ctl, onoff_real level) {
     const onoff_plan *p = ctl->plan;
-    double next[ONOFF_STATES];
+    onoff_real next[ONOFF_STATES];
     int i, s;
     for (i = 0; i < p->states; i++) {
         next[i] = p->offset[i] + p->B[i] * level;
@@ -119,30 +156,64 @@ static void predict(onoff_controller *ctl, double level) {
     for (i = 0; i < p->states; i++) ctl->x[i] = next[i];
 }
 
-int onoff_step(onoff_controller *ctl, int k, int have_measurement, const double *y) {
-    const onoff_plan *p = ctl->plan;
-    int j, i, bit;
-    if (k != ctl->k || k < 0 || k >= p->horizon) return ONOFF_ERR_STEP;
+int onoff_step(onoff_controller *ctl, int k, int have_measurement, const onoff_real *y, unsigned char *bit) {
+    const onoff_plan *p;
+    onoff_real nu[ONOFF_OUTPUTS];
+    int j, i, accepted = 0;
+    if (bit) *bit = 0; /* OFF until the step has succeeded */
+    if (!ctl || !bit || (have_measurement && !y)) return ONOFF_ERR_NULL;
+    p = ctl->plan;
+    if (!p) return ONOFF_ERR_PLAN;
+    if (k >= p->horizon) return ONOFF_ERR_HORIZON;
+    if (k != ctl->k) return ONOFF_ERR_STEP;
+    /* nothing below fails: the state changes only from here on */
     j = p->measurement_index[k];
+    ctl->corrected = 0;
     if (j >= 0 && have_measurement) {
-        double nu = correct(ctl, j, y);
-        ctl->last_y = y[0];
-        ctl->have_y = 1;
-        if (p->interim_intervals > 0 && j == p->interim_measurement) ctl->innovation = nu, ctl->have_innovation = 1;
+        accepted = innovations(ctl, j, y, nu);
+        if (!accepted) ctl->rejected++;
     } else if (j >= 0) {
         ctl->missed++;
+    }
+    if (accepted) {
+        correct(ctl, j, nu);
+        ctl->corrected = 1;
+        ctl->last_y = y[0];
+        ctl->have_y = 1;
+        if (p->interim_intervals > 0 && j == p->interim_measurement) {
+            ctl->innovation = nu[0];
+            ctl->have_innovation = 1;
+        }
     }
     if (p->interim_intervals > 0 && k == p->interim_first && ctl->have_innovation) interim(ctl);
     ctl->updated = 0;
     for (i = 0; i < p->updates; i++)
         if (p->update[i].step == k) {
-            int status = update(ctl, &p->update[i]);
-            if (status < 0) return status;
+            update(ctl, &p->update[i]);
             ctl->updated = 1;
         }
     for (i = 0; i < p->states; i++) ctl->xpost[i] = ctl->x[i];
-    bit = ctl->bits[k];
-    predict(ctl, p->levels[bit]);
+    *bit = ctl->bits[k];
+    predict(ctl, p->levels[*bit]);
     ctl->k = k + 1;
-    return bit;
+    return ONOFF_OK;
+}
+
+int onoff_resync(onoff_controller *ctl, int k) {
+    const onoff_plan *p;
+    int i;
+    if (!ctl) return ONOFF_ERR_NULL;
+    p = ctl->plan;
+    if (!p) return ONOFF_ERR_PLAN;
+    if (k > p->horizon) return ONOFF_ERR_HORIZON;
+    if (k < ctl->k) return ONOFF_ERR_STEP;
+    for (; ctl->k < k; ctl->k++) {
+        if (p->measurement_index[ctl->k] >= 0) ctl->missed++;
+        if (p->interim_intervals > 0 && ctl->k == p->interim_first && ctl->have_innovation) interim(ctl);
+        for (i = 0; i < p->states; i++) ctl->xpost[i] = ctl->x[i];
+        predict(ctl, p->levels[ctl->bits[ctl->k]]);
+    }
+    ctl->corrected = 0;
+    ctl->updated = 0;
+    return ONOFF_OK;
 }

@@ -1,15 +1,13 @@
 /* See onoff_tail.h: the exact binary tail, eq. (7), by branch and bound with slab bounds. */
 #include "onoff_tail.h"
 
-#include <float.h>
-
 /* The squared slab lower bound of the distance from q to the zonotope of inputs level.. */
-static double lower_bound_sq(const double *q, int states, int dirs_count, const double *dirs, const double *lo,
-                             const double *hi, int level) {
-    double bound = 0.0;
+static onoff_real lower_bound_sq(const onoff_real *q, int states, int dirs_count, const onoff_real *dirs, const onoff_real *lo,
+                             const onoff_real *hi, int level) {
+    onoff_real bound = ONOFF_R(0.0);
     int k, c;
     for (k = 0; k < dirs_count; k++) {
-        double proj = 0.0, gap;
+        onoff_real proj = ONOFF_R(0.0), gap;
         for (c = 0; c < states; c++) proj += dirs[k * states + c] * q[c];
         gap = proj - hi[level * dirs_count + k];
         if (lo[level * dirs_count + k] - proj > gap) gap = lo[level * dirs_count + k] - proj;
@@ -23,19 +21,19 @@ static double lower_bound_sq(const double *q, int states, int dirs_count, const 
 #define ONOFF_TAIL_SPAN (32 * ONOFF_TAIL_BLOCK) /* entries a super-block's box covers (_tail_exact.SUPER) */
 
 /* Squared distance from q to the bounding box of table block b: no entry of it is nearer. */
-static double box_dist2(const double *bmin, const double *bmax, int states, long b, const double *q) {
-    double out = 0.0;
+static onoff_real box_dist2(const onoff_real *bmin, const onoff_real *bmax, int states, long b, const onoff_real *q) {
+    onoff_real out = ONOFF_R(0.0);
     int c;
     for (c = 0; c < states; c++) {
-        double g = bmin[b * states + c] - q[c];
+        onoff_real g = bmin[b * states + c] - q[c];
         if (q[c] - bmax[b * states + c] > g) g = q[c] - bmax[b * states + c];
-        if (g > 0.0) out += g * g;
+        if (g > ONOFF_R(0.0)) out += g * g;
     }
     return out;
 }
 
-static double entry_dist2(const double *sums, int states, long j, const double *q) {
-    double dist = 0.0;
+static onoff_real entry_dist2(const onoff_real *sums, int states, long j, const onoff_real *q) {
+    onoff_real dist = ONOFF_R(0.0);
     int c;
     for (c = 0; c < states; c++) dist += (sums[j * states + c] - q[c]) * (sums[j * states + c] - q[c]);
     return dist;
@@ -46,8 +44,8 @@ static double entry_dist2(const double *sums, int states, long j, const double *
  * gap alone reaches the best; past ONOFF_TAIL_WIDE entries a super-block of 1024 entries or
  * a block of 32 whose bounding box is no nearer than the best is skipped whole (a thin
  * table, a target outside it). The super-blocks' boxes follow the blocks' in bmin/bmax. */
-static long nearest_sum(const double *sums, const double *bmin, const double *bmax, long entries, int states,
-                        const double *q, double *best) {
+static long nearest_sum(const onoff_real *sums, const onoff_real *bmin, const onoff_real *bmax, long entries, int states,
+                        const onoff_real *q, onoff_real *best) {
     long lo = 0, hi = entries, j, found = -1, supers = (entries + ONOFF_TAIL_BLOCK - 1) / ONOFF_TAIL_BLOCK;
     while (lo < hi) { /* the first entry whose first coordinate is >= q[0] */
         long mid = (lo + hi) / 2;
@@ -57,8 +55,8 @@ static long nearest_sum(const double *sums, const double *bmin, const double *bm
             hi = mid;
     }
     for (j = lo; j < entries;) {
-        double gap = sums[j * states] - q[0], dist;
-        if (gap > 0.0 && gap * gap >= *best) break;
+        onoff_real gap = sums[j * states] - q[0], dist;
+        if (gap > ONOFF_R(0.0) && gap * gap >= *best) break;
         if (j - lo >= ONOFF_TAIL_WIDE && j % ONOFF_TAIL_SPAN == 0 &&
             box_dist2(bmin, bmax, states, supers + j / ONOFF_TAIL_SPAN, q) >= *best) {
             j += ONOFF_TAIL_SPAN;
@@ -70,12 +68,15 @@ static long nearest_sum(const double *sums, const double *bmin, const double *bm
             continue;
         }
         dist = entry_dist2(sums, states, j, q);
-        if (dist < *best) *best = dist, found = j;
+        if (dist < *best) {
+            *best = dist;
+            found = j;
+        }
         j++;
     }
     for (j = lo - 1; j >= 0;) {
-        double gap = q[0] - sums[j * states], dist;
-        if (gap > 0.0 && gap * gap >= *best) break;
+        onoff_real gap = q[0] - sums[j * states], dist;
+        if (gap > ONOFF_R(0.0) && gap * gap >= *best) break;
         if (lo - j > ONOFF_TAIL_WIDE && j % ONOFF_TAIL_SPAN == ONOFF_TAIL_SPAN - 1 &&
             box_dist2(bmin, bmax, states, supers + j / ONOFF_TAIL_SPAN, q) >= *best) {
             j -= ONOFF_TAIL_SPAN;
@@ -87,35 +88,80 @@ static long nearest_sum(const double *sums, const double *bmin, const double *bm
             continue;
         }
         dist = entry_dist2(sums, states, j, q);
-        if (dist < *best) *best = dist, found = j;
+        if (dist < *best) {
+            *best = dist;
+            found = j;
+        }
         j--;
     }
     return found;
 }
 
-static void child(const onoff_tail_work *w, const double *G, int states, int level, int bit, double *out) {
+static void child(const onoff_tail_work *w, const onoff_real *G, int states, int level, int bit, onoff_real *out) {
     int c;
-    for (c = 0; c < states; c++) out[c] = w->resid[level][c] - (bit ? G[level * states + c] : 0.0);
+    for (c = 0; c < states; c++) out[c] = w->resid[level][c] - (bit ? G[level * states + c] : ONOFF_R(0.0));
 }
 
-double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
-                        const double *dirs, const double *lo, const double *hi, int table_bits,
-                        const double *sums, const double *bmin, const double *bmax, const uint32_t *codes,
-                        onoff_tail_work *w, unsigned char *best_bits) {
-    double best = DBL_MAX;
+/* ||sum_i b_i G[i] - r||^2 of the tail b (eq. 7). */
+static onoff_real tail_cost(int inputs, int states, const onoff_real *G, const onoff_real *r,
+                            const unsigned char *bits) {
+    onoff_real cost = ONOFF_R(0.0);
+    int i, s;
+    for (s = 0; s < states; s++) {
+        onoff_real e = -r[s];
+        for (i = 0; i < inputs; i++)
+            if (bits[i]) e += G[i * states + s];
+        cost += e * e;
+    }
+    return cost;
+}
+
+/* The least bound of the nodes a stopped search left: the node it stands on (not yet
+ * entered, or its second child), and the second child of each level above it untried. */
+static onoff_real open_bound(const onoff_tail_work *w, int states, int dirs_count, const onoff_real *dirs,
+                             const onoff_real *lo, const onoff_real *hi, int level, int head, onoff_real best) {
+    onoff_real out = best;
+    int l;
+    for (l = level; l >= 0; l--) {
+        onoff_real b;
+        if (l == level && (l == head || w->tried[l] == 0)) {
+            b = lower_bound_sq(w->resid[l], states, dirs_count, dirs, lo, hi, l);
+        } else if (w->tried[l] == 1) {
+            b = w->bound[l][!w->first[l]];
+        } else {
+            continue;
+        }
+        if (b < out) out = b;
+    }
+    return out;
+}
+
+onoff_real onoff_tail_solve(int inputs, int states, int dirs_count, const onoff_real *G, const onoff_real *r,
+                            const onoff_real *dirs, const onoff_real *lo, const onoff_real *hi, int table_bits,
+                            const onoff_real *sums, const onoff_real *bmin, const onoff_real *bmax,
+                            const uint32_t *codes, unsigned long budget, onoff_tail_work *w,
+                            unsigned char *best_bits) {
+    onoff_real best;
     int level = 0, c, i, head = inputs - table_bits;
-    long entries = 1L << table_bits;
+    long entries;
     if (inputs < 0 || inputs > ONOFF_TAIL_MAX_INPUTS || states < 1 || states > ONOFF_TAIL_MAX_STATES ||
         dirs_count < 0 || dirs_count > ONOFF_TAIL_MAX_DIRS || table_bits < 0 ||
         table_bits > ONOFF_TAIL_MAX_TABLE_BITS || head < 0)
-        return -1.0;
+        return ONOFF_R(-1.0);
+    entries = 1L << table_bits;
     for (c = 0; c < states; c++) w->resid[0][c] = r[c];
-    for (i = 0; i < inputs; i++) best_bits[i] = 0;
+    best = tail_cost(inputs, states, G, r, best_bits); /* the starting tail: always an answer */
     w->tried[0] = 0;
     w->nodes = 0;
+    w->budget_hit = 0;
     while (level >= 0) {
         int bit;
-        double b;
+        onoff_real b;
+        if (budget > 0 && w->nodes >= budget) { /* the budget is spent: the best so far, and its bound */
+            w->budget_hit = 1;
+            w->lower = open_bound(w, states, dirs_count, dirs, lo, hi, level, head, best);
+            return best;
+        }
         w->nodes++;
         if (level == head) { /* a leaf of the head: the nearest sum of the table's inputs */
             long j = nearest_sum(sums, bmin, bmax, entries, states, w->resid[head], &best);
@@ -146,5 +192,6 @@ double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G,
         level++;
         w->tried[level] = 0;
     }
+    w->lower = best;
     return best;
 }

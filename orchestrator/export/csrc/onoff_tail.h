@@ -13,17 +13,21 @@
  * row per level, precomputed by the export), reaches the best tail found. Nothing that could
  * be better is skipped, so the tail returned is optimal (ties aside: the first found is kept).
  *
- * All state lives in the caller's onoff_tail_work; its size is a compile-time constant. */
+ * The search starts from the caller's tail (always a valid answer) and may be bounded: after
+ * `budget` head nodes (0: no bound) it stops with the best tail found so far, sets
+ * `budget_hit` and `lower`, the least bound of the nodes it left (no tail is better), so
+ * that the cost returned is within cost - lower of the optimum.
+ *
+ * All state lives in the caller's onoff_tail_work; its size is a compile-time constant. The
+ * number type onoff_real and the sizes come from the export's onoff_config.h. */
 #ifndef ONOFF_TAIL_H
 #define ONOFF_TAIL_H
 
 #include <stdint.h>
 
-/* An export's sizes (onoff_config.h) hold for every file of it, this one's struct included;
- * the solver built alone (checks, benchmarks) defines ONOFF_TAIL_STANDALONE instead. */
-#ifndef ONOFF_TAIL_STANDALONE
+/* An export's sizes and number type (onoff_config.h) hold for every file of it, this one's
+ * struct included; the solver built alone (checks, benchmarks) is given a config of its own. */
 #include "onoff_config.h"
-#endif
 
 #ifndef ONOFF_TAIL_MAX_INPUTS
 #define ONOFF_TAIL_MAX_INPUTS 64
@@ -39,12 +43,14 @@
 #endif
 
 typedef struct {
-    double resid[ONOFF_TAIL_MAX_INPUTS + 1][ONOFF_TAIL_MAX_STATES]; /* residual after the fixed inputs */
-    double bound[ONOFF_TAIL_MAX_INPUTS][2];                        /* each child's lower bound */
-    unsigned char tried[ONOFF_TAIL_MAX_INPUTS + 1];                /* children tried at each level */
-    unsigned char first[ONOFF_TAIL_MAX_INPUTS];                    /* the child tried first (least bound) */
-    unsigned char bits[ONOFF_TAIL_MAX_INPUTS];                     /* the inputs on the current path */
-    unsigned long nodes;                                            /* nodes visited by the last solve */
+    onoff_real resid[ONOFF_TAIL_MAX_INPUTS + 1][ONOFF_TAIL_MAX_STATES]; /* residual after the fixed inputs */
+    onoff_real bound[ONOFF_TAIL_MAX_INPUTS][2];                        /* each child's lower bound */
+    unsigned char tried[ONOFF_TAIL_MAX_INPUTS + 1];                    /* children tried at each level */
+    unsigned char first[ONOFF_TAIL_MAX_INPUTS];                        /* the child tried first (least bound) */
+    unsigned char bits[ONOFF_TAIL_MAX_INPUTS];                         /* the inputs on the current path */
+    unsigned long nodes;                                                /* nodes visited by the last solve */
+    int budget_hit;                                                     /* the last solve stopped at its budget */
+    onoff_real lower;                                                   /* then the least bound it left, else its cost */
 } onoff_tail_work;
 
 /* G: inputs x states (row-major); r: states; dirs: dirs_count x states; lo, hi:
@@ -54,11 +60,13 @@ typedef struct {
  * each super-block of 1024 (the last of each padded), (ceil(2^table_bits / 32) +
  * ceil(2^table_bits / 1024)) x states; codes: the sums' subsets (bit p: row
  * inputs - table_bits + p).
- * Writes the optimal tail to best_bits and returns its cost; -1 if the sizes exceed the
- * compile-time maxima. */
-double onoff_tail_solve(int inputs, int states, int dirs_count, const double *G, const double *r,
-                        const double *dirs, const double *lo, const double *hi, int table_bits,
-                        const double *sums, const double *bmin, const double *bmax, const uint32_t *codes,
-                        onoff_tail_work *w, unsigned char *best_bits);
+ * best_bits holds the starting tail (inputs values 0/1); the best tail found is written over
+ * it and its cost returned (the optimum unless w->budget_hit); -1 if the sizes exceed the
+ * compile-time maxima (best_bits is then unchanged). */
+onoff_real onoff_tail_solve(int inputs, int states, int dirs_count, const onoff_real *G, const onoff_real *r,
+                            const onoff_real *dirs, const onoff_real *lo, const onoff_real *hi, int table_bits,
+                            const onoff_real *sums, const onoff_real *bmin, const onoff_real *bmax,
+                            const uint32_t *codes, unsigned long budget, onoff_tail_work *w,
+                            unsigned char *best_bits);
 
 #endif

@@ -9,7 +9,14 @@
  * step k (onoff_step on a copy), so a read before the inputs are set and one after agree
  * with the inputs of the moment; fmi2DoStep / fmi3DoStep from t_k commits the step (the
  * estimate predicted with the command applied) and moves to k + 1. Past the horizon the
- * command is OFF. */
+ * command is OFF.
+ *
+ * A measurement is taken only when measurement_valid is set (it starts false: an unconnected
+ * input is no measurement); a y that is not finite or beyond the plan's gate is rejected by
+ * the controller (`rejected`), and a y beyond the range of the controller's number type
+ * (--precision single) reaches it as the largest onoff_real, rejected the same way. P is
+ * P(k/k) of the schedule, or P(k/k-1) at a measurement step whose measurement was missed or
+ * rejected (the estimate was not corrected there). */
 #include <string.h>
 #include <time.h>
 
@@ -28,7 +35,7 @@ static double seconds(void) {
 void setStartValues(ModelInstance *comp) {
     ModelData *d = &comp->data;
     int i;
-    d->valid = true;
+    d->valid = false;
     d->step_time = 0.0;
     for (i = 0; i < ONOFF_OUTPUTS; i++) d->y[i] = 0.0;
     exitInitialization(comp);
@@ -44,6 +51,14 @@ Status exitInitialization(ModelInstance *comp) {
     return OK;
 }
 
+/* A y of the importer as the controller's number type (beyond its range: its largest
+ * magnitude, which no gate accepts; a NaN stays a NaN, rejected too). */
+static onoff_real to_real(double v) {
+    if (v > (double)ONOFF_REAL_MAX) return ONOFF_REAL_MAX;
+    if (v < -(double)ONOFF_REAL_MAX) return -ONOFF_REAL_MAX;
+    return (onoff_real)v;
+}
+
 /* Step k on a copy of the state before it, with the inputs of the moment. */
 static Status evaluate(ModelInstance *comp) {
     ModelData *d = &comp->data;
@@ -51,13 +66,19 @@ static Status evaluate(ModelInstance *comp) {
     memcpy(&d->cur, &d->base, sizeof d->cur);
     d->bit = 0;
     if (d->base.k < ONOFF_PLAN.horizon) {
-        double start = seconds();
-        d->bit = onoff_step(&d->cur, d->base.k, d->valid, d->y);
+        onoff_real y[ONOFF_OUTPUTS];
+        unsigned char bit = 0;
+        int i, status;
+        double start;
+        for (i = 0; i < ONOFF_OUTPUTS; i++) y[i] = to_real(d->y[i]);
+        start = seconds();
+        status = onoff_step(&d->cur, d->base.k, d->valid, y, &bit);
         d->step_time = seconds() - start;
-        if (d->bit < 0) {
-            logError(comp, "onoff_step failed at step %d (status %d).", d->base.k, d->bit);
+        if (status != ONOFF_OK) {
+            logError(comp, "onoff_step failed at step %d (status %d).", d->base.k, status);
             return Error;
         }
+        d->bit = bit;
     }
     d->evaluated = true;
     return OK;
@@ -78,13 +99,17 @@ Status getReal(ModelInstance *comp, ValueRef vr, double *value) {
         *value = ONOFF_PLAN.levels[d->bit];
     } else if (vr == VR_TAIL_COST) {
         *value = d->cur.tail_cost;
+    } else if (vr == VR_TAIL_GAP) {
+        *value = d->base.k < ONOFF_PLAN.horizon && d->cur.updated ? d->cur.tail_gap : 0.0;
     } else if (vr == VR_STEP_TIME) {
         *value = d->step_time;
     } else if (vr >= VR_XHAT && vr < VR_XHAT + ONOFF_STATES) {
         *value = d->cur.xpost[vr - VR_XHAT];
     } else if (vr >= VR_P && vr < VR_P + ONOFF_STATES * ONOFF_STATES) {
         int k = d->base.k < ONOFF_PLAN.horizon ? d->base.k : ONOFF_PLAN.horizon - 1;
-        *value = ONOFF_PLAN.covariance[(long)k * ONOFF_STATES * ONOFF_STATES + (vr - VR_P)];
+        long at = (long)k * ONOFF_STATES * ONOFF_STATES + (vr - VR_P);
+        bool skipped = ONOFF_PLAN.measurement_index[k] >= 0 && !d->cur.corrected && d->base.k < ONOFF_PLAN.horizon;
+        *value = skipped ? PRIOR_COVARIANCE[at] : ONOFF_PLAN.covariance[at];
     } else {
         logError(comp, "getReal: value reference %u is not a Float64 variable.", vr);
         return Error;
@@ -98,8 +123,8 @@ Status setReal(ModelInstance *comp, ValueRef vr, double value) {
         logError(comp, "setReal: value reference %u is not an input.", vr);
         return Error;
     }
-    if (requireFinite(comp, "y", value) != OK) return Error;
-    if (d->y[vr - VR_Y] != value) d->evaluated = false;
+    /* not finite: set all the same, the controller rejects it (`rejected`) */
+    if (!(d->y[vr - VR_Y] == value)) d->evaluated = false;
     d->y[vr - VR_Y] = value;
     return OK;
 }
@@ -111,6 +136,8 @@ Status getInteger(ModelInstance *comp, ValueRef vr, int *value) {
         *value = d->base.k;
     } else if (vr == VR_MISSED) {
         *value = d->cur.missed;
+    } else if (vr == VR_REJECTED) {
+        *value = d->cur.rejected;
     } else if (vr == VR_NODES) {
         *value = d->cur.updated ? (int)d->cur.nodes : 0;
     } else {
@@ -131,6 +158,8 @@ Status getBoolean(ModelInstance *comp, ValueRef vr, bool *value) {
         *value = d->bit == 1;
     } else if (vr == VR_UPDATED) {
         *value = d->base.k < ONOFF_PLAN.horizon && d->cur.updated;
+    } else if (vr == VR_BUDGET_HIT) {
+        *value = d->base.k < ONOFF_PLAN.horizon && d->cur.updated && d->cur.budget_hit;
     } else {
         logError(comp, "getBoolean: value reference %u is not a Boolean variable.", vr);
         return Error;
