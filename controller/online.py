@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from time import perf_counter
 
 import numpy as np
 
+from ._tail_device import DeviceTail
 from .kalman import IntermittentKalmanFilter, standard_deviations
 from .lut import PlanLookupTable, plan_fingerprint
 from .model import DesignModel, ModelError
@@ -90,27 +92,20 @@ class OnlineController:
         aims=None,
         gate: float = 6.0,
         node_budget: int = 0,
+        table_bits: int = 12,
     ):
-        """``gate``: the measurement check above (``[sensing] gate``; ``inf`` checks only that
-        the innovation is finite); ``node_budget``: head nodes each exact tail solve may visit
-        (0: no bound), searched as the exported C controller does (:mod:`._tail_device`,
-        from the tail planned so far, in its node order, so that the two stop at the same
-        tail); ``tail_gap``: batch tails longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved
-        within this gap (at least the solver's own, see :meth:`.tails.TailSolver.solve_batch`);
-        ``interim``: the plan's :class:`.interim.InterimDecision`, which sets the inputs between
-        its measurement and its update from that measurement's innovation; ``aims``: the plan's
-        hedged updates (:mod:`.hedge`), one shift of x_d per update time, shape
-        (len(update_times), n): the tail of update i aims at x_d + aims[i] (eq. 7 with that
-        target); its ``tail_cost`` is then the predicted distance to that target, as the exported
-        C controller reports it (the last update aims at x_d: its cost is the residual)."""
+        """``gate``: the measurement check above (``[sensing] gate``; inf: only finiteness);
+        ``node_budget``: head nodes an exact tail solve may visit (0: no bound), searched as the
+        exported C controller does, from the tail planned so far (:mod:`._tail_device`; its
+        table of ``table_bits`` inputs, the export's ``--max-tail``); ``tail_gap``: batch tails
+        longer than :data:`.tails.EXACT_TAIL_LENGTH` are solved within this gap (at least the
+        solver's own, :meth:`.tails.TailSolver.solve_batch`); ``interim``: the plan's
+        :class:`.interim.InterimDecision`; ``aims``: the plan's hedged updates (:mod:`.hedge`),
+        shape (len(update_times), n): the tail of update i aims at x_d + aims[i] (eq. 7), its
+        ``tail_cost`` the predicted distance to that target, as the exported C controller's."""
         self.model = model
         self.tail_gap = tail_gap
-        if not (isinstance(gate, int | float) and gate > 0):
-            raise ModelError("gate", f"must be a number > 0 of standard deviations (inf: no gate), got {gate!r}")
-        self.gate = float(gate)
-        if isinstance(node_budget, bool) or not isinstance(node_budget, int | np.integer) or node_budget < 0:
-            raise ModelError("node_budget", f"must be a whole number >= 0 (0: no bound), got {node_budget!r}")
-        self.node_budget = int(node_budget)
+        self._check_device(gate, node_budget, table_bits, batch, method, lut)
         nominal = np.asarray(nominal_bits, dtype=np.int8)
         if nominal.shape != (model.N,) or not np.isin(nominal, (0, 1)).all():
             raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1, got {nominal_bits!r}")
@@ -124,8 +119,6 @@ class OnlineController:
                 f"the last update ({self.updates[-1]}) comes before the last measurement ({max(self.times)}): "
                 "that measurement would never be used",
             )
-        if batch is not None and method != "exact":
-            raise ModelError("method", "batch closed loops use the exact tail solver only")
         self.method = method
         self.batch = batch
         self.aims = self._check_aims(aims)
@@ -136,15 +129,39 @@ class OnlineController:
             self._check_lut(lut)
         self.lut = lut
         self.solver = tail_solver(model, time_limit=time_limit)
-        if method == "exact" and batch is None and lut is None:  # a single run: its solves timed alone
-            for k in self.updates:
-                self.solver.prepare(k, self.aims.get(k))
+        self._prepare_solves()
         self._covariances: dict = {}  # the filter's, the same every run (it corrects at the same steps)
         # Single runs: before the first measurement or update every run does the same, so the
         # steps there are computed once: (the record, the filter's estimate after the step).
         self._prefix_end = min([*self.times, *self.updates, model.N])
         self._prefix: list[tuple[ControlStep, np.ndarray]] = []
         self.reset()
+
+    def _prepare_solves(self) -> None:
+        """The tail solves made ready before they are needed: the exported controller's (a
+        node budget: :class:`._tail_device.DeviceTail` per update), or the exact solver's."""
+        model, lut = self.model, self.lut
+        self._device = {  # update step -> the exported controller's solve of it (a node budget)
+            k: DeviceTail(model, k, self.table_bits, self.aims.get(k)) for k in self.updates if k < model.N
+        } if self.node_budget else {}  # fmt: skip
+        if not self.node_budget and self.method == "exact" and self.batch is None and lut is None:
+            for k in self.updates:  # a single run: its solves timed alone
+                self.solver.prepare(k, self.aims.get(k))
+
+    def _check_device(self, gate, node_budget, table_bits, batch, method: str, lut) -> None:
+        """The solver for a batch, the measurement gate and the node budget (with its table
+        size), else a ModelError."""
+        if batch is not None and method != "exact":
+            raise ModelError("method", "batch closed loops use the exact tail solver only")
+        if isinstance(gate, bool) or not (isinstance(gate, int | float) and gate > 0):
+            raise ModelError("gate", f"must be a number > 0 of standard deviations (inf: no gate), got {gate!r}")
+        self.gate = float(gate)
+        if isinstance(node_budget, bool) or not isinstance(node_budget, int | np.integer) or node_budget < 0:
+            raise ModelError("node_budget", f"must be a whole number >= 0 (0: no bound), got {node_budget!r}")
+        self.node_budget = int(node_budget)
+        self.table_bits = int(table_bits)
+        if self.node_budget and (batch is not None or method != "exact" or lut is not None):
+            raise ModelError("node_budget", "bounds the single runs' exact tail solves (no batch, no lookup table)")
 
     def _check_aims(self, aims) -> dict:
         """The hedged updates' shifts by update step (only the nonzero ones), else a ModelError."""
@@ -285,7 +302,12 @@ class OnlineController:
             bit = self._bits[:, k].copy()
             u = self.model.inputs(bit)
         # The filter replaces (never mutates) its estimate and covariance, so the record keeps them as they are.
-        record = ControlStep(k, bit, self._filter.x, self._filter.P, measured, tail, cost, solved, rejected=rejected)
+        hit = tail is not None and tail.status == "node budget"
+        gap = tail.cost - tail.lower_bound if hit else 0.0
+        record = ControlStep(
+            k, bit, self._filter.x, self._filter.P, measured, tail, cost, solved,
+            rejected=rejected, budget_hit=hit, tail_gap=gap,
+        )  # fmt: skip
         self._filter.predict(u)
         return record
 
@@ -298,6 +320,8 @@ class OnlineController:
             self._bits[..., k:] = bits
             return None, cost, 0
         aim = self.aims.get(k)
+        if k in self._device:
+            return self._update_bounded(k)
         if self.batch is not None:
             res = self.solver.solve_batch(xhat, k, gap=self.tail_gap, aim=aim)
             self._bits[:, k:] = self.tail_bits[k] = res.bits
@@ -308,6 +332,21 @@ class OnlineController:
             return res, float("nan"), 1
         self._bits[k:] = res.bits
         return res, res.cost, 1
+
+    def _update_bounded(self, k: int):
+        """The exported controller's solve (:class:`._tail_device.DeviceTail`): at most
+        ``node_budget`` head nodes, from the tail planned so far."""
+        t0 = perf_counter()
+        bits, cost, nodes, hit, lower = self._device[k].solve(self._filter.x, self._bits[k:], self.node_budget)
+        elapsed = perf_counter() - t0
+        self._bits[k:] = bits
+        if hit:
+            status, message = "node budget", f"stopped at {nodes} nodes, {cost - lower:.3g} above its bound"
+        else:
+            status, message = "optimal", "proven optimal"
+        levels = self.model.levels
+        res = TailResult(k, bits, levels, cost, "exact", True, not hit, status, message, elapsed, nodes, lower)
+        return res, cost, 1
 
 
 @dataclass(frozen=True)

@@ -50,14 +50,17 @@ def _number(name: str, value, *, integer: bool = False, optional: bool = False):
 @dataclass(frozen=True)
 class Sensing:
     """``[sensing]``: how many measurements (``times`` fixes them instead of searching), the
-    update policy of Step 3, the computation delay Td in control steps and the energy of a
-    sample [J]. The times are checked against a model's horizon by :func:`plan`."""
+    update policy of Step 3, the computation delay Td in control steps, the energy of a
+    sample [J] and the gate of the online check of a measurement (innovations beyond ``gate``
+    standard deviations of their predicted spread are rejected). The times are checked
+    against a model's horizon by :func:`plan`."""
 
     measurements: int = 1
     times: tuple[int, ...] | None = None
     update_policy: str = "auto"
     delay: int = 0
     energy_per_sample: float = 5e-7
+    gate: float = 6.0
 
     def __post_init__(self):
         if _number("measurements", self.measurements, integer=True) < 0:
@@ -74,6 +77,8 @@ class Sensing:
             raise ModelError("delay", f"must be >= 0 steps, got {self.delay}")
         if _number("energy_per_sample", self.energy_per_sample) < 0:
             raise ModelError("energy_per_sample", f"must be >= 0 J, got {self.energy_per_sample}")
+        if isinstance(self.gate, bool) or not isinstance(self.gate, int | float) or not self.gate > 0:
+            raise ModelError("gate", f"must be a number of standard deviations > 0 (inf: no gate), got {self.gate!r}")
 
 
 @dataclass(frozen=True)

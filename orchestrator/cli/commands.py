@@ -631,6 +631,9 @@ def cmd_export_controller(args) -> int:
         args.max_tail,
         interim=p.interim,
         aims=p.aims,
+        precision=args.precision,
+        node_budget=args.node_budget,
+        gate=scenario.sensing.gate,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}
     summary = export_controller(out, scenario.name, plan, about=about, fmus=not args.no_fmu, force=args.force)

@@ -208,6 +208,22 @@ def _add_export(sub, P) -> None:
         help="the exact tail solver's table holds the subset sums of at most BITS inputs: 2^BITS entries of "
         "the state size each, the export's largest ROM item (default 12; at most 20)",
     )
+    p.add_argument(
+        "--precision",
+        choices=("double", "single"),
+        default="double",
+        help="the C number type: double (default), or single: float data and arithmetic, no double in the code "
+        "(a Cortex-M4F's FPU has single precision only); the controller FMU is built from the same code",
+    )
+    p.add_argument(
+        "--node-budget",
+        type=_whole(0),
+        default=0,
+        metavar="N",
+        help="head nodes an update's exact tail solve may visit (ONOFF_NODE_BUDGET); past it the best tail found "
+        "so far is applied, from the tail planned before, and the step reports budget_hit and tail_gap "
+        "(default 0: no bound)",
+    )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
     p.set_defaults(func=cmd.cmd_export_controller)
 

@@ -228,8 +228,18 @@ def print_export(out: dict) -> None:
     if d:
         first, last = d["inputs"]
         print(f"  interim: inputs {first}-{last} from the innovation at {d['measurement']}, {d['intervals']} intervals")
-    print(f"  RAM  {out['ram_bytes']:>7} B   sizeof(onoff_controller), all of the controller's state")
-    print(f"  ROM  {out['rom_bytes']:>7} B   code and constant data (`size`: text + data):")
+    budget = out.get("node_budget", 0)
+    solves = "unbounded" if not budget else f"of at most {budget} nodes"
+    print(
+        f"  {out.get('precision', 'double')} precision; tail solves {solves}; "
+        f"measurements gated at {out.get('gate', 6.0):g} standard deviations"
+    )
+    print("  figures of this host's build (a target's own: the wcet report):")
+    print(
+        f"  RAM  {out['ram_bytes']:>7} B   sizeof(onoff_controller) here, all of the controller's state; "
+        f"{out.get('ram_bytes_32bit', 0)} B laid out for a 32-bit ABI (AAPCS)"
+    )
+    print(f"  ROM  {out['rom_bytes']:>7} B   code and constant data of the host objects (`size`: text + data):")
     for name, o in out["objects"].items():
         print(f"         {o['text'] + o['data']:>7} B   {name}")
     print(f"  compiled with {' '.join(out['flags'])}")

@@ -105,7 +105,7 @@ def _code_of(source: str) -> str:
 
 
 #: Settings fields no plan reads (the sensor's energy a sample is the studies' and the runs').
-_NOT_PLANNED = {"sensing": ("energy_per_sample",)}
+_NOT_PLANNED = {"sensing": ("energy_per_sample", "gate")}
 
 
 def plan_basis(scenario: Scenario, measurements: int | None = None, seed: int = 0) -> dict:

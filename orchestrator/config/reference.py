@@ -58,6 +58,10 @@ MEANING: dict[str, dict[str, str]] = {
         "\"all\" (after every measurement) or \"auto\" (the paper's algorithm for multiple updates)",
         "delay": "computation delay Td in control periods between a measurement and its update",
         "energy_per_sample": "energy of one sensor sample [J], for the energy study and the recordings",
+        "gate": "the online check of a measurement: one whose innovation y - C xhat exceeds this many standard "
+        "deviations of its predicted spread sqrt(C P(k/k-1) C' + R), or is not finite, is rejected and "
+        "treated as missed (the Python controller, the exported C and its FMU alike); inf: only the "
+        "finite check",
     },
     "disturbance": {
         "ripple_amplitude": "amplitude of the supply ripple added at the fine step [V]",

@@ -535,61 +535,65 @@ def _size(obj: Path) -> dict:
 
 
 def example_main(name: str) -> str:
-    """``example_main.c``: the firmware loop around the controller, its board functions
-    stood in for by the plan's own design model (no noise), so that it compiles and runs on
-    any host as it is: one onoff_step a period, the bit applied whatever the status (OFF on
-    an error), a resync after periods the firmware missed."""
-    return f"""/* A firmware loop around the exported controller (written by onoff-cosim export-controller).
+    """``example_main.c``: the firmware loop around the controller (:data:`EXAMPLE_MAIN`),
+    its board functions stood in for by the plan's own design model (no noise), so that it
+    compiles and runs on any host as it is: one onoff_step a period, the bit applied whatever
+    the status (OFF on an error), a resync after periods the firmware missed."""
+    return EXAMPLE_MAIN.replace("@NAME@", name)
+
+
+#: ``example_main.c`` of the plan ``@NAME@``.
+EXAMPLE_MAIN = """/* A firmware loop around the exported controller (written by onoff-cosim export-controller).
  * Replace the three board functions with the board's own: here they run the plan's design
  * model without noise, so that the file compiles and runs on any host as it is. */
 #include "onoff_controller.h"
-#include "{name}_plan.h"
+#include "@NAME@_plan.h"
 
-#define PLAN {name}_plan
+#define PLAN @NAME@_plan
 
 static onoff_real plant[ONOFF_STATES]; /* stand-in only: the design model's state */
 
 /* The board's timer: blocks until a control period begins and returns its index, which is
  * later than k if periods went by unserved. */
-static int wait_for_period(int k) {{
+static int wait_for_period(int k) {
     return k;
-}}
+}
 
 /* The board's sensor: 1 and the outputs in y if it was read, 0 if it could not be. */
-static int read_sensor(onoff_real *y) {{
+static int read_sensor(onoff_real *y) {
     int o, i;
-    for (o = 0; o < PLAN.outputs; o++) {{
+    for (o = 0; o < PLAN.outputs; o++) {
         y[o] = ONOFF_R(0.0);
         for (i = 0; i < PLAN.states; i++) y[o] += PLAN.C[o * PLAN.states + i] * plant[i];
-    }}
+    }
     return 1;
-}}
+}
 
 /* The board's actuator: the input level of bit (0: OFF, 1: ON) from now on. */
-static void apply_input(unsigned char bit) {{
+static void apply_input(unsigned char bit) {
     onoff_real next[ONOFF_STATES];
     int i, s;
-    for (i = 0; i < PLAN.states; i++) {{
+    for (i = 0; i < PLAN.states; i++) {
         next[i] = PLAN.offset[i] + PLAN.B[i] * PLAN.levels[bit];
         for (s = 0; s < PLAN.states; s++) next[i] += PLAN.A[i * PLAN.states + s] * plant[s];
-    }}
+    }
     for (i = 0; i < PLAN.states; i++) plant[i] = next[i];
-}}
+}
 
-int main(void) {{
+int main(void) {
     static onoff_controller ctl; /* all of the controller's RAM: static, off the stack */
     onoff_real y[ONOFF_OUTPUTS];
     unsigned char bit = 0;
     int k, i, status;
     for (i = 0; i < PLAN.states; i++) plant[i] = PLAN.x0[i];
     if (onoff_init(&ctl, &PLAN) != ONOFF_OK) return 1; /* the plan does not fit onoff_config.h */
-    for (k = 0; k < PLAN.horizon; k++) {{
+    for (k = 0; k < PLAN.horizon; k++) {
         int now = wait_for_period(k), have;
         if (now >= PLAN.horizon) break;
-        if (now > k) {{ /* periods missed: their steps predicted with the planned inputs */
+        if (now > k) { /* periods missed: their steps predicted with the planned inputs */
             if (onoff_resync(&ctl, now) != ONOFF_OK) break;
             k = now;
-        }}
+        }
         /* read the sensor only where the plan measures: it is the expensive part */
         have = PLAN.measurement_index[k] >= 0 && read_sensor(y);
         status = onoff_step(&ctl, k, have, y, &bit);
@@ -597,8 +601,8 @@ int main(void) {{
         if (status != ONOFF_OK) return 2;
         /* ctl.updated, ctl.tail_cost, ctl.nodes, ctl.budget_hit, ctl.tail_gap, ctl.missed and
          * ctl.rejected say what the step did */
-    }}
+    }
     apply_input(0);
     return 0;
-}}
+}
 """

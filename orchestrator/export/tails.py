@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller import _tail_exact
+from onoff_cosim.controller._tail_device import device_tables, principal_axes
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.tails import tail_solver
 
 from ..errors import UserError
 
-__all__ = ["C_FLAGS", "CSRC", "CTailSolver", "build_tail_library", "tail_tables"]
+__all__ = ["C_FLAGS", "CSRC", "CTailSolver", "build_tail_library", "principal_axes", "tail_tables"]
 
 #: The C sources of the exported controller.
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -34,30 +34,9 @@ def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -
     """The tables of the tail from ``Tu``: the weighted input columns G (one row per input),
     the bound directions, the zonotope supports lo, hi of inputs l.. along each, and the
     subset sums of the last ``table_bits`` inputs sorted by their first coordinate, the
-    bounding boxes of their blocks and their codes (the meet in the middle of
-    :mod:`onoff_cosim.controller._tail_exact`)."""
-    G = np.asarray(tail_solver(model).columns(Tu), dtype=float)
-    m = min(table_bits, G.shape[0])
-    Q = principal_axes(G[G.shape[0] - m :])
-    G = np.ascontiguousarray(G @ Q.T)  # rotated: the table sorts along its widest axis
-    dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
-    lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-    table = _tail_exact.build_table(G[G.shape[0] - m :])  # numba's own: sorted, with its block boxes
-    codes = np.ascontiguousarray(table.codes, dtype=np.uint32)
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, table.sums, table.bmin, table.bmax, codes, Q
-
-
-def principal_axes(rows: np.ndarray) -> np.ndarray:
-    """An orthogonal Q whose first row is the widest axis of the subset sums of ``rows``.
-
-    Distances do not change under Q, so the problem rotated by it has the same optimum; its
-    table, sorted by the first coordinate, then holds the fewest entries in a window of the
-    scan (the leg's weighted columns spread 7.5 times wider along their second axis: a scan
-    along the first read some 29,000 of 2^20 entries a solve)."""
-    if rows.shape[0] == 0:
-        return np.eye(rows.shape[1])
-    _, _, Vt = np.linalg.svd(rows)  # the sums' covariance is rows' rows / 4 (each input 0 or 1)
-    return np.ascontiguousarray(Vt)
+    bounding boxes of their blocks and their codes (:func:`onoff_cosim.controller._tail_device.device_tables`,
+    which the online controller's node-budget solve reads too)."""
+    return device_tables(tail_solver(model).columns(Tu), table_bits)
 
 
 def compiler() -> str:

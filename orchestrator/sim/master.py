@@ -140,6 +140,7 @@ class CoSimulation:
             lut=lut,
             interim=plan.interim,
             aims=plan.aims,
+            gate=scenario.sensing.gate,
         )
         self.nominal = nominal_trajectory(self.model, plan.open_loop.bits)
         self.controller_fmu = controller_fmu
