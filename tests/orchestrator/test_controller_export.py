@@ -4,6 +4,7 @@ controller's decisions, software in the loop (the same noise, the same plant).""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -215,3 +216,36 @@ def test_the_paper_lookup_table_and_the_dc_motor_in_the_loop(tmp_path):
     fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi2"], *args, p.interim, p.aims)
     _same_decisions(scenario.model, python, fmu, range(40))
     fmu.close()
+
+
+def test_the_fmu_takes_a_missed_and_a_nan_measurement_as_python_does(tmtu):
+    """paper-tmtu-high with its measurement at 17 missed (measurement_valid false) and y = NaN
+    at 23: the FMU (FMI 3.0) counts them (missed, rejected), reports P(k/k-1) at both, the
+    uncorrected covariance, and makes OnlineController's decisions; measurement_valid starts
+    false in both descriptions (an unconnected input is no measurement)."""
+    import zipfile
+
+    scenario, p, out = tmtu
+    model = scenario.model
+    args = (model, p.open_loop.bits, p.measurement_times, p.updates.times)
+    fmu = FMUController(Path(out["out"]) / out["fmus"]["fmi3"], *args)
+    python = OnlineController(*args)
+    runs = []
+    try:
+        for c in (python, fmu):
+            c.reset()
+            runs.append([c.step(k, np.array([np.nan]) if k == 23 else None) for k in range(model.N)])
+    finally:
+        fmu.close()
+    prior = covariance_history(model, p.measurement_times).prior
+    for steps in runs:
+        assert [s.k for s in steps if s.rejected] == [23] and not any(s.measured for s in steps)
+        for k in (17, 23):
+            np.testing.assert_allclose(steps[k].covariance, prior[k], rtol=1e-12, atol=0)
+    assert [s.bit for s in runs[0]] == [s.bit for s in runs[1]]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_allclose(b.estimate, a.estimate, rtol=1e-9, atol=1e-12)
+    for version in ("fmi3", "fmi2"):
+        with zipfile.ZipFile(Path(out["out"]) / out["fmus"][version]) as zf:
+            xml = zf.read("modelDescription.xml").decode()
+        assert re.search(r'name="measurement_valid"[^/]*?start="false"', xml, re.S), version
