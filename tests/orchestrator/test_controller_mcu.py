@@ -49,7 +49,8 @@ def smsu(tmp_path_factory):
 
 
 def _build(folder: Path, main: Path, exe: Path, *flags: str) -> Path:
-    command = [compiler(), *C_FLAGS, *flags, "-I", str(folder), '-DPLAN_H="paper_smsu_plan.h"', "-DPLAN=paper_smsu_plan"]
+    plan = ('-DPLAN_H="paper_smsu_plan.h"', "-DPLAN=paper_smsu_plan")
+    command = [compiler(), *C_FLAGS, *flags, "-I", str(folder), *plan]
     subprocess.run([*command, "-o", str(exe), str(main), *(str(folder / s) for s in SOURCES), "-lm"], check=True)
     return exe
 
