@@ -1,11 +1,19 @@
 /* See onoff_controller.h: the planned controller, one call per control period. */
 #include "onoff_controller.h"
 
-/* Whether the plan fits the compile-time sizes, each update's tables included. */
+/* Whether the plan fits the compile-time sizes, each update's tables included, and holds
+ * the arrays its steps read. */
 static int plan_fits(const onoff_plan *p) {
     int i;
     if (p->horizon < 1 || p->horizon > ONOFF_HORIZON || p->states < 1 || p->states > ONOFF_STATES ||
         p->outputs < 0 || p->outputs > ONOFF_OUTPUTS || p->updates < 0 || (p->updates > 0 && !p->update))
+        return 0;
+    if (!p->A || !p->B || !p->offset || !p->x0 || !p->nominal || !p->measurement_index) return 0;
+    for (i = 0; i < p->horizon; i++)
+        if (p->measurement_index[i] >= 0 && p->outputs > 0 && (!p->C || !p->gains || !p->gate_limit)) return 0;
+    if (p->interim_intervals > 0 &&
+        (!p->interim_choices || (p->interim_intervals > 1 && !p->interim_edges) || p->interim_first < 0 ||
+         p->interim_inputs < 0 || p->interim_first + p->interim_inputs > p->horizon))
         return 0;
     for (i = 0; i < p->updates; i++) {
         const onoff_update *u = &p->update[i];
