@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from onoff_cosim.controller import _tail_exact
+from onoff_cosim.controller._tail_device import device_tables, principal_axes
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.tails import tail_solver
 
 from ..errors import UserError
 
-__all__ = ["C_FLAGS", "CSRC", "CTailSolver", "build_tail_library", "tail_tables"]
+__all__ = ["C_FLAGS", "CSRC", "CTailSolver", "build_tail_library", "principal_axes", "tail_tables"]
 
 #: The C sources of the exported controller.
 CSRC = Path(__file__).resolve().parent / "csrc"
@@ -34,30 +34,9 @@ def tail_tables(model: DesignModel, Tu: int, table_bits: int = MAX_TABLE_BITS) -
     """The tables of the tail from ``Tu``: the weighted input columns G (one row per input),
     the bound directions, the zonotope supports lo, hi of inputs l.. along each, and the
     subset sums of the last ``table_bits`` inputs sorted by their first coordinate, the
-    bounding boxes of their blocks and their codes (the meet in the middle of
-    :mod:`onoff_cosim.controller._tail_exact`)."""
-    G = np.asarray(tail_solver(model).columns(Tu), dtype=float)
-    m = min(table_bits, G.shape[0])
-    Q = principal_axes(G[G.shape[0] - m :])
-    G = np.ascontiguousarray(G @ Q.T)  # rotated: the table sorts along its widest axis
-    dirs = np.ascontiguousarray(_tail_exact.bound_directions(G), dtype=float)
-    lo, hi = _tail_exact.zonotope_bounds(G, dirs)
-    table = _tail_exact.build_table(G[G.shape[0] - m :])  # numba's own: sorted, with its block boxes
-    codes = np.ascontiguousarray(table.codes, dtype=np.uint32)
-    return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, table.sums, table.bmin, table.bmax, codes, Q
-
-
-def principal_axes(rows: np.ndarray) -> np.ndarray:
-    """An orthogonal Q whose first row is the widest axis of the subset sums of ``rows``.
-
-    Distances do not change under Q, so the problem rotated by it has the same optimum; its
-    table, sorted by the first coordinate, then holds the fewest entries in a window of the
-    scan (the leg's weighted columns spread 7.5 times wider along their second axis: a scan
-    along the first read some 29,000 of 2^20 entries a solve)."""
-    if rows.shape[0] == 0:
-        return np.eye(rows.shape[1])
-    _, _, Vt = np.linalg.svd(rows)  # the sums' covariance is rows' rows / 4 (each input 0 or 1)
-    return np.ascontiguousarray(Vt)
+    bounding boxes of their blocks and their codes (:func:`onoff_cosim.controller._tail_device.device_tables`,
+    which the online controller's node-budget solve reads too)."""
+    return device_tables(tail_solver(model).columns(Tu), table_bits)
 
 
 def compiler() -> str:
@@ -82,11 +61,26 @@ def build_tail_library(out_dir: str | Path, table_bits: int = MAX_TABLE_BITS) ->
     device keeps it small; the host can afford numba's 20); a compiler's refusal is a
     :class:`UserError`."""
     out = Path(out_dir) / f"libonoff_tail{table_bits}.so"
-    command = [compiler(), *C_FLAGS, "-DONOFF_TAIL_STANDALONE", f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
+    config = Path(out_dir) / "standalone"  # the solver alone: its own onoff_config.h, in double
+    config.mkdir(exist_ok=True)
+    (config / "onoff_config.h").write_text(STANDALONE_CONFIG, encoding="utf-8")
+    command = [compiler(), *C_FLAGS, "-I", str(config), f"-DONOFF_TAIL_MAX_TABLE_BITS={int(table_bits)}"]
     command += ["-shared", "-fPIC", "-o", str(out)]
     command.append(str(CSRC / "onoff_tail.c"))
     run_tool(command, "compiling the exported tail solver")
     return out
+
+
+#: ``onoff_config.h`` of the tail solver built alone (:func:`build_tail_library`): double
+#: precision, the maxima of :data:`MAX_INPUTS` etc. (``onoff_tail.h``'s defaults).
+STANDALONE_CONFIG = """#ifndef ONOFF_CONFIG_H
+#define ONOFF_CONFIG_H
+#include <float.h>
+typedef double onoff_real;
+#define ONOFF_R(x) x
+#define ONOFF_REAL_MAX DBL_MAX
+#endif
+"""
 
 
 class _Work(ctypes.Structure):
@@ -97,6 +91,8 @@ class _Work(ctypes.Structure):
         ("first", ctypes.c_ubyte * MAX_INPUTS),
         ("bits", ctypes.c_ubyte * MAX_INPUTS),
         ("nodes", ctypes.c_ulong),
+        ("budget_hit", ctypes.c_int),
+        ("lower", ctypes.c_double),
     ]
 
 
@@ -114,10 +110,12 @@ class CTailSolver:
         return self.solve_target(tail_solver(self.model).target(np.asarray(xhat, dtype=float), Tu), Tu)
 
     def solve_target(self, r, Tu: int) -> tuple[np.ndarray, float, int]:
-        """As :meth:`solve`, for the weighted target r of the estimate (what a bench times)."""
+        """As :meth:`solve`, for the weighted target r of the estimate (what a bench times);
+        the search starts from the all-OFF tail, with no node budget."""
         call = self._calls.get(Tu) or self._prepare(Tu)
         target, bits, Q, args, _ = call
         target[:] = Q @ np.asarray(r, dtype=float)  # the target in the tables' rotated axes
+        bits[:] = 0
         cost = self._lib.onoff_tail_solve(*args)
         if cost < 0:
             raise UserError(f"the tail from {Tu} ({len(bits)} inputs) exceeds the C solver's compile-time sizes")
@@ -133,5 +131,6 @@ class CTailSolver:
         arrays = (G, target, dirs, lo, hi)
         args = (G.shape[0], G.shape[1], dirs.shape[0], *map(ptr, arrays), m, *map(ptr, (sums, bmin, bmax, codes)))
         # the tables ride along: the pointers in args point into them
-        self._calls[Tu] = (target, bits, Q, (*args, ctypes.byref(self._work), ptr(bits)), tables)
+        budget = ctypes.c_ulong(0)
+        self._calls[Tu] = (target, bits, Q, (*args, budget, ctypes.byref(self._work), ptr(bits)), tables)
         return self._calls[Tu]
