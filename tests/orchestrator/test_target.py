@@ -42,7 +42,7 @@ def smsu(tmp_path_factory):
     elf = T.build_image(folder, out["name"], tmp / "image.elf", T.TARGETS["cortex-m4f"])
     host = T.HostController(T.build_host_library(folder, out["name"], tmp / "host.so"), scenario.model.n_outputs)
     target = T.TargetController(T.Image.read(elf), T.build_counter(tmp / "count.so"))
-    return scenario, p, host, target
+    return scenario, p, host, target, out
 
 
 def test_thumb_instruction_lengths():
@@ -59,7 +59,7 @@ def test_thumb_instruction_lengths():
 def test_the_emulated_image_decides_as_the_python_controller(smsu, seed):
     """A closed-loop run's measurements given to the emulated Cortex-M4F image: its bits are
     OnlineController's on the same draws (an independent implementation), and the host's."""
-    scenario, p, host, target = smsu
+    scenario, p, host, target, _ = smsu
     model = scenario.model
     (run,) = T.closed_loop_runs(host, model, p.measurement_times, [seed])
     init, steps = T.emulate(target, run)
@@ -84,7 +84,7 @@ def test_the_block_counter_counts_the_instructions_unicorn_executes(smsu):
     capstone = pytest.importorskip("capstone")
     from unicorn import UC_HOOK_BLOCK, UC_HOOK_CODE
 
-    scenario, p, host, target = smsu
+    scenario, p, host, target, _ = smsu
     (run,) = T.closed_loop_runs(host, scenario.model, p.measurement_times, [0])
     harness = [(f.value, f.value + f.size) for f in target.image.functions() if f.name.startswith("harness_")]
     ours = lambda address: not any(lo <= address < hi for lo, hi in harness)  # noqa: E731
@@ -120,10 +120,14 @@ def test_the_block_counter_counts_the_instructions_unicorn_executes(smsu):
 @pytest.mark.target
 @needs_tools
 def test_the_target_ram_is_the_m4_sizeof(smsu):
-    """sizeof(onoff_controller) on the target's ABI: 456 B for paper-smsu (issue 32, measured
-    by another harness), where x86-64 gives 480 B."""
-    *_, target = smsu
-    assert target.ram_bytes == 456
+    """sizeof(onoff_controller) compiled for the target equals the export's own reading of the
+    struct laid out for a 32-bit ABI (:func:`.export.controller.struct_bytes`, AAPCS rules in
+    Python, no compiler), and differs from the host's LP64 sizeof: 496 B against 520 B for
+    paper-smsu (456 B before the state gained `corrected`, `rejected`, `budget_hit` and
+    `tail_gap`, as another harness measured it)."""
+    *_, target, out = smsu
+    assert target.ram_bytes == out["ram_bytes_32bit"] == 496
+    assert out["ram_bytes"] == 520
 
 
 @pytest.mark.slow
