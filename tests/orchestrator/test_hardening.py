@@ -360,14 +360,17 @@ def test_a_worker_that_reads_another_scenario_refuses_the_chunk(tmp_path):
         run_chunk(task)
 
 
-def test_the_sweep_spares_a_folder_in_use_in_another_pid_namespace(piezoleg_fmu):
+def test_the_sweep_spares_a_folder_in_use_in_another_pid_namespace(piezoleg_fmu, tmp_path, monkeypatch):
     """The sweep took any onoff-fmu-<pid>-* folder whose pid it could not see for stale: a
     campaign in another PID namespace (a container sharing /tmp) lost its unpacked FMU. Its
-    owner's flock now says it is in use, whatever the pid in its name."""
+    owner's flock now says it is in use, whatever the pid in its name. The test's temporary
+    folder is its own: in the shared /tmp, any other process's sweep (a parallel test, another
+    run) rightly took the unlocked folder in the instant before its holder locked it."""
     import tempfile
 
     from onoff_cosim.plant_fmu import inspect_fmu, release_unpacked, sweep_unpacked, unpack_fmu
 
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     dead = subprocess.Popen(["true"])
     dead.wait()
     folder = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{dead.pid}-"))  # a pid we cannot see
