@@ -713,6 +713,30 @@ class ExactTailKernel:
         for s in np.flatnonzero(~done):
             cost[s], head[s], tcode[s] = self._search_alone(core, r[s], gap)
 
+    def solve_blocks(self, blocks) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`solve_rows` (exact) of each block of targets, in one parallel call for all of
+        them (a tail of at most :data:`QUICK_TAIL_LENGTH` inputs): each block rotated as
+        :meth:`solve_rows` rotates it, the rows searched each on its own, so the answers are
+        those of a call per block."""
+        if self.n > QUICK_TAIL_LENGTH:
+            raise ModelError("tail", f"{self.n} inputs: solve_blocks takes tails of at most {QUICK_TAIL_LENGTH}")
+        rotated = []
+        for targets in blocks:
+            if not np.all(np.isfinite(targets)):
+                raise ModelError("xhat", "estimates this large put the tail target out of floating-point range")
+            rotated.append(np.ascontiguousarray(np.asarray(targets, dtype=np.float64) @ self.rotation))
+        r = np.ascontiguousarray(np.concatenate(rotated)) if rotated else np.zeros((0, self.d))
+        S = r.shape[0]
+        cost, tcode = np.empty(S), np.empty(S, dtype=np.int64)
+        head = np.zeros((S, self.n_head), dtype=np.int8)
+        done = np.zeros(S, dtype=np.bool_)
+        _solve_many(*self._core(), r, 0.0, np.int64(1) << 62, cost, head, tcode, done)
+        bits = np.zeros((S, self.n), dtype=np.int8)
+        bits[:, : self.n_head] = head
+        bits[:, self.n_head :] = (tcode[:, None] >> np.arange(self.m, dtype=np.int64)) & 1
+        cuts = np.cumsum([0] + [len(b) for b in rotated])
+        return [(bits[a:b], cost[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+
     def solve_rows(self, targets: np.ndarray, *, gap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`solve_many` for targets the caller derived from checked input.
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,7 +13,7 @@ from .model import DesignModel, ModelError
 from .noise import NoiseDraws
 from .tails import TailResult, tail_solver
 
-__all__ = ["ClosedLoopResult", "ControlStep", "OnlineController", "closed_loop"]
+__all__ = ["ClosedLoopResult", "ControlStep", "OnlineController", "closed_loop", "closed_loop_grid"]
 
 
 @dataclass(frozen=True)
@@ -335,3 +336,90 @@ def closed_loop(
     final = states[:, model.N]
     cost = model.weighted_cost(final - model.xd)
     return ClosedLoopResult(final, cost, tails, applied, states, estimates, solved, dict(ctrl.tail_bits))
+
+
+def closed_loop_grid(model: DesignModel, nominal_bits, schedules, draws: NoiseDraws):
+    """:func:`closed_loop` (exact method) for many schedules on the same draws, each prefix once.
+
+    Two schedules whose measurements and updates agree before step k are the same closed
+    loop up to k, so the loop of eq. (1) with the filter of eqs. (3)-(5) is stepped once per
+    distinct prefix, step after step for all prefixes (a tree of schedules, walked breadth
+    first), and the tails of eq. (7) due at a step are solved in one call for all of them. A
+    schedule goes on alone only after its last event, where the filter no longer steers
+    anything and only x(k+1) = A x + B u + B_w w is stepped. Every run does the arithmetic
+    :func:`closed_loop` does, array for array, so its costs are bit for bit those of
+    ``closed_loop(...).cost``. Yields ``((times, updates), cost (S,), ip_solved)`` per
+    schedule, in the order they end.
+    """
+    x0 = np.atleast_2d(np.asarray(draws.x0, dtype=float))
+    S = x0.shape[0]
+    w = np.asarray(draws.w).reshape(S, model.N, -1)
+    v = np.asarray(draws.v).reshape(S, model.N, -1)
+    nominal = np.asarray(nominal_bits, dtype=np.int8)
+    if nominal.shape != (model.N,) or not np.isin(nominal, (0, 1)).all():
+        raise ModelError("nominal sequence", f"must be {model.N} bits of 0/1, got {nominal_bits!r}")
+    events = {}  # schedule as given -> {step: (measured, updated)}
+    for given in schedules:
+        times, ups = model.check_times(given[0]), model.check_times(given[1], name="update times")
+        if ups and times and ups[-1] < times[-1]:
+            raise ModelError("update times", f"the last update ({ups[-1]}) comes before the last measurement")
+        events[(tuple(given[0]), tuple(given[1]))] = {k: (k in times, k in ups) for k in sorted({*times, *ups})}
+    run = _GridRun(model, w, v)
+    x, bits = np.array(x0, dtype=float), np.broadcast_to(nominal, (S, model.N)).copy()
+    for sched in [s for s, e in events.items() if not e]:  # no measurement, no update: the open loop
+        yield sched, run.finish(x, bits, 0), 0
+    nodes = [(IntermittentKalmanFilter(model, batch=S), x, bits, [s for s, e in events.items() if e])]
+    for k in range(model.N):
+        nodes = yield from run.level(nodes, k, events)
+
+
+class _GridRun:
+    """The steps of :func:`closed_loop_grid`: each the arithmetic of :func:`_simulate` and
+    :meth:`OnlineController._step` for a batch (exact tails, no interim decision or aims)."""
+
+    def __init__(self, model: DesignModel, w, v):
+        self.model, self.w, self.v = model, w, v
+        self.solver = tail_solver(model)
+
+    def level(self, nodes: list, k: int, events: dict):
+        """Step k of every prefix alive (``(filter, x, bits, schedules)``, none written): the
+        branches by their event at k, the tails due at k in one call, the schedules that end
+        at k finished (yielded); returns the prefixes alive at k + 1."""
+        m = self.model
+        branches = []  # (filter, x, bits, updated, schedules ending at k, schedules going on)
+        for f, x, bits, group in nodes:
+            split: dict = {}
+            for sched in group:
+                split.setdefault(events[sched].get(k, (False, False)), []).append(sched)
+            for (measured, updated), members in split.items():
+                g = copy.copy(f) if len(split) > 1 else f  # a node's filter is its own, used once
+                if measured:
+                    g.correct(x @ m.C.T + self.v[..., k, :])
+                ends = [s for s in members if max(events[s]) == k]
+                rest = [s for s in members if max(events[s]) > k]
+                branches.append((g, x, bits, updated, ends, rest))
+        due = [b for b in branches if b[3]]
+        tails = iter(self.solver.solve_batches([b[0].x for b in due], k) if due else ())
+        alive = []
+        for g, x, bits, updated, ends, rest in branches:
+            if updated:
+                bits = bits.copy()
+                bits[:, k:] = next(tails).bits
+            bit = bits[:, k].copy()
+            if rest:
+                g.predict(m.inputs(bit))
+            x = m.step(x, m.inputs(bit)) + self.w[..., k, :] @ m.Bw.T
+            for sched in ends:
+                yield sched, self.finish(x, bits, k + 1), x.shape[0] * len(sched[1])
+            if rest:
+                alive.append((g, x, bits, rest))
+        return alive
+
+    def finish(self, x, bits, k: int) -> np.ndarray:
+        """The cost of a run from step k on with its bits fixed (no filter: it steers nothing now)."""
+        m = self.model
+        for i in range(k, m.N):
+            x = m.step(x, m.inputs(bits[:, i].copy())) + self.w[..., i, :] @ m.Bw.T
+        states = np.empty((x.shape[0], m.N + 1, m.n_states))  # the layout closed_loop takes x(N) from
+        states[:, m.N] = x
+        return m.weighted_cost(states[:, m.N] - m.xd)

@@ -333,6 +333,18 @@ class TailSolver:
         bits, costs = self.kernel(Tu).solve_rows(r, gap=used)
         return TailBatch(Tu, bits, costs, proven_optimal=used == 0.0, gap=used)
 
+    def solve_batches(self, blocks, Tu: int) -> list[TailBatch]:
+        """:meth:`solve_batch` (no gap, no aim) of each of ``blocks`` (estimates (S_i, n)), the
+        same answers; exact tails of up to :data:`._tail_exact.QUICK_TAIL_LENGTH` inputs in one
+        compiled call for all the blocks (many small batches cost their calls, not their rows)."""
+        Tu = self._check_Tu(Tu)
+        if Tu == self.model.N or self.tail_gap(Tu) > 0 or self.model.N - Tu > _tail_exact.QUICK_TAIL_LENGTH:
+            return [self.solve_batch(xhats, Tu) for xhats in blocks]
+        n = self.model.n_states
+        targets = [self.target(_tail_exact.checked("xhat", np.atleast_2d(x), ndim=2, width=n), Tu) for x in blocks]
+        solved = self.kernel(Tu).solve_blocks(targets)
+        return [TailBatch(Tu, bits, costs, proven_optimal=True, gap=0.0) for bits, costs in solved]
+
     def bound_batch(self, xhats, Tu: int) -> np.ndarray:
         """A lower bound of each estimate's optimal tail cost (S,): the distance to the
         zonotope of the tail's inputs relaxed to [0, 1] (see

@@ -11,7 +11,7 @@ import numpy as np
 from onoff_cosim.controller.model import DesignModel
 from onoff_cosim.controller.noise import draw_noise
 from onoff_cosim.controller.objective import reduced_objective
-from onoff_cosim.controller.online import closed_loop
+from onoff_cosim.controller.online import closed_loop, closed_loop_grid
 from onoff_cosim.controller.openloop import open_loop_plan
 from onoff_cosim.controller.planning import PlanningSettings, Sensing, plan
 from onoff_cosim.controller.stats import mean_stderr
@@ -69,21 +69,25 @@ def bruteforce(
     Every set of ``a`` measurement times and every update time at or after the last
     measurement (with ``multiple``, also an update after each earlier measurement) is
     simulated in closed loop on the design model over the same ``samples`` draws, with
-    every tail solved exactly. The integer programs solved are counted (plus one for
-    the open-loop plan).
+    every tail solved exactly (:func:`closed_loop_grid`: the runs :func:`closed_loop` makes,
+    each shared prefix once). The integer programs solved are counted (plus one for the
+    open-loop plan).
     """
     t0 = time.perf_counter()
     bits = open_loop_plan(model).bits if bits is None else bits
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    grid, ip = {}, 1
     sets = list(combinations(range(model.N), a))
-    for j, times in enumerate(sets):
-        for ups in _update_choices(times, model.N, multiple):
-            res = closed_loop(model, bits, times, ups, draws)
-            grid[(times, ups)] = mean_stderr(res.cost)
-            ip += res.ip_solved
-        if progress:
-            progress(j + 1, len(sets))
+    points = {times: list(_update_choices(times, model.N, multiple)) for times in sets}
+    grid = {(times, ups): None for times, choices in points.items() for ups in choices}  # the order they are listed
+    left = {times: len(choices) for times, choices in points.items()}
+    ip, finished = 1, 0
+    for (times, ups), cost, solved in closed_loop_grid(model, bits, grid, draws):
+        grid[(times, ups)] = mean_stderr(cost)
+        ip += solved
+        left[times] -= 1
+        if progress and not left[times]:
+            finished += 1
+            progress(finished, len(sets))
     key = min(grid, key=lambda k: grid[k][0])
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
 
@@ -145,7 +149,8 @@ def paired_check(model: DesignModel, bits, points, reference, *, samples: int = 
     """
     points = tuple(dict.fromkeys([*map(_point, points), _point(reference)]))
     draws = draw_noise(model, np.random.default_rng(list(seed)), samples)
-    costs = np.array([closed_loop(model, bits, t, u, draws).cost for t, u in points])
+    cost = {point: c for point, c, _ in closed_loop_grid(model, bits, points, draws)}
+    costs = np.array([cost[point] for point in points])
     d = costs - costs[points.index(_point(reference))]
     return PairedCheck(
         points,
