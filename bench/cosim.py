@@ -61,7 +61,7 @@ def campaign_vs_floor(samples: int, repeat: int, tmp: Path) -> dict:
             before = floor()
             c0 = _cpu_s()
             camp = runner.run_campaign("paper-smsu", samples=samples, seed=i, out_dir=tmp / f"mc{i}", progress=False)
-            runner._close_worker()  # its FMU processes end, so their CPU time is counted
+            runner.close_worker()  # its FMU processes end, so their CPU time is counted
             cpu = _cpu_s() - c0
             after = floor()
             if i == 0:

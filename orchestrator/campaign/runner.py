@@ -29,7 +29,7 @@ from ..sim.start import read_start
 from . import store
 from .store import CHUNK, FIELDS, Campaign
 
-__all__ = ["Campaign", "ChunkTask", "run_campaign", "run_chunk", "sample_seed"]
+__all__ = ["Campaign", "ChunkTask", "close_worker", "run_campaign", "run_chunk", "sample_seed"]
 
 
 def sample_seed(seed: int, index: int) -> list[int]:
@@ -142,8 +142,8 @@ def _worker_cosims(task: ChunkTask):
     )
     if key not in _WORKER:
         if not _WORKER:
-            atexit.register(_close_worker)
-        _close_worker()
+            atexit.register(close_worker)
+        close_worker()
         ctrl = task.controller_fmu or None
         closed = CoSimulation(
             scenario, task.plan, plant=task.plant, solver=task.solver, notes=False, controller_fmu=ctrl
@@ -161,7 +161,9 @@ def _worker_cosims(task: ChunkTask):
     return _WORKER[key]
 
 
-def _close_worker() -> None:
+def close_worker() -> None:
+    """End this process's loaded co-simulations and their FMU processes (a campaign run here
+    keeps them for the next chunk of the same setting; the next setting ends them itself)."""
     for cosims in _WORKER.values():
         for cosim in cosims:
             if cosim is not None:

@@ -521,7 +521,7 @@ def cmd_reproduce(args) -> int:
         log=render.info,
     )
     out = {"out": str(Path(args.out) / "report.md"), "table1": res["table1"], "beyond": res["beyond"]}
-    out["wall_s"], out["stage_s"] = res["wall_s"], res["stage_s"]
+    out["wall_s"], out["stage_s"], out["stage_cpu_s"] = res["wall_s"], res["stage_s"], res["stage_cpu_s"]
     render.emit_json(out) if args.json else render.print_reproduce(res, out)
     return 0
 

@@ -190,9 +190,9 @@ def print_reproduce(res: dict, out: dict) -> None:
             f"{row}: measure {tuple(b['times_measure'])}, update {tuple(b['times_update'])}: "
             f"{b['ours']:.1f} +- {b['stderr']:.1f} (paper {b['paper']})"
         )
-    print(f"wall time {res['wall_s']:.1f} s:")
+    print(f"wall time {res['wall_s']:.1f} s (CPU {sum(res['stage_cpu_s'].values()):.1f} s):")
     for stage, seconds in res["stage_s"].items():
-        print(f"  {seconds:8.1f} s  {stage}")
+        print(f"  {seconds:8.1f} s  {stage}  (CPU {res['stage_cpu_s'][stage]:.1f} s)")
 
 
 def print_lut(out: dict, cov, samples: int) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from onoff_cosim.plant_fmu import atomic_write
@@ -18,6 +19,12 @@ PAPER_TABLE_I = {
 }
 
 
+def _stage_text(res: dict) -> list[str]:
+    """Each stage's wall and CPU seconds (this process and the processes that ended in it)."""
+    cpu = res.get("stage_cpu_s", {})
+    return [f"{name} {sec:.0f} s, CPU {cpu.get(name, math.nan):.0f} s" for name, sec in res.get("stage_s", {}).items()]
+
+
 def table1_markdown(res: dict) -> list[str]:
     """The title and Table I, ours beside the paper's, as markdown lines."""
     t = res["table1"]
@@ -29,7 +36,7 @@ def table1_markdown(res: dict) -> list[str]:
         f"wall time {res['wall_s']:.0f} s. Numbers read as in docs/paper-readings.md (Q a variance, "
         "initial angle std 0.01 rad).",
         "",
-        "Stages: " + "; ".join(f"{name} {sec:.0f} s" for name, sec in res.get("stage_s", {}).items()) + ".",
+        "Stages (wall time, CPU time): " + "; ".join(_stage_text(res)) + ".",
         "",
         "## Table I",
         "",

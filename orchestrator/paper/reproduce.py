@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import resource
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -17,7 +18,7 @@ from onoff_cosim.controller.stats import mean_stderr
 from onoff_cosim.controller.updates import all_updates
 from onoff_cosim.plant_fmu import atomic_write
 
-from ..campaign.runner import run_campaign
+from ..campaign.runner import close_worker, run_campaign
 from ..campaign.studies import bruteforce, confirm_best, energy_tradeoff, paired_check
 from ..config.lutfile import write_lookup_table
 from ..config.plans import PlanChange, scenario_plan
@@ -272,19 +273,28 @@ def _update_search(p) -> dict:
     }
 
 
+def cpu_seconds() -> float:
+    """CPU seconds (user and system) of this process and of its children that have ended."""
+    own, ended = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + ended.ru_utime + ended.ru_stime
+
+
 class Stages:
     """The wall time of each stage of a long command, stage after stage with no gap between
-    them (so they sum to the total), each said through ``log`` as it ends."""
+    them (so they sum to the total), each said through ``log`` as it ends; and each stage's
+    CPU seconds (``cpu_seconds``: this process and the processes that ended in the stage,
+    which other work on a shared machine moves far less than the wall time)."""
 
     def __init__(self, log):
-        self.log, self.seconds = log, {}
+        self.log, self.seconds, self.cpu = log, {}, {}
         self.started = self._mark = time.perf_counter()
+        self._cpu_mark = cpu_seconds()
 
     def done(self, name: str) -> None:
-        now = time.perf_counter()
-        self.seconds[name] = now - self._mark
-        self._mark = now
-        self.log(f"  ({name}: {self.seconds[name]:.1f} s)")
+        now, cpu = time.perf_counter(), cpu_seconds()
+        self.seconds[name], self.cpu[name] = now - self._mark, cpu - self._cpu_mark
+        self._mark, self._cpu_mark = now, cpu
+        self.log(f"  ({name}: {self.seconds[name]:.1f} s, CPU {self.cpu[name]:.1f} s)")
 
     @property
     def total(self) -> float:
@@ -341,7 +351,8 @@ def reproduce(
     (Fig. 6), the figures' Monte Carlo and the lookup table (the paper's 1000).
     ``check_samples``: fresh paired draws re-running each grid's best points and the row's
     own point. ``fresh_samples``: fresh plant samples for the rows beyond the paper. The
-    result's ``stage_s`` holds each stage's wall time (they sum to ``wall_s``).
+    result's ``stage_s`` holds each stage's wall time (they sum to ``wall_s``), ``stage_cpu_s``
+    its CPU seconds (:class:`Stages`).
     """
     out = _make_out(out_dir)
     stages = Stages(log)
@@ -351,6 +362,7 @@ def reproduce(
     stages.done("plans")
     run = dict(seed=seed, plant=plant, workers=workers, progress=progress)
     campaigns = _campaigns(mc_dir, samples=samples, log=log, **run)
+    close_worker()  # the campaigns' FMU processes end here, so that their CPU time counts in this stage
     stages.done(f"Table I campaigns ({plant} plant)")
     log("brute force over measurement and update times (design model) ...")
     bf = _bruteforce(scen, plans, samples=grid_samples, seed=seed)
@@ -363,6 +375,7 @@ def reproduce(
     variants, beyond_notes = _variants(plans["TMSU-high"], scen["TMSU-high"].model, seed)
     stages.done("nominal sequences and times for the closed loop")
     beyond = _beyond(mc_dir, plans, variants, fresh_samples=fresh_samples, **run)
+    close_worker()
     stages.done(f"campaigns beyond the paper ({plant} plant)")
     studies = _figures_and_studies(out, scen, plans, bf, table, seed, grid_samples, log, stages)
     drawn, figs, energy, lookup, peaks = studies
@@ -377,7 +390,7 @@ def reproduce(
         "velocity_peaks": peaks,
         "update_searches": {row: _update_search(plans[row]) for row in _MEASURED_ROWS},
         **{"samples": samples, "seed": seed, "plant": plant},
-        **{"stage_s": stages.seconds, "wall_s": stages.total},
+        **{"stage_s": stages.seconds, "stage_cpu_s": stages.cpu, "wall_s": stages.total},
     }
     _write(out, result, drawn, stages)
     return result
@@ -393,4 +406,4 @@ def _write(out: Path, result: dict, drawn: dict, stages: Stages) -> None:
     for fig in drawn.values():
         close_figure(fig)
     stages.done("report, tables and recording written")
-    result["stage_s"], result["wall_s"] = dict(stages.seconds), stages.total
+    result["stage_s"], result["stage_cpu_s"], result["wall_s"] = dict(stages.seconds), dict(stages.cpu), stages.total

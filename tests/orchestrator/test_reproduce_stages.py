@@ -19,6 +19,8 @@ def test_stages_follow_each_other_and_sum_to_the_total():
     assert list(stages.seconds) == ["a", "b", "c"] and all(s >= 0 for s in stages.seconds.values())
     assert sum(stages.seconds.values()) == pytest.approx(stages.total, rel=1e-9, abs=1e-12)
     assert [line.split(":")[0] for line in said] == ["  (a", "  (b", "  (c"]
+    assert list(stages.cpu) == ["a", "b", "c"] and all(s >= 0 for s in stages.cpu.values())
+    assert all(", CPU " in line for line in said)
 
 
 @pytest.mark.slow
@@ -32,7 +34,8 @@ def test_reproduce_prints_its_stage_times(tmp_path, capsys):
     assert list(stages)[-1] == "report, tables and recording written"
     assert all(s >= 0 for s in stages.values())
     assert sum(stages.values()) == pytest.approx(out["wall_s"], rel=1e-6)
-    assert "Stages: plans " in (tmp_path / "rep" / "report.md").read_text()
+    assert list(out["stage_cpu_s"]) == list(stages) and all(s >= 0 for s in out["stage_cpu_s"].values())
+    assert "Stages (wall time, CPU time): plans " in (tmp_path / "rep" / "report.md").read_text()
     assert main(argv) == 0  # the text output: the wall time and a line a stage
     text = capsys.readouterr().out
     assert "wall time " in text and all(f"s  {name}" in text for name in stages)
