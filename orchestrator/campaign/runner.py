@@ -89,19 +89,39 @@ def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
 
 def _chunk_runs(task: ChunkTask, closed, opened) -> list[tuple]:
     """(sample, closed-loop result, open-loop result or None) of each sample of the chunk: the
-    closed loops in one batch, then the open loops of the samples before the first closed-loop
-    failure in another. A failure raises :class:`RunFailed` naming the one a sample-by-sample
-    order (closed, then open, sample after sample) meets first."""
+    closed loops in one batch and the open loops in another, at the same time where each has an
+    FMU process of its own (else the open loops of the samples before the first closed-loop
+    failure, after the closed ones). A failure raises :class:`RunFailed` naming the one a
+    sample-by-sample order (closed, then open, sample after sample) meets first."""
     seeds = [sample_seed(task.seed, i) for i in task.indices]
-    runs = closed.run_batch(seeds)
-    c = _first_failed(runs)
-    opens = opened.run_batch(seeds[: len(seeds) if c is None else c]) if opened is not None else None
+    if opened is not None and closed.concurrent and opened.concurrent:
+        runs, opens = _both_batches(closed, opened, seeds)
+        c = _first_failed(runs)
+        opens = opens[: len(seeds) if c is None else c]  # those the order above would have run
+    else:
+        runs = closed.run_batch(seeds)
+        c = _first_failed(runs)
+        opens = opened.run_batch(seeds[: len(seeds) if c is None else c]) if opened is not None else None
     o = _first_failed(opens) if opens is not None else None
     if o is not None:
         _raise_failed(task, task.indices[o], opens[o], " (open loop)")
     if c is not None:
         _raise_failed(task, task.indices[c], runs[c], "")
     return [(i, runs[j], opens[j] if opens is not None else None) for j, i in enumerate(task.indices)]
+
+
+def _both_batches(closed, opened, seeds) -> tuple[list, list]:
+    """The closed and the open loops of ``seeds`` at the same time, each in its FMU's process
+    (two cores for one worker). The open loops run past a closed loop that failed, and the
+    caller drops those. If anything but a run's failure stops this (Ctrl-C), the worker's
+    co-simulations are ended, so that no answer is left waiting in a process kept for the next chunk."""
+    try:
+        collect_closed = closed.start_batch(seeds)
+        collect_open = opened.start_batch(seeds)
+        return collect_closed(), collect_open()
+    except BaseException:
+        close_worker()
+        raise
 
 
 def _first_failed(results) -> int | None:
@@ -120,26 +140,25 @@ _WORKER: dict = {}  # the one campaign setting a worker process holds: key -> (c
 
 def _worker_cosims(task: ChunkTask):
     """The loaded co-simulations of a worker process, built once per campaign setting and reused:
-    the FMU is loaded once per process, not per chunk, and reset between runs."""
+    the FMU is loaded once per process, not per chunk, and reset between runs. A setting is
+    known by the digest of the scenario its campaign planned with: once this process has read
+    that scenario (checked against the digest), its next chunks do not read the file again."""
     import atexit
 
     from ..sim.master import CoSimulation
 
+    setting = (task.plant, task.solver, task.open_loop, hashlib.sha256(pickle.dumps(task.plan)).hexdigest())
+    setting += (task.controller_fmu,)
+    if task.scenario_digest and (task.scenario_ref, task.scenario_digest, *setting) in _WORKER:
+        return _WORKER[(task.scenario_ref, task.scenario_digest, *setting)]
     scenario = read_start(load_scenario(task.scenario_ref), say=False)
     if task.scenario_digest and scenario_digest(scenario) != task.scenario_digest:
         raise UserError(
             f"{task.scenario_ref}: this worker reads another scenario at that path than the campaign planned "
             "with (give workers the same files: a shared folder, or the same copy at the same path)"
         )
-    key = (
-        task.scenario_ref,
-        Path(scenario.source).stat().st_mtime_ns,
-        task.plant,
-        task.solver,
-        task.open_loop,
-        hashlib.sha256(pickle.dumps(task.plan)).hexdigest(),
-        task.controller_fmu,
-    )
+    read_as = task.scenario_digest or Path(scenario.source).stat().st_mtime_ns  # what was read
+    key = (task.scenario_ref, read_as, *setting)
     if key not in _WORKER:
         if not _WORKER:
             atexit.register(close_worker)

@@ -218,11 +218,22 @@ class Child:
         Errors raised in the child come back as themselves (FMUStepError, PlantError); a
         dead or stalled child raises :class:`ChildFailure`.
         """
+        return self.answer(self.request(op, *args, **kwargs), on_event=on_event)
+
+    def request(self, op: str, *args, **kwargs) -> int:
+        """Send ``obj.op(*args, **kwargs)`` to the child and return at once (the child works on
+        it while this process does something else); :meth:`answer` with what this returns
+        waits for the answer, as :meth:`call` does. One request at a time."""
         if not self.alive:
             raise ChildFailure("the FMU process is no longer running", 0)
         start = self._progress.value  # before the request: the child may step before we look again
         self._busy = True
         self._conn.send((op, args, kwargs))
+        return start
+
+    def answer(self, start: int, *, on_event=None):
+        """The answer to the request :meth:`request` sent (``start``: what it returned), with its
+        errors, a death or a stall (no step for ``step_timeout`` from now) as :meth:`call` has them."""
         return self._wait(on_event, start)
 
     def _wait(self, on_event, start: int | None = None):

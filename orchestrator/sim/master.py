@@ -207,10 +207,27 @@ class CoSimulation:
         FMU's process (a campaign's chunk). The results come in order and end at the first run
         whose plant failed (its ``error`` set). If the FMU's process dies or hangs in a run, the
         results of the runs before it in the batch die with it (None in their places)."""
+        return self.start_batch(seeds)()
+
+    def start_batch(self, seeds):
+        """:meth:`run_batch` begun: an FMU's process starts on the runs at once, and the call
+        returned gives their results (waiting for them), so that another co-simulation's
+        process (the open loop of a campaign) can run its batch meanwhile. The design model
+        runs its batch when the results are asked for."""
         seeds = list(seeds)
         draws = [draw_noise(self.model, np.random.default_rng(seed)) for seed in seeds]
-        outcomes = self._loop.run_batch(draws)
-        return [None if o is None else self._result(seed, o, None) for seed, o in zip(seeds, outcomes, strict=False)]
+        collect = self._loop.start_batch(draws)
+
+        def results() -> list[RunResult | None]:
+            outcomes = zip(seeds, collect(), strict=False)
+            return [None if o is None else self._result(seed, o, None) for seed, o in outcomes]
+
+        return results
+
+    @property
+    def concurrent(self) -> bool:
+        """Whether :meth:`start_batch` runs in a process of its own (an isolated FMU plant)."""
+        return isinstance(self._loop, _IsolatedLoop)
 
     def _result(self, seed, outcome: LoopOutcome, log: RunLog | None) -> RunResult:
         model, sc, steps = self.model, self.scenario, outcome.steps
@@ -301,6 +318,9 @@ class _LocalLoop:
 
     def run_batch(self, draws: list[NoiseDraws]) -> list[LoopOutcome]:
         return _batch(self.run, draws)
+
+    def start_batch(self, draws: list[NoiseDraws]):
+        return lambda: self.run_batch(draws)
 
     def close(self) -> None:
         self.plant.close()
@@ -436,13 +456,30 @@ class _IsolatedLoop:
 
     def run_batch(self, draws: list[NoiseDraws]) -> list[LoopOutcome | None]:
         """The runs in the child, one round trip for all (see :meth:`CoSimulation.run_batch`)."""
+        return self.start_batch(draws)()
+
+    def start_batch(self, draws: list[NoiseDraws]):
+        """:meth:`run_batch` sent to the child; the call returned waits for its outcomes."""
         try:
-            outcomes = self._child.call("run_batch", draws)
-        except ChildFailure as failure:  # in run i, after the steps it had done
-            i, began = self._at
-            exc = self._error(ChildFailure(failure.why, self._child.progress - began))
-            return [None] * i + [LoopOutcome([], None, exc, exc.step, Counters())]
-        return [self._noted(outcome) for outcome in outcomes]
+            start = self._child.request("run_batch", draws)
+        except ChildFailure as failure:
+            failed = self._failed_batch(failure)
+            return lambda: failed
+
+        def collect() -> list[LoopOutcome | None]:
+            try:
+                outcomes = self._child.answer(start)
+            except ChildFailure as failure:
+                return self._failed_batch(failure)
+            return [self._noted(outcome) for outcome in outcomes]
+
+        return collect
+
+    def _failed_batch(self, failure: ChildFailure) -> list[LoopOutcome | None]:
+        """A batch whose child died or hung in run i, after the steps it had done in it."""
+        i, began = self._at
+        exc = self._error(ChildFailure(failure.why, self._child.progress - began))
+        return [None] * i + [LoopOutcome([], None, exc, exc.step, Counters())]
 
     def _noted(self, outcome: LoopOutcome) -> LoopOutcome:
         """The outcome with its failure's text saying if the memory limit may be the cause."""
