@@ -11,8 +11,11 @@ Target (issue 34): a campaign of paper-smsu on the FMU plant (a closed and an op
 sample, one worker) at most 2x FMPy's floor a sample a core. The floor is
 ``fmu_step.floor_run`` (a 25-period run through FMPy and nothing else), measured in the same
 process just before and after each campaign, so a loaded machine slows both; a sample's floor
-is two such runs. The ratio is given by wall time and by CPU time (the worker and its FMU
-processes), the latter less moved by other work on a shared machine; medians over C campaigns.
+is two such runs. A sample a core is the CPU time of all the campaign's processes (the worker
+and its two FMU processes, which run a chunk's closed and open loops at the same time) over
+the samples, against the floor's CPU time: ``cpu_ratio_to_floor``, the target's figure, and
+the one other work on a shared machine moves least. The wall time a sample (one worker, so up
+to two cores busy) is given beside it, against two floor runs' wall time. Medians over C campaigns.
 """
 
 from __future__ import annotations
@@ -75,12 +78,14 @@ def campaign_vs_floor(samples: int, repeat: int, tmp: Path) -> dict:
     return {
         "samples": samples,
         "campaigns": repeat,
-        "ms_a_sample_a_core": 1e3 * statistics.median(walls),
+        "ms_a_sample_a_core": 1e3 * statistics.median(cpus),  # CPU: all its processes
         "cpu_ms_a_sample": 1e3 * statistics.median(cpus),
+        "wall_ms_a_sample": 1e3 * statistics.median(walls),  # one worker, up to two cores busy
         "floor_ms_a_run": 1e3 * statistics.median(floors),
         "floor_cpu_ms_a_run": 1e3 * statistics.median(floor_cpus),
-        "ratio_to_floor": statistics.median(ratio),
         "cpu_ratio_to_floor": statistics.median(cpu_ratio),
+        "wall_ratio_to_floor": statistics.median(ratio),
+        "load_average": os.getloadavg()[0],
         "target_ratio": 2.0,
     }
 
@@ -127,9 +132,10 @@ def main() -> None:
             if key == "campaign":
                 print(
                     f"campaign paper-smsu ({v['samples']} samples, closed and open loop, median of {v['campaigns']}): "
-                    f"{v['ms_a_sample_a_core']:.2f} ms a sample a core, {v['ratio_to_floor']:.2f}x FMPy's floor "
-                    f"({v['floor_ms_a_run']:.2f} ms a run); CPU {v['cpu_ms_a_sample']:.2f} ms a sample, "
-                    f"{v['cpu_ratio_to_floor']:.2f}x the floor's CPU (target 2x)"
+                    f"{v['cpu_ms_a_sample']:.2f} ms a sample a core (CPU), {v['cpu_ratio_to_floor']:.2f}x FMPy's "
+                    f"floor ({v['floor_cpu_ms_a_run']:.2f} ms CPU a run; target 2x); wall {v['wall_ms_a_sample']:.2f} "
+                    f"ms a sample with one worker, {v['wall_ratio_to_floor']:.2f}x two floor runs' wall "
+                    f"({v['floor_ms_a_run']:.2f} ms a run); load average {v['load_average']:.1f}"
                 )
             elif isinstance(v, dict):
                 print(

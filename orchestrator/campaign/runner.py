@@ -140,25 +140,26 @@ _WORKER: dict = {}  # the one campaign setting a worker process holds: key -> (c
 
 def _worker_cosims(task: ChunkTask):
     """The loaded co-simulations of a worker process, built once per campaign setting and reused:
-    the FMU is loaded once per process, not per chunk, and reset between runs. A setting is
-    known by the digest of the scenario its campaign planned with: once this process has read
-    that scenario (checked against the digest), its next chunks do not read the file again."""
+    the FMU is loaded once per process, not per chunk, and reset between runs."""
     import atexit
 
     from ..sim.master import CoSimulation
 
-    setting = (task.plant, task.solver, task.open_loop, hashlib.sha256(pickle.dumps(task.plan)).hexdigest())
-    setting += (task.controller_fmu,)
-    if task.scenario_digest and (task.scenario_ref, task.scenario_digest, *setting) in _WORKER:
-        return _WORKER[(task.scenario_ref, task.scenario_digest, *setting)]
     scenario = read_start(load_scenario(task.scenario_ref), say=False)
     if task.scenario_digest and scenario_digest(scenario) != task.scenario_digest:
         raise UserError(
             f"{task.scenario_ref}: this worker reads another scenario at that path than the campaign planned "
             "with (give workers the same files: a shared folder, or the same copy at the same path)"
         )
-    read_as = task.scenario_digest or Path(scenario.source).stat().st_mtime_ns  # what was read
-    key = (task.scenario_ref, read_as, *setting)
+    key = (
+        task.scenario_ref,
+        Path(scenario.source).stat().st_mtime_ns,
+        task.plant,
+        task.solver,
+        task.open_loop,
+        hashlib.sha256(pickle.dumps(task.plan)).hexdigest(),
+        task.controller_fmu,
+    )
     if key not in _WORKER:
         if not _WORKER:
             atexit.register(close_worker)
