@@ -57,6 +57,7 @@ def _campaigns(mc_dir: Path, *, samples, seed, plant, workers, progress, log) ->
             resume=True,
             progress=progress,
         )
+    close_worker()  # their FMU processes end with the stage, so that their CPU time counts in it
     return campaigns
 
 
@@ -203,6 +204,7 @@ def _beyond(mc_dir: Path, plans: dict, variants: dict, *, fresh_samples, seed, p
             "nominal_sequence": override["bits"],
             "beats_paper": bool(s["mean_cost"] + 2 * s["stderr"] < PAPER_TABLE_I[paper_row][1]),
         }
+    close_worker()
     return beyond
 
 
@@ -351,8 +353,7 @@ def reproduce(
     (Fig. 6), the figures' Monte Carlo and the lookup table (the paper's 1000).
     ``check_samples``: fresh paired draws re-running each grid's best points and the row's
     own point. ``fresh_samples``: fresh plant samples for the rows beyond the paper. The
-    result's ``stage_s`` holds each stage's wall time (they sum to ``wall_s``), ``stage_cpu_s``
-    its CPU seconds (:class:`Stages`).
+    result's ``stage_s``: each stage's wall time (summing to ``wall_s``); ``stage_cpu_s`` its CPU time.
     """
     out = _make_out(out_dir)
     stages = Stages(log)
@@ -362,7 +363,6 @@ def reproduce(
     stages.done("plans")
     run = dict(seed=seed, plant=plant, workers=workers, progress=progress)
     campaigns = _campaigns(mc_dir, samples=samples, log=log, **run)
-    close_worker()  # the campaigns' FMU processes end here, so that their CPU time counts in this stage
     stages.done(f"Table I campaigns ({plant} plant)")
     log("brute force over measurement and update times (design model) ...")
     bf = _bruteforce(scen, plans, samples=grid_samples, seed=seed)
@@ -375,7 +375,6 @@ def reproduce(
     variants, beyond_notes = _variants(plans["TMSU-high"], scen["TMSU-high"].model, seed)
     stages.done("nominal sequences and times for the closed loop")
     beyond = _beyond(mc_dir, plans, variants, fresh_samples=fresh_samples, **run)
-    close_worker()
     stages.done(f"campaigns beyond the paper ({plant} plant)")
     studies = _figures_and_studies(out, scen, plans, bf, table, seed, grid_samples, log, stages)
     drawn, figs, energy, lookup, peaks = studies
