@@ -69,9 +69,8 @@ def _campaign_ref(scenario_ref: str, scenario: Scenario) -> str:
 
 def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
     """Run one chunk; the per-sample seeds make its numbers the same whichever executor ran it."""
-    closed, opened = _worker_cosims(task)
     rows = {f: [] for f in FIELDS}
-    for i, r, o in _chunk_runs(task, closed, opened):
+    for i, r, o in _chunk_runs(task, *_worker_cosims(task)):
         updates = task.plan.updates.times
         residual = r.tail_costs.get(updates[-1], np.nan) if updates else 0.0
         rows["index"].append(i)
@@ -87,17 +86,21 @@ def run_chunk(task: ChunkTask) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
-def _chunk_runs(task: ChunkTask, closed, opened) -> list[tuple]:
+def _chunk_runs(task: ChunkTask, closed, opened, twin) -> list[tuple]:
     """(sample, closed-loop result, open-loop result or None) of each sample of the chunk: the
     closed loops in one batch and the open loops in another, at the same time where each has an
     FMU process of its own (else the open loops of the samples before the first closed-loop
-    failure, after the closed ones). A failure raises :class:`RunFailed` naming the one a
-    sample-by-sample order (closed, then open, sample after sample) meets first."""
+    failure, after the closed ones); closed loops alone in two halves at the same time, in the
+    processes of ``closed`` and its ``twin``. A failure raises :class:`RunFailed` naming the
+    one a sample-by-sample order (closed, then open, sample after sample) meets first."""
     seeds = [sample_seed(task.seed, i) for i in task.indices]
     if opened is not None and closed.concurrent and opened.concurrent:
         runs, opens = _both_batches(closed, opened, seeds)
         c = _first_failed(runs)
         opens = opens[: len(seeds) if c is None else c]  # those the order above would have run
+    elif opened is None and twin is not None and len(seeds) > 1:
+        runs, opens = _halves(closed, twin, seeds), None
+        c = _first_failed(runs)
     else:
         runs = closed.run_batch(seeds)
         c = _first_failed(runs)
@@ -122,6 +125,20 @@ def _both_batches(closed, opened, seeds) -> tuple[list, list]:
     except BaseException:
         close_worker()
         raise
+
+
+def _halves(closed, twin, seeds) -> list:
+    """The closed loops of ``seeds``, the first half in ``closed``'s FMU process and the second
+    in ``twin``'s at the same time, as one batch gives them: in order, ending at the first
+    failure (the second half dropped when the first failed)."""
+    h = (len(seeds) + 1) // 2
+    try:
+        first, second = closed.start_batch(seeds[:h]), twin.start_batch(seeds[h:])
+        a, b = first(), second()
+    except BaseException:
+        close_worker()
+        raise
+    return a if len(a) < h or _first_failed(a) is not None else a + b
 
 
 def _first_failed(results) -> int | None:
@@ -165,19 +182,18 @@ def _worker_cosims(task: ChunkTask):
             atexit.register(close_worker)
         close_worker()
         ctrl = task.controller_fmu or None
-        closed = CoSimulation(
-            scenario, task.plan, plant=task.plant, solver=task.solver, notes=False, controller_fmu=ctrl
-        )
+        loop = dict(plant=task.plant, solver=task.solver, notes=False, controller_fmu=ctrl)
+        closed = CoSimulation(scenario, task.plan, **loop)
+        opened = twin = None
         try:
-            opened = (
-                CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant, notes=False)
-                if task.open_loop
-                else None
-            )
+            if task.open_loop:
+                opened = CoSimulation(scenario, open_loop_plan_of(task.plan), plant=task.plant, notes=False)
+            elif closed.concurrent:  # a second FMU process for closed loops alone (:func:`_halves`)
+                twin = CoSimulation(scenario, task.plan, **loop, mapped=closed.mapped)
         except BaseException:
             closed.close()
             raise
-        _WORKER[key] = (closed, opened)
+        _WORKER[key] = (closed, opened, twin)
     return _WORKER[key]
 
 
