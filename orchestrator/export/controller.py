@@ -278,17 +278,22 @@ def _array(ctype: str, name: str, values, fmt=_hex, per_line: int = 4) -> str:
 
 def config_header(plan: ControllerPlan, updates: list[dict]) -> str:
     """``onoff_config.h``: the compile-time sizes of this plan's controller (its RAM), its
-    number type ``onoff_real`` and its node budget. In double precision a compile-time check
-    (C99's idiom for a static assertion: an array of negative size) that ``double`` is the
-    64-bit format the plan's constants are written in."""
+    number type ``onoff_real``, its node budget, and ``ONOFF_TAIL_SOLVER``: 0 when every
+    update reads stored tails (``--lut``), so the tail solver (eq. 7) is compiled out and
+    takes no ROM. In double precision a compile-time check (C99's idiom for a static
+    assertion: an array of negative size) that ``double`` is the 64-bit format the plan's
+    constants are written in."""
     sizes = config_sizes(plan, updates)
     lines = ["/* The sizes of this plan's controller (written by onoff-cosim export-controller). */"]
     lines += ["#ifndef ONOFF_CONFIG_H", "#define ONOFF_CONFIG_H", "#include <float.h>"]
     lines += [f"#define {k} {v}" for k, v in sizes.items()]
     lines += _real_lines(plan.precision)
+    solver = int(any(u["mode"] == SOLVE for u in updates))
     lines += [
         "/* head nodes an update's tail solve may visit; 0: no bound */",
         f"#define ONOFF_NODE_BUDGET {int(plan.node_budget)}ul",
+        "/* 1: an update solves its tail; 0: every update reads stored tails, the solver compiled out */",
+        f"#define ONOFF_TAIL_SOLVER {solver}",
     ]
     return "\n".join(lines + ["#endif", ""])
 

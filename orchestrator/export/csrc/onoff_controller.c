@@ -23,6 +23,9 @@ static int plan_fits(const onoff_plan *p) {
              u->dirs_count > ONOFF_TAIL_MAX_DIRS || u->table_bits < 0 || u->table_bits > ONOFF_TAIL_MAX_TABLE_BITS ||
              u->table_bits > u->inputs))
             return 0;
+#if !ONOFF_TAIL_SOLVER
+        if (u->mode == ONOFF_SOLVE) return 0; /* the solver was compiled out (onoff_config.h) */
+#endif
         if (u->mode != ONOFF_SOLVE && (u->inputs > 64 || u->stored < 1)) return 0;
         if (u->mode == ONOFF_INTERVAL && u->intervals < 1) return 0;
     }
@@ -96,16 +99,25 @@ static void target(const onoff_controller *ctl, const onoff_update *u, onoff_rea
     }
 }
 
-/* ||sum_i b_i G[i] - r||^2 of the stored tail b, eq. (7). */
+/* ||sum_i b_i G[i] - r||^2 of the stored tail b, eq. (7). Each state's sum runs over the
+ * tail's inputs in time order, as a loop over states outside would; the inputs are read from
+ * two 32-bit words, a shift of one bit each (a 64-bit shift by i is many instructions on a
+ * 32-bit core), and only those set add their column. */
 static onoff_real stored_cost(const onoff_update *u, int states, uint64_t tail, const onoff_real *r) {
-    onoff_real cost = ONOFF_R(0.0);
-    int i, s;
-    for (s = 0; s < states; s++) {
-        onoff_real e = -r[s];
-        for (i = 0; i < u->inputs; i++)
-            if ((tail >> i) & 1u) e += u->G[i * states + s];
-        cost += e * e;
+    onoff_real e[ONOFF_STATES], cost = ONOFF_R(0.0);
+    int i, s, half;
+    for (s = 0; s < states; s++) e[s] = -r[s];
+    for (half = 0; half < 2; half++) {
+        uint32_t word = (uint32_t)(half ? tail >> 32 : tail & 0xFFFFFFFFu);
+        for (i = 32 * half; word != 0u && i < u->inputs; i++) {
+            if (word & 1u) {
+                const onoff_real *g = u->G + i * states;
+                for (s = 0; s < states; s++) e[s] += g[s];
+            }
+            word >>= 1;
+        }
     }
+    for (s = 0; s < states; s++) cost += e[s] * e[s];
     return cost;
 }
 
@@ -134,19 +146,22 @@ static int stored_tail(const onoff_controller *ctl, const onoff_update *u, const
  * onoff_init, so the solve cannot refuse them. */
 static void update(onoff_controller *ctl, const onoff_update *u) {
     onoff_real r[ONOFF_STATES];
-    int i, n = ctl->plan->states;
+    int i;
     target(ctl, u, r);
     ctl->nodes = 0;
     ctl->budget_hit = 0;
     ctl->tail_gap = ONOFF_R(0.0);
+#if ONOFF_TAIL_SOLVER
     if (u->mode == ONOFF_SOLVE) { /* from the tail planned so far: the best found is never worse */
-        ctl->tail_cost = onoff_tail_solve(u->inputs, n, u->dirs_count, u->G, r, u->dirs, u->lo, u->hi, u->table_bits,
-                                          u->sums, u->bmin, u->bmax, u->codes, ONOFF_NODE_BUDGET, &ctl->work,
-                                          ctl->bits + u->step);
+        ctl->tail_cost = onoff_tail_solve(u->inputs, ctl->plan->states, u->dirs_count, u->G, r, u->dirs, u->lo,
+                                          u->hi, u->table_bits, u->sums, u->bmin, u->bmax, u->codes,
+                                          ONOFF_NODE_BUDGET, &ctl->work, ctl->bits + u->step);
         ctl->nodes = ctl->work.nodes;
         ctl->budget_hit = ctl->work.budget_hit;
         if (ctl->budget_hit) ctl->tail_gap = ctl->tail_cost - ctl->work.lower;
-    } else {
+    } else
+#endif
+    {
         int s = stored_tail(ctl, u, r, &ctl->tail_cost);
         for (i = 0; i < u->inputs; i++) ctl->bits[u->step + i] = (unsigned char)((u->tails[s] >> i) & 1u);
     }

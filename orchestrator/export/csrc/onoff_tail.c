@@ -1,6 +1,8 @@
 /* See onoff_tail.h: the exact binary tail, eq. (7), by branch and bound with slab bounds. */
 #include "onoff_tail.h"
 
+#if ONOFF_TAIL_SOLVER
+
 /* The squared slab lower bound of the distance from q to the zonotope of inputs level.. */
 static onoff_real lower_bound_sq(const onoff_real *q, int states, int dirs_count, const onoff_real *dirs, const onoff_real *lo,
                              const onoff_real *hi, int level) {
@@ -195,3 +197,6 @@ onoff_real onoff_tail_solve(int inputs, int states, int dirs_count, const onoff_
     w->lower = best;
     return best;
 }
+#else
+typedef int onoff_tail_compiled_out; /* ISO C: a translation unit declares something */
+#endif

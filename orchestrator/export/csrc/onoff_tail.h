@@ -29,6 +29,12 @@
  * struct included; the solver built alone (checks, benchmarks) is given a config of its own. */
 #include "onoff_config.h"
 
+/* ONOFF_TAIL_SOLVER 0 (an export whose updates all read stored tails, --lut) compiles the
+ * solver out: onoff_tail_solve is not defined, so it takes no ROM. */
+#ifndef ONOFF_TAIL_SOLVER
+#define ONOFF_TAIL_SOLVER 1
+#endif
+
 #ifndef ONOFF_TAIL_MAX_INPUTS
 #define ONOFF_TAIL_MAX_INPUTS 64
 #endif
@@ -63,10 +69,12 @@ typedef struct {
  * best_bits holds the starting tail (inputs values 0/1); the best tail found is written over
  * it and its cost returned (the optimum unless w->budget_hit); -1 if the sizes exceed the
  * compile-time maxima (best_bits is then unchanged). */
+#if ONOFF_TAIL_SOLVER
 onoff_real onoff_tail_solve(int inputs, int states, int dirs_count, const onoff_real *G, const onoff_real *r,
                             const onoff_real *dirs, const onoff_real *lo, const onoff_real *hi, int table_bits,
                             const onoff_real *sums, const onoff_real *bmin, const onoff_real *bmax,
                             const uint32_t *codes, unsigned long budget, onoff_tail_work *w,
                             unsigned char *best_bits);
+#endif
 
 #endif
