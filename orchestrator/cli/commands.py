@@ -624,13 +624,19 @@ def cmd_export_controller(args) -> int:
     scenario = _scenario(args)
     c_identifier(scenario.name)  # a name the export cannot use is refused before any planning
     target = None
+    auto = args.node_budget == "auto" or (args.node_budget is None and bool(args.target))
     if args.target:
         from ..export.target import require_target_tools
 
         require_target_tools()  # the missing extra named before any planning
-        target = TargetSpec(args.target, args.clock, scenario.sensing.delay, args.wcet_seeds, args.allow_overrun)
-    elif args.allow_overrun or args.clock != 80e6 or args.wcet_seeds != 1000:
-        raise UserError("--clock, --wcet-seeds and --allow-overrun are options of --target; name the target")
+        target = TargetSpec(
+            args.target, args.clock, scenario.sensing.delay, args.wcet_seeds, args.allow_overrun, auto_budget=auto
+        )
+    elif args.allow_overrun or args.clock != 80e6 or args.wcet_seeds != 1000 or auto:
+        raise UserError(
+            "--clock, --wcet-seeds, --allow-overrun and --node-budget auto are options of --target; name the target"
+        )
+    node_budget = 0 if auto or args.node_budget is None else args.node_budget
     out = Path(args.out)
     check_out_dir(out, force=args.force)
     if args.max_tail > 20:
@@ -649,7 +655,7 @@ def cmd_export_controller(args) -> int:
         interim=p.interim,
         aims=p.aims,
         precision=args.precision,
-        node_budget=args.node_budget,
+        node_budget=node_budget,
         gate=scenario.sensing.gate,
     )
     about = {"scenario": scenario.name, "scenario_identity": plan_identity(plan_basis(scenario, args.measurements))}

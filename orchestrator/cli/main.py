@@ -26,6 +26,13 @@ __all__ = ["build_parser", "main"]
 SCENARIO_HELP = "built-in scenario name or path to a .toml file"
 
 
+def _node_budget(text: str) -> int | str:
+    """An argparse type: ``auto`` or a whole number >= 0 (``--node-budget``)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _whole(0)(text)
+
+
 def _whole(minimum: int):
     """An argparse type: a whole number at least ``minimum``."""
 
@@ -231,12 +238,14 @@ def _add_export(sub, P) -> None:
     )
     p.add_argument(
         "--node-budget",
-        type=_whole(0),
-        default=0,
-        metavar="N",
+        type=_node_budget,
+        default=None,
+        metavar="N|auto",
         help="head nodes an update's exact tail solve may visit (ONOFF_NODE_BUDGET); past it the best tail found "
-        "so far is applied, from the tail planned before, and the step reports budget_hit and tail_gap "
-        "(default 0: no bound)",
+        "so far is applied, from the tail planned before, and the step reports budget_hit and tail_gap. "
+        "auto (the default with --target): unbounded if every update fits its deadline there, else the budget "
+        "the measured cost per node allows in the deadline, re-measured to fit. Default without --target: 0, "
+        "no bound",
     )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
     p.add_argument(

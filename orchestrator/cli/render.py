@@ -280,8 +280,35 @@ def print_target(t: dict) -> None:
         print(f"    the other steps, the worst of each: {lo:,}-{hi:,} instructions")
     print(f"    stack {t['stack_bytes']} B (deepest call), RAM {t['ram_bytes']} B (sizeof(onoff_controller) there)")
     print(f"    ROM {t['rom_bytes']} B (code and constants that link, {t['rom_library_bytes']} B of it compiler-rt)")
+    search = t.get("node_budget_search")
+    if search:
+        print_budget_search(search)
     if not t["fits"]:
         print(f"    OVERRUN at step(s) {t['overruns']}: kept by --allow-overrun")
+
+
+def print_budget_search(b: dict) -> None:
+    """How ``--node-budget auto`` set the budget from the deadline (issue 32)."""
+    for k, f in b["fits"].items():
+        if f.get("per_node") is None:
+            print(f"    update {k}: no cost per node measured ({f['points']} runs finished)")
+            continue
+        ls = f.get("least_squares")
+        fitted = f" (least squares: {ls[0]:,.0f} + {ls[1]:,.1f}/node)" if ls else ""
+        print(
+            f"    update {k}: {f['fixed']:,.0f} + {f['per_node']:,.1f} instructions a node, the line above all "
+            f"{f['points']} runs emulated at {f['nodes'][0]:,}-{f['nodes'][1]:,} nodes{fitted}"
+        )
+    if "reason" in b:
+        print(f"    no node budget fits: {b['reason']} (tried {b.get('tried', [])})")
+        return
+    print(
+        f"    node budget {b['budget']:,} (set from the deadline; tried {b['tried']}): {b['budget_hit_runs']} of "
+        f"{b['host_runs']} runs on this machine hit it, mean tail gap {b['mean_tail_gap']:.4g}; mean cost "
+        f"{b['mean_cost']:.6g} against {b['mean_cost_unbounded']:.6g} unbounded ({100 * b['cost_change']:+.3f} %)"
+    )
+    for s in b["unbounded_updates"]:
+        print(f"    unbounded, update {s['step']} took {s['instructions']:,} instructions ({s['wcet_us']:,.0f} us)")
 
 
 def print_energy(res: dict) -> None:

@@ -35,6 +35,7 @@ from ..errors import UserError
 from ..notes import note
 from .controller import (
     MODE_NAMES,
+    SOLVE,
     ControllerPlan,
     c_identifier,
     config_header,
@@ -207,23 +208,102 @@ class TargetSpec:
     delay: int = 0  # [sensing] delay: an update's deadline is (1 + delay) Ts
     seeds: int = 1000  # the seeds run on this machine, the worst of them emulated
     allow_overrun: bool = False
+    auto_budget: bool = False  # an overrunning solve gets a node budget set from its deadline
 
 
-def _target_figures(tmp: Path, ident: str, plan: ControllerPlan, spec: TargetSpec) -> dict:
-    """The export's figures on the target; a :class:`UserError` naming the ways out if an
-    update overruns its deadline (unless ``spec.allow_overrun``)."""
-    from .target import measure_target, overrun_message
+#: Re-measurements of a node budget set from the deadline, each shrinking it, before refusing.
+BUDGET_ROUNDS = 4
 
-    interim = None if plan.interim is None else plan.interim.first_step
+
+def _target_figures(
+    tmp: Path, ident: str, plan: ControllerPlan, spec: TargetSpec, updates: list[dict]
+) -> tuple[dict, ControllerPlan]:
+    """The export's figures on the target, and its plan: with ``spec.auto_budget``, the
+    plan with the node budget that makes its overrunning solves fit (:func:`_auto_budget`).
+    A :class:`UserError` naming the ways out if an update overruns its deadline (unless
+    ``spec.allow_overrun``)."""
+    from .target import overrun_message
+
+    solves = [u["step"] for u in updates if u["mode"] == SOLVE]
     with locked_folder(_WORK_PREFIXES[1]) as work:  # swept if this process is killed
-        report = measure_target(
-            tmp, ident, plan.model, plan.measurement_times, plan.update_times, target=spec.name,
-            clock=spec.clock, delay=spec.delay, interim_step=interim, host_seeds=spec.seeds, work=work,
-        )  # fmt: skip
+        report = _measure(tmp, ident, plan, spec, work, solves if spec.auto_budget else ())
+        if spec.auto_budget and report.get("node_fit"):
+            report, plan = _auto_budget(tmp, ident, plan, spec, updates, work, report)
     report["allow_overrun"] = spec.allow_overrun
     if not report["fits"] and not spec.allow_overrun:
         raise UserError(overrun_message(report))
-    return report
+    return report, plan
+
+
+def _measure(tmp: Path, ident: str, plan: ControllerPlan, spec: TargetSpec, work: Path, fit_steps=()) -> dict:
+    from .target import measure_target
+
+    interim = None if plan.interim is None else plan.interim.first_step
+    return measure_target(
+        tmp, ident, plan.model, plan.measurement_times, plan.update_times, target=spec.name, clock=spec.clock,
+        delay=spec.delay, interim_step=interim, host_seeds=spec.seeds, fit_steps=fit_steps, work=work,
+    )  # fmt: skip
+
+
+def _auto_budget(
+    tmp: Path, ident: str, plan: ControllerPlan, spec: TargetSpec, updates: list[dict], work: Path, unbounded: dict
+) -> tuple[dict, ControllerPlan]:
+    """The node budget set from the deadline (issue 32): the solves that overran without one
+    (``unbounded``, measured with their cost per node, :func:`.target.node_cost`) get the most
+    head nodes the conservative line of each allows in its deadline at 2 cycles an
+    instruction (the least of them: one ``ONOFF_NODE_BUDGET`` serves every update); the
+    export is rebuilt with it and emulated again; while an update still overruns, the budget
+    shrinks in proportion to the overrun of its node-dependent part (at least by one), at
+    most :data:`BUDGET_ROUNDS` times, down to 1. The report then says the budget, its fits,
+    and of the runs on this machine how many hit it, the mean tail gap, and the mean cost
+    against the unbounded export's on the same seeds. If no budget fits (1 node overruns,
+    or the cost per node could not be measured), the unbounded report is returned (refused,
+    naming the ways out, unless ``--allow-overrun``)."""
+    from dataclasses import replace
+
+    from .target import CPI_BOUND, budget_from_fit
+
+    fits = unbounded["node_fit"]
+    rows = {s["step"]: s for s in unbounded["updates"]}
+    derived = {k: budget_from_fit(f, rows[int(k)]["deadline_us"], spec.clock) for k, f in fits.items()}
+    if any(b is None for b in derived.values()):
+        unbounded["node_budget_search"] = {"fits": fits, "budget": None, "reason": "no cost per node measured"}
+        return unbounded, plan
+    budget, tried = min(derived.values()), []
+    report = unbounded
+    for _ in range(BUDGET_ROUNDS):
+        bounded = replace(plan, node_budget=int(budget))
+        (tmp / "onoff_config.h").write_text(config_header(bounded, updates), encoding="utf-8")
+        report = _measure(tmp, ident, bounded, spec, work)
+        tried.append(int(budget))
+        over = [s for s in report["updates"] if s["step"] in rows and not s["fits"]]
+        if report["fits"] or budget <= 1 or not over:
+            break
+        shrink = 1.0
+        for s in over:
+            fit = fits.get(str(s["step"]))
+            fixed = 0.0 if fit is None else fit["fixed"]
+            allowed = s["deadline_us"] * 1e-6 * spec.clock / CPI_BOUND
+            shrink = min(shrink, max(0.0, allowed - fixed) / max(1.0, s["instructions"] - fixed))
+        budget = max(1, min(budget - 1, int(budget * shrink)))
+    search = {"budget": int(budget), "tried": tried, "fits": fits, "derived": derived}
+    if not report["fits"]:
+        (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
+        search["reason"] = f"a budget of {budget} node{'s' if budget > 1 else ''} still overruns"
+        unbounded["node_budget_search"] = search
+        return unbounded, plan
+    host, free = report["host"], unbounded["host"]
+    search |= {
+        "host_runs": host["runs"],
+        "budget_hit_runs": host["budget_hit_runs"],
+        "mean_tail_gap": host["mean_tail_gap"],
+        "mean_cost": host["mean_cost"],
+        "mean_cost_unbounded": free["mean_cost"],
+        "cost_change": (host["mean_cost"] - free["mean_cost"]) / free["mean_cost"] if free["mean_cost"] else 0.0,
+        "unbounded_updates": unbounded["updates"],
+    }
+    report["node_budget_search"] = search
+    return report, bounded
 
 
 def _write(
@@ -240,7 +320,9 @@ def _write(
     (tmp / "example_main.c").write_text(example_main(ident), encoding="utf-8")
     figures = measure(tmp, ident, config_sizes(plan, updates), plan.precision)
     identity = plan.identity()
-    on_target = None if target is None else _target_figures(tmp, ident, plan, target)
+    on_target = None
+    if target is not None:  # the plan then has the node budget the target needs (auto_budget)
+        on_target, plan = _target_figures(tmp, ident, plan, target, updates)
     built = _build_fmus(tmp, ident, plan, what, identity) if fmus else {}
     summary = {**about, "name": ident, "plan": identity, **figures.to_json(), "fmus": built}
     summary.update(precision=plan.precision, node_budget=int(plan.node_budget), gate=float(plan.gate))

@@ -294,6 +294,7 @@ class StepResult:
     updated: int
     nodes: int
     budget_hit: int = 0
+    tail_gap: float = 0.0  # the update's cost less the bound of what its stopped search left
     instructions: int = 0
     library: int = 0  # of which inside compiler-rt
     stack: int = 0
@@ -314,6 +315,7 @@ class HostController:
         self._updated = ctypes.c_int32.in_dll(lib, "harness_updated")
         self._nodes = ctypes.c_uint32.in_dll(lib, "harness_nodes")
         self._budget = ctypes.c_int32.in_dll(lib, "harness_budget_hit")
+        self._gap = real.in_dll(lib, "harness_tail_gap")
         lib.harness_init.restype = lib.harness_step.restype = ctypes.c_int32
         lib.harness_step.argtypes = [ctypes.c_int32]
 
@@ -326,7 +328,8 @@ class HostController:
             for i, v in enumerate(y):
                 self._y[i] = float(v)
         status = int(self._lib.harness_step(k))
-        return StepResult(status, self._bit.value, self._updated.value, self._nodes.value, self._budget.value)
+        values = (self._bit.value, self._updated.value, self._nodes.value, self._budget.value, self._gap.value)
+        return StepResult(status, *values)
 
 
 class _Counter(ctypes.Structure):
@@ -471,7 +474,7 @@ class TargetController:
 
     def init(self) -> StepResult:
         status, n, lib, stack, complete = self._call("harness_init")
-        return StepResult(status, 0, 0, 0, 0, n, lib, stack, complete)
+        return StepResult(status, 0, 0, 0, 0, 0.0, n, lib, stack, complete)
 
     def step(self, k: int, y) -> StepResult:
         uc, sym = self._uc, self.image.symbols
@@ -486,7 +489,9 @@ class TargetController:
 
         bit, updated, nodes, budget = (read("harness_bit", "<B"), read("harness_updated"),
                                        read("harness_nodes", "<I"), read("harness_budget_hit"))  # fmt: skip
-        return StepResult(status, bit, updated, nodes, budget, n, lib, stack, complete)
+        (gap,) = struct.unpack("<f" if self.real_size == 4 else "<d",
+                               uc.mem_read(sym["harness_tail_gap"].value, self.real_size))  # fmt: skip
+        return StepResult(status, bit, updated, nodes, budget, gap, n, lib, stack, complete)
 
 
 def _merge(ranges: list[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -510,6 +515,7 @@ class Run:
     seed: int
     ys: list
     steps: list[StepResult]
+    cost: float = math.nan  # ||x(N) - x_d||^2_W, the task's cost (eq. 2)
 
 
 def closed_loop_runs(controller: HostController, model: DesignModel, measurement_times, seeds) -> list[Run]:
@@ -536,7 +542,8 @@ def closed_loop_runs(controller: HostController, model: DesignModel, measurement
             ys.append(None if y is None else [float(v) for v in y])
             steps.append(r)
             plant.hold(k, r.bit, float(draws.w[k][0]))
-        runs.append(Run(int(seed), ys, steps))
+        cost = float(model.weighted_cost(plant.state() - model.xd))
+        runs.append(Run(int(seed), ys, steps, cost))
     return runs
 
 
@@ -555,6 +562,7 @@ def measure_target(
     worst_seeds: int = WORST_SEEDS,
     budget: float | None = EMULATION_BUDGET,
     limit: int | None | str = "deadline",
+    fit_steps=(),
     work: Path,
 ) -> dict:
     """The target figures of the export in ``folder``: each step's worst instructions over the
@@ -563,7 +571,8 @@ def measure_target(
     ``worst_seeds`` of most tail-search nodes, then the rest in seed order until ``budget``
     instructions have been emulated (None: all). ``limit="deadline"`` stops a step at 10
     times its deadline's cycles and the emulation with it (the step's figure is then a lower
-    bound, ``complete`` false); None never stops a step."""
+    bound, ``complete`` false); None never stops a step. Of the updates ``fit_steps`` that
+    overrun, the cost of a tail-search node is measured (``node_fit``, :func:`node_cost`)."""
     require_target_tools()
     spec = TARGETS[target]
     if not (math.isfinite(clock) and clock > 0):
@@ -585,7 +594,71 @@ def measure_target(
     special = set(updates) | ({interim_step} if interim_step is not None else set())
     report = {"name": spec.name, "description": spec.description, "clock_hz": clock, "delay": delay}
     report |= {"host_seeds": host_seeds, "worst_node_seeds": first, "interim_step": interim_step}
-    return report | _figures(spec, emulator, image, worst, steps, special)
+    report |= {"host": host_summary(runs, updates)}
+    report |= _figures(spec, emulator, image, worst, steps, special)
+    over = [k for k in fit_steps if k in report["overruns"]]
+    if over:
+        report["node_fit"] = {str(k): node_cost(emulator, runs, k, step_limit) for k in over}
+    return report
+
+
+def host_summary(runs: list[Run], updates: list[int]) -> dict:
+    """The runs on this machine: how many had an update stop at its node budget, the mean
+    tail gap of those updates (the tail's cost, eq. 7, less the least bound its search
+    left), and the mean cost ||x(N) - x_d||^2_W (eq. 2)."""
+    hit = [r.steps[k] for r in runs for k in updates if r.steps[k].budget_hit]
+    return {
+        "runs": len(runs),
+        "budget_hit_runs": sum(any(r.steps[k].budget_hit for k in updates) for r in runs),
+        "budget_hit_updates": len(hit),
+        "mean_tail_gap": float(np.mean([s.tail_gap for s in hit])) if hit else 0.0,
+        "mean_cost": float(np.mean([r.cost for r in runs])),
+    }
+
+
+#: Runs emulated to measure the cost of a tail-search node, spread over the nodes the runs
+#: on this machine visit at the update.
+FIT_RUNS = 16
+
+
+def node_cost(emulator: TargetController, runs: list[Run], step: int, step_limit: dict) -> dict:
+    """The instructions of the update at ``step`` against the head nodes its tail search
+    visits, over :data:`FIT_RUNS` runs spread over the quantiles of their nodes (those that
+    finish within ``step_limit``): the least-squares line, and the conservative one the
+    node budget is set from, a line above every point: the per-node cost is the steepest
+    slope between two points at least a quarter of the nodes' range apart (no less than the
+    least-squares slope), the fixed cost the largest intercept of a point at that slope (no
+    less than the least-squares intercept: a budget below the nodes measured extrapolates)."""
+    ranked = sorted(runs, key=lambda r: (r.steps[step].nodes, r.seed))
+    picks = sorted({int(i) for i in np.linspace(0, len(ranked) - 1, min(FIT_RUNS, len(ranked)))})
+    points = []
+    for i in picks:
+        _, steps = emulate(emulator, ranked[i], step_limit)
+        if len(steps) > step and steps[step].complete:
+            points.append((steps[step].nodes, steps[step].instructions))
+    n = np.array([p[0] for p in points], dtype=float)
+    ins = np.array([p[1] for p in points], dtype=float)
+    out = {"step": step, "points": len(points), "nodes": [int(n.min()), int(n.max())] if points else None}
+    if len(set(n.tolist())) < 2:
+        if not points or n.max() < 1:
+            return out | {"per_node": None, "fixed": None, "least_squares": None}
+        per_node = float(ins.max() / n.max())  # one node count: all of its cost per node, none fixed
+        return out | {"per_node": per_node, "fixed": 0.0, "least_squares": None}
+    slope, intercept = np.polyfit(n, ins, 1)
+    span = max(1.0, (n.max() - n.min()) / 4)
+    secants = [(ins[j] - ins[i]) / (n[j] - n[i]) for i in range(len(n)) for j in range(len(n)) if n[j] - n[i] >= span]
+    per_node = float(max([slope, *secants]))
+    fixed = float(max(0.0, intercept, np.max(ins - per_node * n)))  # the worse of the two lines' fixed costs
+    return out | {"per_node": per_node, "fixed": fixed, "least_squares": [float(intercept), float(slope)]}
+
+
+def budget_from_fit(fit: dict, deadline_us: float, clock: float) -> int | None:
+    """The most head nodes the update's conservative line allows within its deadline at
+    :data:`CPI_BOUND` cycles an instruction (at least 1), None without a fit."""
+    if fit.get("per_node") is None:
+        return None
+    allowed = deadline_us * 1e-6 * clock / CPI_BOUND
+    return max(1, int((allowed - fit["fixed"]) // fit["per_node"]))
 
 
 def _figures(spec: Target, emulator: TargetController, image: Image, worst: _Worst, steps: list, special: set) -> dict:
@@ -617,8 +690,9 @@ def _figures(spec: Target, emulator: TargetController, image: Image, worst: _Wor
 
 def _built(folder: Path, ident: str, model: DesignModel, measurement_times, spec: Target, seeds: int, work: Path):
     """The export's target image and its emulator, and its runs of ``seeds`` on this machine."""
-    elf = build_image(folder, ident, work / f"{ident}.elf", spec)
-    host = HostController(build_host_library(folder, ident, work / f"lib{ident}_host.so"), model.n_outputs)
+    build = len(list(work.glob(f"{ident}-*.elf")))  # a new name each build: dlopen keeps a loaded path's library
+    elf = build_image(folder, ident, work / f"{ident}-{build}.elf", spec)
+    host = HostController(build_host_library(folder, ident, work / f"lib{ident}_host-{build}.so"), model.n_outputs)
     image = Image.read(elf)
     emulator = TargetController(image, build_counter(work / "libonoff_count.so"))
     if emulator.real_size != host.real_size:
@@ -719,7 +793,9 @@ def overrun_message(report: dict) -> str:
         for s in over
     ]
     mhz = report["clock_hz"] / 1e6
+    search = report.get("node_budget_search")
+    why = f"; no node budget makes it fit ({search['reason']})" if search and "reason" in search else ""
     return (
-        f"--target {report['name']}: the controller does not meet its deadline at {mhz:g} MHz ({'; '.join(parts)}); "
-        f"ways out: {remedies()}; or keep it with --allow-overrun"
+        f"--target {report['name']}: the controller does not meet its deadline at {mhz:g} MHz ({'; '.join(parts)})"
+        f"{why}; ways out: {remedies()}; or keep it with --allow-overrun"
     )

@@ -7,9 +7,8 @@
  * the controller (whose layout differs between the host and the target). ONOFF_HARNESS_PLAN
  * names the export's plan (-DONOFF_HARNESS_PLAN=<name>_plan).
  *
- * It builds against both forms of the step: the status apart from the bit (ONOFF_OK defined,
- * onoff_step(&ctl, k, have, y, &bit)) and the bit as the return value (onoff_step(&ctl, k,
- * have, y), negative on error). */
+ * It calls the step of the export's API, the status apart from the bit:
+ * onoff_step(&ctl, k, have, y, &bit), y of onoff_real (float with --precision single). */
 #include <stdint.h>
 
 #include "onoff_controller.h"
@@ -18,11 +17,10 @@
 #error "define ONOFF_HARNESS_PLAN as the export's plan (<name>_plan)"
 #endif
 
-#if defined(ONOFF_PRECISION_SINGLE) || defined(ONOFF_PRECISION_DOUBLE)
-typedef onoff_real harness_real;
-#else
-typedef double harness_real;
+#if !defined(ONOFF_OK) || !(defined(ONOFF_PRECISION_SINGLE) || defined(ONOFF_PRECISION_DOUBLE))
+#error "the harness calls the export's API of onoff_step(&ctl, k, have, y, &bit) with onoff_real"
 #endif
+typedef onoff_real harness_real;
 
 extern const onoff_plan ONOFF_HARNESS_PLAN;
 
@@ -34,6 +32,7 @@ uint8_t harness_bit;
 int32_t harness_updated;
 uint32_t harness_nodes;
 int32_t harness_budget_hit;
+harness_real harness_tail_gap;
 
 /* What the target's ABI makes of the controller, read from the image (its RAM), and the width
  * of a measured value. */
@@ -46,16 +45,10 @@ int32_t harness_init(void) {
 }
 
 int32_t harness_step(int32_t k) {
-#ifdef ONOFF_OK
     unsigned char bit = 0;
     harness_status = onoff_step(&harness_ctl, (int)k, (int)harness_have, harness_y, &bit);
     harness_budget_hit = harness_ctl.budget_hit;
-#else
-    int bit = onoff_step(&harness_ctl, (int)k, (int)harness_have, harness_y);
-    harness_status = bit < 0 ? bit : 0;
-    bit = bit < 0 ? 0 : bit;
-    harness_budget_hit = 0;
-#endif
+    harness_tail_gap = harness_ctl.tail_gap;
     harness_bit = (uint8_t)bit;
     harness_updated = harness_ctl.updated;
     harness_nodes = (uint32_t)harness_ctl.nodes;
