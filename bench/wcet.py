@@ -1,6 +1,6 @@
 """Benchmark: the exported controller's worst-case update on a Cortex-M4F at 80 MHz (issue 32).
 
-    python bench/wcet.py [--json] [--seeds 1000] [--budget 1e9] [--clock 80e6] [ROW ...]
+    python bench/wcet.py [--json] [--precision single|double] [--seeds 1000] [--budget 1e9] [--clock 80e6] [ROW ...]
 
 Rows (default all): paper-smsu, paper-tmtu-high, paper-tmsu-high planned for the closed loop
 (bench/scenarios/tmsu-closed-loop.toml, an interim decision), the DC motor stage of
@@ -14,8 +14,9 @@ the others until ``--budget`` instructions have been emulated, no step stopped e
 per update (and the worst other step): the worst instructions and their median over the
 emulated runs, the soft-float share (instructions inside compiler-rt), the time at 1.25-2
 cycles an instruction, the deadline and whether the 2-cycle bound fits it; the stack, RAM and
-ROM of the target image. Needs the ``[target]`` extra. The figures are instruction counts, not
-wall times: the machine's load does not change them.
+ROM of the target image. Each row is exported in single and double precision
+(``export-controller --precision``; ``--precision`` picks one). Needs the ``[target]`` extra.
+The figures are instruction counts, not wall times: the machine's load does not change them.
 """
 
 from __future__ import annotations
@@ -50,20 +51,22 @@ def _cli(*args: str) -> None:
         raise SystemExit(f"onoff-cosim {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
 
 
-def measure_row(name: str, tmp: Path, seeds: int, budget: float, clock: float) -> dict:
+def measure_row(name: str, tmp: Path, seeds: int, budget: float, clock: float, precision: str = "double") -> dict:
     scenario_name, lut, row_seeds = ROWS[name]
-    out = tmp / name
-    export = ["export-controller", "--no-fmu", "--out", str(out)]
+    out = tmp / f"{name}-{precision}"
+    export = ["export-controller", "--no-fmu", "--out", str(out), "--precision", precision]
     if lut:
         scenario_name = str(tmp / "dc-motor-lut.toml")
-        Path(scenario_name).write_text(
-            f'[scenario]\nextends = "{DC_MOTOR}"\n'
-            'description = "the DC motor stage, its updates aimed at x_d (a lookup table stores those)"\n'
-            "[planning]\nhedge = false\n",
-            encoding="utf-8",
-        )
+        if not Path(scenario_name).exists():
+            Path(scenario_name).write_text(
+                f'[scenario]\nextends = "{DC_MOTOR}"\n'
+                'description = "the DC motor stage, its updates aimed at x_d (a lookup table stores those)"\n'
+                "[planning]\nhedge = false\n",
+                encoding="utf-8",
+            )
         table = tmp / "dc-motor-lut.json"
-        _cli("lut", scenario_name, "--out", str(table))
+        if not table.exists():
+            _cli("lut", scenario_name, "--out", str(table))
         export += ["--lut", str(table)]
     _cli(*export, scenario_name)
     manifest = json.loads((out / "export.json").read_text(encoding="utf-8"))
@@ -71,13 +74,14 @@ def measure_row(name: str, tmp: Path, seeds: int, budget: float, clock: float) -
     times = [int(t) for t in manifest["plan"]["measurement_times"].split()]
     updates = [int(t) for t in manifest["plan"]["update_times"].split()]
     interim = manifest["interim"]["inputs"][0] if manifest.get("interim") else None
-    work = tmp / f"{name}-work"
+    work = tmp / f"{name}-{precision}-work"
     work.mkdir()
     t0 = time.perf_counter()
     report = measure_target(
         out, manifest["name"], scenario.model, times, updates, clock=clock, delay=scenario.sensing.delay,
         interim_step=interim, host_seeds=row_seeds or seeds, budget=budget, limit=None, work=work,
     )  # fmt: skip
+    report["precision"] = precision
     report["row"], report["Ts_us"], report["seconds"] = name, 1e6 * scenario.model.Ts, time.perf_counter() - t0
     report["modes"] = {str(m["step"]): m["mode"] for m in manifest["modes"]}
     report["measurement_times"], report["update_times"] = times, updates
@@ -96,7 +100,8 @@ def print_table(rows: list[dict]) -> None:
     print("| export (Ts) | step | worst instructions (soft-float share) | median | nodes | time | fits? |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        label = f"{r['row']} ({r['Ts_us']:g} us; y at {r['measurement_times']}, updates at {r['update_times']})"
+        label = f"{r['row']} {r['precision']} ({r['Ts_us']:g} us; y at {r['measurement_times']}, "
+        label += f"updates at {r['update_times']})"
         cells = r["updates"] + ([r["plain"]] if r["plain"] else [])
         for s in cells:
             kind = "interim" if s["step"] == r["interim_step"] else "update" if s in r["updates"] else "other, worst"
@@ -114,7 +119,8 @@ def print_table(rows: list[dict]) -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(
-            f"| {r['row']} | {r['emulated_runs']} ({r['host_seeds']}) | {r['stack_bytes']} B | {r['ram_bytes']} B | "
+            f"| {r['row']} {r['precision']} | {r['emulated_runs']} ({r['host_seeds']}) | {r['stack_bytes']} B | "
+            f"{r['ram_bytes']} B | "
             f"{r['rom_bytes']:,} B ({r['rom_library_bytes']:,} B) | {r['seconds']:.0f} |"
         )
     if rows:
@@ -127,6 +133,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=1000, help="closed-loop runs on the host (the DC motor's: 10,000)")
     ap.add_argument("--budget", type=float, default=1e9, help="instructions to emulate a row at most (default 1e9)")
     ap.add_argument("--clock", type=float, default=80e6)
+    ap.add_argument(
+        "--precision", choices=("single", "double"), help="export in this precision only (default: a row of each)"
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     unknown = [r for r in args.rows if r not in ROWS]
@@ -135,7 +144,12 @@ def main(argv=None) -> int:
     args.rows = args.rows or list(ROWS)
     require_target_tools()
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [measure_row(name, Path(tmp), args.seeds, args.budget, args.clock) for name in args.rows]
+        precisions = [args.precision] if args.precision else ["single", "double"]
+        rows = [
+            measure_row(name, Path(tmp), args.seeds, args.budget, args.clock, precision)
+            for name in args.rows
+            for precision in precisions
+        ]
     if args.json:
         json.dump(rows, sys.stdout, indent=1)
         print()
