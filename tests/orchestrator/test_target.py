@@ -150,10 +150,142 @@ def test_export_controller_target_refuses_an_overrun_and_keeps_it_when_allowed(t
     assert set(t["wcet_us"]) == set(t["instructions"]) == {"16"}
     assert t["wcet_us"]["16"] == pytest.approx(t["instructions"]["16"] * 2 / 80e6 * 1e6)
     assert t["instructions"]["16"] > 5000 and not t["fits"] and t["overruns"] == [16]
-    assert t["ram_bytes"] == 456 and t["rom_bytes"] > t["rom_library_bytes"] > 0 and t["stack_bytes"] > 0
+    assert t["ram_bytes"] == 496 and t["rom_bytes"] > t["rom_library_bytes"] > 0 and t["stack_bytes"] > 0
     manifest = json.loads((out / "export.json").read_text())
     assert manifest["complete"] and manifest["target"] == t
     assert "export.json" not in manifest["generated"]
+
+
+def _export(tmp: Path, name: str, **kw) -> tuple:
+    scenario = load_scenario(name)
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=False, progress=False)
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, p.updates.times, **kw)
+    out = export_controller(tmp / name, scenario.name, plan, about={"scenario": scenario.name}, fmus=False)
+    return scenario, p, Path(out["out"]), out
+
+
+def _native_single_run(folder: Path, ident: str, tmp: Path, ys: list) -> list[int]:
+    """The export's own C compiled for this machine without the harness (its onoff_init and
+    onoff_step called through ctypes on an opaque buffer), given ``ys`` as float: the bits."""
+    import ctypes
+
+    from onoff_cosim.orchestrator.export.tails import C_FLAGS, compiler, run_tool
+
+    lib = tmp / f"lib{ident}_native.so"
+    sources = [str(folder / f) for f in ("onoff_controller.c", "onoff_tail.c", f"{ident}_plan.c")]
+    run_tool([compiler(), *C_FLAGS, "-shared", "-fPIC", "-o", str(lib), *sources], "native build")
+    c = ctypes.CDLL(str(lib))
+    ctl = ctypes.create_string_buffer(1 << 16)  # larger than any onoff_controller
+    c.onoff_step.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+    assert c.onoff_init(ctl, ctypes.cast(getattr(c, f"{ident}_plan"), ctypes.c_void_p)) == 0
+    bits, bit = [], ctypes.c_ubyte()
+    for k, y in enumerate(ys):
+        buf = (ctypes.c_float * max(1, len(y or [0])))(*(y or [0.0]))
+        assert c.onoff_step(ctl, k, int(y is not None), buf, ctypes.byref(bit)) == 0
+        bits.append(bit.value)
+    return bits
+
+
+@pytest.mark.slow
+@pytest.mark.target
+@needs_tools
+def test_a_single_precision_export_runs_on_the_fpu_and_decides_as_the_native_build(tmp_path):
+    """paper-tmtu-high in single precision, hard float (-mcpu=cortex_m4+vfp4d16sp): the image
+    links no compiler-rt (no __aeabi_f*/__addsf3: 0 bytes of library, 0 % of the instructions
+    inside it), its code holds VFP single-precision instructions (capstone: vadd/vmul .f32),
+    and on 3 seeds its bits are those of the same C compiled natively and called without the
+    harness."""
+    capstone = pytest.importorskip("capstone")
+    scenario, p, folder, out = _export(tmp_path, "paper-tmtu-high", precision="single")
+    ident = out["name"]
+    image = T.Image.read(T.build_image(folder, ident, tmp_path / "single.elf", T.TARGETS["cortex-m4f"]))
+    assert image.rom()["library_bytes"] == 0 and not any(T.is_library(f.name) for f in image.functions())
+    base, length, _ = image.sections[".text"]
+    code = next(d[base - a : base - a + length] for a, d, _ in image.segments if a <= base < a + len(d))
+    md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
+    md.skipdata = True  # past the literal pools
+    ops = [f"{i.mnemonic} {i.op_str}" for i in md.disasm(code, base)]
+    assert sum(o.startswith(("vadd.f32", "vmul.f32", "vmla.f32", "vfma.f32")) for o in ops) >= 10
+    assert not any(o.startswith(("vadd.f64", "vmul.f64")) for o in ops)
+    host = T.HostController(T.build_host_library(folder, ident, tmp_path / "host.so"), scenario.model.n_outputs)
+    target = T.TargetController(image, T.build_counter(tmp_path / "count.so"))
+    assert host.real_size == target.real_size == 4
+    for run in T.closed_loop_runs(host, scenario.model, p.measurement_times, range(3)):
+        _, steps = T.emulate(target, run)
+        assert all(s.complete and s.library == 0 for s in steps)
+        assert [s.bit for s in steps] == _native_single_run(folder, ident, tmp_path, run.ys)
+
+
+@pytest.mark.slow
+@pytest.mark.target
+@needs_tools
+def test_a_lookup_table_export_links_no_tail_solver(tmp_path):
+    """paper-smsu with the paper's table (every update reads stored tails): onoff_config.h
+    compiles the solver out (ONOFF_TAIL_SOLVER 0), so the image has no onoff_tail_solve and
+    its ROM is smaller by at least that function than the same export with the solver in; the
+    image decides as the Python controller with the table on a seed."""
+    from onoff_cosim.controller.lut import build_lookup_table
+
+    scenario = load_scenario("paper-smsu")
+    p = scenario_plan(scenario, None, seed=0, plan_file=None, cache=False, progress=False)
+    Tl, Tu = p.measurement_times[0], p.updates.times[-1]
+    lut = build_lookup_table(scenario.model, p.open_loop.bits, Tl, Tu, samples=200, seed=0)
+    plan = ControllerPlan(scenario.model, p.open_loop.bits, p.measurement_times, (Tu,), lut, precision="single")
+    out = export_controller(tmp_path / "lut", scenario.name, plan, about={}, fmus=False)
+    folder, ident = Path(out["out"]), out["name"]
+    config = (folder / "onoff_config.h").read_text()
+    assert "#define ONOFF_TAIL_SOLVER 0" in config
+    spec = T.TARGETS["cortex-m4f"]
+    without = T.Image.read(T.build_image(folder, ident, tmp_path / "without.elf", spec))
+    (folder / "onoff_config.h").write_text(config.replace("ONOFF_TAIL_SOLVER 0", "ONOFF_TAIL_SOLVER 1"))
+    with_solver = T.Image.read(T.build_image(folder, ident, tmp_path / "with.elf", spec))
+    (folder / "onoff_config.h").write_text(config)
+    assert "onoff_tail_solve" not in without.symbols
+    solver = with_solver.symbols["onoff_tail_solve"].size
+    assert solver > 500 and with_solver.rom()["rom_bytes"] - without.rom()["rom_bytes"] >= solver
+    host = T.HostController(T.build_host_library(folder, ident, tmp_path / "host.so"), scenario.model.n_outputs)
+    target = T.TargetController(without, T.build_counter(tmp_path / "count.so"))
+    (run,) = T.closed_loop_runs(host, scenario.model, p.measurement_times, [1])
+    _, steps = T.emulate(target, run)
+    python = OnlineController(scenario.model, p.open_loop.bits, p.measurement_times, (Tu,), lut=lut)
+    draws = draw_noise(scenario.model, np.random.default_rng([T.SEED_ROOT, 1]))
+    reference = run_closed_loop(DiscretePlant(scenario.model), python, draws, RunObserver())
+    assert [s.bit for s in steps] == [s.bit for s in reference.steps]
+
+
+@pytest.mark.slow
+@pytest.mark.target
+@needs_tools
+def test_the_node_budget_is_set_from_the_deadline(tmp_path, capsys):
+    """paper-tmtu-high with --max-tail 4 in single precision: its update at 17 searches 13-55
+    head nodes of some 900 instructions each (about 50,000 at worst), beyond 100 us at 400 MHz
+    (20,000 instructions at 2 cycles each). With --target and no --node-budget the export gets
+    a budget below the nodes the search needs (so it binds: runs hit it, the cost rises), set
+    from the measured line and re-measured to fit; export.json and onoff_config.h hold it."""
+    out = tmp_path / "export"
+    args = ["export-controller", "paper-tmtu-high", "--out", str(out), "--no-fmu", "--max-tail", "4"]
+    args += ["--precision", "single", "--target", "cortex-m4f", "--clock", "4e8", "--wcet-seeds", "200", "--json"]
+    assert main(args) == 0
+    t = json.loads(capsys.readouterr().out)["target"]
+    b = t["node_budget_search"]
+    fit = b["fits"]["17"]
+    assert fit["points"] >= 8 and fit["per_node"] >= fit["least_squares"][1] > 0
+    unbounded = next(s for s in b["unbounded_updates"] if s["step"] == 17)
+    assert not unbounded["fits"] and t["fits"]
+    assert 1 <= b["budget"] < unbounded["host_max_nodes"]
+    assert 0 < b["budget_hit_runs"] <= b["host_runs"] == 200 and b["mean_tail_gap"] > 0
+    row = next(s for s in t["updates"] if s["step"] == 17)
+    assert row["wcet_us"] <= 100 and row["instructions"] < unbounded["instructions"]
+    manifest = json.loads((out / "export.json").read_text())
+    assert manifest["node_budget"] == b["budget"] and manifest["target"] == t
+    assert f"#define ONOFF_NODE_BUDGET {b['budget']}ul" in (out / "onoff_config.h").read_text()
+
+
+def test_node_budget_auto_needs_a_target(tmp_path, capsys):
+    """--node-budget auto sets the budget from the target's deadline: without --target, refused."""
+    out = tmp_path / "export"
+    assert main(["export-controller", "paper-smsu", "--out", str(out), "--node-budget", "auto"]) == 2
+    assert "--node-budget auto" in capsys.readouterr().err and not out.exists()
 
 
 def test_the_missing_extra_is_named(tmp_path, capsys, monkeypatch):
