@@ -10,7 +10,10 @@ the issue's figure) and with a lookup table (``dc-motor-lut``: the scenario with
 (``export-controller --no-fmu``), then measured by
 :func:`onoff_cosim.orchestrator.export.target.measure_target`: ``--seeds`` closed-loop runs on
 the design model run natively, those whose tail search visits most nodes emulated first, then
-the others until ``--budget`` instructions have been emulated, no step stopped early. Printed
+the others until ``--budget`` instructions have been emulated, no step stopped early. A
+solved row is exported with ``--target`` (and ``--allow-overrun``), so an update that
+overruns its deadline gets the node budget set from it (``--node-budget auto``), printed
+with its fit and what it costs. Printed
 per update (and the worst other step): the worst instructions and their median over the
 emulated runs, the soft-float share (instructions inside compiler-rt), the time at 1.25-2
 cycles an instruction, the deadline and whether the 2-cycle bound fits it; the stack, RAM and
@@ -68,6 +71,8 @@ def measure_row(name: str, tmp: Path, seeds: int, budget: float, clock: float, p
         if not table.exists():
             _cli("lut", scenario_name, "--out", str(table))
         export += ["--lut", str(table)]
+    else:  # the export's own --target measurement sets the node budget an overrunning solve needs
+        export += ["--target", "cortex-m4f", "--clock", repr(clock), "--allow-overrun"]
     _cli(*export, scenario_name)
     manifest = json.loads((out / "export.json").read_text(encoding="utf-8"))
     scenario = load_scenario(scenario_name)
@@ -82,6 +87,8 @@ def measure_row(name: str, tmp: Path, seeds: int, budget: float, clock: float, p
         interim_step=interim, host_seeds=row_seeds or seeds, budget=budget, limit=None, work=work,
     )  # fmt: skip
     report["precision"] = precision
+    report["node_budget"] = manifest["node_budget"]
+    report["budget_search"] = (manifest.get("target") or {}).get("node_budget_search")
     report["row"], report["Ts_us"], report["seconds"] = name, 1e6 * scenario.model.Ts, time.perf_counter() - t0
     report["modes"] = {str(m["step"]): m["mode"] for m in manifest["modes"]}
     report["measurement_times"], report["update_times"] = times, updates
@@ -122,6 +129,24 @@ def print_table(rows: list[dict]) -> None:
             f"| {r['row']} {r['precision']} | {r['emulated_runs']} ({r['host_seeds']}) | {r['stack_bytes']} B | "
             f"{r['ram_bytes']} B | "
             f"{r['rom_bytes']:,} B ({r['rom_library_bytes']:,} B) | {r['seconds']:.0f} |"
+        )
+    searched = [r for r in rows if r["budget_search"]]
+    if searched:
+        print()
+        print("| export | node budget (from the deadline) | cost per node (fixed + per node) | host runs hitting it | "
+              "mean tail gap | mean cost (unbounded) |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- | --- |")
+    for r in searched:
+        b = r["budget_search"]
+        fits = [(k, f) for k, f in b["fits"].items() if f["per_node"]]
+        line = "; ".join(f"{k}: {f['fixed']:,.0f} + {f['per_node']:,.0f}" for k, f in fits)
+        if "reason" in b:
+            print(f"| {r['row']} {r['precision']} | none fits: {b['reason']} | {line} | | | |")
+            continue
+        print(
+            f"| {r['row']} {r['precision']} | {b['budget']:,} | {line} | {b['budget_hit_runs']} of {b['host_runs']} | "
+            f"{b['mean_tail_gap']:.4g} | {b['mean_cost']:.5g} ({b['mean_cost_unbounded']:.5g}, "
+            f"{100 * b['cost_change']:+.2f} %) |"
         )
     if rows:
         print(f"\ntarget: {rows[0]['description']}; {rows[0]['compiler']}")

@@ -30,7 +30,13 @@ instructions in one cycle, loads, branches and the FPU's divide take more, flash
 aside) and, for the range, at :data:`CPI_LOW`, at the clock (``--clock``, 80 MHz unless
 given). The worst case is the worst measured over the runs emulated, not a static bound.
 An update must finish within its deadline, (1 + delay) Ts with ``[sensing] delay``; every
-other step within Ts."""
+other step within Ts.
+
+A solve that overruns it can be bounded: :func:`node_cost` measures an update's
+instructions against the head nodes its tail search visits, and :func:`budget_from_fit`
+turns the conservative line of that fit into the node budget (``ONOFF_NODE_BUDGET``) the
+deadline allows; ``export-controller`` (``package._auto_budget``) rebuilds the export with it
+and measures it again."""
 
 from __future__ import annotations
 
@@ -60,12 +66,14 @@ __all__ = [
     "Image",
     "Target",
     "TargetController",
+    "budget_from_fit",
     "build_counter",
     "build_host_library",
     "build_image",
     "closed_loop_runs",
     "emulate",
     "measure_target",
+    "node_cost",
     "require_target_tools",
 ]
 
