@@ -144,7 +144,8 @@ def print_table(rows: list[dict]) -> None:
             print(f"| {r['row']} {r['precision']} | none fits: {b['reason']} | {line} | | | |")
             continue
         print(
-            f"| {r['row']} {r['precision']} | {b['budget']:,} (tried {b['tried']}) | {line} | {b['budget_hit_runs']} of {b['host_runs']} | "
+            f"| {r['row']} {r['precision']} | {b['budget']:,} (tried {b['tried']}) | {line} | "
+            f"{b['budget_hit_runs']} of {b['host_runs']} | "
             f"{b['mean_tail_gap']:.4g} | {b['mean_cost']:.5g} ({b['mean_cost_unbounded']:.5g}, "
             f"{100 * b['cost_change']:+.2f} %) |"
         )
