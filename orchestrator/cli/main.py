@@ -253,7 +253,8 @@ def _add_export(sub, P) -> None:
         choices=["cortex-m4f"],
         help="also cross-compile the export for this microcontroller and report, by emulation, each update's "
         "worst-case instructions and time, the stack, RAM and ROM (needs: pip install 'onoff-cosim[target]'); "
-        "an update that overruns its deadline is refused",
+        "a solve that overruns its deadline gets a node budget set from it (--node-budget auto); an update that "
+        "still overruns is refused",
     )
     p.add_argument(
         "--clock", type=_positive_float, default=80e6, metavar="HZ", help="the target's clock (default 80e6)"
