@@ -248,6 +248,12 @@ def _add_export(sub, P) -> None:
         "no bound",
     )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
+    _add_target_options(p)
+    p.set_defaults(func=_command("cmd_export_controller"))
+
+
+def _add_target_options(p) -> None:
+    """export-controller's --target and the options that go with it (issue 32)."""
     p.add_argument(
         "--target",
         choices=["cortex-m4f"],
@@ -272,7 +278,6 @@ def _add_export(sub, P) -> None:
         action="store_true",
         help="keep an export whose update overruns its deadline on the --target (the report says so)",
     )
-    p.set_defaults(func=_command("cmd_export_controller"))
 
 
 def _add_identify(sub, P) -> None:
