@@ -254,7 +254,7 @@ def _auto_budget(
     instruction (the least of them: one ``ONOFF_NODE_BUDGET`` serves every update); the
     export is rebuilt with it and emulated again; while an update still overruns, the budget
     shrinks in proportion to the overrun of its node-dependent part (at least by one), at
-    most :data:`BUDGET_ROUNDS` times, down to 1. The report then says the budget, its fits,
+    most :data:`BUDGET_ROUNDS` times, then to 1 if it still overruns. The report then says the budget, its fits,
     and of the runs on this machine how many hit it, the mean tail gap, and the mean cost
     against the unbounded export's on the same seeds. If no budget fits (1 node overruns,
     or the cost per node could not be measured), the unbounded report is returned (refused,
@@ -271,7 +271,9 @@ def _auto_budget(
         return unbounded, plan
     budget, tried = min(derived.values()), []
     report = unbounded
-    for _ in range(BUDGET_ROUNDS):
+    for round_ in range(BUDGET_ROUNDS + 1):
+        if round_ == BUDGET_ROUNDS:
+            budget = 1  # the shrinking did not reach a fit: the least budget there is decides
         bounded = replace(plan, node_budget=int(budget))
         (tmp / "onoff_config.h").write_text(config_header(bounded, updates), encoding="utf-8")
         report = _measure(tmp, ident, bounded, spec, work)
