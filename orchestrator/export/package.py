@@ -278,7 +278,7 @@ def _auto_budget(
         (tmp / "onoff_config.h").write_text(config_header(bounded, updates), encoding="utf-8")
         report = _measure(tmp, ident, bounded, spec, work)
         tried.append(int(budget))
-        over = [s for s in report["updates"] if s["step"] in rows and not s["fits"]]
+        over = [s for s in report["updates"] if not s["fits"]]  # an update the unbounded run never reached too
         if report["fits"] or budget <= 1 or not over:
             break
         shrink = 1.0
