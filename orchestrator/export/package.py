@@ -291,7 +291,12 @@ def _auto_budget(
     search = {"budget": int(budget), "tried": tried, "fits": fits, "derived": derived}
     if not report["fits"]:
         (tmp / "onoff_config.h").write_text(config_header(plan, updates), encoding="utf-8")
-        search["reason"] = f"a budget of {budget} node{'s' if budget > 1 else ''} still overruns"
+        late = ", ".join(
+            f"step {s['step']} {s['instructions']:,} instructions, {s['wcet_us']:,.0f} us"
+            for s in report["updates"] + ([report["plain"]] if report["plain"] else [])
+            if not s["fits"]
+        )
+        search["reason"] = f"a budget of {budget} node{'s' if budget > 1 else ''} still overruns: {late}"
         unbounded["node_budget_search"] = search
         return unbounded, plan
     host, free = report["host"], unbounded["host"]
