@@ -26,6 +26,13 @@ __all__ = ["build_parser", "main"]
 SCENARIO_HELP = "built-in scenario name or path to a .toml file"
 
 
+def _node_budget(text: str) -> int | str:
+    """An argparse type: ``auto`` or a whole number >= 0 (``--node-budget``)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return _whole(0)(text)
+
+
 def _whole(minimum: int):
     """An argparse type: a whole number at least ``minimum``."""
 
@@ -231,20 +238,29 @@ def _add_export(sub, P) -> None:
     )
     p.add_argument(
         "--node-budget",
-        type=_whole(0),
-        default=0,
-        metavar="N",
+        type=_node_budget,
+        default=None,
+        metavar="N|auto",
         help="head nodes an update's exact tail solve may visit (ONOFF_NODE_BUDGET); past it the best tail found "
-        "so far is applied, from the tail planned before, and the step reports budget_hit and tail_gap "
-        "(default 0: no bound)",
+        "so far is applied, from the tail planned before, and the step reports budget_hit and tail_gap. "
+        "auto (the default with --target): unbounded if every update fits its deadline there, else the budget "
+        "the measured cost per node allows in the deadline, re-measured to fit. Default without --target: 0, "
+        "no bound",
     )
     p.add_argument("--no-fmu", action="store_true", help="write the C library only, not the controller FMUs")
+    _add_target_options(p)
+    p.set_defaults(func=_command("cmd_export_controller"))
+
+
+def _add_target_options(p) -> None:
+    """export-controller's --target and the options that go with it (issue 32)."""
     p.add_argument(
         "--target",
         choices=["cortex-m4f"],
         help="also cross-compile the export for this microcontroller and report, by emulation, each update's "
         "worst-case instructions and time, the stack, RAM and ROM (needs: pip install 'onoff-cosim[target]'); "
-        "an update that overruns its deadline is refused",
+        "a solve that overruns its deadline gets a node budget set from it (--node-budget auto); an update that "
+        "still overruns is refused",
     )
     p.add_argument(
         "--clock", type=_positive_float, default=80e6, metavar="HZ", help="the target's clock (default 80e6)"
@@ -262,7 +278,6 @@ def _add_export(sub, P) -> None:
         action="store_true",
         help="keep an export whose update overruns its deadline on the --target (the report says so)",
     )
-    p.set_defaults(func=_command("cmd_export_controller"))
 
 
 def _add_identify(sub, P) -> None:
