@@ -103,7 +103,7 @@ def test_code_lines_count_code_only():
 
 
 def test_functions_fit_on_a_screen():
-    """No function over 60 lines of code, but the numba kernel that says so in its docstring."""
+    """No function over 60 lines of code, but one that says why in its docstring."""
     long = []
     for package in PACKAGES:
         for path in _modules(package):
