@@ -39,6 +39,15 @@ RELAXED_FINE_SHARE = 5
 #: A long tail's set score solves one draw in this many exactly (:func:`_residual_estimate`).
 SCORE_EXACT_SHARE = 8
 
+#: Exact tails longer than this cost tens of microseconds a draw (a 23-input tail of a 3-state
+#: hot plate: 90-260 us, against about 1 us for the paper's 9): there
+#: :func:`choose_nominal_sequence` screens each grid on one in :data:`SCREEN_SHARE` of its
+#: draws (common random numbers), refines on that share in at most
+#: :data:`COSTLY_REFINE_EVALUATIONS` steps, chooses among the sequences on the grid's draws
+#: and scores the choice on one in :data:`SCREEN_SHARE` of the independent draws (the
+#: choice among three sequences needs no more; the score's standard error says what it has).
+FINE_TAIL_LENGTH, SCREEN_SHARE, COSTLY_REFINE_EVALUATIONS = 12, 8, 60
+
 
 def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> tuple[float, float]:
     r"""The expected tail residual :math:`E[\rho(\hat x(T_u))]` from the draws ``xs``: (estimate,
@@ -82,11 +91,14 @@ class _ResidualCriterion:
     def _draws(self, count: int) -> np.ndarray:
         return self.rng.standard_normal((count, self.root.shape[0])) @ self.root.T
 
-    def with_draws(self, count: int, *, relaxed: bool = False):
+    def with_draws(self, count: int, *, relaxed: bool = False, screen: int = 0):
+        """F on ``count`` fresh common draws; with ``screen``, (F, F on the first ``screen`` of them)."""
         z = self._draws(count)
         if relaxed:
-            return lambda m: float(self.solver.bound_batch(np.asarray(m) + z, self.Tu).mean())
-        return lambda m: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())
+            F = lambda m, z=z: float(self.solver.bound_batch(np.asarray(m) + z, self.Tu).mean())  # noqa: E731
+        else:
+            F = lambda m, z=z: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())  # noqa: E731
+        return (F, lambda m: F(m, z[:screen])) if screen else F
 
     def with_draws_and_stderr(self, count: int, exact: int):
         """(estimate, standard error) of F on ``count`` fresh draws, ``exact`` of them solved
@@ -110,29 +122,40 @@ def _counted(F, progress, what: str):
 
 
 def _grid_search(
-    F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float, zoom: int = 1
+    F, m0: np.ndarray, axes: np.ndarray, *, grid: int, span: float, zoom: int = 1, screen=None
 ) -> tuple[np.ndarray, float]:
     """The best mean (and its F) on a grid along the two principal axes of the estimate's
     spread, offsets -span..span in ``grid`` points, then ``zoom`` times again on a grid as
     fine across one step of the last around its best (a 9-point grid zoomed once resolves
-    span / 16 with 162 evaluations, where a 21-point grid resolves span / 10 with 441)."""
+    span / 16 with 162 evaluations, where a 21-point grid resolves span / 10 with 441). An
+    axis the estimate does not spread along (one measured output: a rank-one spread) is no
+    grid axis. ``screen``: a cheaper F on a part of the same draws (common random numbers);
+    each grid's points are screened by it and only its ``grid`` best evaluated by F."""
+    length = np.linalg.norm(axes, axis=0)
+    axes = axes[:, length > 1e-6 * max(float(length.max(initial=0.0)), 1e-300)][:, :2]
     best_m, best_F = m0, F(m0)
     centre, width = m0, span
     for _ in range(zoom + 1):
         offsets = np.linspace(-width, width, grid)
         second = offsets if axes.shape[1] >= 2 else [0.0]
-        for a in offsets:
-            for b in second:
-                m = centre + axes[:, 0] * a + (axes[:, 1] * b if axes.shape[1] >= 2 else 0.0)
-                f = F(m)
-                if f < best_F:
-                    best_m, best_F = m, f
+        points = [
+            centre + (axes[:, 0] * a if axes.shape[1] else 0.0) + (axes[:, 1] * b if axes.shape[1] >= 2 else 0.0)
+            for a in offsets
+            for b in second
+        ]
+        if screen is not None and len(points) > grid:
+            kept = np.argsort([screen(m) for m in points], kind="stable")[:grid]
+            points = [points[i] for i in sorted(kept)]
+        for m in points:
+            f = F(m)
+            if f < best_F:
+                best_m, best_F = m, f
         centre, width = best_m, 2.0 * width / (grid - 1)
     return best_m, best_F
 
 
-def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
-    """Nelder-Mead from m in the coordinates m + s * scale."""
+def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float, maxfev: int = 200) -> np.ndarray:
+    """Nelder-Mead from m in the coordinates m + s * scale, at most ``maxfev`` evaluations."""
     from scipy.optimize import minimize
 
     n = len(m)
@@ -143,7 +166,7 @@ def _refine(F, m: np.ndarray, scale: np.ndarray, *, fatol: float) -> np.ndarray:
         options={
             "xatol": 1e-2,
             "fatol": fatol,
-            "maxfev": 200,
+            "maxfev": maxfev,
             "initial_simplex": np.vstack([np.zeros(n), 0.25 * np.eye(n)]),
         },
     )
@@ -196,6 +219,7 @@ def choose_nominal_sequence(
     zoom: int = 1,
     coarse_samples: int = 2000,
     exact_samples: int = 2000,
+    bits0=None,
     progress=None,
 ) -> dict:
     r"""Choose the nominal sequence for the expected closed-loop cost with one update at Tu.
@@ -220,25 +244,36 @@ def choose_nominal_sequence(
     on the fine draws with the one nearest the grid's best and the default sequence (the
     optimiser knows nothing of which means a prefix can reach). The returned ``criterion``
     is re-estimated on ``samples`` independent draws (for a long tail ``exact_samples`` of
-    them exact, :func:`_residual_estimate`). ``progress(text)`` hears each evaluation.
+    them exact, :func:`_residual_estimate`). ``bits0``: the default sequence (None: Step 1's,
+    :func:`.openloop.open_loop_plan`; a caller that has it passes it, since a long horizon's
+    certified open loop can take a minute). ``progress(text)`` hears each evaluation.
     """
     times = model.check_times(times)
-    bits0 = open_loop_plan(model).bits
+    bits0 = open_loop_plan(model).bits if bits0 is None else np.asarray(bits0, dtype=np.int8)
     m0, cov = estimate_distribution(model, bits0, times, Tu)
     root, solver = gaussian_root(cov), tail_solver(model)
     criterion = _ResidualCriterion(solver, Tu, root, np.random.default_rng(seed))
     relaxed = model.N - Tu > CHEAP_TAIL_LENGTH
+    costly = not relaxed and model.N - Tu > FINE_TAIL_LENGTH
     axes = root[:, ::-1]
     fine_samples = min(samples, RELAXED_FINE_SHARE * coarse_samples) if relaxed else samples
-    coarse, fine = (
-        _counted(criterion.with_draws(n, relaxed=relaxed), progress, what)
-        for n, what in ((coarse_samples, "grid"), (fine_samples, "refinement"))
-    )
-    grid_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span, zoom=zoom)
-    best_m = _refine(fine, grid_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F)
+    check_samples = samples
+    if costly:  # the grid and the refinement screened on a share of the grid's draws, which choose
+        coarse, screen = criterion.with_draws(coarse_samples, screen=max(1, coarse_samples // SCREEN_SHARE))
+        coarse, screen = _counted(coarse, progress, "grid"), _counted(screen, progress, "screen")
+        fine, refine, maxfev = coarse, screen, COSTLY_REFINE_EVALUATIONS
+        check_samples = max(coarse_samples, samples // SCREEN_SHARE)
+    else:
+        coarse, fine = (
+            _counted(criterion.with_draws(n, relaxed=relaxed), progress, what)
+            for n, what in ((coarse_samples, "grid"), (fine_samples, "refinement"))
+        )
+        screen, refine, maxfev = None, fine, 200
+    grid_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span, zoom=zoom, screen=screen)
+    best_m = _refine(refine, grid_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F, maxfev=maxfev)
     options = [_sequence_reaching(model, solver, m, Tu) for m in (best_m, grid_m)] + [(bits0, m0)]
     bits, m_reached = min(options, key=lambda option: fine(option[1]))
-    F_check = criterion.with_draws_and_stderr(samples, exact_samples)  # independent draws: unbiased
+    F_check = criterion.with_draws_and_stderr(check_samples, exact_samples)  # independent draws: unbiased
     J = reduced_objective(model, times)
     (crit, stderr), (crit0, _) = F_check(m_reached), F_check(m0)
     chosen = {"bits": bits, "criterion": crit, "mean": m_reached, "expected_cost": J + crit, "stderr": stderr}
@@ -353,6 +388,7 @@ def closed_loop_schedule(
     top: int = 5,
     max_sets: int = 20_000,
     nominal_samples: int = 100_000,
+    bits0=None,
     progress=None,
 ) -> ClosedLoopSchedule:
     r"""Step 2 with the input constraint inside: the times that minimise the expected closed-loop cost.
@@ -371,44 +407,49 @@ def closed_loop_schedule(
     :func:`choose_nominal_sequence` (those whose J cannot beat the best found are
     skipped, :func:`_best_candidate`), and the lowest expected cost wins; its standard
     error comes from the same independent draws. ``progress(text)``, if given, hears how
-    the search goes (sets scored, best score, the J every listed set is below).
+    the search goes (sets scored, best score, the J every listed set is below). ``bits0``:
+    the nominal sequence the sets are scored with (None: Step 1's, eq. 17).
     """
     say = progress or _quiet
     a = model.check_measurement_count(a)
     if a == 0:
         raise ModelError("measurements", "a closed-loop schedule needs at least one measurement")
-    bits0 = open_loop_plan(model).bits
+    bits0 = open_loop_plan(model).bits if bits0 is None else np.asarray(bits0, dtype=np.int8)
     t0 = perf_counter()
     scored, count, bounded, complete = _scored_sets(
         model, a, delay, bits0, samples, seed, max_sets, top=top, progress=say
     )
     search_s = perf_counter() - t0
     c, times, Tu, candidates, skipped = _best_candidate(
-        model, scored[:top], samples=nominal_samples, seed=seed, say=say, scored=count
+        model, scored[:top], samples=nominal_samples, seed=seed, say=say, scored=count, bits0=bits0
     )
     search = f"J-ordered, {bounded} sets bounded, {count} scored"
-    search += f", {skipped} of {len(scored[:top])} candidates skipped by their J" if skipped else ""
+    search += f", {skipped} of {len(scored[:top])} candidates skipped by their J and residual floor" if skipped else ""
     search += "" if complete else f", stopped at max_sets = {max_sets}"
     nominal_s = perf_counter() - t0 - search_s
     parts = (c["bits"], c["expected_cost"], c["reduced_cost"], c["criterion"], tuple(candidates), c["stderr"])
     return ClosedLoopSchedule(tuple(times), Tu, *parts, count, search, search_s, nominal_s)
 
 
-def _best_candidate(model, top_sets, *, samples, seed, say, scored):
+def _best_candidate(model, top_sets, *, samples, seed, say, scored, bits0):
     """The candidate sets' nominal sequences (:func:`choose_nominal_sequence`), the lowest
     expected cost winning. They are taken in increasing J (eq. 18: with the residual >= 0, a
-    bound of every causal policy with those times, and the cheap one: :func:`residual_floor`
-    adds little for the tails the candidates have), and one whose J is no lower than the
-    best expected cost found cannot win and is skipped. Returns (choice, times, Tu,
+    bound of every causal policy with those times), and one whose J, or J plus
+    :func:`residual_floor` (the bound of every causal policy's residual), is no lower than
+    the best expected cost found cannot win and is skipped. Returns (choice, times, Tu,
     ((times, Tu, expected cost) of those chosen), skipped)."""
     floors = sorted((reduced_objective(model, t), t, Tu) for _, t, Tu in top_sets)
     best, candidates = None, []
-    for i, (floor, times, Tu) in enumerate(floors):
-        if best is not None and floor >= best[0]["expected_cost"]:
+    for i, (J, times, Tu) in enumerate(floors):
+        if best is not None and J >= best[0]["expected_cost"]:
             continue
+        if best is not None:  # J + the floor of every causal policy's residual with these times
+            enough = best[0]["expected_cost"] - J
+            if residual_floor(model, times, delay=Tu - times[-1], enough=enough) >= enough:
+                continue
         step = f"{scored} sets scored; nominal sequence {i + 1}/{len(floors)} {times}"
         c = choose_nominal_sequence(
-            model, times, Tu, samples=samples, seed=seed, progress=lambda t, step=step: say(f"{step}, {t}")
+            model, times, Tu, samples=samples, seed=seed, bits0=bits0, progress=lambda t, step=step: say(f"{step}, {t}")
         )
         candidates.append((times, Tu, c["expected_cost"]))
         if best is None or c["expected_cost"] < best[0]["expected_cost"]:

@@ -317,10 +317,13 @@ def plan(
     """
     say = progress or (lambda _text: None)
     a, delay, s = model.check_measurement_count(sensing.measurements), sensing.delay, settings
+    searched = s.objective == "closed-loop" and a > 0 and sensing.times is None
     say("Step 1, the open-loop sequence")
-    ol, closed = _open_loop(model, s), None
-    if s.objective == "closed-loop" and a > 0 and sensing.times is None:
-        closed = _closed_loop_schedule(model, a, delay=delay, seed=seed, progress=lambda t: say(f"Step 2, {t}"))
+    ol, closed = _open_loop(model, s, start=searched), None
+    if searched:
+        closed = _closed_loop_schedule(
+            model, a, delay=delay, seed=seed, bits0=ol.bits, progress=lambda t: say(f"Step 2, {t}")
+        )
         ol, sched = _closed_loop_steps(model, closed, s)
         final = sched.times
     else:
@@ -472,8 +475,32 @@ def _with_interim(model: DesignModel, cl: ClosedLoopSchedule, ol: OpenLoopPlan, 
     return replace(new, solve_time=ol.solve_time), d, d.expected_cost, d.quadrature_error
 
 
-def _open_loop(model: DesignModel, s: PlanningSettings) -> OpenLoopPlan:
-    """Step 1 with the settings' energy weight (eq. 23) and search bounds."""
+#: Node steps of Step 1's certified search where its sequence only seeds the closed-loop
+#: search (:func:`.closed_loop.closed_loop_schedule` scores the sets with it and chooses the
+#: nominal sequence again): a node budget, not a clock, so the same scenario gives the same
+#: plan. Where the search ends within it (the paper's N = 25, the bench DC motor) the
+#: sequence is the certified optimum as before; proving a 40-input sequence optimal took a
+#: minute on a DC motor that reaches x_d almost exactly (these steps find that same sequence
+#: in 0.06 s), and 30 s, the time limit, unproven, on a 3-state hot plate (these steps: 0.4 s,
+#: 2 % above its nominal error).
+CLOSED_LOOP_START_STEPS = 200_000
+
+
+def _open_loop(model: DesignModel, s: PlanningSettings, *, start: bool = False) -> OpenLoopPlan:
+    """Step 1 with the settings' energy weight (eq. 23) and search bounds; ``start``: only a
+    start for the closed-loop search, its search bounded by :data:`CLOSED_LOOP_START_STEPS`
+    node steps too (with no energy weight)."""
+    from .openloop import default_gap, open_loop_from_bits
+    from .tails import tail_solver
+
+    if start and s.energy_weight == 0:
+        gap = default_gap(model) if s.open_loop_gap is None else s.open_loop_gap
+        solver = tail_solver(model)
+        cert = solver.single_kernel(0).search(
+            solver.target(model.x0, 0), gap=gap, time_limit=0.0, slice_steps=CLOSED_LOOP_START_STEPS
+        )
+        ol = open_loop_from_bits(model, cert.bits, actuation=s.actuation_of(model), method="closed-loop start")
+        return replace(ol, solve_time=cert.elapsed)
     return open_loop_plan(
         model,
         energy_weight=s.energy_weight,
@@ -496,11 +523,11 @@ def _floor(model: DesignModel, times, delay: int) -> ClosedLoopFloor:
     return closed_loop_floor(model, times, delay=delay)
 
 
-def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int, progress) -> ClosedLoopSchedule:
+def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int, bits0, progress) -> ClosedLoopSchedule:
     from .closed_loop import closed_loop_schedule
 
     return closed_loop_schedule(
-        model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000, progress=progress
+        model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000, bits0=bits0, progress=progress
     )
 
 
