@@ -40,12 +40,14 @@ RELAXED_FINE_SHARE = 5
 SCORE_EXACT_SHARE = 8
 
 #: Exact tails longer than this cost tens of microseconds a draw (a 23-input tail of a 3-state
-#: hot plate: 90-260 us, against about 1 us for the paper's 9): there
-#: :func:`choose_nominal_sequence` screens each grid on one in :data:`SCREEN_SHARE` of its
-#: draws (common random numbers), refines on that share in at most
-#: :data:`COSTLY_REFINE_EVALUATIONS` steps, chooses among the sequences on the grid's draws
-#: and scores the choice on one in :data:`SCREEN_SHARE` of the independent draws (the
-#: choice among three sequences needs no more; the score's standard error says what it has).
+#: hot plate: 90-260 us; 4 states and a target out of reach: 500 us; the paper's 9: about
+#: 1 us). There a set's score (:func:`_residual_estimate`) solves one draw in
+#: :data:`SCORE_EXACT_SHARE` exactly, the relaxed bound a control variate for the rest, and
+#: :func:`choose_nominal_sequence` screens each grid by the relaxed bound on its draws (common
+#: random numbers), evaluates the grid's best, refines (at most
+#: :data:`COSTLY_REFINE_EVALUATIONS` steps) and chooses among the sequences with one exact
+#: draw in :data:`SCREEN_SHARE`, and scores the choice on one in :data:`SCREEN_SHARE` of the
+#: independent draws (the standard error says what that leaves).
 FINE_TAIL_LENGTH, SCREEN_SHARE, COSTLY_REFINE_EVALUATIONS = 12, 8, 60
 
 
@@ -53,7 +55,7 @@ def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) 
     r"""The expected tail residual :math:`E[\rho(\hat x(T_u))]` from the draws ``xs``: (estimate,
     standard error), never below :func:`_residual_bound` of the same draws.
 
-    A tail of at most :data:`CHEAP_TAIL_LENGTH` inputs is solved exactly for every draw. A
+    A tail of at most :data:`FINE_TAIL_LENGTH` inputs is solved exactly for every draw. A
     longer one uses the relaxed bound :math:`\ell \le \rho` (:meth:`.tails.TailSolver.bound_batch`)
     as a control variate: :math:`\bar\ell_A + \overline{(\rho - \ell)}_B` over disjoint parts of
     the draws, B the first ``exact`` of them, unbiased, and at least :math:`\bar\ell_A` since
@@ -70,7 +72,7 @@ def _residual_estimate(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) 
 
 
 def _all_exact(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> bool:
-    return solver.model.N - Tu <= CHEAP_TAIL_LENGTH or exact >= len(xs)
+    return solver.model.N - Tu <= FINE_TAIL_LENGTH or exact >= len(xs)
 
 
 def _residual_bound(solver: TailSolver, xs: np.ndarray, Tu: int, exact: int) -> float:
@@ -99,6 +101,14 @@ class _ResidualCriterion:
         else:
             F = lambda m, z=z: float(self.solver.solve_batch(np.asarray(m) + z, self.Tu).costs.mean())  # noqa: E731
         return (F, lambda m: F(m, z[:screen])) if screen else F
+
+    def with_control_variate(self, count: int, exact: int):
+        """F on ``count`` fresh common draws, ``exact`` of them solved exactly and the rest
+        through the relaxed bound (:func:`_residual_estimate`, unbiased); and the relaxed F
+        on the same draws (microseconds a draw: a screen)."""
+        z = self._draws(count)
+        bound = lambda m: float(self.solver.bound_batch(np.asarray(m) + z, self.Tu).mean())  # noqa: E731
+        return (lambda m: _residual_estimate(self.solver, np.asarray(m) + z, self.Tu, exact)[0]), bound
 
     def with_draws_and_stderr(self, count: int, exact: int):
         """(estimate, standard error) of F on ``count`` fresh draws, ``exact`` of them solved
@@ -254,31 +264,34 @@ def choose_nominal_sequence(
     root, solver = gaussian_root(cov), tail_solver(model)
     criterion = _ResidualCriterion(solver, Tu, root, np.random.default_rng(seed))
     relaxed = model.N - Tu > CHEAP_TAIL_LENGTH
-    costly = not relaxed and model.N - Tu > FINE_TAIL_LENGTH
     axes = root[:, ::-1]
-    fine_samples = min(samples, RELAXED_FINE_SHARE * coarse_samples) if relaxed else samples
-    check_samples = samples
-    if costly:  # the grid and the refinement screened on a share of the grid's draws, which choose
-        coarse, screen = criterion.with_draws(coarse_samples, screen=max(1, coarse_samples // SCREEN_SHARE))
-        coarse, screen = _counted(coarse, progress, "grid"), _counted(screen, progress, "screen")
-        fine, refine, maxfev = coarse, screen, COSTLY_REFINE_EVALUATIONS
-        check_samples = max(coarse_samples, samples // SCREEN_SHARE)
-    else:
-        coarse, fine = (
-            _counted(criterion.with_draws(n, relaxed=relaxed), progress, what)
-            for n, what in ((coarse_samples, "grid"), (fine_samples, "refinement"))
-        )
-        screen, refine, maxfev = None, fine, 200
+    coarse, screen, refine, fine, maxfev, check_samples = _criteria(
+        criterion, relaxed, model.N - Tu, samples, coarse_samples, progress
+    )
     grid_m, best_F = _grid_search(coarse, m0, axes, grid=grid, span=span, zoom=zoom, screen=screen)
     best_m = _refine(refine, grid_m, np.abs(axes[:, 0]) + 1e-300, fatol=1e-3 * best_F, maxfev=maxfev)
     options = [_sequence_reaching(model, solver, m, Tu) for m in (best_m, grid_m)] + [(bits0, m0)]
     bits, m_reached = min(options, key=lambda option: fine(option[1]))
     F_check = criterion.with_draws_and_stderr(check_samples, exact_samples)  # independent draws: unbiased
-    J = reduced_objective(model, times)
-    (crit, stderr), (crit0, _) = F_check(m_reached), F_check(m0)
+    (crit, stderr), (crit0, _), J = F_check(m_reached), F_check(m0), reduced_objective(model, times)
     chosen = {"bits": bits, "criterion": crit, "mean": m_reached, "expected_cost": J + crit, "stderr": stderr}
     default = {"criterion_default": crit0, "default_bits": bits0, "expected_cost_default": J + crit0}
     return {**chosen, **default, "reduced_cost": J, "Tu": Tu, "relaxed": relaxed}
+
+
+def _criteria(criterion: _ResidualCriterion, relaxed: bool, tail: int, samples: int, coarse_samples: int, progress):
+    """The estimates of F :func:`choose_nominal_sequence` uses for a tail of ``tail`` inputs:
+    (grid, grid screen or None, refinement, choice, refinement steps, check draws)."""
+    if not relaxed and tail > FINE_TAIL_LENGTH:  # one exact draw in SCREEN_SHARE, the bound a control variate
+        coarse, screen = criterion.with_control_variate(coarse_samples, max(1, coarse_samples // SCREEN_SHARE))
+        coarse, screen = _counted(coarse, progress, "grid"), _counted(screen, progress, "screen")
+        return coarse, screen, coarse, coarse, COSTLY_REFINE_EVALUATIONS, max(coarse_samples, samples // SCREEN_SHARE)
+    fine_samples = min(samples, RELAXED_FINE_SHARE * coarse_samples) if relaxed else samples
+    coarse, fine = (
+        _counted(criterion.with_draws(n, relaxed=relaxed), progress, what)
+        for n, what in ((coarse_samples, "grid"), (fine_samples, "refinement"))
+    )
+    return coarse, None, fine, fine, 200, samples
 
 
 @dataclass(frozen=True)
@@ -319,7 +332,7 @@ def _quiet(_text: str) -> None:
 
 def _scored_sets(model, a, delay, bits0, samples, seed, max_sets, *, top=1, progress=_quiet):
     r"""The sets of times with J below the best score J + E[rho] (``samples`` common draws of the
-    estimate, exact tails; a tail longer than :data:`CHEAP_TAIL_LENGTH` with control variates,
+    estimate, exact tails; a tail longer than :data:`FINE_TAIL_LENGTH` with control variates,
     one draw in :data:`SCORE_EXACT_SHARE` exact, see :func:`_residual_estimate`), the ``top``
     best of them scored, found without scoring most of them.
 

@@ -321,9 +321,7 @@ def plan(
     say("Step 1, the open-loop sequence")
     ol, closed = _open_loop(model, s, start=searched), None
     if searched:
-        closed = _closed_loop_schedule(
-            model, a, delay=delay, seed=seed, bits0=ol.bits, progress=lambda t: say(f"Step 2, {t}")
-        )
+        closed = _closed_loop_schedule(model, a, delay=delay, seed=seed, bits0=ol.bits, say=say)
         ol, sched = _closed_loop_steps(model, closed, s)
         final = sched.times
     else:
@@ -334,13 +332,12 @@ def plan(
         ol, sched, final, upd, interim, predicted, stderr, aims = chosen
     else:
         ol, upd, interim, predicted, stderr, aims = _step_3(model, closed, ol, final, sensing, s, seed, say)
-    J = reduced_objective(model, final)
     return Plan(
         open_loop=ol,
         schedule=sched,
         measurement_times=final,
         shifted_by=(sched.times[-1] - final[-1]) if final else 0,
-        reduced_cost=J,
+        reduced_cost=reduced_objective(model, final),
         updates=upd,
         delay=delay,
         policy=sensing.update_policy,
@@ -523,12 +520,13 @@ def _floor(model: DesignModel, times, delay: int) -> ClosedLoopFloor:
     return closed_loop_floor(model, times, delay=delay)
 
 
-def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int, bits0, progress) -> ClosedLoopSchedule:
+def _closed_loop_schedule(model: DesignModel, a: int, *, delay: int, seed: int, bits0, say) -> ClosedLoopSchedule:
     from .closed_loop import closed_loop_schedule
 
     return closed_loop_schedule(
-        model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000, bits0=bits0, progress=progress
-    )
+        model, a, delay=delay, samples=2000, seed=seed, top=3, nominal_samples=20_000, bits0=bits0,
+        progress=lambda t: say(f"Step 2, {t}"),
+    )  # fmt: skip
 
 
 def _closed_loop_steps(model: DesignModel, cl: ClosedLoopSchedule, s: PlanningSettings):
