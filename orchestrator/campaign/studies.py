@@ -71,7 +71,8 @@ def bruteforce(
     simulated in closed loop on the design model over the same ``samples`` draws, with
     every tail solved exactly (:func:`closed_loop_grid`: the runs :func:`closed_loop` makes,
     each shared prefix once). The integer programs solved are counted (plus one for the
-    open-loop plan).
+    open-loop plan). ``progress(text)``, if given, is told each grid point done (with the
+    step the grid has reached and an estimate of the time left, :class:`_GridProgress`).
     """
     t0 = time.perf_counter()
     bits = open_loop_plan(model).bits if bits is None else bits
@@ -79,17 +80,61 @@ def bruteforce(
     sets = list(combinations(range(model.N), a))
     points = {times: list(_update_choices(times, model.N, multiple)) for times in sets}
     grid = {(times, ups): None for times, choices in points.items() for ups in choices}  # the order they are listed
-    left = {times: len(choices) for times, choices in points.items()}
-    ip, finished = 1, 0
+    ip = 1
+    track = _GridProgress(model.N, grid, samples, "grid point", progress)
     for (times, ups), cost, solved in closed_loop_grid(model, bits, grid, draws):
         grid[(times, ups)] = mean_stderr(cost)
         ip += solved
-        left[times] -= 1
-        if progress and not left[times]:
-            finished += 1
-            progress(finished, len(sets))
+        track.done((times, ups))
     key = min(grid, key=lambda k: grid[k][0])
     return BruteForce(grid, key, grid[key][0], grid[key][1], ip, samples, time.perf_counter() - t0)
+
+
+class _GridProgress:
+    """What :func:`closed_loop_grid` has done, as a line of text for ``say``: the points done of
+    all, the step reached, and once a step is done an estimate of the time left.
+
+    The grid steps every schedule prefix breadth first and yields a schedule when its last
+    event is done, so a point ending at step k means every step up to k is done. Nearly all
+    of the time is the exact tails of eq. (7), so the estimate weighs each step by its tails:
+    one per distinct prefix updated there, S rows, each of N - k inputs (a tail's search
+    grows with its length, faster than this, so the estimate is more likely long than short),
+    said once a tenth of that weight is done."""
+
+    def __init__(self, N: int, schedules, samples: int, what: str, say):
+        self.N, self.samples, self.what, self.say = N, samples, what, say
+        self.total, self.count = len(schedules), 0
+        self.weight = np.zeros(N + 1)
+        self.last = {}
+        for times, ups in schedules:
+            events = sorted({*times, *ups})
+            self.last[(tuple(times), tuple(ups))] = max(events) if events else -1
+        if say is None:
+            return
+        prefixes: set = set()
+        for times, ups in schedules:
+            for k in ups:  # the branch updated at k: the events of this schedule up to k
+                prefixes.add((k, tuple(t for t in times if t <= k), tuple(u for u in ups if u <= k)))
+        for k, _, _ in prefixes:
+            self.weight[k] += samples * (N - k)
+        self.cumulative = np.cumsum(self.weight)
+        self.t0 = time.perf_counter()
+
+    def done(self, point) -> None:
+        self.count += 1
+        if self.say is None:
+            return
+        k = self.last[point]
+        text = f"{self.what} {self.count} of {self.total} ({self.samples} samples each), step {k + 1} of {self.N}"
+        done, total = self.cumulative[max(k, 0)], self.cumulative[-1]
+        if 0.1 * total <= done < total:  # a tenth of the weight done: the first steps include warming up
+            left = (time.perf_counter() - self.t0) * (total - done) / done
+            text += f", about {_duration(left)} left"
+        self.say(text)
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
 @dataclass(frozen=True)
@@ -140,16 +185,23 @@ class PairedCheck:
         }
 
 
-def paired_check(model: DesignModel, bits, points, reference, *, samples: int = 40000, seed=(0, 1)) -> PairedCheck:
+def paired_check(
+    model: DesignModel, bits, points, reference, *, samples: int = 40000, seed=(0, 1), progress=None
+) -> PairedCheck:
     """Re-run ``points`` (and ``reference``) in closed loop on ``samples`` common fresh draws.
 
     A grid searched on a few draws picks its best partly by chance (the smallest of many
     noisy means is biased low); fresh draws, independent of those the grid used, give the
     chosen points an unbiased mean, and common draws give their paired differences.
+    ``progress(text)``, if given, is told each point done (:class:`_GridProgress`).
     """
     points = tuple(dict.fromkeys([*map(_point, points), _point(reference)]))
     draws = draw_noise(model, np.random.default_rng(list(seed)), samples)
-    cost = {point: c for point, c, _ in closed_loop_grid(model, bits, points, draws)}
+    track = _GridProgress(model.N, points, samples, "checking point", progress)
+    cost = {}
+    for point, c, _ in closed_loop_grid(model, bits, points, draws):
+        cost[point] = c
+        track.done(point)
     costs = np.array([cost[point] for point in points])
     d = costs - costs[points.index(_point(reference))]
     return PairedCheck(
@@ -178,16 +230,22 @@ def _mean_cost(cost: np.ndarray) -> dict:
     return {"mean_cost": mean, "stderr": stderr}
 
 
-def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSettings, policy, planner) -> list[dict]:
+def _energy_aware_rows(
+    model, weights, draws, *, samples, settings: PlanningSettings, policy, planner, say
+) -> list[dict]:
     """Eq. (23) for each weight: the energy-aware open loop's switches and nominal error, and
     the closed loop with one measurement on that nominal sequence, its measurement and
     update times planned for ``settings.objective`` (the user's, not always the paper's)."""
     act = settings.actuation_of(model)
     rows = []
-    for lam in weights:
+    for i, lam in enumerate(weights):
+        stage = f"energy weight {i + 1} of {len(weights)} ({lam:g} per J)"
+        say(f"{stage}: the open loop of eq. (23)")
         ol = open_loop_plan(model, energy_weight=lam, actuation=act)
         weighted = replace(settings, energy_weight=lam, samples=min(samples, 1000))
-        p = planner(Sensing(1, update_policy=policy), weighted)
+        say(f"{stage}: planning a = 1")
+        p = planner(Sensing(1, update_policy=policy), weighted, lambda t, stage=stage: say(f"{stage}: planning, {t}"))
+        say(f"{stage}: closed loop, {samples} samples")
         res = closed_loop(model, ol.bits, p.measurement_times, p.updates.times, draws)
         ons = switch_ons(res.bits)
         rows.append(
@@ -207,16 +265,22 @@ def _energy_aware_rows(model, weights, draws, *, samples, settings: PlanningSett
 
 
 def _sensing_rows(
-    model, measurements, draws, *, samples, settings, sensor_J, policy, objective, planner, given
+    model, measurements, draws, *, samples, settings, sensor_J, policy, objective, planner, given, say
 ) -> list[dict]:
     """For a = 0, 1, ... measurements: the expected error against the energy of a motion,
     each a planned with ``objective`` (its nominal sequence too, for the closed-loop one)."""
     act = settings.actuation_of(model)
     base = open_loop_plan(model).bits
     rows = []
-    for a in measurements:
+    measurements = list(measurements)
+    for i, a in enumerate(measurements):
+        stage = f"energy vs error {i + 1} of {len(measurements)} (a = {a})"
         settings = PlanningSettings(objective=objective, samples=min(samples, 1000))
-        p = given.get(a) or (planner(Sensing(a, update_policy=policy), settings) if a else None)
+        if a and a not in given:
+            say(f"{stage}: planning")
+        sub = lambda t, stage=stage: say(f"{stage}: planning, {t}")  # noqa: E731
+        p = given.get(a) or (planner(Sensing(a, update_policy=policy), settings, sub) if a else None)
+        say(f"{stage}: closed loop, {samples} samples")
         times = p.measurement_times if p else ()
         ups = p.updates.times if p else ()
         bits, interim, aims = (p.open_loop.bits, p.interim, p.aims) if p else (base, None, None)
@@ -258,6 +322,7 @@ def energy_tradeoff(
     table_objective: str = "paper",
     planner=None,
     given_plans: dict | None = None,
+    progress=None,
 ) -> dict:
     """Two studies of energy.
 
@@ -272,15 +337,18 @@ def energy_tradeoff(
       planned for ``objective`` (default the closed-loop cost, so that a measurement
       more never costs error; the reduced objective's times did: 363.7 at a = 4 against
       334.4 at a = 3).
-    Monte Carlo on the design model with common draws. ``planner(sensing, settings)`` makes
-    each plan (default: :func:`plan` on ``model``; the command's goes through the plan cache);
+    Monte Carlo on the design model with common draws. ``planner(sensing, settings, say)`` makes
+    each plan, telling ``say(text)`` what it does (default: :func:`plan` on ``model``; the
+    command's goes through the plan cache);
     ``given_plans`` ``{a: plan}`` replaces the energy-vs-error row's plan of those a (``energy --plan``).
+    ``progress(text)``, if given, is told each stage begun and what its planning does.
     """
     draws = draw_noise(model, np.random.default_rng(seed), samples)
-    planner = planner or (lambda sensing, chosen: plan(model, sensing, chosen))
+    planner = planner or (lambda sensing, chosen, say: plan(model, sensing, chosen, progress=say))
+    say = progress or (lambda _text: None)
     settings = settings or PlanningSettings(C_act=C_act)
     table = replace(settings, objective=table_objective)
-    kw = dict(samples=samples, policy=policy, planner=planner)
+    kw = dict(samples=samples, policy=policy, planner=planner, say=say)
     act = settings.actuation_of(model)
     return {
         "open_loop_energy": _energy_aware_rows(model, weights, draws, settings=table, **kw),

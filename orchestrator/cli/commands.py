@@ -38,6 +38,7 @@ __all__ = [
     "schedule_json",
 ]
 
+
 def _plan_for(args, scenario, measurements=None, seed: int = 0):
     """The scenario's plan: the ``--plan`` file's, the cached one (unless ``--replan``) or a new
     one; a model error is reported as the user's (file named)."""
@@ -496,12 +497,21 @@ def cmd_bruteforce(args) -> int:
     multiple = scenario.sensing.update_policy != "single" and a > 1
     p = _plan_for(args, scenario, a, seed=args.seed)
     bits = p.open_loop.bits
-    res = bruteforce(scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple, bits=bits)
-    out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
-    if args.check_samples:
-        own = (p.measurement_times, p.updates.times)
-        check = confirm_best(res, scenario.model, bits, own, samples=args.check_samples, seed=(args.seed, 1))
-        out["check"] = check.to_json()
+    line = _study_line(args, f"bruteforce {scenario.name}")
+    try:
+        res = bruteforce(
+            scenario.model, a, samples=args.samples, seed=args.seed, multiple=multiple, bits=bits, progress=line
+        )
+        out = {"scenario": scenario.name, "measurements": a, "plant": "discrete", **res.to_json()}
+        if args.check_samples:
+            own = (p.measurement_times, p.updates.times)
+            line(f"checking the five best points and the plan's, {args.check_samples} samples")
+            check = confirm_best(
+                res, scenario.model, bits, own, samples=args.check_samples, seed=(args.seed, 1), progress=line
+            )
+            out["check"] = check.to_json()
+    finally:
+        line.close()
     if not args.grid:
         out.pop("grid")
     render.emit_json(out) if args.json else render.print_bruteforce(scenario, res, out, args.samples)
@@ -661,16 +671,36 @@ def cmd_export_controller(args) -> int:
 
 
 def cmd_energy(args) -> int:
-    from ..campaign.studies import energy_tradeoff
-    from ..config.plans import cached_planner
-
     scenario = _scenario(args)
     _check_samples(scenario, "--samples", args.samples)
     if args.max_measurements > scenario.model.N:
         raise UserError(f"--max-measurements {args.max_measurements}: {scenario.name} has {scenario.model.N} steps")
     objective = args.objective or "closed-loop"  # the study compares a = 0..5 for what a run achieves
     given = _energy_plan_file(args, scenario, objective) if args.plan else {}
-    res = energy_tradeoff(
+    line = _study_line(args, f"energy {scenario.name}")
+    try:
+        res = _energy_study(args, scenario, objective, given, line)
+    finally:
+        line.close()
+    if args.plan:
+        res["plan_file"] = {"path": str(args.plan), "measurements": scenario.sensing.measurements}
+    render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
+    return 0
+
+
+def _study_line(args, label: str):
+    """The status line of a study's stages (:class:`..notes.StatusLine`: silent for a quick
+    one); quiet under ``--json`` and ``--quiet``, as planning is (:func:`_plan_for`)."""
+    from ..notes import StatusLine
+
+    return StatusLine(label, enabled=not (getattr(args, "json", False) or getattr(args, "quiet", False)))
+
+
+def _energy_study(args, scenario, objective: str, given: dict, line) -> dict:
+    from ..campaign.studies import energy_tradeoff
+    from ..config.plans import cached_planner
+
+    return energy_tradeoff(
         scenario.model,
         weights=tuple(args.weights),
         measurements=range(args.max_measurements + 1),
@@ -682,11 +712,8 @@ def cmd_energy(args) -> int:
         table_objective=args.objective or scenario.planning.objective,  # eq. (23)'s table: the user's
         planner=cached_planner(scenario, cache=not args.replan),
         given_plans=given,
+        progress=line,
     )
-    if args.plan:
-        res["plan_file"] = {"path": str(args.plan), "measurements": scenario.sensing.measurements}
-    render.emit_json({"scenario": scenario.name, **res}) if args.json else render.print_energy(res)
-    return 0
 
 
 def _energy_plan_file(args, scenario, objective: str) -> dict:

@@ -349,8 +349,12 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
     p.set_defaults(func=_command("cmd_montecarlo"))
 
-    parents = [P["samples"], P["measurements"], P["seed"], P["json"], P["objective"], P["plan"]]
-    p = sub.add_parser("bruteforce", parents=parents, help="every measurement and update time (Fig. 6)")
+    parents = [P["samples"], P["measurements"], P["seed"], P["quiet"], P["json"], P["objective"], P["plan"]]
+    p = sub.add_parser(
+        "bruteforce",
+        parents=parents,
+        help="every measurement and update time (Fig. 6), in closed loop on the design model (no FMU: no --plant)",
+    )
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--grid", action="store_true", help="include every combination's mean in the JSON")
     p.add_argument(
@@ -375,7 +379,7 @@ def _add_study_commands(sub, P) -> None:
 
     p = sub.add_parser(
         "energy",
-        parents=[P["seed"], P["json"], P["objective"], P["plan"]],
+        parents=[P["seed"], P["quiet"], P["json"], P["objective"], P["plan"]],
         help="energy-aware planning (eq. 23), energy vs error; --plan: the plan of the scenario's own "
         "number of measurements, for that row of the energy-vs-error study",
     )

@@ -50,12 +50,12 @@ def scenario_plan(
 
 
 def cached_planner(scenario: Scenario, *, cache: bool = True):
-    """``planner(sensing, settings) -> Plan`` for the scenario's design model, through the plan
-    cache (a study's variants: the energy study's weights and measurement counts), so that
-    running the study again plans nothing."""
+    """``planner(sensing, settings, say=None) -> Plan`` for the scenario's design model, through
+    the plan cache (a study's variants: the energy study's weights and measurement counts), so
+    that running the study again plans nothing; ``say(text)`` is told what a planning does."""
 
-    def planner(sensing, settings) -> Plan:
-        make = lambda: plan(scenario.model, sensing, settings)  # noqa: E731
+    def planner(sensing, settings, say=None) -> Plan:
+        make = lambda: plan(scenario.model, sensing, settings, progress=say)  # noqa: E731
         if not cache:
             return make()
         return cached_plan(basis_for(scenario, sensing, settings), make, plan_check(scenario, sensing, settings))[0]
