@@ -92,19 +92,20 @@ def bruteforce(
 
 class _GridProgress:
     """What :func:`closed_loop_grid` has done, as a line of text for ``say``: the points done of
-    all, the step reached, and once a step is done an estimate of the time left.
+    all, the step reached, and an estimate of the time left once it can be made.
 
     The grid steps every schedule prefix breadth first and yields a schedule when its last
     event is done, so a point ending at step k means every step up to k is done. Nearly all
-    of the time is the exact tails of eq. (7), so the estimate weighs each step by its tails:
-    one per distinct prefix updated there, S rows, each of N - k inputs (a tail's search
-    grows with its length, faster than this, so the estimate is more likely long than short),
-    said once a tenth of that weight is done."""
+    of the time is the exact tails of eq. (7): at step k one a distinct prefix updated there,
+    for each of the S samples, and a tail's search shrinks steeply with its length N - k (on
+    a 40-step buck converter about 1.7 times a step). So the estimate takes the time a tail
+    row took at the last step done, c, and the ratio r (at most 1) between it and the step
+    before, and adds up ``rows(j) c r^(j - k)`` over the steps j still to come; it is said
+    from the third step with rows (the first one's time holds the kernels' warming up)."""
 
     def __init__(self, N: int, schedules, samples: int, what: str, say):
         self.N, self.samples, self.what, self.say = N, samples, what, say
         self.total, self.count = len(schedules), 0
-        self.weight = np.zeros(N + 1)
         self.last = {}
         for times, ups in schedules:
             events = sorted({*times, *ups})
@@ -115,22 +116,35 @@ class _GridProgress:
         for times, ups in schedules:
             for k in ups:  # the branch updated at k: the events of this schedule up to k
                 prefixes.add((k, tuple(t for t in times if t <= k), tuple(u for u in ups if u <= k)))
+        self.rows = np.zeros(N + 1)
         for k, _, _ in prefixes:
-            self.weight[k] += samples * (N - k)
-        self.cumulative = np.cumsum(self.weight)
-        self.t0 = time.perf_counter()
+            self.rows[k] += samples
+        self.reached, self.t_reached, self.costs = -1, time.perf_counter(), []
 
     def done(self, point) -> None:
         self.count += 1
         if self.say is None:
             return
         k = self.last[point]
+        now = time.perf_counter()
+        if k > self.reached:  # steps reached+1 .. k done since the last point
+            rows = self.rows[self.reached + 1 : k + 1].sum()
+            if rows:
+                self.costs.append((now - self.t_reached) / rows)
+            self.reached, self.t_reached = k, now
         text = f"{self.what} {self.count} of {self.total} ({self.samples} samples each), step {k + 1} of {self.N}"
-        done, total = self.cumulative[max(k, 0)], self.cumulative[-1]
-        if 0.1 * total <= done < total:  # a tenth of the weight done: the first steps include warming up
-            left = (time.perf_counter() - self.t0) * (total - done) / done
+        left = self._left(k)
+        if left is not None:
             text += f", about {_duration(left)} left"
         self.say(text)
+
+    def _left(self, k: int) -> float | None:
+        ahead = self.rows[k + 1 :]
+        if len(self.costs) < 3 or not ahead.any():
+            return None
+        c, before = self.costs[-1], self.costs[-2]
+        r = min(1.0, c / before) if before > 0 else 1.0
+        return float(np.sum(ahead * c * r ** np.arange(1, len(ahead) + 1)))
 
 
 def _duration(seconds: float) -> str:
