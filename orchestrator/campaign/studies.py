@@ -99,9 +99,10 @@ class _GridProgress:
     of the time is the exact tails of eq. (7): at step k one a distinct prefix updated there,
     for each of the S samples, and a tail's search shrinks steeply with its length N - k (on
     a 40-step buck converter about 1.7 times a step). So the estimate takes the time a tail
-    row took at the last step done, c, and the ratio r (at most 1) between it and the step
-    before, and adds up ``rows(j) c r^(j - k)`` over the steps j still to come; it is said
-    from the third step with rows (the first one's time holds the kernels' warming up)."""
+    row took at the last step done, c, and the ratio r (at most 1) a step by which that time
+    fell since the second step with rows (a geometric mean: one step's time is noisy on a
+    loaded machine), and adds up ``rows(j) c r^(j - k)`` over the steps j still to come; it is
+    said from the third step with rows (the first one's time holds the kernels' warming up)."""
 
     def __init__(self, N: int, schedules, samples: int, what: str, say):
         self.N, self.samples, self.what, self.say = N, samples, what, say
@@ -142,12 +143,14 @@ class _GridProgress:
         ahead = self.rows[k + 1 :]
         if len(self.costs) < 3 or not ahead.any():
             return None
-        c, before = self.costs[-1], self.costs[-2]
-        r = min(1.0, c / before) if before > 0 else 1.0
+        c, first = self.costs[-1], self.costs[1]  # costs[0] holds the warming up
+        r = min(1.0, (c / first) ** (1 / (len(self.costs) - 2))) if first > 0 else 1.0
         return float(np.sum(ahead * c * r ** np.arange(1, len(ahead) + 1)))
 
 
 def _duration(seconds: float) -> str:
+    if seconds < 1:
+        return "under 1 s"
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 

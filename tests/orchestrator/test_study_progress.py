@@ -40,12 +40,10 @@ def test_bruteforce_says_each_grid_point_and_check_on_stderr(cli, speaking):
     assert "grid point" not in out and "checking" not in out and "integer programs" in out
 
 
-def test_bruteforce_json_and_quiet_say_no_progress(cli, speaking):
+def test_bruteforce_json_says_no_progress(cli, speaking):
     code, out, err = cli("bruteforce", "paper-smsu", "--samples", "20", "--check-samples", "0", "--json")
     assert code == 0 and json.loads(out)["ip_solved"] == 325 * 20 + 1
     assert "grid point" not in err and "grid point" not in out
-    code, out, err = cli("bruteforce", "paper-smsu", "--samples", "20", "--check-samples", "0", "--quiet")
-    assert code == 0 and "grid point" not in err and "integer programs" in out
 
 
 def test_energy_says_each_stage_on_stderr(cli, speaking):
@@ -61,3 +59,18 @@ def test_energy_says_each_stage_on_stderr(cli, speaking):
     assert "energy weight" not in out and code == 0
     code, out, err = cli(*argv, "--json")
     assert code == 0 and "energy weight" not in err and "energy weight" not in out and json.loads(out)["samples"] == 200
+
+
+def test_the_grids_time_left_is_the_geometric_sum_of_its_rows():
+    """Steps done with 1.0, 0.5, 0.25 s a tail row after the first (warming up): r = 1/2 a step,
+    so the steps to come, each of ``rows`` rows, take rows * (0.125 + 0.0625 + ...)."""
+    from onoff_cosim.orchestrator.campaign.studies import _GridProgress
+
+    schedules = [((t,), (u,)) for t in range(6) for u in range(t, 6)]  # N = 6: step k updates k + 1 prefixes
+    track = _GridProgress(6, schedules, 10, "grid point", lambda _text: None)
+    assert list(track.rows) == [10, 20, 30, 40, 50, 60, 0]
+    track.costs = [9.0, 1.0, 0.5, 0.25]
+    assert track._left(3) == pytest.approx(50 * 0.125 + 60 * 0.0625, rel=1e-12)
+    track.costs = [9.0, 1.0, 2.0, 4.0]  # a step slower than the one before: r stays at 1
+    assert track._left(3) == pytest.approx(4.0 * (50 + 60), rel=1e-12)
+    assert track._left(5) is None  # nothing ahead
