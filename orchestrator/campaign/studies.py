@@ -136,7 +136,7 @@ class _GridProgress:
         text = f"{self.what} {self.count} of {self.total} ({self.samples} samples each), step {k + 1} of {self.N}"
         left = self._left(k)
         if left is not None:
-            text += f", about {_duration(left)} left"
+            text += f", {_duration(left)} left"
         self.say(text)
 
     def _left(self, k: int) -> float | None:
@@ -151,7 +151,7 @@ class _GridProgress:
 def _duration(seconds: float) -> str:
     if seconds < 1:
         return "under 1 s"
-    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+    return f"about {seconds:.0f} s" if seconds < 120 else f"about {seconds / 60:.0f} min"
 
 
 @dataclass(frozen=True)
