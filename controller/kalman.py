@@ -96,7 +96,7 @@ class IntermittentKalmanFilter:
         x0 = np.array(model.x0, dtype=float)
         self.x = x0 if batch is None else np.tile(x0, (batch, 1))
         self.P = np.array(model.P0, dtype=float)
-        self.innovation = None  # y - C x before the last correction
+        self.innovation = None  # y - C x - d_y before the last correction
         self._BQB = model.Bw @ model.Q @ model.Bw.T
         self._memo = memo
         self._resume = None  # after skip(): the schedule's P(k/k), which the prediction starts from
@@ -124,7 +124,7 @@ class IntermittentKalmanFilter:
 
         K, P = self._covariance(("correct", self.k), covariance)
         y = np.asarray(y, dtype=float).reshape(self.x.shape[:-1] + (m.n_outputs,))
-        innovation = y - self.x @ m.C.T
+        innovation = y - m.output(self.x)  # y - C x - d_y (eq. 4 with the output offset)
         self.innovation = innovation
         self.x = self.x + innovation @ K.T
         self.P = P

@@ -36,7 +36,7 @@ __all__ = [
 def estimate_from_measurement(model: DesignModel, bits, Tl: int, Tu: int, y) -> np.ndarray:
     r"""The estimate :math:`\hat x(T_u)` as an affine function of y(T_l), eqs. (3)-(5).
 
-    :math:`\hat x(T_l/T_l) = \hat x(T_l) + K (y - C \hat x(T_l))` with the prior
+    :math:`\hat x(T_l/T_l) = \hat x(T_l) + K (y - C \hat x(T_l) - d_y)` with the prior
     mean from the nominal inputs, then predicted to T_u with them.
     """
     if model.n_outputs != 1:
@@ -44,7 +44,7 @@ def estimate_from_measurement(model: DesignModel, bits, Tl: int, Tu: int, y) -> 
     y = np.atleast_1d(np.asarray(y, dtype=float))
     prior = nominal_trajectory(model, bits)[Tl]
     K = gain(covariance_history(model, ()).prior[Tl], model.C, model.R)[:, 0]
-    post = prior + np.outer(y - (model.C @ prior)[0], K)
+    post = prior + np.outer(y - model.output(prior)[0], K)  # y - C x - d_y
     u = model.inputs(bits)
     x = post
     for k in range(Tl, Tu):
@@ -301,6 +301,8 @@ def plan_fingerprint(model: DesignModel, bits, Tl: int, Tu: int) -> str:
         () if not model.offset.any() else (model.offset,)  # an eq. (1) model keeps its fingerprint
     ):
         h.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+    if model.output_offset.any():  # a model without one keeps its fingerprint
+        h.update(b"output_offset" + np.ascontiguousarray(model.output_offset, dtype=float).tobytes())
     h.update(np.asarray(model.levels + (model.Ts,), dtype=float).tobytes())
     h.update(np.asarray([model.N, Tl, Tu], dtype=np.int64).tobytes())
     h.update(np.asarray(bits, dtype=np.int8).tobytes())
@@ -326,7 +328,7 @@ def build_lookup_table(
     rng = np.random.default_rng(seed)
     prior = nominal_trajectory(model, bits)[Tl]
     var = float((model.C @ covariance_history(model, ()).prior[Tl] @ model.C.T + model.R)[0, 0])
-    y_mean, y_std = float((model.C @ prior)[0]), float(np.sqrt(var))
+    y_mean, y_std = float(model.output(prior)[0]), float(np.sqrt(var))  # in the sensor's units, with d_y
     ys = np.sort(y_mean + y_std * rng.standard_normal(samples))
     solver = tail_solver(model)
     best = solver.solve_batch(estimate_from_measurement(model, bits, Tl, Tu, ys), Tu).bits

@@ -87,7 +87,7 @@ class DesignModel:
     r"""Discrete LTI plant, noise and end-point task of the paper, eqs. (1)-(2).
 
     .. math::
-        x(k+1) = A x(k) + B u(k) + d + B_w w(k), \quad y(k) = C x(k) + v(k)
+        x(k+1) = A x(k) + B u(k) + d + B_w w(k), \quad y(k) = C x(k) + d_y + v(k)
 
     with :math:`w \sim N(0, Q)`, :math:`v \sim N(0, R)`,
     :math:`x(0) \sim N(x_0, P_0)`, and the binary input
@@ -117,6 +117,12 @@ class DesignModel:
         The constant d of an affine plant linearised at an operating point (gravity, a
         heater's ambient, a sensor's bias in the state); defaults to zero, eq. (1) itself.
         It shifts the free response only: covariances, gains and J do not see it.
+    output_offset : array_like, optional
+        The constant :math:`d_y` of the measured output (p entries, one per output): eq. (2)'s
+        output with an affine term, as ``offset`` is eq. (1)'s, for a sensor that reads
+        :math:`C x` plus a bias (an ADC's divider and offset). Defaults to zero, eq. (2)
+        itself. Every innovation is :math:`y - C \hat x - d_y` (:meth:`output`); like
+        ``offset`` it moves no covariance, gain or cost.
     Ts : float, optional
         Sample time in seconds (for reporting and the plant's fine step).
     """
@@ -135,6 +141,7 @@ class DesignModel:
     x0: np.ndarray | None = None
     Ts: float = 1e-4
     offset: np.ndarray | None = None
+    output_offset: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -149,6 +156,10 @@ class DesignModel:
         offset = np.zeros(n) if self.offset is None else _matrix("offset", self.offset, ndim=1)
         if offset.shape != (n,):
             raise ModelError("offset", f"must have {n} entries (one per state), got {offset.shape[0]}")
+        p = arrays["C"].shape[0]
+        d_y = np.zeros(p) if self.output_offset is None else _matrix("output_offset", self.output_offset, ndim=1)
+        if d_y.shape != (p,):
+            raise ModelError("output_offset", f"must have {p} entries (one per row of C), got {d_y.shape[0]}")
         if isinstance(self.N, bool) or int(self.N) != self.N or int(self.N) < 1:
             raise ModelError("N", f"must be an integer >= 1, got {self.N!r}")
         try:
@@ -164,7 +175,7 @@ class DesignModel:
             raise ModelError("levels", f"must be at most 1e100 in magnitude ({why}), got {levels}")
         if not (np.isfinite(self.Ts) and self.Ts > 0):
             raise ModelError("Ts", f"must be a positive number of seconds, got {self.Ts!r}")
-        for name, value in {**arrays, "xd": xd, "x0": x0, "offset": offset}.items():
+        for name, value in {**arrays, "xd": xd, "x0": x0, "offset": offset, "output_offset": d_y}.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "N", int(self.N))
@@ -268,6 +279,12 @@ class DesignModel:
     def step(self, x: np.ndarray, u) -> np.ndarray:
         """:math:`A x + B u + d` for x of shape (n,) or (S, n) and u a number or (S,)."""
         return np.asarray(x) @ self.A.T + np.multiply.outer(u, self.B[:, 0]) + self.offset
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        r"""The noise-free measured output :math:`C x + d_y` (eq. 2 with the output offset) for
+        x of shape (n,) or (S, n): the one place the model's output is formed, so that the
+        plant's reading, the innovation :math:`y - C \hat x - d_y` and every gate agree."""
+        return np.asarray(x) @ self.C.T + self.output_offset
 
     def free_response(self, x: np.ndarray, k: int) -> np.ndarray:
         r"""Final state from :math:`x(k)` with all remaining inputs OFF:

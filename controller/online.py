@@ -261,7 +261,7 @@ class OnlineController:
         m, f = self.model, self._filter
         y = np.asarray(y, dtype=float).reshape(f.x.shape[:-1] + (m.n_outputs,))
         with np.errstate(invalid="ignore", over="ignore"):
-            nu = y - f.x @ m.C.T
+            nu = y - m.output(f.x)
             limit = self.gate * f.innovation_spread()
             ok = np.all(np.abs(nu) <= limit, axis=-1)  # NaN fails the comparison
         return y, ok if self.batch is not None else bool(ok)
@@ -376,7 +376,7 @@ def _simulate(model: DesignModel, ctrl: OnlineController, x0, w, v):
     ctrl.reset()
     for k in range(model.N):
         states[..., k, :], estimates[..., k, :] = x, ctrl.estimate
-        y = x @ model.C.T + v[..., k, :] if ctrl.measures(k) else None
+        y = model.output(x) + v[..., k, :] if ctrl.measures(k) else None
         act = ctrl.step(k, y)
         applied[..., k] = act.bit
         x = model.step(x, model.inputs(act.bit)) + w[..., k, :] @ model.Bw.T
@@ -489,7 +489,7 @@ class _GridRun:
             for (measured, updated), members in split.items():
                 g = copy.copy(f) if len(split) > 1 else f  # a node's filter is its own, used once
                 if measured:
-                    g.correct(x @ m.C.T + self.v[..., k, :])
+                    g.correct(m.output(x) + self.v[..., k, :])
                 ends = [s for s in members if max(events[s]) == k]
                 rest = [s for s in members if max(events[s]) > k]
                 branches.append((g, x, bits, updated, ends, rest))

@@ -15,7 +15,7 @@ from onoff_cosim.controller.kalman import standard_deviations
 from onoff_cosim.controller.model import ModelError
 from onoff_cosim.plant_fmu import FMUStepError
 
-from ..config.scenario import PlantSpec, load_scenario
+from ..config.scenario import PlantSpec, load_scenario, plant_without_model
 from ..errors import RunFailed, UserError
 from ..notes import warn
 from . import render
@@ -710,7 +710,8 @@ def _energy_plan_file(args, scenario, objective: str) -> dict:
 #: identify's options for a bare FMU and their defaults (argparse leaves them unset, so that one
 #: given with a scenario, which says them in [plant], is refused rather than ignored).
 _BARE_FMU = {"Ts": 1e-4, "levels": (0.0, 20.0), "validation": "error", "interface": "auto"}
-_BARE_FMU.update(dict.fromkeys(("step", "command", "state", "initial_state", "param", "input")))
+_BARE_FMU.update(dict.fromkeys(("step", "command", "state", "initial_state", "param", "input", "measured")))
+_BARE_FMU["disturbance"] = None
 
 
 def _bare(args, name: str):
@@ -740,9 +741,14 @@ def _identify_plant(args):
             inputs=_assignments("--input", args.input),
             validation=_bare(args, "validation"),
             interface=_bare(args, "interface"),
+            measured=tuple(args.measured.split(",")) if args.measured else None,
+            disturbance=args.disturbance,
         )
-        return plant, Path(target).name, None, None, None, None
+        return plant, Path(target).name, None, None, None, None, None, None
     given = ["--" + name.replace("_", "-") for name in _BARE_FMU if getattr(args, name) not in (None, [])]
+    unmodelled = plant_without_model(target, Ts=_bare(args, "Ts"))
+    if unmodelled is not None:  # identify is how a [model] is made: [plant] and [plant.map] are enough
+        return _unmodelled_plant(args, target, unmodelled, [g for g in given if g not in ("--Ts", "--levels")])
     if given:
         raise UserError(f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant]")
     scenario = load_scenario(target)
@@ -753,7 +759,49 @@ def _identify_plant(args):
     plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
     P0 = scenario.model.P0
     scale = standard_deviations(P0) if P0.any() else None
-    return plant, scenario.name, scale, scenario.model.x0, scenario.plant.model_tolerance, scenario.model
+    design = scenario.model
+    w_scale = float(np.sqrt(design.Q[0, 0])) if design.Q.shape == (1, 1) else None
+    return plant, scenario.name, scale, design.x0, scenario.plant.model_tolerance, design, design.W, w_scale
+
+
+def _unmodelled_plant(args, target: str, unmodelled, given: list[str]):
+    """identify's plant for a scenario without ``[model]``: its [plant] and [plant.map] at --Ts
+    (default 1e-4 s) and the levels of [input] (else --levels, else 0, 20); the operating point,
+    the state scale, W and the disturbance's size from [noise] and [task] where they fit the
+    mapped state, else identify's defaults."""
+    from ..sim.fmuplant import map_fmu
+    from ..sim.identify import PERIODS as IDENTIFY_PERIODS
+    from ..sim.isolation import IsolatedPlant
+
+    name, spec, data = unmodelled
+    if given:
+        raise UserError(
+            f"identify {target}: {', '.join(given)} are for a bare FMU; a scenario says them in [plant] "
+            "(without [model], --Ts and --levels give the sample time and the levels)"
+        )
+    n = len(spec.map.state)
+    given_levels = data.get("input", {}).get("levels")
+    levels = _bare(args, "levels") if args.levels is not None or given_levels is None else given_levels
+
+    def fitting(table: str, key: str, shape: tuple):
+        try:
+            value = np.array(data.get(table, {}).get(key), dtype=float)
+        except (TypeError, ValueError):
+            return None
+        value = value.reshape(shape) if value.size == int(np.prod(shape)) else None
+        return value if value is not None and np.all(np.isfinite(value)) else None
+
+    try:
+        levels = tuple(float(v) for v in levels)
+    except (TypeError, ValueError):
+        raise UserError(f"{target}: [input] levels: must be two numbers (OFF, ON), got {levels!r}") from None
+    mapped = map_fmu(spec, None, Ts=_bare(args, "Ts"), levels=levels, notes=True, noise=False)
+    plant = IsolatedPlant(replace(mapped, check_start=False).ending_after(IDENTIFY_PERIODS))
+    P0, x0, Q = fitting("noise", "P0", (n, n)), fitting("noise", "x0", (n,)), fitting("noise", "Q", (1, 1))
+    scale = np.sqrt(np.clip(np.diag(P0), 0.0, None)) if P0 is not None and P0.any() else None
+    W = fitting("task", "W", (n, n))
+    w_scale = float(np.sqrt(Q[0, 0])) if Q is not None and Q[0, 0] > 0 else None
+    return plant, name, scale, x0, spec.model_tolerance, None, W, w_scale
 
 
 def _assignments(flag: str, items: list[str]) -> dict:
@@ -788,7 +836,7 @@ def _around(text: str | None, default, n: int):
 def cmd_identify(args) -> int:
     from ..sim.identify import identify
 
-    plant, name, scale, x0, tolerance, design = _identify_plant(args)
+    plant, name, scale, x0, tolerance, design, W, w_scale = _identify_plant(args)
     limit = args.max_fit_error or tolerance or PlantSpec.model_tolerance
     try:
         around = _around(args.around, x0, len(plant.spec.map.state))
@@ -797,8 +845,6 @@ def cmd_identify(args) -> int:
                 f"identify {name}: --around without [plant.map] initial_state cannot move the plant to "
                 "the operating point: the runs start where the FMU starts, and the fit is only taken about it"
             )
-        W = None if design is None else design.W
-        w_scale = float(np.sqrt(design.Q[0, 0])) if design is not None and design.Q.shape == (1, 1) else None
         result = identify(plant, seed=args.seed, state_scale=scale, around=around, W=W, w_scale=w_scale)
         refused = None if design is None else _probe_identified(plant, design, result)
     except FMUStepError as exc:  # the plant failed (exit 3), not the user's input
@@ -842,7 +888,10 @@ def _probe_identified(plant, design, result) -> str | None:
         fitted = {"A": result.A, "B": result.B, "offset": result.offset}
         if result.Bw is not None:
             fitted["Bw"] = result.Bw
-        check_design_model(plant, design.with_(**fitted), measured=False)
+        same = result.C is not None and result.C.shape == design.C.shape
+        if same:  # the fitted y = C x + d_y, probed too: run reads the sensor against it
+            fitted.update(C=result.C, output_offset=result.output_offset)
+        check_design_model(plant, design.with_(**fitted), measured=same)
     except PlantError as exc:
         return str(exc).split(". Identify the model", 1)[0]
     return None

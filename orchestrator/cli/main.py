@@ -275,6 +275,17 @@ def _add_identify(sub, P) -> None:
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument(
+        "--measured",
+        metavar="NAME[,NAME]",
+        help="the measured outputs of a bare FMU, as [plant.map] measured: C and output_offset are fitted from them "
+        "(default: its plant.toml, else the first state)",
+    )
+    p.add_argument(
+        "--disturbance",
+        metavar="NAME",
+        help="the disturbance input of a bare FMU, as [plant.map] disturbance: excited so that Bw is fitted",
+    )
+    p.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="a bare FMU's parameter (repeatable)"
     )
     p.add_argument(

@@ -310,8 +310,8 @@ def print_energy(res: dict) -> None:
 def model_toml(result, out: dict, name: str, plant_map) -> str:
     """A ``[model]`` table of an identification, to paste into a scenario: Ts, A, B, the offset
     where there is one, and C: the rows picking the measured outputs among the states where they
-    are states, else the C fitted from the samples (its fit and any output offset said in a
-    comment); the fit in a comment above."""
+    are states, else the C and the output offset (``output_offset``, y = C x + d_y) fitted from
+    the samples, the output's fit in a comment; the fit in a comment above."""
     states = list(plant_map.state)
     lines = [
         f"# identified from {name} at Ts = {result.Ts:g} s: {result.samples} samples, states {', '.join(states)},",
@@ -330,12 +330,12 @@ def model_toml(result, out: dict, name: str, plant_map) -> str:
     measured = ", ".join(plant_map.measured)
     if not all(m in states for m in plant_map.measured):
         lines.insert(
-            2, f"# C fitted: {measured} = C x + d over the samples, relative error {result.output_fit_error:.3g}"
+            2, f"# C fitted: {measured} = C x + output_offset over the samples, relative error "
+            f"{result.output_fit_error:.3g}",
         )
-        if result.output_offset.any():
-            lines.insert(3, f"# the measured output also has an offset d = {_toml_vector(result.output_offset)}, which "
-                         "[model] cannot hold: subtract it from the sensor, or map an output without one")  # fmt: skip
     lines.append(f"C = {_toml_matrix(result.C)}")
+    if result.output_offset is not None and result.output_offset.any():
+        lines.append(f"output_offset = {_toml_vector(result.output_offset)}")
     return "\n".join(lines)
 
 
@@ -356,5 +356,9 @@ def print_identification(result, out: dict, name: str) -> None:
     print("A =\n" + np.array2string(result.A, precision=6))
     print("B =\n" + np.array2string(result.B, precision=6))
     print(f"offset = {np.array2string(result.offset, precision=6)}  (about {np.array2string(result.around)})")
+    if result.C is not None:
+        print("C =\n" + np.array2string(result.C, precision=6))
+        if result.output_offset is not None and result.output_offset.any():
+            print(f"output_offset = {np.array2string(result.output_offset, precision=6)}")
     print(f"condition number of the regressors = {result.condition:.3g}")
     print(f"fit error (relative) = {result.fit_error:.3g}")

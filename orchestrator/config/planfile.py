@@ -121,6 +121,8 @@ def basis_for(scenario: Scenario, sensing: Sensing, settings, seed: int = 0) -> 
     model.update(N=m.N, xd=_encode(m.xd), W=_encode(m.W))
     if m.offset.any():  # an eq. (1) model keeps the identity it had before offsets existed
         model["offset"] = _encode(m.offset)
+    if m.output_offset.any():  # likewise a model whose sensor reads C x with no offset
+        model["output_offset"] = _encode(m.output_offset)
     return {
         "model": model,
         "sensing": {k: v for k, v in _encode(sensing).items() if k not in _NOT_PLANNED["sensing"]},

@@ -36,6 +36,8 @@ MEANING: dict[str, dict[str, str]] = {
         "C": "output matrix of the measurement y(k) = C x(k) + v(k), eq. (2) (p x n)",
         "Ts": "sample time of the control period [s]",
         "offset": "the constant d of a plant linearised about an operating point (n entries); default: zero",
+        "output_offset": "the constant d_y of the measured output, y(k) = C x(k) + d_y + v(k) (a sensor's bias, "
+        "an ADC's offset; p entries, one per row of C); default: zero",
     },
     "input": {
         "levels": "the OFF and ON values of the binary input (the command's two levels, in its unit: V, W, ...)",
@@ -127,6 +129,7 @@ MEANING: dict[str, dict[str, str]] = {
 
 _DESIGN_TYPES = {"N": "integer", "Ts": "number", "levels": "two numbers", "unit": "string"}
 _DESIGN_TYPES.update(dict.fromkeys(("xd", "x0", "offset"), "list of n numbers"))
+_DESIGN_TYPES["output_offset"] = "list of p numbers"
 _CLASSES = {"sensing": Sensing, "disturbance": Disturbance, "planning": PlanningSettings, "plant": PlantSpec}
 _CLASSES["plant.map"] = PlantMap
 _FREE_TABLES = {"plant.parameters", "plant.inputs"}

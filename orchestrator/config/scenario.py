@@ -51,6 +51,7 @@ __all__ = [
     "ScenarioError",
     "builtin_scenario_dir",
     "load_scenario",
+    "plant_without_model",
 ]
 
 #: The tables of a scenario file.
@@ -58,12 +59,12 @@ TABLES = ("scenario", "model", "input", "noise", "task", "sensing", "disturbance
 
 # Which table and key of the file each DesignModel field comes from.
 _MODEL_KEYS = {
-    "model": ("A", "B", "Bw", "C", "Ts", "offset"),
+    "model": ("A", "B", "Bw", "C", "Ts", "offset", "output_offset"),
     "input": ("levels",),
     "noise": ("Q", "R", "P0", "x0"),
     "task": ("N", "xd", "W"),
 }
-_OPTIONAL = {"Bw": None, "x0": None, "offset": None, "levels": list(DEFAULT_LEVELS)}
+_OPTIONAL = {"Bw": None, "x0": None, "offset": None, "output_offset": None, "levels": list(DEFAULT_LEVELS)}
 
 
 def builtin_scenario_dir() -> Path:
@@ -346,6 +347,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise ScenarioError(src, f"unknown table [{key}] (allowed: {', '.join(sorted(TABLES))})")
     meta = Table(src, data, "scenario", required=False)
     meta.check_unknown({"description", "extends"})
+    if "model" not in data:
+        raise ScenarioError(
+            src,
+            "the table is missing: identify it from the plant (onoff-cosim identify SCENARIO --toml, with "
+            "[plant] and [plant.map] written) and put the [model] it prints in the scenario",
+            table="model",
+        )
     model = _design_model(src, data)
     planning = read_table(Table(src, data, "planning", required=False), PlanningSettings)
     _check_sizes(src, model, planning)
@@ -409,21 +417,39 @@ def _sensing(src, data: dict, model: DesignModel) -> Sensing:
     return sensing
 
 
-def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpec:
-    """``[plant]``: the FMU (a built-in model by default), its fine step, parameters and map."""
+def plant_without_model(name_or_path: str | Path, Ts: float) -> tuple[str, PlantSpec, dict] | None:
+    """A scenario's ``[plant]`` (its name, the spec, the file's tables) where the scenario has no
+    ``[model]`` yet, at the sample time ``Ts``: what ``identify`` needs to make the ``[model]``
+    (the map's counts are not checked against a model there is none of). None if the scenario
+    has a ``[model]`` (load it with :func:`load_scenario`)."""
+    path, name = _resolve(name_or_path)
+    data, _ = _read(path, chain=[])
+    if "model" in data:
+        return None
+    src = path if str(name_or_path) not in BUILTIN_SCENARIOS else f"{name} ({path})"
+    for key in data:
+        if key not in TABLES:
+            raise ScenarioError(src, f"unknown table [{key}] (allowed: {', '.join(sorted(TABLES))})")
+    return name, _plant_spec(src, data, None, path.parent, Ts=Ts), data
+
+
+def _plant_spec(src, data: dict, model: DesignModel | None, base_dir: Path, *, Ts: float | None = None) -> PlantSpec:
+    """``[plant]``: the FMU (a built-in model by default), its fine step, parameters and map
+    (at ``[model]`` Ts, or at ``Ts`` where there is no model yet)."""
     table = Table(src, data, "plant", required=False)
     spec = read_table(table, PlantSpec, also=("map",), base_dir=base_dir, map=PlantMap())
-    step = spec.step if spec.step is not None else model.Ts / 10
-    ratio = model.Ts / step
+    Ts = model.Ts if model is not None else Ts
+    step = spec.step if spec.step is not None else Ts / 10
+    ratio = Ts / step
     if ratio > MAX_STEPS_PER_PERIOD + 0.5:
-        least = model.Ts / MAX_STEPS_PER_PERIOD
+        least = Ts / MAX_STEPS_PER_PERIOD
         raise table.error(
             "step",
-            f"{step:g} s is {ratio:.3g} FMU steps a control period (Ts = {model.Ts:g} s), more than the "
+            f"{step:g} s is {ratio:.3g} FMU steps a control period (Ts = {Ts:g} s), more than the "
             f"{MAX_STEPS_PER_PERIOD} a period may take; choose a step of at least {least:g} s",
         )
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-        raise table.error("step", f"{step:g} s must divide the sample time Ts = {model.Ts:g} s")
+        raise table.error("step", f"{step:g} s must divide the sample time Ts = {Ts:g} s")
     try:
         folder = spec.model_folder()
         folder_data = PlantData.read(folder) if folder is not None else PlantData()
@@ -437,7 +463,7 @@ def _plant_spec(src, data: dict, model: DesignModel, base_dir: Path) -> PlantSpe
     return replace(spec, step=step, map=pmap, data=folder_data, **held)
 
 
-def _plant_map(src, data: dict, model: DesignModel, defaults: dict) -> PlantMap:
+def _plant_map(src, data: dict, model: DesignModel | None, defaults: dict) -> PlantMap:
     """``[plant.map]`` over the model folder's defaults, with the counts checked against the model."""
     table = Table(src, data, "plant.map", required=False)
     given = vars(read_table(table, PlantMap, read={"command_levels": _command_levels}))
@@ -446,7 +472,7 @@ def _plant_map(src, data: dict, model: DesignModel, defaults: dict) -> PlantMap:
     for key in ("measured", "state", "initial_state"):
         if isinstance(values.get(key), str):
             values[key] = (values[key],)
-    counts = {"state": model.n_states, "initial_state": model.n_states, "measured": model.n_outputs}
+    counts = {} if model is None else {"state": model.n_states, "initial_state": model.n_states, "measured": model.n_outputs}
     for key, n in counts.items():
         names = values.get(key)
         if names is not None and len(names) != n:

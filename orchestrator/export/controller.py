@@ -390,6 +390,8 @@ def plan_source(name: str, plan: ControllerPlan, updates: list[dict], descriptio
     body += [_array("onoff_real", "covariance", covariance, real)]
     C = _array("onoff_real", "C", m.C, real) if m.n_outputs else None
     body += [C] if C else []
+    d_y = m.n_outputs and m.output_offset.any()  # y = C x + d_y (eq. 2's affine output), read less d_y
+    body += [_array("onoff_real", "output_offset", m.output_offset, real)] if d_y else []
     measured = bool(plan.measurement_times) and m.n_outputs > 0
     if measured:
         body.append(_array("onoff_real", "gains", gains, real))
@@ -409,7 +411,7 @@ def plan_source(name: str, plan: ControllerPlan, updates: list[dict], descriptio
     body.append(
         f"const onoff_plan {name}_plan = {{{m.N}, {m.n_states}, {m.n_outputs}, A, B, offset, {'C' if C else '0'}, "
         f"{{{lv}}}, x0, nominal, measurement_index, {filt}, covariance, "
-        f"{len(inits)}, {'updates' if inits else '0'}, {interim}}};"
+        f"{len(inits)}, {'updates' if inits else '0'}, {interim}, {'output_offset' if d_y else '0'}}};"
     )
     return "\n".join(body) + "\n"
 
@@ -564,6 +566,7 @@ static int read_sensor(onoff_real *y) {
     int o, i;
     for (o = 0; o < PLAN.outputs; o++) {
         y[o] = ONOFF_R(0.0);
+        if (PLAN.output_offset) y[o] = PLAN.output_offset[o];
         for (i = 0; i < PLAN.states; i++) y[o] += PLAN.C[o * PLAN.states + i] * plant[i];
     }
     return 1;

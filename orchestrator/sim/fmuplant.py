@@ -563,10 +563,11 @@ def _all_close(a, b, *, rtol: float, atol: float) -> bool:
 
 
 def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> None:
-    """The measured outputs must read C times the state the map reads: a sign, a scale or a
-    wrong variable would turn every measurement update the wrong way (a Dymola export whose
+    """The measured outputs must read C times the state the map reads plus ``[model]
+    output_offset`` (eq. 2's affine output, :meth:`DesignModel.output`): a sign, a scale, a bias or
+    a wrong variable would turn every measurement update the wrong way (a Dymola export whose
     output was minus the state took a cost from 0.033 to 1.55 without a word)."""
-    y, want = plant.measured(), model.C @ x
+    y, want = plant.measured(), model.output(x)
     tol = plant.spec.model_tolerance
     for name, got, should in zip(plant.spec.map.measured, y, want, strict=True):
         size = max(abs(got), abs(should), 1e-12 * float(np.abs(x).max(initial=0.0)), 1e-300)
@@ -575,12 +576,13 @@ def _check_measured_map(plant: FMUPlant, model: DesignModel, x: np.ndarray) -> N
         if should != 0 and abs(got + should) <= tol * size:
             why = "the sign is flipped"
         elif should != 0 and got / should > 0:
-            why = f"it is {got / should:.4g} times C x"
+            why = f"it is {got / should:.4g} times that, or that plus {got - should:.6g} (a sensor offset)"
         else:
             why = "it is another quantity"
         raise PlantError(
             f"[plant.map] measured: {name!r} reads {got:.6g} where [model] C times the state ([plant.map] "
-            f"state) gives {should:.6g}: {why}. Map the output that is C x, or change [model] C"
+            f"state) plus [model] output_offset gives {should:.6g}: {why}. Fit C and output_offset from the "
+            "FMU (onoff-cosim identify SCENARIO --toml), or map the output that is C x + output_offset"
         )
 
 

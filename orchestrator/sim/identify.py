@@ -223,13 +223,18 @@ def bare_fmu_plant(
     inputs: dict | None = None,
     validation: str = "error",
     interface: str = "auto",
+    measured: tuple[str, ...] | None = None,
+    disturbance: str | None = None,
 ) -> IsolatedPlant:
     """An FMU (or model folder) without a scenario, mapped for identification.
 
     Names not given come from a model folder's ``plant.toml``; a bare .fmu needs the
     command input and the state outputs named. ``parameters`` and held ``inputs`` are
     written before initialisation, as ``[plant.parameters]`` and ``[plant.inputs]``;
-    ``validation`` and ``interface`` are those of ``[plant]``.
+    ``validation`` and ``interface`` are those of ``[plant]``; ``measured`` and
+    ``disturbance`` those of ``[plant.map]`` (C and the output offset are fitted from the
+    measured outputs, Bw from the disturbance input; default: the folder's own, else the
+    first state and none).
     """
     path = Path(target).resolve()
     data = PlantData.read(path) if is_fmu_source_dir(path) else PlantData()
@@ -242,9 +247,9 @@ def bare_fmu_plant(
     state = (state,) if isinstance(state, str) else tuple(state)
     # the measured outputs: the folder's own (plant.toml), where its state is the one identified
     own = state == tuple(data.map.get("state") or ())
-    measured = data.map.get("measured") if own else None
+    measured = measured or (data.map.get("measured") if own else None)
     measured = (measured,) if isinstance(measured, str) else tuple(measured or state[:1])
-    disturbance = data.map.get("disturbance") if own else None  # excited, so that Bw is fitted
+    disturbance = disturbance or (data.map.get("disturbance") if own else None)  # excited, so that Bw is fitted
     if step is not None and Ts / step > MAX_STEPS_PER_PERIOD + 0.5:
         raise UserError(
             f"identify {target}: --step {step:g}: {Ts / step:.3g} FMU steps a period of --Ts {Ts:g} s, more than "

@@ -96,7 +96,7 @@ class DiscretePlant:
         return self.x.copy()
 
     def measured(self) -> np.ndarray:
-        return self.model.C @ self.x
+        return self.model.output(self.x)  # C x + d_y, eq. (2) with the output offset
 
     def counters(self) -> Counters:
         return Counters()

@@ -54,13 +54,13 @@ int onoff_init(onoff_controller *ctl, const onoff_plan *plan) {
     return ONOFF_OK;
 }
 
-/* The innovations y - C xhat of measurement j; whether each is finite and within the gate
+/* The innovations y - C xhat - d_y of measurement j (d_y the output offset); whether each is finite and within the gate
  * (a NaN or an infinity fails the comparisons, so it is rejected too). */
 static int innovations(const onoff_controller *ctl, int j, const onoff_real *y, onoff_real *nu) {
     const onoff_plan *p = ctl->plan;
     int i, o, ok = 1;
     for (o = 0; o < p->outputs; o++) {
-        onoff_real Cx = ONOFF_R(0.0), limit = p->gate_limit[j * p->outputs + o];
+        onoff_real Cx = p->output_offset ? p->output_offset[o] : ONOFF_R(0.0), limit = p->gate_limit[j * p->outputs + o];
         for (i = 0; i < p->states; i++) Cx += p->C[o * p->states + i] * ctl->x[i];
         nu[o] = y[o] - Cx;
         if (!(nu[o] <= limit && nu[o] >= -limit)) ok = 0;

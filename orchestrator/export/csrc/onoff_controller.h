@@ -99,6 +99,7 @@ typedef struct {
     int interim_measurement, interim_first, interim_inputs, interim_intervals;
     const onoff_real *interim_edges;
     const unsigned char *interim_choices;
+    const onoff_real *output_offset; /* outputs: d_y of y = C x + d_y + v (NULL: zero) */
 } onoff_plan;
 
 /* The controller's state: all of its RAM. */
