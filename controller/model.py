@@ -223,7 +223,10 @@ class DesignModel:
         return self.C.shape[0]
 
     def with_(self, **changes) -> DesignModel:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again). A new C without a new
+        ``output_offset`` keeps a zero one zero (of the new C's rows)."""
+        if "C" in changes and "output_offset" not in changes and not self.output_offset.any():
+            changes["output_offset"] = None
         return replace(self, _cache={}, **changes)
 
     def derived(self, key, compute):

@@ -329,10 +329,8 @@ def model_toml(result, out: dict, name: str, plant_map) -> str:
         lines.append(f"Bw = {_toml_vector(result.Bw[:, 0])}  # the disturbance input enters otherwise than B")
     measured = ", ".join(plant_map.measured)
     if not all(m in states for m in plant_map.measured):
-        lines.insert(
-            2, f"# C fitted: {measured} = C x + output_offset over the samples, relative error "
-            f"{result.output_fit_error:.3g}",
-        )
+        fit = f"relative error {result.output_fit_error:.3g}"
+        lines.insert(2, f"# C fitted: {measured} = C x + output_offset over the samples, {fit}")
     lines.append(f"C = {_toml_matrix(result.C)}")
     if result.output_offset is not None and result.output_offset.any():
         lines.append(f"output_offset = {_toml_vector(result.output_offset)}")

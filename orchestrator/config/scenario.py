@@ -472,7 +472,7 @@ def _plant_map(src, data: dict, model: DesignModel | None, defaults: dict) -> Pl
     for key in ("measured", "state", "initial_state"):
         if isinstance(values.get(key), str):
             values[key] = (values[key],)
-    counts = {} if model is None else {"state": model.n_states, "initial_state": model.n_states, "measured": model.n_outputs}
+    counts = {"state": model.n_states, "initial_state": model.n_states, "measured": model.n_outputs} if model else {}
     for key, n in counts.items():
         names = values.get(key)
         if names is not None and len(names) != n:

@@ -152,7 +152,7 @@ def test_an_fmu_that_ignores_its_start_parameters_is_told_the_ways_out(tmp_path,
 def test_identify_writes_c_from_the_measured_output(tmp_path, cli, measured, C, offset):
     """[plant.map] measured is the leg's -theta, a sensor 0.5 theta + 0.01, or omega (the second
     state): identify's C picks it among the states, or is fitted from the samples with the
-    output offset it has; --toml writes that C, and says an offset [model] cannot hold."""
+    output offset it has; --toml writes that C and the offset ([model] output_offset)."""
     body = f'[plant]\nfmu = "{FAULTY}"\n[plant.map]\nmeasured = "{measured}"\n'
     path = _scenario(tmp_path, body, measured)
     code, out, err = cli("identify", path, "--json")
@@ -164,8 +164,10 @@ def test_identify_writes_c_from_the_measured_output(tmp_path, cli, measured, C, 
     assert code == 0, err
     import tomllib
 
-    np.testing.assert_allclose(tomllib.loads(out)["model"]["C"], C, atol=1e-9)
-    assert ("cannot hold" in out) == any(offset)
+    table = tomllib.loads(out)["model"]
+    np.testing.assert_allclose(table["C"], C, atol=1e-9)
+    np.testing.assert_allclose(table.get("output_offset", [0.0]), offset, atol=1e-9)
+    assert ("output_offset" in table) == any(offset)
 
 
 def test_identify_of_a_model_folder_takes_its_measured_output(tmp_path, cli):
