@@ -27,7 +27,11 @@ from pathlib import Path
 
 HORIZONS = (25, 50, 100, 200)
 COUNTS = (1, 3, 5)
-CLI = [sys.executable, "-c", "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))"]
+CLI = [
+    sys.executable,
+    "-c",
+    "import sys; from onoff_cosim.orchestrator.cli.main import main; sys.exit(main(sys.argv[1:]))",
+]
 
 
 def _scenario(folder: Path, N: int, a: int) -> Path:
@@ -104,7 +108,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         schedule_row(Path(tmp), 25, 1)  # warm the compiled kernels' on-disk cache
         rows = [schedule_row(Path(tmp), N, a) for N in HORIZONS for a in COUNTS]
-    open_loop = {str(N): open_loop_rows(N, bonmin_limit=args.bonmin_limit, skip_bonmin=args.skip_bonmin) for N in (50, 100)}
+    open_loop = {
+        str(N): open_loop_rows(N, bonmin_limit=args.bonmin_limit, skip_bonmin=args.skip_bonmin) for N in (50, 100)
+    }
     result = {"schedule": rows, "open_loop": open_loop}
     if args.json:
         print(json.dumps(result, indent=1))

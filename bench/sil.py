@@ -6,8 +6,8 @@
 For each scenario (default: paper-smsu, paper-tmsu-high, paper-tmtu-high, the DC-motor
 stage of bench/scenarios/dc-motor.toml, and paper-tmsu-high planned for the closed loop,
 whose plan has an interim decision: bench/scenarios/tmsu-closed-loop.toml) the controller
-is exported (export-controller: C99 and the FMI 3.0 FMU), then the closed loop runs on the design model for ``--seeds`` seeds,
-once with OnlineController and once with the FMU (the same draws). Prints how many runs
+is exported (export-controller: C99 and the FMI 3.0 FMU), then the closed loop runs on the design model
+for ``--seeds`` seeds, once with OnlineController and once with the FMU (the same draws). Prints how many runs
 made the same decisions (bits at every step and update times), the largest relative
 difference of final cost and of predicted tail cost, the mean final cost of each and their
 relative difference, the runs whose updates stopped at the node budget, and the median wall

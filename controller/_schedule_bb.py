@@ -144,8 +144,31 @@ def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, ca
 
 
 @njit()
-def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, cbound, ncand, ptr, chosen, best_times,
-            f, i, out_sets, out_cost, out_n):
+def _search(
+    a,
+    allowed,
+    Pall,
+    Pnone,
+    N,
+    Apow,
+    Spow,
+    C,
+    R,
+    W,
+    gap,
+    budget,
+    cand,
+    cbound,
+    ncand,
+    ptr,
+    chosen,
+    best_times,
+    f,
+    i,
+    out_sets,
+    out_cost,
+    out_n,
+):
     """Resumable depth-first search; ``f = [best, gap_lb]``, ``i = [level, nodes, started]``.
     Returns True once the tree is exhausted (``level`` back above the root).
 

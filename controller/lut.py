@@ -559,10 +559,10 @@ def build_plan_table(
 ) -> PlanLookupTable:
     """The tables of a plan with any number of measurements and updates.
 
-    The plan's closed loop (with its ``interim`` decision, if any) runs on the design model for ``samples`` draws (exact tails); the
-    tails solved at each update are stored with their frequencies. The coverage of each
-    table is measured on as many fresh draws (seed ``seed + 1``): the share of updates whose
-    optimum the table stores.
+    The plan's closed loop (with its ``interim`` decision, if any) runs on the design model for
+    ``samples`` draws (exact tails); the tails solved at each update are stored with their
+    frequencies. The coverage of each table is measured on as many fresh draws (seed
+    ``seed + 1``): the share of updates whose optimum the table stores.
     """
     from .noise import draw_noise
     from .online import closed_loop

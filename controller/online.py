@@ -171,7 +171,8 @@ class OnlineController:
         arr = np.asarray(aims, dtype=float)
         if arr.shape != (len(self.updates), self.model.n_states) or not np.all(np.isfinite(arr)):
             raise ModelError(
-                "aims", f"must be {len(self.updates)} finite shifts of x_d ({self.model.n_states} values), one per update"
+                "aims",
+                f"must be {len(self.updates)} finite shifts of x_d ({self.model.n_states} values), one per update",
             )
         return {k: row.copy() for k, row in zip(self.updates, arr, strict=True) if np.any(row != 0)}
 

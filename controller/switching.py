@@ -72,7 +72,7 @@ class Actuation:
         if self.kind not in ACTUATIONS:
             raise ModelError("actuation", f"must be one of {', '.join(ACTUATIONS)}, got {self.kind!r}")
         if self.kind == "power" and not (np.isfinite(self.power) and self.power > 0):
-            raise ModelError("actuator_power", f"must be a power > 0 W with actuation = \"power\", got {self.power}")
+            raise ModelError("actuator_power", f'must be a power > 0 W with actuation = "power", got {self.power}')
 
     @property
     def unit_J(self) -> float:

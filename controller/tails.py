@@ -268,8 +268,18 @@ class TailSolver:
         else:
             message = f"stopped at the time limit of {self.time_limit:g} s, {cert.gap_reached:.3g} from the bound"
         return TailResult(
-            Tu, cert.bits, self.model.levels, cert.cost, "exact", True, exact, cert.status, message,
-            cert.elapsed, cert.leaves, cert.lower_bound,
+            Tu,
+            cert.bits,
+            self.model.levels,
+            cert.cost,
+            "exact",
+            True,
+            exact,
+            cert.status,
+            message,
+            cert.elapsed,
+            cert.leaves,
+            cert.lower_bound,
         )
 
     def _solve_prepared(self, args: tuple, xhat: np.ndarray, Tu: int) -> TailResult:

@@ -286,7 +286,9 @@ def _add_identify(sub, P) -> None:
     p.add_argument("--Ts", type=_positive_float, help="sample time for a bare FMU (default 1e-4 s)")
     p.add_argument("--step", type=_positive_float, help="communication step for a bare FMU (default Ts/10)")
     p.add_argument("--command", help="command input of a bare FMU (default: the model folder's plant.toml)")
-    p.add_argument("--levels", type=_numbers(2), help="OFF,ON input levels of a bare FMU, its command's unit (default 0,20)")
+    p.add_argument(
+        "--levels", type=_numbers(2), help="OFF,ON input levels of a bare FMU, its command's unit (default 0,20)"
+    )
     p.add_argument("--state", help="comma-separated state outputs of a bare FMU (default: its plant.toml)")
     p.add_argument("--initial-state", help="comma-separated initial-state parameters of a bare FMU")
     p.add_argument(
@@ -394,9 +396,7 @@ def _add_study_commands(sub, P) -> None:
     parents = [P["samples"], P["seed"], P["json"], P["objective"], P["plan"]]
     p = sub.add_parser("lut", parents=parents, help="the lookup table of stored update sequences (Fig. 11)")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
-    p.add_argument(
-        "--measure", type=_whole(0), help="measurement step of a one-measurement plan (default: the plan's)"
-    )
+    p.add_argument("--measure", type=_whole(0), help="measurement step of a one-measurement plan (default: the plan's)")
     p.add_argument(
         "--update", type=_whole(0), help="update step of a one-measurement plan (default: the plan's last update)"
     )
@@ -416,9 +416,7 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("--samples", type=_whole(1), default=2000, help="Monte Carlo samples (default 2000)")
     p.set_defaults(func=_command("cmd_energy"))
 
-    p = sub.add_parser(
-        "inspect", parents=[P["json"]], help="a recording's summary and entities, without the viewer"
-    )
+    p = sub.add_parser("inspect", parents=[P["json"]], help="a recording's summary and entities, without the viewer")
     p.add_argument("rrd", metavar="FILE.rrd", help="a recording written by run or montecarlo --rrd")
     p.set_defaults(func=_command("cmd_inspect"))
 

@@ -47,7 +47,7 @@ MEANING: dict[str, dict[str, str]] = {
         "Q": "covariance of the per-period disturbance w(k) (a number, or m x m)",
         "R": "covariance of the measurement noise v(k) (p x p)",
         "P0": "covariance of the initial state x(0) (n x n)",
-        "x0": "mean of the initial state (n entries); default: zero (the FMU's start with [plant] start = \"read\")",
+        "x0": 'mean of the initial state (n entries); default: zero (the FMU\'s start with [plant] start = "read")',
     },
     "task": {
         "N": "horizon: the number of control periods; only the state at N matters",
@@ -57,8 +57,8 @@ MEANING: dict[str, dict[str, str]] = {
     "sensing": {
         "measurements": "number of sensor samples over the horizon (a)",
         "times": "fixed measurement steps instead of searching for them (a list of a steps in 0..N-1)",
-        "update_policy": "when the input is re-optimised: \"single\" (once, after the last measurement), "
-        "\"all\" (after every measurement) or \"auto\" (the paper's algorithm for multiple updates)",
+        "update_policy": 'when the input is re-optimised: "single" (once, after the last measurement), '
+        '"all" (after every measurement) or "auto" (the paper\'s algorithm for multiple updates)',
         "delay": "computation delay Td in control periods between a measurement and its update",
         "energy_per_sample": "energy of one sensor sample [J], for the energy study and the recordings",
         "gate": "the online check of a measurement: one whose innovation y - C xhat exceeds this many standard "
@@ -72,7 +72,7 @@ MEANING: dict[str, dict[str, str]] = {
         "ripple_phase": "phase of the ripple at t = 0 [rad]",
     },
     "planning": {
-        "objective": "what Step 2 minimises: \"closed-loop\" (the predicted cost with updates) or \"paper\" "
+        "objective": 'what Step 2 minimises: "closed-loop" (the predicted cost with updates) or "paper" '
         "(the paper's reduced objective: the trace of the final covariance)",
         "samples": "Monte Carlo samples of Step 3's check of the update times (and of the closed-loop search)",
         "rel_tol": "relative tolerance of Step 3: update times whose cost is within it count as equal",
@@ -80,10 +80,10 @@ MEANING: dict[str, dict[str, str]] = {
         "C_act": "the actuator's capacitance for the switching energy 1/2 C V^2 per switch [F]",
         "open_loop_gap": "absolute optimality gap of the open-loop search; default: 1e-9 x trace(W P_N)",
         "time_limit": "seconds each planning search may take before it stops with its best so far",
-        "actuation": "how the actuator's energy is counted: \"capacitive\" (1/2 C_act V^2 per switch-on, the "
-        "paper's piezo) or \"power\" (actuator_power while ON: a motor, a heater); [plant.map] energy, "
+        "actuation": 'how the actuator\'s energy is counted: "capacitive" (1/2 C_act V^2 per switch-on, the '
+        'paper\'s piezo) or "power" (actuator_power while ON: a motor, a heater); [plant.map] energy, '
         "an FMU's own counter, overrides it in runs",
-        "actuator_power": "the actuator's power while ON [W], with actuation = \"power\"",
+        "actuator_power": 'the actuator\'s power while ON [W], with actuation = "power"',
         "interim": "a closed-loop plan with two measurements may choose the inputs between them from the "
         "first measurement (a table over its innovation) where that lowers the predicted cost; false: never",
         "hedge": "a closed-loop plan of the auto policy may update at each measurement, the tails before the "
@@ -98,25 +98,25 @@ MEANING: dict[str, dict[str, str]] = {
         "inputs": "a table of FMU inputs held at a value for the whole run (NAME = number or true/false)",
         "fmi_version": "FMI version a model folder or built-in model is built for (1, 2 or 3); a .fmu says its own",
         "step_timeout": "seconds of wall time one communication step may take before the plant counts as hung",
-        "validation": "FMPy's validation problems: \"error\" refuses the FMU, \"warn\" says them and runs it",
+        "validation": 'FMPy\'s validation problems: "error" refuses the FMU, "warn" says them and runs it',
         "model_tolerance": "largest model error of [model] against the plant over a probe period (README: model error)",
-        "instances": "\"reset\" reuses one instance (FMI reset), \"fresh\" instantiates for each run, "
-        "\"auto\" checks the reset first",
-        "interface": "\"co-simulation\", \"model-exchange\" (stepped with CVode) or \"auto\" "
+        "instances": '"reset" reuses one instance (FMI reset), "fresh" instantiates for each run, '
+        '"auto" checks the reset first',
+        "interface": '"co-simulation", "model-exchange" (stepped with CVode) or "auto" '
         "(co-simulation where the FMU has it)",
         "tolerance": "CVode's relative tolerance for model exchange (1e-14 to 1); default: the FMU's, else 1e-8",
-        "disturbance": "\"none\": the plant takes no disturbance input, so [noise] Q never reaches it (said)",
-        "initial_state": "\"fixed\": the plant starts where its FMU starts, not at the drawn x(0) (said)",
-        "start": "\"read\": the mean of x(0) is the state the FMU reads after initialisation",
+        "disturbance": '"none": the plant takes no disturbance input, so [noise] Q never reaches it (said)',
+        "initial_state": '"fixed": the plant starts where its FMU starts, not at the drawn x(0) (said)',
+        "start": '"read": the mean of x(0) is the state the FMU reads after initialisation',
         "output_limit": "a state or measured output larger in magnitude is a plant failure",
-        "memory_limit": "memory the plant's process may map beyond its start: bytes, \"2 GiB\" or a share "
-        "\"50%\" of the machine",
-        "max_unpacked": "largest size the FMU archive may unpack to (bytes or \"1 GiB\")",
+        "memory_limit": 'memory the plant\'s process may map beyond its start: bytes, "2 GiB" or a share '
+        '"50%" of the machine',
+        "max_unpacked": 'largest size the FMU archive may unpack to (bytes or "1 GiB")',
     },
     "plant.map": {
         "command": "the FMU input that takes the binary command (Boolean, or a number with command_levels)",
         "command_levels": "the values written to a non-Boolean command for OFF and ON (two numbers or Booleans)",
-        "disturbance": "the FMU input that takes the disturbance w (in the command's unit); \"command\": w rides "
+        "disturbance": 'the FMU input that takes the disturbance w (in the command\'s unit); "command": w rides '
         "on the command (the command input is written level + w)",
         "measured": "the FMU outputs measured by the sensor (C x), in the order of C's rows",
         "state": "the FMU outputs or locals that are the state x, in the order of A",
@@ -210,8 +210,7 @@ def markdown() -> str:
         "",
         f"A scenario file, together with the files it extends, holds at most {format_bytes(MAX_SCENARIO_BYTES)}"
         " (TOML's",
-        "reader takes a second or two for that much), and a chain of `extends` at most "
-        f"{MAX_EXTENDS_DEPTH} files.",
+        f"reader takes a second or two for that much), and a chain of `extends` at most {MAX_EXTENDS_DEPTH} files.",
     ]
     for table, keys in accepted_keys().items():
         lines += ["", f"## [{table}]", ""] + ([_INTRO[table], ""] if table in _INTRO else [])

@@ -124,7 +124,7 @@ def _summary_markdown(scenario: Scenario, result: RunResult, fmu_identity: dict 
     ]
     noise = fmu.get("plant_noise") or {}
     if noise.get("disturbance") == "none":
-        lines.append("| disturbance | none: the plant takes no [noise] Q draws (`[plant] disturbance = \"none\"`) |")
+        lines.append('| disturbance | none: the plant takes no [noise] Q draws (`[plant] disturbance = "none"`) |')
     if noise.get("initial_state") == "fixed":
         lines.append("| initial state | fixed: the plant starts where its FMU starts, not at the drawn x(0) |")
     if result.error:

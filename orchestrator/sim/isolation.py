@@ -125,6 +125,7 @@ def _serve(conn, factory, progress, memory_limit: int | None) -> None:
         progress.value += 1
 
     heartbeat.count = lambda: progress.value  # for a host that marks where its runs start
+
     def send_event(event) -> None:
         conn.send(("event", event))
 
@@ -334,9 +335,9 @@ class Child:
 
 class FMUChild(Child):
     """A :class:`Child` hosting ``make(unzipdir, heartbeat, send_event)``, an object built on
-    the FMU of ``mapped`` (``heartbeat.count()`` reads the counter the heartbeat bumps): the FMU unpacked for it (within ``[plant] max_unpacked``) and handed
-    back when it ends, the child held to ``[plant] memory_limit`` and ``step_timeout``
-    (default ``[plant] step_timeout``)."""
+    the FMU of ``mapped`` (``heartbeat.count()`` reads the counter the heartbeat bumps): the FMU
+    unpacked for it (within ``[plant] max_unpacked``) and handed back when it ends, the child
+    held to ``[plant] memory_limit`` and ``step_timeout`` (default ``[plant] step_timeout``)."""
 
     def __init__(self, mapped: MappedFMU, make, *, step_timeout: float | None = None):
         spec = mapped.spec

@@ -76,7 +76,9 @@ def test_a_stopped_search_reports_the_time_limit(leg):
 
     from onoff_cosim.controller.tails import tail_solver
 
-    m = leg.__class__(**{**{k: getattr(leg, k) for k in ("A", "B", "C", "Q", "R", "P0", "xd", "W", "levels", "Ts")}, "N": 45})
+    m = leg.__class__(
+        **{**{k: getattr(leg, k) for k in ("A", "B", "C", "Q", "R", "P0", "xd", "W", "levels", "Ts")}, "N": 45}
+    )
     solver = tail_solver(m)
     kernel, target = solver.kernel(0), solver.target(m.x0, 0)
     t0 = time.perf_counter()

@@ -55,7 +55,7 @@ def test_batch_refuses_bad_rows(leg, xs):
     assert (res is not None) == ok
     if res is not None:
         assert res.costs.shape == (xs.shape[0],) and np.all(np.isfinite(res.costs))
-        for x, cost in zip(xs, res.costs):
+        for x, cost in zip(xs, res.costs, strict=True):
             assert cost == pytest.approx(solver.solve(x, 16).cost, rel=1e-12)
 
 

@@ -332,7 +332,10 @@ def test_viewer_arguments_are_rerun_script_arguments():
     ours, theirs = flags(add_viewer_args), flags(rr.script_add_args)
     extra = {("spawn", ("--spawn",), "_StoreTrueAction", False), ("bind", ("--bind",), "_StoreAction", None)}
     assert ours - theirs == extra and theirs <= ours
-    code = "import sys; from onoff_cosim.orchestrator.cli.main import build_parser; build_parser(); print('rerun' in sys.modules)"
+    code = (
+        "import sys; from onoff_cosim.orchestrator.cli.main import build_parser; build_parser(); "
+        "print('rerun' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 

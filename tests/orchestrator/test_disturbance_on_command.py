@@ -17,7 +17,6 @@ AC = np.array([[-1 / 600, 1 / 600], [1 / 1800, -1 / 1800 - 1 / 3600]])
 BC = np.array([[0.01, 0.0], [0.0, 1 / 3600]])
 
 
-
 def _scenario(tmp_path, disturbance: str, name: str) -> str:
     """The room steered from 16 C to 21 C with its exact model (Van Loan's step over 60 s)."""
     M = expm(np.block([[AC, BC], [np.zeros((2, 4))]]) * 60.0)

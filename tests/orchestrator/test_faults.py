@@ -31,7 +31,6 @@ def _scenario(tmp_path, fault: int, *, at: float = 1e-3, above: float | None = N
     return str(path)
 
 
-
 @pytest.mark.parametrize(
     ("fault", "message", "step", "fine_rows"),
     [
@@ -513,9 +512,7 @@ def test_a_request_too_big_for_memory_is_refused_before_allocating(tmp_path, cli
         path.write_text('[scenario]\nextends = "paper-smsu"\n' + body)
         argv = (*argv, str(path))
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    code, out, err = (
-        cli(*argv, "--out", str(tmp_path / "out")) if argv[0] == "montecarlo" else cli(*argv)
-    )
+    code, out, err = cli(*argv, "--out", str(tmp_path / "out")) if argv[0] == "montecarlo" else cli(*argv)
     assert code == 2 and message in err and "of memory, more than half of this machine's" in err
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB: nothing large was allocated
     assert not (tmp_path / "out").exists()

@@ -40,7 +40,6 @@ def room1(tmp_path_factory):
     return {"co-simulation": cs, "model-exchange": me}
 
 
-
 @pytest.mark.parametrize(("interface", "rtol"), [("co-simulation", 1e-9), ("model-exchange", 1e-5)])
 def test_identify_recovers_the_exact_step(room1, cli, interface, rtol):
     """A and B the room's Phi and Gamma over 60 s, the offset the outside temperature's 16 C

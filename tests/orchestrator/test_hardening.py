@@ -375,9 +375,15 @@ def test_the_sweep_spares_a_folder_in_use_in_another_pid_namespace(piezoleg_fmu,
     dead.wait()
     folder = Path(tempfile.mkdtemp(prefix=f"onoff-fmu-{dead.pid}-"))  # a pid we cannot see
     holder = subprocess.Popen(
-        [sys.executable, "-c", f"import fcntl, os, sys; fd = os.open({str(folder)!r}, os.O_RDONLY); "
-         "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-c",
+            f"import fcntl, os, sys; fd = os.open({str(folder)!r}, os.O_RDONLY); "
+            "fcntl.flock(fd, fcntl.LOCK_EX); print('held', flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     try:
         assert holder.stdout.readline() == "held\n"

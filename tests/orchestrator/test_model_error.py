@@ -23,7 +23,6 @@ FAULTY = Path(__file__).resolve().parents[1] / "fmus" / "Faulty"
 OFF_MODEL = f'[model]\nA = [[0.984, 9.795e-5], [-250.0, 0.955]]\n[plant]\nfmu = "{FAULTY}"\n'
 
 
-
 def test_the_model_error_by_hand():
     """||e||_W over ||motion||_W, or over a tenth of one period's input effect where the
     state barely moves (sqrt(5.3e4 (20 * 1.273e-4)^2 + (20 * 2.527)^2) = 50.57)."""

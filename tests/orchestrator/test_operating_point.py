@@ -28,7 +28,6 @@ def _zoh():
     return M[:2, :2], M[:2, 2:]
 
 
-
 def test_identify_fits_the_offset_of_the_outside_temperature(cli):
     Phi, Gamma = _zoh()
     code, out, err = cli("identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--around", "16,16", "--json")
@@ -93,9 +92,7 @@ def test_a_held_input_moves_the_operating_point(cli, tmp_path):
     identify: identify --input gives d = 10 Gamma_out; the room identified at 16 C is refused
     by the probe there, the one identified at 10 C steers it from 10 C to 15 C."""
     _, Gamma = _zoh()
-    code, out, err = cli(
-        "identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--input", "T_out=10", "--json"
-    )
+    code, out, err = cli("identify", str(ROOM), "--Ts", "60", "--levels", "0,1", "--input", "T_out=10", "--json")
     assert code == 0, err
     np.testing.assert_allclose(json.loads(out)["offset"], 10.0 * Gamma[:, 1], rtol=1e-9)
     warm = _room_scenario(tmp_path, _model_table(True), name="warm-model") + ""

@@ -65,9 +65,7 @@ def _lying(tmp_path, doc, edit, *, digest: bool):
 @pytest.mark.parametrize("what", sorted(EDITS))
 def test_an_edited_plan_file_is_refused_by_its_digest(tmp_path, cli, smsu_plan, what):
     path = _lying(tmp_path, smsu_plan, EDITS[what][0], digest=False)
-    code, _, err = cli(
-        "run", "paper-smsu", "--plan", path, "--plant", "discrete", "--rrd", str(tmp_path / "r.rrd")
-    )
+    code, _, err = cli("run", "paper-smsu", "--plan", path, "--plant", "discrete", "--rrd", str(tmp_path / "r.rrd"))
     assert code == 2
     assert f"--plan {path}: the plan data was changed after onoff-cosim wrote it" in err
     assert not (tmp_path / "r.rrd").exists()

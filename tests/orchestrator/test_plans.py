@@ -16,7 +16,6 @@ from onoff_cosim.plant_fmu.build import cache_dir
 TIMES = ("solve_s", "search_s")
 
 
-
 def _untimed(obj):
     if isinstance(obj, dict):
         return {k: _untimed(v) for k, v in obj.items() if k not in TIMES and k != "plan_file"}
@@ -147,6 +146,7 @@ def test_a_long_planning_says_what_it_does_and_how_long_it_took(tmp_path, cli, m
     from onoff_cosim.orchestrator import notes
 
     init = notes.StatusLine.__init__
+
     def speaking(self, label, **kw):
         init(self, label, **{**kw, "after": 0.0, "every_line": 0.0})
 

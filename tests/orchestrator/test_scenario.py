@@ -126,11 +126,17 @@ def test_extends_cycle(tmp_path):
         ('[plant.map]\ncommand_levels = [0, "1"]', r"\[plant.map\] command_levels: must be two finite numbers"),
         ("[plant.parameters]\nC_act = nan", r"\[plant\] parameters: must be a table of finite"),
         ('[scenario]\nextend = "paper-tmsu"', r"\[scenario\] extend: unknown key \(allowed: description, extends\)"),
-        ('[plant]\ninstances = "sometimes"', r"\[plant\] instances: must be one of 'auto', 'reset', 'fresh', got 'sometimes'"),
+        (
+            '[plant]\ninstances = "sometimes"',
+            r"\[plant\] instances: must be one of 'auto', 'reset', 'fresh', got 'sometimes'",
+        ),
         ('[plant]\ninterface = "ME"', r"\[plant\] interface: must be one of 'auto', 'co-simulation', 'model-exchange'"),
         ("[plant]\ntolerance = 2.0", r"\[plant\] tolerance: must be a relative tolerance from 1e-14 .* got 2.0"),
         ('[plant]\ntolerance = "tight"', r"\[plant\] tolerance: must be a number"),
-        ('[planning]\nobjective = "best"', r"\[planning\] objective: must be one of 'paper', 'closed-loop', got 'best'"),
+        (
+            '[planning]\nobjective = "best"',
+            r"\[planning\] objective: must be one of 'paper', 'closed-loop', got 'best'",
+        ),
     ],
 )
 def test_values_are_typed_strictly(tmp_path, toml, message):

@@ -21,7 +21,6 @@ PHI = expm(np.block([[AC, BC], [np.zeros((2, 4))]]) * 60.0)[:2, :2]
 BARE = ["--Ts", "60", "--levels", "0,1", "--command", "heater", "--state", "T_air,T_wall", "--json"]
 
 
-
 @pytest.fixture(scope="module")
 def source_fmu(tmp_path_factory):
     """The room as a tool that ships sources exports it: description and sources/, no binary."""

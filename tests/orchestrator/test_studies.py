@@ -620,7 +620,7 @@ def test_with_the_closed_loop_objective_a_measurement_more_never_costs_error(leg
     the paper objective's fourth measurement made it worse (README, 329.0 -> 354.2)."""
     rows = energy_tradeoff(leg, weights=(0.0,), measurements=range(5), samples=2000)["sensing_energy"]
     assert [r["objective"] for r in rows] == ["closed-loop"] * 5
-    for lo, hi in zip(rows, rows[1:]):
+    for lo, hi in zip(rows, rows[1:], strict=False):
         assert hi["mean_cost"] <= lo["mean_cost"] + 2 * np.hypot(hi["stderr"], lo["stderr"]), (lo, hi)
 
 

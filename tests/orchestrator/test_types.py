@@ -17,7 +17,6 @@ def _scenario(tmp_path, extra: str = "", version: int = 3) -> str:
     return str(path)
 
 
-
 def test_enumeration_float32_and_uint64_plant_runs_like_the_builtin_leg(tmp_path, cli):
     code, out, err = cli("run", "paper-smsu", "--json", "--rrd", str(tmp_path / "leg.rrd"))
     assert code == 0, err
@@ -38,7 +37,10 @@ def test_enumeration_float32_and_uint64_plant_runs_like_the_builtin_leg(tmp_path
     [
         ('[plant.map]\nstate = ["x", "omega"]\n', "[plant.map] state: 'x' is an array variable"),
         ("[plant.map]\ncommand_levels = [0, 2]\n", "needs one of its item values [0, 1], got 2"),
-        ("[plant.parameters]\npolarity = 300\n", "[plant.parameters] polarity = 300: 'polarity' is Int8: needs a value in [-128, 127]"),
+        (
+            "[plant.parameters]\npolarity = 300\n",
+            "[plant.parameters] polarity = 300: 'polarity' is Int8: needs a value in [-128, 127]",
+        ),
     ],
     ids=["array", "enumeration-level", "int8-range"],
 )

@@ -99,9 +99,7 @@ def test_libcosim_runs_the_leg_with_our_controller_fmu_as_our_master_does(tmp_pa
     from onoff_cosim.orchestrator.sim.master import CoSimulation
 
     path = tmp_path / "delayed.toml"
-    path.write_text(
-        '[scenario]\nextends = "paper-tmtu-high"\n[noise]\nQ = 0.0\nR = 0.0\n[sensing]\ndelay = 1\n'
-    )
+    path.write_text('[scenario]\nextends = "paper-tmtu-high"\n[noise]\nQ = 0.0\nR = 0.0\n[sensing]\ndelay = 1\n')
     assert main(["export-controller", str(path), "--out", str(tmp_path / "ctl"), "--json"]) == 0
     export = json.loads(capfd.readouterr().out)
     scenario = load_scenario(path)

@@ -34,7 +34,11 @@ def _drive(fmu, periods=25, h=1e-5):
 def test_typed_variables_match_the_builtin_leg(typed3):
     info = inspect_fmu(typed3)
     assert {n: info.variables[n].type for n in ("u", "w", "theta", "switches", "polarity")} == {
-        "u": "Enumeration", "w": "Float32", "theta": "Float32", "switches": "UInt64", "polarity": "Int8",
+        "u": "Enumeration",
+        "w": "Float32",
+        "theta": "Float32",
+        "switches": "UInt64",
+        "polarity": "Int8",
     }
     with CoSimulationFMU(builtin_fmu("PiezoLeg", fmi_version=3)) as leg:
         leg.start({"theta0": 0.01, "omega0": -3.0})
