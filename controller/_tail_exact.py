@@ -361,8 +361,8 @@ def _search(
     reaches the incumbent (exact), or ``best - gap`` (then its bound is kept in
     ``f[1]``): the result is within ``gap`` of the optimum, which is at least
     ``min(best, f[1])``, and with ``gap = 0`` it is the optimum.
-    A numba kernel whose explicit stack (residual, child state and order per level) reads
-    best in one piece: 59 lines of code, at the edge of the layout's 60.
+    It is over 60 lines, on purpose: a numba kernel whose explicit stack (residual, child state
+    and order per level) reads best in one piece, and whose 20 arguments take a line each.
     """
     n_head = head.shape[0]
     d = resid.shape[1]
