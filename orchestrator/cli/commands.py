@@ -116,7 +116,7 @@ def schedule_json(scenario, p) -> dict:
             "transitions": ol.transitions,
             "objective": ol.objective,
             "lower_bound": ol.lower_bound,
-            "gap": ol.gap,
+            "gap": None if ol.lower_bound is None else ol.gap,  # no bound, no gap (a closed-loop plan's)
             "gap_limit": ol.gap_limit,
             "proven": ol.proven,
             "status": ol.status,

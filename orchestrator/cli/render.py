@@ -59,7 +59,11 @@ def print_schedule(scenario, p, out: dict) -> None:
     ol, m, u = out["open_loop"], out["measurements"], out["updates"]
     print(f"scenario          {scenario.name}  ({scenario.description})")
     print(f"horizon           N = {scenario.model.N} steps of {scenario.model.Ts:g} s")
-    print("Step 1  open loop (eq. 17" + (", 23)" if p.open_loop.energy_weight else ")"))
+    closed = out["objective"] == "closed-loop"
+    if closed:  # the nominal sequence is chosen with the times, for the closed-loop cost (Step 2)
+        print("Step 1  nominal sequence (chosen with the times for the closed-loop cost)")
+    else:
+        print("Step 1  open loop (eq. 17" + (", 23)" if p.open_loop.energy_weight else ")"))
     print(f"  sequence        {''.join(map(str, ol['sequence']))}")
     print(f"  nominal cost    {ol['nominal_cost']:.4g}")
     print(f"  expected cost   {_cost(ol['expected_cost'])}  (no measurement)")
@@ -70,7 +74,10 @@ def print_schedule(scenario, p, out: dict) -> None:
     )
     print(f"  times           {tuple(m['times'])}{shifted}")
     print(f"  reduced cost    {_cost(m['reduced_cost'])}")
-    print(f"  search          {m['search_message']} ({m['search_s']:.2g} s)")
+    took = f"{m['search_s']:.2g} s"
+    if closed:  # the nominal sequences of the candidate sets are chosen after the search
+        took += f", and {ol['solve_s']:.2g} s choosing the candidates' nominal sequences"
+    print(f"  search          {m['search_message']} ({took})")
     print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
     print(f"  times           {tuple(u['times'])}")
     for a in u.get("aims", []):
@@ -82,7 +89,13 @@ def print_schedule(scenario, p, out: dict) -> None:
         f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
         f"  (negligible below {u['threshold']:.3g})"
     )
-    print(f"  verdict         {u['message']}")
+    verdict = u["message"]
+    if closed and not u["assumption_holds"]:  # the paper's Step 3 remedy is what this objective does
+        verdict = (
+            f"assumption (12) fails: tail residual {out['tail_residual']:.4g} > {u['threshold']:.4g}; "
+            "the closed-loop objective counts that residual in the predicted cost below"
+        )
+    print(f"  verdict         {verdict}")
     d = out.get("interim")
     if d:
         first, last = d["inputs"]
@@ -97,11 +110,17 @@ def print_schedule(scenario, p, out: dict) -> None:
     )
     floor = out.get("closed_loop_floor")
     if floor:
+        with_a = _count(len(floor["times"]), "measurement")
         print(
-            f"  floor           {_cost(floor['value'])}: no causal policy with {len(floor['times'])} measurements "
+            f"  floor           {_cost(floor['value'])}: no causal policy with {with_a} "
             f"expects less ({floor_gap(floor)})"
             + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
         )
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 measurement``, ``2 measurements``."""
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 def floor_gap(floor: dict) -> str:
