@@ -144,35 +144,10 @@ def _children(level, chosen, a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, ca
 
 
 @njit()
-def _search(
-    a,
-    allowed,
-    Pall,
-    Pnone,
-    N,
-    Apow,
-    Spow,
-    C,
-    R,
-    W,
-    gap,
-    budget,
-    cand,
-    cbound,
-    ncand,
-    ptr,
-    chosen,
-    best_times,
-    f,
-    i,
-    out_sets,
-    out_cost,
-    out_n,
-):
+def _search(a, allowed, Pall, Pnone, N, Apow, Spow, C, R, W, gap, budget, cand, cbound, ncand, ptr, chosen, best_times,
+            f, i, out_sets, out_cost, out_n):  # fmt: skip
     """Resumable depth-first search; ``f = [best, gap_lb]``, ``i = [level, nodes, started]``.
     Returns True once the tree is exhausted (``level`` back above the root).
-    It is over 60 lines, on purpose: a numba kernel whose explicit stack reads best in one
-    piece, and whose 24 arguments take a line each.
 
     With ``out_sets`` of at least one row the search *collects* instead: every complete set
     whose cost is below the fixed threshold ``f[0]`` goes into ``out_sets``/``out_cost``

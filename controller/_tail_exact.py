@@ -331,29 +331,8 @@ def _start(n_head, target):
 
 
 @njit(fastmath=False)
-def _search(
-    head,
-    centers,
-    first,
-    sums,
-    codes,
-    buckets,
-    grid,
-    bmin,
-    bmax,
-    dirs,
-    lo,
-    hi,
-    gap,
-    budget,
-    resid,
-    state,
-    order,
-    bits,
-    best_bits,
-    f,
-    i,
-):
+def _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget,
+            resid, state, order, bits, best_bits, f, i):  # fmt: skip
     """Resumable search: DFS over the head columns, the exact sorted scan at each leaf.
 
     Runs at most ``budget`` node steps from the state of :func:`_start` (updated in
@@ -361,8 +340,8 @@ def _search(
     reaches the incumbent (exact), or ``best - gap`` (then its bound is kept in
     ``f[1]``): the result is within ``gap`` of the optimum, which is at least
     ``min(best, f[1])``, and with ``gap = 0`` it is the optimum.
-    It is over 60 lines, on purpose: a numba kernel whose explicit stack (residual, child state
-    and order per level) reads best in one piece, and whose 20 arguments take a line each.
+    A numba kernel whose explicit stack (residual, child state and order per level) reads
+    best in one piece: 59 lines of code, at the edge of the layout's 60.
     """
     n_head = head.shape[0]
     d = resid.shape[1]
@@ -458,29 +437,8 @@ def _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, l
     """Search one target to the end: (best squared distance, head bits, table code, leaves);
     exact with ``gap = 0``, else within ``gap`` of the optimum."""
     resid, state, order, bits, best_bits, f, i = _start(head.shape[0], target)
-    _search(
-        head,
-        centers,
-        first,
-        sums,
-        codes,
-        buckets,
-        grid,
-        bmin,
-        bmax,
-        dirs,
-        lo,
-        hi,
-        gap,
-        np.int64(1) << 62,
-        resid,
-        state,
-        order,
-        bits,
-        best_bits,
-        f,
-        i,
-    )
+    _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, np.int64(1) << 62,
+            resid, state, order, bits, best_bits, f, i)  # fmt: skip
     return f[0], best_bits, i[1], i[2]
 
 
@@ -492,9 +450,8 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
     for j in range(d):
         for k in range(x.shape[0]):
             r[j] += Mr[j, k] * x[k]
-    cost, hbits, tcode, nodes = _solve(
-        head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, r, 0.0
-    )
+    cost, hbits, tcode, nodes = _solve(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi,
+                                       r, 0.0)  # fmt: skip
     bits = np.zeros(n_head + m, dtype=np.int8)
     for p in range(n_head):
         bits[p] = hbits[p]
@@ -504,55 +461,15 @@ def _solve_bits(Mr, cr, head, centers, first, sums, codes, buckets, grid, bmin, 
 
 
 @njit(fastmath=False, nogil=True)
-def _solve_range(
-    head,
-    centers,
-    first,
-    sums,
-    codes,
-    buckets,
-    grid,
-    bmin,
-    bmax,
-    dirs,
-    lo,
-    hi,
-    targets,
-    gap,
-    budget,
-    out_cost,
-    out_head,
-    out_table,
-    out_done,
-):
+def _solve_range(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, targets, gap, budget,
+                 out_cost, out_head, out_table, out_done):  # fmt: skip
     """Each target's search, for at most ``budget`` node steps; ``out_done[s]`` says whether
     target s finished (a caller searches the others again, in slices). Without the GIL, so
     that :func:`_solve_many` runs it on every core from threads."""
     for s in range(targets.shape[0]):
         resid, state, order, bits, best_bits, f, i = _start(head.shape[0], targets[s])
-        out_done[s] = _search(
-            head,
-            centers,
-            first,
-            sums,
-            codes,
-            buckets,
-            grid,
-            bmin,
-            bmax,
-            dirs,
-            lo,
-            hi,
-            gap,
-            budget,
-            resid,
-            state,
-            order,
-            bits,
-            best_bits,
-            f,
-            i,
-        )
+        out_done[s] = _search(head, centers, first, sums, codes, buckets, grid, bmin, bmax, dirs, lo, hi, gap, budget,
+                              resid, state, order, bits, best_bits, f, i)  # fmt: skip
         out_cost[s] = f[0]
         for p in range(best_bits.shape[0]):
             out_head[s, p] = best_bits[p]
@@ -732,20 +649,8 @@ class ExactTailKernel:
     def _core(self) -> tuple:
         """The arrays every compiled solve takes, in its argument order."""
         t = self.table
-        return (
-            self.head,
-            self.centers,
-            t.first,
-            t.sums,
-            t.codes,
-            t.buckets,
-            t.grid,
-            t.bmin,
-            t.bmax,
-            self.dirs,
-            self.lo,
-            self.hi,
-        )
+        return (self.head, self.centers, t.first, t.sums, t.codes, t.buckets, t.grid, t.bmin, t.bmax,
+                self.dirs, self.lo, self.hi)  # fmt: skip
 
     def affine_args(self, M: np.ndarray, c: np.ndarray) -> tuple:
         """Arguments of the compiled solve for targets ``M @ x + c``; append x and call

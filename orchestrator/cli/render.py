@@ -78,24 +78,7 @@ def print_schedule(scenario, p, out: dict) -> None:
     if closed:  # the nominal sequences of the candidate sets are chosen after the search
         took += f", and {ol['solve_s']:.2g} s choosing the candidates' nominal sequences"
     print(f"  search          {m['search_message']} ({took})")
-    print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
-    print(f"  times           {tuple(u['times'])}")
-    for a in u.get("aims", []):
-        hedged = any(a["shift"])
-        target = ", ".join(f"{v:.4g}" for v in a["target"])
-        shift = ", ".join(f"{v:+.4g}" for v in a["shift"])
-        print(f"  aims at {a['step']:<7} ({target})" + (f" = x_d + ({shift}), hedged" if hedged else " = x_d"))
-    print(
-        f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
-        f"  (negligible below {u['threshold']:.3g})"
-    )
-    verdict = u["message"]
-    if closed and not u["assumption_holds"]:  # the paper's Step 3 remedy is what this objective does
-        verdict = (
-            f"assumption (12) fails: tail residual {out['tail_residual']:.4g} > {u['threshold']:.4g}; "
-            "the closed-loop objective counts that residual in the predicted cost below"
-        )
-    print(f"  verdict         {verdict}")
+    _print_updates(out, u, closed)
     d = out.get("interim")
     if d:
         first, last = d["inputs"]
@@ -116,6 +99,28 @@ def print_schedule(scenario, p, out: dict) -> None:
             f"expects less ({floor_gap(floor)})"
             + ("" if floor["complete"] else " (a weaker bound: the search was cut)")
         )
+
+
+def _print_updates(out: dict, u: dict, closed: bool) -> None:
+    """``schedule``'s Step 3: the update times, what each aims at, the residual and the verdict."""
+    print(f"Step 3  updates ({u['policy']} policy, delay {u['delay']})")
+    print(f"  times           {tuple(u['times'])}")
+    for a in u.get("aims", []):
+        hedged = any(a["shift"])
+        target = ", ".join(f"{v:.4g}" for v in a["target"])
+        shift = ", ".join(f"{v:+.4g}" for v in a["shift"])
+        print(f"  aims at {a['step']:<7} ({target})" + (f" = x_d + ({shift}), hedged" if hedged else " = x_d"))
+    print(
+        f"  tail residual   {out['tail_residual']:.3g} +- {out['tail_residual_stderr']:.2g}"
+        f"  (negligible below {u['threshold']:.3g})"
+    )
+    verdict = u["message"]
+    if closed and not u["assumption_holds"]:  # the paper's Step 3 remedy is what this objective does
+        verdict = (
+            f"assumption (12) fails: tail residual {out['tail_residual']:.4g} > {u['threshold']:.4g}; "
+            "the closed-loop objective counts that residual in the predicted cost below"
+        )
+    print(f"  verdict         {verdict}")
 
 
 def _count(n: int, noun: str) -> str:
