@@ -84,11 +84,13 @@ def test_ctrl_c_stops_planning_with_exit_130(tmp_path, started):
         assert proc.stdout.read() == b""
 
 
-@pytest.mark.parametrize("step", ["Step 2, ", "nominal sequence 1/3"])
+@pytest.mark.parametrize("step", ["Step 2, ", "sets scored; nominal sequence "])
 def test_ctrl_c_stops_a_long_closed_loop_planning_with_exit_130(tmp_path, step, started):
     """N = 100 with three measurements planned for the closed loop: long tails and a 90-input
     prefix, each searched in slices, so Ctrl-C is heard at any point (it once waited for
-    minutes, issue 17). The signal is sent once the status line shows ``step``."""
+    minutes, issue 17). The signal is sent once the status line shows ``step``: any of the
+    candidates' nominal sequences (the status line shows a stage at most every 2 s, so which
+    of them it shows depends on the machine's speed)."""
     scenario = _scenario(tmp_path, 100, 3, 'objective = "closed-loop"\n')
     with started(CLI + ["schedule", scenario, "--replan"], **PIPES) as proc:
         _await_status(proc, step)
