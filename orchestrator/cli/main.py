@@ -162,7 +162,7 @@ def _viewer_parent() -> argparse.ArgumentParser:
     return p
 
 
-def _add_planning_commands(sub, P) -> None:
+def _add_build_fmu(sub, P) -> None:
     p = sub.add_parser("build-fmu", parents=[P["json"]], help="build the plant FMU from its C sources")
     p.add_argument("--out", help="where to write the .fmu (default ./<Model>.fmu)")
     p.add_argument(
@@ -174,6 +174,8 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--fmi", type=int, choices=(1, 2, 3), default=2, help="FMI version (default 2)")
     p.set_defaults(func=_command("cmd_build_fmu"))
 
+
+def _add_schedule(sub, P) -> None:
     parents = [P["measurements"], P["json"], P["objective"]]
     p = sub.add_parser("schedule", parents=parents, help="plan: open-loop sequence, measurement and update times")
     p.add_argument("scenario", help=SCENARIO_HELP)
@@ -182,6 +184,8 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--seed", type=SEED, default=0, help="seed of the verification Monte Carlo (default 0)")
     p.set_defaults(func=_command("cmd_schedule"))
 
+
+def _add_run(sub, P) -> None:
     parents = [P["seed"], P["plant"], P["solver"], P["json"], P["viewer"], P["objective"], P["plan"]]
     p = sub.add_parser("run", parents=parents, help="one closed-loop co-simulation, recorded to a Rerun .rrd file")
     p.add_argument("scenario", nargs="?", default="paper-smsu", help="scenario (default paper-smsu)")
@@ -189,9 +193,6 @@ def _add_planning_commands(sub, P) -> None:
     p.add_argument("--lut", help="use a stored lookup table (from `onoff-cosim lut`) instead of online solves")
     p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
     p.set_defaults(func=_command("cmd_run"))
-
-    _add_identify(sub, P)
-    _add_export(sub, P)
 
 
 CONTROLLER_HELP = (
@@ -430,7 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     P = _parents()
-    _add_planning_commands(sub, P)
+    for add in (_add_build_fmu, _add_schedule, _add_run, _add_identify, _add_export):  # the order --help lists
+        add(sub, P)
     _add_study_commands(sub, P)
     _add_reproduce(sub, P)
     for command in sub.choices.values():
