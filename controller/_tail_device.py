@@ -67,33 +67,11 @@ def device_tables(G: np.ndarray, table_bits: int) -> tuple:
     return G, dirs, np.ascontiguousarray(lo), np.ascontiguousarray(hi), m, table.sums, table.bmin, table.bmax, codes, Q
 
 
-@njit(fastmath=False)
-def _lower_bound_sq(q, dirs, lo, hi, level):
-    """``lower_bound_sq``: the squared slab bound of the distance from q to the zonotope of
-    inputs level.."""
-    bound = 0.0
-    for k in range(dirs.shape[0]):
-        proj = 0.0
-        for c in range(q.shape[0]):
-            proj += dirs[k, c] * q[c]
-        gap = proj - hi[level, k]
-        if lo[level, k] - proj > gap:
-            gap = lo[level, k] - proj
-        if gap > bound:
-            bound = gap
-    return bound * bound
-
-
-@njit(fastmath=False)
-def _box_dist2(bmin, bmax, b, q):
-    out = 0.0
-    for c in range(q.shape[0]):
-        g = bmin[b, c] - q[c]
-        if q[c] - bmax[b, c] > g:
-            g = q[c] - bmax[b, c]
-        if g > 0.0:
-            out += g * g
-    return out
+#: The slab bound of the distance from q to the zonotope of inputs ``level..`` and the
+#: squared distance from q to a table block's box: the Python solver's own, operation for
+#: operation what onoff_tail.c computes.
+_lower_bound_sq = _tail_exact._lower_bound_sq
+_box_dist2 = _tail_exact._block_bound
 
 
 @njit(fastmath=False)
