@@ -306,6 +306,16 @@ def _execute(tasks, *, chunks: int, workers: int, dask_address: str | None, fini
             finished(run_chunk(task))
 
 
+def default_out(scenario_name: str, plant: str, seed: int, controller_fmu=None) -> Path:
+    """A campaign's results folder when ``--out`` is not given: ``runs/mc-<scenario>-<plant>-<seed>``,
+    and ``-<controller FMU's name>`` after it for a controller FMU's campaign, which is another
+    campaign than the Python controller's (the same folder refused it as another campaign's)."""
+    name = f"mc-{scenario_name}-{plant}-{seed}"
+    if controller_fmu is not None:
+        name += f"-{Path(controller_fmu).stem}"
+    return Path("runs") / name
+
+
 def run_campaign(
     scenario_ref: str,
     *,
@@ -335,7 +345,7 @@ def run_campaign(
     workers = _checked_counts(samples, workers, dask_address)
     started = time.perf_counter()  # the wall time counts the planning too
     scenario, p, sha256 = _planned(scenario_ref, samples, plant, objective, change, plan_file, plan_cache, progress)
-    out = Path(out_dir) if out_dir else Path("runs") / f"mc-{scenario.name}-{plant}-{seed}"
+    out = Path(out_dir) if out_dir else default_out(scenario.name, plant, seed, controller_fmu)
     override = {**({"objective": objective} if objective else {}), **(change.to_json() if change else {})}
     settings = {"samples": samples, "seed": seed, "plant": plant, "solver": solver}
     settings.update(plan_override=override or None, open_loop=open_loop)

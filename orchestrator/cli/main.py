@@ -373,7 +373,9 @@ def _add_study_commands(sub, P) -> None:
     p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--seed", type=SEED, default=0, help="campaign seed; sample i uses [seed, i] (default 0)")
     p.add_argument("--dask", metavar="ADDRESS", help="send the work to a dask.distributed scheduler")
-    p.add_argument("--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>)")
+    p.add_argument(
+        "--out", help="results folder (default runs/mc-<scenario>-<plant>-<seed>, then -<FMU name> with --controller)"
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     p.add_argument("--controller", metavar="FMU", help=CONTROLLER_HELP)
     p.set_defaults(func=_command("cmd_montecarlo"))

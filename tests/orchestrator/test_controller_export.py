@@ -249,3 +249,28 @@ def test_the_fmu_takes_a_missed_and_a_nan_measurement_as_python_does(tmtu):
         with zipfile.ZipFile(Path(out["out"]) / out["fmus"][version]) as zf:
             xml = zf.read("modelDescription.xml").decode()
         assert re.search(r'name="measurement_valid"[^/]*?start="false"', xml, re.S), version
+
+
+def test_a_campaign_of_the_controller_fmu_has_its_own_folder_and_the_python_controllers_numbers(
+    tmtu, tmp_path, monkeypatch, cli
+):
+    """`montecarlo --controller FMU` without --out writes beside, not onto, the Python
+    controller's campaign of the same scenario, plant and seed (it was refused as another
+    campaign's folder, with a --resume hint); and its closed loops, on the same per-sample
+    seeds, cost what the Python controller's cost (software in the loop, bit-exact)."""
+    import pyarrow.parquet as pq
+
+    monkeypatch.chdir(tmp_path)
+    _, _, out = tmtu
+    fmu = Path(out["out"]) / out["fmus"]["fmi3"]
+    common = ("montecarlo", "paper-tmtu-high", "--plant", "discrete", "--samples", "20", "--quiet")
+    code, _, err = cli(*common)
+    assert code == 0, err
+    code, _, err = cli(*common, "--controller", fmu)
+    assert code == 0, err
+    python = tmp_path / "runs" / "mc-paper-tmtu-high-discrete-0"
+    ours = tmp_path / "runs" / f"mc-paper-tmtu-high-discrete-0-{fmu.stem}"
+    a = pq.read_table(python / "samples.parquet").to_pydict()
+    b = pq.read_table(ours / "samples.parquet").to_pydict()
+    column = next(c for c in a if "cost" in c and "open" not in c)
+    assert len(a[column]) == len(b[column]) == 20 and a[column] == b[column]

@@ -79,10 +79,10 @@ typedef struct {
 typedef struct {
     int horizon, states, outputs;
     const onoff_real *A;         /* states x states */
-    const onoff_real *B;         /* states: the input column per volt */
+    const onoff_real *B;         /* states: the input column per unit of the command (volt, watt, ...) */
     const onoff_real *offset;    /* states: the affine term of the model */
     const onoff_real *C;         /* outputs x states */
-    onoff_real levels[2];        /* OFF, ON volts */
+    onoff_real levels[2];        /* OFF, ON levels, in the command's unit */
     const onoff_real *x0;        /* states: the initial estimate */
     const unsigned char *nominal;          /* horizon: the open-loop binary sequence */
     const signed char *measurement_index;  /* horizon: j if step k is measurement j, else -1 */
