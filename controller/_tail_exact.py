@@ -68,15 +68,19 @@ LIMIT = 1e100
 
 
 def checked(name: str, value, *, ndim: int, width: int | None = None) -> np.ndarray:
-    """``value`` as a C-contiguous float64 array of ``ndim`` dimensions (last of ``width``),
-    finite and below :data:`LIMIT` in magnitude, or a :class:`ModelError` naming it.
+    """``value`` as a writable C-contiguous float64 array of ``ndim`` dimensions (last of
+    ``width``), finite and below :data:`LIMIT` in magnitude, or a :class:`ModelError` naming it.
+    Writable, because numba compiles (or loads from its cache) one specialisation per array
+    flag: a read-only estimate (a model's x0) made a run's first timed solve load a second one
+    (26 ms for a 12 us solve).
 
     Every compiled entry point calls this first: the kernels index tables with numbers
     computed from their inputs, so a NaN there is a crash, not a wrong answer.
     """
     if type(value) is np.ndarray and value.ndim == 1 == ndim and value.dtype == np.float64 and value.size <= 8:
         # the hot path (one estimate per tail): plain floats are checked faster than ufuncs
-        if (width is None or value.shape[0] == width) and value.size and value.flags.c_contiguous:
+        flags = value.flags
+        if (width is None or value.shape[0] == width) and value.size and flags.c_contiguous and flags.writeable:
             if all(math.isfinite(v) and abs(v) <= LIMIT for v in value.tolist()):
                 return value
     try:
@@ -93,7 +97,7 @@ def checked(name: str, value, *, ndim: int, width: int | None = None) -> np.ndar
         raise ModelError(name, "must be finite (found NaN or infinity)")
     if arr.size and np.abs(arr).max() > LIMIT:
         raise ModelError(name, f"entries of magnitude {np.abs(arr).max():.3g} are out of range (at most {LIMIT:g})")
-    return arr
+    return arr if arr.flags.writeable else arr.copy()
 
 
 def directions(d: int, count: int = 24) -> np.ndarray:

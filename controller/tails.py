@@ -226,16 +226,16 @@ class TailSolver:
         """Make the exact solve at ``Tu`` ready before it is needed: its tables built and the
         compiled kernel loaded (by one solve from x0), which costs a process's first solve
         0.6-0.9 s; a timed solve then times the solve alone (a run's recording showed its
-        first update as 570,000 us). The solve is from a writable copy of x0, as the filter's
-        estimates are: numba compiles (or loads) one specialisation per array flag, and the
-        read-only x0 itself left the first timed solve loading the writable one (26,000 us)."""
+        first update as 570,000 us). The estimate it solves from, x0, is read-only, the
+        filter's are not: :func:`._tail_exact.checked` hands the kernel a writable array either
+        way, so that both use the one specialisation this loads."""
         Tu = self._check_Tu(Tu)
         if Tu >= self.model.N:
             return
         if self.tail_gap(Tu) > 0:
             self.kernel(Tu)
             return
-        self.solve(np.array(self.model.x0, dtype=float), Tu, aim=aim)
+        self.solve(self.model.x0, Tu, aim=aim)
 
     def solve(self, xhat, Tu: int, *, method: str = "exact", aim=None) -> TailResult:
         """Solve one tail from the estimate ``xhat`` at update time ``Tu`` (aimed at x_d + ``aim``
